@@ -1,0 +1,43 @@
+"""wheelchair-nav's planner: the LbCS controller of Kumar, Vanualailai & Prasad (2021), the chair's
+kinematics, and simulation. Pure mathematics: numpy and numba, no I/O outside the CLI."""
+
+from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
+from planner.simulation import (
+    DEFAULT_DT,
+    MODES,
+    BatchResult,
+    Command,
+    Controller,
+    SimulationResult,
+    Status,
+    Trace,
+    advance_pose,
+    check_trip,
+    default_max_time,
+    default_tolerance,
+    normalize_angle,
+    simulate,
+    simulate_batch,
+)
+
+__all__ = [
+    "DEFAULT_DT",
+    "MODES",
+    "BatchResult",
+    "ChairGeometry",
+    "Command",
+    "Controller",
+    "Gains",
+    "InvalidParameter",
+    "Scene",
+    "SimulationResult",
+    "Status",
+    "Trace",
+    "advance_pose",
+    "check_trip",
+    "default_max_time",
+    "default_tolerance",
+    "normalize_angle",
+    "simulate",
+    "simulate_batch",
+]

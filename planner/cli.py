@@ -1,0 +1,160 @@
+"""`python -m planner simulate PLAN --start X,Y,THETA --goal NAME|X,Y ...` — one run on a floor plan.
+
+Exit codes: 0 arrived, 1 stalled, 3 timeout, 4 rejected, 2 bad command line or floor plan.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
+from planner.simulation import DEFAULT_DT, MODES, SimulationResult, Status, simulate
+
+EXIT_CODES = {Status.ARRIVED: 0, Status.STALLED: 1, Status.TIMEOUT: 3, Status.REJECTED: 4}
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    pass
+
+
+def _numbers(text: str, count: int, flag: str) -> tuple[float, ...]:
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"{flag}: expected {count} comma-separated numbers, got {text!r}") from None
+    if len(values) != count:
+        raise UsageError(f"{flag}: expected {count} comma-separated numbers, got {text!r}")
+    if not all(math.isfinite(v) for v in values):
+        raise UsageError(f"{flag}: numbers must be finite, got {text!r}")
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m planner", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+    sim = commands.add_parser("simulate", help="drive a chair on a floor plan and report how the run ended")
+    sim.add_argument("plan", help="floor-plan JSON file, or the name of a shipped sample (e.g. care_home)")
+    sim.add_argument("--start", required=True, metavar="X,Y,THETA", help="start pose: position, heading (rad)")
+    sim.add_argument("--goal", required=True, metavar="NAME|X,Y", help="destination name in the plan, or a point")
+    chair = sim.add_argument_group("chair (overrides the plan's defaults)")
+    chair.add_argument("--wheelbase", type=float, help="ς, distance between the drive wheels")
+    chair.add_argument("--wheel-radius", type=float, help="r, drive-wheel radius")
+    chair.add_argument("--eta", type=float, help="η, axle centre to the chair's centre point")
+    chair.add_argument("--max-wheel-speed", type=float, help="v_Rmax = v_Lmax, rad/s")
+    gains = sim.add_argument_group("gains (override the plan's defaults)")
+    gains.add_argument("--alpha", type=float, help="α, target convergence (eq. 11)")
+    gains.add_argument("--beta", type=float, help="β, obstacle avoidance for obstacles without their own (eq. 13)")
+    gains.add_argument("--chi", type=float, help="χ, wheel-speed bound parameter (eqs 21-23)")
+    sim.add_argument("--mode", choices=MODES, default="sampled",
+                     help="paper: RK4 of eqs 6+20; sampled: held commands, exact arcs (default)")
+    sim.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"step or control period, s (default {DEFAULT_DT})")
+    sim.add_argument("--tolerance", type=float, help="arrival radius (default 5%% of the protective radius)")
+    sim.add_argument("--max-time", type=float, help="simulated-time limit, s")
+    sim.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    sim.add_argument("--trace", type=Path, metavar="FILE.csv", help="write one row per step or tick")
+    sim.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the paper's figures 7-10 for the run")
+    return parser
+
+
+def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple[float, float, float],
+                                              tuple[float, float]]:
+    from floorplans import FloorPlanError, load_plan
+
+    try:
+        plan = load_plan(args.plan)
+    except (FloorPlanError, OSError) as error:
+        raise UsageError(f"plan {args.plan}: {error}") from None
+    start = _numbers(args.start, 3, "--start")
+    if "," in args.goal:
+        goal = _numbers(args.goal, 2, "--goal")
+    else:
+        try:
+            destination = plan.destination(args.goal)
+        except FloorPlanError as error:
+            raise UsageError(f"--goal: {error}") from None
+        goal = (destination.x, destination.y)
+
+    defaults = plan.chair
+    values = {
+        "wheelbase": args.wheelbase if args.wheelbase is not None else getattr(defaults, "wheelbase", None),
+        "wheel_radius": args.wheel_radius if args.wheel_radius is not None else getattr(defaults, "wheel_radius", None),
+        "eta": args.eta if args.eta is not None else getattr(defaults, "eta", None),
+        "max_wheel_speed": (args.max_wheel_speed if args.max_wheel_speed is not None
+                            else getattr(defaults, "max_wheel_speed", None)),
+    }
+    missing = [name for name, value in values.items() if value is None]
+    if missing:
+        flags = ", ".join("--" + name.replace("_", "-") for name in missing)
+        raise UsageError(f"the plan has no chair defaults: give {flags}")
+    plan_gains = plan.gains
+    base = Gains() if plan_gains is None else Gains(plan_gains.alpha, plan_gains.beta, plan_gains.chi)
+    try:
+        chair = ChairGeometry(**values)
+        gains = Gains(
+            alpha=base.alpha if args.alpha is None else args.alpha,
+            beta=base.beta if args.beta is None else args.beta,
+            chi=base.chi if args.chi is None else args.chi,
+        )
+    except InvalidParameter as error:
+        raise UsageError(f"--{error.field.replace('_', '-')}: {str(error).split(': ', 1)[1]}") from None
+    ox, oy, radius, beta = plan.obstacle_arrays(gains.beta)
+    labels = tuple(getattr(o, "label", None) or "" for o in plan.obstacles)
+    scene = Scene.from_arrays(ox, oy, radius, beta, labels)
+    return scene, chair, gains, start, goal
+
+
+def write_trace(result: SimulationResult, path: Path) -> None:
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(result.trace.COLUMNS)
+        for row in result.trace.as_array():
+            writer.writerow(np.format_float_positional(v, precision=10, trim="-") if math.isfinite(v) else ""
+                            for v in row)
+
+
+def simulate_command(args: argparse.Namespace) -> int:
+    scene, chair, gains, start, goal = _setup(args)
+    result = simulate(scene, chair, gains, start, goal, mode=args.mode, dt=args.dt, tolerance=args.tolerance,
+                      max_time=args.max_time, record=bool(args.trace or args.plot))
+    if args.trace:
+        write_trace(result, args.trace)
+    if args.plot:
+        from planner.plot import PlottingUnavailable, plot_run, save_figure
+
+        try:
+            figure = plot_run(result.trace, scene, chair, goal,
+                              title=f"{args.plan}: {result.status.value} — {args.mode} mode, dt={args.dt:g}")
+            save_figure(figure, args.plot)
+        except PlottingUnavailable as error:
+            print(f"--plot: {error}", file=sys.stderr)
+            return EXIT_USAGE
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{result.status.value}: {result.reason}")
+        for key in ("time_s", "path_length", "min_clearance", "max_wheel_speed", "max_wheel_accel", "steps",
+                    "L_start", "L_end"):
+            print(f"  {key:16} {summary[key]}")
+    return EXIT_CODES[result.status]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return simulate_command(args)
+    except UsageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE

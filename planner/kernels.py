@@ -1,0 +1,365 @@
+"""The paper's equations, compiled: the one implementation every caller runs.
+
+CLI, batch runs and the service's live ticks all call these numba functions; there is no second numpy
+copy. Loops over obstacles are explicit (numba compiles them to tight machine code, with no
+temporaries per call, which is what per-step speed needs).
+
+Parameter vector `P` (float64), indices below: the chair and gains. Obstacle arrays: centres `ox, oy`,
+inflated radii `R = r_Ok + r_w` and their squares `R2`, and `beta`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# Indices into the parameter vector.
+P_ALPHA, P_CHI, P_S, P_R, P_ETA, P_VRMAX, P_VLMAX = 0, 1, 2, 3, 4, 5, 6
+N_PARAMS = 7
+
+# Run outcomes (planner.simulate turns them into Status and a reason).
+ARRIVED, STALLED, BLOCKED, TIMEOUT, NONFINITE, RUNNING, STEP_LIMIT = 0, 1, 2, 3, 4, 5, 6
+
+# Trace columns.
+C_T, C_X, C_Y, C_TH, C_VR, C_VL, C_L, C_LDOT = 0, 1, 2, 3, 4, 5, 6, 7
+N_COLS = 8
+
+# Step refinement (paper) and command scaling (sampled) give up after this many halvings.
+MAX_HALVINGS = 40
+MAX_SCALINGS = 12
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+@njit(**_JIT)
+def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, x0, y0, margin):
+    """L (eq. 15), f (eq. 17), g (eq. 18) at (x, y) for target (a, b).
+
+    Also returns min_k W_k (eq. 12) and the swept-path certificate min_k (d_k² − (R_k + margin)²),
+    d_k the distance from o_k to the segment (x0, y0)–(x, y): positive means every point within
+    `margin` of that segment is outside every inflated obstacle. (x0, y0) = (x, y) and margin 0 test the
+    point alone.
+    """
+    dx = x - a
+    dy = y - b
+    H = 0.5 * (dx * dx + dy * dy)  # eq. 14
+    rep = 0.0  # Σ β_k / W_k
+    sx = 0.0  # Σ β_k (x − o_k1) / W_k²
+    sy = 0.0
+    w_min = np.inf
+    swept_min = np.inf
+    seg_x = x - x0
+    seg_y = y - y0
+    seg2 = seg_x * seg_x + seg_y * seg_y
+    inv_seg2 = 1.0 / seg2 if seg2 > 0.0 else 0.0
+    for k in range(ox.size):
+        ex = x - ox[k]
+        ey = y - oy[k]
+        e2 = ex * ex + ey * ey
+        W = 0.5 * (e2 - R2[k])
+        bw = beta[k] / W
+        rep += bw
+        q = bw / W
+        sx += q * ex
+        sy += q * ey
+        w_min = min(w_min, W)
+        # Closest point of the segment to o_k: parameter u from the end (x, y) back towards (x0, y0).
+        u = min(1.0, max(0.0, (ex * seg_x + ey * seg_y) * inv_seg2))
+        cx = ex - u * seg_x
+        cy = ey - u * seg_y
+        swept_min = min(swept_min, cx * cx + cy * cy - R2[k] - margin * (2.0 * R[k] + margin))
+    L = alpha * H + H * rep
+    f = dx * (alpha + rep) - H * sx
+    g = dy * (alpha + rep) - H * sy
+    return L, f, g, w_min, swept_min
+
+
+@njit(**_JIT)
+def clearance(x, y, ox, oy, R):
+    """min_k |x − o_k| − R_k: the gap between the chair's disk and the nearest obstacle's disk."""
+    best = np.inf
+    for k in range(ox.size):
+        ex = x - ox[k]
+        ey = y - oy[k]
+        best = min(best, math.sqrt(ex * ex + ey * ey) - R[k])  # sqrt, not hypot: hypot does not vectorise
+    return best
+
+
+@njit(**_JIT)
+def wheel_speeds(f, g, theta, P):
+    """v_R, v_L (eq. 20) with κ1, κ2 (eqs 22–23), and dL/dt = −(v_R²/κ1 + v_L²/κ2)."""
+    s = P[P_S]
+    r = P[P_R]
+    eta = P[P_ETA]
+    c = math.cos(theta)
+    sn = math.sin(theta)
+    bound = (r / 2.0 + r * eta / s) * (P[P_CHI] + abs(f) + abs(g))
+    k1 = P[P_VRMAX] / bound
+    k2 = P[P_VLMAX] / bound
+    u_right = f * (s / 2.0 * c - eta * sn) + g * (s / 2.0 * sn + eta * c)
+    u_left = f * (s / 2.0 * c + eta * sn) + g * (s / 2.0 * sn - eta * c)
+    v_right = -k1 * r / s * u_right
+    v_left = -k2 * r / s * u_left
+    l_dot = -(v_right * v_right / k1 + v_left * v_left / k2)
+    return v_right, v_left, l_dot
+
+
+@njit(**_JIT)
+def velocity(theta, v_right, v_left, P):
+    """Eq. 6: ẋ, ẏ, θ̇ of the centre point for wheel angular velocities v_R, v_L."""
+    s = P[P_S]
+    r = P[P_R]
+    eta = P[P_ETA]
+    c = math.cos(theta)
+    sn = math.sin(theta)
+    xd = r / s * (v_right * (s / 2.0 * c - eta * sn) + v_left * (s / 2.0 * c + eta * sn))
+    yd = r / s * (v_right * (s / 2.0 * sn + eta * c) + v_left * (s / 2.0 * sn - eta * c))
+    return xd, yd, r / s * (v_right - v_left)
+
+
+@njit(**_JIT)
+def arc(x, y, theta, v_right, v_left, duration, P):
+    """Exact solution of eq. 6 for wheel speeds held for `duration`.
+
+    The body turns at ω = r(v_R − v_L)/ς about the instantaneous centre while the axle centre moves at
+    v = r(v_R + v_L)/2, so the centre point sweeps a circular arc (a line when ω = 0) at constant
+    speed sqrt(v² + η²ω²). Returns the new pose, that arc's length and its largest distance from its
+    chord. The sinc form stays exact as ω → 0.
+    """
+    r = P[P_R]
+    eta = P[P_ETA]
+    v = 0.5 * r * (v_right + v_left)
+    omega = r * (v_right - v_left) / P[P_S]
+    turn = omega * duration
+    half = 0.5 * turn
+    sinc = math.sin(half) / half if abs(half) > 1e-12 else 1.0 - half * half / 6.0
+    axle_x = x - eta * math.cos(theta)
+    axle_y = y - eta * math.sin(theta)
+    chord = v * duration * sinc
+    axle_x += chord * math.cos(theta + half)
+    axle_y += chord * math.sin(theta + half)
+    theta_new = theta + turn
+    length = duration * math.sqrt(v * v + eta * eta * omega * omega)
+    # How far the arc strays from its chord: the sagitta ρ(1 − cos(Δ/2)) with ρ = length/|Δ| while the
+    # arc is at most a half circle (then every arc point is within it of the chord segment); beyond,
+    # the diameter 2ρ bounds it.
+    sweep = abs(turn)
+    if sweep <= 1e-12:
+        bulge = length * sweep / 8.0
+    elif sweep <= math.pi:
+        bulge = length * (1.0 - math.cos(0.5 * sweep)) / sweep
+    else:
+        bulge = 2.0 * length / sweep
+    return axle_x + eta * math.cos(theta_new), axle_y + eta * math.sin(theta_new), theta_new, length, bulge
+
+
+@njit(**_JIT)
+def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta):
+    """One control period of a real chair: command, safety scaling, exact motion.
+
+    The controller's wheel speeds (eq. 20) are held for `dt`. The command is accepted only if the arc it
+    produces keeps every obstacle's W_k > 0 along its whole length (the chord widened by the arc's
+    bulge must clear every inflated obstacle) and does not raise L. Otherwise both wheel speeds
+    are halved — the same arc, shorter — up to MAX_SCALINGS times; then the chair holds still.
+    Returns (scale, v_R, v_L, dL/dt, x1, y1, θ1, L1, f1, g1, W_min1, length); scale 0 means blocked.
+    """
+    v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
+    scale = 1.0
+    for _ in range(MAX_SCALINGS + 1):
+        x1, y1, th1, length, bulge = arc(x, y, theta, scale * v_right, scale * v_left, dt, P)
+        L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, P[P_ALPHA], ox, oy, R, R2, beta, x, y, bulge)
+        finite = math.isfinite(L1) and math.isfinite(f1) and math.isfinite(g1) and math.isfinite(th1)
+        if finite and swept > 0.0 and w1 > 0.0 and L1 <= L:
+            return (scale, scale * v_right, scale * v_left, scale * l_dot,
+                    x1, y1, th1, L1, f1, g1, w1, length)
+        scale *= 0.5
+    return 0.0, 0.0, 0.0, 0.0, x, y, theta, L, f, g, 0.0, 0.0
+
+
+@njit(**_JIT)
+def _grow(buffer):
+    bigger = np.empty((buffer.shape[0] * 2, buffer.shape[1]))
+    bigger[: buffer.shape[0]] = buffer
+    return bigger
+
+
+@njit(**_JIT)
+def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_time,
+        stall_window, stall_distance, max_steps, record):
+    """Simulate from (x, y, θ) to (a, b) until arrival, stall, block or timeout.
+
+    `sampled` False: the paper's closed loop (eqs 6 + 20) by RK4 with step `dt`, refined by halving
+    wherever the step's segment would cut an inflated obstacle, an RK stage would fall inside one, or
+    L would rise (then grown back). True: the sampled controller of `sampled_tick` at period `dt`.
+    Every recorded point has W_k > 0 for all k. At most `max_steps` steps are taken.
+
+    Returns (outcome, t, steps, adjusted, path_length, min_clearance, max_wheel_speed,
+    max_wheel_accel, L_start, L_end, x, y, θ, trace) where `adjusted` counts refined steps or
+    scaled ticks and `trace` holds one row per recorded step (empty unless `record`).
+    """
+    alpha = P[P_ALPHA]
+    L, f, g, _, _ = evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, x, y, 0.0)
+    v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
+    L_start = L
+    trace = np.empty((1024 if record else 1, N_COLS))
+    n = 0
+    if record:
+        trace[0, C_T] = 0.0
+        trace[0, C_X] = x
+        trace[0, C_Y] = y
+        trace[0, C_TH] = theta
+        trace[0, C_L] = L
+        n = 1
+    t = 0.0
+    steps = 0
+    adjusted = 0
+    path = 0.0
+    min_clear = clearance(x, y, ox, oy, R)
+    max_speed = 0.0
+    max_accel = 0.0
+    prev_vr = np.nan
+    prev_vl = np.nan
+    prev_t = 0.0
+    check_t = 0.0
+    check_x = x
+    check_y = y
+    h = dt
+    outcome = RUNNING
+    while True:
+        if math.hypot(x - a, y - b) <= tolerance:
+            outcome = ARRIVED
+            break
+        if t >= max_time:
+            outcome = TIMEOUT
+            break
+        if steps >= max_steps:
+            # Refined steps so short that simulated time hardly advances: bounded work all the same.
+            outcome = STEP_LIMIT
+            break
+        if t - check_t >= stall_window:
+            # No progress: the chair moved less than stall_distance (or, near the goal, less than
+            # half the way it had left) over a whole window. Converging chairs always do better.
+            moved = math.hypot(x - check_x, y - check_y)
+            if moved < min(stall_distance, 0.5 * math.hypot(check_x - a, check_y - b)):
+                outcome = STALLED
+                break
+            check_t = t
+            check_x = x
+            check_y = y
+        if sampled:
+            (scale, v_right, v_left, l_dot, x1, y1, th1, L1, f1, g1, w1, length) = sampled_tick(
+                x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta)
+            if scale == 0.0:
+                v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
+                outcome = BLOCKED
+                break
+            if scale < 1.0:
+                adjusted += 1
+            step = dt
+        else:
+            v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
+            accepted = False
+            while not accepted:
+                # Classical RK4 on eq. 6 with the feedback of eq. 20; stage points must stay outside
+                # every inflated obstacle, where eqs 17–18 would pull the chair inwards.
+                k1x, k1y, k1t = velocity(theta, v_right, v_left, P)
+                sx, sy, st = x + 0.5 * h * k1x, y + 0.5 * h * k1y, theta + 0.5 * h * k1t
+                _, fs, gs, ws, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, sx, sy, 0.0)
+                vr2, vl2, _ = wheel_speeds(fs, gs, st, P)
+                k2x, k2y, k2t = velocity(st, vr2, vl2, P)
+                sx, sy, st = x + 0.5 * h * k2x, y + 0.5 * h * k2y, theta + 0.5 * h * k2t
+                _, fs, gs, ws2, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, sx, sy, 0.0)
+                vr3, vl3, _ = wheel_speeds(fs, gs, st, P)
+                k3x, k3y, k3t = velocity(st, vr3, vl3, P)
+                sx, sy, st = x + h * k3x, y + h * k3y, theta + h * k3t
+                _, fs, gs, ws3, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, sx, sy, 0.0)
+                vr4, vl4, _ = wheel_speeds(fs, gs, st, P)
+                k4x, k4y, k4t = velocity(st, vr4, vl4, P)
+                x1 = x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+                y1 = y + h / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
+                th1 = theta + h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
+                length = math.hypot(x1 - x, y1 - y)
+                L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, alpha, ox, oy, R, R2, beta, x, y, 0.0)
+                accepted = (min(ws, ws2, ws3) > 0.0 and w1 > 0.0 and swept > 0.0 and L1 <= L
+                            and math.isfinite(L1) and math.isfinite(f1) and math.isfinite(g1)
+                            and math.isfinite(th1))
+                if not accepted:
+                    h *= 0.5
+                    if h < dt * 2.0 ** -MAX_HALVINGS:
+                        break
+            if not accepted:
+                outcome = BLOCKED
+                break
+            step = h
+            if h < dt:
+                adjusted += 1
+                h = min(dt, 2.0 * h)
+        # Statistics of the sample just applied (its wheel speeds) and of the state reached.
+        speed = max(abs(v_right), abs(v_left))
+        max_speed = max(max_speed, speed)
+        if steps > 0:
+            accel = max(abs(v_right - prev_vr), abs(v_left - prev_vl)) / (t - prev_t)
+            max_accel = max(max_accel, accel)
+        prev_vr = v_right
+        prev_vl = v_left
+        prev_t = t
+        if record:
+            trace[n - 1, C_VR] = v_right
+            trace[n - 1, C_VL] = v_left
+            trace[n - 1, C_LDOT] = l_dot
+        t += step
+        steps += 1
+        path += length
+        x, y, theta = x1, y1, th1
+        L, f, g = L1, f1, g1
+        min_clear = min(min_clear, clearance(x, y, ox, oy, R))
+        if record:
+            if n == trace.shape[0]:
+                trace = _grow(trace)
+            trace[n, C_T] = t
+            trace[n, C_X] = x
+            trace[n, C_Y] = y
+            trace[n, C_TH] = theta
+            trace[n, C_L] = L
+            n += 1
+    # The last row carries the command the controller would give in the final state.
+    if outcome != BLOCKED:
+        v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
+    if record:
+        trace[n - 1, C_VR] = v_right
+        trace[n - 1, C_VL] = v_left
+        trace[n - 1, C_LDOT] = l_dot
+    return (outcome, t, steps, adjusted, path, min_clear, max_speed, max_accel, L_start, L,
+            x, y, theta, trace[:n].copy())
+
+
+@njit(parallel=True, **_JIT)
+def run_batch(starts, goals, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_time,
+              stall_window, stall_distance, max_steps):
+    """`run` for many initial conditions at once (no traces), in parallel over rows.
+
+    `starts` is (N, 3) poses, `goals` (N, 2), `max_time` and `max_steps` (N,). Returns an (N, 13) array with the
+    columns outcome, t, steps, adjusted, path_length, min_clearance, max_wheel_speed,
+    max_wheel_accel, L_start, L_end, x, y, θ.
+    """
+    n = starts.shape[0]
+    out = np.empty((n, 13))
+    for i in prange(n):
+        res = run(starts[i, 0], starts[i, 1], starts[i, 2], goals[i, 0], goals[i, 1], P, ox, oy, R, R2,
+                  beta, sampled, dt, tolerance, max_time[i], stall_window, stall_distance, max_steps[i], False)
+        out[i, 0] = res[0]
+        out[i, 1] = res[1]
+        out[i, 2] = res[2]
+        out[i, 3] = res[3]
+        out[i, 4] = res[4]
+        out[i, 5] = res[5]
+        out[i, 6] = res[6]
+        out[i, 7] = res[7]
+        out[i, 8] = res[8]
+        out[i, 9] = res[9]
+        out[i, 10] = res[10]
+        out[i, 11] = res[11]
+        out[i, 12] = res[12]
+    return out

@@ -1,0 +1,139 @@
+"""The chair, the controller's gains and the obstacle scene: plain value objects.
+
+Symbols follow Kumar, Vanualailai & Prasad (2021): ς wheelbase, r drive-wheel radius, η distance from
+the axle centre to the chair's centre point, r_w the protective radius (after eq. 1), α target
+convergence (eq. 11), β_k obstacle avoidance (eq. 13), χ the bound parameter of eqs 21–23.
+Units are the floor plan's: metres, seconds and radians for real plans.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class InvalidParameter(ValueError):
+    """A chair, gain or scene value that the controller cannot work with; names the field."""
+
+    def __init__(self, field_name: str, message: str) -> None:
+        super().__init__(f"{field_name}: {message}")
+        self.field = field_name
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise InvalidParameter(name, f"must be a finite number, got {value}")
+    if value <= 0:
+        raise InvalidParameter(name, f"must be > 0, got {value}")
+    return value
+
+
+@dataclass(frozen=True)
+class ChairGeometry:
+    """A rear-wheel-drive chair (Fig. 2): lengths in metres, wheel speeds in rad/s."""
+
+    wheelbase: float  # ς
+    wheel_radius: float  # r
+    eta: float  # η > 0: the offset point is what makes (x, y) fully actuated
+    max_wheel_speed: float  # v_Rmax
+    max_wheel_speed_left: float | None = None  # v_Lmax; defaults to v_Rmax
+
+    def __post_init__(self) -> None:
+        _positive("wheelbase", self.wheelbase)
+        _positive("wheel_radius", self.wheel_radius)
+        _positive("eta", self.eta)
+        _positive("max_wheel_speed", self.max_wheel_speed)
+        if self.max_wheel_speed_left is not None:
+            _positive("max_wheel_speed_left", self.max_wheel_speed_left)
+
+    @property
+    def v_right_max(self) -> float:
+        return float(self.max_wheel_speed)
+
+    @property
+    def v_left_max(self) -> float:
+        return float(self.max_wheel_speed if self.max_wheel_speed_left is None else self.max_wheel_speed_left)
+
+    @property
+    def protective_radius(self) -> float:
+        """r_w = sqrt((ς/2)² + (η + r)²): the smallest disk about (x, y) enclosing the chair."""
+        return math.hypot(self.wheelbase / 2.0, self.eta + self.wheel_radius)
+
+    @property
+    def max_linear_speed(self) -> float:
+        """Upper bound of the centre point's speed: |ẋ, ẏ|² = v² + η²ω² over the wheel-speed box."""
+        vmax = max(self.v_right_max, self.v_left_max)
+        return self.wheel_radius * vmax * max(1.0, 2.0 * self.eta / self.wheelbase)
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Control parameters: α (eq. 11), the default β_k (eq. 13) and χ (eqs 21–23)."""
+
+    alpha: float = 1.0
+    beta: float = 0.01
+    chi: float = 1.0
+
+    def __post_init__(self) -> None:
+        _positive("alpha", self.alpha)
+        _positive("beta", self.beta)
+        _positive("chi", self.chi)
+
+
+def _as_vector(name: str, values: object) -> np.ndarray:
+    array = np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(-1))
+    if not np.all(np.isfinite(array)):
+        raise InvalidParameter(name, "must hold finite numbers only")
+    return array
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Disk obstacles (eq. 9) as parallel arrays: centres, radii and per-obstacle β_k."""
+
+    x: np.ndarray
+    y: np.ndarray
+    radius: np.ndarray
+    beta: np.ndarray
+    labels: tuple[str, ...] = field(default=())
+
+    @classmethod
+    def from_arrays(
+        cls,
+        x: object,
+        y: object,
+        radius: object,
+        beta: object,
+        labels: tuple[str, ...] = (),
+    ) -> Scene:
+        ox, oy = _as_vector("obstacles.x", x), _as_vector("obstacles.y", y)
+        radii, betas = _as_vector("obstacles.radius", radius), _as_vector("obstacles.beta", beta)
+        if betas.size == 1 and ox.size != 1:
+            betas = np.full(ox.size, betas[0])
+        if not (ox.size == oy.size == radii.size == betas.size):
+            raise InvalidParameter("obstacles", "x, y, radius and beta must have the same length")
+        for name, array in (("obstacles.radius", radii), ("obstacles.beta", betas)):
+            bad = np.flatnonzero(array <= 0)
+            if bad.size:
+                raise InvalidParameter(f"{name}[{bad[0]}]", f"must be > 0, got {array[bad[0]]}")
+        return cls(ox, oy, radii, betas, tuple(labels))
+
+    @classmethod
+    def empty(cls) -> Scene:
+        return cls.from_arrays([], [], [], [])
+
+    @property
+    def count(self) -> int:
+        return int(self.x.size)
+
+    def clearances(self, x: float, y: float, protective_radius: float) -> np.ndarray:
+        """Distance from the chair's disk to each obstacle's disk (negative: overlapping)."""
+        return np.hypot(x - self.x, y - self.y) - (self.radius + protective_radius)
+
+    def min_clearance(self, x: float, y: float, protective_radius: float) -> float:
+        if self.count == 0:
+            return math.inf
+        return float(self.clearances(x, y, protective_radius).min())

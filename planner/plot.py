@@ -1,0 +1,111 @@
+"""The paper's figures 7–10 for one run: path with the chair at intervals, L and dL/dt, wheel angular
+and linear velocities. matplotlib is an optional extra (`pip install wheelchair-nav[plot]`)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, BinaryIO
+
+import numpy as np
+
+from planner.model import ChairGeometry, Scene
+from planner.simulation import Trace
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+# Colour-blind-safe palette (Okabe & Ito).
+BLUE, ORANGE, GREEN, VERMILION, GREY = "#0072B2", "#E69F00", "#009E73", "#D55E00", "#7f7f7f"
+
+
+class PlottingUnavailable(RuntimeError):
+    pass
+
+
+def _pyplot_free_figure() -> Figure:
+    try:
+        from matplotlib.figure import Figure
+    except ImportError as error:  # pragma: no cover - depends on the installation
+        raise PlottingUnavailable(
+            "plotting needs matplotlib: pip install 'wheelchair-nav[plot]'") from error
+    # A bare Figure (no pyplot) is thread-safe and needs no display: the service draws reports with it.
+    return Figure(figsize=(11, 8.5), layout="constrained")
+
+
+def plot_run(
+    trace: Trace,
+    scene: Scene,
+    chair: ChairGeometry,
+    goal: Sequence[float],
+    *,
+    title: str = "",
+    snapshots: int = 8,
+) -> Figure:
+    """Four panels in the manner of the paper's Figs 7–10 for a recorded run."""
+    figure = _pyplot_free_figure()
+    axes = figure.subplots(2, 2)
+    floor, lyapunov, angular, linear = axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]
+    radius = chair.protective_radius
+
+    for k in range(scene.count):
+        floor.add_patch(_circle(scene.x[k], scene.y[k], scene.radius[k], fill=True, color=GREY, alpha=0.6))
+        floor.add_patch(_circle(scene.x[k], scene.y[k], scene.radius[k] + radius, fill=False,
+                                color=GREY, linestyle=":", linewidth=0.8))
+    if len(trace):
+        floor.plot(trace.x, trace.y, color=BLUE, linewidth=1.5, label="path of (x, y)")
+        # Snapshots evenly spaced in time, as in Fig. 7 (evenly in index would bunch where steps refine).
+        times = np.linspace(trace.t[0], trace.t[-1], max(2, snapshots))
+        for i in np.unique(np.minimum(np.searchsorted(trace.t, times), len(trace) - 1)):
+            x, y, th = trace.x[i], trace.y[i], trace.theta[i]
+            floor.add_patch(_circle(x, y, radius, fill=False, color=ORANGE, linewidth=1.0))
+            floor.plot([x, x + radius * math.cos(th)], [y, y + radius * math.sin(th)], color=ORANGE, linewidth=1.0)
+            floor.annotate(f"t={trace.t[i]:.3g}", (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        floor.plot(trace.x[0], trace.y[0], "o", color=GREEN, label="start")
+    floor.plot(goal[0], goal[1], "*", color=VERMILION, markersize=12, label="goal")
+    floor.add_patch(_circle(goal[0], goal[1], radius, fill=False, color=VERMILION, linestyle="--"))
+    floor.set_aspect("equal", adjustable="datalim")
+    floor.autoscale_view()
+    floor.set_xlabel("x")
+    floor.set_ylabel("y")
+    floor.set_title("Path, chair disk and heading (Fig. 7)")
+    floor.legend(loc="best", fontsize=7)
+
+    lyapunov.plot(trace.t, trace.L, color=BLUE, label="L")
+    lyapunov.plot(trace.t, trace.L_dot, color=VERMILION, linestyle="--", label="dL/dt")
+    lyapunov.set_xlabel("t (s)")
+    lyapunov.set_yscale("symlog", linthresh=max(1e-6, float(np.max(np.abs(trace.L), initial=1.0)) * 1e-4))
+    lyapunov.set_title("Lyapunov function and its derivative (Fig. 8)")
+    lyapunov.legend(fontsize=7)
+
+    angular.plot(trace.t, trace.v_right, color=BLUE, label="v_R")
+    angular.plot(trace.t, trace.v_left, color=ORANGE, linestyle="--", label="v_L")
+    for limit in (chair.v_right_max, -chair.v_right_max):
+        angular.axhline(limit, color=GREY, linewidth=0.6, linestyle=":")
+    angular.set_xlabel("t (s)")
+    angular.set_ylabel("rad/s")
+    angular.set_title("Wheel angular velocities (Fig. 9)")
+    angular.legend(fontsize=7)
+
+    linear.plot(trace.t, chair.wheel_radius * trace.v_right, color=BLUE, label="r·v_R")
+    linear.plot(trace.t, chair.wheel_radius * trace.v_left, color=ORANGE, linestyle="--", label="r·v_L")
+    linear.set_xlabel("t (s)")
+    linear.set_ylabel("length/s (m/s on real plans)")
+    linear.set_title("Wheel linear velocities (Fig. 10)")
+    linear.legend(fontsize=7)
+
+    if title:
+        figure.suptitle(title)
+    return figure
+
+
+def _circle(x: float, y: float, radius: float, **style: object):
+    from matplotlib.patches import Circle
+
+    return Circle((float(x), float(y)), float(radius), **style)
+
+
+def save_figure(figure: Figure, target: str | Path | BinaryIO, image_format: str | None = None) -> None:
+    """Write as PNG or SVG (from the file name, or `image_format` for a stream)."""
+    figure.savefig(target, format=image_format, dpi=110)

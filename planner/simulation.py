@@ -1,0 +1,393 @@
+"""Simulation runs, batches and live control ticks on top of the compiled kernels."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Literal
+
+import numpy as np
+
+from planner import kernels
+from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
+
+Mode = Literal["paper", "sampled"]
+MODES: tuple[str, ...] = ("paper", "sampled")
+
+#: Default control period of `sampled` mode (20 Hz), s.
+DEFAULT_DT = 0.05
+
+
+class Status(StrEnum):
+    ARRIVED = "arrived"
+    STALLED = "stalled"
+    TIMEOUT = "timeout"
+    REJECTED = "rejected"
+
+
+def normalize_angle(theta: float | np.ndarray) -> float | np.ndarray:
+    """Wrap to (−π, π]."""
+    wrapped = np.pi - np.mod(np.pi - np.asarray(theta, dtype=float), 2.0 * np.pi)
+    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def default_tolerance(chair: ChairGeometry) -> float:
+    """Arrival radius: 5 % of the protective radius (2.7 cm for a 0.55 m chair, 0.28 in Example 1)."""
+    return 0.05 * chair.protective_radius
+
+
+def default_max_time(chair: ChairGeometry, start: Sequence[float], goal: Sequence[float]) -> float:
+    """Simulated-time limit: twenty times the straight-line time at top speed, plus manoeuvring room."""
+    distance = math.hypot(goal[0] - start[0], goal[1] - start[1])
+    return 20.0 * (distance + 10.0 * chair.protective_radius) / chair.max_linear_speed
+
+
+def default_max_steps(max_time: float, dt: float) -> int:
+    """Step budget: four times the steps of an unrefined run, so refinement cannot loop unbounded."""
+    return int(min(4.0 * max_time / dt + 1000.0, 2.0**62))
+
+
+def stall_parameters(chair: ChairGeometry) -> tuple[float, float]:
+    """(window s, distance m): stalled = moved less than a quarter of r_w in the time top speed
+    would cover twenty r_w."""
+    radius = chair.protective_radius
+    return 20.0 * radius / chair.max_linear_speed, 0.25 * radius
+
+
+def parameter_vector(chair: ChairGeometry, gains: Gains) -> np.ndarray:
+    params = np.empty(kernels.N_PARAMS)
+    params[kernels.P_ALPHA] = gains.alpha
+    params[kernels.P_CHI] = gains.chi
+    params[kernels.P_S] = chair.wheelbase
+    params[kernels.P_R] = chair.wheel_radius
+    params[kernels.P_ETA] = chair.eta
+    params[kernels.P_VRMAX] = chair.v_right_max
+    params[kernels.P_VLMAX] = chair.v_left_max
+    return params
+
+
+@dataclass(frozen=True)
+class _Inflated:
+    """Scene arrays as the kernels take them: radii inflated by the chair's r_w (eq. 12)."""
+
+    ox: np.ndarray
+    oy: np.ndarray
+    R: np.ndarray
+    R2: np.ndarray
+    beta: np.ndarray
+
+    @classmethod
+    def of(cls, scene: Scene, chair: ChairGeometry) -> _Inflated:
+        R = scene.radius + chair.protective_radius
+        return cls(scene.x, scene.y, R, R * R, scene.beta)
+
+    def args(self) -> tuple[np.ndarray, ...]:
+        return self.ox, self.oy, self.R, self.R2, self.beta
+
+
+def _finite_tuple(name: str, values: Sequence[float], length: int) -> tuple[float, ...]:
+    try:
+        numbers = tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise InvalidParameter(name, f"must be {length} numbers") from None
+    if len(numbers) != length:
+        raise InvalidParameter(name, f"must be {length} numbers, got {len(numbers)}")
+    if not all(math.isfinite(v) for v in numbers):
+        raise InvalidParameter(name, f"must be finite, got {numbers}")
+    return numbers
+
+
+def check_trip(scene: Scene, chair: ChairGeometry, start: Sequence[float], goal: Sequence[float]) -> str | None:
+    """Why a trip from `start` (x, y, θ) to `goal` (x, y) must not begin, or None if it may."""
+    try:
+        sx, sy, _ = _finite_tuple("start", start, 3)
+        gx, gy = _finite_tuple("goal", goal, 2)
+    except InvalidParameter as error:
+        return str(error)
+    radius = chair.protective_radius
+    for what, px, py in (("start", sx, sy), ("goal", gx, gy)):
+        if scene.count == 0:
+            continue
+        gaps = scene.clearances(px, py, radius)
+        k = int(np.argmin(gaps))
+        if gaps[k] <= 0.0:
+            label = scene.labels[k] if k < len(scene.labels) and scene.labels[k] else f"obstacle {k}"
+            return (f"{what} ({px:g}, {py:g}) is inside {label} inflated by the chair's protective radius "
+                    f"{radius:.3g} (overlap {-gaps[k]:.3g})")
+    return None
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One row per recorded step (paper) or tick (sampled); v_right, v_left and L_dot are the command
+    applied from that state on."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    v_right: np.ndarray
+    v_left: np.ndarray
+    L: np.ndarray
+    L_dot: np.ndarray
+
+    COLUMNS = ("t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot")
+
+    @classmethod
+    def from_array(cls, rows: np.ndarray) -> Trace:
+        columns = [np.ascontiguousarray(rows[:, i]) for i in range(kernels.N_COLS)]
+        columns[kernels.C_TH] = np.asarray(normalize_angle(columns[kernels.C_TH]), dtype=float).reshape(-1)
+        return cls(*columns)
+
+    @classmethod
+    def empty(cls) -> Trace:
+        return cls.from_array(np.empty((0, kernels.N_COLS)))
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def as_array(self) -> np.ndarray:
+        return np.column_stack([getattr(self, name) for name in self.COLUMNS])
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    status: Status
+    reason: str
+    time_s: float
+    path_length: float
+    min_clearance: float
+    max_wheel_speed: float
+    max_wheel_accel: float
+    steps: int
+    L_start: float
+    L_end: float
+    final_pose: tuple[float, float, float]
+    adjusted_steps: int = 0
+    trace: Trace = field(default_factory=Trace.empty, repr=False)
+
+    @property
+    def arrived(self) -> bool:
+        return self.status is Status.ARRIVED
+
+    def summary(self) -> dict[str, object]:
+        """The CLI's --json object (non-finite numbers become None so the JSON stays valid)."""
+
+        def number(value: float) -> float | None:
+            return float(value) if math.isfinite(value) else None
+
+        return {
+            "status": self.status.value,
+            "reason": self.reason,
+            "time_s": number(self.time_s),
+            "path_length": number(self.path_length),
+            "min_clearance": number(self.min_clearance),
+            "max_wheel_speed": number(self.max_wheel_speed),
+            "max_wheel_accel": number(self.max_wheel_accel),
+            "steps": int(self.steps),
+            "L_start": number(self.L_start),
+            "L_end": number(self.L_end),
+        }
+
+
+def _rejected(reason: str) -> SimulationResult:
+    nan = math.nan
+    return SimulationResult(Status.REJECTED, reason, 0.0, 0.0, nan, 0.0, 0.0, 0, nan, nan, (nan, nan, nan))
+
+
+def _reason(outcome: int, mode: str, t: float, x: float, y: float, goal: Sequence[float],
+            adjusted: int, window: float, tolerance: float) -> tuple[Status, str]:
+    distance = math.hypot(x - goal[0], y - goal[1])
+    where = f"({x:.4g}, {y:.4g}), {distance:.4g} from the goal"
+    adjusted_note = ""
+    if adjusted:
+        what = "steps refined" if mode == "paper" else "ticks scaled down"
+        adjusted_note = f"; {adjusted} {what} to keep clearance and a decreasing L"
+    if outcome == kernels.ARRIVED:
+        return Status.ARRIVED, f"arrived within {tolerance:.3g} of the goal after {t:.4g} s{adjusted_note}"
+    if outcome == kernels.STALLED:
+        return Status.STALLED, (f"stalled at {where}: no progress for {window:.3g} s "
+                                f"(a local minimum of the Lyapunov function){adjusted_note}")
+    if outcome == kernels.BLOCKED:
+        return Status.STALLED, (f"stalled at {where}: no command keeps clearance and decreases L "
+                                f"(stopped before a step that would touch an obstacle){adjusted_note}")
+    if outcome == kernels.TIMEOUT:
+        return Status.TIMEOUT, f"timeout after {t:.4g} s at {where}{adjusted_note}"
+    if outcome == kernels.STEP_LIMIT:
+        return Status.TIMEOUT, (f"step budget used up after {t:.4g} s at {where}: steps refined so far that "
+                                f"time hardly advances{adjusted_note}")
+    return Status.STALLED, f"non-finite state at {where}"
+
+
+def simulate(
+    scene: Scene,
+    chair: ChairGeometry,
+    gains: Gains,
+    start: Sequence[float],
+    goal: Sequence[float],
+    *,
+    mode: Mode = "sampled",
+    dt: float = DEFAULT_DT,
+    tolerance: float | None = None,
+    max_time: float | None = None,
+    record: bool = True,
+) -> SimulationResult:
+    """Drive the chair from `start` (x, y, θ) to `goal` (x, y); every run ends with a status and reason.
+
+    `paper`: eqs 6 + 20 integrated by RK4 with step `dt` (refined where needed to keep the
+    invariants). `sampled`: the controller at period `dt`, wheel speeds held, exact arcs.
+    """
+    if mode not in MODES:
+        return _rejected(f"mode: must be one of {', '.join(MODES)}, got {mode!r}")
+    for name, value in (("dt", dt), ("tolerance", tolerance), ("max_time", max_time)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            return _rejected(f"{name}: must be a finite number > 0, got {value}")
+    problem = check_trip(scene, chair, start, goal)
+    if problem is not None:
+        return _rejected(problem)
+    sx, sy, sth = (float(v) for v in start)
+    gx, gy = (float(v) for v in goal)
+    tolerance = default_tolerance(chair) if tolerance is None else float(tolerance)
+    max_time = default_max_time(chair, start, goal) if max_time is None else float(max_time)
+    window, distance = stall_parameters(chair)
+    inflated = _Inflated.of(scene, chair)
+    max_steps = default_max_steps(max_time, dt)
+    (outcome, t, steps, adjusted, path, min_clear, max_speed, max_accel, L0, L1, x, y, th, rows) = kernels.run(
+        sx, sy, sth, gx, gy, parameter_vector(chair, gains), *inflated.args(), mode == "sampled", float(dt),
+        tolerance, max_time, window, distance, max_steps, record)
+    status, reason = _reason(outcome, mode, t, x, y, (gx, gy), adjusted, window, tolerance)
+    return SimulationResult(
+        status, reason, float(t), float(path), float(min_clear), float(max_speed), float(max_accel),
+        int(steps), float(L0), float(L1), (float(x), float(y), float(normalize_angle(th))), int(adjusted),
+        Trace.from_array(rows) if record else Trace.empty(),
+    )
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Outcomes of many runs; arrays of length N. `status` holds Status values as strings."""
+
+    status: np.ndarray
+    time_s: np.ndarray
+    steps: np.ndarray
+    path_length: np.ndarray
+    min_clearance: np.ndarray
+    max_wheel_speed: np.ndarray
+    max_wheel_accel: np.ndarray
+    L_start: np.ndarray
+    L_end: np.ndarray
+    final_poses: np.ndarray
+
+
+_OUTCOME_STATUS = {
+    kernels.ARRIVED: Status.ARRIVED.value,
+    kernels.STALLED: Status.STALLED.value,
+    kernels.BLOCKED: Status.STALLED.value,
+    kernels.TIMEOUT: Status.TIMEOUT.value,
+    kernels.STEP_LIMIT: Status.TIMEOUT.value,
+    kernels.NONFINITE: Status.STALLED.value,
+}
+
+
+def simulate_batch(
+    scene: Scene,
+    chair: ChairGeometry,
+    gains: Gains,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    *,
+    mode: Mode = "sampled",
+    dt: float = DEFAULT_DT,
+    tolerance: float | None = None,
+    max_time: float | None = None,
+) -> BatchResult:
+    """Many chairs or initial conditions at once: `starts` (N, 3), `goals` (N, 2) or one (2,).
+
+    Rows whose start or goal is inside an inflated obstacle come back `rejected` without running.
+    """
+    if mode not in MODES:
+        raise InvalidParameter("mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+    if not (math.isfinite(dt) and dt > 0):
+        raise InvalidParameter("dt", f"must be a finite number > 0, got {dt}")
+    starts = np.ascontiguousarray(np.asarray(starts, dtype=float).reshape(-1, 3))
+    goals = np.ascontiguousarray(np.broadcast_to(np.asarray(goals, dtype=float), (starts.shape[0], 2)))
+    rejected = np.array([check_trip(scene, chair, s, g) is not None for s, g in zip(starts, goals, strict=True)],
+                        dtype=bool)
+    tolerance = default_tolerance(chair) if tolerance is None else float(tolerance)
+    limits = np.array([default_max_time(chair, s, g) if max_time is None else float(max_time)
+                       for s, g in zip(starts, goals, strict=True)])
+    window, distance = stall_parameters(chair)
+    inflated = _Inflated.of(scene, chair)
+    run_rows = np.flatnonzero(~rejected)
+    out = np.full((starts.shape[0], 13), np.nan)
+    if run_rows.size:
+        out[run_rows] = kernels.run_batch(
+            starts[run_rows], goals[run_rows], parameter_vector(chair, gains), *inflated.args(),
+            mode == "sampled", float(dt), tolerance, limits[run_rows], window, distance,
+            np.array([default_max_steps(limit, dt) for limit in limits[run_rows]], dtype=np.int64))
+    status = np.array([Status.REJECTED.value if rejected[i] else _OUTCOME_STATUS[int(out[i, 0])]
+                       for i in range(starts.shape[0])], dtype=object)
+    return BatchResult(status, out[:, 1], np.nan_to_num(out[:, 2]).astype(np.int64), out[:, 4], out[:, 5],
+                       out[:, 6], out[:, 7], out[:, 8], out[:, 9], out[:, 10:13])
+
+
+def advance_pose(chair: ChairGeometry, pose: Sequence[float], v_right: float, v_left: float,
+                 duration: float) -> tuple[float, float, float]:
+    """Where constant wheel speeds (rad/s) take the chair in `duration` s: exact arc of eq. 6."""
+    x, y, theta = (float(v) for v in pose)
+    params = parameter_vector(chair, Gains())
+    x1, y1, th1, _, _ = kernels.arc(x, y, theta, float(v_right), float(v_left), float(duration), params)
+    return float(x1), float(y1), float(normalize_angle(th1))
+
+
+@dataclass(frozen=True)
+class Command:
+    """One control period's decision for a live chair."""
+
+    v_right: float  # rad/s, hold for the period
+    v_left: float  # rad/s
+    L: float  # Lyapunov function at the pose read
+    L_dot: float  # dL/dt of this command at that pose (≤ 0)
+    scale: float  # 1, or less when the safety check shortened the command
+    clearance: float  # gap between chair disk and nearest obstacle disk at the pose read, m
+    distance_to_goal: float  # m
+    arrived: bool  # within tolerance: speeds are zero
+    blocked: bool  # no command keeps clearance and decreases L: speeds are zero
+    predicted_pose: tuple[float, float, float]  # where the command takes the chair after the period
+
+
+class Controller:
+    """The sampled controller for a live chair: call `command` once per control period `dt`."""
+
+    def __init__(self, scene: Scene, chair: ChairGeometry, gains: Gains, goal: Sequence[float],
+                 dt: float = DEFAULT_DT, tolerance: float | None = None) -> None:
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidParameter("dt", f"must be a finite number > 0, got {dt}")
+        self.goal = _finite_tuple("goal", goal, 2)
+        self.chair = chair
+        self.dt = float(dt)
+        self.tolerance = default_tolerance(chair) if tolerance is None else float(tolerance)
+        self._params = parameter_vector(chair, gains)
+        self._inflated = _Inflated.of(scene, chair)
+
+    def distance_to_goal(self, x: float, y: float) -> float:
+        return math.hypot(x - self.goal[0], y - self.goal[1])
+
+    def command(self, x: float, y: float, theta: float) -> Command:
+        a, b = self.goal
+        ob = self._inflated
+        pose = (float(x), float(y), float(theta))
+        distance = self.distance_to_goal(x, y)
+        gap = float(kernels.clearance(pose[0], pose[1], ob.ox, ob.oy, ob.R))
+        L, f, g, w, _ = kernels.evaluate(pose[0], pose[1], a, b, self._params[kernels.P_ALPHA], *ob.args(),
+                                         pose[0], pose[1], 0.0)
+        if distance <= self.tolerance:
+            return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, True, False, pose)
+        if not (w > 0.0 and math.isfinite(L)):
+            return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, False, True, pose)
+        (scale, vr, vl, l_dot, x1, y1, th1, *_rest) = kernels.sampled_tick(
+            pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self._params, *ob.args())
+        return Command(float(vr), float(vl), float(L), float(l_dot), float(scale), gap, distance, False,
+                       scale == 0.0, (float(x1), float(y1), float(normalize_angle(th1))))
