@@ -2,6 +2,7 @@
 kinematics, and simulation. Pure mathematics: numpy and numba, no I/O outside the CLI."""
 
 from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
+from planner.routing import NoRoute, Route, Router
 from planner.simulation import (
     DEFAULT_DT,
     MODES,
@@ -29,6 +30,9 @@ __all__ = [
     "Controller",
     "Gains",
     "InvalidParameter",
+    "NoRoute",
+    "Route",
+    "Router",
     "Scene",
     "SimulationResult",
     "Status",

@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"step or control period, s (default {DEFAULT_DT})")
     sim.add_argument("--tolerance", type=float, help="arrival radius (default 5%% of the protective radius)")
     sim.add_argument("--max-time", type=float, help="simulated-time limit, s")
+    sim.add_argument("--route", action="store_true",
+                     help="plan waypoints through free space first, so local minima do not trap the chair "
+                          "(beyond the paper; off by default so the paper's runs stay the paper's)")
     sim.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     sim.add_argument("--trace", type=Path, metavar="FILE.csv", help="write one row per step or tick")
     sim.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the paper's figures 7-10 for the run")
@@ -108,17 +111,25 @@ def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple
         )
     except InvalidParameter as error:
         raise UsageError(f"--{error.field.replace('_', '-')}: {str(error).split(': ', 1)[1]}") from None
-    ox, oy, radius, beta = plan.obstacle_arrays(gains.beta)
-    labels = tuple(getattr(o, "label", None) or "" for o in plan.obstacles)
-    scene = Scene.from_arrays(ox, oy, radius, beta, labels)
-    return scene, chair, gains, start, goal
+    return plan_scene(plan, gains), chair, gains, start, goal
 
 
-def write_trace(result: SimulationResult, path: Path) -> None:
+def plan_scene(plan: object, gains: Gains) -> Scene:
+    """The planner's Scene for a floor plan: its disks and, where the format has them, its walls."""
+    ox, oy, radius, beta = plan.obstacle_arrays(gains.beta)  # type: ignore[attr-defined]
+    labels = tuple(getattr(o, "label", None) or "" for o in plan.obstacles)  # type: ignore[attr-defined]
+    walls = getattr(plan, "wall_array", None)
+    wall_rows = walls(gains.beta) if callable(walls) else None
+    wall_labels = tuple(getattr(w, "label", None) or "" for w in getattr(plan, "walls", None) or ())
+    return Scene.from_arrays(ox, oy, radius, beta, labels, wall_rows, wall_labels)
+
+
+def write_trace(result: SimulationResult, path: Path, with_waypoint: bool = False) -> None:
+    columns = (*result.trace.COLUMNS, "waypoint") if with_waypoint else result.trace.COLUMNS
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(result.trace.COLUMNS)
-        for row in result.trace.as_array():
+        writer.writerow(columns)
+        for row in result.trace.as_array(all_columns=with_waypoint):
             writer.writerow(np.format_float_positional(v, precision=10, trim="-") if math.isfinite(v) else ""
                             for v in row)
 
@@ -126,14 +137,14 @@ def write_trace(result: SimulationResult, path: Path) -> None:
 def simulate_command(args: argparse.Namespace) -> int:
     scene, chair, gains, start, goal = _setup(args)
     result = simulate(scene, chair, gains, start, goal, mode=args.mode, dt=args.dt, tolerance=args.tolerance,
-                      max_time=args.max_time, record=bool(args.trace or args.plot))
+                      max_time=args.max_time, record=bool(args.trace or args.plot), route=args.route)
     if args.trace:
-        write_trace(result, args.trace)
+        write_trace(result, args.trace, with_waypoint=args.route)
     if args.plot:
         from planner.plot import PlottingUnavailable, plot_run, save_figure
 
         try:
-            figure = plot_run(result.trace, scene, chair, goal,
+            figure = plot_run(result.trace, scene, chair, goal, waypoints=result.waypoints[:-1],
                               title=f"{args.plan}: {result.status.value} — {args.mode} mode, dt={args.dt:g}")
             save_figure(figure, args.plot)
         except PlottingUnavailable as error:

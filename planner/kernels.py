@@ -4,8 +4,10 @@ CLI, batch runs and the service's live ticks all call these numba functions; the
 copy. Loops over obstacles are explicit (numba compiles them to tight machine code, with no
 temporaries per call, which is what per-step speed needs).
 
-Parameter vector `P` (float64), indices below: the chair and gains. Obstacle arrays: centres `ox, oy`,
-inflated radii `R = r_Ok + r_w` and their squares `R2`, and `beta`.
+Parameter vector `P` (float64), indices below: the chair and gains. Disk obstacles: centres `ox, oy`,
+inflated radii `R = r_Ok + r_w` and their squares `R2`, and `beta`. Walls (line segments, avoided with
+the minimum-distance form W = ½(|x − P(x)|² − (r_w + thickness/2)²) of the authors' later LbCS papers,
+whose gradient is x − P(x)): one row per wall in `walls`, columns W_X1 … W_BETA below.
 """
 
 from __future__ import annotations
@@ -22,9 +24,13 @@ N_PARAMS = 7
 # Run outcomes (planner.simulate turns them into Status and a reason).
 ARRIVED, STALLED, BLOCKED, TIMEOUT, NONFINITE, RUNNING, STEP_LIMIT = 0, 1, 2, 3, 4, 5, 6
 
-# Trace columns.
-C_T, C_X, C_Y, C_TH, C_VR, C_VL, C_L, C_LDOT = 0, 1, 2, 3, 4, 5, 6, 7
-N_COLS = 8
+# Wall rows: start point, direction (end − start), 1/|direction|², inflated half-width and its square, β.
+W_X1, W_Y1, W_DX, W_DY, W_INV_LEN2, W_R, W_R2, W_BETA = 0, 1, 2, 3, 4, 5, 6, 7
+N_WALL_COLS = 8
+
+# Trace columns; C_WP is the index of the waypoint being driven to (0 without a route).
+C_T, C_X, C_Y, C_TH, C_VR, C_VL, C_L, C_LDOT, C_WP = 0, 1, 2, 3, 4, 5, 6, 7, 8
+N_COLS = 9
 
 # Step refinement (paper) and command scaling (sampled) give up after this many halvings.
 MAX_HALVINGS = 40
@@ -34,13 +40,45 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 @njit(**_JIT)
-def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, x0, y0, margin):
+def _closest_on_wall(x, y, walls, k):
+    """P(x): the point of wall k's centre line closest to (x, y)."""
+    u = ((x - walls[k, W_X1]) * walls[k, W_DX] + (y - walls[k, W_Y1]) * walls[k, W_DY]) * walls[k, W_INV_LEN2]
+    u = min(1.0, max(0.0, u))
+    return walls[k, W_X1] + u * walls[k, W_DX], walls[k, W_Y1] + u * walls[k, W_DY]
+
+
+@njit(**_JIT)
+def _point_segment_distance2(px, py, x1, y1, dx, dy):
+    len2 = dx * dx + dy * dy
+    u = 0.0 if len2 == 0.0 else min(1.0, max(0.0, ((px - x1) * dx + (py - y1) * dy) / len2))
+    ex = px - (x1 + u * dx)
+    ey = py - (y1 + u * dy)
+    return ex * ex + ey * ey
+
+
+@njit(**_JIT)
+def _segment_segment_distance2(x0, y0, sx, sy, ax, ay, dx, dy):
+    """Squared distance between segments (x0, y0) + [0, 1]·(sx, sy) and (ax, ay) + [0, 1]·(dx, dy)."""
+    denom = sx * dy - sy * dx
+    if denom != 0.0:
+        t = ((ax - x0) * dy - (ay - y0) * dx) / denom
+        u = ((ax - x0) * sy - (ay - y0) * sx) / denom
+        if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
+            return 0.0  # they cross
+    best = _point_segment_distance2(x0, y0, ax, ay, dx, dy)
+    best = min(best, _point_segment_distance2(x0 + sx, y0 + sy, ax, ay, dx, dy))
+    best = min(best, _point_segment_distance2(ax, ay, x0, y0, sx, sy))
+    return min(best, _point_segment_distance2(ax + dx, ay + dy, x0, y0, sx, sy))
+
+
+@njit(**_JIT)
+def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x0, y0, margin):
     """L (eq. 15), f (eq. 17), g (eq. 18) at (x, y) for target (a, b).
 
-    Also returns min_k W_k (eq. 12) and the swept-path certificate min_k (d_k² − (R_k + margin)²),
-    d_k the distance from o_k to the segment (x0, y0)–(x, y): positive means every point within
-    `margin` of that segment is outside every inflated obstacle. (x0, y0) = (x, y) and margin 0 test the
-    point alone.
+    Also returns min_k W_k (eq. 12, disks and walls) and the swept-path certificate
+    min_k (d_k² − (R_k + margin)²), d_k the distance from obstacle k to the segment (x0, y0)–(x, y):
+    positive means every point within `margin` of that segment is outside every inflated obstacle.
+    (x0, y0) = (x, y) and margin 0 test the point alone.
     """
     dx = x - a
     dy = y - b
@@ -70,6 +108,21 @@ def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, x0, y0, margin):
         cx = ex - u * seg_x
         cy = ey - u * seg_y
         swept_min = min(swept_min, cx * cx + cy * cy - R2[k] - margin * (2.0 * R[k] + margin))
+    for k in range(walls.shape[0]):
+        px, py = _closest_on_wall(x, y, walls, k)
+        ex = x - px
+        ey = y - py
+        W = 0.5 * (ex * ex + ey * ey - walls[k, W_R2])
+        bw = walls[k, W_BETA] / W
+        rep += bw
+        q = bw / W
+        sx += q * ex  # ∇W = x − P(x)
+        sy += q * ey
+        w_min = min(w_min, W)
+        wr = walls[k, W_R]
+        d2 = _segment_segment_distance2(x0, y0, x - x0, y - y0, walls[k, W_X1], walls[k, W_Y1], walls[k, W_DX],
+                                        walls[k, W_DY])
+        swept_min = min(swept_min, d2 - (wr + margin) * (wr + margin))
     L = alpha * H + H * rep
     f = dx * (alpha + rep) - H * sx
     g = dy * (alpha + rep) - H * sy
@@ -77,13 +130,16 @@ def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, x0, y0, margin):
 
 
 @njit(**_JIT)
-def clearance(x, y, ox, oy, R):
-    """min_k |x − o_k| − R_k: the gap between the chair's disk and the nearest obstacle's disk."""
+def clearance(x, y, ox, oy, R, walls):
+    """The gap between the chair's disk and the nearest obstacle (disk or wall)."""
     best = np.inf
     for k in range(ox.size):
         ex = x - ox[k]
         ey = y - oy[k]
         best = min(best, math.sqrt(ex * ex + ey * ey) - R[k])  # sqrt, not hypot: hypot does not vectorise
+    for k in range(walls.shape[0]):
+        px, py = _closest_on_wall(x, y, walls, k)
+        best = min(best, math.sqrt((x - px) ** 2 + (y - py) ** 2) - walls[k, W_R])
     return best
 
 
@@ -156,7 +212,7 @@ def arc(x, y, theta, v_right, v_left, duration, P):
 
 
 @njit(**_JIT)
-def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta):
+def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls):
     """One control period of a real chair: command, safety scaling, exact motion.
 
     The controller's wheel speeds (eq. 20) are held for `dt`. The command is accepted only if the arc it
@@ -169,13 +225,43 @@ def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta):
     scale = 1.0
     for _ in range(MAX_SCALINGS + 1):
         x1, y1, th1, length, bulge = arc(x, y, theta, scale * v_right, scale * v_left, dt, P)
-        L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, P[P_ALPHA], ox, oy, R, R2, beta, x, y, bulge)
+        L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, P[P_ALPHA], ox, oy, R, R2, beta, walls, x, y, bulge)
         finite = math.isfinite(L1) and math.isfinite(f1) and math.isfinite(g1) and math.isfinite(th1)
         if finite and swept > 0.0 and w1 > 0.0 and L1 <= L:
             return (scale, scale * v_right, scale * v_left, scale * l_dot,
                     x1, y1, th1, L1, f1, g1, w1, length)
         scale *= 0.5
     return 0.0, 0.0, 0.0, 0.0, x, y, theta, L, f, g, 0.0, 0.0
+
+
+@njit(**_JIT)
+def next_waypoint(x, y, wp, targets, switch_radius, ox, oy, R, R2, beta, walls):
+    """The waypoint to drive to from (x, y): move on while within `switch_radius` of the current one and
+    the straight segment to the next is clear of every inflated obstacle."""
+    last = targets.shape[0] - 1
+    while wp < last and math.hypot(x - targets[wp, 0], y - targets[wp, 1]) <= switch_radius:
+        _, _, _, _, sight = evaluate(targets[wp + 1, 0], targets[wp + 1, 1], 0.0, 0.0, 0.0, ox, oy, R, R2, beta,
+                                     walls, x, y, 0.0)
+        if sight <= 0.0:
+            break
+        wp += 1
+    return wp
+
+
+@njit(**_JIT)
+def segment_clearance(x0, y0, x1, y1, ox, oy, r, walls_raw):
+    """Least distance from the segment (x0, y0)–(x1, y1) to any obstacle's surface (uninflated radii `r`;
+    `walls_raw` rows (x1, y1, x2, y2, thickness, β)). Routing uses it for line of sight."""
+    sx = x1 - x0
+    sy = y1 - y0
+    best = np.inf
+    for k in range(ox.size):
+        best = min(best, math.sqrt(_point_segment_distance2(ox[k], oy[k], x0, y0, sx, sy)) - r[k])
+    for k in range(walls_raw.shape[0]):
+        ax, ay = walls_raw[k, 0], walls_raw[k, 1]
+        d2 = _segment_segment_distance2(x0, y0, sx, sy, ax, ay, walls_raw[k, 2] - ax, walls_raw[k, 3] - ay)
+        best = min(best, math.sqrt(d2) - 0.5 * walls_raw[k, 4])
+    return best
 
 
 @njit(**_JIT)
@@ -186,9 +272,15 @@ def _grow(buffer):
 
 
 @njit(**_JIT)
-def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_time,
+def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, sampled, dt, tolerance, max_time,
         stall_window, stall_distance, max_steps, record):
-    """Simulate from (x, y, θ) to (a, b) until arrival, stall, block or timeout.
+    """Simulate from (x, y, θ) through `targets` (waypoints, the goal last) until arrival, stall, block or
+    timeout.
+
+    The Lyapunov function is built on the active target. The chair switches to the next waypoint once it
+    is within `switch_radius` of the current one and the straight segment to the next is clear of every
+    inflated obstacle, so motion does not stop at waypoints; L may jump at a switch and decreases
+    along each leg. Arrival is within `tolerance` of the last target.
 
     `sampled` False: the paper's closed loop (eqs 6 + 20) by RK4 with step `dt`, refined by halving
     wherever the step's segment would cut an inflated obstacle, an RK stage would fall inside one, or
@@ -196,12 +288,16 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
     Every recorded point has W_k > 0 for all k. At most `max_steps` steps are taken.
 
     Returns (outcome, t, steps, adjusted, path_length, min_clearance, max_wheel_speed,
-    max_wheel_accel, L_start, L_end, x, y, θ, trace) where `adjusted` counts refined steps or
-    scaled ticks and `trace` holds one row per recorded step (empty unless `record`).
+    max_wheel_accel, L_start, L_end, x, y, θ, waypoint, trace) where `adjusted` counts refined steps or
+    scaled ticks, `waypoint` is the active target's index and `trace` holds one row per recorded step
+    (empty unless `record`).
     """
     alpha = P[P_ALPHA]
-    L, f, g, _, _ = evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, x, y, 0.0)
-    v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
+    last = targets.shape[0] - 1
+    wp = 0
+    a = targets[0, 0]
+    b = targets[0, 1]
+    L, f, g, _, _ = evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x, y, 0.0)
     L_start = L
     trace = np.empty((1024 if record else 1, N_COLS))
     n = 0
@@ -210,13 +306,12 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
         trace[0, C_X] = x
         trace[0, C_Y] = y
         trace[0, C_TH] = theta
-        trace[0, C_L] = L
         n = 1
     t = 0.0
     steps = 0
     adjusted = 0
     path = 0.0
-    min_clear = clearance(x, y, ox, oy, R)
+    min_clear = clearance(x, y, ox, oy, R, walls)
     max_speed = 0.0
     max_accel = 0.0
     prev_vr = np.nan
@@ -227,8 +322,23 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
     check_y = y
     h = dt
     outcome = RUNNING
+    v_right = 0.0
+    v_left = 0.0
+    l_dot = 0.0
     while True:
-        if math.hypot(x - a, y - b) <= tolerance:
+        switched = next_waypoint(x, y, wp, targets, switch_radius, ox, oy, R, R2, beta, walls)
+        if switched != wp:
+            wp = switched
+            a = targets[wp, 0]
+            b = targets[wp, 1]
+            L, f, g, _, _ = evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x, y, 0.0)
+            check_t = t
+            check_x = x
+            check_y = y
+        if record:
+            trace[n - 1, C_L] = L
+            trace[n - 1, C_WP] = wp
+        if wp == last and math.hypot(x - a, y - b) <= tolerance:
             outcome = ARRIVED
             break
         if t >= max_time:
@@ -239,7 +349,7 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
             outcome = STEP_LIMIT
             break
         if t - check_t >= stall_window:
-            # No progress: the chair moved less than stall_distance (or, near the goal, less than
+            # No progress: the chair moved less than stall_distance (or, near the target, less than
             # half the way it had left) over a whole window. Converging chairs always do better.
             moved = math.hypot(x - check_x, y - check_y)
             if moved < min(stall_distance, 0.5 * math.hypot(check_x - a, check_y - b)):
@@ -250,9 +360,8 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
             check_y = y
         if sampled:
             (scale, v_right, v_left, l_dot, x1, y1, th1, L1, f1, g1, w1, length) = sampled_tick(
-                x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta)
+                x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls)
             if scale == 0.0:
-                v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
                 outcome = BLOCKED
                 break
             if scale < 1.0:
@@ -266,22 +375,22 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
                 # every inflated obstacle, where eqs 17–18 would pull the chair inwards.
                 k1x, k1y, k1t = velocity(theta, v_right, v_left, P)
                 sx, sy, st = x + 0.5 * h * k1x, y + 0.5 * h * k1y, theta + 0.5 * h * k1t
-                _, fs, gs, ws, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, sx, sy, 0.0)
+                _, fs, gs, ws, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, walls, sx, sy, 0.0)
                 vr2, vl2, _ = wheel_speeds(fs, gs, st, P)
                 k2x, k2y, k2t = velocity(st, vr2, vl2, P)
                 sx, sy, st = x + 0.5 * h * k2x, y + 0.5 * h * k2y, theta + 0.5 * h * k2t
-                _, fs, gs, ws2, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, sx, sy, 0.0)
+                _, fs, gs, ws2, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, walls, sx, sy, 0.0)
                 vr3, vl3, _ = wheel_speeds(fs, gs, st, P)
                 k3x, k3y, k3t = velocity(st, vr3, vl3, P)
                 sx, sy, st = x + h * k3x, y + h * k3y, theta + h * k3t
-                _, fs, gs, ws3, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, sx, sy, 0.0)
+                _, fs, gs, ws3, _ = evaluate(sx, sy, a, b, alpha, ox, oy, R, R2, beta, walls, sx, sy, 0.0)
                 vr4, vl4, _ = wheel_speeds(fs, gs, st, P)
                 k4x, k4y, k4t = velocity(st, vr4, vl4, P)
                 x1 = x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
                 y1 = y + h / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
                 th1 = theta + h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
                 length = math.hypot(x1 - x, y1 - y)
-                L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, alpha, ox, oy, R, R2, beta, x, y, 0.0)
+                L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, alpha, ox, oy, R, R2, beta, walls, x, y, 0.0)
                 accepted = (min(ws, ws2, ws3) > 0.0 and w1 > 0.0 and swept > 0.0 and L1 <= L
                             and math.isfinite(L1) and math.isfinite(f1) and math.isfinite(g1)
                             and math.isfinite(th1))
@@ -297,8 +406,7 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
                 adjusted += 1
                 h = min(dt, 2.0 * h)
         # Statistics of the sample just applied (its wheel speeds) and of the state reached.
-        speed = max(abs(v_right), abs(v_left))
-        max_speed = max(max_speed, speed)
+        max_speed = max(max_speed, abs(v_right), abs(v_left))
         if steps > 0:
             accel = max(abs(v_right - prev_vr), abs(v_left - prev_vl)) / (t - prev_t)
             max_accel = max(max_accel, accel)
@@ -314,7 +422,7 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
         path += length
         x, y, theta = x1, y1, th1
         L, f, g = L1, f1, g1
-        min_clear = min(min_clear, clearance(x, y, ox, oy, R))
+        min_clear = min(min_clear, clearance(x, y, ox, oy, R, walls))
         if record:
             if n == trace.shape[0]:
                 trace = _grow(trace)
@@ -322,33 +430,37 @@ def run(x, y, theta, a, b, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_t
             trace[n, C_X] = x
             trace[n, C_Y] = y
             trace[n, C_TH] = theta
-            trace[n, C_L] = L
             n += 1
-    # The last row carries the command the controller would give in the final state.
-    if outcome != BLOCKED:
+    # The last row carries the command the controller gives in the final state (none once arrived or
+    # blocked: the chair is held still).
+    if outcome in (ARRIVED, BLOCKED):
+        v_right, v_left, l_dot = 0.0, 0.0, 0.0
+    else:
         v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
     if record:
         trace[n - 1, C_VR] = v_right
         trace[n - 1, C_VL] = v_left
         trace[n - 1, C_LDOT] = l_dot
+        trace[n - 1, C_L] = L
+        trace[n - 1, C_WP] = wp
     return (outcome, t, steps, adjusted, path, min_clear, max_speed, max_accel, L_start, L,
-            x, y, theta, trace[:n].copy())
+            x, y, theta, wp, trace[:n].copy())
 
 
 @njit(parallel=True, **_JIT)
-def run_batch(starts, goals, P, ox, oy, R, R2, beta, sampled, dt, tolerance, max_time,
+def run_batch(starts, goals, P, ox, oy, R, R2, beta, walls, sampled, dt, tolerance, max_time,
               stall_window, stall_distance, max_steps):
-    """`run` for many initial conditions at once (no traces), in parallel over rows.
+    """`run` for many initial conditions at once (no traces, no routes), in parallel over rows.
 
-    `starts` is (N, 3) poses, `goals` (N, 2), `max_time` and `max_steps` (N,). Returns an (N, 13) array with the
-    columns outcome, t, steps, adjusted, path_length, min_clearance, max_wheel_speed,
+    `starts` is (N, 3) poses, `goals` (N, 2), `max_time` and `max_steps` (N,). Returns an (N, 13) array
+    with the columns outcome, t, steps, adjusted, path_length, min_clearance, max_wheel_speed,
     max_wheel_accel, L_start, L_end, x, y, θ.
     """
     n = starts.shape[0]
     out = np.empty((n, 13))
     for i in prange(n):
-        res = run(starts[i, 0], starts[i, 1], starts[i, 2], goals[i, 0], goals[i, 1], P, ox, oy, R, R2,
-                  beta, sampled, dt, tolerance, max_time[i], stall_window, stall_distance, max_steps[i], False)
+        res = run(starts[i, 0], starts[i, 1], starts[i, 2], goals[i : i + 1], 0.0, P, ox, oy, R, R2, beta, walls,
+                  sampled, dt, tolerance, max_time[i], stall_window, stall_distance, max_steps[i], False)
         out[i, 0] = res[0]
         out[i, 1] = res[1]
         out[i, 2] = res[2]

@@ -90,15 +90,21 @@ def _as_vector(name: str, values: object) -> np.ndarray:
     return array
 
 
+WALL_COLUMNS = ("x1", "y1", "x2", "y2", "thickness", "beta")
+
+
 @dataclass(frozen=True)
 class Scene:
-    """Disk obstacles (eq. 9) as parallel arrays: centres, radii and per-obstacle β_k."""
+    """Disk obstacles (eq. 9) as parallel arrays — centres, radii and per-obstacle β_k — and walls as
+    line segments, one row (x1, y1, x2, y2, thickness, β) each."""
 
     x: np.ndarray
     y: np.ndarray
     radius: np.ndarray
     beta: np.ndarray
     labels: tuple[str, ...] = field(default=())
+    walls: np.ndarray = field(default_factory=lambda: np.empty((0, len(WALL_COLUMNS))))
+    wall_labels: tuple[str, ...] = field(default=())
 
     @classmethod
     def from_arrays(
@@ -108,7 +114,10 @@ class Scene:
         radius: object,
         beta: object,
         labels: tuple[str, ...] = (),
+        walls: object = None,
+        wall_labels: tuple[str, ...] = (),
     ) -> Scene:
+        """`walls`: rows (x1, y1, x2, y2, thickness, β), or None for none."""
         ox, oy = _as_vector("obstacles.x", x), _as_vector("obstacles.y", y)
         radii, betas = _as_vector("obstacles.radius", radius), _as_vector("obstacles.beta", beta)
         if betas.size == 1 and ox.size != 1:
@@ -119,7 +128,15 @@ class Scene:
             bad = np.flatnonzero(array <= 0)
             if bad.size:
                 raise InvalidParameter(f"{name}[{bad[0]}]", f"must be > 0, got {array[bad[0]]}")
-        return cls(ox, oy, radii, betas, tuple(labels))
+        wall_rows = np.empty((0, len(WALL_COLUMNS))) if walls is None else np.asarray(walls, dtype=np.float64)
+        wall_rows = np.ascontiguousarray(wall_rows.reshape(-1, len(WALL_COLUMNS)))
+        if not np.all(np.isfinite(wall_rows)):
+            raise InvalidParameter("walls", "must hold finite numbers only")
+        for column, name in ((4, "thickness"), (5, "beta")):
+            bad = np.flatnonzero(wall_rows[:, column] <= 0)
+            if bad.size:
+                raise InvalidParameter(f"walls[{bad[0]}].{name}", f"must be > 0, got {wall_rows[bad[0], column]}")
+        return cls(ox, oy, radii, betas, tuple(labels), wall_rows, tuple(wall_labels))
 
     @classmethod
     def empty(cls) -> Scene:
@@ -127,13 +144,43 @@ class Scene:
 
     @property
     def count(self) -> int:
-        return int(self.x.size)
+        """Obstacles of either kind."""
+        return int(self.x.size + self.walls.shape[0])
+
+    def label(self, k: int) -> str:
+        """A name for obstacle k of `clearances` (disks first, then walls)."""
+        if k < self.x.size:
+            return self.labels[k] if k < len(self.labels) and self.labels[k] else f"obstacle {k}"
+        w = k - self.x.size
+        return self.wall_labels[w] if w < len(self.wall_labels) and self.wall_labels[w] else f"wall {w}"
 
     def clearances(self, x: float, y: float, protective_radius: float) -> np.ndarray:
-        """Distance from the chair's disk to each obstacle's disk (negative: overlapping)."""
-        return np.hypot(x - self.x, y - self.y) - (self.radius + protective_radius)
+        """Gap between the chair's disk and each obstacle, disks then walls (negative: overlapping)."""
+        disks = np.hypot(x - self.x, y - self.y) - (self.radius + protective_radius)
+        if not self.walls.shape[0]:
+            return disks
+        x1, y1, x2, y2, thickness = (self.walls[:, i] for i in range(5))
+        dx, dy = x2 - x1, y2 - y1
+        length2 = dx * dx + dy * dy
+        u = np.clip(np.divide((x - x1) * dx + (y - y1) * dy, length2, out=np.zeros_like(dx), where=length2 > 0), 0, 1)
+        walls = np.hypot(x - (x1 + u * dx), y - (y1 + u * dy)) - (thickness / 2 + protective_radius)
+        return np.concatenate([disks, walls])
 
     def min_clearance(self, x: float, y: float, protective_radius: float) -> float:
         if self.count == 0:
             return math.inf
         return float(self.clearances(x, y, protective_radius).min())
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of every obstacle's extent; zeros for an empty scene."""
+        if self.count == 0:
+            return 0.0, 0.0, 0.0, 0.0
+        xs = [self.x - self.radius, self.x + self.radius]
+        ys = [self.y - self.radius, self.y + self.radius]
+        if self.walls.shape[0]:
+            half = self.walls[:, 4] / 2
+            ends_x, ends_y = self.walls[:, [0, 2]], self.walls[:, [1, 3]]
+            xs += [ends_x.min(axis=1) - half, ends_x.max(axis=1) + half]
+            ys += [ends_y.min(axis=1) - half, ends_y.max(axis=1) + half]
+        return (float(min(v.min() for v in xs)), float(min(v.min() for v in ys)),
+                float(max(v.max() for v in xs)), float(max(v.max() for v in ys)))

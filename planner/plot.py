@@ -42,6 +42,7 @@ def plot_run(
     *,
     title: str = "",
     snapshots: int = 8,
+    waypoints: np.ndarray | None = None,
 ) -> Figure:
     """Four panels in the manner of the paper's Figs 7–10 for a recorded run."""
     figure = _pyplot_free_figure()
@@ -53,6 +54,10 @@ def plot_run(
         floor.add_patch(_circle(scene.x[k], scene.y[k], scene.radius[k], fill=True, color=GREY, alpha=0.6))
         floor.add_patch(_circle(scene.x[k], scene.y[k], scene.radius[k] + radius, fill=False,
                                 color=GREY, linestyle=":", linewidth=0.8))
+    for x1, y1, x2, y2, thickness, _ in scene.walls:
+        floor.plot([x1, x2], [y1, y2], color=GREY, linewidth=max(1.0, 2.0 * thickness * 20), solid_capstyle="round")
+    if waypoints is not None and len(waypoints):
+        floor.plot(waypoints[:, 0], waypoints[:, 1], "D", color=GREEN, markersize=4, label="waypoints")
     if len(trace):
         floor.plot(trace.x, trace.y, color=BLUE, linewidth=1.5, label="path of (x, y)")
         # Snapshots evenly spaced in time, as in Fig. 7 (evenly in index would bunch where steps refine).

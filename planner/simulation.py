@@ -12,6 +12,7 @@ import numpy as np
 
 from planner import kernels
 from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
+from planner.routing import NoRoute, Route, Router
 
 Mode = Literal["paper", "sampled"]
 MODES: tuple[str, ...] = ("paper", "sampled")
@@ -77,14 +78,27 @@ class _Inflated:
     R: np.ndarray
     R2: np.ndarray
     beta: np.ndarray
+    walls: np.ndarray  # rows in the kernels' W_* layout
 
     @classmethod
     def of(cls, scene: Scene, chair: ChairGeometry) -> _Inflated:
         R = scene.radius + chair.protective_radius
-        return cls(scene.x, scene.y, R, R * R, scene.beta)
+        source = scene.walls
+        walls = np.empty((source.shape[0], kernels.N_WALL_COLS))
+        walls[:, kernels.W_X1] = source[:, 0]
+        walls[:, kernels.W_Y1] = source[:, 1]
+        walls[:, kernels.W_DX] = source[:, 2] - source[:, 0]
+        walls[:, kernels.W_DY] = source[:, 3] - source[:, 1]
+        length2 = walls[:, kernels.W_DX] ** 2 + walls[:, kernels.W_DY] ** 2
+        # A zero-length wall is a disk: 1/|d|² = 0 keeps its closest point at its start.
+        walls[:, kernels.W_INV_LEN2] = np.divide(1.0, length2, out=np.zeros_like(length2), where=length2 > 0)
+        walls[:, kernels.W_R] = source[:, 4] / 2 + chair.protective_radius
+        walls[:, kernels.W_R2] = walls[:, kernels.W_R] ** 2
+        walls[:, kernels.W_BETA] = source[:, 5]
+        return cls(scene.x, scene.y, R, R * R, scene.beta, np.ascontiguousarray(walls))
 
     def args(self) -> tuple[np.ndarray, ...]:
-        return self.ox, self.oy, self.R, self.R2, self.beta
+        return self.ox, self.oy, self.R, self.R2, self.beta, self.walls
 
 
 def _finite_tuple(name: str, values: Sequence[float], length: int) -> tuple[float, ...]:
@@ -113,7 +127,7 @@ def check_trip(scene: Scene, chair: ChairGeometry, start: Sequence[float], goal:
         gaps = scene.clearances(px, py, radius)
         k = int(np.argmin(gaps))
         if gaps[k] <= 0.0:
-            label = scene.labels[k] if k < len(scene.labels) and scene.labels[k] else f"obstacle {k}"
+            label = scene.label(k)
             return (f"{what} ({px:g}, {py:g}) is inside {label} inflated by the chair's protective radius "
                     f"{radius:.3g} (overlap {-gaps[k]:.3g})")
     return None
@@ -132,6 +146,7 @@ class Trace:
     v_left: np.ndarray
     L: np.ndarray
     L_dot: np.ndarray
+    waypoint: np.ndarray  # index of the route target being driven to (L is built on it); 0 without a route
 
     COLUMNS = ("t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot")
 
@@ -139,7 +154,17 @@ class Trace:
     def from_array(cls, rows: np.ndarray) -> Trace:
         columns = [np.ascontiguousarray(rows[:, i]) for i in range(kernels.N_COLS)]
         columns[kernels.C_TH] = np.asarray(normalize_angle(columns[kernels.C_TH]), dtype=float).reshape(-1)
+        columns[kernels.C_WP] = columns[kernels.C_WP].astype(np.int64)
         return cls(*columns)
+
+    @classmethod
+    def concatenate(cls, first: Trace, second: Trace) -> Trace:
+        """`second` continues `first` from its last row (which it repeats)."""
+        if not len(first):
+            return second
+        rows = first.as_array(all_columns=True)
+        more = second.as_array(all_columns=True)[1:]
+        return cls.from_array(np.vstack([rows[:-1], second.as_array(all_columns=True)[:1], more]))
 
     @classmethod
     def empty(cls) -> Trace:
@@ -148,8 +173,9 @@ class Trace:
     def __len__(self) -> int:
         return int(self.t.size)
 
-    def as_array(self) -> np.ndarray:
-        return np.column_stack([getattr(self, name) for name in self.COLUMNS])
+    def as_array(self, all_columns: bool = False) -> np.ndarray:
+        names = (*self.COLUMNS, "waypoint") if all_columns else self.COLUMNS
+        return np.column_stack([np.asarray(getattr(self, name), dtype=float) for name in names])
 
 
 @dataclass(frozen=True)
@@ -167,6 +193,8 @@ class SimulationResult:
     final_pose: tuple[float, float, float]
     adjusted_steps: int = 0
     trace: Trace = field(default_factory=Trace.empty, repr=False)
+    waypoints: np.ndarray = field(default_factory=lambda: np.empty((0, 2)), repr=False)  # route targets, goal last
+    reroutes: int = 0
 
     @property
     def arrived(self) -> bool:
@@ -221,6 +249,17 @@ def _reason(outcome: int, mode: str, t: float, x: float, y: float, goal: Sequenc
     return Status.STALLED, f"non-finite state at {where}"
 
 
+def _route_for(scene: Scene, chair: ChairGeometry, start: Sequence[float], goal: Sequence[float],
+               router: Router | None) -> Route:
+    """A route from `start` to `goal`, with a router of the right extent (the given one when it covers)."""
+    if router is None or not (router.covers(start[0], start[1]) and router.covers(goal[0], goal[1])):
+        xmin, ymin, xmax, ymax = scene.bounds()
+        extent = (min(xmin, start[0], goal[0]), min(ymin, start[1], goal[1]),
+                  max(xmax, start[0], goal[0]), max(ymax, start[1], goal[1]))
+        router = Router(scene, chair.protective_radius, extent)
+    return router.route(start[:2], goal)
+
+
 def simulate(
     scene: Scene,
     chair: ChairGeometry,
@@ -233,15 +272,24 @@ def simulate(
     tolerance: float | None = None,
     max_time: float | None = None,
     record: bool = True,
+    route: bool = False,
+    router: Router | None = None,
+    waypoints: Sequence[Sequence[float]] | None = None,
+    switch_radius: float | None = None,
 ) -> SimulationResult:
     """Drive the chair from `start` (x, y, θ) to `goal` (x, y); every run ends with a status and reason.
 
     `paper`: eqs 6 + 20 integrated by RK4 with step `dt` (refined where needed to keep the
     invariants). `sampled`: the controller at period `dt`, wheel speeds held, exact arcs.
+    `route`: first plan waypoints through free space (`router`, if given, is reused — build one per
+    floor plan and chair size); no route → `rejected` with the reason; a stall on the way triggers one
+    re-route from where the chair stopped. `waypoints` drives through given points instead. The chair
+    moves on from a waypoint within `switch_radius` (default r_w) once the next is in plain sight.
     """
     if mode not in MODES:
         return _rejected(f"mode: must be one of {', '.join(MODES)}, got {mode!r}")
-    for name, value in (("dt", dt), ("tolerance", tolerance), ("max_time", max_time)):
+    for name, value in (("dt", dt), ("tolerance", tolerance), ("max_time", max_time),
+                        ("switch_radius", switch_radius)):
         if value is not None and not (math.isfinite(value) and value > 0):
             return _rejected(f"{name}: must be a finite number > 0, got {value}")
     problem = check_trip(scene, chair, start, goal)
@@ -249,19 +297,57 @@ def simulate(
         return _rejected(problem)
     sx, sy, sth = (float(v) for v in start)
     gx, gy = (float(v) for v in goal)
+    if waypoints is not None:
+        targets = np.vstack([np.asarray(waypoints, dtype=float).reshape(-1, 2), [[gx, gy]]])
+        if not np.all(np.isfinite(targets)):
+            return _rejected("waypoints: must be finite")
+    elif route:
+        try:
+            targets = _route_for(scene, chair, (sx, sy), (gx, gy), router).waypoints
+        except NoRoute as error:
+            return _rejected(error.reason)
+    else:
+        targets = np.array([[gx, gy]])
     tolerance = default_tolerance(chair) if tolerance is None else float(tolerance)
-    max_time = default_max_time(chair, start, goal) if max_time is None else float(max_time)
+    path_estimate = float(np.sum(np.hypot(*np.diff(np.vstack([[sx, sy], targets]), axis=0).T)))
+    if max_time is None:
+        max_time = default_max_time(chair, (sx, sy), (sx + path_estimate, sy))
     window, distance = stall_parameters(chair)
     inflated = _Inflated.of(scene, chair)
-    max_steps = default_max_steps(max_time, dt)
-    (outcome, t, steps, adjusted, path, min_clear, max_speed, max_accel, L0, L1, x, y, th, rows) = kernels.run(
-        sx, sy, sth, gx, gy, parameter_vector(chair, gains), *inflated.args(), mode == "sampled", float(dt),
-        tolerance, max_time, window, distance, max_steps, record)
+    params = parameter_vector(chair, gains)
+    switch = chair.protective_radius if switch_radius is None else float(switch_radius)
+
+    def leg(pose: tuple[float, float, float], legs: np.ndarray, time_left: float) -> tuple:
+        return kernels.run(pose[0], pose[1], pose[2], np.ascontiguousarray(legs), switch, params, *inflated.args(),
+                           mode == "sampled", float(dt), tolerance, time_left, window, distance,
+                           default_max_steps(time_left, dt), record)
+
+    (outcome, t, steps, adjusted, path, min_clear, max_speed, max_accel, L0, L1, x, y, th, _, rows) = leg(
+        (sx, sy, sth), targets, max_time)
+    trace = Trace.from_array(rows) if record else Trace.empty()
+    reroutes = 0
+    reroute_note = ""
+    if route and waypoints is None and outcome in (kernels.STALLED, kernels.BLOCKED) and t < max_time:
+        # One fresh route from where the chair stopped, before giving up.
+        reroutes = 1
+        try:
+            targets = _route_for(scene, chair, (x, y), (gx, gy), router).waypoints
+        except NoRoute as error:
+            reroute_note = f"; re-route from there failed: {error.reason}"
+        else:
+            (outcome, t2, steps2, adjusted2, path2, clear2, speed2, accel2, _, L1, x, y, th, _wp, rows2) = leg(
+                (x, y, th), targets, max_time - t)
+            if record:
+                rows2[:, kernels.C_T] += t
+                trace = Trace.concatenate(trace, Trace.from_array(rows2))
+            t, steps, adjusted, path = t + t2, steps + steps2, adjusted + adjusted2, path + path2
+            min_clear, max_speed, max_accel = min(min_clear, clear2), max(max_speed, speed2), max(max_accel, accel2)
+            reroute_note = "; re-routed once after a stall"
     status, reason = _reason(outcome, mode, t, x, y, (gx, gy), adjusted, window, tolerance)
     return SimulationResult(
-        status, reason, float(t), float(path), float(min_clear), float(max_speed), float(max_accel),
+        status, reason + reroute_note, float(t), float(path), float(min_clear), float(max_speed), float(max_accel),
         int(steps), float(L0), float(L1), (float(x), float(y), float(normalize_angle(th))), int(adjusted),
-        Trace.from_array(rows) if record else Trace.empty(),
+        trace, targets, reroutes,
     )
 
 
@@ -359,31 +445,57 @@ class Command:
 
 
 class Controller:
-    """The sampled controller for a live chair: call `command` once per control period `dt`."""
+    """The sampled controller for a live chair: call `command` once per control period `dt`.
+
+    With `waypoints` (a route's intermediate points), it drives to each in turn and the goal last,
+    switching as `simulate` does; it keeps which waypoint is active between calls.
+    """
 
     def __init__(self, scene: Scene, chair: ChairGeometry, gains: Gains, goal: Sequence[float],
-                 dt: float = DEFAULT_DT, tolerance: float | None = None) -> None:
+                 dt: float = DEFAULT_DT, tolerance: float | None = None,
+                 waypoints: Sequence[Sequence[float]] | None = None, switch_radius: float | None = None) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidParameter("dt", f"must be a finite number > 0, got {dt}")
         self.goal = _finite_tuple("goal", goal, 2)
         self.chair = chair
         self.dt = float(dt)
         self.tolerance = default_tolerance(chair) if tolerance is None else float(tolerance)
+        self.switch_radius = chair.protective_radius if switch_radius is None else float(switch_radius)
         self._params = parameter_vector(chair, gains)
         self._inflated = _Inflated.of(scene, chair)
+        self.set_route(waypoints)
+
+    def set_route(self, waypoints: Sequence[Sequence[float]] | None) -> None:
+        """Drive through `waypoints` (then the goal) from now on: a new route, e.g. after a stall."""
+        points = np.empty((0, 2)) if waypoints is None else np.asarray(waypoints, dtype=float).reshape(-1, 2)
+        # A route ending at the goal already (Route.waypoints does) is taken as it is.
+        if points.shape[0] and np.allclose(points[-1], self.goal):
+            points = points[:-1]
+        self.targets = np.ascontiguousarray(np.vstack([points, [self.goal]]))
+        self.waypoint = 0
 
     def distance_to_goal(self, x: float, y: float) -> float:
+        """Straight-line distance to the goal, m."""
         return math.hypot(x - self.goal[0], y - self.goal[1])
 
+    def distance_remaining(self, x: float, y: float) -> float:
+        """Along the route: to the active waypoint, then leg by leg to the goal, m."""
+        rest = self.targets[self.waypoint:]
+        legs = float(np.sum(np.hypot(*np.diff(rest, axis=0).T))) if rest.shape[0] > 1 else 0.0
+        return math.hypot(x - rest[0, 0], y - rest[0, 1]) + legs
+
     def command(self, x: float, y: float, theta: float) -> Command:
-        a, b = self.goal
         ob = self._inflated
         pose = (float(x), float(y), float(theta))
+        self.waypoint = int(kernels.next_waypoint(pose[0], pose[1], self.waypoint, self.targets, self.switch_radius,
+                                                  *ob.args()))
+        a, b = self.targets[self.waypoint]
         distance = self.distance_to_goal(x, y)
-        gap = float(kernels.clearance(pose[0], pose[1], ob.ox, ob.oy, ob.R))
+        gap = float(kernels.clearance(pose[0], pose[1], ob.ox, ob.oy, ob.R, ob.walls))
         L, f, g, w, _ = kernels.evaluate(pose[0], pose[1], a, b, self._params[kernels.P_ALPHA], *ob.args(),
                                          pose[0], pose[1], 0.0)
-        if distance <= self.tolerance:
+        final = self.waypoint == self.targets.shape[0] - 1
+        if final and distance <= self.tolerance:
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, True, False, pose)
         if not (w > 0.0 and math.isfinite(L)):
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, False, True, pose)

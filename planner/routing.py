@@ -1,0 +1,236 @@
+"""Global routes through free space, so LbCS is not trapped in local minima (beyond the paper).
+
+A clearance grid (distance from each cell centre to the nearest obstacle surface) is built once per
+scene and chair size; A* on it finds a path for the chair's protective radius plus a margin, and
+line-of-sight shortcutting reduces it to a few waypoints. The LbCS controller then drives to each
+waypoint in turn. Where no route exists, a widest-path search says why: the destination is enclosed, or
+the narrowest gap on the best way is too small for this chair.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from planner import kernels
+from planner.model import Scene
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+#: Clearance margins tried beyond r_w, as fractions of r_w, widest first.
+MARGINS = (0.5, 0.3, 0.15, 0.05)
+#: A wider margin is taken only if its route is at most this much longer than the tightest one.
+MARGIN_DETOUR = 1.05
+#: Grid cells: at most this many, and no coarser than r_w / CELLS_PER_RADIUS.
+MAX_CELLS = 600_000
+CELLS_PER_RADIUS = 5.0
+
+_NEIGHBOURS = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)], dtype=np.int64)
+
+
+class NoRoute(Exception):
+    """No collision-free way from start to goal for this chair; `reason` says why."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Route:
+    waypoints: np.ndarray  # (M, 2): intermediate waypoints, then the goal
+    length: float  # polyline length from the start through the waypoints, m
+    margin: float  # clearance kept beyond r_w along the route, m
+    narrowest_gap: float  # least distance from the route to an obstacle surface, m
+
+
+@njit(**_JIT)
+def _clearance_field(x0, y0, cell, nx, ny, ox, oy, r, walls_raw):
+    field = np.empty((ny, nx))
+    for j in range(ny):
+        py = y0 + (j + 0.5) * cell
+        for i in range(nx):
+            px = x0 + (i + 0.5) * cell
+            field[j, i] = kernels.segment_clearance(px, py, px, py, ox, oy, r, walls_raw)
+    return field
+
+
+@njit(**_JIT)
+def _astar(free, start_j, start_i, goal_j, goal_i, neighbours):
+    """8-connected A* on `free` cells (start and goal count as free). Returns the cell path, goal first;
+    empty when there is none."""
+    ny, nx = free.shape
+    best = np.full((ny, nx), np.inf)
+    parent = np.full((ny, nx), -1, dtype=np.int64)
+    closed = np.zeros((ny, nx), dtype=np.bool_)
+    best[start_j, start_i] = 0.0
+    heap = [(math.hypot(goal_j - start_j, goal_i - start_i), 0.0, start_j * nx + start_i)]
+    found = False
+    while heap:
+        _, cost, node = heapq.heappop(heap)
+        j = node // nx
+        i = node % nx
+        if closed[j, i]:
+            continue
+        closed[j, i] = True
+        if j == goal_j and i == goal_i:
+            found = True
+            break
+        for n in range(neighbours.shape[0]):
+            di = neighbours[n, 0]
+            dj = neighbours[n, 1]
+            jj = j + dj
+            ii = i + di
+            if jj < 0 or jj >= ny or ii < 0 or ii >= nx or closed[jj, ii]:
+                continue
+            if not free[jj, ii] and not (jj == goal_j and ii == goal_i):
+                continue
+            if di != 0 and dj != 0 and not (free[j, ii] and free[jj, i]):
+                continue  # no corner cutting between two blocked cells
+            step = 1.4142135623730951 if di != 0 and dj != 0 else 1.0
+            new_cost = cost + step
+            if new_cost < best[jj, ii]:
+                best[jj, ii] = new_cost
+                parent[jj, ii] = node
+                heapq.heappush(heap, (new_cost + math.hypot(goal_j - jj, goal_i - ii), new_cost, jj * nx + ii))
+    path = np.empty((0, 2), dtype=np.int64)
+    if not found:
+        return path
+    count = 1
+    node = goal_j * nx + goal_i
+    while parent[node // nx, node % nx] != -1:
+        node = parent[node // nx, node % nx]
+        count += 1
+    path = np.empty((count, 2), dtype=np.int64)
+    node = goal_j * nx + goal_i
+    for k in range(count):
+        path[k, 0] = node // nx
+        path[k, 1] = node % nx
+        node = parent[node // nx, node % nx]
+    return path
+
+
+@njit(**_JIT)
+def _widest(field, start_j, start_i, goal_j, goal_i, neighbours):
+    """Largest c such that some 4/8-connected path from start to goal keeps every cell's clearance ≥ c
+    (maximin Dijkstra); −inf when the goal is walled off even for a point."""
+    ny, nx = field.shape
+    best = np.full((ny, nx), -np.inf)
+    best[start_j, start_i] = np.inf
+    heap = [(-np.inf, start_j * nx + start_i)]
+    while heap:
+        neg, node = heapq.heappop(heap)
+        width = -neg
+        j = node // nx
+        i = node % nx
+        if width < best[j, i]:
+            continue
+        if j == goal_j and i == goal_i:
+            return width
+        for n in range(neighbours.shape[0]):
+            jj = j + neighbours[n, 1]
+            ii = i + neighbours[n, 0]
+            if jj < 0 or jj >= ny or ii < 0 or ii >= nx:
+                continue
+            through = min(width, field[jj, ii]) if not (jj == goal_j and ii == goal_i) else width
+            if through > best[jj, ii] and field[jj, ii] > 0.0:
+                best[jj, ii] = through
+                heapq.heappush(heap, (-through, jj * nx + ii))
+    return -np.inf
+
+
+class Router:
+    """Routes for one scene and one chair size. Build once (the clearance grid is the costly part) and
+    ask for many routes; callers cache it by floor-plan version and r_w."""
+
+    def __init__(self, scene: Scene, protective_radius: float, extent: Sequence[float] | None = None,
+                 cell: float | None = None) -> None:
+        self.scene = scene
+        self.radius = float(protective_radius)
+        xmin, ymin, xmax, ymax = scene.bounds() if extent is None else tuple(float(v) for v in extent)
+        pad = 2.0 * self.radius
+        xmin, ymin, xmax, ymax = xmin - pad, ymin - pad, xmax + pad, ymax + pad
+        area = max((xmax - xmin) * (ymax - ymin), 1e-12)
+        self.cell = float(cell) if cell else max(self.radius / CELLS_PER_RADIUS, math.sqrt(area / MAX_CELLS))
+        self.x0, self.y0 = xmin, ymin
+        self.nx = max(2, math.ceil((xmax - xmin) / self.cell))
+        self.ny = max(2, math.ceil((ymax - ymin) / self.cell))
+        self._walls = np.ascontiguousarray(scene.walls)
+        self.field = _clearance_field(self.x0, self.y0, self.cell, self.nx, self.ny, scene.x, scene.y,
+                                      scene.radius, self._walls)
+
+    def covers(self, x: float, y: float) -> bool:
+        return self.x0 <= x < self.x0 + self.nx * self.cell and self.y0 <= y < self.y0 + self.ny * self.cell
+
+    def _cell_of(self, x: float, y: float) -> tuple[int, int]:
+        i = min(self.nx - 1, max(0, int((x - self.x0) / self.cell)))
+        j = min(self.ny - 1, max(0, int((y - self.y0) / self.cell)))
+        return j, i
+
+    def _centre(self, j: int, i: int) -> tuple[float, float]:
+        return self.x0 + (i + 0.5) * self.cell, self.y0 + (j + 0.5) * self.cell
+
+    def _sight(self, a: Sequence[float], b: Sequence[float]) -> float:
+        s = self.scene
+        return float(kernels.segment_clearance(a[0], a[1], b[0], b[1], s.x, s.y, s.radius, self._walls))
+
+    def _shortcut(self, points: list[tuple[float, float]], needed: float) -> list[tuple[float, float]]:
+        """Greedy string pulling: from each kept point, jump to the farthest later point in sight."""
+        kept = [points[0]]
+        i = 0
+        while i < len(points) - 1:
+            j = len(points) - 1
+            while j > i + 1 and self._sight(points[i], points[j]) < needed:
+                j -= 1
+            kept.append(points[j])
+            i = j
+        return kept
+
+    def route(self, start: Sequence[float], goal: Sequence[float]) -> Route:
+        """Waypoints from `start` (x, y) to `goal` (x, y); raises NoRoute with the reason."""
+        start_xy = (float(start[0]), float(start[1]))
+        goal_xy = (float(goal[0]), float(goal[1]))
+        if not (self.covers(*start_xy) and self.covers(*goal_xy)):
+            raise ValueError("start and goal must lie inside the router's extent")
+        sj, si = self._cell_of(*start_xy)
+        gj, gi = self._cell_of(*goal_xy)
+        if self._sight(start_xy, goal_xy) >= self.radius * (1.0 + MARGINS[0]):
+            return self._made([goal_xy], start_xy, self.radius * MARGINS[0])
+        found: list[tuple[float, list[tuple[float, float]], float]] = []
+        for fraction in reversed(MARGINS):  # tightest first: it is the shortest
+            margin = fraction * self.radius
+            # Cell centres need half a cell more, so the segments between them keep the margin too.
+            free = self.field > self.radius + margin + 0.5 * self.cell
+            cells = _astar(free, sj, si, gj, gi, _NEIGHBOURS)
+            if cells.shape[0] == 0:
+                break
+            points = [start_xy] + [self._centre(j, i) for j, i in cells[::-1][1:-1]] + [goal_xy]
+            # Start and goal may sit nearer obstacles than the margin; they are checked in full elsewhere.
+            kept = self._shortcut(points, self.radius + 0.5 * margin)
+            length = sum(math.dist(p, q) for p, q in itertools.pairwise(kept))
+            if found and length > MARGIN_DETOUR * found[0][0]:
+                break
+            found.append((length, kept, margin))
+        if not found:
+            raise NoRoute(self._why_not(sj, si, gj, gi))
+        _, kept, margin = found[-1]
+        return self._made(kept[1:], start_xy, margin)
+
+    def _made(self, waypoints: list[tuple[float, float]], start: tuple[float, float], margin: float) -> Route:
+        points = [start, *waypoints]
+        length = sum(math.dist(p, q) for p, q in itertools.pairwise(points))
+        narrowest = min(self._sight(p, q) for p, q in itertools.pairwise(points))
+        return Route(np.array(waypoints, dtype=float).reshape(-1, 2), length, margin, narrowest)
+
+    def _why_not(self, sj: int, si: int, gj: int, gi: int) -> str:
+        width = float(_widest(self.field, sj, si, gj, gi, _NEIGHBOURS))
+        if not math.isfinite(width) or width <= 0.0:
+            return "destination enclosed: no way leads there from the start, whatever the chair's size"
+        return (f"no gap wide enough for this chair: narrowest {2.0 * width:.2f} m, "
+                f"chair needs {2.0 * (self.radius + MARGINS[-1] * self.radius):.2f} m")

@@ -1,0 +1,299 @@
+"""Invalid plans are rejected with a FloorPlanError that names the offending field."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+from floorplans import FloorPlanError, parse_plan
+
+
+def valid_plan() -> dict[str, Any]:
+    return {
+        "name": "test floor",
+        "units": "m",
+        "obstacles": [
+            {"x": 0.0, "y": 0.0, "radius": 1.0, "label": "pillar"},
+            {"x": 5.0, "y": 0.0, "radius": 0.5},
+            {"x": 0.0, "y": 5.0, "radius": 0.5, "beta": 0.02},
+            {"x": 5.0, "y": 5.0, "radius": 0.5, "label": "table"},
+        ],
+        "destinations": [
+            {"name": "dining room", "x": 2.5, "y": 2.5},
+            {"name": "lounge", "x": 8.0, "y": 8.0},
+            {"name": "tea room", "x": -3.0, "y": 3.0},
+        ],
+        "chair": {"wheelbase": 0.56, "wheel_radius": 0.17, "eta": 0.28, "max_wheel_speed": 5.9},
+        "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0},
+    }
+
+
+def test_the_base_plan_is_valid() -> None:
+    # Otherwise every case below would pass for the wrong reason.
+    plan = parse_plan(valid_plan())
+    assert len(plan.obstacles) == 4 and len(plan.destinations) == 3
+
+
+def setter(*path: str | int, value: Any) -> Callable[[dict[str, Any]], None]:
+    def mutate(data: dict[str, Any]) -> None:
+        target: Any = data
+        for key in path[:-1]:
+            target = target[key]
+        target[path[-1]] = value
+
+    return mutate
+
+
+def deleter(*path: str | int) -> Callable[[dict[str, Any]], None]:
+    def mutate(data: dict[str, Any]) -> None:
+        target: Any = data
+        for key in path[:-1]:
+            target = target[key]
+        del target[path[-1]]
+
+    return mutate
+
+
+NAN, INF = math.nan, math.inf
+
+# (case id, mutation, field path that must be reported, fragment of its message)
+INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
+    ("empty plan name", setter("name", value=""), "name", "must not be empty"),
+    ("plan name not a string", setter("name", value=3), "name", "must be a string"),
+    ("unknown units", setter("units", value="metres"), "units", "must be one of"),
+    ("units missing", deleter("units"), "units", "required"),
+    ("obstacle x NaN", setter("obstacles", 1, "x", value=NAN), "obstacles[1].x", "finite"),
+    ("obstacle y +inf", setter("obstacles", 2, "y", value=INF), "obstacles[2].y", "finite"),
+    ("obstacle y -inf", setter("obstacles", 2, "y", value=-INF), "obstacles[2].y", "finite"),
+    ("obstacle x as string", setter("obstacles", 0, "x", value="3"), "obstacles[0].x", "must be a number"),
+    ("obstacle x boolean", setter("obstacles", 0, "x", value=True), "obstacles[0].x", "must be a number"),
+    ("obstacle x null", setter("obstacles", 0, "x", value=None), "obstacles[0].x", "must be a number"),
+    ("negative radius", setter("obstacles", 3, "radius", value=-1.0), "obstacles[3].radius", "must be > 0"),
+    ("zero radius", setter("obstacles", 3, "radius", value=0), "obstacles[3].radius", "must be > 0"),
+    ("radius NaN", setter("obstacles", 3, "radius", value=NAN), "obstacles[3].radius", "finite"),
+    ("radius missing", deleter("obstacles", 1, "radius"), "obstacles[1].radius", "required"),
+    ("zero beta", setter("obstacles", 2, "beta", value=0.0), "obstacles[2].beta", "must be > 0"),
+    ("negative beta", setter("obstacles", 2, "beta", value=-0.01), "obstacles[2].beta", "must be > 0"),
+    ("beta inf", setter("obstacles", 2, "beta", value=INF), "obstacles[2].beta", "finite"),
+    (
+        "label not a string",
+        setter("obstacles", 0, "label", value=7),
+        "obstacles[0].label",
+        "must be a string",
+    ),
+    (
+        "misspelt radius",
+        setter("obstacles", 1, "raduis", value=1.0),
+        "obstacles[1].raduis",
+        "did you mean 'radius'",
+    ),
+    (
+        "unknown obstacle key",
+        setter("obstacles", 1, "height", value=1.0),
+        "obstacles[1].height",
+        "unknown field",
+    ),
+    (
+        "obstacle not an object",
+        setter("obstacles", 1, value=[1, 2, 3]),
+        "obstacles[1]",
+        "must be a JSON object",
+    ),
+    ("obstacles not a list", setter("obstacles", value={"x": 1}), "obstacles", "must be a JSON array"),
+    ("unknown top-level key", setter("destination", value=[]), "destination", "did you mean 'destinations'"),
+    ("no destinations", setter("destinations", value=[]), "destinations", "at least one destination"),
+    ("destinations missing", deleter("destinations"), "destinations", "required"),
+    ("empty destination name", setter("destinations", 1, "name", value=""), "destinations[1].name", "empty"),
+    (
+        "blank destination name",
+        setter("destinations", 1, "name", value="   "),
+        "destinations[1].name",
+        "empty",
+    ),
+    ("destination name missing", deleter("destinations", 0, "name"), "destinations[0].name", "required"),
+    (
+        "duplicate name, other case and blanks",
+        setter("destinations", 2, "name", value=" Dining room "),
+        "destinations[2].name",
+        "duplicate destination name 'Dining room'",
+    ),
+    ("destination x inf", setter("destinations", 0, "x", value=INF), "destinations[0].x", "finite"),
+    ("destination y NaN", setter("destinations", 1, "y", value=NAN), "destinations[1].y", "finite"),
+    (
+        "unknown destination key",
+        setter("destinations", 0, "z", value=0.0),
+        "destinations[0].z",
+        "unknown field",
+    ),
+    (
+        "destination inside an obstacle",
+        setter("destinations", 1, value={"name": "pillar spot", "x": 0.3, "y": -0.4}),
+        "destinations[1]",
+        "inside obstacles[0] ('pillar')",
+    ),
+    ("zero wheelbase", setter("chair", "wheelbase", value=0.0), "chair.wheelbase", "must be > 0"),
+    (
+        "negative wheel radius",
+        setter("chair", "wheel_radius", value=-0.17),
+        "chair.wheel_radius",
+        "must be > 0",
+    ),
+    ("zero eta", setter("chair", "eta", value=0.0), "chair.eta", "must be > 0"),
+    ("negative eta", setter("chair", "eta", value=-0.1), "chair.eta", "must be > 0"),
+    ("max wheel speed inf", setter("chair", "max_wheel_speed", value=INF), "chair.max_wheel_speed", "finite"),
+    (
+        "zero max wheel speed",
+        setter("chair", "max_wheel_speed", value=0),
+        "chair.max_wheel_speed",
+        "must be > 0",
+    ),
+    ("chair field missing", deleter("chair", "eta"), "chair.eta", "required"),
+    (
+        "misspelt chair field",
+        setter("chair", "wheel_base", value=0.5),
+        "chair.wheel_base",
+        "did you mean 'wheelbase'",
+    ),
+    ("zero alpha", setter("gains", "alpha", value=0.0), "gains.alpha", "must be > 0"),
+    ("negative gains beta", setter("gains", "beta", value=-1.0), "gains.beta", "must be > 0"),
+    ("chi NaN", setter("gains", "chi", value=NAN), "gains.chi", "finite"),
+    ("unknown gain", setter("gains", "gamma", value=1.0), "gains.gamma", "unknown field"),
+    ("gains not an object", setter("gains", value=2.0), "gains", "must be a JSON object"),
+]
+
+
+@pytest.mark.parametrize(
+    ("mutate", "path", "fragment"),
+    [case[1:] for case in INVALID_CASES],
+    ids=[case[0] for case in INVALID_CASES],
+)
+def test_invalid_plan_names_the_field(mutate: Callable[[dict[str, Any]], None], path: str, fragment: str) -> None:
+    data = valid_plan()
+    mutate(data)
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    error = caught.value
+    assert path in error.paths, error.issues
+    messages = [message for issue_path, message in error.issues if issue_path == path]
+    assert any(fragment in message for message in messages), error.issues
+    # str() is what people read: it shows "field: message".
+    assert f"{path}: " in str(error)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "path", "fragment"),
+    [case[1:] for case in INVALID_CASES],
+    ids=[case[0] for case in INVALID_CASES],
+)
+def test_invalid_plan_as_json_text_gives_the_same_issue(
+    mutate: Callable[[dict[str, Any]], None], path: str, fragment: str
+) -> None:
+    # json.dumps writes NaN/Infinity literals, which json.loads reads back: the model must reject them.
+    data = valid_plan()
+    mutate(data)
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(json.dumps(data))
+    assert path in caught.value.paths
+
+
+def test_messages_read_as_in_the_issue() -> None:
+    data = valid_plan()
+    data["obstacles"][3]["radius"] = -2.0
+    data["destinations"][2]["name"] = "Dining room"
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    text = str(caught.value)
+    # Field errors come first; cross-field checks only run once every field is valid.
+    assert "obstacles[3].radius: must be > 0" in text
+    data["obstacles"][3]["radius"] = 2.0
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    assert "destinations[2].name: duplicate destination name 'Dining room'" in str(caught.value)
+
+
+def test_every_problem_is_reported_at_once() -> None:
+    data = valid_plan()
+    data["obstacles"][0]["radius"] = 0
+    data["obstacles"][1]["x"] = math.nan
+    data["chair"]["eta"] = 0
+    data["gains"]["typo"] = 1
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    assert set(caught.value.paths) == {"obstacles[0].radius", "obstacles[1].x", "chair.eta", "gains.typo"}
+    assert "4 problems" in str(caught.value)
+
+
+def test_duplicates_and_inside_obstacle_are_reported_together() -> None:
+    data = valid_plan()
+    data["destinations"].append({"name": "LOUNGE", "x": 5.1, "y": 5.1})
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    assert caught.value.paths == ["destinations[3].name", "destinations[3]"]
+
+
+def test_destination_on_the_rim_of_an_obstacle_is_allowed() -> None:
+    # "Strictly inside" is what is forbidden; whether a chair fits there is clearance_problems' job.
+    data = valid_plan()
+    data["destinations"][0] = {"name": "rim", "x": 1.0, "y": 0.0}
+    assert parse_plan(data).destination("rim").x == 1.0
+
+
+def test_root_must_be_an_object() -> None:
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan("[1, 2]")
+    assert caught.value.paths == [""]
+    assert "must be a JSON object" in str(caught.value)
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "column"),
+    [
+        ('{"name": "x",\n "units": "m"\n "destinations": []}', 3, 2),
+        ('{"name": "x", "units": "m",}', 1, 28),
+        ('{"name": "x"', 1, 13),
+        ("", 1, 1),
+        ("{\n  \"name\": 'single quotes'\n}", 2, 11),
+    ],
+    ids=["missing comma", "trailing comma", "truncated", "empty", "single quotes"],
+)
+def test_json_syntax_errors_give_line_and_column(text: str, line: int, column: int) -> None:
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(text)
+    assert f"line {line}, column {column}" in str(caught.value)
+
+
+def test_duplicate_json_keys_are_rejected() -> None:
+    # json.loads would silently keep the second value, hiding an edit.
+    text = json.dumps(valid_plan())[:-1] + ', "name": "again"}'
+    with pytest.raises(FloorPlanError, match="'name' appears twice"):
+        parse_plan(text)
+
+
+def test_floor_plan_error_is_a_value_error_carrying_issues() -> None:
+    error = FloorPlanError([("obstacles[0].radius", "must be > 0"), ("units", "must be one of 'm' or 'paper'")])
+    assert isinstance(error, ValueError)
+    assert error.issues == [
+        ("obstacles[0].radius", "must be > 0"),
+        ("units", "must be one of 'm' or 'paper'"),
+    ]
+    assert str(error).splitlines()[1:] == [
+        "  obstacles[0].radius: must be > 0",
+        "  units: must be one of 'm' or 'paper'",
+    ]
+    plain = FloorPlanError("unknown destination 'x'; known: a, b")
+    assert str(plain) == "unknown destination 'x'; known: a, b"
+    assert plain.issues == [("", "unknown destination 'x'; known: a, b")]
+
+
+def test_valid_plan_is_not_mutated_by_parsing() -> None:
+    data = valid_plan()
+    data["destinations"][0]["name"] = "  dining room  "
+    before = copy.deepcopy(data)
+    plan = parse_plan(data)
+    assert data == before
+    assert plan.destinations[0].name == "dining room"
