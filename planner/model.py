@@ -182,5 +182,5 @@ class Scene:
             ends_x, ends_y = self.walls[:, [0, 2]], self.walls[:, [1, 3]]
             xs += [ends_x.min(axis=1) - half, ends_x.max(axis=1) + half]
             ys += [ends_y.min(axis=1) - half, ends_y.max(axis=1) + half]
-        return (float(min(v.min() for v in xs)), float(min(v.min() for v in ys)),
-                float(max(v.max() for v in xs)), float(max(v.max() for v in ys)))
+        lows_x, lows_y = np.concatenate(xs), np.concatenate(ys)
+        return float(lows_x.min()), float(lows_y.min()), float(lows_x.max()), float(lows_y.max())

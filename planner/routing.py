@@ -147,23 +147,38 @@ def _widest(field, start_j, start_i, goal_j, goal_i, neighbours):
 
 class Router:
     """Routes for one scene and one chair size. Build once (the clearance grid is the costly part) and
-    ask for many routes; callers cache it by floor-plan version and r_w."""
+    ask for many routes; callers cache it by floor-plan version and r_w. The grid covers the scene (or
+    `extent`) and grows when a route starts or ends outside it."""
 
     def __init__(self, scene: Scene, protective_radius: float, extent: Sequence[float] | None = None,
                  cell: float | None = None) -> None:
         self.scene = scene
         self.radius = float(protective_radius)
-        xmin, ymin, xmax, ymax = scene.bounds() if extent is None else tuple(float(v) for v in extent)
+        self._cell_request = cell
+        self._walls = np.ascontiguousarray(scene.walls)
+        self._build(scene.bounds() if extent is None else tuple(float(v) for v in extent))
+
+    def _build(self, extent: Sequence[float]) -> None:
+        xmin, ymin, xmax, ymax = extent
         pad = 2.0 * self.radius
         xmin, ymin, xmax, ymax = xmin - pad, ymin - pad, xmax + pad, ymax + pad
         area = max((xmax - xmin) * (ymax - ymin), 1e-12)
+        cell = self._cell_request
         self.cell = float(cell) if cell else max(self.radius / CELLS_PER_RADIUS, math.sqrt(area / MAX_CELLS))
         self.x0, self.y0 = xmin, ymin
         self.nx = max(2, math.ceil((xmax - xmin) / self.cell))
         self.ny = max(2, math.ceil((ymax - ymin) / self.cell))
-        self._walls = np.ascontiguousarray(scene.walls)
-        self.field = _clearance_field(self.x0, self.y0, self.cell, self.nx, self.ny, scene.x, scene.y,
-                                      scene.radius, self._walls)
+        s = self.scene
+        self.field = _clearance_field(self.x0, self.y0, self.cell, self.nx, self.ny, s.x, s.y, s.radius, self._walls)
+
+    def _extend(self, *points: tuple[float, float]) -> None:
+        """Grow the grid to take in `points` (with the usual padding) when they lie outside it."""
+        if all(self.covers(*p) for p in points):
+            return
+        pad = 2.0 * self.radius
+        xs = [self.x0 + pad, self.x0 + self.nx * self.cell - pad, *(p[0] for p in points)]
+        ys = [self.y0 + pad, self.y0 + self.ny * self.cell - pad, *(p[1] for p in points)]
+        self._build((min(xs), min(ys), max(xs), max(ys)))
 
     def covers(self, x: float, y: float) -> bool:
         return self.x0 <= x < self.x0 + self.nx * self.cell and self.y0 <= y < self.y0 + self.ny * self.cell
@@ -196,8 +211,7 @@ class Router:
         """Waypoints from `start` (x, y) to `goal` (x, y); raises NoRoute with the reason."""
         start_xy = (float(start[0]), float(start[1]))
         goal_xy = (float(goal[0]), float(goal[1]))
-        if not (self.covers(*start_xy) and self.covers(*goal_xy)):
-            raise ValueError("start and goal must lie inside the router's extent")
+        self._extend(start_xy, goal_xy)
         sj, si = self._cell_of(*start_xy)
         gj, gi = self._cell_of(*goal_xy)
         if self._sight(start_xy, goal_xy) >= self.radius * (1.0 + MARGINS[0]):

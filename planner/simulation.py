@@ -251,12 +251,10 @@ def _reason(outcome: int, mode: str, t: float, x: float, y: float, goal: Sequenc
 
 def _route_for(scene: Scene, chair: ChairGeometry, start: Sequence[float], goal: Sequence[float],
                router: Router | None) -> Route:
-    """A route from `start` to `goal`, with a router of the right extent (the given one when it covers)."""
-    if router is None or not (router.covers(start[0], start[1]) and router.covers(goal[0], goal[1])):
-        xmin, ymin, xmax, ymax = scene.bounds()
-        extent = (min(xmin, start[0], goal[0]), min(ymin, start[1], goal[1]),
-                  max(xmax, start[0], goal[0]), max(ymax, start[1], goal[1]))
-        router = Router(scene, chair.protective_radius, extent)
+    if router is None:
+        router = Router(scene, chair.protective_radius)
+    elif not math.isclose(router.radius, chair.protective_radius):
+        raise InvalidParameter("router", "was built for another chair size")
     return router.route(start[:2], goal)
 
 
