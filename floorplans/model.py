@@ -1,7 +1,7 @@
 """Pydantic models of the floor-plan JSON format.
 
-A plan is a set of disk obstacles (walls are rows of overlapping disks, furniture a disk or a few), named
-destinations and optional defaults for the chair and the controller gains. Lengths are metres when
+A plan is a set of disk obstacles (furniture as a disk or a few, columns), walls as thick line segments,
+named destinations and optional defaults for the chair and the controller gains. Lengths are metres when
 ``units`` is ``"m"``; the paper's examples keep its unitless numbers and say ``"units": "paper"``.
 
 The models are strict (no string-to-number coercion, no unknown keys) because a typo in a hand-edited
@@ -44,6 +44,56 @@ class Obstacle(BaseModel):
             "since it multiplies H/W_k; omitted = the run's default beta"
         ),
     )
+
+
+class Wall(BaseModel):
+    """A straight wall: the segment (x1, y1)-(x2, y2) grown by half its thickness on every side.
+
+    The planner avoids it with the minimum-distance form of the authors' later LbCS papers,
+    W = ½(|x − P(x)|² − (r_w + thickness/2)²) with P(x) the closest point of the segment; so the
+    solid part is a capsule (rounded ends), and the clear width of a door between two collinear walls
+    is the distance between their facing ends minus half of each thickness.
+    """
+
+    model_config = _STRICT
+
+    x1: FiniteFloat = Field(description=f"x of the segment's first end (on the wall's centre line), {_LENGTH}")
+    y1: FiniteFloat = Field(description=f"y of the segment's first end, {_LENGTH}")
+    x2: FiniteFloat = Field(description=f"x of the segment's second end, {_LENGTH}")
+    y2: FiniteFloat = Field(description=f"y of the segment's second end, {_LENGTH}")
+    thickness: PositiveFloat = Field(
+        description=f"wall thickness > 0, {_LENGTH}; the solid part reaches thickness/2 from the segment"
+    )
+    label: str | None = Field(default=None, description="what the wall is, for people and plots, e.g. 'corridor wall'")
+    beta: PositiveFloat | None = Field(
+        default=None,
+        description=(
+            "obstacle-avoidance parameter β > 0 for this wall, in m² (paper: length²) like a disk's β_k; "
+            "omitted = the run's default beta"
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _check_length(self) -> Wall:
+        # A zero-length wall would be a disk in disguise (and has no direction for door checks).
+        if not (0.0 < self.length < math.inf):
+            ends = f"from ({self.x1:g}, {self.y1:g}) to ({self.x2:g}, {self.y2:g})"
+            # Path "" = this wall: the loader prefixes it with walls[i].
+            raise FloorPlanError([("", f"segment length must be > 0 and finite, got {self.length!r} {ends}")])
+        return self
+
+    @property
+    def length(self) -> float:
+        """Length of the centre-line segment, in the plan's units."""
+        return math.hypot(self.x2 - self.x1, self.y2 - self.y1)
+
+    def distance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the centre-line segment (not to the wall's surface)."""
+        dx, dy = self.x2 - self.x1, self.y2 - self.y1
+        # Divided by the length twice rather than by dx² + dy², which can underflow to 0 for a tiny wall.
+        along = ((x - self.x1) * dx + (y - self.y1) * dy) / self.length / self.length
+        t = min(1.0, max(0.0, along))
+        return math.hypot(x - (self.x1 + t * dx), y - (self.y1 + t * dy))
 
 
 class Destination(BaseModel):
@@ -119,6 +169,10 @@ class FloorPlan(BaseModel):
         description="'m' = all lengths in metres; 'paper' = the paper's unitless numbers (its examples)"
     )
     obstacles: list[Obstacle] = Field(default_factory=list, description="solid disks the chair must avoid")
+    walls: list[Wall] = Field(
+        default_factory=list,
+        description="walls as thick line segments the chair must avoid; omitted when there are none",
+    )
     destinations: list[Destination] = Field(
         min_length=1, description="named target points; at least one, names unique case-insensitively"
     )
@@ -127,7 +181,7 @@ class FloorPlan(BaseModel):
 
     @model_validator(mode="after")
     def _check_consistency(self) -> FloorPlan:
-        issues = [*self._name_issues(), *self._inside_obstacle_issues()]
+        issues = [*self._name_issues(), *self._inside_obstacle_issues(), *self._inside_wall_issues()]
         if issues:
             # FloorPlanError is a ValueError, so pydantic wraps it; parse_plan unwraps it again.
             raise FloorPlanError(issues)
@@ -163,6 +217,16 @@ class FloorPlan(BaseModel):
                     )
         return issues
 
+    def _inside_wall_issues(self) -> list[Issue]:
+        # Like a centre inside a disk: a destination inside a wall's thickness is a typo in x or y.
+        issues: list[Issue] = []
+        for index, destination in enumerate(self.destinations):
+            for wall_index, wall in enumerate(self.walls):
+                if wall.distance(destination.x, destination.y) < wall.thickness / 2:
+                    where = f"centre ({destination.x:g}, {destination.y:g}) of {destination.name!r}"
+                    issues.append((f"destinations[{index}]", f"{where} is inside {_describe_wall(wall_index, wall)}"))
+        return issues
+
     # ----- look-ups -------------------------------------------------------------------------------
 
     def destination(self, name: str) -> Destination:
@@ -183,8 +247,7 @@ class FloorPlan(BaseModel):
 
         Obstacles without their own beta get ``default_beta`` (usually the run's gains.beta).
         """
-        if not (math.isfinite(default_beta) and default_beta > 0):
-            raise ValueError(f"default_beta must be a finite number > 0, got {default_beta!r}")
+        _check_default_beta(default_beta)
         count = len(self.obstacles)
         x = np.fromiter((o.x for o in self.obstacles), dtype=np.float64, count=count)
         y = np.fromiter((o.y for o in self.obstacles), dtype=np.float64, count=count)
@@ -196,11 +259,21 @@ class FloorPlan(BaseModel):
         )
         return x, y, radius, beta
 
+    def wall_array(self, default_beta: float) -> np.ndarray:
+        """The walls as a float64 array of shape (n, 6), columns x1, y1, x2, y2, thickness, beta.
+
+        This is the planner's Scene layout for walls; walls without their own beta get ``default_beta``.
+        """
+        _check_default_beta(default_beta)
+        rows = [(w.x1, w.y1, w.x2, w.y2, w.thickness, default_beta if w.beta is None else w.beta) for w in self.walls]
+        return np.array(rows, dtype=np.float64).reshape(len(rows), 6)
+
     def clearance_problems(self, protective_radius: float) -> list[str]:
         """Destinations where a chair of protective radius r_w could not stand.
 
         A chair centred on a destination overlaps obstacle k when the centre is within r_Ok + r_w of
-        o_k (W_k <= 0 in paper eq. 12); the planner would reject such a trip before moving.
+        o_k (W_k <= 0 in paper eq. 12), and a wall when it is within thickness/2 + r_w of the wall's
+        segment; the planner would reject such a trip before moving.
         """
         if not (math.isfinite(protective_radius) and protective_radius >= 0):
             raise ValueError(f"protective_radius must be a finite number >= 0, got {protective_radius!r}")
@@ -216,24 +289,60 @@ class FloorPlan(BaseModel):
                         f"a chair needs more than {obstacle.radius:.3g} + {protective_radius:.3g} "
                         f"= {needed:.3g}"
                     )
+            for wall_index, wall in enumerate(self.walls):
+                distance = wall.distance(destination.x, destination.y)
+                needed = wall.thickness / 2 + protective_radius
+                if distance <= needed:
+                    problems.append(
+                        f"destination {destination.name!r} at ({destination.x:g}, {destination.y:g}) is "
+                        f"{distance:.3g} from the centre line of {_describe_wall(wall_index, wall)}; "
+                        f"a chair needs more than {wall.thickness / 2:.3g} + {protective_radius:.3g} "
+                        f"= {needed:.3g}"
+                    )
         return problems
 
     def bounds(self, margin: float = 0.0) -> tuple[float, float, float, float]:
-        """(xmin, ymin, xmax, ymax) enclosing every obstacle disk and destination, grown by ``margin``."""
+        """(xmin, ymin, xmax, ymax) enclosing every obstacle disk, wall and destination, grown by ``margin``.
+
+        A wall counts as its two ends grown by half its thickness (the box of its rounded ends).
+        """
         xs_low = [o.x - o.radius for o in self.obstacles] + [d.x for d in self.destinations]
         xs_high = [o.x + o.radius for o in self.obstacles] + [d.x for d in self.destinations]
         ys_low = [o.y - o.radius for o in self.obstacles] + [d.y for d in self.destinations]
         ys_high = [o.y + o.radius for o in self.obstacles] + [d.y for d in self.destinations]
+        for w in self.walls:
+            half = w.thickness / 2
+            xs_low.append(min(w.x1, w.x2) - half)
+            xs_high.append(max(w.x1, w.x2) + half)
+            ys_low.append(min(w.y1, w.y2) - half)
+            ys_high.append(max(w.y1, w.y2) + half)
         return (min(xs_low) - margin, min(ys_low) - margin, max(xs_high) + margin, max(ys_high) + margin)
 
     # ----- serialisation --------------------------------------------------------------------------
 
     def to_dict(self) -> dict:
-        """The JSON-ready dict; unset optional fields are left out rather than written as null."""
-        return self.model_dump(mode="json", exclude_none=True)
+        """The JSON-ready dict; unset optional fields are left out rather than written as null, and an
+        empty wall list is left out so that plans without walls read as they did before walls existed."""
+        return self.model_dump(mode="json", exclude_none=True, exclude=self._empty_lists())
 
     def to_json(self, indent: int | None = 2) -> str:
-        return self.model_dump_json(indent=indent, exclude_none=True)
+        return self.model_dump_json(indent=indent, exclude_none=True, exclude=self._empty_lists())
+
+    def _empty_lists(self) -> set[str]:
+        return set() if self.walls else {"walls"}
+
+
+def _check_default_beta(default_beta: float) -> None:
+    if not (math.isfinite(default_beta) and default_beta > 0):
+        raise ValueError(f"default_beta must be a finite number > 0, got {default_beta!r}")
+
+
+def _describe_wall(index: int, wall: Wall) -> str:
+    label = f" ({wall.label!r})" if wall.label else ""
+    return (
+        f"walls[{index}]{label} from ({wall.x1:g}, {wall.y1:g}) to ({wall.x2:g}, {wall.y2:g}) "
+        f"thickness {wall.thickness:g}"
+    )
 
 
 def _describe_obstacle(index: int, obstacle: Obstacle) -> str:

@@ -2,7 +2,7 @@
 kinematics, and simulation. Pure mathematics: numpy and numba, no I/O outside the CLI."""
 
 from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
-from planner.routing import NoRoute, Route, Router
+from planner.routing import NoRoute, Route, Router, RouterCache
 from planner.simulation import (
     DEFAULT_DT,
     MODES,
@@ -33,6 +33,7 @@ __all__ = [
     "NoRoute",
     "Route",
     "Router",
+    "RouterCache",
     "Scene",
     "SimulationResult",
     "Status",

@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     chair.add_argument("--wheel-radius", type=float, help="r, drive-wheel radius")
     chair.add_argument("--eta", type=float, help="η, axle centre to the chair's centre point")
     chair.add_argument("--max-wheel-speed", type=float, help="v_Rmax = v_Lmax, rad/s")
+    chair.add_argument("--max-wheel-accel", type=float,
+                       help="comfort limit on speeding a wheel up in sampled mode, rad/s² (default: none)")
     gains = sim.add_argument_group("gains (override the plan's defaults)")
     gains.add_argument("--alpha", type=float, help="α, target convergence (eq. 11)")
     gains.add_argument("--beta", type=float, help="β, obstacle avoidance for obstacles without their own (eq. 13)")
@@ -103,7 +105,7 @@ def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple
     plan_gains = plan.gains
     base = Gains() if plan_gains is None else Gains(plan_gains.alpha, plan_gains.beta, plan_gains.chi)
     try:
-        chair = ChairGeometry(**values)
+        chair = ChairGeometry(**values, max_wheel_accel=args.max_wheel_accel)
         gains = Gains(
             alpha=base.alpha if args.alpha is None else args.alpha,
             beta=base.beta if args.beta is None else args.beta,

@@ -18,8 +18,9 @@ import numpy as np
 from numba import njit, prange
 
 # Indices into the parameter vector.
-P_ALPHA, P_CHI, P_S, P_R, P_ETA, P_VRMAX, P_VLMAX = 0, 1, 2, 3, 4, 5, 6
-N_PARAMS = 7
+# P_AMAX: comfort limit on how fast the sampled controller may speed a wheel up, rad/s² (inf: none).
+P_ALPHA, P_CHI, P_S, P_R, P_ETA, P_VRMAX, P_VLMAX, P_AMAX = 0, 1, 2, 3, 4, 5, 6, 7
+N_PARAMS = 8
 
 # Run outcomes (planner.simulate turns them into Status and a reason).
 ARRIVED, STALLED, BLOCKED, TIMEOUT, NONFINITE, RUNNING, STEP_LIMIT = 0, 1, 2, 3, 4, 5, 6
@@ -212,26 +213,33 @@ def arc(x, y, theta, v_right, v_left, duration, P):
 
 
 @njit(**_JIT)
-def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls):
-    """One control period of a real chair: command, safety scaling, exact motion.
+def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, previous_speed):
+    """One control period of a real chair: command, comfort ramp, safety scaling, exact motion.
 
-    The controller's wheel speeds (eq. 20) are held for `dt`. The command is accepted only if the arc it
-    produces keeps every obstacle's W_k > 0 along its whole length (the chord widened by the arc's
-    bulge must clear every inflated obstacle) and does not raise L. Otherwise both wheel speeds
-    are halved — the same arc, shorter — up to MAX_SCALINGS times; then the chair holds still.
-    Returns (scale, v_R, v_L, dL/dt, x1, y1, θ1, L1, f1, g1, W_min1, length); scale 0 means blocked.
+    The controller's wheel speeds (eq. 20) are held for `dt`. If they would speed a wheel up faster than
+    P_AMAX from `previous_speed` (the larger wheel speed of the last command), both are scaled down to
+    the ramp — the same arc, shorter. The command is accepted only if its arc keeps every obstacle's
+    W_k > 0 along its whole length (the chord widened by the arc's bulge must clear every inflated
+    obstacle) and does not raise L. Otherwise both wheel speeds are halved, up to MAX_SCALINGS times;
+    then the chair holds still. Scaling never changes the sign of dL/dt, and never raises a speed.
+    Returns (scale, ramp, v_R, v_L, dL/dt, x1, y1, θ1, L1, f1, g1, W_min1, length): `scale` the factor
+    applied in all (0: blocked), `ramp` the comfort part of it.
     """
     v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
-    scale = 1.0
+    wanted = max(abs(v_right), abs(v_left))
+    ramp = 1.0
+    if wanted > 0.0:
+        ramp = min(1.0, (previous_speed + P[P_AMAX] * dt) / wanted)
+    scale = ramp
     for _ in range(MAX_SCALINGS + 1):
         x1, y1, th1, length, bulge = arc(x, y, theta, scale * v_right, scale * v_left, dt, P)
         L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, P[P_ALPHA], ox, oy, R, R2, beta, walls, x, y, bulge)
         finite = math.isfinite(L1) and math.isfinite(f1) and math.isfinite(g1) and math.isfinite(th1)
         if finite and swept > 0.0 and w1 > 0.0 and L1 <= L:
-            return (scale, scale * v_right, scale * v_left, scale * l_dot,
+            return (scale, ramp, scale * v_right, scale * v_left, scale * l_dot,  # dL/dt is linear in the scale
                     x1, y1, th1, L1, f1, g1, w1, length)
         scale *= 0.5
-    return 0.0, 0.0, 0.0, 0.0, x, y, theta, L, f, g, 0.0, 0.0
+    return 0.0, ramp, 0.0, 0.0, 0.0, x, y, theta, L, f, g, 0.0, 0.0
 
 
 @njit(**_JIT)
@@ -325,6 +333,7 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
     v_right = 0.0
     v_left = 0.0
     l_dot = 0.0
+    previous_speed = 0.0  # the chair starts at rest
     while True:
         switched = next_waypoint(x, y, wp, targets, switch_radius, ox, oy, R, R2, beta, walls)
         if switched != wp:
@@ -359,13 +368,14 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
             check_x = x
             check_y = y
         if sampled:
-            (scale, v_right, v_left, l_dot, x1, y1, th1, L1, f1, g1, w1, length) = sampled_tick(
-                x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls)
+            (scale, ramp, v_right, v_left, l_dot, x1, y1, th1, L1, f1, g1, w1, length) = sampled_tick(
+                x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, previous_speed)
             if scale == 0.0:
                 outcome = BLOCKED
                 break
-            if scale < 1.0:
+            if scale < ramp:
                 adjusted += 1
+            previous_speed = max(abs(v_right), abs(v_left))
             step = dt
         else:
             v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)

@@ -40,6 +40,9 @@ class ChairGeometry:
     eta: float  # η > 0: the offset point is what makes (x, y) fully actuated
     max_wheel_speed: float  # v_Rmax
     max_wheel_speed_left: float | None = None  # v_Lmax; defaults to v_Rmax
+    # Comfort: how fast the sampled controller may speed a wheel up, rad/s² (None: no limit, as in the
+    # paper). Slowing down is never limited — it is what keeps the chair clear of obstacles.
+    max_wheel_accel: float | None = None
 
     def __post_init__(self) -> None:
         _positive("wheelbase", self.wheelbase)
@@ -48,6 +51,8 @@ class ChairGeometry:
         _positive("max_wheel_speed", self.max_wheel_speed)
         if self.max_wheel_speed_left is not None:
             _positive("max_wheel_speed_left", self.max_wheel_speed_left)
+        if self.max_wheel_accel is not None:
+            _positive("max_wheel_accel", self.max_wheel_accel)
 
     @property
     def v_right_max(self) -> float:

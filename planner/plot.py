@@ -50,7 +50,7 @@ def plot_run(
     floor, lyapunov, angular, linear = axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]
     radius = chair.protective_radius
 
-    for k in range(scene.count):
+    for k in range(scene.x.size):
         floor.add_patch(_circle(scene.x[k], scene.y[k], scene.radius[k], fill=True, color=GREY, alpha=0.6))
         floor.add_patch(_circle(scene.x[k], scene.y[k], scene.radius[k] + radius, fill=False,
                                 color=GREY, linestyle=":", linewidth=0.8))

@@ -12,7 +12,9 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-from collections.abc import Sequence
+import threading
+from collections import OrderedDict
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +29,11 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 MARGINS = (0.5, 0.3, 0.15, 0.05)
 #: A wider margin is taken only if its route is at most this much longer than the tightest one.
 MARGIN_DETOUR = 1.05
+#: Routes remembered per Router, and Routers per RouterCache.
+ROUTE_MEMO = 256
+ROUTER_CACHE = 16
+#: Longest leg between waypoints, in protective radii.
+MAX_LEG_RADII = 4.0
 #: Grid cells: at most this many, and no coarser than r_w / CELLS_PER_RADIUS.
 MAX_CELLS = 600_000
 CELLS_PER_RADIUS = 5.0
@@ -151,11 +158,16 @@ class Router:
     `extent`) and grows when a route starts or ends outside it."""
 
     def __init__(self, scene: Scene, protective_radius: float, extent: Sequence[float] | None = None,
-                 cell: float | None = None) -> None:
+                 cell: float | None = None, max_leg: float | None = None) -> None:
         self.scene = scene
         self.radius = float(protective_radius)
+        # Legs longer than this are split: L = H·(α + Σβ/W) weighs the obstacles' push by the squared
+        # distance to the target, so a far target turns a doorway's mouth into a trap.
+        self.max_leg = MAX_LEG_RADII * self.radius if max_leg is None else float(max_leg)
         self._cell_request = cell
         self._walls = np.ascontiguousarray(scene.walls)
+        self._routes: OrderedDict[tuple[float, float, float, float], Route] = OrderedDict()
+        self._lock = threading.Lock()  # the memo and a growing grid are shared by concurrent pre-flights
         self._build(scene.bounds() if extent is None else tuple(float(v) for v in extent))
 
     def _build(self, extent: Sequence[float]) -> None:
@@ -211,6 +223,18 @@ class Router:
         """Waypoints from `start` (x, y) to `goal` (x, y); raises NoRoute with the reason."""
         start_xy = (float(start[0]), float(start[1]))
         goal_xy = (float(goal[0]), float(goal[1]))
+        key = (*start_xy, *goal_xy)
+        with self._lock:
+            if key in self._routes:  # the same trip again (a routine from where the chair parks)
+                self._routes.move_to_end(key)
+                return self._routes[key]
+            found = self._plan(start_xy, goal_xy)
+            self._routes[key] = found
+            if len(self._routes) > ROUTE_MEMO:
+                self._routes.popitem(last=False)
+            return found
+
+    def _plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> Route:
         self._extend(start_xy, goal_xy)
         sj, si = self._cell_of(*start_xy)
         gj, gi = self._cell_of(*goal_xy)
@@ -237,7 +261,13 @@ class Router:
         return self._made(kept[1:], start_xy, margin)
 
     def _made(self, waypoints: list[tuple[float, float]], start: tuple[float, float], margin: float) -> Route:
-        points = [start, *waypoints]
+        points = [start]
+        for point in waypoints:
+            pieces = max(1, math.ceil(math.dist(points[-1], point) / self.max_leg))
+            previous = points[-1]
+            points += [(previous[0] + (point[0] - previous[0]) * k / pieces,
+                        previous[1] + (point[1] - previous[1]) * k / pieces) for k in range(1, pieces + 1)]
+        waypoints = points[1:]
         length = sum(math.dist(p, q) for p, q in itertools.pairwise(points))
         narrowest = min(self._sight(p, q) for p, q in itertools.pairwise(points))
         return Route(np.array(waypoints, dtype=float).reshape(-1, 2), length, margin, narrowest)
@@ -248,3 +278,26 @@ class Router:
             return "destination enclosed: no way leads there from the start, whatever the chair's size"
         return (f"no gap wide enough for this chair: narrowest {2.0 * width:.2f} m, "
                 f"chair needs {2.0 * (self.radius + MARGINS[-1] * self.radius):.2f} m")
+
+
+class RouterCache:
+    """Routers by key — e.g. (floor plan id, plan version, r_w) — so each plan and chair size builds its
+    clearance grid once. Least recently used ones are dropped; safe to share between threads."""
+
+    def __init__(self, size: int = ROUTER_CACHE) -> None:
+        self._size = size
+        self._routers: OrderedDict[Hashable, Router] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Hashable, scene: Scene, protective_radius: float) -> Router:
+        with self._lock:
+            router = self._routers.get(key)
+            if router is not None:
+                self._routers.move_to_end(key)
+                return router
+        router = Router(scene, protective_radius)  # built outside the lock: it takes a while
+        with self._lock:
+            self._routers[key] = router
+            while len(self._routers) > self._size:
+                self._routers.popitem(last=False)
+        return router

@@ -66,6 +66,7 @@ def parameter_vector(chair: ChairGeometry, gains: Gains) -> np.ndarray:
     params[kernels.P_ETA] = chair.eta
     params[kernels.P_VRMAX] = chair.v_right_max
     params[kernels.P_VLMAX] = chair.v_left_max
+    params[kernels.P_AMAX] = math.inf if chair.max_wheel_accel is None else chair.max_wheel_accel
     return params
 
 
@@ -193,7 +194,8 @@ class SimulationResult:
     final_pose: tuple[float, float, float]
     adjusted_steps: int = 0
     trace: Trace = field(default_factory=Trace.empty, repr=False)
-    waypoints: np.ndarray = field(default_factory=lambda: np.empty((0, 2)), repr=False)  # route targets, goal last
+    # Route targets, goal last (after a re-route: the first plan's, then the second's; trace.waypoint indexes it).
+    waypoints: np.ndarray = field(default_factory=lambda: np.empty((0, 2)), repr=False)
     reroutes: int = 0
 
     @property
@@ -329,15 +331,18 @@ def simulate(
         # One fresh route from where the chair stopped, before giving up.
         reroutes = 1
         try:
-            targets = _route_for(scene, chair, (x, y), (gx, gy), router).waypoints
+            fresh = _route_for(scene, chair, (x, y), (gx, gy), router).waypoints
         except NoRoute as error:
             reroute_note = f"; re-route from there failed: {error.reason}"
         else:
-            (outcome, t2, steps2, adjusted2, path2, clear2, speed2, accel2, _, L1, x, y, th, _wp, rows2) = leg(
-                (x, y, th), targets, max_time - t)
+            (outcome, t2, steps2, adjusted2, path2, clear2, speed2, accel2, _, L1, x, y, th, _, rows2) = leg(
+                (x, y, th), fresh, max_time - t)
             if record:
+                # Times and waypoint indices continue those of the first plan: result.waypoints holds both.
                 rows2[:, kernels.C_T] += t
+                rows2[:, kernels.C_WP] += targets.shape[0]
                 trace = Trace.concatenate(trace, Trace.from_array(rows2))
+            targets = np.vstack([targets, fresh])
             t, steps, adjusted, path = t + t2, steps + steps2, adjusted + adjusted2, path + path2
             min_clear, max_speed, max_accel = min(min_clear, clear2), max(max_speed, speed2), max(max_accel, accel2)
             reroute_note = "; re-routed once after a stall"
@@ -461,6 +466,7 @@ class Controller:
         self.switch_radius = chair.protective_radius if switch_radius is None else float(switch_radius)
         self._params = parameter_vector(chair, gains)
         self._inflated = _Inflated.of(scene, chair)
+        self._previous_speed = 0.0  # the chair is taken to be at rest before the first command
         self.set_route(waypoints)
 
     def set_route(self, waypoints: Sequence[Sequence[float]] | None) -> None:
@@ -494,10 +500,17 @@ class Controller:
                                          pose[0], pose[1], 0.0)
         final = self.waypoint == self.targets.shape[0] - 1
         if final and distance <= self.tolerance:
+            self._previous_speed = 0.0
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, True, False, pose)
         if not (w > 0.0 and math.isfinite(L)):
+            self._previous_speed = 0.0
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, False, True, pose)
-        (scale, vr, vl, l_dot, x1, y1, th1, *_rest) = kernels.sampled_tick(
-            pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self._params, *ob.args())
+        (scale, _, vr, vl, l_dot, x1, y1, th1, *_rest) = kernels.sampled_tick(
+            pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self._params, *ob.args(), self._previous_speed)
+        self._previous_speed = max(abs(vr), abs(vl))
         return Command(float(vr), float(vl), float(L), float(l_dot), float(scale), gap, distance, False,
                        scale == 0.0, (float(x1), float(y1), float(normalize_angle(th1))))
+
+    def halted(self) -> None:
+        """The chair was stopped from outside (or held): ramp up from rest again."""
+        self._previous_speed = 0.0

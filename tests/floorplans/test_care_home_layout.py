@@ -1,17 +1,19 @@
-"""The care home's geometry obeys the rules that make it usable with the plain LbCS controller.
+"""The care home's geometry obeys the rules that make it usable by a routed chair.
 
-Everything is computed from care_home.json: which disks are walls (label "wall"), where the doorways
-are (facing ends of wall rows) and how wide they are.
+Everything is computed from care_home.json: doorways are found as gaps between collinear wall segments
+(generate_care_home.doorways, itself checked on a small plan below) and their clear widths measured
+from the wall ends and thicknesses.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
-import numpy as np
 import pytest
 
-from floorplans import FloorPlan, load_plan
+from floorplans import FloorPlan, load_plan, parse_plan
+from floorplans.generate_care_home import STORE_POINTS, Doorway, doorways, loose_wall_ends
 
 REQUIRED_DESTINATIONS = [
     "entrance",
@@ -22,8 +24,11 @@ REQUIRED_DESTINATIONS = [
     "nurse station",
     "bedroom 1",
 ]
-DOOR_MARGIN = 0.3  # a doorway is at least 2 r_w + 0.3 m wide
-STANDING_MARGIN = 0.15  # destinations keep r_w + 0.15 m from every obstacle
+ROUTING_DOOR_MARGIN = 0.25  # a door the chair must use is at least 2 r_w + 0.25 m (routing needs ~2 r_w + 0.15)
+STANDING_MARGIN = 0.15  # destinations keep r_w + 0.15 m from every obstacle and wall
+# 6 bedrooms and washroom off the corridor, dining room and hall onto it, lounge from it and from the hall,
+# dining room from the hall, tea room from the dining room, nurse station from the hall, the front door.
+PASSABLE_DOORWAYS = 15
 
 
 @pytest.fixture(scope="module")
@@ -37,63 +42,29 @@ def r_w(plan: FloorPlan) -> float:
     return plan.chair.protective_radius
 
 
-def wall_arrays(plan: FloorPlan) -> tuple[np.ndarray, np.ndarray]:
-    walls = [o for o in plan.obstacles if o.label == "wall"]
-    centres = np.array([(o.x, o.y) for o in walls])
-    radii = np.array([o.radius for o in walls])
-    return centres, radii
+@pytest.fixture(scope="module")
+def doors(plan: FloorPlan) -> list[Doorway]:
+    return doorways(plan)
 
 
-def pairwise_gaps(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Gap between the edges of every two disks (inf on the diagonal)."""
-    distance = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
-    gaps = distance - radii[:, None] - radii[None, :]
-    np.fill_diagonal(gaps, np.inf)
-    return gaps
+def nearest_door(doors: list[Doorway], x: float, y: float) -> Doorway:
+    return min(doors, key=lambda door: math.dist(door.centre, (x, y)))
 
 
-def doorways(plan: FloorPlan) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    """(jamb a, jamb b, clear width) for every pair of wall-row ends facing each other across a gap.
-
-    A disk is the end of a wall row towards another disk when every wall disk overlapping it lies
-    behind it, i.e. on the far side from the other disk.
-    """
-    centres, radii = wall_arrays(plan)
-    gaps = pairwise_gaps(centres, radii)
-    overlapping = gaps < 0
-    found = []
-    for i, j in zip(*np.nonzero((gaps > 0) & (gaps < 3.5)), strict=True):
-        if i > j:
-            continue
-        toward = centres[j] - centres[i]
-        ends = all(
-            np.all((centres[overlapping[a]] - centres[a]) @ direction < 0)
-            for a, direction in ((i, toward), (j, -toward))
-        )
-        if ends:
-            found.append((centres[i], centres[j], float(gaps[i, j])))
-    return found
-
-
-def test_care_home_is_a_real_home_in_metres(plan: FloorPlan, r_w: float) -> None:
+def test_care_home_is_a_real_home_in_metres(plan: FloorPlan) -> None:
     assert plan.units == "m"
-    assert len(plan.obstacles) >= 40
+    assert len(plan.obstacles) >= 40  # furniture alone; walls come on top
+    assert len(plan.walls) >= 20
     names = plan.destination_names
     for name in REQUIRED_DESTINATIONS:
         assert name in names
     assert sum(name.startswith("bedroom ") for name in names) >= 4
     labels = {o.label for o in plan.obstacles}
-    for furniture in (
-        "wall",
-        "dining table 1",
-        "armchair 1",
-        "sofa",
-        "bed 1",
-        "toilet",
-        "nurse station desk",
-    ):
+    for furniture in ("dining table 1", "armchair 1", "sofa", "bed 1", "toilet", "nurse station desk", "planter"):
         assert furniture in labels
     assert all(o.label for o in plan.obstacles)  # every disk says what it is
+    assert all(w.label for w in plan.walls)  # and every wall
+    assert "wall" not in labels  # walls are segments now, no longer rows of disks
 
 
 def test_care_home_chair_is_a_real_powered_wheelchair(plan: FloorPlan, r_w: float) -> None:
@@ -106,46 +77,115 @@ def test_care_home_chair_is_a_real_powered_wheelchair(plan: FloorPlan, r_w: floa
     assert 0.5 <= gains.alpha <= 2.0 and 0.005 <= gains.beta <= 0.05 and 0.5 <= gains.chi <= 2.0
 
 
-def test_wall_rows_are_chains_of_overlapping_disks(plan: FloorPlan, r_w: float) -> None:
-    centres, radii = wall_arrays(plan)
-    gaps = pairwise_gaps(centres, radii)
-    assert len(centres) > 100
-    # Each wall disk's nearest neighbour is closer than a chair's width (they in fact overlap).
-    assert gaps.min(axis=1).max() < 2 * r_w
-    assert gaps.min(axis=1).max() < 0
-    # A hole in a row would show up as two facing row ends: see the doorway test below.
+def test_walls_are_real_walls(plan: FloorPlan) -> None:
+    assert all(0.12 <= w.thickness <= 0.2 for w in plan.walls)
+    assert all(w.beta is None for w in plan.walls)  # the plan's gains.beta, like the furniture
+    # Every piece of furniture and every destination is indoors: inside the outer walls' inner faces.
+    outer = [w for w in plan.walls if w.label == "outer wall"]
+    xmin = min(min(w.x1, w.x2) for w in outer) + outer[0].thickness / 2
+    xmax = max(max(w.x1, w.x2) for w in outer) - outer[0].thickness / 2
+    ymin = min(min(w.y1, w.y2) for w in outer) + outer[0].thickness / 2
+    ymax = max(max(w.y1, w.y2) for w in outer) - outer[0].thickness / 2
+    for o in plan.obstacles:
+        assert xmin <= o.x - o.radius and o.x + o.radius <= xmax, o
+        assert ymin <= o.y - o.radius and o.y + o.radius <= ymax, o
+    for d in plan.destinations:
+        assert xmin < d.x < xmax and ymin < d.y < ymax, d
 
 
-def test_doorways_are_wide_enough_and_lead_to_destinations(plan: FloorPlan, r_w: float) -> None:
+def door_plan(width: float, thickness: float = 0.15) -> dict[str, Any]:
+    """A 6 m square room whose south wall has one door of clear ``width`` centred at x = 3 (walls 0-4),
+    and north of it a corridor (walls 5, 6) with a partition collinear with the room's east wall on its
+    far side: the 3 m between the two is crossed by a corridor wall, so it is no door."""
+    half = width / 2 + thickness / 2
+    wall = {"thickness": thickness}
+    return {
+        "name": "door test",
+        "units": "m",
+        "walls": [
+            {"x1": 0.0, "y1": 0.0, "x2": 3.0 - half, "y2": 0.0, **wall},
+            {"x1": 6.0, "y1": 0.0, "x2": 3.0 + half, "y2": 0.0, **wall},  # drawn towards the door
+            {"x1": 6.0, "y1": 0.0, "x2": 6.0, "y2": 6.0, **wall},
+            {"x1": 6.0, "y1": 6.0, "x2": 0.0, "y2": 6.0, **wall},
+            {"x1": 0.0, "y1": 6.0, "x2": 0.0, "y2": 0.0, **wall},
+            {"x1": -2.0, "y1": 7.0, "x2": 10.0, "y2": 7.0, **wall},
+            {"x1": -2.0, "y1": 9.0, "x2": 10.0, "y2": 9.0, **wall},
+            {"x1": 6.0, "y1": 9.0, "x2": 6.0, "y2": 11.0, **wall},
+        ],
+        "destinations": [{"name": "inside", "x": 3.0, "y": 3.0}],
+    }
+
+
+@pytest.mark.parametrize("width", [0.8, 1.3, 1.8])
+def test_doorways_are_found_with_their_clear_width(width: float) -> None:
+    plan = parse_plan(door_plan(width))
     found = doorways(plan)
-    passable = [(a, b, width) for a, b, width in found if width >= 2 * r_w]
-    # Store-room doors are deliberately too narrow for a chair; every other one is a proper doorway.
-    assert all(width >= 2 * r_w + DOOR_MARGIN for _, _, width in passable)
-    rooms = [d for d in plan.destinations if d.name.startswith("bedroom ") or d.name in ("washroom", "tea room")]
-    for destination in [*rooms, plan.destination("entrance")]:
-        near = [
-            width
-            for a, b, width in passable
-            if math.hypot(destination.x - (a[0] + b[0]) / 2, destination.y - (a[1] + b[1]) / 2) < 2.0
-        ]
-        assert len(near) == 1, (destination.name, near)
-    # ... and there is no passable opening (a hole in a wall row) that does not belong to one of them.
-    assert len(passable) == len(rooms) + 1
+    assert len(found) == 1
+    assert found[0].width == pytest.approx(width)
+    assert found[0].centre == pytest.approx((3.0, 0.0))
+
+
+def test_a_wall_that_stops_short_is_a_loose_end() -> None:
+    data = door_plan(1.4)
+    data["walls"] = data["walls"][:5]  # the room alone: every end is joined or frames the door
+    assert loose_wall_ends(parse_plan(data)) == []
+    data["walls"][2]["y2"] = 5.7  # the east wall misses the north wall: a 0.15 m slit
+    ends = loose_wall_ends(parse_plan(data))
+    assert len(ends) == 2 and "walls[2]: end (6, 5.7) is loose" in ends[0] and "(6, 6)" in ends[1]
+
+
+def test_doors_are_wide_enough_for_routing_or_plainly_too_narrow(
+    plan: FloorPlan, r_w: float, doors: list[Doorway]
+) -> None:
+    passable = [door for door in doors if door.width >= 2 * r_w]
+    narrow = [door for door in doors if door.width < 2 * r_w]
+    # No door in between: every door the chair may use leaves room for routing's margin.
+    assert all(door.width >= 2 * r_w + ROUTING_DOOR_MARGIN for door in passable), [d.width for d in passable]
+    assert len(passable) == PASSABLE_DOORWAYS
+    # The narrow ones are the store rooms' doors, one each.
+    assert len(narrow) == len(STORE_POINTS)
+    assert {id(nearest_door(doors, *point)) for point in STORE_POINTS.values()} == {id(door) for door in narrow}
+
+
+def test_rooms_the_chair_must_reach_have_doors_of_at_least_1_3_m(plan: FloorPlan, doors: list[Doorway]) -> None:
+    for destination in plan.destinations:
+        if destination.name in STORE_POINTS:
+            continue
+        door = nearest_door(doors, destination.x, destination.y)
+        assert door.width >= 1.3, (destination.name, door)
+
+
+def test_the_front_door_is_the_only_opening_in_the_outer_walls(plan: FloorPlan, doors: list[Doorway]) -> None:
+    xmin, ymin, xmax, ymax = plan.bounds()
+
+    def on_outline(door: Doorway) -> bool:
+        x, y = door.centre
+        return min(x - xmin, xmax - x, y - ymin, ymax - y) < 0.2
+
+    on_outline_doors = [door for door in doors if on_outline(door)]
+    assert len(on_outline_doors) == 1
+    entrance = plan.destination("entrance")
+    assert math.dist(on_outline_doors[0].centre, (entrance.x, entrance.y)) < 2.0
+
+
+def test_every_wall_end_is_joined_or_frames_a_door(plan: FloorPlan) -> None:
+    assert loose_wall_ends(plan) == []
+
+
+def test_furniture_stands_clear_of_walls(plan: FloorPlan) -> None:
+    for o in plan.obstacles:
+        for w in plan.walls:
+            assert w.distance(o.x, o.y) >= o.radius + w.thickness / 2, (o, w)
 
 
 def test_destinations_leave_room_for_the_chair(plan: FloorPlan, r_w: float) -> None:
     assert plan.clearance_problems(r_w + STANDING_MARGIN) == []
 
 
-def test_straight_line_from_the_entrance_to_each_destination_is_clear(plan: FloorPlan, r_w: float) -> None:
-    # The design rule that lets the plain potential-field controller reach every destination.
-    entrance = plan.destination("entrance")
-    x, y, radius, _ = plan.obstacle_arrays(default_beta=1.0)
-    for destination in plan.destinations:
-        if destination.name == "entrance":
-            continue
-        dx, dy = destination.x - entrance.x, destination.y - entrance.y
-        t = np.clip(((x - entrance.x) * dx + (y - entrance.y) * dy) / (dx * dx + dy * dy), 0.0, 1.0)
-        distance = np.hypot(entrance.x + t * dx - x, entrance.y + t * dy - y)
-        clearance = distance - radius - r_w
-        assert clearance.min() >= STANDING_MARGIN, (destination.name, plan.obstacles[int(clearance.argmin())])
+def test_store_points_leave_room_for_the_chair(plan: FloorPlan, r_w: float) -> None:
+    # A chair could stand in each store; a refusal is about the door, not about the point.
+    stores = [{"name": name, "x": x, "y": y} for name, (x, y) in STORE_POINTS.items()]
+    data = {**plan.to_dict(), "destinations": stores}
+    assert parse_plan(data).clearance_problems(r_w + STANDING_MARGIN) == []
+    linen = plan.destination("linen store")
+    assert (linen.x, linen.y) == STORE_POINTS["linen store"]

@@ -23,6 +23,11 @@ def valid_plan() -> dict[str, Any]:
             {"x": 0.0, "y": 5.0, "radius": 0.5, "beta": 0.02},
             {"x": 5.0, "y": 5.0, "radius": 0.5, "label": "table"},
         ],
+        "walls": [
+            {"x1": -5.0, "y1": -3.0, "x2": 10.0, "y2": -3.0, "thickness": 0.2, "label": "south wall"},
+            {"x1": 10.0, "y1": -3.0, "x2": 10.0, "y2": 10.0, "thickness": 0.15, "beta": 0.02},
+            {"x1": -5.0, "y1": 10.0, "x2": 10.0, "y2": 10.0, "thickness": 0.15},
+        ],
         "destinations": [
             {"name": "dining room", "x": 2.5, "y": 2.5},
             {"name": "lounge", "x": 8.0, "y": 8.0},
@@ -36,7 +41,7 @@ def valid_plan() -> dict[str, Any]:
 def test_the_base_plan_is_valid() -> None:
     # Otherwise every case below would pass for the wrong reason.
     plan = parse_plan(valid_plan())
-    assert len(plan.obstacles) == 4 and len(plan.destinations) == 3
+    assert len(plan.obstacles) == 4 and len(plan.walls) == 3 and len(plan.destinations) == 3
 
 
 def setter(*path: str | int, value: Any) -> Callable[[dict[str, Any]], None]:
@@ -105,6 +110,41 @@ INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
         "must be a JSON object",
     ),
     ("obstacles not a list", setter("obstacles", value={"x": 1}), "obstacles", "must be a JSON array"),
+    ("wall x1 NaN", setter("walls", 0, "x1", value=NAN), "walls[0].x1", "finite"),
+    ("wall y1 -inf", setter("walls", 1, "y1", value=-INF), "walls[1].y1", "finite"),
+    ("wall x2 +inf", setter("walls", 2, "x2", value=INF), "walls[2].x2", "finite"),
+    ("wall y2 as string", setter("walls", 2, "y2", value="10"), "walls[2].y2", "must be a number"),
+    ("wall end missing", deleter("walls", 1, "x2"), "walls[1].x2", "required"),
+    ("zero thickness", setter("walls", 2, "thickness", value=0.0), "walls[2].thickness", "must be > 0"),
+    ("negative thickness", setter("walls", 2, "thickness", value=-0.1), "walls[2].thickness", "must be > 0"),
+    ("thickness NaN", setter("walls", 0, "thickness", value=NAN), "walls[0].thickness", "finite"),
+    ("thickness missing", deleter("walls", 0, "thickness"), "walls[0].thickness", "required"),
+    ("zero wall beta", setter("walls", 1, "beta", value=0.0), "walls[1].beta", "must be > 0"),
+    ("negative wall beta", setter("walls", 1, "beta", value=-0.5), "walls[1].beta", "must be > 0"),
+    ("wall beta inf", setter("walls", 1, "beta", value=INF), "walls[1].beta", "finite"),
+    ("wall label not a string", setter("walls", 0, "label", value=1), "walls[0].label", "must be a string"),
+    (
+        "zero-length wall",
+        setter("walls", 2, value={"x1": 1.0, "y1": 10.0, "x2": 1.0, "y2": 10.0, "thickness": 0.1}),
+        "walls[2]",
+        "segment length must be > 0",
+    ),
+    (
+        "wall length overflows",
+        setter("walls", 2, value={"x1": -1e308, "y1": 20.0, "x2": 1e308, "y2": 20.0, "thickness": 0.1}),
+        "walls[2]",
+        "segment length must be > 0 and finite",
+    ),
+    (
+        "misspelt thickness",
+        setter("walls", 0, "thikness", value=0.2),
+        "walls[0].thikness",
+        "did you mean 'thickness'",
+    ),
+    ("wall given as disk", setter("walls", 0, "radius", value=0.2), "walls[0].radius", "unknown field"),
+    ("wall not an object", setter("walls", 1, value=[0, 0, 1, 1]), "walls[1]", "must be a JSON object"),
+    ("walls not a list", setter("walls", value={"x1": 0}), "walls", "must be a JSON array"),
+    ("misspelt walls", setter("wall", value=[]), "wall", "did you mean 'walls'"),
     ("unknown top-level key", setter("destination", value=[]), "destination", "did you mean 'destinations'"),
     ("no destinations", setter("destinations", value=[]), "destinations", "at least one destination"),
     ("destinations missing", deleter("destinations"), "destinations", "required"),
@@ -135,6 +175,18 @@ INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
         setter("destinations", 1, value={"name": "pillar spot", "x": 0.3, "y": -0.4}),
         "destinations[1]",
         "inside obstacles[0] ('pillar')",
+    ),
+    (
+        "destination inside a wall",
+        setter("destinations", 2, value={"name": "in the wall", "x": 9.95, "y": 4.0}),
+        "destinations[2]",
+        "inside walls[1] from (10, -3) to (10, 10) thickness 0.15",
+    ),
+    (
+        "destination inside a wall's rounded end",
+        setter("destinations", 2, value={"name": "corner", "x": -5.05, "y": -3.05}),
+        "destinations[2]",
+        "inside walls[0] ('south wall')",
     ),
     ("zero wheelbase", setter("chair", "wheelbase", value=0.0), "chair.wheelbase", "must be > 0"),
     (
@@ -241,6 +293,36 @@ def test_destination_on_the_rim_of_an_obstacle_is_allowed() -> None:
     data = valid_plan()
     data["destinations"][0] = {"name": "rim", "x": 1.0, "y": 0.0}
     assert parse_plan(data).destination("rim").x == 1.0
+
+
+def test_destination_on_the_surface_of_a_wall_is_allowed() -> None:
+    # As for disks: only strictly inside the wall's thickness is a typo; standing room is clearance_problems'.
+    data = valid_plan()
+    data["walls"][1]["thickness"] = 0.25  # half of it, 0.125, and 10 - 9.875 are exact in binary
+    data["destinations"][0] = {"name": "against the wall", "x": 9.875, "y": 4.0}
+    assert parse_plan(data).destination("against the wall").x == 9.875
+
+
+def test_wall_problems_are_reported_with_the_others() -> None:
+    data = valid_plan()
+    data["walls"][0]["thickness"] = 0
+    data["walls"][2] = {"x1": 3.0, "y1": 3.0, "x2": 3.0, "y2": 3.0, "thickness": 0.1}
+    data["obstacles"][1]["radius"] = -1
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    assert set(caught.value.paths) == {"walls[0].thickness", "walls[2]", "obstacles[1].radius"}
+    assert "walls[2]: segment length must be > 0 and finite, got 0.0 from (3, 3) to (3, 3)" in str(caught.value)
+
+
+def test_a_destination_inside_a_disk_and_a_wall_gets_both_issues() -> None:
+    data = valid_plan()
+    data["obstacles"].append({"x": 10.0, "y": 4.0, "radius": 0.3, "label": "radiator"})
+    data["destinations"][2] = {"name": "radiator", "x": 10.0, "y": 4.1}
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    messages = [message for path, message in caught.value.issues if path == "destinations[2]"]
+    assert len(messages) == 2
+    assert "inside obstacles[4] ('radiator')" in messages[0] and "inside walls[1]" in messages[1]
 
 
 def test_root_must_be_an_object() -> None:

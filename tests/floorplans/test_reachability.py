@@ -1,19 +1,26 @@
-"""The shipped plans are solvable by the planner's plain LbCS controller.
+"""The shipped plans are solvable by the planner.
 
-Care home: every destination from the entrance, start heading pointing at the destination, in the
-mode the service uses (sampled, 20 Hz). Paper examples: in both modes, from several start headings
-(the paper says only that θ0 was "randomly generated").
+Care home: with routing (planner.Router waypoints, then LbCS from waypoint to waypoint), in the mode the
+service uses (sampled, 20 Hz), every destination from the entrance and from every other destination;
+trips into the staff stores are refused before moving because their doors are too narrow. Plain LbCS
+(no route) is no longer expected to reach every room from the entrance: the home has real walls and
+doors now, and a potential field alone stops behind the first wall between it and the goal.
+
+Paper examples: plain LbCS in both modes, from several start headings (the paper says only that θ0 was
+"randomly generated").
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import pytest
 
 from floorplans import FloorPlan, load_plan
+from floorplans.generate_care_home import STORE_POINTS
 from floorplans.generate_paper_examples import CHECK_HEADINGS
-from planner import ChairGeometry, Gains, Scene, simulate
+from planner import ChairGeometry, Gains, Router, Scene, simulate
 
 
 def planner_inputs(plan: FloorPlan) -> tuple[Scene, ChairGeometry, Gains]:
@@ -25,34 +32,129 @@ def planner_inputs(plan: FloorPlan) -> tuple[Scene, ChairGeometry, Gains]:
         max_wheel_speed=plan.chair.max_wheel_speed,
     )
     gains = Gains(alpha=plan.gains.alpha, beta=plan.gains.beta, chi=plan.gains.chi)
-    labels = tuple(obstacle.label or "" for obstacle in plan.obstacles)
-    scene = Scene.from_arrays(*plan.obstacle_arrays(default_beta=plan.gains.beta), labels=labels)
+    scene = Scene.from_arrays(
+        *plan.obstacle_arrays(default_beta=plan.gains.beta),
+        labels=tuple(obstacle.label or "" for obstacle in plan.obstacles),
+        walls=plan.wall_array(default_beta=plan.gains.beta),
+        wall_labels=tuple(wall.label or "" for wall in plan.walls),
+    )
     return scene, chair, gains
 
 
+@dataclass(frozen=True)
+class CareHome:
+    plan: FloorPlan
+    scene: Scene
+    chair: ChairGeometry
+    gains: Gains
+    router: Router
+
+
 CARE_HOME = load_plan("care_home")
-
-
-@pytest.mark.parametrize("name", [d.name for d in CARE_HOME.destinations if d.name != "entrance"])
-def test_care_home_destination_is_reachable_from_the_entrance(name: str) -> None:
+REACHABLE = [d.name for d in CARE_HOME.destinations if d.name not in STORE_POINTS]
+# The tea room → hall trips once stalled in the tea room's 1.4 m doorway: the chair switched to a
+# waypoint 9.5 m away, and L = H (α + Σ β/W) scales the jambs' repulsion with H = ½|x − waypoint|², so
+# the door's mouth became a local minimum. The router now splits legs longer than 4 r_w; these pairs
+# are kept in the suite as the regression for it.
+@pytest.fixture(scope="module")
+def care_home() -> CareHome:
     scene, chair, gains = planner_inputs(CARE_HOME)
-    start, goal = CARE_HOME.destination("entrance"), CARE_HOME.destination(name)
+    # One router for every trip: its clearance grid is the costly part.
+    return CareHome(CARE_HOME, scene, chair, gains, Router(scene, chair.protective_radius))
+
+
+def pair_params() -> list[object]:
+    params = []
+    for start in REACHABLE:
+        for goal in REACHABLE:
+            if start == goal:
+                continue
+            params.append(pytest.param(start, goal, id=f"{start} -> {goal}"))
+    return params
+
+
+@pytest.mark.parametrize(("start_name", "goal_name"), pair_params())
+def test_care_home_destination_is_reachable_with_routing(care_home: CareHome, start_name: str, goal_name: str) -> None:
+    start, goal = care_home.plan.destination(start_name), care_home.plan.destination(goal_name)
     heading = math.atan2(goal.y - start.y, goal.x - start.x)
     result = simulate(
-        scene,
-        chair,
-        gains,
+        care_home.scene,
+        care_home.chair,
+        care_home.gains,
         (start.x, start.y, heading),
         (goal.x, goal.y),
         mode="sampled",
         dt=0.05,
+        route=True,
+        router=care_home.router,
         record=False,
     )
     assert result.status == "arrived", result.reason
     assert result.min_clearance > 0
     assert math.hypot(result.final_pose[0] - goal.x, result.final_pose[1] - goal.y) < 0.05
-    # A nearly straight trip: the design keeps furniture off the line, so no long detours.
-    assert result.path_length < 1.25 * math.hypot(goal.x - start.x, goal.y - start.y)
+    # The chair follows its route: no long detours around the waypoints.
+    route = care_home.router.route((start.x, start.y), (goal.x, goal.y))
+    assert result.path_length < 1.15 * route.length
+
+
+@pytest.mark.parametrize("store", list(STORE_POINTS))
+@pytest.mark.parametrize("start_name", REACHABLE)
+def test_store_rooms_are_refused_before_moving(care_home: CareHome, store: str, start_name: str) -> None:
+    # Their 0.8 m doors are narrower than the chair's protective disk (2 r_w ≈ 1.06 m).
+    start = care_home.plan.destination(start_name)
+    result = simulate(
+        care_home.scene,
+        care_home.chair,
+        care_home.gains,
+        (start.x, start.y, 0.0),
+        STORE_POINTS[store],
+        mode="sampled",
+        dt=0.05,
+        route=True,
+        router=care_home.router,
+        record=False,
+    )
+    assert result.status == "rejected"
+    assert result.reason.startswith("no gap wide enough"), result.reason
+    narrowest = float(result.reason.split("narrowest ")[1].split(" m")[0])
+    assert narrowest < 2 * care_home.chair.protective_radius
+    assert result.steps == 0 and result.path_length == 0.0
+
+
+def test_plain_lbcs_keeps_clearance_but_needs_routing_in_the_care_home(care_home: CareHome) -> None:
+    # Without a route the paper's controller still never touches a wall or a piece of furniture, and every
+    # trip ends with arrived or stalled; but the walls between the entrance and most rooms trap it.
+    entrance = care_home.plan.destination("entrance")
+    statuses = []
+    for name in REACHABLE:
+        if name == "entrance":
+            continue
+        goal = care_home.plan.destination(name)
+        heading = math.atan2(goal.y - entrance.y, goal.x - entrance.x)
+        result = simulate(
+            care_home.scene,
+            care_home.chair,
+            care_home.gains,
+            (entrance.x, entrance.y, heading),
+            (goal.x, goal.y),
+            mode="sampled",
+            dt=0.05,
+            record=False,
+        )
+        assert result.min_clearance > 0, name
+        statuses.append(result.status)
+    assert set(statuses) <= {"arrived", "stalled"}
+    assert statuses.count("stalled") >= len(statuses) // 2  # the layout is meant to need routing
+
+
+def test_the_planners_cli_scene_has_the_walls() -> None:
+    # `python -m planner simulate care_home --route` builds its scene with plan.wall_array.
+    from planner.cli import plan_scene
+
+    scene, _, gains = planner_inputs(CARE_HOME)
+    cli_scene = plan_scene(CARE_HOME, gains)
+    assert cli_scene.walls.shape == (len(CARE_HOME.walls), 6)
+    assert (cli_scene.walls == scene.walls).all() and cli_scene.count == scene.count
 
 
 @pytest.mark.parametrize("mode,dt", [("paper", 0.01), ("sampled", 0.05)])

@@ -221,3 +221,37 @@ def test_invariants_hold_with_walls_and_routes(chair: ChairGeometry, gain: Gains
     assert wall_clearances(scene, chair, trace.x, trace.y).min() > 0
     assert result.min_clearance > 0
     assert result.time_s <= 2 * 120.0 + dt
+
+
+def test_router_cache_builds_each_grid_once_and_routes_are_remembered() -> None:
+    from planner import RouterCache
+
+    cache = RouterCache(size=2)
+    scene = cup()
+    first = cache.get(("cup", 1, CHAIR.protective_radius), scene, CHAIR.protective_radius)
+    assert cache.get(("cup", 1, CHAIR.protective_radius), scene, CHAIR.protective_radius) is first
+    route = first.route((0.0, 0.0), (10.0, 0.0))
+    assert first.route((0.0, 0.0), (10.0, 0.0)) is route
+    # A new plan version is a new grid; the least recently used entry goes when the cache is full.
+    cache.get(("cup", 2, CHAIR.protective_radius), scene, CHAIR.protective_radius)
+    cache.get(("cup", 3, CHAIR.protective_radius), scene, CHAIR.protective_radius)
+    assert cache.get(("cup", 1, CHAIR.protective_radius), scene, CHAIR.protective_radius) is not first
+
+
+def test_long_legs_are_split_so_far_targets_do_not_trap_the_chair_in_doorways() -> None:
+    router = Router(doorway(1.4), CHAIR.protective_radius)
+    route = router.route((0.0, -2.0), (9.0, -1.5))
+    legs = np.hypot(*np.diff(np.vstack([[0.0, -2.0], route.waypoints]), axis=0).T)
+    assert legs.max() <= router.max_leg + 1e-9
+
+
+def test_comfort_ramp_limits_speeding_up_but_never_slowing_down() -> None:
+    ramped = ChairGeometry(0.56, 0.17, 0.28, 5.9, max_wheel_accel=2.0)
+    scene = cup()
+    result = simulate(scene, ramped, GAINS, (0.0, 0.0, 0.0), (10.0, 0.0), route=True)
+    assert result.status is Status.ARRIVED, result.reason
+    trace = result.trace
+    speed = np.maximum(np.abs(trace.v_right), np.abs(trace.v_left))
+    assert speed[0] <= 2.0 * 0.05 + 1e-12  # from rest
+    assert np.all(np.diff(speed)[:-1] <= 2.0 * 0.05 + 1e-9)
+    assert np.all(trace.L_dot <= 0)
