@@ -34,9 +34,12 @@ ROUTE_MEMO = 256
 ROUTER_CACHE = 16
 #: Longest leg between waypoints, in protective radii.
 MAX_LEG_RADII = 4.0
-#: Grid cells: at most this many, and no coarser than r_w / CELLS_PER_RADIUS.
-MAX_CELLS = 600_000
-CELLS_PER_RADIUS = 5.0
+#: Grid cells: no coarser than r_w / CELLS_PER_RADIUS unless that would make more than MAX_CELLS.
+#: Fine cells matter: a gap is found only if a cell centre lies where the clearance suffices.
+MAX_CELLS = 2_000_000
+CELLS_PER_RADIUS = 20.0
+#: Clearances are computed exactly up to this many r_w from an obstacle, and capped there.
+CLEARANCE_CAP_RADII = 3.0
 
 _NEIGHBOURS = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)], dtype=np.int64)
 
@@ -58,13 +61,39 @@ class Route:
 
 
 @njit(**_JIT)
-def _clearance_field(x0, y0, cell, nx, ny, ox, oy, r, walls_raw):
-    field = np.empty((ny, nx))
-    for j in range(ny):
-        py = y0 + (j + 0.5) * cell
-        for i in range(nx):
-            px = x0 + (i + 0.5) * cell
-            field[j, i] = kernels.segment_clearance(px, py, px, py, ox, oy, r, walls_raw)
+def _clearance_field(x0, y0, cell, nx, ny, ox, oy, r, walls_raw, cap):
+    """Distance from each cell centre to the nearest obstacle surface (negative inside), capped at
+    `cap`. Each obstacle visits only the cells within `cap` of it, so the cost grows with the obstacles'
+    count, not with the count times the grid."""
+    field = np.full((ny, nx), cap)
+    for k in range(ox.size):
+        reach = r[k] + cap
+        i0 = max(0, int((ox[k] - reach - x0) / cell))
+        i1 = min(nx - 1, int((ox[k] + reach - x0) / cell) + 1)
+        j0 = max(0, int((oy[k] - reach - y0) / cell))
+        j1 = min(ny - 1, int((oy[k] + reach - y0) / cell) + 1)
+        for j in range(j0, j1 + 1):
+            py = y0 + (j + 0.5) * cell
+            for i in range(i0, i1 + 1):
+                px = x0 + (i + 0.5) * cell
+                gap = math.sqrt((px - ox[k]) ** 2 + (py - oy[k]) ** 2) - r[k]
+                if gap < field[j, i]:
+                    field[j, i] = gap
+    for k in range(walls_raw.shape[0]):
+        ax, ay, bx, by = walls_raw[k, 0], walls_raw[k, 1], walls_raw[k, 2], walls_raw[k, 3]
+        half = 0.5 * walls_raw[k, 4]
+        reach = half + cap
+        i0 = max(0, int((min(ax, bx) - reach - x0) / cell))
+        i1 = min(nx - 1, int((max(ax, bx) + reach - x0) / cell) + 1)
+        j0 = max(0, int((min(ay, by) - reach - y0) / cell))
+        j1 = min(ny - 1, int((max(ay, by) + reach - y0) / cell) + 1)
+        for j in range(j0, j1 + 1):
+            py = y0 + (j + 0.5) * cell
+            for i in range(i0, i1 + 1):
+                px = x0 + (i + 0.5) * cell
+                gap = math.sqrt(kernels._point_segment_distance2(px, py, ax, ay, bx - ax, by - ay)) - half
+                if gap < field[j, i]:
+                    field[j, i] = gap
     return field
 
 
@@ -146,6 +175,8 @@ def _widest(field, start_j, start_i, goal_j, goal_i, neighbours):
             if jj < 0 or jj >= ny or ii < 0 or ii >= nx:
                 continue
             through = min(width, field[jj, ii]) if not (jj == goal_j and ii == goal_i) else width
+            if neighbours[n, 0] != 0 and neighbours[n, 1] != 0:
+                through = min(through, field[j, ii], field[jj, i])  # no corner cutting, as in A*
             if through > best[jj, ii] and field[jj, ii] > 0.0:
                 best[jj, ii] = through
                 heapq.heappush(heap, (-through, jj * nx + ii))
@@ -181,7 +212,8 @@ class Router:
         self.nx = max(2, math.ceil((xmax - xmin) / self.cell))
         self.ny = max(2, math.ceil((ymax - ymin) / self.cell))
         s = self.scene
-        self.field = _clearance_field(self.x0, self.y0, self.cell, self.nx, self.ny, s.x, s.y, s.radius, self._walls)
+        self.field = _clearance_field(self.x0, self.y0, self.cell, self.nx, self.ny, s.x, s.y, s.radius, self._walls,
+                                      CLEARANCE_CAP_RADII * self.radius)
 
     def _extend(self, *points: tuple[float, float]) -> None:
         """Grow the grid to take in `points` (with the usual padding) when they lie outside it."""
@@ -243,8 +275,9 @@ class Router:
         found: list[tuple[float, list[tuple[float, float]], float]] = []
         for fraction in reversed(MARGINS):  # tightest first: it is the shortest
             margin = fraction * self.radius
-            # Cell centres need half a cell more, so the segments between them keep the margin too.
-            free = self.field > self.radius + margin + 0.5 * self.cell
+            # Between two neighbouring free centres the clearance dips by at most 0.71 cell (the field is
+            # 1-Lipschitz); the margin, at least a cell, absorbs that, so the chair's disk stays clear.
+            free = self.field > self.radius + margin
             cells = _astar(free, sj, si, gj, gi, _NEIGHBOURS)
             if cells.shape[0] == 0:
                 break
@@ -276,8 +309,8 @@ class Router:
         width = float(_widest(self.field, sj, si, gj, gi, _NEIGHBOURS))
         if not math.isfinite(width) or width <= 0.0:
             return "destination enclosed: no way leads there from the start, whatever the chair's size"
-        return (f"no gap wide enough for this chair: narrowest {2.0 * width:.2f} m, "
-                f"chair needs {2.0 * (self.radius + MARGINS[-1] * self.radius):.2f} m")
+        return (f"no gap wide enough for this chair: narrowest {2.0 * width:.3f} m, "
+                f"chair needs {2.0 * (self.radius + MARGINS[-1] * self.radius):.3f} m")
 
 
 class RouterCache:
