@@ -1,0 +1,117 @@
+"""The application factory: ``create_app(settings)`` wires database, runner, auth and routers."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from floorplans import FloorPlanError
+from service import __version__
+from service.auth import KeyRing
+from service.chairs.views import router as chairs_router
+from service.dashboard import mount_dashboard
+from service.db import make_engine, make_session_factory, unit_of_work, upgrade_database
+from service.errors import install_error_handlers
+from service.floorplans.service import location_of
+from service.floorplans.views import router as floorplans_router
+from service.health import public_router as health_public_router
+from service.health import router as health_router
+from service.reports.views import router as reports_router
+from service.settings import Settings
+from service.trips.runner import TripRunner
+from service.trips.service import recover_interrupted_trips
+from service.trips.views import navigate_router
+from service.trips.views import router as trips_router
+
+log = logging.getLogger("service")
+
+DESCRIPTION = """
+Drives autonomous wheelchairs around a care home with the Lyapunov-based control scheme of Kumar,
+Vanualailai & Prasad (PeerJ CS 2021). Lengths are metres, angles radians, wheel speeds rad/s, times
+seconds (UTC for timestamps). Every endpoint except `/healthz` needs `Authorization: Bearer <key>`;
+viewer keys may only read.
+"""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+    engine = make_engine(settings)
+    session_factory = make_session_factory(engine)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        upgrade_database(engine)
+        with unit_of_work(session_factory) as session:
+            recover_interrupted_trips(session)
+        if not settings.parsed_api_keys:
+            log.warning("no API keys configured (WHEELCHAIR_NAV_API_KEYS): every request will get 401")
+        runner = TripRunner(settings, session_factory)
+        app.state.runner = runner
+        await runner.start()
+        try:
+            yield
+        finally:
+            await runner.shutdown()
+            engine.dispose()
+
+    app = FastAPI(
+        title="wheelchair-nav",
+        version=__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.session_factory = session_factory
+    app.state.key_ring = KeyRing(settings.parsed_api_keys)
+
+    install_error_handlers(app)
+    app.add_exception_handler(RequestValidationError, _validation_error_response)
+    app.include_router(health_public_router)
+    app.include_router(health_router)
+    app.include_router(floorplans_router)
+    app.include_router(chairs_router)
+    app.include_router(navigate_router)
+    app.include_router(trips_router)
+    app.include_router(reports_router)
+    mount_dashboard(app)
+    return app
+
+
+async def _validation_error_response(request: Request, error: Exception) -> JSONResponse:
+    """FastAPI's 422, with the floor-plan package's cross-field problems split into one entry per field."""
+    assert isinstance(error, RequestValidationError)
+    details: list[dict[str, object]] = []
+    for detail in error.errors():
+        cause = (detail.get("ctx") or {}).get("error")
+        if isinstance(cause, FloorPlanError):
+            for path, message in cause.issues:
+                details.append({"type": "value_error", "loc": [*detail["loc"], *location_of(path)], "msg": message})
+            continue
+        details.append({key: value for key, value in detail.items() if key != "ctx"} | _ctx_text(detail))
+    return JSONResponse(status_code=422, content=_json_safe(jsonable_encoder({"detail": details})))
+
+
+def _json_safe(value: object) -> object:
+    """NaN and ±Infinity (accepted by Python's JSON parser, so they can be echoed back) as strings."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {key: _json_safe(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(item) for item in value]
+    return value
+
+
+def _ctx_text(detail: dict[str, object]) -> dict[str, object]:
+    ctx = detail.get("ctx")
+    if not isinstance(ctx, dict):
+        return {}
+    return {"ctx": {key: str(value) if isinstance(value, Exception) else value for key, value in ctx.items()}}

@@ -1,0 +1,1 @@
+"""Registered wheelchairs: profile, persisted pose and status."""

@@ -1,0 +1,48 @@
+"""ORM model of a chair: its profile, where it is and whether it may be sent somewhere."""
+
+from __future__ import annotations
+
+import datetime as dt
+from enum import StrEnum
+
+from sqlalchemy import Float, ForeignKey, String
+from sqlalchemy.orm import Mapped, mapped_column
+
+from service.db import Base, UTCDateTime, utcnow
+from service.planning import ChairSize
+
+
+class ChairStatus(StrEnum):
+    IDLE = "idle"  # may be sent on a trip
+    BUSY = "busy"  # has a queued or running trip
+    STOPPED = "stopped"  # emergency-stopped or interrupted; needs POST /chairs/{id}/release
+    OFFLINE = "offline"  # its driver reported unhealthy
+
+
+class ChairRecord(Base):
+    __tablename__ = "chairs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    floorplan_id: Mapped[int] = mapped_column(ForeignKey("floorplans.id", ondelete="RESTRICT"), index=True)
+    driver: Mapped[str] = mapped_column(String(20), comment="driver kind: 'sim'")
+    wheelbase: Mapped[float] = mapped_column(Float, comment="m")
+    wheel_radius: Mapped[float] = mapped_column(Float, comment="m")
+    eta: Mapped[float] = mapped_column(Float, comment="m, axle centre to centre point")
+    max_wheel_speed: Mapped[float] = mapped_column(Float, comment="rad/s")
+    # The last known pose; the next trip starts here, also after a restart.
+    pose_x: Mapped[float] = mapped_column(Float, comment="m")
+    pose_y: Mapped[float] = mapped_column(Float, comment="m")
+    pose_theta: Mapped[float] = mapped_column(Float, comment="rad")
+    status: Mapped[str] = mapped_column(String(20), default=ChairStatus.IDLE.value)
+    status_reason: Mapped[str | None] = mapped_column(String(500), default=None)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+    updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
+
+    @property
+    def size(self) -> ChairSize:
+        return ChairSize(self.wheelbase, self.wheel_radius, self.eta, self.max_wheel_speed)
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return (self.pose_x, self.pose_y, self.pose_theta)

@@ -1,0 +1,125 @@
+"""Chair logic: registration checks, emergency stop and release."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
+
+from floorplans import Chair as ChairProfile
+from planner import InvalidParameter
+from service.chairs.models import ChairRecord, ChairStatus
+from service.chairs.schemas import ChairCreate
+from service.errors import ConflictError, InvalidInputError, NotFoundError
+from service.floorplans.models import FloorPlanRecord
+from service.planning import ChairSize, position_clearance_problem
+from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
+
+if TYPE_CHECKING:
+    from service.trips.runner import TripRunner
+
+
+def list_chairs(session: Session) -> list[ChairRecord]:
+    return list(session.scalars(select(ChairRecord).order_by(ChairRecord.id)))
+
+
+def get_chair(session: Session, chair_id: int) -> ChairRecord:
+    chair = session.get(ChairRecord, chair_id)
+    if chair is None:
+        raise NotFoundError(f"chair {chair_id} not found")
+    return chair
+
+
+def current_trip_ids(session: Session, chair_ids: list[int]) -> dict[int, int]:
+    """chair id → id of its queued or running trip, for the chairs that have one."""
+    if not chair_ids:
+        return {}
+    rows = session.execute(
+        select(TripRecord.chair_id, TripRecord.id).where(
+            TripRecord.chair_id.in_(chair_ids), TripRecord.status.in_(ACTIVE_TRIP_STATUSES)
+        )
+    )
+    return {chair_id: trip_id for chair_id, trip_id in rows}
+
+
+def profile_of(chair: ChairRecord) -> ChairProfile:
+    return ChairProfile(
+        wheelbase=chair.wheelbase,
+        wheel_radius=chair.wheel_radius,
+        eta=chair.eta,
+        max_wheel_speed=chair.max_wheel_speed,
+    )
+
+
+def create_chair(session: Session, data: ChairCreate) -> ChairRecord:
+    plan_record = session.get(FloorPlanRecord, data.floorplan_id)
+    if plan_record is None:
+        raise InvalidInputError.at(("body", "floorplan_id"), f"no floor plan with id {data.floorplan_id}")
+    if session.scalar(select(ChairRecord.id).where(ChairRecord.name == data.name)) is not None:
+        raise ConflictError(f"a chair named {data.name!r} already exists")
+    plan = plan_record.plan()
+    profile = data.profile or plan.chair
+    if profile is None:
+        raise InvalidInputError.at(("body", "profile"), "required: floor plan has no default chair to take it from")
+    size = ChairSize(profile.wheelbase, profile.wheel_radius, profile.eta, profile.max_wheel_speed)
+    try:
+        size.geometry()
+    except InvalidParameter as error:
+        raise InvalidInputError.at(("body", "profile", error.field), str(error)) from None
+    # Every destination of the plan must stay reachable-standing for every chair registered on it.
+    too_close = plan.clearance_problems(size.protective_radius)
+    if too_close:
+        raise InvalidInputError(
+            [(("body", "profile"), f"chair too large for floor plan {plan.name!r}: {p}") for p in too_close]
+        )
+    problem = position_clearance_problem(plan, size.protective_radius, data.pose.x, data.pose.y)
+    if problem:
+        raise InvalidInputError.at(("body", "pose"), f"the chair cannot stand there: {problem}")
+    chair = ChairRecord(
+        name=data.name,
+        floorplan_id=data.floorplan_id,
+        driver=data.driver,
+        wheelbase=size.wheelbase,
+        wheel_radius=size.wheel_radius,
+        eta=size.eta,
+        max_wheel_speed=size.max_wheel_speed,
+        pose_x=data.pose.x,
+        pose_y=data.pose.y,
+        pose_theta=data.pose.theta,
+        status=ChairStatus.IDLE.value,
+    )
+    session.add(chair)
+    session.flush()
+    return chair
+
+
+def emergency_stop(session: Session, chair_id: int, runner: TripRunner, reason: str | None) -> ChairRecord:
+    """Halt the chair now; its trip (if any) ends ``cancelled``; the chair stays ``stopped`` till released."""
+    get_chair(session, chair_id)  # 404 before anything happens
+    why = f"emergency stop: {reason}" if reason else "emergency stop"
+    # The runner halts the wheels first and finishes the trip in its own transaction; only then does
+    # this request write, so the two never hold SQLite's write lock against each other.
+    runner.emergency_stop(chair_id, why)
+    session.execute(
+        update(ChairRecord)
+        .where(ChairRecord.id == chair_id)
+        .values(status=ChairStatus.STOPPED.value, status_reason=why)
+    )
+    chair = session.get(ChairRecord, chair_id, populate_existing=True)
+    assert chair is not None
+    return chair
+
+
+def release(session: Session, chair_id: int, runner: TripRunner) -> ChairRecord:
+    """``stopped``/``offline`` → ``idle``; an offline chair only once its driver reports healthy again."""
+    chair = get_chair(session, chair_id)
+    if chair.status not in (ChairStatus.STOPPED, ChairStatus.OFFLINE):
+        raise ConflictError(f"chair {chair_id} is {chair.status}, not stopped; nothing to release")
+    health = runner.driver_health(chair_id)
+    if not health.ok:
+        raise ConflictError(f"chair {chair_id} is still not healthy: {health.detail}")
+    chair.status = ChairStatus.IDLE.value
+    chair.status_reason = None
+    session.flush()
+    return chair

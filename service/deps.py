@@ -1,0 +1,56 @@
+"""FastAPI dependencies shared by the routers: the unit-of-work session and the app's long-lived parts."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy.orm import Session
+
+from service.db import unit_of_work
+from service.trips.runner import TripRunner
+
+
+async def get_session(request: Request) -> AsyncIterator[Session]:
+    """One unit of work per request: committed when the handler returns, rolled back when it raises.
+
+    Async so that opening the session (no I/O yet) costs no trip to the thread pool; the commit or
+    rollback, which does I/O, runs in the pool. Fewer thread hops per request keep the event loop,
+    and with it the trips' control ticks, on time.
+    """
+    work = unit_of_work(request.app.state.session_factory)
+    session = work.__enter__()
+    try:
+        yield session
+    except BaseException as error:
+        await run_in_threadpool(work.__exit__, type(error), error, error.__traceback__)
+        raise
+    await run_in_threadpool(work.__exit__, None, None, None)
+
+
+async def get_read_session(request: Request) -> AsyncIterator[Session]:
+    """A session for the small, hot reads (a trip, a chair) that run on the event loop itself.
+
+    In SQLite's WAL mode a read never waits for a lock and these take well under a millisecond, which
+    is cheaper than the two thread-pool hops a unit of work costs (~1 ms of CPU per request, measured)
+    and so leaves more of the loop to the control ticks. Nothing is written, so nothing is committed.
+    Large reads (telemetry, floor-plan documents) still go through ``SessionDep`` in the pool.
+    """
+    session: Session = request.app.state.session_factory()
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+async def get_runner(request: Request) -> TripRunner:
+    return request.app.state.runner
+
+
+# scope="function": commit before the response is sent, so a 2xx means the change is durable and a
+# failed commit becomes a 500 instead of a success the client already saw.
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+ReadSessionDep = Annotated[Session, Depends(get_read_session, scope="function")]
+RunnerDep = Annotated[TripRunner, Depends(get_runner)]

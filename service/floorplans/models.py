@@ -1,0 +1,29 @@
+"""ORM model of a stored floor plan: the plan's JSON document plus bookkeeping."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from sqlalchemy import String, Text
+from sqlalchemy.orm import Mapped, mapped_column
+
+from floorplans import FloorPlan
+from service.db import Base, UTCDateTime, utcnow
+
+
+class FloorPlanRecord(Base):
+    __tablename__ = "floorplans"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True, comment="the plan's name, unique")
+    # The plan exactly as the floorplans package writes it; the format has one owner, not two.
+    document: Mapped[str] = mapped_column(Text, comment="floor-plan JSON (floorplans.FloorPlan)")
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+    updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
+
+    def plan(self) -> FloorPlan:
+        return FloorPlan.model_validate_json(self.document)
+
+    def store(self, plan: FloorPlan) -> None:
+        self.name = plan.name
+        self.document = plan.to_json(indent=None)

@@ -1,0 +1,84 @@
+"""HTTP routes of floor plans (thin: parse, call the service, shape the answer)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Response, status
+
+from service.auth import authorize
+from service.deps import SessionDep
+from service.floorplans import service
+from service.floorplans.models import FloorPlanRecord
+from service.floorplans.schemas import DestinationList, FloorPlanRead, FloorPlanSummary, FloorPlanWrite
+
+router = APIRouter(prefix="/floorplans", tags=["floor plans"], dependencies=[Depends(authorize)])
+
+_PLAN_ID_DOC = {404: {"description": "no floor plan with this id"}}
+
+
+def to_read(record: FloorPlanRecord) -> FloorPlanRead:
+    plan = record.plan()
+    return FloorPlanRead.model_validate(
+        {**dict(plan), "id": record.id, "created_at": record.created_at, "updated_at": record.updated_at}
+    )
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=FloorPlanRead,
+    responses={409: {"description": "a plan with this name exists"}},
+)
+def create_floorplan(plan: FloorPlanWrite, session: SessionDep) -> FloorPlanRead:
+    """Store a floor plan (the floor-plan JSON format); answers the plan with its new `id`."""
+    return to_read(service.create_plan(session, plan))
+
+
+@router.get("", response_model=list[FloorPlanSummary])
+def list_floorplans(session: SessionDep) -> list[FloorPlanSummary]:
+    """All stored floor plans, oldest first."""
+    summaries = []
+    for record in service.list_plans(session):
+        plan = record.plan()
+        summaries.append(
+            FloorPlanSummary(
+                id=record.id,
+                name=plan.name,
+                units=plan.units,
+                obstacle_count=len(plan.obstacles),
+                destinations=plan.destination_names,
+                updated_at=record.updated_at,
+            )
+        )
+    return summaries
+
+
+@router.get("/{floorplan_id}", response_model=FloorPlanRead, responses=_PLAN_ID_DOC)
+def get_floorplan(floorplan_id: int, session: SessionDep) -> FloorPlanRead:
+    return to_read(service.get_plan(session, floorplan_id))
+
+
+@router.get("/{floorplan_id}/destinations", response_model=DestinationList, responses=_PLAN_ID_DOC)
+def list_destinations(floorplan_id: int, session: SessionDep) -> DestinationList:
+    """The named points chairs on this floor can be sent to (`POST /navigate` with `destination`)."""
+    plan = service.get_plan(session, floorplan_id).plan()
+    return DestinationList(floorplan_id=floorplan_id, destinations=list(plan.destinations))
+
+
+@router.put(
+    "/{floorplan_id}",
+    response_model=FloorPlanRead,
+    responses={**_PLAN_ID_DOC, 409: {"description": "name taken, or a chair on this plan is on a trip"}},
+)
+def replace_floorplan(floorplan_id: int, plan: FloorPlanWrite, session: SessionDep) -> FloorPlanRead:
+    """Replace the whole plan; refused while a chair on it is moving or when a chair would be stranded."""
+    return to_read(service.replace_plan(session, floorplan_id, plan))
+
+
+@router.delete(
+    "/{floorplan_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses={**_PLAN_ID_DOC, 409: {"description": "a chair uses this plan"}},
+)
+def delete_floorplan(floorplan_id: int, session: SessionDep) -> Response:
+    service.delete_plan(session, floorplan_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)

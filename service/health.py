@@ -1,0 +1,54 @@
+"""Liveness, readiness, metrics, and who the presented key is."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import JSONResponse, PlainTextResponse
+from pydantic import BaseModel, Field
+
+from service.auth import CurrentPrincipal, authorize
+from service.db import database_is_reachable
+from service.deps import RunnerDep
+from service.settings import Role
+
+public_router = APIRouter(tags=["health"])
+router = APIRouter(tags=["health"], dependencies=[Depends(authorize)])
+
+
+class Health(BaseModel):
+    status: str = Field(description="'ok' while the process serves requests")
+
+
+class Readiness(BaseModel):
+    status: str = Field(description="'ready' when the database answers, else 'unavailable'")
+    database: bool = Field(description="whether a SELECT 1 on the database succeeded")
+
+
+@public_router.get("/healthz", response_model=Health)
+async def healthz() -> Health:
+    """The process is up (no key needed, no database touched)."""
+    return Health(status="ok")
+
+
+@router.get("/readyz", response_model=Readiness, responses={503: {"model": Readiness}})
+def readyz(request: Request) -> JSONResponse:
+    """The database is reachable."""
+    reachable = database_is_reachable(request.app.state.engine)
+    body = Readiness(status="ready" if reachable else "unavailable", database=reachable)
+    return JSONResponse(body.model_dump(), status_code=200 if reachable else 503)
+
+
+@router.get("/metrics", response_class=PlainTextResponse)
+async def metrics(runner: RunnerDep) -> PlainTextResponse:
+    """Control-loop and telemetry metrics in the Prometheus text format (tick lateness, batches, CPU)."""
+    return PlainTextResponse(runner.metrics.prometheus_text(), media_type="text/plain; version=0.0.4")
+
+
+class WhoAmI(BaseModel):
+    role: Role = Field(description="'caregiver' (may change state) or 'viewer' (may only read)")
+
+
+@router.get("/auth/whoami", response_model=WhoAmI, tags=["auth"])
+async def whoami(principal: CurrentPrincipal) -> WhoAmI:
+    """The role of the presented key, so a client can show only what that key may do."""
+    return WhoAmI(role=principal.role)

@@ -1,0 +1,207 @@
+"""In-process counters and histograms of the control loop, exposed at ``GET /metrics`` (Prometheus text).
+
+Tick lateness = how long after its scheduled time a tick started. A tick is *late* when that exceeds one
+control period — the chair then held its last command to the end of that command's hold time and
+paused until the tick came (see ``service.drivers.base``).
+"""
+
+from __future__ import annotations
+
+import bisect
+import gc
+import os
+import threading
+import time
+
+# Bucket upper bounds in seconds: fine below one 20 Hz period, coarse above it.
+LATENESS_BUCKETS_S: tuple[float, ...] = (
+    0.0005,
+    0.001,
+    0.002,
+    0.003,
+    0.005,
+    0.0075,
+    0.01,
+    0.015,
+    0.02,
+    0.025,
+    0.03,
+    0.04,
+    0.05,
+    0.075,
+    0.1,
+    0.2,
+    0.5,
+    1.0,
+    2.0,
+    5.0,
+)
+
+
+class Histogram:
+    def __init__(self, buckets: tuple[float, ...]) -> None:
+        self.buckets = buckets
+        self.counts = [0] * (len(buckets) + 1)  # last = +Inf
+        self.total = 0.0
+        self.count = 0
+
+    def observe(self, value: float) -> None:
+        self.counts[bisect.bisect_left(self.buckets, value)] += 1
+        self.total += value
+        self.count += 1
+
+
+class RunnerMetrics:
+    """Updated by the event loop only; read by request threads (a slightly torn read is harmless)."""
+
+    def __init__(self) -> None:
+        self.tick_lateness = Histogram(LATENESS_BUCKETS_S)
+        self.ticks_total = 0
+        self.ticks_late_total = 0
+        self.max_tick_lateness_s = 0.0
+        self.trips_started_total = 0
+        self.trips_finished_total: dict[str, int] = {}
+        self.preflights_total = 0
+        self.telemetry_batches_total = 0
+        self.telemetry_samples_total = 0
+        self.telemetry_batch_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0))
+        self.active_trips = 0
+        self.gc_pause_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5))
+        self._gc_started: float | None = None
+        self._lock = threading.Lock()  # for the counters touched from the writer thread
+
+    def watch_garbage_collector(self) -> None:
+        """Time every collection: a long one stalls the event loop and so every trip's ticks."""
+        if self._on_gc not in gc.callbacks:
+            gc.callbacks.append(self._on_gc)
+
+    def unwatch_garbage_collector(self) -> None:
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._gc_started = time.perf_counter()
+        elif self._gc_started is not None:
+            self.gc_pause_seconds.observe(time.perf_counter() - self._gc_started)
+            self._gc_started = None
+
+    def observe_tick(self, lateness_s: float, period_s: float) -> bool:
+        self.ticks_total += 1
+        self.tick_lateness.observe(lateness_s)
+        if lateness_s > self.max_tick_lateness_s:
+            self.max_tick_lateness_s = lateness_s
+        late = lateness_s > period_s
+        if late:
+            self.ticks_late_total += 1
+        return late
+
+    def observe_batch(self, samples: int, seconds: float) -> None:
+        with self._lock:
+            self.telemetry_batches_total += 1
+            self.telemetry_samples_total += samples
+            self.telemetry_batch_seconds.observe(seconds)
+
+    def trip_finished(self, status: str) -> None:
+        self.trips_finished_total[status] = self.trips_finished_total.get(status, 0) + 1
+
+    def prometheus_text(self) -> str:
+        lines: list[str] = []
+
+        def metric(name: str, kind: str, help_text: str, samples: list[tuple[str, float]]) -> None:
+            lines.append(f"# HELP {name} {help_text}")
+            lines.append(f"# TYPE {name} {kind}")
+            for labels, value in samples:
+                lines.append(f"{name}{labels} {value:.9g}")
+
+        def histogram(name: str, help_text: str, hist: Histogram) -> None:
+            samples: list[tuple[str, float]] = []
+            running = 0
+            for bound, count in zip((*hist.buckets, float("inf")), hist.counts, strict=True):
+                running += count
+                le = "+Inf" if bound == float("inf") else f"{bound:g}"
+                samples.append((f'_bucket{{le="{le}"}}', running))
+            lines.append(f"# HELP {name} {help_text}")
+            lines.append(f"# TYPE {name} histogram")
+            for suffix_labels, value in samples:
+                lines.append(f"{name}{suffix_labels} {value}")
+            lines.append(f"{name}_sum {hist.total:.9g}")
+            lines.append(f"{name}_count {hist.count}")
+
+        histogram(
+            "wheelchair_nav_tick_lateness_seconds",
+            "delay of control ticks after their schedule",
+            self.tick_lateness,
+        )
+        metric("wheelchair_nav_ticks_total", "counter", "control ticks run", [("", self.ticks_total)])
+        metric(
+            "wheelchair_nav_ticks_late_total",
+            "counter",
+            "ticks later than one control period",
+            [("", self.ticks_late_total)],
+        )
+        metric(
+            "wheelchair_nav_tick_lateness_max_seconds",
+            "gauge",
+            "largest tick delay seen",
+            [("", self.max_tick_lateness_s)],
+        )
+        metric(
+            "wheelchair_nav_active_trips",
+            "gauge",
+            "trips queued or running in this process",
+            [("", self.active_trips)],
+        )
+        metric(
+            "wheelchair_nav_trips_started_total",
+            "counter",
+            "trips handed to the runner",
+            [("", self.trips_started_total)],
+        )
+        metric(
+            "wheelchair_nav_trips_finished_total",
+            "counter",
+            "trips ended, by final status",
+            [(f'{{status="{status}"}}', count) for status, count in sorted(self.trips_finished_total.items())],
+        )
+        metric(
+            "wheelchair_nav_preflights_total",
+            "counter",
+            "pre-flight simulations run",
+            [("", self.preflights_total)],
+        )
+        metric(
+            "wheelchair_nav_telemetry_samples_total",
+            "counter",
+            "telemetry samples written",
+            [("", self.telemetry_samples_total)],
+        )
+        metric(
+            "wheelchair_nav_telemetry_batches_total",
+            "counter",
+            "telemetry batch transactions",
+            [("", self.telemetry_batches_total)],
+        )
+        histogram(
+            "wheelchair_nav_telemetry_batch_seconds",
+            "time to write one telemetry batch",
+            self.telemetry_batch_seconds,
+        )
+        histogram("wheelchair_nav_gc_pause_seconds", "duration of Python garbage collections", self.gc_pause_seconds)
+        times = os.times()
+        metric(
+            "process_cpu_seconds_total",
+            "counter",
+            "user + system CPU time of the process",
+            [("", times.user + times.system)],
+        )
+        metric(
+            "process_uptime_seconds",
+            "gauge",
+            "seconds since the metrics were created",
+            [("", time.monotonic() - _STARTED)],
+        )
+        return "\n".join(lines) + "\n"
+
+
+_STARTED = time.monotonic()

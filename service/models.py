@@ -1,0 +1,17 @@
+"""Imports every ORM model so ``Base.metadata`` is complete (Alembic's env.py and tests use it)."""
+
+from service.chairs.models import ChairRecord, ChairStatus
+from service.db import Base
+from service.floorplans.models import FloorPlanRecord
+from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus
+
+__all__ = [
+    "Base",
+    "ChairRecord",
+    "ChairStatus",
+    "FloorPlanRecord",
+    "TelemetrySampleRecord",
+    "TripRecord",
+    "TripSource",
+    "TripStatus",
+]

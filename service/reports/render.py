@@ -1,0 +1,89 @@
+"""Drawing a trip report with the planner's own ``plot_run``; runs in the renderer process (see views.py).
+
+Kept apart from the HTTP layer so the renderer process imports only numpy, the planner and matplotlib.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import os
+import threading
+import time
+from collections.abc import Hashable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from planner import ChairGeometry, Scene, Trace
+from planner.plot import PlottingUnavailable, plot_run, save_figure
+
+ImageFormat = Literal["svg", "png"]
+# The id of the SVG group holding the trip's path, for people and programs reading the SVG.
+PATH_GID = "trip-path"
+UNAVAILABLE = "trip reports need matplotlib, which is not installed here: pip install 'wheelchair-nav[plot]'"
+
+
+@dataclass(frozen=True)
+class ReportInputs:
+    """Everything ``plot_run`` needs, read from the database in one unit of work (picklable)."""
+
+    trip_id: int
+    title: str
+    trace: Trace
+    scene: Scene
+    chair: ChairGeometry
+    goal: tuple[float, float]
+    finished: bool
+    version: Hashable  # changes whenever the figure would change
+
+
+def watch_parent(parent_pid: int, interval_s: float = 0.5) -> None:
+    """Renderer-process initializer: exit as soon as the service process is gone.
+
+    The service may end without shutting the renderer down (SIGKILL, or uvicorn re-raising SIGTERM after
+    its graceful shutdown skips atexit); without this the renderer would live on as an orphan.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(interval_s)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="watch-service-process", daemon=True).start()
+
+
+def plotting_available() -> bool:
+    """Whether matplotlib can be imported, without importing it."""
+    try:
+        return importlib.util.find_spec("matplotlib") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def render(inputs: ReportInputs, image_format: ImageFormat) -> bytes:
+    """The report as SVG or PNG bytes; raises PlottingUnavailable without matplotlib."""
+    try:
+        import matplotlib
+    except ImportError as error:
+        raise PlottingUnavailable(UNAVAILABLE) from error
+    # Every sample drawn as recorded (no line simplification); stable SVG ids for the same trip.
+    with matplotlib.rc_context({"path.simplify": False, "svg.hashsalt": f"trip-{inputs.trip_id}"}):
+        figure = plot_run(inputs.trace, inputs.scene, inputs.chair, inputs.goal, title=inputs.title, waypoints=None)
+        tag_path(figure, inputs.trace)
+        buffer = io.BytesIO()
+        save_figure(figure, buffer, image_format)
+    return buffer.getvalue()
+
+
+def tag_path(figure: object, trace: Trace) -> None:
+    """Give the line drawn from the trace's (x, y) the SVG id ``trip-path``."""
+    if not len(trace):
+        return
+    for axes in figure.axes:  # type: ignore[attr-defined]
+        for line in axes.get_lines():
+            xs, ys = line.get_xdata(), line.get_ydata()
+            if len(xs) == len(trace) and np.array_equal(xs, trace.x) and np.array_equal(ys, trace.y):
+                line.set_gid(PATH_GID)
+                return

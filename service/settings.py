@@ -1,0 +1,155 @@
+"""Service configuration, read from the environment with the prefix ``WHEELCHAIR_NAV_``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+from functools import cached_property
+from pathlib import Path
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+DEFAULT_DATABASE_URL = "sqlite:///./var/wheelchair_nav.db"
+
+
+class Role(StrEnum):
+    """What a key may do: caregivers change state, viewers only read."""
+
+    CAREGIVER = "caregiver"
+    VIEWER = "viewer"
+
+
+@dataclass(frozen=True)
+class ApiKey:
+    role: Role
+    secret: str
+
+    def __repr__(self) -> str:  # keys must never end up in logs or tracebacks
+        return f"ApiKey(role={self.role.value!r}, secret=<hidden>)"
+
+
+def parse_api_keys(raw: str) -> list[ApiKey]:
+    """``"caregiver:abc,viewer:def"`` → keys; raises ValueError naming the bad entry (never the secret)."""
+    keys: list[ApiKey] = []
+    for position, entry in enumerate(part.strip() for part in raw.split(",")):
+        if not entry:
+            continue
+        role_text, separator, secret = entry.partition(":")
+        if not separator or not secret.strip():
+            raise ValueError(f"API_KEYS entry {position + 1} must look like 'role:key'")
+        try:
+            role = Role(role_text.strip().lower())
+        except ValueError:
+            raise ValueError(
+                f"API_KEYS entry {position + 1} has unknown role {role_text.strip()!r}; "
+                f"use one of {', '.join(r.value for r in Role)}"
+            ) from None
+        keys.append(ApiKey(role=role, secret=secret.strip()))
+    return keys
+
+
+class Settings(BaseSettings):
+    """Everything configurable; each field is the environment variable without its prefix."""
+
+    model_config = SettingsConfigDict(env_prefix="WHEELCHAIR_NAV_", extra="ignore", frozen=True)
+
+    database_url: str = Field(
+        default=DEFAULT_DATABASE_URL,
+        description="SQLAlchemy URL; the default is a SQLite file under ./var/ (created when missing)",
+    )
+    api_keys: SecretStr = Field(
+        default=SecretStr(""),
+        description="comma-separated role:key pairs, roles caregiver and viewer; empty = every request 401",
+    )
+    time_scale: float = Field(
+        default=1.0, gt=0, le=1000, description="simulated chairs run this many times faster than real time"
+    )
+    control_hz: float = Field(default=20.0, gt=0, le=1000, description="control ticks per second per trip")
+    telemetry_flush_s: float = Field(
+        default=0.5,
+        gt=0,
+        le=60,
+        description="seconds between telemetry/progress batch writes (one transaction each)",
+    )
+    trip_time_limit_factor: float = Field(
+        default=2.0,
+        ge=1,
+        description="a trip is stopped and failed after this many times its pre-flight time (+30 s)",
+    )
+    health_check_s: float = Field(default=1.0, gt=0, description="seconds between driver health checks on a trip")
+    host: str = Field(default="127.0.0.1", description="address `serve` binds to")
+    port: int = Field(default=8000, ge=0, le=65535, description="port `serve` listens on")
+    log_level: str = Field(default="info", description="uvicorn/service log level")
+    access_log: bool = Field(default=True, description="log one line per HTTP request (never headers or keys)")
+    warm_up_planner: bool = Field(
+        default=True, description="compile the planner's kernels at start-up so the first trip does not wait"
+    )
+    # ----- routines and their scheduler (issue 4) -----
+    timezone: str = Field(
+        default="Europe/London",
+        description="IANA time zone of the home: default for routines and for the agenda's days",
+    )
+    routine_grace_s: float = Field(
+        default=600.0,
+        gt=0,
+        description="seconds after its departure time a routine occurrence may still start (chair busy or "
+        "stopped, service down); after that it is recorded as missed",
+    )
+    routine_retry_s: float = Field(
+        default=15.0, gt=0, description="seconds between attempts while a routine's chair is busy or stopped"
+    )
+    arrive_by_margin_s: float = Field(
+        default=120.0,
+        ge=0,
+        description="seconds an arrive_by routine sets off earlier than its pre-flight ETA alone would say",
+    )
+    scheduler_enabled: bool = Field(
+        default=True, description="run the routine scheduler in this process (it fires only while it holds the lease)"
+    )
+    scheduler_lease_s: float = Field(
+        default=15.0,
+        gt=0,
+        description="seconds the scheduler lease lasts unrenewed: another process takes over at most this long "
+        "after the holder died (renewed every third of it)",
+    )
+    scheduler_poll_s: float = Field(
+        default=1.0,
+        gt=0,
+        description="seconds between the scheduler's looks at the database (lease, changes made by other "
+        "processes, retries)",
+    )
+
+    @field_validator("api_keys")
+    @classmethod
+    def _keys_parse(cls, value: SecretStr) -> SecretStr:
+        parse_api_keys(value.get_secret_value())  # fail at start-up, not on the first request
+        return value
+
+    @field_validator("timezone")
+    @classmethod
+    def _known_timezone(cls, value: str) -> str:
+        from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+        try:
+            ZoneInfo(value)
+        except (ZoneInfoNotFoundError, ValueError):
+            raise ValueError(f"unknown time zone {value!r}: use an IANA name such as 'Europe/London'") from None
+        return value
+
+    @cached_property
+    def parsed_api_keys(self) -> list[ApiKey]:
+        return parse_api_keys(self.api_keys.get_secret_value())
+
+    @property
+    def control_period_s(self) -> float:
+        """Wall-clock seconds between two ticks of one trip."""
+        return 1.0 / self.control_hz
+
+    def sqlite_path(self) -> Path | None:
+        """The database file when the URL is a SQLite file, else None."""
+        prefix = "sqlite:///"
+        if not self.database_url.startswith(prefix):
+            return None
+        path = self.database_url[len(prefix) :].split("?", 1)[0]
+        return None if path in ("", ":memory:") else Path(path)

@@ -1,0 +1,989 @@
+// wheelchair-nav dashboard: one page, plain JavaScript, no build step, no external resources.
+//
+// Signs in with an API key (kept in sessionStorage), learns the key's role from GET /auth/whoami, and
+// polls the REST API once a second: chairs, trips, the chosen floor plan and the telemetry of running
+// trips. Caregivers get the buttons that change state; viewers get none. Every string that comes from
+// the service is put into the page as text (textContent / SVG text nodes), never as HTML.
+(function () {
+  'use strict';
+
+  const KEY_STORAGE = 'wheelchair-nav.api-key';
+  const PLAN_STORAGE = 'wheelchair-nav.floorplan';
+  const POLL_MS = 1000;
+  const HIDDEN_POLL_MS = 5000; // tab in the background
+  const PATH_REFRESH_MS = 2000;
+  const PLAN_REFRESH_MS = 15000;
+  const AGENDA_REFRESH_MS = 30000;
+  const AGENDA_RETRY_MS = 300000; // re-ask a service without an agenda every five minutes
+  const RECENT_KEEP_MS = 120000; // a finished trip's path stays on the map this long
+  const TRIP_PAGE = 40;
+  const RECENT_COUNT = 10;
+  const MAX_PATH_POINTS = 400;
+  const SVG_NS = 'http://www.w3.org/2000/svg';
+  // Okabe–Ito: distinguishable with every common colour-vision deficiency.
+  const CHAIR_COLOURS = ['#0072B2', '#E69F00', '#CC79A7', '#56B4E9', '#009E73', '#D55E00', '#000000', '#F0E442'];
+  const ACTIVE = new Set(['queued', 'running']);
+
+  // Status is always shown as an icon and a word, never by colour alone.
+  const CHAIR_STATUS = {
+    idle: { icon: '✓', label: 'idle', tone: 'ok' },
+    busy: { icon: '▶', label: 'busy', tone: 'busy' },
+    stopped: { icon: '■', label: 'stopped', tone: 'stop' },
+    offline: { icon: '⚠', label: 'offline', tone: 'warn' },
+  };
+  const TRIP_STATUS = {
+    queued: { icon: '◔', label: 'queued', tone: 'busy' },
+    running: { icon: '▶', label: 'running', tone: 'busy' },
+    succeeded: { icon: '✓', label: 'succeeded', tone: 'ok' },
+    failed: { icon: '✗', label: 'failed', tone: 'stop' },
+    cancelled: { icon: '⊘', label: 'cancelled', tone: 'warn' },
+    interrupted: { icon: '⚠', label: 'interrupted', tone: 'warn' },
+  };
+
+  const $ = (id) => document.getElementById(id);
+
+  const state = {
+    key: null,
+    role: null, // 'caregiver' | 'viewer'
+    roleKnown: false,
+    generation: 0, // bumped on sign-in/out so stale responses are dropped
+    timer: null,
+    inFlight: false,
+    again: false,
+    plans: [],
+    plansFetchedAt: 0,
+    planId: null,
+    plan: null,
+    planVersion: null,
+    bounds: null,
+    chairs: [],
+    trips: new Map(), // id -> trip (the latest page plus the chairs' current trips)
+    paths: new Map(), // trip id -> {points: [[x, y]], fetchedAt, final}
+    agenda: { available: null, items: [], fetchedAt: 0 },
+  };
+
+  // ----- API ---------------------------------------------------------------------------------------
+
+  class ApiError extends Error {
+    constructor(status, message) {
+      super(message);
+      this.status = status;
+    }
+  }
+
+  function detailText(body, status) {
+    if (body && typeof body.detail === 'string') return body.detail;
+    if (body && Array.isArray(body.detail)) {
+      return body.detail.map((d) => (d && d.msg) || JSON.stringify(d)).join('; ');
+    }
+    return `HTTP ${status}`;
+  }
+
+  async function api(path, { method = 'GET', body, accept = 'application/json' } = {}) {
+    const headers = { Authorization: `Bearer ${state.key}`, Accept: accept };
+    const init = { method, headers, cache: 'no-store' };
+    if (body !== undefined) {
+      headers['Content-Type'] = 'application/json';
+      init.body = JSON.stringify(body);
+    }
+    const response = await fetch(path, init);
+    if (accept !== 'application/json' && response.ok) return response;
+    let data = null;
+    const text = await response.text();
+    if (text) {
+      try {
+        data = JSON.parse(text);
+      } catch (error) {
+        data = null;
+      }
+    }
+    if (!response.ok) throw new ApiError(response.status, detailText(data, response.status));
+    return data;
+  }
+
+  // ----- small DOM helpers -------------------------------------------------------------------------
+
+  function el(tag, attrs = {}, ...children) {
+    const node = document.createElement(tag);
+    for (const [name, value] of Object.entries(attrs)) {
+      if (value === undefined || value === null || value === false) continue;
+      if (name === 'text') node.textContent = value;
+      else if (name === 'className') node.className = value;
+      else node.setAttribute(name, value === true ? '' : String(value));
+    }
+    for (const child of children) if (child) node.append(child);
+    return node;
+  }
+
+  function svg(tag, attrs = {}, text) {
+    const node = document.createElementNS(SVG_NS, tag);
+    for (const [name, value] of Object.entries(attrs)) {
+      if (value !== undefined && value !== null) node.setAttribute(name, String(value));
+    }
+    if (text !== undefined) node.textContent = text;
+    return node;
+  }
+
+  function svgTitle(text) {
+    return svg('title', {}, text);
+  }
+
+  function statusPill(info, extraClass) {
+    const pill = el('span', { className: `pill tone-${info.tone}${extraClass ? ` ${extraClass}` : ''}` });
+    pill.append(el('span', { 'aria-hidden': 'true', text: info.icon }), ` ${info.label}`);
+    return pill;
+  }
+
+  // Keep one element per key, in order, updating in place so buttons survive the once-a-second refresh.
+  function syncList(list, items, keyOf, create, update) {
+    const existing = new Map();
+    for (const child of Array.from(list.children)) existing.set(child.dataset.key, child);
+    let previous = null;
+    for (const item of items) {
+      const key = String(keyOf(item));
+      let node = existing.get(key);
+      if (node) existing.delete(key);
+      else {
+        node = create(item);
+        node.dataset.key = key;
+      }
+      update(node, item);
+      const wanted = previous ? previous.nextSibling : list.firstChild;
+      if (node !== wanted) list.insertBefore(node, wanted);
+      previous = node;
+    }
+    for (const node of existing.values()) node.remove();
+  }
+
+  function fmtNumber(value, digits = 1) {
+    return Number.isFinite(value) ? value.toFixed(digits) : '–';
+  }
+
+  function fmtDuration(seconds) {
+    if (!Number.isFinite(seconds)) return '–';
+    const s = Math.max(0, Math.round(seconds));
+    if (s < 60) return `${s} s`;
+    const m = Math.floor(s / 60);
+    if (m < 60) return `${m} min ${s % 60} s`;
+    return `${Math.floor(m / 60)} h ${m % 60} min`;
+  }
+
+  function fmtClock(value, { seconds = true } = {}) {
+    const date = value instanceof Date ? value : new Date(value);
+    if (Number.isNaN(date.getTime())) return '';
+    const parts = seconds ? { hour: '2-digit', minute: '2-digit', second: '2-digit' } : { hour: '2-digit', minute: '2-digit' };
+    return date.toLocaleTimeString([], parts);
+  }
+
+  function localDate(date = new Date()) {
+    const pad = (n) => String(n).padStart(2, '0');
+    return `${date.getFullYear()}-${pad(date.getMonth() + 1)}-${pad(date.getDate())}`;
+  }
+
+  function unitName() {
+    return state.plan && state.plan.units === 'paper' ? 'units' : 'm';
+  }
+
+  // ----- sign-in and role --------------------------------------------------------------------------
+
+  async function signIn(key, { remembered = false } = {}) {
+    const error = $('sign-in-error');
+    error.textContent = '';
+    state.key = key;
+    try {
+      await api('floorplans'); // any read: does the service accept this key at all?
+    } catch (failure) {
+      state.key = null;
+      if (failure instanceof ApiError && failure.status === 401) {
+        sessionStorage.removeItem(KEY_STORAGE);
+        error.textContent = remembered
+          ? 'The saved key is no longer accepted. Please enter your API key again.'
+          : 'This API key was not accepted. Check it and try again.';
+      } else {
+        error.textContent = `Could not reach the service (${failure.message}). Try again in a moment.`;
+      }
+      showSignIn();
+      return false;
+    }
+    await learnRole();
+    sessionStorage.setItem(KEY_STORAGE, key);
+    state.generation += 1;
+    showDashboard();
+    pollNow();
+    return true;
+  }
+
+  async function learnRole() {
+    // GET /auth/whoami → {"role": "caregiver" | "viewer"}. Never probe with a state-changing request.
+    try {
+      const me = await api('auth/whoami');
+      state.role = me && me.role === 'caregiver' ? 'caregiver' : 'viewer';
+      state.roleKnown = Boolean(me && me.role);
+    } catch (failure) {
+      state.role = 'viewer'; // without knowing, show only what every key may do
+      state.roleKnown = false;
+    }
+  }
+
+  function signOut(message) {
+    state.generation += 1;
+    clearTimeout(state.timer);
+    state.key = null;
+    state.role = null;
+    state.plan = null;
+    state.planId = null;
+    state.planVersion = null;
+    state.plans = [];
+    state.plansFetchedAt = 0;
+    state.chairs = [];
+    state.trips.clear();
+    state.paths.clear();
+    state.agenda = { available: null, items: [], fetchedAt: 0 };
+    state.bounds = null;
+    state.again = false;
+    $('send-chair').dataset.signature = '';
+    $('send-destination').dataset.signature = '';
+    sessionStorage.removeItem(KEY_STORAGE);
+    for (const id of ['chair-list', 'running-list', 'recent-list', 'upcoming-list', 'map-static', 'map-dynamic', 'map-labels']) {
+      $(id).replaceChildren();
+    }
+    $('sign-in-error').textContent = message || '';
+    showSignIn();
+  }
+
+  function showSignIn() {
+    $('main').hidden = true;
+    $('session').hidden = true;
+    $('sign-in').hidden = false;
+    const input = $('api-key');
+    input.value = '';
+    input.focus();
+  }
+
+  function showDashboard() {
+    const caregiver = state.role === 'caregiver';
+    document.body.dataset.role = state.role;
+    $('sign-in').hidden = true;
+    $('main').hidden = false;
+    $('session').hidden = false;
+    $('role-badge').dataset.role = state.role;
+    $('role-icon').textContent = caregiver ? '✎' : '◉';
+    $('role-text').textContent = caregiver ? 'Caregiver' : 'Viewer';
+    $('role-note').textContent = caregiver
+      ? 'Caregiver key: you can send chairs, cancel trips, and stop and release chairs.'
+      : state.roleKnown
+        ? 'Viewer key: you can watch. Sending, cancelling and stopping chairs need a caregiver key.'
+        : 'The service did not say what this key may do, so only the read-only view is shown.';
+    $('send-panel').hidden = !caregiver;
+    $('send-feedback').textContent = '';
+    $('action-feedback').textContent = '';
+    setConnection('connecting…', 'pending');
+  }
+
+  // The live region changes only when the connection does (not every second); the time sits beside it.
+  function setConnection(text, tone, updatedAt) {
+    const node = $('connection');
+    if (node.textContent !== text) node.textContent = text;
+    node.parentElement.dataset.tone = tone;
+    $('updated-at').textContent = updatedAt ? `· updated ${fmtClock(updatedAt)}` : '';
+  }
+
+  // ----- polling -----------------------------------------------------------------------------------
+
+  function pollNow() {
+    clearTimeout(state.timer);
+    if (state.inFlight) {
+      state.again = true;
+      return;
+    }
+    tick();
+  }
+
+  async function tick() {
+    const generation = state.generation;
+    state.inFlight = true;
+    try {
+      await refresh(generation);
+      if (generation !== state.generation) return;
+      render();
+      state.lastUpdate = new Date();
+      setConnection('✓ live', 'ok', state.lastUpdate);
+    } catch (failure) {
+      if (generation !== state.generation) return;
+      if (failure instanceof ApiError && failure.status === 401) {
+        signOut('The service no longer accepts this key. Please sign in again.');
+        return;
+      }
+      setConnection(`⚠ connection problem (${failure.message}) — retrying`, 'warn', state.lastUpdate);
+    } finally {
+      state.inFlight = false;
+      // Go on polling; after a sign-out only if someone signed in again meanwhile (pollNow set `again`).
+      if (state.key && (generation === state.generation || state.again)) {
+        const delay = state.again ? 0 : document.hidden ? HIDDEN_POLL_MS : POLL_MS;
+        state.again = false;
+        state.timer = setTimeout(tick, delay);
+      }
+    }
+  }
+
+  async function refresh(generation) {
+    const now = Date.now();
+    const [chairs, page] = await Promise.all([api('chairs'), api(`trips?limit=${TRIP_PAGE}`)]);
+    if (generation !== state.generation) return;
+    state.chairs = chairs;
+    if (!state.plan || now - state.plansFetchedAt > PLAN_REFRESH_MS) await refreshPlans();
+    const trips = new Map(page.items.map((trip) => [trip.id, trip]));
+    // A chair's current trip may be older than the page (many trips since); fetch those too.
+    const missing = chairs.filter((c) => c.current_trip_id && !trips.has(c.current_trip_id));
+    const extra = await Promise.all(missing.map((c) => api(`trips/${c.current_trip_id}`)));
+    for (const trip of extra) trips.set(trip.id, trip);
+    state.trips = trips;
+    await refreshPaths();
+    const agendaDue = state.agenda.available === false ? AGENDA_RETRY_MS : AGENDA_REFRESH_MS;
+    if (now - state.agenda.fetchedAt > agendaDue) await refreshAgenda();
+  }
+
+  async function refreshPlans() {
+    const plans = await api('floorplans');
+    state.plans = plans;
+    state.plansFetchedAt = Date.now();
+    const stored = Number(sessionStorage.getItem(PLAN_STORAGE));
+    let chosen = plans.find((p) => p.id === state.planId) || plans.find((p) => p.id === stored);
+    if (!chosen && plans.length) {
+      // The plan most chairs stand on (the chairs may not be loaded yet: then the first plan).
+      const counts = new Map();
+      for (const chair of state.chairs) counts.set(chair.floorplan_id, (counts.get(chair.floorplan_id) || 0) + 1);
+      chosen = plans.slice().sort((a, b) => (counts.get(b.id) || 0) - (counts.get(a.id) || 0))[0];
+    }
+    renderPlanPicker();
+    if (!chosen) {
+      state.plan = null;
+      state.planId = null;
+      return;
+    }
+    if (chosen.id !== state.planId || chosen.updated_at !== state.planVersion || !state.plan) {
+      state.plan = await api(`floorplans/${chosen.id}`);
+      state.planId = chosen.id;
+      state.planVersion = chosen.updated_at;
+      state.bounds = null; // redraw the static layer
+    }
+  }
+
+  function chairsOnPlan() {
+    return state.chairs.filter((chair) => chair.floorplan_id === state.planId);
+  }
+
+  function tripsOnPlan() {
+    const ids = new Set(chairsOnPlan().map((chair) => chair.id));
+    return Array.from(state.trips.values()).filter((trip) => ids.has(trip.chair_id));
+  }
+
+  function finishedRecently(trip) {
+    return trip.finished_at && Date.now() - new Date(trip.finished_at).getTime() < RECENT_KEEP_MS;
+  }
+
+  // The paths to draw: every active trip, and each chair's last trip for a while after it ended.
+  function tripsWithPaths() {
+    const shown = [];
+    const lastByChair = new Map();
+    for (const trip of tripsOnPlan()) {
+      if (trip.status === 'running' || (trip.status === 'queued' && trip.pose)) shown.push(trip);
+      else if (!ACTIVE.has(trip.status) && finishedRecently(trip) && trip.started_at) {
+        const last = lastByChair.get(trip.chair_id);
+        if (!last || last.id < trip.id) lastByChair.set(trip.chair_id, trip);
+      }
+    }
+    const busyChairs = new Set(shown.map((trip) => trip.chair_id));
+    for (const [chairId, trip] of lastByChair) if (!busyChairs.has(chairId)) shown.push(trip);
+    return shown;
+  }
+
+  async function refreshPaths() {
+    const wanted = tripsWithPaths();
+    const keep = new Set(wanted.map((trip) => trip.id));
+    for (const id of Array.from(state.paths.keys())) if (!keep.has(id)) state.paths.delete(id);
+    const now = Date.now();
+    await Promise.all(
+      wanted.map(async (trip) => {
+        const known = state.paths.get(trip.id);
+        const ended = !ACTIVE.has(trip.status);
+        if (known && (known.final || (!ended && now - known.fetchedAt < PATH_REFRESH_MS))) {
+          if (trip.pose) appendPoint(known.points, [trip.pose.x, trip.pose.y]);
+          return;
+        }
+        const ticks = (trip.tick_stats && trip.tick_stats.ticks) || 0;
+        const every = Math.max(1, Math.ceil(ticks / MAX_PATH_POINTS));
+        const telemetry = await api(`trips/${trip.id}/telemetry?every=${every}`);
+        const points = telemetry.samples.map((s) => [s.x, s.y]);
+        if (trip.pose) appendPoint(points, [trip.pose.x, trip.pose.y]);
+        state.paths.set(trip.id, { points, fetchedAt: now, final: ended });
+      }),
+    );
+  }
+
+  function appendPoint(points, point) {
+    const last = points[points.length - 1];
+    if (!last || last[0] !== point[0] || last[1] !== point[1]) points.push(point);
+  }
+
+  async function refreshAgenda() {
+    state.agenda.fetchedAt = Date.now();
+    try {
+      const data = await api(`agenda?date=${localDate()}`);
+      const items = Array.isArray(data) ? data : (data && (data.items || data.entries || data.trips)) || [];
+      state.agenda.available = true;
+      state.agenda.items = items;
+    } catch (failure) {
+      if (failure instanceof ApiError && failure.status === 401) throw failure;
+      // 404 (no agenda yet) or any other answer: hide the panel.
+      state.agenda.available = false;
+      state.agenda.items = [];
+    }
+  }
+
+  // ----- rendering: floor plan ---------------------------------------------------------------------
+
+  function chairColour(chairId) {
+    const index = state.chairs.findIndex((chair) => chair.id === chairId);
+    return CHAIR_COLOURS[(index < 0 ? chairId : index) % CHAIR_COLOURS.length];
+  }
+
+  function planBounds() {
+    const plan = state.plan;
+    const xs = [];
+    const ys = [];
+    for (const o of plan.obstacles || []) xs.push(o.x - o.radius, o.x + o.radius), ys.push(o.y - o.radius, o.y + o.radius);
+    for (const w of plan.walls || []) {
+      const h = (w.thickness || 0) / 2;
+      xs.push(w.x1 - h, w.x2 - h, w.x1 + h, w.x2 + h);
+      ys.push(w.y1 - h, w.y2 - h, w.y1 + h, w.y2 + h);
+    }
+    for (const d of plan.destinations || []) xs.push(d.x), ys.push(d.y);
+    for (const c of chairsOnPlan()) {
+      xs.push(c.pose.x - c.protective_radius, c.pose.x + c.protective_radius);
+      ys.push(c.pose.y - c.protective_radius, c.pose.y + c.protective_radius);
+    }
+    if (!xs.length) xs.push(0, 1), ys.push(0, 1);
+    let xmin = Math.min(...xs);
+    let xmax = Math.max(...xs);
+    let ymin = Math.min(...ys);
+    let ymax = Math.max(...ys);
+    const span = Math.max(xmax - xmin, ymax - ymin, 1e-6);
+    const margin = span * 0.04;
+    xmin -= margin;
+    xmax += margin;
+    ymin -= margin * 2.5; // room for the scale bar
+    ymax += margin;
+    return { xmin, xmax, ymin, ymax, span };
+  }
+
+  function outOfBounds(bounds) {
+    return chairsOnPlan().some(
+      (c) => c.pose.x < bounds.xmin || c.pose.x > bounds.xmax || c.pose.y < bounds.ymin || c.pose.y > bounds.ymax,
+    );
+  }
+
+  function niceLength(target) {
+    const power = 10 ** Math.floor(Math.log10(target));
+    for (const step of [1, 2, 5, 10]) if (step * power >= target) return step * power;
+    return 10 * power;
+  }
+
+  function renderStaticMap() {
+    const plan = state.plan;
+    const layer = $('map-static');
+    const labels = $('map-labels');
+    layer.replaceChildren();
+    labels.replaceChildren();
+    const b = planBounds();
+    state.bounds = b;
+    const map = $('map');
+    map.setAttribute('viewBox', `${b.xmin} ${-b.ymax} ${b.xmax - b.xmin} ${b.ymax - b.ymin}`);
+    // The box takes the plan's proportions (CSS caps its height), so no space is wasted around it.
+    map.style.aspectRatio = `${b.xmax - b.xmin} / ${b.ymax - b.ymin}`;
+    map.dataset.floorplanId = String(plan.id);
+    // Labels at least 12 CSS pixels high however small the map is drawn (a phone in portrait).
+    const unitsPerPixel = (b.xmax - b.xmin) / Math.max(1, map.clientWidth);
+    const font = Math.max(b.span / 50, 12 * unitsPerPixel);
+    state.font = font;
+    state.mapWidth = map.clientWidth;
+    layer.append(svg('rect', {
+      class: 'floor', x: b.xmin, y: -b.ymax, width: b.xmax - b.xmin, height: b.ymax - b.ymin,
+    }));
+
+    const walls = svg('g', { class: 'walls' });
+    for (const [index, w] of (plan.walls || []).entries()) {
+      const line = svg('line', {
+        class: 'wall', x1: w.x1, y1: -w.y1, x2: w.x2, y2: -w.y2,
+        'stroke-width': Math.max(w.thickness || 0, b.span / 400), 'data-index': index,
+      });
+      line.append(svgTitle(`${w.label || 'wall'} (${fmtNumber(w.thickness, 2)} ${unitName()} thick)`));
+      walls.append(line);
+    }
+    layer.append(walls);
+
+    const obstacles = svg('g', { class: 'obstacles' });
+    for (const [index, o] of (plan.obstacles || []).entries()) {
+      const circle = svg('circle', { class: 'obstacle', cx: o.x, cy: -o.y, r: o.radius, 'data-index': index });
+      circle.append(svgTitle(`${o.label || `obstacle ${index + 1}`} (radius ${fmtNumber(o.radius, 2)} ${unitName()})`));
+      obstacles.append(circle);
+    }
+    layer.append(obstacles);
+
+    const destinations = svg('g', { class: 'destinations' });
+    const s = font * 0.55;
+    for (const d of plan.destinations || []) {
+      const group = svg('g', { class: 'destination', 'data-name': d.name });
+      group.append(svgTitle(`destination: ${d.name} (${fmtNumber(d.x, 2)}, ${fmtNumber(d.y, 2)})`));
+      group.append(svg('path', {
+        class: 'destination-mark',
+        d: `M ${d.x} ${-d.y - s} L ${d.x + s} ${-d.y} L ${d.x} ${-d.y + s} L ${d.x - s} ${-d.y} Z`,
+      }));
+      destinations.append(group);
+      // Names on top of everything (a parked chair must not hide them).
+      // Centred under the marker (neighbouring rooms' names then fit side by side), kept inside the map.
+      const half = 0.32 * font * d.name.length;
+      const lx = Math.min(Math.max(d.x, b.xmin + half), b.xmax - half);
+      labels.append(svg('text', {
+        class: 'destination-label', x: lx, y: -d.y + s + font * 0.95, 'font-size': font, 'text-anchor': 'middle',
+      }, d.name));
+    }
+    layer.append(destinations);
+
+    // Scale bar, bottom left: the map is drawn to scale.
+    const length = niceLength(b.span / 6);
+    const x0 = b.xmin + b.span * 0.02;
+    const y0 = -(b.ymin + b.span * 0.035);
+    const bar = svg('g', { class: 'scale-bar' });
+    bar.append(svgTitle(`scale: this bar is ${length} ${unitName()} long`));
+    bar.append(svg('rect', { x: x0, y: y0 - font * 0.25, width: length, height: font * 0.25 }));
+    bar.append(svg('text', { x: x0 + length + font * 0.4, y: y0, 'font-size': font }, `${length} ${unitName()}`));
+    layer.append(bar);
+
+    $('map-title').textContent = `Floor plan: ${plan.name}`;
+    $('floor-title').textContent = `Floor plan: ${plan.name}`;
+  }
+
+  function renderDynamicMap() {
+    const layer = $('map-dynamic');
+    layer.replaceChildren();
+    const b = state.bounds;
+    const font = state.font;
+    const stroke = b.span / 300;
+    const trips = tripsWithPaths();
+    const chairsById = new Map(state.chairs.map((chair) => [chair.id, chair]));
+
+    for (const trip of trips) {
+      const chair = chairsById.get(trip.chair_id);
+      const colour = chairColour(trip.chair_id);
+      const group = svg('g', {
+        class: `trip ${ACTIVE.has(trip.status) ? 'trip-active' : 'trip-ended'}`, 'data-trip-id': trip.id,
+      });
+      const path = state.paths.get(trip.id);
+      if (path && path.points.length > 1) {
+        const polyline = svg('polyline', {
+          class: 'path', points: path.points.map(([x, y]) => `${x},${-y}`).join(' '),
+          stroke: colour, 'stroke-width': stroke * 1.6, 'data-trip-id': trip.id,
+        });
+        polyline.append(svgTitle(`path of trip ${trip.id} (${trip.status})`));
+        group.append(polyline);
+      }
+      if (ACTIVE.has(trip.status)) {
+        // The destination: a cross and the disk the chair will occupy there.
+        const g = trip.destination;
+        const r = chair ? chair.protective_radius : font;
+        const goal = svg('g', { class: 'goal', 'data-trip-id': trip.id });
+        goal.append(svgTitle(`trip ${trip.id} goes to ${g.name || `(${fmtNumber(g.x, 2)}, ${fmtNumber(g.y, 2)})`}`));
+        goal.append(svg('circle', { cx: g.x, cy: -g.y, r, stroke: colour, 'stroke-width': stroke, class: 'goal-disk' }));
+        const c = r * 0.6;
+        goal.append(svg('path', {
+          d: `M ${g.x - c} ${-g.y} L ${g.x + c} ${-g.y} M ${g.x} ${-g.y - c} L ${g.x} ${-g.y + c}`,
+          stroke: colour, 'stroke-width': stroke * 1.6, class: 'goal-cross',
+        }));
+        group.append(goal);
+      }
+      layer.append(group);
+    }
+
+    for (const chair of chairsOnPlan()) {
+      const colour = chairColour(chair.id);
+      const { x, y, theta } = chair.pose;
+      const r = chair.protective_radius;
+      const info = CHAIR_STATUS[chair.status] || { label: chair.status };
+      const group = svg('g', { class: `chair chair-${chair.status}`, 'data-chair-id': chair.id });
+      group.append(svgTitle(`${chair.name}: ${info.label} at (${fmtNumber(x, 2)}, ${fmtNumber(y, 2)}), heading ${fmtNumber((theta * 180) / Math.PI, 0)}°`));
+      group.append(svg('circle', {
+        class: 'chair-disk', cx: x, cy: -y, r, fill: colour, stroke: colour, 'stroke-width': stroke,
+      }));
+      group.append(svg('line', {
+        class: 'chair-heading', x1: x, y1: -y, x2: x + r * Math.cos(theta), y2: -(y + r * Math.sin(theta)),
+        stroke: '#000', 'stroke-width': stroke * 2,
+      }));
+      group.append(svg('circle', { class: 'chair-centre', cx: x, cy: -y, r: stroke * 1.5 }));
+      const label = chair.status === 'idle' || chair.status === 'busy' ? chair.name : `${chair.name} (${info.label})`;
+      // Centred above the disk, but kept inside the map near its edges.
+      const half = 0.32 * font * label.length;
+      const lx = Math.min(Math.max(x, b.xmin + half), b.xmax - half);
+      group.append(svg('text', { class: 'chair-label', x: lx, y: -(y + r) - font * 0.3, 'font-size': font, 'text-anchor': 'middle' }, label));
+      layer.append(group);
+    }
+
+    const plan = state.plan;
+    const chairs = chairsOnPlan();
+    $('map-desc').textContent =
+      `${plan.name}, drawn to scale: ${(plan.obstacles || []).length} obstacles, ${(plan.walls || []).length} walls, ` +
+      `${(plan.destinations || []).length} destinations. ` +
+      chairs.map((c) => `${c.name} is ${c.status} at (${fmtNumber(c.pose.x)}, ${fmtNumber(c.pose.y)}).`).join(' ');
+  }
+
+  function renderPlanPicker() {
+    const field = $('plan-picker-field');
+    const picker = $('plan-picker');
+    field.hidden = state.plans.length < 2;
+    const signature = state.plans.map((p) => `${p.id}:${p.name}`).join('|');
+    if (picker.dataset.signature !== signature) {
+      picker.replaceChildren(...state.plans.map((p) => el('option', { value: p.id, text: p.name })));
+      picker.dataset.signature = signature;
+    }
+    if (state.planId !== null) picker.value = String(state.planId);
+  }
+
+  // ----- rendering: chairs -------------------------------------------------------------------------
+
+  function createChairCard(chair) {
+    const card = el('li', { className: 'card', 'data-chair-id': chair.id });
+    const head = el('div', { className: 'card-head' });
+    head.append(el('span', { className: 'swatch', 'aria-hidden': 'true' }), el('h3', { className: 'chair-name' }), el('span', { className: 'status' }));
+    card.append(
+      head,
+      el('p', { className: 'status-reason' }),
+      el('p', { className: 'battery' }),
+      el('div', { className: 'current-trip' }),
+    );
+    if (state.role === 'caregiver') {
+      const actions = el('div', { className: 'actions' });
+      const cancel = el('button', { type: 'button', className: 'action-cancel', text: 'Cancel trip' });
+      const stop = el('button', { type: 'button', className: 'danger action-stop' });
+      stop.append(el('span', { 'aria-hidden': 'true', text: '■ ' }), 'Emergency stop');
+      const release = el('button', { type: 'button', className: 'action-release', text: 'Release' });
+      cancel.addEventListener('click', () => act(cancel, `trips/${card.dataset.tripId}/cancel`, null, (t) => `Trip ${t.id} cancelled; ${card.dataset.chairName} stopped where it was.`));
+      stop.addEventListener('click', () => act(stop, `chairs/${chair.id}/stop`, { reason: 'stopped from the dashboard' }, (c) => `${c.name} is stopped. Check the chair and its rider, then release it.`));
+      release.addEventListener('click', () => act(release, `chairs/${chair.id}/release`, null, (c) => `${c.name} is released and idle.`));
+      actions.append(cancel, stop, release);
+      card.append(actions);
+    }
+    return card;
+  }
+
+  function updateChairCard(card, chair) {
+    const info = CHAIR_STATUS[chair.status] || { icon: '?', label: chair.status, tone: 'warn' };
+    card.dataset.chairName = chair.name;
+    card.dataset.status = chair.status;
+    card.querySelector('.swatch').style.backgroundColor = chairColour(chair.id);
+    card.querySelector('.chair-name').textContent = chair.name;
+    card.querySelector('.status').replaceChildren(statusPill(info));
+    const reason = card.querySelector('.status-reason');
+    reason.textContent = chair.status_reason || '';
+    reason.hidden = !chair.status_reason;
+    const batteryValue = chair.battery_percent ?? chair.battery;
+    const battery = card.querySelector('.battery');
+    battery.hidden = !Number.isFinite(batteryValue);
+    battery.textContent = Number.isFinite(batteryValue) ? `Battery ${Math.round(batteryValue)} %` : '';
+
+    const trip = chair.current_trip_id ? state.trips.get(chair.current_trip_id) : null;
+    const slot = card.querySelector('.current-trip');
+    if (trip) slot.replaceChildren(...tripSummary(trip, { withChair: false }));
+    else slot.replaceChildren(el('p', { className: 'muted', text: 'No current trip.' }));
+    card.dataset.tripId = trip ? String(trip.id) : '';
+
+    const actions = card.querySelector('.actions');
+    if (actions) {
+      const cancel = card.querySelector('.action-cancel');
+      const stop = card.querySelector('.action-stop');
+      const release = card.querySelector('.action-release');
+      cancel.hidden = !(trip && ACTIVE.has(trip.status));
+      stop.hidden = chair.status === 'stopped';
+      release.hidden = chair.status !== 'stopped';
+      // Several cards have the same buttons: say which chair each one is for.
+      cancel.setAttribute('aria-label', trip ? `Cancel trip ${trip.id} of ${chair.name}` : 'Cancel trip');
+      stop.setAttribute('aria-label', `Emergency stop ${chair.name}`);
+      release.setAttribute('aria-label', `Release ${chair.name}`);
+    }
+  }
+
+  function destinationName(trip) {
+    const d = trip.destination;
+    return d.name || `(${fmtNumber(d.x, 2)}, ${fmtNumber(d.y, 2)})`;
+  }
+
+  function chairName(chairId) {
+    const chair = state.chairs.find((c) => c.id === chairId);
+    return chair ? chair.name : `chair ${chairId}`;
+  }
+
+  // Line(s) describing a trip: status, where to, progress bar and ETA while active, outcome after.
+  function tripSummary(trip, { withChair = true } = {}) {
+    const info = TRIP_STATUS[trip.status] || { icon: '?', label: trip.status, tone: 'warn' };
+    const line = el('p', { className: 'trip-line' });
+    line.append(statusPill(info, 'trip-status'), ' ', el('span', { className: 'trip-id', text: `Trip ${trip.id}` }));
+    line.append(` · ${withChair ? `${chairName(trip.chair_id)} → ` : 'to '}${destinationName(trip)}`);
+    const parts = [line];
+    if (ACTIVE.has(trip.status)) {
+      const percent = Math.round((trip.progress || 0) * 100);
+      const bar = el('progress', {
+        className: 'progress', max: 100, value: percent, 'aria-label': `Trip ${trip.id} progress`,
+      });
+      bar.textContent = `${percent} %`;
+      let eta = '';
+      if (trip.status === 'queued') eta = 'checking the route…';
+      else if (Number.isFinite(trip.eta_s)) {
+        eta = `ETA ${fmtDuration(trip.eta_s)} (about ${fmtClock(new Date(Date.now() + trip.eta_s * 1000), { seconds: false })})`;
+      }
+      const meta = el('p', { className: 'trip-meta' });
+      meta.append(el('span', { className: 'percent', text: `${percent} %` }));
+      if (Number.isFinite(trip.distance_remaining)) meta.append(` · ${fmtNumber(trip.distance_remaining)} ${unitName()} to go`);
+      if (eta) meta.append(' · ', el('span', { className: 'eta', text: eta }));
+      parts.push(bar, meta);
+    } else {
+      const meta = el('p', { className: 'trip-meta' });
+      const when = trip.finished_at ? `ended ${fmtClock(trip.finished_at)}` : '';
+      const took = trip.started_at && trip.finished_at
+        ? ` after ${fmtDuration((new Date(trip.finished_at) - new Date(trip.started_at)) / 1000)}` : '';
+      meta.textContent = `${when}${took}`;
+      parts.push(meta);
+      if (trip.reason) parts.push(el('p', { className: 'trip-reason', text: `Reason: ${trip.reason}` }));
+    }
+    return parts;
+  }
+
+  // ----- rendering: trips --------------------------------------------------------------------------
+
+  function createTripItem(trip) {
+    const item = el('li', { className: 'trip-item', 'data-trip-id': trip.id });
+    item.append(el('div', { className: 'trip-body' }));
+    const actions = el('div', { className: 'actions' });
+    const report = el('button', { type: 'button', className: 'secondary action-report', text: 'Report' });
+    report.setAttribute('aria-label', `Report of trip ${trip.id}`);
+    report.addEventListener('click', () => openReport(trip.id));
+    actions.append(report);
+    if (state.role === 'caregiver') {
+      const cancel = el('button', { type: 'button', className: 'action-cancel', text: 'Cancel trip' });
+      cancel.setAttribute('aria-label', `Cancel trip ${trip.id}`);
+      cancel.addEventListener('click', () => act(cancel, `trips/${trip.id}/cancel`, null, (t) => `Trip ${t.id} cancelled.`));
+      actions.append(cancel);
+    }
+    item.append(actions);
+    return item;
+  }
+
+  function updateTripItem(item, trip) {
+    item.dataset.status = trip.status;
+    item.querySelector('.trip-body').replaceChildren(...tripSummary(trip));
+    const cancel = item.querySelector('.action-cancel');
+    if (cancel) cancel.hidden = !ACTIVE.has(trip.status);
+    item.querySelector('.action-report').hidden = trip.status === 'queued';
+  }
+
+  function agendaField(item, ...names) {
+    for (const name of names) if (item && item[name] !== undefined && item[name] !== null) return item[name];
+    return null;
+  }
+
+  function renderAgenda() {
+    const block = $('upcoming-block');
+    block.hidden = !state.agenda.available;
+    if (!state.agenda.available) return;
+    const now = Date.now();
+    const items = state.agenda.items
+      .map((item) => ({ item, at: agendaField(item, 'at', 'time', 'scheduled_at', 'scheduled_for', 'start', 'when') }))
+      .filter(({ at }) => !at || Number.isNaN(new Date(at).getTime()) || new Date(at).getTime() >= now - 60000);
+    $('upcoming-empty').hidden = items.length > 0;
+    const list = $('upcoming-list');
+    list.replaceChildren(
+      ...items.slice(0, 20).map(({ item, at }) => {
+        const destination = agendaField(item, 'destination', 'destination_name');
+        const where = destination && typeof destination === 'object' ? destination.name : destination;
+        const chairId = agendaField(item, 'chair_id');
+        const chair = agendaField(item, 'chair_name') || (chairId !== null ? chairName(chairId) : null);
+        const routine = agendaField(item, 'routine_name', 'name', 'title');
+        const time = at ? (Number.isNaN(new Date(at).getTime()) ? String(at) : fmtClock(at, { seconds: false })) : '';
+        const line = el('p', { className: 'trip-line' });
+        line.append(el('span', { className: 'pill tone-plan' }, el('span', { 'aria-hidden': 'true', text: '◷' }), ` ${time || 'today'}`));
+        const words = [chair && where ? `${chair} → ${where}` : chair || where, routine ? `(${routine})` : null];
+        line.append(` ${words.filter(Boolean).join(' ')}`);
+        return el('li', { className: 'trip-item' }, el('div', { className: 'trip-body' }, line));
+      }),
+    );
+  }
+
+  // ----- rendering: the send form ------------------------------------------------------------------
+
+  function renderSendForm() {
+    if (state.role !== 'caregiver') return;
+    const chairSelect = $('send-chair');
+    const destinationSelect = $('send-destination');
+    const chairs = chairsOnPlan();
+    const chairSignature = chairs.map((c) => `${c.id}:${c.name}:${c.status}`).join('|');
+    if (chairSelect.dataset.signature !== chairSignature) {
+      const previous = chairSelect.value;
+      chairSelect.replaceChildren(
+        ...chairs.map((c) => {
+          const info = CHAIR_STATUS[c.status] || { label: c.status };
+          return el('option', { value: c.id, disabled: c.status !== 'idle', text: `${c.name} (${info.label})` });
+        }),
+      );
+      const keep = chairs.find((c) => String(c.id) === previous && c.status === 'idle');
+      const firstIdle = chairs.find((c) => c.status === 'idle');
+      chairSelect.value = keep ? previous : firstIdle ? String(firstIdle.id) : '';
+      chairSelect.dataset.signature = chairSignature;
+    }
+    const destinations = (state.plan && state.plan.destinations) || [];
+    const destinationSignature = `${state.planId}:${destinations.map((d) => d.name).join('|')}`;
+    if (destinationSelect.dataset.signature !== destinationSignature) {
+      const previous = destinationSelect.value;
+      destinationSelect.replaceChildren(...destinations.map((d) => el('option', { value: d.name, text: d.name })));
+      if (destinations.some((d) => d.name === previous)) destinationSelect.value = previous;
+      destinationSelect.dataset.signature = destinationSignature;
+    }
+    $('send-button').disabled = !chairs.some((c) => c.status === 'idle');
+  }
+
+  function render() {
+    if (!state.plan) {
+      $('map-desc').textContent = 'No floor plan is stored yet.';
+      $('floor-title').textContent = 'Floor plan';
+      return;
+    }
+    if (!state.bounds || outOfBounds(state.bounds) || $('map').clientWidth !== state.mapWidth) renderStaticMap();
+    renderDynamicMap();
+    const chairs = chairsOnPlan();
+    $('chairs-empty').hidden = chairs.length > 0;
+    syncList($('chair-list'), chairs, (c) => c.id, createChairCard, updateChairCard);
+
+    const trips = tripsOnPlan().sort((a, b) => b.id - a.id);
+    const running = trips.filter((t) => ACTIVE.has(t.status));
+    const recent = trips.filter((t) => !ACTIVE.has(t.status)).slice(0, RECENT_COUNT);
+    $('running-empty').hidden = running.length > 0;
+    $('recent-empty').hidden = recent.length > 0;
+    syncList($('running-list'), running, (t) => t.id, createTripItem, updateTripItem);
+    syncList($('recent-list'), recent, (t) => t.id, createTripItem, updateTripItem);
+    renderAgenda();
+    renderSendForm();
+  }
+
+  // ----- actions -----------------------------------------------------------------------------------
+
+  async function act(button, path, body, describe) {
+    const feedback = $('action-feedback');
+    button.disabled = true;
+    try {
+      const result = await api(path, { method: 'POST', body: body === null ? undefined : body });
+      feedback.dataset.tone = 'ok';
+      feedback.textContent = describe(result);
+    } catch (failure) {
+      feedback.dataset.tone = 'error';
+      feedback.textContent = `Not done: ${failure.message}`;
+      if (failure instanceof ApiError && failure.status === 401) signOut('The service no longer accepts this key.');
+    } finally {
+      button.disabled = false;
+      pollNow();
+    }
+  }
+
+  async function sendChair(event) {
+    event.preventDefault();
+    const feedback = $('send-feedback');
+    const chairId = Number($('send-chair').value);
+    const destination = $('send-destination').value;
+    if (!chairId || !destination) {
+      feedback.dataset.tone = 'error';
+      feedback.textContent = 'Choose an idle chair and a destination.';
+      return;
+    }
+    const button = $('send-button');
+    button.disabled = true;
+    try {
+      const accepted = await api('navigate', { method: 'POST', body: { chair_id: chairId, destination } });
+      feedback.dataset.tone = 'ok';
+      feedback.textContent = `Trip ${accepted.trip_id}: ${chairName(chairId)} is on its way to ${accepted.destination.name || destination}.`;
+    } catch (failure) {
+      feedback.dataset.tone = 'error';
+      feedback.textContent = `Not sent: ${failure.message}`;
+    } finally {
+      button.disabled = false;
+      pollNow();
+    }
+  }
+
+  // ----- trip reports ------------------------------------------------------------------------------
+
+  let reportUrl = null;
+
+  async function openReport(tripId) {
+    const dialog = $('report-dialog');
+    const image = $('report-image');
+    const status = $('report-status');
+    const download = $('report-download');
+    if (reportUrl) URL.revokeObjectURL(reportUrl);
+    reportUrl = null;
+    image.hidden = true;
+    download.hidden = true;
+    $('report-title').textContent = `Report of trip ${tripId}`;
+    status.textContent = 'Drawing the report (this can take a few seconds)…';
+    if (!dialog.open) dialog.showModal();
+    try {
+      const response = await api(`trips/${tripId}/report.svg`, { accept: 'image/svg+xml' });
+      if (!response.ok) throw new ApiError(response.status, `HTTP ${response.status}`);
+      reportUrl = URL.createObjectURL(await response.blob());
+      image.src = reportUrl;
+      image.alt = `Trip ${tripId}: path on the floor plan, Lyapunov function, wheel angular and linear velocities`;
+      image.hidden = false;
+      download.href = reportUrl;
+      download.download = `trip-${tripId}-report.svg`;
+      download.hidden = false;
+      status.textContent = '';
+    } catch (failure) {
+      status.textContent = failure instanceof ApiError && failure.status === 404
+        ? 'No report for this trip (the service may not offer reports).'
+        : `The report could not be drawn: ${failure.message}`;
+    }
+  }
+
+  // ----- start-up ----------------------------------------------------------------------------------
+
+  function start() {
+    $('sign-in-form').addEventListener('submit', (event) => {
+      event.preventDefault();
+      const key = $('api-key').value.trim();
+      if (!key) {
+        $('sign-in-error').textContent = 'Enter your API key.';
+        return;
+      }
+      const button = $('sign-in-button');
+      button.disabled = true;
+      signIn(key).finally(() => {
+        button.disabled = false;
+      });
+    });
+    $('sign-out').addEventListener('click', () => signOut('Signed out.'));
+    $('send-form').addEventListener('submit', sendChair);
+    $('plan-picker').addEventListener('change', (event) => {
+      state.planId = Number(event.target.value);
+      sessionStorage.setItem(PLAN_STORAGE, String(state.planId));
+      state.plansFetchedAt = 0; // load the newly chosen plan on the next refresh
+      state.plan = null;
+      state.bounds = null;
+      $('send-chair').dataset.signature = '';
+      pollNow();
+    });
+    $('report-close').addEventListener('click', () => $('report-dialog').close());
+    document.addEventListener('visibilitychange', () => {
+      if (!document.hidden && state.key) pollNow();
+    });
+    const remembered = sessionStorage.getItem(KEY_STORAGE);
+    if (remembered) signIn(remembered, { remembered: true });
+    else showSignIn();
+  }
+
+  start();
+})();

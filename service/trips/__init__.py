@@ -1,0 +1,1 @@
+"""Trips: requests to drive a chair to a point, their lifecycle, runner and telemetry."""

@@ -1,0 +1,267 @@
+"""Database work of the trip runner, done on one writer thread in the order it was asked for.
+
+A single thread means the runner's writes never compete with each other for SQLite's write lock and
+keep their order: a telemetry batch always lands before the trip's final status.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from functools import partial
+from typing import TypeVar
+
+from sqlalchemy import bindparam, insert, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from floorplans import FloorPlan
+from service.chairs.models import ChairRecord, ChairStatus
+from service.db import unit_of_work, utcnow
+from service.drivers.base import Pose3
+from service.floorplans.models import FloorPlanRecord
+from service.metrics import RunnerMetrics
+from service.planning import ChairSize
+from service.trips.models import ACTIVE_TRIP_STATUSES, TelemetrySampleRecord, TripRecord, TripStatus
+
+T = TypeVar("T")
+
+# (seq, t, x, y, theta, v_right, v_left, L, L_dot) — tuples, not dicts, because one is made per tick.
+SampleRow = tuple[int, float, float, float, float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class TripJob:
+    """What the runner needs to drive one trip, read once when it starts."""
+
+    trip_id: int
+    chair_id: int
+    driver_kind: str
+    size: ChairSize
+    stored_pose: Pose3
+    plan: FloorPlan
+    goal: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where a running trip stands, written with each telemetry batch."""
+
+    trip_id: int
+    chair_id: int
+    pose: Pose3
+    progress: float
+    distance_travelled: float
+    distance_remaining: float
+    eta_s: float
+    ticks: int
+    late_ticks: int
+    max_tick_lateness_ms: float | None
+
+
+@dataclass(frozen=True)
+class Ending:
+    """How a trip ends and what becomes of its chair."""
+
+    status: TripStatus
+    reason: str | None
+    chair_status: ChairStatus
+    chair_reason: str | None = None
+
+
+class TripStore:
+    def __init__(self, session_factory: sessionmaker[Session], metrics: RunnerMetrics) -> None:
+        self._session_factory = session_factory
+        self._metrics = metrics
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trip-writer")
+
+    async def call(self, function: Callable[..., T], *args: object) -> T:
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(self._executor, partial(function, *args))
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=True)
+
+    # ----- operations (run on the writer thread) ------------------------------------------------
+
+    def load_job(self, trip_id: int) -> TripJob | None:
+        """The trip and its chair and plan, or None when the trip is no longer queued."""
+        with unit_of_work(self._session_factory) as session:
+            trip = session.get(TripRecord, trip_id)
+            if trip is None or trip.status != TripStatus.QUEUED:
+                return None
+            chair = session.get(ChairRecord, trip.chair_id)
+            assert chair is not None
+            plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
+            assert plan_record is not None
+            return TripJob(
+                trip_id=trip.id,
+                chair_id=chair.id,
+                driver_kind=chair.driver,
+                size=chair.size,
+                stored_pose=chair.pose,
+                plan=plan_record.plan(),
+                goal=(trip.goal_x, trip.goal_y),
+            )
+
+    def mark_running(
+        self,
+        trip_id: int,
+        start: Pose3,
+        time_s: float,
+        path_length: float,
+        min_clearance: float,
+        route_length: float,
+        eta_s: float,
+    ) -> bool:
+        with unit_of_work(self._session_factory) as session:
+            result = session.execute(
+                update(TripRecord)
+                .where(TripRecord.id == trip_id, TripRecord.status == TripStatus.QUEUED.value)
+                .values(
+                    status=TripStatus.RUNNING.value,
+                    started_at=utcnow(),
+                    start_x=start[0],
+                    start_y=start[1],
+                    start_theta=start[2],
+                    pose_x=start[0],
+                    pose_y=start[1],
+                    pose_theta=start[2],
+                    preflight_time_s=time_s,
+                    preflight_path_length=path_length,
+                    preflight_min_clearance=min_clearance,
+                    distance_remaining=route_length,
+                    eta_s=eta_s,
+                )
+                .execution_options(synchronize_session=False)
+            )
+            return result.rowcount == 1  # type: ignore[attr-defined]
+
+    def write_batch(self, samples: dict[int, list[SampleRow]], progress: list[Progress]) -> None:
+        """One transaction: every buffered sample of every trip, and where each trip and chair stand."""
+        started = time.perf_counter()
+        with unit_of_work(self._session_factory) as session:
+            self._write(session, samples, progress)
+        self._metrics.observe_batch(sum(len(rows) for rows in samples.values()), time.perf_counter() - started)
+
+    def finish(
+        self,
+        trip_id: int,
+        chair_id: int,
+        ending: Ending,
+        samples: list[SampleRow],
+        progress: Progress | None,
+        final_pose: Pose3 | None,
+    ) -> None:
+        """The trip's last samples, its final status and its chair's status and pose, in one transaction."""
+        started = time.perf_counter()
+        with unit_of_work(self._session_factory) as session:
+            self._write(session, {trip_id: samples} if samples else {}, [progress] if progress else [])
+            values: dict[str, object] = {
+                "status": ending.status.value,
+                "reason": ending.reason,
+                "finished_at": utcnow(),
+            }
+            if ending.status is TripStatus.SUCCEEDED:
+                values.update(progress=1.0, distance_remaining=0.0, eta_s=0.0)
+            else:
+                values.update(eta_s=None)  # it will not arrive
+            session.execute(
+                update(TripRecord)
+                .where(TripRecord.id == trip_id, TripRecord.status.in_(ACTIVE_TRIP_STATUSES))
+                .values(**values)
+                .execution_options(synchronize_session=False)
+            )
+            chair_values: dict[str, object] = {
+                "status": ending.chair_status.value,
+                "status_reason": ending.chair_reason,
+                "updated_at": utcnow(),
+            }
+            if final_pose is not None:
+                chair_values.update(pose_x=final_pose[0], pose_y=final_pose[1], pose_theta=final_pose[2])
+            session.execute(
+                update(ChairRecord)
+                .where(ChairRecord.id == chair_id)
+                .values(**chair_values)
+                .execution_options(synchronize_session=False)
+            )
+        self._metrics.observe_batch(len(samples), time.perf_counter() - started)
+
+    @staticmethod
+    def _write(session: Session, samples: dict[int, list[SampleRow]], progress: list[Progress]) -> None:
+        # Table-level (Core) executemany statements: several times less CPU than ORM bulk operations,
+        # and CPU held by this thread is the GIL kept from the event loop that runs the ticks.
+        rows = [
+            dict(zip(_SAMPLE_COLUMNS, (trip_id, *sample), strict=True))
+            for trip_id, trip_rows in samples.items()
+            for sample in trip_rows
+        ]
+        if rows:
+            session.execute(_INSERT_SAMPLES, rows)
+        if progress:
+            session.execute(
+                _UPDATE_TRIP_PROGRESS,
+                [
+                    {
+                        "b_id": p.trip_id,
+                        "b_pose_x": p.pose[0],
+                        "b_pose_y": p.pose[1],
+                        "b_pose_theta": p.pose[2],
+                        "b_progress": p.progress,
+                        "b_distance_travelled": p.distance_travelled,
+                        "b_distance_remaining": p.distance_remaining,
+                        "b_eta_s": p.eta_s,
+                        "b_ticks": p.ticks,
+                        "b_late_ticks": p.late_ticks,
+                        "b_max_tick_lateness_ms": p.max_tick_lateness_ms,
+                    }
+                    for p in progress
+                ],
+            )
+            # The chair's pose persists as it moves, so a crash leaves it where it last was.
+            session.execute(
+                _UPDATE_CHAIR_POSE,
+                [
+                    {
+                        "b_id": p.chair_id,
+                        "b_pose_x": p.pose[0],
+                        "b_pose_y": p.pose[1],
+                        "b_pose_theta": p.pose[2],
+                    }
+                    for p in progress
+                ],
+            )
+
+
+_SAMPLE_COLUMNS = ("trip_id", "seq", "t", "x", "y", "theta", "v_right", "v_left", "lyapunov", "lyapunov_rate")
+_INSERT_SAMPLES = insert(TelemetrySampleRecord.__table__)
+_trips = TripRecord.__table__
+_UPDATE_TRIP_PROGRESS = (
+    _trips.update()
+    .where(_trips.c.id == bindparam("b_id"))
+    .values(
+        {
+            name: bindparam(f"b_{name}")
+            for name in (
+                "pose_x",
+                "pose_y",
+                "pose_theta",
+                "progress",
+                "distance_travelled",
+                "distance_remaining",
+                "eta_s",
+                "ticks",
+                "late_ticks",
+                "max_tick_lateness_ms",
+            )
+        }
+    )
+)
+_chairs = ChairRecord.__table__
+_UPDATE_CHAIR_POSE = (
+    _chairs.update()
+    .where(_chairs.c.id == bindparam("b_id"))
+    .values(pose_x=bindparam("b_pose_x"), pose_y=bindparam("b_pose_y"), pose_theta=bindparam("b_pose_theta"))
+)

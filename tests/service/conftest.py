@@ -1,0 +1,142 @@
+"""Fixtures for the service tests: settings on a temporary SQLite file, the app, a client, keys, plans.
+
+No mocked database: every test runs the real migrations on its own file. Chairs are simulated and run
+TIME_SCALE times faster than real time so trips take a few seconds.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from pydantic import SecretStr
+
+from service.app import create_app
+from service.settings import Settings
+
+CAREGIVER_KEY = "test-caregiver-key-0123456789"
+VIEWER_KEY = "test-viewer-key-9876543210"
+CAREGIVER = {"Authorization": f"Bearer {CAREGIVER_KEY}"}
+VIEWER = {"Authorization": f"Bearer {VIEWER_KEY}"}
+
+# A trip of ~6 m takes ~34 s of chair time: 3-4 s of wall time at TIME_SCALE 10.
+TEST_TIME_SCALE = 10.0
+TEST_CONTROL_HZ = 40.0  # control period 0.25 chair-seconds at TIME_SCALE 10
+
+CHAIR_PROFILE = {"wheelbase": 0.56, "wheel_radius": 0.17, "eta": 0.30, "max_wheel_speed": 5.0}
+# "Garden" at (12, 0) is enclosed by four walls: no route reaches it, so its pre-flight fails.
+GARDEN_WALLS = [
+    {"x1": 10.0, "y1": -2.0, "x2": 14.0, "y2": -2.0, "thickness": 0.2, "label": "garden fence"},
+    {"x1": 14.0, "y1": -2.0, "x2": 14.0, "y2": 2.0, "thickness": 0.2, "label": "garden fence"},
+    {"x1": 14.0, "y1": 2.0, "x2": 10.0, "y2": 2.0, "thickness": 0.2, "label": "garden fence"},
+    {"x1": 10.0, "y1": 2.0, "x2": 10.0, "y2": -2.0, "thickness": 0.2, "label": "garden fence"},
+]
+# A row of disks across the corridor at x = 8 m, open at both ends: routes go round it.
+HEDGE = [{"x": 8.0, "y": y / 10, "radius": 0.3, "label": "hedge"} for y in range(-20, 21, 4)]
+
+
+def corridor_plan(name: str = "Test corridor", **changes: Any) -> dict[str, Any]:
+    plan: dict[str, Any] = {
+        "name": name,
+        "units": "m",
+        "obstacles": [{"x": 3.0, "y": 0.2, "radius": 0.5, "label": "armchair"}, *copy.deepcopy(HEDGE)],
+        "walls": copy.deepcopy(GARDEN_WALLS),
+        "destinations": [
+            {"name": "Lounge", "x": 0.0, "y": 0.0},
+            {"name": "Dining room", "x": 6.0, "y": 0.0},
+            {"name": "Garden", "x": 12.0, "y": 0.0},
+        ],
+        "chair": dict(CHAIR_PROFILE),
+        "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0},
+    }
+    plan.update(changes)
+    return plan
+
+
+def make_settings(database: Path, **overrides: Any) -> Settings:
+    values: dict[str, Any] = {
+        "database_url": f"sqlite:///{database}",
+        "api_keys": SecretStr(f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}"),
+        "time_scale": TEST_TIME_SCALE,
+        "control_hz": TEST_CONTROL_HZ,
+        "telemetry_flush_s": 0.1,
+        "access_log": False,
+    }
+    values.update(overrides)
+    return Settings(**values)
+
+
+@pytest.fixture
+def database_path(tmp_path: Path) -> Path:
+    return tmp_path / "service.db"
+
+
+@pytest.fixture
+def settings(database_path: Path) -> Settings:
+    return make_settings(database_path)
+
+
+@pytest.fixture
+def app(settings: Settings) -> FastAPI:
+    return create_app(settings)
+
+
+@pytest.fixture
+def client(app: FastAPI) -> Iterator[TestClient]:
+    # The context manager runs the lifespan: migrations, recovery, the trip runner.
+    with TestClient(app, base_url="http://127.0.0.1") as test_client:
+        yield test_client
+
+
+@pytest.fixture
+def plan_id(client: TestClient) -> int:
+    response = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER)
+    assert response.status_code == 201, response.text
+    return response.json()["id"]
+
+
+@pytest.fixture
+def make_chair(client: TestClient, plan_id: int) -> Callable[..., dict[str, Any]]:
+    counter = iter(range(1, 1000))
+
+    def create(x: float = 0.0, y: float = 0.0, theta: float = 0.0, **fields: Any) -> dict[str, Any]:
+        body = {
+            "name": f"chair-{next(counter)}",
+            "floorplan_id": plan_id,
+            "pose": {"x": x, "y": y, "theta": theta},
+        }
+        body.update(fields)
+        response = client.post("/chairs", json=body, headers=CAREGIVER)
+        assert response.status_code == 201, response.text
+        return response.json()
+
+    return create
+
+
+@pytest.fixture
+def chair(make_chair: Callable[..., dict[str, Any]]) -> dict[str, Any]:
+    return make_chair()
+
+
+def wait_for_trip(client: TestClient, trip_id: int, statuses: set[str], timeout_s: float = 30.0) -> dict[str, Any]:
+    """Poll GET /trips/{id} until its status is one of ``statuses``; fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        trip = client.get(f"/trips/{trip_id}", headers=VIEWER).json()
+        if trip["status"] in statuses:
+            return trip
+        if time.monotonic() > deadline:
+            raise AssertionError(f"trip {trip_id} still {trip['status']} after {timeout_s} s: {trip}")
+        time.sleep(0.05)
+
+
+def navigate(client: TestClient, chair_id: int, **target: Any) -> dict[str, Any]:
+    response = client.post("/navigate", json={"chair_id": chair_id, **target}, headers=CAREGIVER)
+    assert response.status_code == 202, response.text
+    return response.json()

@@ -1,0 +1,514 @@
+"""The dashboard page: its files over HTTP, and the page itself in headless Chromium against the real server.
+
+The browser is Debian's /usr/bin/chromium driven by the Python playwright package (never `playwright
+install`). The server is uvicorn in a subprocess on a free 127.0.0.1 port; the browser may load nothing
+that is not served by it. Screenshots go to test-artifacts/ (gitignored).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+
+from service.app import create_app
+from service.auth import CurrentPrincipal
+from service.dashboard import STATIC_DIR, mount_dashboard
+from service.reports.views import router as reports_router
+from service.settings import Settings
+
+from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan, make_settings
+from .live_server import LiveServer
+from .test_live_server import _env as live_env
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
+TIME_SCALE = 5.0  # a 6 m trip takes about 7 s of wall time: long enough to watch it run
+TABLET_PORTRAIT = {"width": 820, "height": 1180}
+PHONE_PORTRAIT = {"width": 390, "height": 844}
+WAIT_MS = 30_000
+FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
+CAREGIVER_BUTTONS = ("Send", "Cancel trip", "Emergency stop", "Release")
+
+
+# ----- the app under test ---------------------------------------------------------------------------
+
+
+def has_route(app: FastAPI, path: str) -> bool:
+    return any(getattr(route, "path", None) == path for route in app.routes)
+
+
+def wire(app: FastAPI) -> FastAPI:
+    """What service/app.py is to do (mount the page, include the reports), where it does not yet.
+
+    ``GET /auth/whoami`` is the endpoint the page learns its key's role from; until the service has
+    it, a stand-in answering ``{"role": ...}`` from the same ``authorize`` dependency is added here.
+    """
+    if not has_route(app, "/"):
+        mount_dashboard(app)
+    if not has_route(app, "/trips/{trip_id}/report.svg"):
+        app.include_router(reports_router)
+    if not has_route(app, "/auth/whoami"):
+
+        @app.get("/auth/whoami", include_in_schema=False)
+        async def whoami(principal: CurrentPrincipal) -> dict[str, str]:
+            return {"role": principal.role.value}
+
+    return app
+
+
+def live_app() -> FastAPI:
+    """App factory for the server subprocess: ``uvicorn --factory tests.service.test_dashboard:live_app``."""
+    return wire(create_app(Settings()))
+
+
+def service_wires_everything(tmp_path: Path) -> bool:
+    app = create_app(make_settings(tmp_path / "probe.db"))
+    return all(has_route(app, path) for path in ("/", "/trips/{trip_id}/report.svg", "/auth/whoami"))
+
+
+class DashboardServer(LiveServer):
+    """``LiveServer`` (``wheelchair-nav serve``) once service/app.py serves the dashboard; until then
+    the same app built by ``live_app`` under uvicorn (LiveServer's command line is fixed)."""
+
+    def __init__(self, database: Path, env: dict[str, str], log_path: Path, wired: bool) -> None:
+        super().__init__(database, env, log_path)
+        self.wired = wired
+
+    def start(self, timeout_s: float = 30.0) -> LiveServer:
+        if self.wired:
+            return super().start(timeout_s)
+        command = [sys.executable, "-m", "uvicorn", "--factory", f"{__name__}:live_app"]
+        command += ["--host", "127.0.0.1", "--port", str(self.port), "--no-access-log"]
+        command += ["--timeout-graceful-shutdown", "5"]
+        log = self.log_path.open("ab")
+        self.process = subprocess.Popen(
+            command, env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=ARTIFACTS.parent
+        )
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"server exited with {self.process.returncode}: {self.log_path.read_text()}")
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        self.kill()
+        raise RuntimeError(f"server did not answer within {timeout_s} s: {self.log_path.read_text()}")
+
+
+# ----- the page's files over HTTP (no browser) ------------------------------------------------------
+
+
+@pytest.fixture
+def page_client(settings: Settings) -> Iterator[TestClient]:
+    with TestClient(wire(create_app(settings)), base_url="http://127.0.0.1") as client:
+        yield client
+
+
+def test_page_and_files_need_no_key(page_client: TestClient) -> None:
+    page = page_client.get("/")
+    assert page.status_code == 200
+    assert page.headers["content-type"].startswith("text/html")
+    assert "default-src 'self'" in page.headers["content-security-policy"]
+    assert re.search(r'<label for="api-key">API key</label>', page.text)
+    for name, media_type in (("app.js", "javascript"), ("style.css", "text/css")):
+        response = page_client.get(f"/static/{name}")
+        assert response.status_code == 200, name
+        assert media_type in response.headers["content-type"]
+        assert "default-src 'self'" in response.headers["content-security-policy"]
+    # The data stays behind the key.
+    assert page_client.get("/chairs").status_code == 401
+    assert page_client.get("/chairs", headers=VIEWER).status_code == 200
+
+
+def test_static_files_stay_in_their_folder(page_client: TestClient) -> None:
+    for path in ("/static/../auth.py", "/static/%2e%2e/auth.py", "/static/missing.js"):
+        assert page_client.get(path).status_code == 404, path
+
+
+def test_no_external_resources() -> None:
+    # Everything is served locally: no CDN, web font or analytics URL in the page's files.
+    allowed = {"http://www.w3.org/2000/svg"}
+    for path in STATIC_DIR.iterdir():
+        urls = set(re.findall(r"(?:https?:)?//[\w.-]+\.[a-z]{2,}[^\s\"'`)]*", path.read_text()))
+        assert urls <= allowed, f"{path.name}: {urls - allowed}"
+
+
+def test_whoami_says_the_role(page_client: TestClient) -> None:
+    assert page_client.get("/auth/whoami", headers=CAREGIVER).json() == {"role": "caregiver"}
+    assert page_client.get("/auth/whoami", headers=VIEWER).json() == {"role": "viewer"}
+    assert page_client.get("/auth/whoami").status_code == 401
+
+
+# ----- the page in headless Chromium against the real server ----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    if not CHROMIUM.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"{CHROMIUM} is missing: .ci/run installs Debian's chromium package")
+        pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)")
+    from playwright.sync_api import expect, sync_playwright
+
+    expect.set_options(timeout=WAIT_MS)
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, timeout=60_000)
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[LiveServer]:
+    live = DashboardServer(
+        tmp_path / "live.db", live_env(TIME_SCALE), tmp_path / "server.log", service_wires_everything(tmp_path)
+    )
+    try:
+        yield live.start()
+    finally:
+        live.kill()
+
+
+@pytest.fixture
+def http(server: LiveServer) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=server.url, timeout=10.0) as client:
+        yield client
+
+
+@pytest.fixture
+def floor(http: httpx.Client) -> dict[str, Any]:
+    """The corridor plan with chair-1 at the Lounge and chair-2 beside it."""
+    plan = http.post("/floorplans", json=corridor_plan(), headers=CAREGIVER)
+    assert plan.status_code == 201, plan.text
+    chairs = []
+    for name, y in (("chair-1", 0.0), ("chair-2", -1.5)):
+        chair = http.post(
+            "/chairs",
+            json={"name": name, "floorplan_id": plan.json()["id"], "pose": {"x": 0.0, "y": y, "theta": 0.0}},
+            headers=CAREGIVER,
+        )
+        assert chair.status_code == 201, chair.text
+        chairs.append(chair.json())
+    return {"plan": plan.json(), "chairs": chairs}
+
+
+class PageWatch:
+    """Everything the page does on the network, and its script errors."""
+
+    def __init__(self, server_url: str) -> None:
+        self.server_url = server_url
+        self.blocked: list[str] = []
+        self.requests: list[tuple[float, str]] = []
+        self.errors: list[str] = []
+
+    def route(self, route: Any) -> None:
+        url = route.request.url
+        if url.startswith(self.server_url + "/") or url.startswith("data:") or url.startswith("blob:"):
+            self.requests.append((time.monotonic(), url))
+            route.continue_()
+        else:  # the page must talk to its own server only
+            self.blocked.append(url)
+            route.abort()
+
+
+@pytest.fixture
+def open_page(browser: Any, server: LiveServer) -> Iterator[Any]:
+    contexts = []
+    watches: list[PageWatch] = []
+
+    def open_(viewport: dict[str, int] = TABLET_PORTRAIT) -> tuple[Any, PageWatch]:
+        context = browser.new_context(viewport=viewport, device_scale_factor=1, has_touch=True)
+        context.set_default_timeout(WAIT_MS)
+        watch = PageWatch(server.url)
+        context.route("**/*", watch.route)
+        page = context.new_page()
+        page.on("pageerror", lambda error: watch.errors.append(str(error)))
+        contexts.append(context)
+        watches.append(watch)
+        page.goto(server.url + "/")
+        return page, watch
+
+    yield open_
+    for context in contexts:
+        context.close()
+    for watch in watches:
+        assert watch.blocked == [], f"the page tried to reach other hosts: {watch.blocked}"
+        assert watch.errors == [], f"script errors on the page: {watch.errors}"
+
+
+def sign_in(page: Any, key: str) -> None:
+    page.get_by_label("API key").fill(key)
+    page.get_by_role("button", name="Sign in").click()
+
+
+def wait_for_api(http: httpx.Client, trip_id: int, statuses: set[str], timeout_s: float = 30.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        trip = http.get(f"/trips/{trip_id}", headers=VIEWER).json()
+        if trip["status"] in statuses:
+            return trip
+        assert time.monotonic() < deadline, f"trip still {trip['status']}: {trip}"
+        time.sleep(0.1)
+
+
+def screenshot(page: Any, name: str) -> None:
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / name), full_page=True)
+
+
+def test_viewer_watches_a_trip_run_and_succeed(
+    open_page: Any, http: httpx.Client, floor: dict[str, Any], server: LiveServer
+) -> None:
+    from playwright.sync_api import expect
+
+    page, watch = open_page()
+    expect(page.get_by_label("API key")).to_be_visible()
+    sign_in(page, "not-a-key")
+    expect(page.locator("#sign-in-error")).to_contain_text("not accepted")
+
+    sign_in(page, VIEWER_KEY)
+    expect(page.locator("#role-badge")).to_have_text(re.compile(r"Viewer"))
+    plan = floor["plan"]
+    expect(page.locator("#floor-title")).to_have_text(f"Floor plan: {plan['name']}")
+    # The floor plan to scale: every obstacle, wall and destination, and both chairs.
+    expect(page.locator("#map .obstacle")).to_have_count(len(plan["obstacles"]))
+    expect(page.locator("#map .wall")).to_have_count(len(plan["walls"]))
+    expect(page.locator("#map .destination")).to_have_count(len(plan["destinations"]))
+    assert page.locator("#map .obstacle").first.locator("title").text_content().startswith("armchair")
+    chair = floor["chairs"][0]
+    chair_on_map = page.locator(f'#map .chair[data-chair-id="{chair["id"]}"]')
+    expect(chair_on_map).to_be_visible()
+    assert float(chair_on_map.locator(".chair-disk").get_attribute("r")) == pytest.approx(chair["protective_radius"])
+    card = page.locator(f'#chair-list [data-chair-id="{chair["id"]}"]')
+    expect(card).to_contain_text("chair-1")
+    expect(card.locator(".status")).to_have_text(re.compile(r"idle"))
+    # A viewer key sees no button that the service would refuse.
+    expect(page.locator("#send-panel")).to_be_hidden()
+    for name in CAREGIVER_BUTTONS:
+        expect(page.get_by_role("button", name=name)).to_have_count(0)
+    expect(page.locator("#upcoming-block")).to_be_hidden()  # no agenda on this service (yet)
+
+    # Polled at least once a second.
+    since = time.monotonic()
+    page.wait_for_timeout(3500)
+    polls = [url for at, url in watch.requests if at >= since and url.endswith("/chairs")]
+    assert len(polls) >= 3, polls
+
+    trip_id = http.post(
+        "/navigate", json={"chair_id": chair["id"], "destination": "Dining room"}, headers=CAREGIVER
+    ).json()["trip_id"]
+    running = page.locator(f'#running-list [data-trip-id="{trip_id}"]')
+    expect(running.locator(".trip-status")).to_have_text(re.compile("running"))
+    expect(card.locator(".status")).to_have_text(re.compile("busy"))
+    expect(card.locator("progress")).to_be_visible()
+    expect(card.locator(".eta")).to_contain_text("ETA")
+    path = page.locator(f'#map polyline.path[data-trip-id="{trip_id}"]')
+    expect(path).to_have_count(1)
+    page.wait_for_function(
+        "id => (document.querySelector(`#map polyline[data-trip-id='${id}']`)?.points.length || 0) > 5", arg=trip_id
+    )
+    expect(page.locator(f'#map .goal[data-trip-id="{trip_id}"]')).to_have_count(1)
+    page.wait_for_function(  # half-way, for the screenshot
+        "() => (document.querySelector('#chair-list progress')?.value || 0) >= 40 || !document.querySelector("
+        "'#chair-list progress')"
+    )
+    screenshot(page, "dashboard-running.png")
+
+    finished = page.locator(f'#recent-list [data-trip-id="{trip_id}"]')
+    expect(finished.locator(".trip-status")).to_have_text(re.compile("succeeded"))
+    expect(running).to_have_count(0)
+    expect(card.locator(".status")).to_have_text(re.compile("idle"))
+    trip = http.get(f"/trips/{trip_id}", headers=VIEWER).json()
+    assert trip["status"] == "succeeded"
+    # The chair on the map stands where the service says it stopped.
+    page.wait_for_function(
+        "([id, x]) => Math.abs(Number(document.querySelector(`#map .chair[data-chair-id='${id}'] .chair-disk`)"
+        ".getAttribute('cx')) - x) < 1e-6",
+        arg=[chair["id"], trip["pose"]["x"]],
+    )
+    for name in CAREGIVER_BUTTONS:
+        expect(page.get_by_role("button", name=name)).to_have_count(0)
+    screenshot(page, "dashboard.png")
+
+    # The key lives in sessionStorage: a reload stays signed in; signing out forgets it.
+    page.reload()
+    expect(page.locator("#role-badge")).to_have_text(re.compile(r"Viewer"))
+    page.get_by_role("button", name="Sign out").click()
+    expect(page.get_by_label("API key")).to_be_visible()
+    assert page.evaluate("Object.keys(sessionStorage).filter(k => k.includes('api-key'))") == []
+    # Another key in the same tab gets its own role's view.
+    sign_in(page, CAREGIVER_KEY)
+    expect(page.locator("#role-badge")).to_have_text(re.compile(r"Caregiver"))
+    expect(page.get_by_role("button", name="Send", exact=True)).to_be_visible()
+    expect(page.locator("#chair-list .card")).to_have_count(2)
+
+
+def test_caregiver_sends_cancels_stops_and_releases_from_the_page(
+    open_page: Any, http: httpx.Client, floor: dict[str, Any]
+) -> None:
+    from playwright.sync_api import expect
+
+    page, _ = open_page()
+    sign_in(page, CAREGIVER_KEY)
+    expect(page.locator("#role-badge")).to_have_text(re.compile(r"Caregiver"))
+    first, second = floor["chairs"]
+    card = page.locator(f'#chair-list [data-chair-id="{first["id"]}"]')
+    expect(card.locator(".status")).to_have_text(re.compile("idle"))
+
+    # Send chair-1 to the dining room from the page and watch it run and arrive.
+    page.get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
+    page.get_by_label("Destination", exact=True).select_option("Dining room")
+    page.get_by_role("button", name="Send", exact=True).click()
+    expect(page.locator("#send-feedback")).to_contain_text("on its way to Dining room")
+    trips = http.get("/trips", headers=VIEWER).json()["items"]
+    assert len(trips) == 1 and trips[0]["chair_id"] == first["id"]
+    assert trips[0]["destination"]["name"] == "Dining room" and trips[0]["source"] == "adhoc"
+    trip_id = trips[0]["id"]
+    expect(page.locator(f'#running-list [data-trip-id="{trip_id}"] .trip-status')).to_have_text(re.compile("running"))
+    expect(card.locator(".status")).to_have_text(re.compile("busy"))
+    screenshot(page, "dashboard-caregiver-running.png")
+    expect(page.locator(f'#recent-list [data-trip-id="{trip_id}"] .trip-status')).to_have_text(re.compile("succeeded"))
+    assert wait_for_api(http, trip_id, FINAL)["status"] == "succeeded"
+
+    # Send it back and cancel the trip from its card.
+    expect(card.locator(".status")).to_have_text(re.compile("idle"))
+    page.get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
+    page.get_by_label("Destination", exact=True).select_option("Lounge")
+    page.get_by_role("button", name="Send", exact=True).click()
+    expect(page.locator("#send-feedback")).to_contain_text("on its way to Lounge")
+    card.get_by_role("button", name="Cancel trip").click()
+    expect(page.locator("#action-feedback")).to_contain_text("cancelled")
+    back_id = http.get("/trips", headers=VIEWER).json()["items"][0]["id"]
+    cancelled = page.locator(f'#recent-list [data-trip-id="{back_id}"]')
+    expect(cancelled.locator(".trip-status")).to_have_text(re.compile("cancelled"))
+    expect(cancelled).to_contain_text("Reason: cancelled by a caregiver")
+    assert http.get(f"/trips/{back_id}", headers=VIEWER).json()["status"] == "cancelled"
+
+    # Emergency stop chair-2, then release it.
+    other = page.locator(f'#chair-list [data-chair-id="{second["id"]}"]')
+    expect(other.get_by_role("button", name="Release")).to_be_hidden()
+    other.get_by_role("button", name="Emergency stop").click()
+    expect(other.locator(".status")).to_have_text(re.compile("stopped"))
+    expect(other.locator(".status-reason")).to_contain_text("stopped from the dashboard")
+    expect(other.get_by_role("button", name="Emergency stop")).to_be_hidden()
+    expect(page.locator("#send-chair option", has_text="chair-2")).to_be_disabled()
+    assert http.get(f"/chairs/{second['id']}", headers=VIEWER).json()["status"] == "stopped"
+    screenshot(page, "dashboard-caregiver-stopped.png")
+    other.get_by_role("button", name="Release").click()
+    expect(other.locator(".status")).to_have_text(re.compile("idle"))
+    assert http.get(f"/chairs/{second['id']}", headers=VIEWER).json()["status"] == "idle"
+
+
+def test_trip_report_opens_from_the_page(open_page: Any, http: httpx.Client, floor: dict[str, Any]) -> None:
+    from playwright.sync_api import expect
+
+    chair = floor["chairs"][0]
+    trip_id = http.post(
+        "/navigate", json={"chair_id": chair["id"], "destination": "Dining room"}, headers=CAREGIVER
+    ).json()["trip_id"]
+    assert wait_for_api(http, trip_id, FINAL)["status"] == "succeeded"
+    page, _ = open_page()
+    sign_in(page, VIEWER_KEY)
+    item = page.locator(f'#recent-list [data-trip-id="{trip_id}"]')
+    item.get_by_role("button", name=f"Report of trip {trip_id}").click()
+    dialog = page.locator("#report-dialog")
+    expect(dialog).to_be_visible()
+    image = dialog.locator("#report-image")
+    expect(image).to_be_visible(timeout=60_000)
+    page.wait_for_function("() => document.querySelector('#report-image').naturalWidth > 500")
+    expect(dialog.locator("#report-status")).to_have_text("")
+    screenshot(page, "dashboard-report.png")
+    dialog.get_by_role("button", name="Close").click()
+    expect(dialog).to_be_hidden()
+
+
+def test_phone_portrait_layout(open_page: Any, floor: dict[str, Any]) -> None:
+    from playwright.sync_api import expect
+
+    page, _ = open_page(PHONE_PORTRAIT)
+    sign_in(page, CAREGIVER_KEY)
+    expect(page.locator("#map .chair")).to_have_count(2)
+    # One column, nothing wider than the screen, touch targets at least 44 px high.
+    assert page.evaluate("document.documentElement.scrollWidth") <= PHONE_PORTRAIT["width"]
+    for name in ("Send", "Emergency stop", "Sign out"):
+        box = page.get_by_role("button", name=name).first.bounding_box()
+        assert box is not None and box["height"] >= 44, (name, box)
+        assert box["x"] >= 0 and box["x"] + box["width"] <= PHONE_PORTRAIT["width"], (name, box)
+    screenshot(page, "dashboard-phone.png")
+
+
+def test_without_whoami_the_page_stays_read_only(open_page: Any, floor: dict[str, Any]) -> None:
+    from playwright.sync_api import expect
+
+    page, _ = open_page()
+    # A service without GET /auth/whoami: the page cannot tell the role, so it offers nothing it might refuse.
+    page.route("**/auth/whoami", lambda route: route.fulfill(status=404, json={"detail": "Not Found"}))
+    sign_in(page, CAREGIVER_KEY)
+    expect(page.locator("#role-note")).to_contain_text("did not say what this key may do")
+    expect(page.locator("#map .chair")).to_have_count(2)
+    for name in CAREGIVER_BUTTONS:
+        expect(page.get_by_role("button", name=name)).to_have_count(0)
+
+
+def test_upcoming_trips_from_the_agenda(open_page: Any, floor: dict[str, Any]) -> None:
+    from playwright.sync_api import expect
+
+    page, _ = open_page()
+    soon = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(time.time() + 3600))
+    asked: list[str] = []
+
+    def agenda(route: Any) -> None:
+        asked.append(route.request.url)
+        route.fulfill(
+            json=[
+                {
+                    "at": soon,
+                    "chair_id": floor["chairs"][0]["id"],
+                    "destination": "Dining room",
+                    "routine_name": "Lunch",
+                }
+            ]
+        )
+
+    # The agenda arrives with routines (another issue); its shape here is the page's expectation.
+    page.route("**/agenda?*", agenda)
+    sign_in(page, VIEWER_KEY)
+    upcoming = page.locator("#upcoming-list")
+    expect(page.locator("#upcoming-block")).to_be_visible()
+    expect(upcoming).to_contain_text("chair-1 → Dining room (Lunch)")
+    assert re.search(r"/agenda\?date=\d{4}-\d{2}-\d{2}$", asked[0]), asked
+
+
+def test_page_says_when_the_service_is_unreachable(open_page: Any, server: LiveServer, floor: dict[str, Any]) -> None:
+    from playwright.sync_api import expect
+
+    page, _ = open_page()
+    sign_in(page, VIEWER_KEY)
+    expect(page.locator("#connection")).to_have_text("✓ live")
+    server.kill()
+    expect(page.locator("#connection")).to_contain_text("connection problem")
+    expect(page.locator("#map .chair")).to_have_count(2)  # the last known state stays on screen

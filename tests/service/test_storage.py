@@ -1,0 +1,100 @@
+"""Database setup, migrations, start-up recovery and batched telemetry writes."""
+
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+from fastapi.testclient import TestClient
+from sqlalchemy import text
+
+from service.app import create_app
+from service.db import make_engine
+from service.settings import Settings
+
+from .conftest import CAREGIVER, VIEWER, make_settings, navigate, wait_for_trip
+
+
+def test_sqlite_connections_use_wal_foreign_keys_and_a_busy_timeout(settings: Settings) -> None:
+    engine = make_engine(settings)
+    with engine.connect() as connection:
+        assert connection.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+        assert connection.execute(text("PRAGMA foreign_keys")).scalar() == 1
+        assert connection.execute(text("PRAGMA busy_timeout")).scalar() == 5000
+    engine.dispose()
+
+
+def test_migrations_run_at_start_up(client: TestClient, database_path: Path) -> None:
+    stored = sqlite3.connect(database_path)
+    tables = {row[0] for row in stored.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    version = stored.execute("SELECT version_num FROM alembic_version").fetchone()[0]
+    stored.close()
+    assert {"floorplans", "chairs", "trips", "telemetry_samples", "alembic_version"} <= tables
+    assert version == "0001"
+
+
+def test_default_database_is_a_file_under_var(tmp_path: Path, monkeypatch: Any) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("WHEELCHAIR_NAV_DATABASE_URL", raising=False)
+    settings = Settings()
+    assert settings.sqlite_path() == Path("var/wheelchair_nav.db")
+    make_engine(settings).dispose()
+    assert (tmp_path / "var").is_dir()
+
+
+def test_settings_from_environment(monkeypatch: Any) -> None:
+    monkeypatch.setenv("WHEELCHAIR_NAV_TIME_SCALE", "5")
+    monkeypatch.setenv("WHEELCHAIR_NAV_CONTROL_HZ", "10")
+    monkeypatch.setenv("WHEELCHAIR_NAV_API_KEYS", "caregiver:k1,viewer:k2")
+    settings = Settings()
+    assert settings.time_scale == 5 and settings.control_period_s == 0.1
+    assert [key.role.value for key in settings.parsed_api_keys] == ["caregiver", "viewer"]
+    assert "k1" not in repr(settings) and "k1" not in str(settings.model_dump())
+
+
+def test_trips_left_running_become_interrupted_at_start_up(
+    database_path: Path, settings: Settings, client: TestClient, chair: dict[str, Any]
+) -> None:
+    finished = navigate(client, chair["id"], destination="Dining room")["trip_id"]
+    wait_for_trip(client, finished, {"succeeded"})
+    client.__exit__(None, None, None)  # stop the first process's app
+
+    # What a killed process leaves behind: a running trip and a busy chair.
+    stored = sqlite3.connect(database_path)
+    stored.execute(
+        "INSERT INTO trips (chair_id, goal_x, goal_y, status, source, progress, distance_travelled, ticks,"
+        " late_ticks, created_at)"
+        " VALUES (?, 0, 0, 'running', 'adhoc', 0.3, 1.0, 10, 0, '2026-01-01 00:00:00')",
+        (chair["id"],),
+    )
+    stored.execute("UPDATE chairs SET status = 'busy' WHERE id = ?", (chair["id"],))
+    stored.commit()
+    stale = stored.execute("SELECT max(id) FROM trips").fetchone()[0]
+    stored.close()
+
+    with TestClient(create_app(make_settings(database_path))) as again:
+        trip = again.get(f"/trips/{stale}", headers=VIEWER).json()
+        assert trip["status"] == "interrupted" and trip["finished_at"] is not None
+        assert trip["progress"] == 0.3
+        assert again.get(f"/chairs/{chair['id']}", headers=VIEWER).json()["status"] == "stopped"
+        assert again.get(f"/trips/{finished}", headers=VIEWER).json()["status"] == "succeeded"
+        assert len(again.get(f"/trips/{finished}/telemetry", headers=VIEWER).json()["samples"]) > 50
+
+
+def test_telemetry_is_written_in_batches(client: TestClient, chair: dict[str, Any]) -> None:
+    trip_id = navigate(client, chair["id"], destination="Dining room")["trip_id"]
+    trip = wait_for_trip(client, trip_id, {"succeeded"})
+    metrics = client.app.state.runner.metrics  # type: ignore[attr-defined]
+    assert metrics.telemetry_samples_total == trip["tick_stats"]["ticks"]
+    # ~40 ticks per 0.1 s flush would be 4 per batch; never one commit per tick.
+    assert metrics.telemetry_batches_total * 2 < trip["tick_stats"]["ticks"]
+
+
+def test_a_failed_write_leaves_the_data_unchanged(client: TestClient, plan_id: int) -> None:
+    before = client.get(f"/floorplans/{plan_id}", headers=VIEWER).json()
+    from .conftest import corridor_plan
+
+    bad = corridor_plan(destinations=[{"name": "Nowhere", "x": 3.0, "y": 0.2}])
+    assert client.put(f"/floorplans/{plan_id}", json=bad, headers=CAREGIVER).status_code == 422
+    assert client.get(f"/floorplans/{plan_id}", headers=VIEWER).json() == before
