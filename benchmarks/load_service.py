@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import _report
 import httpx
 
 LANE_SPACING_M = 3.0
@@ -379,7 +380,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log-level", default="warning", help="server log level")
     parser.add_argument("--repeat", type=int, default=1, help="runs per number of chairs (this VM is noisy)")
     parser.add_argument("--nice", type=int, default=0, help="run the server (and the jitter probe) at this niceness")
+    parser.add_argument("--quick", action="store_true", help="10 and 50 chairs for 10 s each: a smoke run")
+    parser.add_argument("--no-write", action="store_true", help="print the section instead of writing BENCHMARKS.md")
     arguments = parser.parse_args(argv)
+    if arguments.quick:
+        arguments.chairs, arguments.duration = [10, 50], 10.0
     results = []
     for chairs in arguments.chairs:
         for _ in range(arguments.repeat):
@@ -387,21 +392,34 @@ def main(argv: list[str] | None = None) -> int:
             result = run_one(chairs, arguments.duration, arguments.rate, arguments.log_level, arguments.nice)
             print(json.dumps(asdict(result)), file=sys.stderr, flush=True)
             results.append(result)
-    print(
-        f"machine: {os.cpu_count()} CPUs; TIME_SCALE 1, CONTROL_HZ 20, poller {arguments.rate:g} req/s, "
-        f"server niceness {arguments.nice}\n"
-    )
-    print(markdown(results))
-    print()
-    if arguments.json:
-        arguments.json.write_text(json.dumps([asdict(r) for r in results], indent=2))
+    settings_line = (f"- Settings: TIME_SCALE 1, CONTROL_HZ 20, poller {arguments.rate:g} req/s on "
+                     f"`GET /trips/{{id}}`, {arguments.duration:g} s window per run, server niceness {arguments.nice}")
+    verdicts = []
     for goal in (r for r in results if r.chairs >= 100):
         met = goal.late_share_pct <= 1.0 and goal.api_p99_ms <= 50.0 and goal.trips_running_at_end == goal.chairs
-        print(
-            f"goal at {goal.chairs} chairs (≥ 99 % ticks on time, API p99 ≤ 50 ms): {'met' if met else 'NOT met'}"
-            f" — late {goal.late_share_pct:.2f} % against a machine floor of {goal.floor_late_share_pct:.2f} %,"
-            f" API p99 {goal.api_p99_ms:.1f} ms"
+        verdicts.append(
+            f"- Goal at {goal.chairs} chairs (≥ 99 % ticks on time, API p99 ≤ 50 ms): **{'met' if met else 'not met'}**"
+            f" — late {goal.late_share_pct:.2f} % against a machine floor of {goal.floor_late_share_pct:.2f} %"
+            f" (a bare 20 Hz asyncio loop run alongside), API p99 {goal.api_p99_ms:.1f} ms"
         )
+    section = "\n".join([
+        "## Service under load (`benchmarks/load_service.py`)",
+        "",
+        _report.machine_markdown([settings_line]),
+        "",
+        markdown(results),
+        "",
+        "A tick is late when it starts more than one control period (50 ms) after its due time; lateness comes",
+        "from the server's `/metrics` histogram (p50/p99 are bucket bounds), API latency is measured by the",
+        "client. The machine floor is what a process doing nothing but tick sees on this VM at the same time.",
+        "",
+        *verdicts,
+    ])
+    print(section)
+    if not arguments.no_write:
+        _report.write_section("load", section)
+    if arguments.json:
+        arguments.json.write_text(json.dumps([asdict(r) for r in results], indent=2))
     return 0
 
 
