@@ -82,6 +82,11 @@ class Settings(BaseSettings):
     port: int = Field(default=8000, ge=0, le=65535, description="port `serve` listens on")
     log_level: str = Field(default="info", description="uvicorn/service log level")
     access_log: bool = Field(default=True, description="log one line per HTTP request (never headers or keys)")
+    routing: bool = Field(
+        default=True,
+        description="plan a route of waypoints through free space before each trip (beyond the paper: plain "
+        "LbCS is trapped behind walls); off drives straight at the destination with the paper's controller",
+    )
     warm_up_planner: bool = Field(
         default=True, description="compile the planner's kernels at start-up so the first trip does not wait"
     )

@@ -437,13 +437,16 @@ class TripRunner:
     def _preflight(
         self, job: TripJob, scene: Scene, geometry: ChairGeometry, gains: Gains, start: Pose3, dt: float
     ) -> tuple[np.ndarray, SimulationResult]:
-        """Route through free space, then simulate the whole trip on it (worker thread).
+        """Route through free space (setting ROUTING), then simulate the whole trip on it (worker thread).
 
         Returns the route's intermediate waypoints and the run; raises ``NoRoute`` when there is none.
         No re-route after a stall here: the live trip must be able to repeat exactly what was simulated.
         """
-        route = self.routers.route(job.plan, scene, geometry.protective_radius, (start[0], start[1]), job.goal)
-        waypoints = route.waypoints[:-1]  # the goal is passed on its own
+        if self.settings.routing:
+            route = self.routers.route(job.plan, scene, geometry.protective_radius, (start[0], start[1]), job.goal)
+            waypoints = route.waypoints[:-1]  # the goal is passed on its own
+        else:
+            waypoints = np.empty((0, 2))
         result = simulate(
             scene, geometry, gains, start=start, goal=job.goal, mode="sampled", dt=dt, record=False, waypoints=waypoints
         )
