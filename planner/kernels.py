@@ -88,27 +88,16 @@ def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x0, y0, margin):
     sx = 0.0  # Σ β_k (x − o_k1) / W_k²
     sy = 0.0
     w_min = np.inf
-    swept_min = np.inf
-    seg_x = x - x0
-    seg_y = y - y0
-    seg2 = seg_x * seg_x + seg_y * seg_y
-    inv_seg2 = 1.0 / seg2 if seg2 > 0.0 else 0.0
     for k in range(ox.size):
         ex = x - ox[k]
         ey = y - oy[k]
-        e2 = ex * ex + ey * ey
-        W = 0.5 * (e2 - R2[k])
+        W = 0.5 * (ex * ex + ey * ey - R2[k])
         bw = beta[k] / W
         rep += bw
         q = bw / W
         sx += q * ex
         sy += q * ey
         w_min = min(w_min, W)
-        # Closest point of the segment to o_k: parameter u from the end (x, y) back towards (x0, y0).
-        u = min(1.0, max(0.0, (ex * seg_x + ey * seg_y) * inv_seg2))
-        cx = ex - u * seg_x
-        cy = ey - u * seg_y
-        swept_min = min(swept_min, cx * cx + cy * cy - R2[k] - margin * (2.0 * R[k] + margin))
     for k in range(walls.shape[0]):
         px, py = _closest_on_wall(x, y, walls, k)
         ex = x - px
@@ -120,13 +109,30 @@ def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x0, y0, margin):
         sx += q * ex  # ∇W = x − P(x)
         sy += q * ey
         w_min = min(w_min, W)
-        wr = walls[k, W_R]
-        d2 = _segment_segment_distance2(x0, y0, x - x0, y - y0, walls[k, W_X1], walls[k, W_Y1], walls[k, W_DX],
-                                        walls[k, W_DY])
-        swept_min = min(swept_min, d2 - (wr + margin) * (wr + margin))
     L = alpha * H + H * rep
     f = dx * (alpha + rep) - H * sx
     g = dy * (alpha + rep) - H * sy
+    seg_x = x - x0
+    seg_y = y - y0
+    seg2 = seg_x * seg_x + seg_y * seg_y
+    if seg2 == 0.0 and margin == 0.0:
+        return L, f, g, w_min, 2.0 * w_min  # the point alone: d_k² − R_k² = 2 W_k
+    # A second pass, only for a step's end point: the hot gradient loop above stays branch-free.
+    swept_min = np.inf
+    inv_seg2 = 1.0 / seg2 if seg2 > 0.0 else 0.0
+    for k in range(ox.size):
+        ex = x - ox[k]
+        ey = y - oy[k]
+        # Closest point of the segment to o_k: parameter u from the end (x, y) back towards (x0, y0).
+        u = min(1.0, max(0.0, (ex * seg_x + ey * seg_y) * inv_seg2))
+        cx = ex - u * seg_x
+        cy = ey - u * seg_y
+        swept_min = min(swept_min, cx * cx + cy * cy - R2[k] - margin * (2.0 * R[k] + margin))
+    for k in range(walls.shape[0]):
+        wr = walls[k, W_R]
+        d2 = _segment_segment_distance2(x0, y0, seg_x, seg_y, walls[k, W_X1], walls[k, W_Y1], walls[k, W_DX],
+                                        walls[k, W_DY])
+        swept_min = min(swept_min, d2 - (wr + margin) * (wr + margin))
     return L, f, g, w_min, swept_min
 
 
@@ -335,7 +341,10 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
     l_dot = 0.0
     previous_speed = 0.0  # the chair starts at rest
     while True:
-        switched = next_waypoint(x, y, wp, targets, switch_radius, ox, oy, R, R2, beta, walls)
+        # Only near the active waypoint is there anything to decide (checked here: it is the hot path).
+        switched = wp
+        if wp < last and math.hypot(x - a, y - b) <= switch_radius:
+            switched = next_waypoint(x, y, wp, targets, switch_radius, ox, oy, R, R2, beta, walls)
         if switched != wp:
             wp = switched
             a = targets[wp, 0]
