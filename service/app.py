@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 from collections.abc import AsyncIterator
@@ -24,6 +25,10 @@ from service.floorplans.views import router as floorplans_router
 from service.health import public_router as health_public_router
 from service.health import router as health_router
 from service.reports.views import router as reports_router
+from service.routines.eta import EtaEstimator
+from service.routines.views import agenda_router
+from service.routines.views import router as routines_router
+from service.scheduler import RoutineScheduler
 from service.settings import Settings
 from service.trips.runner import TripRunner
 from service.trips.service import recover_interrupted_trips
@@ -55,9 +60,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         runner = TripRunner(settings, session_factory)
         app.state.runner = runner
         await runner.start()
+        # ----- routines scheduler (issue 4): fires routines while this process holds the lease -----
+        app.state.eta_estimator = EtaEstimator(settings, runner.routers)
+        scheduler = None
+        if settings.scheduler_enabled:
+            scheduler = RoutineScheduler(settings, session_factory, runner, app.state.eta_estimator)
+            scheduler.start()
+        app.state.scheduler = scheduler
+        # ----- end routines scheduler -----
         try:
             yield
         finally:
+            if scheduler is not None:  # routines scheduler (issue 4): stop firing before the chairs stop
+                await asyncio.to_thread(scheduler.shutdown)
             await runner.shutdown()
             engine.dispose()
 
@@ -81,6 +96,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(navigate_router)
     app.include_router(trips_router)
     app.include_router(reports_router)
+    app.include_router(routines_router)  # routines (issue 4)
+    app.include_router(agenda_router)  # routines (issue 4)
     mount_dashboard(app)
     return app
 

@@ -3,6 +3,7 @@
 from service.chairs.models import ChairRecord, ChairStatus
 from service.db import Base
 from service.floorplans.models import FloorPlanRecord
+from service.routines.models import OccurrenceRecord, RoutineRecord, RoutineSkipRecord, SchedulerLeaseRecord
 from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus
 
 __all__ = [
@@ -10,6 +11,10 @@ __all__ = [
     "ChairRecord",
     "ChairStatus",
     "FloorPlanRecord",
+    "OccurrenceRecord",
+    "RoutineRecord",
+    "RoutineSkipRecord",
+    "SchedulerLeaseRecord",
     "TelemetrySampleRecord",
     "TripRecord",
     "TripSource",

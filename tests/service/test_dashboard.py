@@ -310,7 +310,9 @@ def test_viewer_watches_a_trip_run_and_succeed(
     expect(page.locator("#send-panel")).to_be_hidden()
     for name in CAREGIVER_BUTTONS:
         expect(page.get_by_role("button", name=name)).to_have_count(0)
-    expect(page.locator("#upcoming-block")).to_be_hidden()  # no agenda on this service (yet)
+    # The service has an agenda: the upcoming block shows it (nothing planned on this test floor).
+    expect(page.locator("#upcoming-block")).to_be_visible()
+    expect(page.locator("#upcoming-block")).to_contain_text("Nothing else planned today")
 
     # Polled at least once a second.
     since = time.monotonic()

@@ -6,11 +6,12 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
+from alembic.script import ScriptDirectory
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 
 from service.app import create_app
-from service.db import make_engine
+from service.db import MIGRATIONS_DIR, make_engine
 from service.settings import Settings
 
 from .conftest import CAREGIVER, VIEWER, make_settings, navigate, wait_for_trip
@@ -30,8 +31,10 @@ def test_migrations_run_at_start_up(client: TestClient, database_path: Path) -> 
     tables = {row[0] for row in stored.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     version = stored.execute("SELECT version_num FROM alembic_version").fetchone()[0]
     stored.close()
-    assert {"floorplans", "chairs", "trips", "telemetry_samples", "alembic_version"} <= tables
-    assert version == "0001"
+    assert {"floorplans", "chairs", "trips", "telemetry_samples", "routines", "alembic_version"} <= tables
+    # Upgraded to the newest revision the package ships.
+    scripts = ScriptDirectory(str(MIGRATIONS_DIR))
+    assert version == scripts.get_current_head()
 
 
 def test_default_database_is_a_file_under_var(tmp_path: Path, monkeypatch: Any) -> None:

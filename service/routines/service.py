@@ -1,0 +1,843 @@
+"""Routine logic: create/edit/skip/run routines, record and fire their occurrences, build the agenda.
+
+Every function takes ``now`` (aware UTC) instead of reading the clock, so the scheduler — and the tests —
+decide what time it is. Nothing here commits: the caller's unit of work does.
+
+How an occurrence lives (``process_routine``, run by the scheduler holding the lease):
+
+1. When the departure time of the routine's cursor (``next_planned_at``) has come, the occurrence is
+   recorded (one row, unique per routine and scheduled time) and the cursor moves to the next one,
+   in the same transaction. A skipped date is recorded ``skipped``; one whose grace period already
+   ended (the service was down) ``missed`` with reason ``service down``.
+2. A ``pending``/``waiting`` occurrence is tried: ``trips.service.navigate`` creates the trip
+   (``source: routine``) and the occurrence becomes ``started`` with its ``trip_id``. A busy, stopped
+   or offline chair makes it ``waiting`` (retried every ROUTINE_RETRY_S) until ROUTINE_GRACE_S after
+   its departure time, then ``missed`` with that reason.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+from collections import defaultdict
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from floorplans import FloorPlanError
+from service.chairs.models import ChairRecord, ChairStatus
+from service.errors import ConflictError, InvalidInputError, NotFoundError, ServiceError
+from service.floorplans.models import FloorPlanRecord
+from service.routines.eta import Estimator, EtaEstimate
+from service.routines.models import (
+    OPEN_OCCURRENCE_STATUSES,
+    OccurrenceReason,
+    OccurrenceRecord,
+    OccurrenceStatus,
+    RoutineMode,
+    RoutineRecord,
+    RoutineSkipRecord,
+)
+from service.routines.schedule import (
+    MAX_OCCURRENCES,
+    Occurrences,
+    Schedule,
+    departure,
+    local_day_bounds,
+    localize,
+    zone,
+)
+from service.routines.schemas import (
+    OUTCOME_OF_STATUS,
+    Agenda,
+    AgendaItem,
+    RoutineCreate,
+    RoutinePatch,
+    RoutineRead,
+    ScheduleIn,
+    ScheduleOut,
+    SkipRead,
+    SkipRequest,
+)
+from service.settings import Settings
+from service.trips.models import TripRecord, TripSource, TripStatus
+from service.trips.schemas import NavigateRequest
+from service.trips.service import navigate
+
+if TYPE_CHECKING:
+    from service.trips.runner import TripRunner
+
+log = logging.getLogger(__name__)
+
+# A waiting occurrence found this long past its deadline was not tried in time (the scheduler was down).
+LATE_SLACK_S = 5.0
+_CHAIR_REASONS = {
+    ChairStatus.BUSY.value: OccurrenceReason.CHAIR_BUSY,
+    ChairStatus.STOPPED.value: OccurrenceReason.CHAIR_STOPPED,
+    ChairStatus.OFFLINE.value: OccurrenceReason.CHAIR_OFFLINE,
+}
+
+
+# ----- small helpers ----------------------------------------------------------------------------------
+
+
+def occurrences_of(routine: RoutineRecord) -> Occurrences:
+    return Occurrences.of(Schedule.from_json(routine.schedule), routine.timezone, routine.start_date, routine.end_date)
+
+
+def is_active(routine: RoutineRecord) -> bool:
+    return routine.enabled and routine.deleted_at is None
+
+
+def arrives_by(routine: RoutineRecord) -> bool:
+    return routine.mode == RoutineMode.ARRIVE_BY.value
+
+
+def departure_of(routine: RoutineRecord, planned: dt.datetime, settings: Settings) -> dt.datetime:
+    return departure(planned, arrives_by(routine), routine.eta_s, settings.arrive_by_margin_s)
+
+
+def _local(moment: dt.datetime | None, tz_name: str) -> dt.datetime | None:
+    return None if moment is None else moment.astimezone(zone(tz_name))
+
+
+def _apply_eta(routine: RoutineRecord, estimate: EtaEstimate, now: dt.datetime) -> None:
+    routine.eta_s = estimate.seconds
+    routine.eta_problem = estimate.problem
+    routine.eta_key = estimate.key
+    routine.eta_updated_at = now
+
+
+def _skips_by_routine(session: Session, routine_ids: Iterable[int]) -> dict[int, list[RoutineSkipRecord]]:
+    ids = list(routine_ids)
+    found: dict[int, list[RoutineSkipRecord]] = defaultdict(list)
+    if ids:
+        for skip in session.scalars(select(RoutineSkipRecord).where(RoutineSkipRecord.routine_id.in_(ids))):
+            found[skip.routine_id].append(skip)
+    return found
+
+
+def _matching_skip(skips: list[RoutineSkipRecord], planned: dt.datetime, tz_name: str) -> RoutineSkipRecord | None:
+    local = planned.astimezone(zone(tz_name))
+    hhmm = local.strftime("%H:%M")
+    for skip in skips:
+        if skip.date == local.date() and (skip.time is None or skip.time == hhmm):
+            return skip
+    return None
+
+
+def _settle(
+    occurrence: OccurrenceRecord,
+    status: OccurrenceStatus,
+    reason: OccurrenceReason | None,
+    detail: str | None,
+    now: dt.datetime,
+) -> None:
+    occurrence.status = status.value
+    occurrence.reason = None if reason is None else reason.value
+    occurrence.detail = None if detail is None else detail[:1000]
+    occurrence.settled_at = now
+    occurrence.next_attempt_at = None
+
+
+def _open_occurrences(session: Session, routine_id: int) -> list[OccurrenceRecord]:
+    return list(
+        session.scalars(
+            select(OccurrenceRecord)
+            .where(OccurrenceRecord.routine_id == routine_id, OccurrenceRecord.status.in_(OPEN_OCCURRENCE_STATUSES))
+            .order_by(OccurrenceRecord.planned_at, OccurrenceRecord.id)
+        )
+    )
+
+
+def _close_open_occurrences(
+    session: Session, routine: RoutineRecord, reason: OccurrenceReason, now: dt.datetime
+) -> None:
+    for occurrence in _open_occurrences(session, routine.id):
+        _settle(occurrence, OccurrenceStatus.SKIPPED, reason, f"{reason.value} before it could run", now)
+
+
+def _last_recorded(session: Session, routine_id: int) -> dt.datetime | None:
+    return session.scalar(
+        select(func.max(OccurrenceRecord.planned_at)).where(
+            OccurrenceRecord.routine_id == routine_id, OccurrenceRecord.manual.is_(False)
+        )
+    )
+
+
+def _first_from(routine: RoutineRecord, session: Session, now: dt.datetime) -> dt.datetime | None:
+    """The first occurrence from ``now`` on that is not recorded yet."""
+    start = now
+    last = _last_recorded(session, routine.id) if routine.id is not None else None
+    if last is not None and last >= start:
+        start = last + dt.timedelta(microseconds=1)
+    return occurrences_of(routine).first_at_or_after(start)
+
+
+# ----- validation -------------------------------------------------------------------------------------
+
+
+def _resolve_chair_and_destination(
+    session: Session, chair_id: int, destination: str, *, destination_given: bool = True
+) -> tuple[ChairRecord, FloorPlanRecord, str]:
+    chair = session.get(ChairRecord, chair_id)
+    if chair is None:
+        raise InvalidInputError.at(("body", "chair_id"), f"no chair with id {chair_id}")
+    plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
+    assert plan_record is not None  # foreign key
+    try:
+        name = plan_record.plan().destination(destination).name
+    except FloorPlanError as error:
+        where = "" if destination_given else f" (chair {chair_id}'s floor plan {plan_record.name!r})"
+        raise InvalidInputError.at(("body", "destination"), f"{error}{where}") from None
+    return chair, plan_record, name
+
+
+def _schedule_of(data: ScheduleIn, tz_name: str, now: dt.datetime) -> Schedule:
+    if data.at is not None:
+        at = localize(data.at, zone(tz_name))
+        if at <= now:
+            local_now = now.astimezone(zone(tz_name)).isoformat(timespec="seconds")
+            raise InvalidInputError.at(("body", "schedule", "at"), f"{at.isoformat()} is in the past (now {local_now})")
+        return Schedule(at=at.astimezone(zone(tz_name)))
+    if data.cron is not None:
+        return Schedule(cron=data.cron)
+    assert data.times is not None
+    return Schedule(times=tuple(data.times), days=tuple(data.days or ()))
+
+
+def _check_dates(start_date: dt.date | None, end_date: dt.date | None) -> None:
+    if start_date is not None and end_date is not None and end_date < start_date:
+        raise InvalidInputError.at(
+            ("body", "end_date"), f"end_date {end_date.isoformat()} is before start_date {start_date.isoformat()}"
+        )
+
+
+def _never_runs(routine: RoutineRecord) -> InvalidInputError:
+    where = ("body", "end_date") if routine.end_date is not None else ("body", "schedule")
+    return InvalidInputError.at(where, "the schedule has no occurrence from now on within start_date..end_date")
+
+
+# ----- create, read, edit, delete ---------------------------------------------------------------------
+
+
+def get_routine(session: Session, routine_id: int) -> RoutineRecord:
+    routine = session.get(RoutineRecord, routine_id)
+    if routine is None or routine.deleted_at is not None:
+        raise NotFoundError(f"routine {routine_id} not found")
+    return routine
+
+
+def _locked_routine(session: Session, routine_id: int) -> RoutineRecord:
+    """The routine, for a change: its revision is bumped first, by a write.
+
+    That write takes SQLite's write lock (a row lock elsewhere) for the rest of the request's transaction,
+    so what is read next is current and the scheduler cannot record an occurrence of it meanwhile.
+    """
+    result = session.execute(
+        update(RoutineRecord)
+        .where(RoutineRecord.id == routine_id, RoutineRecord.deleted_at.is_(None))
+        .values(revision=RoutineRecord.revision + 1)
+        .execution_options(synchronize_session=False)
+    )
+    if result.rowcount != 1:  # type: ignore[attr-defined]
+        raise NotFoundError(f"routine {routine_id} not found")
+    routine = session.get(RoutineRecord, routine_id, populate_existing=True)
+    assert routine is not None
+    return routine
+
+
+def list_routines(session: Session, *, chair_id: int | None = None, enabled: bool | None = None) -> list[RoutineRecord]:
+    query = select(RoutineRecord).where(RoutineRecord.deleted_at.is_(None))
+    if chair_id is not None:
+        query = query.where(RoutineRecord.chair_id == chair_id)
+    if enabled is not None:
+        query = query.where(RoutineRecord.enabled.is_(enabled))
+    return list(session.scalars(query.order_by(RoutineRecord.id)))
+
+
+def create_routine(
+    session: Session, data: RoutineCreate, *, settings: Settings, estimator: Estimator, now: dt.datetime
+) -> RoutineRecord:
+    tz_name = data.timezone or settings.timezone
+    chair, plan_record, destination = _resolve_chair_and_destination(session, data.chair_id, data.destination)
+    _check_dates(data.start_date, data.end_date)
+    schedule = _schedule_of(data.schedule, tz_name, now)
+    routine = RoutineRecord(
+        chair_id=chair.id,
+        destination=destination,
+        schedule=schedule.to_json(),
+        timezone=tz_name,
+        mode=data.mode.value,
+        enabled=data.enabled,
+        start_date=data.start_date,
+        end_date=data.end_date,
+        label=data.label,
+        revision=1,
+        created_at=now,
+        updated_at=now,
+    )
+    first = occurrences_of(routine).first_at_or_after(now)
+    if first is None:
+        raise _never_runs(routine)
+    routine.next_planned_at = first if data.enabled else None
+    if arrives_by(routine):
+        _apply_eta(routine, estimator.estimate(chair, plan_record, destination), now)
+    session.add(routine)
+    session.flush()
+    log.info("routine %s created: chair %s to %r, %s", routine.id, chair.id, destination, routine.schedule)
+    return routine
+
+
+def update_routine(
+    session: Session,
+    routine_id: int,
+    patch: RoutinePatch,
+    *,
+    settings: Settings,
+    estimator: Estimator,
+    now: dt.datetime,
+) -> RoutineRecord:
+    routine = _locked_routine(session, routine_id)
+    given = patch.model_fields_set
+    for name in ("chair_id", "destination", "schedule", "timezone", "mode", "enabled"):
+        if name in given and getattr(patch, name) is None:
+            raise InvalidInputError.at(("body", name), "may not be null")
+
+    chair_id = patch.chair_id if "chair_id" in given and patch.chair_id is not None else routine.chair_id
+    destination = patch.destination if "destination" in given and patch.destination else routine.destination
+    chair, plan_record, destination = _resolve_chair_and_destination(
+        session, chair_id, destination, destination_given="destination" in given
+    )
+    tz_name = patch.timezone if "timezone" in given and patch.timezone else routine.timezone
+    start_date = patch.start_date if "start_date" in given else routine.start_date
+    end_date = patch.end_date if "end_date" in given else routine.end_date
+    _check_dates(start_date, end_date)
+    # A stored one-shot keeps its instant when only the time zone changes (it was stored with its offset).
+    if "schedule" in given and patch.schedule is not None:
+        schedule_json = _schedule_of(patch.schedule, tz_name, now).to_json()
+    else:
+        schedule_json = routine.schedule
+
+    timing_changed = (
+        schedule_json != routine.schedule
+        or tz_name != routine.timezone
+        or start_date != routine.start_date
+        or end_date != routine.end_date
+    )
+    trip_changed = chair.id != routine.chair_id or destination != routine.destination
+    was_enabled = routine.enabled
+    enabled = patch.enabled if "enabled" in given and patch.enabled is not None else routine.enabled
+
+    routine.chair_id = chair.id
+    routine.destination = destination
+    routine.schedule = schedule_json
+    routine.timezone = tz_name
+    routine.start_date = start_date
+    routine.end_date = end_date
+    if "mode" in given and patch.mode is not None:
+        routine.mode = patch.mode.value
+    if "label" in given:
+        routine.label = patch.label
+    routine.enabled = enabled
+
+    if not enabled:
+        routine.next_planned_at = None
+        if was_enabled:
+            _close_open_occurrences(session, routine, OccurrenceReason.DISABLED, now)
+    elif timing_changed or not was_enabled:
+        first = _first_from(routine, session, now)
+        if first is None and timing_changed:
+            raise _never_runs(routine)
+        routine.next_planned_at = first
+    if arrives_by(routine) and (trip_changed or routine.eta_key is None or "mode" in given):
+        _apply_eta(routine, estimator.estimate(chair, plan_record, destination), now)
+    routine.updated_at = now
+    session.flush()
+    return routine
+
+
+def delete_routine(session: Session, routine_id: int, *, now: dt.datetime) -> None:
+    """Soft delete: it never runs again, but its past occurrences stay in the agenda."""
+    routine = _locked_routine(session, routine_id)
+    routine.deleted_at = now
+    routine.enabled = False
+    routine.next_planned_at = None
+    _close_open_occurrences(session, routine, OccurrenceReason.DELETED, now)
+    routine.updated_at = now
+    session.flush()
+
+
+def next_occurrence(
+    routine: RoutineRecord, skips: list[RoutineSkipRecord], settings: Settings
+) -> tuple[dt.datetime | None, dt.datetime | None]:
+    """(scheduled time, expected departure) of the next occurrence not recorded and not skipped."""
+    if not is_active(routine) or routine.next_planned_at is None:
+        return None, None
+    walk = occurrences_of(routine)
+    planned: dt.datetime | None = routine.next_planned_at
+    for _ in range(MAX_OCCURRENCES):
+        if planned is None:
+            return None, None
+        if _matching_skip(skips, planned, routine.timezone) is None:
+            return planned, departure_of(routine, planned, settings)
+        planned = walk.next_after(planned)
+    return None, None
+
+
+def to_read(routine: RoutineRecord, skips: list[RoutineSkipRecord], settings: Settings) -> RoutineRead:
+    schedule = Schedule.from_json(routine.schedule)
+    planned, leaves = next_occurrence(routine, skips, settings)
+    return RoutineRead(
+        id=routine.id,
+        chair_id=routine.chair_id,
+        destination=routine.destination,
+        schedule=ScheduleOut(
+            at=_local(schedule.at, routine.timezone),
+            times=list(schedule.times) or None,
+            days=list(schedule.days) or None,
+            cron=schedule.cron,
+        ),
+        timezone=routine.timezone,
+        mode=RoutineMode(routine.mode),
+        enabled=routine.enabled,
+        start_date=routine.start_date,
+        end_date=routine.end_date,
+        label=routine.label,
+        next_run_at=_local(planned, routine.timezone),
+        expected_departure=_local(leaves, routine.timezone),
+        eta_s=routine.eta_s if arrives_by(routine) else None,
+        eta_problem=routine.eta_problem if arrives_by(routine) else None,
+        margin_s=settings.arrive_by_margin_s if arrives_by(routine) else 0.0,
+        revision=routine.revision,
+        created_at=routine.created_at,
+        updated_at=routine.updated_at,
+    )
+
+
+def read_routines(session: Session, routines: list[RoutineRecord], settings: Settings) -> list[RoutineRead]:
+    skips = _skips_by_routine(session, (routine.id for routine in routines))
+    return [to_read(routine, skips.get(routine.id, []), settings) for routine in routines]
+
+
+# ----- skip and run now -------------------------------------------------------------------------------
+
+
+def skip(session: Session, routine_id: int, request: SkipRequest, *, now: dt.datetime) -> SkipRead:
+    """Skip the occurrence(s) on a local date (and time); 422 when there is none, 409 when it already ran."""
+    routine = _locked_routine(session, routine_id)
+    tz = zone(routine.timezone)
+    start, end = local_day_bounds(request.date, tz)
+
+    def wanted(planned: dt.datetime) -> bool:
+        return request.time is None or planned.astimezone(tz).strftime("%H:%M") == request.time
+
+    recorded = [
+        occurrence
+        for occurrence in session.scalars(
+            select(OccurrenceRecord).where(
+                OccurrenceRecord.routine_id == routine.id,
+                OccurrenceRecord.manual.is_(False),
+                OccurrenceRecord.planned_at >= start,
+                OccurrenceRecord.planned_at < end,
+            )
+        )
+        if wanted(occurrence.planned_at)
+    ]
+    recorded_times = {occurrence.planned_at for occurrence in recorded}
+    upcoming: list[dt.datetime] = []
+    if is_active(routine) and routine.next_planned_at is not None:
+        upcoming = [
+            planned
+            for planned in occurrences_of(routine).between(max(start, routine.next_planned_at), end)
+            if wanted(planned) and planned not in recorded_times
+        ]
+    what = f"{request.date.isoformat()}" + (f" at {request.time}" if request.time else "")
+    if not recorded and not upcoming:
+        raise InvalidInputError.at(("body", "date"), f"routine {routine.id} has no occurrence on {what} ({tz.key})")
+
+    skipped = list(upcoming)
+    already_ran: list[str] = []
+    for occurrence in recorded:
+        if occurrence.status in OPEN_OCCURRENCE_STATUSES:
+            _settle(occurrence, OccurrenceStatus.SKIPPED, OccurrenceReason.SKIPPED, request.note, now)
+            skipped.append(occurrence.planned_at)
+        elif occurrence.status == OccurrenceStatus.SKIPPED:
+            skipped.append(occurrence.planned_at)
+        elif occurrence.status == OccurrenceStatus.STARTED:
+            already_ran.append(f"trip {occurrence.trip_id}")
+        else:
+            already_ran.append(f"{occurrence.status} ({occurrence.reason})")
+    if not skipped:
+        ran = ", ".join(already_ran)
+        raise ConflictError(f"the occurrence of routine {routine.id} on {what} has already run: {ran}")
+
+    existing = session.scalar(
+        select(RoutineSkipRecord).where(
+            RoutineSkipRecord.routine_id == routine.id,
+            RoutineSkipRecord.date == request.date,
+            RoutineSkipRecord.time.is_(None) if request.time is None else RoutineSkipRecord.time == request.time,
+        )
+    )
+    if existing is None:
+        session.add(
+            RoutineSkipRecord(
+                routine_id=routine.id, date=request.date, time=request.time, note=request.note, created_at=now
+            )
+        )
+    elif request.note:
+        existing.note = request.note
+    session.flush()
+    return SkipRead(
+        routine_id=routine.id,
+        date=request.date,
+        time=request.time,
+        note=request.note,
+        skipped=[moment.astimezone(tz) for moment in sorted(skipped)],
+    )
+
+
+def unskip(session: Session, routine_id: int, date: dt.date, time: str | None) -> None:
+    """Forget a skip (occurrences already recorded as skipped stay so); 404 when there is none."""
+    routine = _locked_routine(session, routine_id)
+    query = select(RoutineSkipRecord).where(RoutineSkipRecord.routine_id == routine.id, RoutineSkipRecord.date == date)
+    if time is not None:
+        query = query.where(RoutineSkipRecord.time == time)
+    found = list(session.scalars(query))
+    if not found:
+        raise NotFoundError(f"routine {routine.id} has no skip on {date.isoformat()}" + (f" at {time}" if time else ""))
+    for record in found:
+        session.delete(record)
+    session.flush()
+
+
+def run_now(
+    session: Session, routine_id: int, runner: TripRunner, *, settings: Settings, now: dt.datetime
+) -> tuple[OccurrenceRecord, TripRecord]:
+    """Start the routine's trip at once (also when disabled); 409 when the chair is not idle."""
+    routine = get_routine(session, routine_id)
+    trip = navigate(
+        session,
+        NavigateRequest(chair_id=routine.chair_id, destination=routine.destination),
+        runner,
+        source=TripSource.ROUTINE,
+        routine_id=routine.id,
+    )
+    occurrence = OccurrenceRecord(
+        routine_id=routine.id,
+        chair_id=routine.chair_id,
+        destination=routine.destination,
+        planned_at=now,
+        due_at=now,
+        deadline_at=now,
+        manual=True,
+        attempts=1,
+        trip_id=trip.id,
+        created_at=now,
+    )
+    _settle(occurrence, OccurrenceStatus.STARTED, None, "run now (POST /routines/{id}/run)", now)
+    session.add(occurrence)
+    session.flush()
+    return occurrence, trip
+
+
+# ----- the scheduler's side ---------------------------------------------------------------------------
+
+
+def refresh_etas(session: Session, estimator: Estimator, now: dt.datetime) -> bool:
+    """Re-estimate the trip of every active arrive_by routine whose idle chair moved; True when any changed."""
+    routines = list(
+        session.scalars(
+            select(RoutineRecord).where(
+                RoutineRecord.deleted_at.is_(None),
+                RoutineRecord.enabled.is_(True),
+                RoutineRecord.mode == RoutineMode.ARRIVE_BY.value,
+                RoutineRecord.next_planned_at.is_not(None),
+            )
+        )
+    )
+    changed = False
+    for routine in routines:
+        chair = session.get(ChairRecord, routine.chair_id)
+        if chair is None or chair.status != ChairStatus.IDLE.value:
+            continue  # a moving chair's pose changes every batch; estimate from where it stops
+        plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
+        assert plan_record is not None
+        if estimator.key(chair, plan_record, routine.destination) == routine.eta_key:
+            continue
+        estimate = estimator.estimate(chair, plan_record, routine.destination)
+        if (estimate.seconds, estimate.problem) != (routine.eta_s, routine.eta_problem):
+            changed = True
+        _apply_eta(routine, estimate, now)
+    session.flush()
+    return changed
+
+
+def wake_times(session: Session, settings: Settings) -> dict[int, dt.datetime]:
+    """routine id → when the scheduler must next look at it (departure of its cursor, next retry)."""
+    wakes: dict[int, dt.datetime] = {}
+    routines = session.scalars(
+        select(RoutineRecord).where(
+            RoutineRecord.deleted_at.is_(None),
+            RoutineRecord.enabled.is_(True),
+            RoutineRecord.next_planned_at.is_not(None),
+        )
+    )
+    for routine in routines:
+        assert routine.next_planned_at is not None
+        wakes[routine.id] = departure_of(routine, routine.next_planned_at, settings)
+    rows = session.execute(
+        select(OccurrenceRecord.routine_id, OccurrenceRecord.next_attempt_at, OccurrenceRecord.due_at).where(
+            OccurrenceRecord.status.in_(OPEN_OCCURRENCE_STATUSES)
+        )
+    )
+    for routine_id, next_attempt_at, due_at in rows:
+        moment = next_attempt_at or due_at
+        if routine_id not in wakes or moment < wakes[routine_id]:
+            wakes[routine_id] = moment
+    return wakes
+
+
+def process_routine(
+    session: Session, routine_id: int, runner: TripRunner, *, settings: Settings, now: dt.datetime
+) -> list[OccurrenceRecord]:
+    """Record the routine's occurrences that are due at ``now`` and try the open ones; returns those touched.
+
+    Must run in a transaction that holds the scheduler lease (see ``service.scheduler``).
+    """
+    routine = session.get(RoutineRecord, routine_id, populate_existing=True)
+    if routine is None:
+        return []
+    touched: list[OccurrenceRecord] = []
+    if is_active(routine) and routine.next_planned_at is not None:
+        touched.extend(_record_due(session, routine, settings=settings, now=now))
+    for occurrence in _open_occurrences(session, routine.id):
+        if _attempt(session, routine, occurrence, runner, settings=settings, now=now):
+            touched.append(occurrence)
+    session.flush()
+    return touched
+
+
+def _record_due(
+    session: Session, routine: RoutineRecord, *, settings: Settings, now: dt.datetime
+) -> list[OccurrenceRecord]:
+    walk = occurrences_of(routine)
+    skips = _skips_by_routine(session, [routine.id]).get(routine.id, [])
+    grace = dt.timedelta(seconds=settings.routine_grace_s)
+    recorded: list[OccurrenceRecord] = []
+    cursor = routine.next_planned_at
+    while cursor is not None and len(recorded) < MAX_OCCURRENCES:
+        due = departure_of(routine, cursor, settings)
+        if due > now:
+            break
+        exists = session.scalar(
+            select(OccurrenceRecord.id).where(
+                OccurrenceRecord.routine_id == routine.id,
+                OccurrenceRecord.planned_at == cursor,
+                OccurrenceRecord.manual.is_(False),
+            )
+        )
+        if exists is None:
+            occurrence = OccurrenceRecord(
+                routine_id=routine.id,
+                chair_id=routine.chair_id,
+                destination=routine.destination,
+                planned_at=cursor,
+                due_at=due,
+                deadline_at=due + grace,
+                eta_s=routine.eta_s if arrives_by(routine) else None,
+                manual=False,
+                status=OccurrenceStatus.PENDING.value,
+                attempts=0,
+                created_at=now,
+            )
+            skip_record = _matching_skip(skips, cursor, routine.timezone)
+            if skip_record is not None:
+                _settle(occurrence, OccurrenceStatus.SKIPPED, OccurrenceReason.SKIPPED, skip_record.note, now)
+            elif now > occurrence.deadline_at:
+                tz_name = routine.timezone
+                _settle(
+                    occurrence,
+                    OccurrenceStatus.MISSED,
+                    OccurrenceReason.SERVICE_DOWN,
+                    f"no scheduler was running between its departure time {_local(due, tz_name):%H:%M:%S} and "
+                    f"the end of its grace period {_local(occurrence.deadline_at, tz_name):%H:%M:%S} "
+                    f"({tz_name}): the service was down",
+                    now,
+                )
+                log.warning("routine %s: occurrence %s missed (service down)", routine.id, cursor.isoformat())
+            session.add(occurrence)
+            recorded.append(occurrence)
+        cursor = walk.next_after(cursor)
+    routine.next_planned_at = cursor
+    session.flush()
+    return recorded
+
+
+def _attempt(
+    session: Session,
+    routine: RoutineRecord,
+    occurrence: OccurrenceRecord,
+    runner: TripRunner,
+    *,
+    settings: Settings,
+    now: dt.datetime,
+) -> bool:
+    """Try to start an open occurrence's trip; True when its state changed."""
+    if occurrence.next_attempt_at is not None and occurrence.next_attempt_at > now:
+        return False
+    if not is_active(routine):
+        reason = OccurrenceReason.DELETED if routine.deleted_at is not None else OccurrenceReason.DISABLED
+        _settle(occurrence, OccurrenceStatus.SKIPPED, reason, f"{reason.value} before it could run", now)
+        return True
+    if now > occurrence.deadline_at + dt.timedelta(seconds=LATE_SLACK_S):
+        if occurrence.status == OccurrenceStatus.WAITING and occurrence.reason:
+            reason = OccurrenceReason(occurrence.reason)
+            detail = f"{occurrence.detail or reason.value}; the grace period ended while the service was down"
+        else:
+            reason = OccurrenceReason.SERVICE_DOWN
+            detail = "the grace period ended before the scheduler could try it: the service was down"
+        _settle(occurrence, OccurrenceStatus.MISSED, reason, detail, now)
+        return True
+    occurrence.attempts += 1
+    try:
+        trip = navigate(
+            session,
+            NavigateRequest(chair_id=occurrence.chair_id, destination=occurrence.destination),
+            runner,
+            source=TripSource.ROUTINE,
+            routine_id=routine.id,
+        )
+    except ConflictError as error:
+        chair = session.get(ChairRecord, occurrence.chair_id)
+        reason = _CHAIR_REASONS.get(chair.status if chair else "", OccurrenceReason.CHAIR_BUSY)
+        if now >= occurrence.deadline_at:
+            grace_min = settings.routine_grace_s / 60
+            _settle(
+                occurrence,
+                OccurrenceStatus.MISSED,
+                reason,
+                f"{error.message}; still so {grace_min:g} min after its departure time",
+                now,
+            )
+            log.warning("routine %s: occurrence %s missed: %s", routine.id, occurrence.planned_at, reason.value)
+        else:
+            occurrence.status = OccurrenceStatus.WAITING.value
+            occurrence.reason = reason.value
+            occurrence.detail = error.message[:1000]
+            retry_at = now + dt.timedelta(seconds=settings.routine_retry_s)
+            occurrence.next_attempt_at = min(retry_at, occurrence.deadline_at)
+        return True
+    except ServiceError as error:  # unknown chair or destination: it can never run as it stands
+        _settle(occurrence, OccurrenceStatus.MISSED, OccurrenceReason.CANNOT_RUN, error.message, now)
+        log.warning("routine %s: occurrence %s cannot run: %s", routine.id, occurrence.planned_at, error.message)
+        return True
+    waited = f"started after {occurrence.attempts} attempts" if occurrence.attempts > 1 else None
+    occurrence.trip_id = trip.id
+    _settle(occurrence, OccurrenceStatus.STARTED, None, waited, now)
+    log.info("routine %s: occurrence %s started trip %s", routine.id, occurrence.planned_at.isoformat(), trip.id)
+    return True
+
+
+# ----- agenda -----------------------------------------------------------------------------------------
+
+
+def agenda(
+    session: Session,
+    day: dt.date,
+    *,
+    tz_name: str,
+    chair_id: int | None,
+    settings: Settings,
+    now: dt.datetime,
+) -> Agenda:
+    """Every occurrence of every routine on the local day ``day``: recorded ones with their outcome, and
+    the ones still to come (``planned``, or ``skipped`` when a skip covers them)."""
+    tz = zone(tz_name)
+    start, end = local_day_bounds(day, tz)
+    items: list[AgendaItem] = []
+
+    # Cursors first, recorded rows second: an occurrence recorded in between then shows up in both (and is
+    # taken from the rows), never in neither. (Reads here are not one snapshot.)
+    routines_query = select(RoutineRecord).where(
+        RoutineRecord.deleted_at.is_(None),
+        RoutineRecord.enabled.is_(True),
+        RoutineRecord.next_planned_at.is_not(None),
+        RoutineRecord.next_planned_at < end,
+    )
+    if chair_id is not None:
+        routines_query = routines_query.where(RoutineRecord.chair_id == chair_id)
+    routines = list(session.scalars(routines_query))
+    skips = _skips_by_routine(session, (routine.id for routine in routines))
+    query = (
+        select(OccurrenceRecord, RoutineRecord, TripRecord)
+        .join(RoutineRecord, RoutineRecord.id == OccurrenceRecord.routine_id)
+        .outerjoin(TripRecord, TripRecord.id == OccurrenceRecord.trip_id)
+        .where(OccurrenceRecord.planned_at >= start, OccurrenceRecord.planned_at < end)
+    )
+    if chair_id is not None:
+        query = query.where(OccurrenceRecord.chair_id == chair_id)
+    recorded: set[tuple[int, dt.datetime]] = set()
+    for occurrence, routine, trip in session.execute(query):
+        if not occurrence.manual:
+            recorded.add((routine.id, occurrence.planned_at))
+        items.append(
+            AgendaItem(
+                routine_id=routine.id,
+                routine_name=routine.label or f"routine {routine.id}",
+                label=routine.label,
+                chair_id=occurrence.chair_id,
+                destination=occurrence.destination,
+                mode=RoutineMode(routine.mode),
+                scheduled_at=occurrence.planned_at.astimezone(tz),
+                expected_departure=occurrence.due_at.astimezone(tz),
+                outcome=OUTCOME_OF_STATUS[occurrence.status],
+                reason=occurrence.reason,
+                detail=occurrence.detail,
+                occurrence_id=occurrence.id,
+                manual=occurrence.manual,
+                trip_id=occurrence.trip_id,
+                trip_status=TripStatus(trip.status) if trip is not None else None,
+                trip_reason=trip.reason if trip is not None else None,
+                trip_started_at=trip.started_at if trip is not None else None,
+                trip_finished_at=trip.finished_at if trip is not None else None,
+            )
+        )
+
+    for routine in routines:
+        assert routine.next_planned_at is not None
+        for planned in occurrences_of(routine).between(max(start, routine.next_planned_at), end):
+            if (routine.id, planned) in recorded:
+                continue
+            leaves = departure_of(routine, planned, settings)
+            skip_record = _matching_skip(skips.get(routine.id, []), planned, routine.timezone)
+            if skip_record is not None:
+                outcome, reason, detail = "skipped", OccurrenceReason.SKIPPED.value, skip_record.note
+            else:
+                outcome, reason, detail = ("pending" if leaves <= now else "planned"), None, None
+            items.append(
+                AgendaItem(
+                    routine_id=routine.id,
+                    routine_name=routine.label or f"routine {routine.id}",
+                    label=routine.label,
+                    chair_id=routine.chair_id,
+                    destination=routine.destination,
+                    mode=RoutineMode(routine.mode),
+                    scheduled_at=planned.astimezone(tz),
+                    expected_departure=leaves.astimezone(tz),
+                    outcome=outcome,
+                    reason=reason,
+                    detail=detail,
+                    occurrence_id=None,
+                    manual=False,
+                    trip_id=None,
+                    trip_status=None,
+                    trip_reason=None,
+                    trip_started_at=None,
+                    trip_finished_at=None,
+                )
+            )
+    items.sort(key=lambda item: (item.scheduled_at, item.routine_id, item.occurrence_id or 0))
+    return Agenda(date=day, timezone=tz_name, items=items)

@@ -1,0 +1,272 @@
+"""Pure schedule arithmetic with explicit datetimes: APScheduler triggers in Europe/London and elsewhere.
+
+2026 DST changes in the UK: clocks go forward on Sunday 29 March (01:00 GMT → 02:00 BST) and back on
+Sunday 25 October (02:00 BST → 01:00 GMT).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from zoneinfo import ZoneInfo
+
+import pytest
+
+from service.routines.schedule import (
+    Occurrences,
+    Schedule,
+    cron_trigger,
+    cron_weekdays,
+    departure,
+    local_day_bounds,
+    localize,
+    normalize_day,
+    normalize_time,
+    zone,
+)
+
+LONDON = ZoneInfo("Europe/London")
+UTC = dt.UTC
+
+
+def utc(*args: int) -> dt.datetime:
+    return dt.datetime(*args, tzinfo=UTC)
+
+
+def london(*args: int) -> dt.datetime:
+    return dt.datetime(*args, tzinfo=LONDON)
+
+
+def walk(schedule: Schedule, start: dt.datetime, count: int, tz: str = "Europe/London", **dates: dt.date) -> list:
+    occurrences = Occurrences.of(schedule, tz, dates.get("start_date"), dates.get("end_date"))
+    found: list[dt.datetime] = []
+    moment = occurrences.first_at_or_after(start)
+    while moment is not None and len(found) < count:
+        found.append(moment)
+        moment = occurrences.next_after(moment)
+    return found
+
+
+def wall(moments: list[dt.datetime], tz: ZoneInfo = LONDON) -> list[str]:
+    return [moment.astimezone(tz).strftime("%Y-%m-%d %H:%M %Z") for moment in moments]
+
+
+# ----- daily times across both DST changes ------------------------------------------------------------
+
+
+def test_daily_noon_stays_at_noon_local_when_clocks_go_forward() -> None:
+    noon = Schedule(times=("12:00",))
+    found = walk(noon, utc(2026, 3, 27, 13, 0), 4)
+    assert wall(found) == [
+        "2026-03-28 12:00 GMT",
+        "2026-03-29 12:00 BST",
+        "2026-03-30 12:00 BST",
+        "2026-03-31 12:00 BST",
+    ]
+    assert found[0] == utc(2026, 3, 28, 12, 0)
+    assert found[1] == utc(2026, 3, 29, 11, 0)  # one hour earlier in UTC
+    assert found[1] - found[0] == dt.timedelta(hours=23)
+
+
+def test_daily_noon_stays_at_noon_local_when_clocks_go_back() -> None:
+    found = walk(Schedule(times=("12:00",)), utc(2026, 10, 24, 0, 0), 3)
+    assert wall(found) == ["2026-10-24 12:00 BST", "2026-10-25 12:00 GMT", "2026-10-26 12:00 GMT"]
+    assert [moment.hour for moment in found] == [11, 12, 12]  # UTC hours
+    assert found[1] - found[0] == dt.timedelta(hours=25)
+
+
+def test_a_repeated_local_time_fires_once_when_clocks_go_back() -> None:
+    # 01:30 happens twice on 25 October (BST, then GMT); the routine runs at the first one only.
+    found = walk(Schedule(times=("01:30",)), utc(2026, 10, 24, 12, 0), 3)
+    assert wall(found) == ["2026-10-25 01:30 BST", "2026-10-26 01:30 GMT", "2026-10-27 01:30 GMT"]
+    assert found[0] == utc(2026, 10, 25, 0, 30)
+
+
+def test_a_missing_local_time_fires_once_an_hour_later_when_clocks_go_forward() -> None:
+    # 01:30 does not exist on 29 March; APScheduler fires at 01:30 UTC = 02:30 BST, once.
+    found = walk(Schedule(times=("01:30",)), utc(2026, 3, 28, 12, 0), 3)
+    assert wall(found) == ["2026-03-29 02:30 BST", "2026-03-30 01:30 BST", "2026-03-31 01:30 BST"]
+
+
+@pytest.mark.parametrize(
+    ("day", "hours", "count"),
+    [(dt.date(2026, 3, 29), 23, 46), (dt.date(2026, 10, 25), 25, 48), (dt.date(2026, 6, 1), 24, 48)],
+)
+def test_every_half_hour_gives_each_wall_clock_time_once_on_dst_days(day: dt.date, hours: int, count: int) -> None:
+    start, end = local_day_bounds(day, LONDON)
+    assert end - start == dt.timedelta(hours=hours)
+    found = list(Occurrences.of(Schedule(cron="*/30 * * * *"), "Europe/London").between(start, end))
+    assert len(found) == count
+    assert len(set(wall(found))) == count  # no wall-clock time twice
+    assert found == sorted(found) and len(set(found)) == count
+
+
+def test_weekdays_with_times() -> None:
+    schedule = Schedule(times=("08:00", "12:30"), days=("mon", "fri"))
+    found = walk(schedule, london(2026, 6, 1, 0, 0), 5)  # 1 June 2026 is a Monday
+    assert wall(found) == [
+        "2026-06-01 08:00 BST",
+        "2026-06-01 12:30 BST",
+        "2026-06-05 08:00 BST",
+        "2026-06-05 12:30 BST",
+        "2026-06-08 08:00 BST",
+    ]
+
+
+def test_other_time_zones_use_their_own_rules() -> None:
+    # New York moves its clocks on 8 March 2026; noon stays noon there.
+    found = walk(Schedule(times=("12:00",)), utc(2026, 3, 7, 0, 0), 2, tz="America/New_York")
+    assert [moment.hour for moment in found] == [17, 16]
+
+
+# ----- one-shot ---------------------------------------------------------------------------------------
+
+
+def test_at_without_offset_is_read_in_the_routine_zone() -> None:
+    at = localize(dt.datetime(2026, 7, 1, 12, 0), LONDON)
+    assert at == utc(2026, 7, 1, 11, 0)
+    occurrences = Occurrences.of(Schedule(at=at), "Europe/London")
+    assert occurrences.first_at_or_after(utc(2026, 6, 1)) == utc(2026, 7, 1, 11, 0)
+    assert occurrences.next_after(utc(2026, 7, 1, 11, 0)) is None
+    assert occurrences.first_at_or_after(utc(2026, 7, 1, 11, 0, 1)) is None  # passed
+
+
+def test_at_with_an_offset_keeps_its_instant() -> None:
+    at = dt.datetime.fromisoformat("2026-10-25T01:30:00+00:00")  # the second 01:30 of that night
+    occurrences = Occurrences.of(Schedule(at=at), "Europe/London")
+    assert occurrences.first_at_or_after(utc(2026, 10, 1)) == utc(2026, 10, 25, 1, 30)
+
+
+# ----- arrive-by offsets ------------------------------------------------------------------------------
+
+
+def test_arrive_by_departs_earlier_by_eta_plus_margin() -> None:
+    planned = london(2026, 6, 1, 12, 0)
+    leaves = departure(planned, True, eta_s=300.0, margin_s=120.0)
+    assert leaves.astimezone(LONDON).strftime("%H:%M:%S") == "11:53:00"
+    assert departure(planned, False, eta_s=300.0, margin_s=120.0) == planned  # depart_at
+    assert departure(planned, True, eta_s=None, margin_s=120.0) == planned - dt.timedelta(minutes=2)
+
+
+def test_arrive_by_offset_is_an_absolute_duration_across_a_dst_change() -> None:
+    # Be there at 02:05 BST on 29 March (01:05 UTC): ten minutes before is 00:55 GMT, not "01:55".
+    planned = walk(Schedule(times=("02:05",)), utc(2026, 3, 28, 12, 0), 1)[0]
+    assert wall([planned]) == ["2026-03-29 02:05 BST"]
+    leaves = departure(planned, True, eta_s=480.0, margin_s=120.0)
+    assert leaves == utc(2026, 3, 29, 0, 55)
+    assert wall([leaves]) == ["2026-03-29 00:55 GMT"]
+
+
+# ----- start and end dates ----------------------------------------------------------------------------
+
+
+def test_start_and_end_dates_are_inclusive_local_dates() -> None:
+    found = walk(
+        Schedule(times=("12:00",)),
+        utc(2026, 1, 1),
+        10,
+        start_date=dt.date(2026, 5, 1),
+        end_date=dt.date(2026, 5, 3),
+    )
+    assert wall(found) == ["2026-05-01 12:00 BST", "2026-05-02 12:00 BST", "2026-05-03 12:00 BST"]
+
+
+def test_end_date_covers_the_whole_local_day() -> None:
+    # 23:30 in New York on the end date is already the next day in UTC; it still belongs.
+    found = walk(
+        Schedule(times=("23:30",)),
+        utc(2026, 5, 1),
+        10,
+        tz="America/New_York",
+        start_date=dt.date(2026, 5, 1),
+        end_date=dt.date(2026, 5, 2),
+    )
+    assert [moment.astimezone(ZoneInfo("America/New_York")).date() for moment in found] == [
+        dt.date(2026, 5, 1),
+        dt.date(2026, 5, 2),
+    ]
+    assert found[-1] == utc(2026, 5, 3, 3, 30)
+
+
+def test_cron_respects_end_date() -> None:
+    found = walk(Schedule(cron="0 12 * * *"), utc(2026, 5, 1), 10, end_date=dt.date(2026, 5, 2))
+    assert len(found) == 2
+
+
+# ----- cron strings -----------------------------------------------------------------------------------
+
+
+def test_cron_weekday_1_to_5_is_monday_to_friday_as_in_crontab() -> None:
+    found = walk(Schedule(cron="0 12 * * 1-5"), london(2026, 6, 1, 0, 0), 6)  # from Monday 1 June
+    assert [moment.astimezone(LONDON).strftime("%a %d") for moment in found] == [
+        "Mon 01",
+        "Tue 02",
+        "Wed 03",
+        "Thu 04",
+        "Fri 05",
+        "Mon 08",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("field", "expected"),
+    [
+        ("*", "*"),
+        ("0", "sun"),
+        ("7", "sun"),
+        ("1-5", "mon,tue,wed,thu,fri"),
+        ("5-7", "fri,sat,sun"),
+        ("0,6", "sat,sun"),
+        ("*/2", "tue,thu,sat,sun"),
+        ("mon-wed", "mon,tue,wed"),
+        ("SUN,Sat", "sat,sun"),
+    ],
+)
+def test_crontab_weekday_numbering(field: str, expected: str) -> None:
+    assert cron_weekdays(field) == expected
+
+
+def test_cron_day_of_month_or_weekday_as_in_crontab() -> None:
+    # "the 13th, or any Friday": both restricted means either matches.
+    found = walk(Schedule(cron="0 9 13 * 5"), london(2026, 11, 1, 0, 0), 5)
+    assert [moment.astimezone(LONDON).strftime("%a %d") for moment in found] == [
+        "Fri 06",
+        "Fri 13",
+        "Fri 20",
+        "Fri 27",
+        "Fri 04",
+    ]
+
+
+@pytest.mark.parametrize("expression", ["0 25 * * *", "61 * * * *", "0 12 * *", "foo", "0 12 * * 5-1", "0 12 * * 8"])
+def test_cron_strings_apscheduler_or_crontab_rejects(expression: str) -> None:
+    with pytest.raises(ValueError):
+        cron_trigger(expression, LONDON)
+
+
+def test_a_cron_that_never_fires_has_no_occurrence() -> None:
+    assert Occurrences.of(Schedule(cron="0 0 30 2 *"), "Europe/London").first_at_or_after(utc(2026, 1, 1)) is None
+
+
+# ----- small parsers ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("text", ["25:00", "12:60", "24:00", "noon", "12", "-1:00", "12:00:00"])
+def test_times_outside_a_day_are_rejected(text: str) -> None:
+    with pytest.raises(ValueError, match="time of day"):
+        normalize_time(text)
+
+
+def test_times_are_normalised() -> None:
+    assert normalize_time("9:05") == "09:05"
+    assert normalize_time("00:00") == "00:00"
+    assert normalize_time("23:59") == "23:59"
+    assert normalize_day("Friday") == "fri"
+    with pytest.raises(ValueError, match="weekday"):
+        normalize_day("funday")
+
+
+def test_unknown_time_zones_are_rejected() -> None:
+    assert zone("Europe/London") == LONDON
+    for name in ("Mars/Olympus", "", "../etc/passwd"):
+        with pytest.raises(ValueError, match="unknown time zone"):
+            zone(name)
