@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import os
 import re
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,16 +16,13 @@ from typing import Any
 
 import httpx
 import pytest
-from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
 from service.app import create_app
-from service.auth import CurrentPrincipal
-from service.dashboard import STATIC_DIR, mount_dashboard
-from service.reports.views import router as reports_router
+from service.dashboard import STATIC_DIR
 from service.settings import Settings
 
-from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan, make_settings
+from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer
 from .test_live_server import _env as live_env
 
@@ -50,80 +45,12 @@ FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 CAREGIVER_BUTTONS = ("Send", "Cancel trip", "Emergency stop", "Release")
 
 
-# ----- the app under test ---------------------------------------------------------------------------
-
-
-def has_route(app: FastAPI, path: str) -> bool:
-    return any(getattr(route, "path", None) == path for route in app.routes)
-
-
-def wire(app: FastAPI) -> FastAPI:
-    """What service/app.py is to do (mount the page, include the reports), where it does not yet.
-
-    ``GET /auth/whoami`` is the endpoint the page learns its key's role from; until the service has
-    it, a stand-in answering ``{"role": ...}`` from the same ``authorize`` dependency is added here.
-    """
-    if not has_route(app, "/"):
-        mount_dashboard(app)
-    if not has_route(app, "/trips/{trip_id}/report.svg"):
-        app.include_router(reports_router)
-    if not has_route(app, "/auth/whoami"):
-
-        @app.get("/auth/whoami", include_in_schema=False)
-        async def whoami(principal: CurrentPrincipal) -> dict[str, str]:
-            return {"role": principal.role.value}
-
-    return app
-
-
-def live_app() -> FastAPI:
-    """App factory for the server subprocess: ``uvicorn --factory tests.service.test_dashboard:live_app``."""
-    return wire(create_app(Settings()))
-
-
-def service_wires_everything(tmp_path: Path) -> bool:
-    app = create_app(make_settings(tmp_path / "probe.db"))
-    return all(has_route(app, path) for path in ("/", "/trips/{trip_id}/report.svg", "/auth/whoami"))
-
-
-class DashboardServer(LiveServer):
-    """``LiveServer`` (``wheelchair-nav serve``) once service/app.py serves the dashboard; until then
-    the same app built by ``live_app`` under uvicorn (LiveServer's command line is fixed)."""
-
-    def __init__(self, database: Path, env: dict[str, str], log_path: Path, wired: bool) -> None:
-        super().__init__(database, env, log_path)
-        self.wired = wired
-
-    def start(self, timeout_s: float = 30.0) -> LiveServer:
-        if self.wired:
-            return super().start(timeout_s)
-        command = [sys.executable, "-m", "uvicorn", "--factory", f"{__name__}:live_app"]
-        command += ["--host", "127.0.0.1", "--port", str(self.port), "--no-access-log"]
-        command += ["--timeout-graceful-shutdown", "5"]
-        log = self.log_path.open("ab")
-        self.process = subprocess.Popen(
-            command, env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=ARTIFACTS.parent
-        )
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"server exited with {self.process.returncode}: {self.log_path.read_text()}")
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        self.kill()
-        raise RuntimeError(f"server did not answer within {timeout_s} s: {self.log_path.read_text()}")
-
-
 # ----- the page's files over HTTP (no browser) ------------------------------------------------------
 
 
 @pytest.fixture
 def page_client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(wire(create_app(settings)), base_url="http://127.0.0.1") as client:
+    with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
         yield client
 
 
@@ -184,9 +111,7 @@ def browser() -> Iterator[Any]:
 
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[LiveServer]:
-    live = DashboardServer(
-        tmp_path / "live.db", live_env(TIME_SCALE), tmp_path / "server.log", service_wires_everything(tmp_path)
-    )
+    live = LiveServer(tmp_path / "live.db", live_env(TIME_SCALE), tmp_path / "server.log")
     try:
         yield live.start()
     finally:

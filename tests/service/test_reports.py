@@ -9,31 +9,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from service.app import create_app
 from service.reports.render import PATH_GID
-from service.reports.views import router as reports_router
-from service.settings import Settings
 
 from .conftest import CAREGIVER, VIEWER, navigate, wait_for_trip
 
 SVG = "{http://www.w3.org/2000/svg}"
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
-
-
-def has_route(app: FastAPI, path: str) -> bool:
-    return any(getattr(route, "path", None) == path for route in app.routes)
-
-
-@pytest.fixture
-def app(settings: Settings) -> FastAPI:
-    """The service's own app; the reports router added here until service/app.py includes it."""
-    application = create_app(settings)
-    if not has_route(application, "/trips/{trip_id}/report.svg"):
-        application.include_router(reports_router)
-    return application
 
 
 @pytest.fixture
