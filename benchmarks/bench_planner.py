@@ -354,15 +354,11 @@ def load_care_home(name: str = "care_home") -> tuple[CareHome | None, str]:
     except Exception as error:  # not shipped yet, or invalid: skip with a note
         return None, f"care home skipped: `load_plan('care_home')` failed ({type(error).__name__}: {error})"
     try:
-        chair = (
-            ChairGeometry(
-                plan.chair.wheelbase, plan.chair.wheel_radius, plan.chair.eta, plan.chair.max_wheel_speed
-            )
-            if plan.chair
-            else CARE_HOME_CHAIR
-        )
-        gains = Gains(plan.gains.alpha, plan.gains.beta, plan.gains.chi) if plan.gains else Gains()
-        scene = Scene.from_arrays(*plan.obstacle_arrays(default_beta=gains.beta))
+        from floorplans.planning import plan_chair, plan_gains, plan_scene
+
+        chair = plan_chair(plan) or CARE_HOME_CHAIR
+        gains = plan_gains(plan)
+        scene = plan_scene(plan, gains)  # disks and walls
         names = plan.destination_names
         start_name = next((n for n in names if "entrance" in n.lower()), names[0])
         start_point = plan.destination(start_name)

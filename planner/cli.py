@@ -75,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple[float, float, float],
                                               tuple[float, float]]:
     from floorplans import FloorPlanError, load_plan
+    from floorplans.planning import plan_gains, plan_scene
 
     try:
         plan = load_plan(args.plan)
@@ -102,8 +103,7 @@ def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple
     if missing:
         flags = ", ".join("--" + name.replace("_", "-") for name in missing)
         raise UsageError(f"the plan has no chair defaults: give {flags}")
-    plan_gains = plan.gains
-    base = Gains() if plan_gains is None else Gains(plan_gains.alpha, plan_gains.beta, plan_gains.chi)
+    base = plan_gains(plan)
     try:
         chair = ChairGeometry(**values, max_wheel_accel=args.max_wheel_accel)
         gains = Gains(
@@ -114,16 +114,6 @@ def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple
     except InvalidParameter as error:
         raise UsageError(f"--{error.field.replace('_', '-')}: {str(error).split(': ', 1)[1]}") from None
     return plan_scene(plan, gains), chair, gains, start, goal
-
-
-def plan_scene(plan: object, gains: Gains) -> Scene:
-    """The planner's Scene for a floor plan: its disks and, where the format has them, its walls."""
-    ox, oy, radius, beta = plan.obstacle_arrays(gains.beta)  # type: ignore[attr-defined]
-    labels = tuple(getattr(o, "label", None) or "" for o in plan.obstacles)  # type: ignore[attr-defined]
-    walls = getattr(plan, "wall_array", None)
-    wall_rows = walls(gains.beta) if callable(walls) else None
-    wall_labels = tuple(getattr(w, "label", None) or "" for w in getattr(plan, "walls", None) or ())
-    return Scene.from_arrays(ox, oy, radius, beta, labels, wall_rows, wall_labels)
 
 
 def write_trace(result: SimulationResult, path: Path, with_waypoint: bool = False) -> None:

@@ -1,18 +1,15 @@
-"""Adapters from stored floor plans and chair profiles to the planner's value objects.
-
-Kept in one module so the floorplans, chairs and trips domains agree on how a plan becomes a Scene.
-"""
+"""Chair profiles, the routers' cache and position checks shared by the floorplans, chairs and trips
+domains (a plan becomes a Scene in ``floorplans.planning``)."""
 
 from __future__ import annotations
 
 import hashlib
 import math
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass
 
+import planner
 from floorplans import FloorPlan
-from planner import ChairGeometry, Gains, Route, Router, Scene
+from planner import ChairGeometry, Route, Scene
 
 
 @dataclass(frozen=True)
@@ -26,8 +23,8 @@ class ChairSize:
 
     @property
     def protective_radius(self) -> float:
-        """r_w = sqrt((ς/2)² + (η + r)²), metres: the disk about the centre point enclosing the chair."""
-        return math.hypot(self.wheelbase / 2.0, self.eta + self.wheel_radius)
+        """r_w, metres: the disk about the centre point enclosing the chair (the planner's formula)."""
+        return self.geometry().protective_radius
 
     def geometry(self) -> ChairGeometry:
         return ChairGeometry(
@@ -38,32 +35,12 @@ class ChairSize:
         )
 
 
-def plan_gains(plan: FloorPlan) -> Gains:
-    if plan.gains is None:
-        return Gains()
-    return Gains(alpha=plan.gains.alpha, beta=plan.gains.beta, chi=plan.gains.chi)
-
-
-def plan_scene(plan: FloorPlan, gains: Gains) -> Scene:
-    """Disks and walls of ``plan``; obstacles without their own β get the gains' default β."""
-    x, y, radius, beta = plan.obstacle_arrays(gains.beta)
-    labels = tuple(obstacle.label or f"obstacles[{index}]" for index, obstacle in enumerate(plan.obstacles))
-    wall_labels = tuple(wall.label or f"walls[{index}]" for index, wall in enumerate(plan.walls))
-    return Scene.from_arrays(
-        x, y, radius, beta, labels=labels, walls=plan.wall_array(gains.beta), wall_labels=wall_labels
-    )
-
-
 class RouterCache:
-    """One planner ``Router`` per (floor-plan document, chair size): its clearance grid is the costly part.
-
-    Routers are not safe to share between threads, so each is used under its own lock.
-    """
+    """Routers by (floor-plan document, chair size): the planner's cache, keyed by the plan's content so
+    an edited plan gets a new clearance grid. Routers lock themselves, so this may be shared."""
 
     def __init__(self, capacity: int = 16) -> None:
-        self._capacity = capacity
-        self._routers: OrderedDict[tuple[str, float], tuple[Router, threading.Lock]] = OrderedDict()
-        self._lock = threading.Lock()
+        self._routers = planner.RouterCache(size=capacity)
 
     def route(
         self,
@@ -75,17 +52,7 @@ class RouterCache:
     ) -> Route:
         """Waypoints (the goal last) from ``start`` to ``goal``; raises ``planner.NoRoute`` with the reason."""
         key = (hashlib.sha256(plan.to_json(indent=None).encode()).hexdigest(), round(protective_radius, 9))
-        with self._lock:
-            entry = self._routers.get(key)
-            if entry is None:
-                entry = (Router(scene, protective_radius), threading.Lock())
-                self._routers[key] = entry
-                while len(self._routers) > self._capacity:
-                    self._routers.popitem(last=False)
-            self._routers.move_to_end(key)
-        router, router_lock = entry
-        with router_lock:
-            return router.route(start, goal)
+        return self._routers.get(key, scene, protective_radius).route(start, goal)
 
 
 def position_clearance_problem(plan: FloorPlan, protective_radius: float, x: float, y: float) -> str | None:

@@ -26,14 +26,13 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from floorplans.planning import plan_gains, plan_scene
 from planner import Trace
-from planner.cli import plan_scene
 from planner.plot import PlottingUnavailable
 from service.auth import authorize
 from service.chairs.models import ChairRecord
 from service.deps import SessionDep
 from service.floorplans.models import FloorPlanRecord
-from service.planning import plan_gains
 from service.reports.render import (
     UNAVAILABLE,
     ImageFormat,

@@ -18,10 +18,11 @@ from typing import Protocol
 import numpy as np
 
 from floorplans import FloorPlanError
+from floorplans.planning import plan_gains, plan_scene
 from planner import NoRoute, simulate
 from service.chairs.models import ChairRecord
 from service.floorplans.models import FloorPlanRecord
-from service.planning import RouterCache, plan_gains, plan_scene
+from service.planning import RouterCache
 from service.settings import Settings
 
 log = logging.getLogger(__name__)

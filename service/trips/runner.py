@@ -32,6 +32,7 @@ from typing import Any, TypeVar
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
+from floorplans.planning import plan_gains, plan_scene
 from planner import (
     ChairGeometry,
     Command,
@@ -47,7 +48,7 @@ from service.chairs.models import ChairStatus
 from service.drivers.base import ChairDriver, DriverHealth, Pose3
 from service.drivers.registry import DriverRegistry
 from service.metrics import RunnerMetrics
-from service.planning import RouterCache, plan_gains, plan_scene
+from service.planning import RouterCache
 from service.settings import Settings
 from service.trips.models import TripStatus
 from service.trips.store import Ending, Progress, SampleRow, TripJob, TripStore

@@ -20,25 +20,15 @@ import pytest
 from floorplans import FloorPlan, load_plan
 from floorplans.generate_care_home import STORE_POINTS
 from floorplans.generate_paper_examples import CHECK_HEADINGS
+from floorplans.planning import plan_chair, plan_gains, plan_scene
 from planner import ChairGeometry, Gains, Router, Scene, simulate
 
 
 def planner_inputs(plan: FloorPlan) -> tuple[Scene, ChairGeometry, Gains]:
-    assert plan.chair is not None and plan.gains is not None
-    chair = ChairGeometry(
-        wheelbase=plan.chair.wheelbase,
-        wheel_radius=plan.chair.wheel_radius,
-        eta=plan.chair.eta,
-        max_wheel_speed=plan.chair.max_wheel_speed,
-    )
-    gains = Gains(alpha=plan.gains.alpha, beta=plan.gains.beta, chi=plan.gains.chi)
-    scene = Scene.from_arrays(
-        *plan.obstacle_arrays(default_beta=plan.gains.beta),
-        labels=tuple(obstacle.label or "" for obstacle in plan.obstacles),
-        walls=plan.wall_array(default_beta=plan.gains.beta),
-        wall_labels=tuple(wall.label or "" for wall in plan.walls),
-    )
-    return scene, chair, gains
+    chair = plan_chair(plan)
+    assert chair is not None and plan.gains is not None
+    gains = plan_gains(plan)
+    return plan_scene(plan, gains), chair, gains
 
 
 @dataclass(frozen=True)
@@ -148,13 +138,16 @@ def test_plain_lbcs_keeps_clearance_but_needs_routing_in_the_care_home(care_home
 
 
 def test_the_planners_cli_scene_has_the_walls() -> None:
-    # `python -m planner simulate care_home --route` builds its scene with plan.wall_array.
-    from planner.cli import plan_scene
+    # `python -m planner simulate care_home --route` must drive among the walls, not only the disks.
+    from planner.cli import _setup, build_parser
 
-    scene, _, gains = planner_inputs(CARE_HOME)
-    cli_scene = plan_scene(CARE_HOME, gains)
+    entrance = CARE_HOME.destination("entrance")
+    args = build_parser().parse_args(
+        ["simulate", "care_home", "--start", f"{entrance.x},{entrance.y},0", "--goal", "lounge", "--route"])
+    cli_scene, _, gains, _, _ = _setup(args)
     assert cli_scene.walls.shape == (len(CARE_HOME.walls), 6)
-    assert (cli_scene.walls == scene.walls).all() and cli_scene.count == scene.count
+    assert (cli_scene.walls == CARE_HOME.wall_array(gains.beta)).all()
+    assert cli_scene.count == len(CARE_HOME.obstacles) + len(CARE_HOME.walls)
 
 
 @pytest.mark.parametrize("mode,dt", [("paper", 0.01), ("sampled", 0.05)])

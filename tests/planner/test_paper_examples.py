@@ -12,12 +12,12 @@ from .conftest import EXAMPLE_1_GOAL, EXAMPLE_1_START, point_clearances
 
 def _plan_setup(name: str) -> tuple[Scene, ChairGeometry, Gains, tuple[float, float], tuple[float, float]]:
     from floorplans import load_plan
+    from floorplans.planning import plan_chair, plan_gains, plan_scene
 
     plan = load_plan(name)
-    assert plan.chair is not None and plan.gains is not None
-    chair = ChairGeometry(plan.chair.wheelbase, plan.chair.wheel_radius, plan.chair.eta, plan.chair.max_wheel_speed)
-    gains = Gains(plan.gains.alpha, plan.gains.beta, plan.gains.chi)
-    scene = Scene.from_arrays(*plan.obstacle_arrays(gains.beta))
+    chair, gains = plan_chair(plan), plan_gains(plan)
+    assert chair is not None and plan.gains is not None
+    scene = plan_scene(plan, gains)
     start, goal = plan.destination("start"), plan.destination("target")
     return scene, chair, gains, (start.x, start.y), (goal.x, goal.y)
 

@@ -1,0 +1,32 @@
+"""A stored floor plan as the planner's value objects: the one place that maps the format onto planner
+types, so the CLI, the service, the tests and the benchmarks build the same Scene (walls included)."""
+
+from __future__ import annotations
+
+import planner
+from floorplans.model import FloorPlan
+
+
+def plan_gains(plan: FloorPlan) -> planner.Gains:
+    """The plan's default gains, or the planner's defaults when it carries none."""
+    if plan.gains is None:
+        return planner.Gains()
+    return planner.Gains(alpha=plan.gains.alpha, beta=plan.gains.beta, chi=plan.gains.chi)
+
+
+def plan_chair(plan: FloorPlan) -> planner.ChairGeometry | None:
+    """The plan's default chair, or None when it carries none."""
+    if plan.chair is None:
+        return None
+    return planner.ChairGeometry(wheelbase=plan.chair.wheelbase, wheel_radius=plan.chair.wheel_radius,
+                                 eta=plan.chair.eta, max_wheel_speed=plan.chair.max_wheel_speed)
+
+
+def plan_scene(plan: FloorPlan, gains: planner.Gains) -> planner.Scene:
+    """Disks and walls of ``plan``, labelled by name or field path; obstacles without their own β get
+    the gains' default β."""
+    x, y, radius, beta = plan.obstacle_arrays(gains.beta)
+    labels = tuple(obstacle.label or f"obstacles[{index}]" for index, obstacle in enumerate(plan.obstacles))
+    wall_labels = tuple(wall.label or f"walls[{index}]" for index, wall in enumerate(plan.walls))
+    return planner.Scene.from_arrays(x, y, radius, beta, labels=labels, walls=plan.wall_array(gains.beta),
+                                     wall_labels=wall_labels)
