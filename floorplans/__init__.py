@@ -9,7 +9,7 @@ goal = plan.destination("Dining room")     # case-insensitive
 
 from floorplans.errors import FloorPlanError, Issue
 from floorplans.loader import PLANS_DIR, load_plan, parse_plan, sample_plan_names, sample_plan_path
-from floorplans.model import Chair, Destination, FloorPlan, Gains, Obstacle, Wall
+from floorplans.model import Chair, Destination, FloorPlan, Gains, Obstacle, Spot, Wall
 
 __all__ = [
     "PLANS_DIR",
@@ -20,6 +20,7 @@ __all__ = [
     "Gains",
     "Issue",
     "Obstacle",
+    "Spot",
     "Wall",
     "load_plan",
     "parse_plan",

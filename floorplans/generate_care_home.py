@@ -190,9 +190,42 @@ def build_walls() -> list[Segment]:
     return walls
 
 
+Spot = tuple[float, float, float | None]  # x, y, heading (rad) or None
+
+NORTH, SOUTH, EAST, WEST = math.pi / 2, -math.pi / 2, 0.0, math.pi
+#: Where the chairs wait between trips: the lounge bay beside the nurse station (x 24-30, y 0-5), spots
+#: round a central aisle so that each can be reached with every other taken. Each faces into its slot,
+#: the way a chair drives in from the aisle: turning round in place there would swing the chair's centre
+#: point (η ahead of the axle) into its neighbours or the wall.
+CHAIR_PARK: list[Spot] = [
+    (24.85, 0.8, SOUTH), (26.1, 0.8, SOUTH), (27.35, 0.8, SOUTH), (28.6, 0.8, SOUTH),
+    (29.15, 2.9, EAST), (29.15, 4.15, EAST),
+    (24.75, 2.9, WEST), (24.75, 4.15, WEST),
+]
+
+
+def dining_spots() -> list[Spot]:
+    """Two wheelchair places at each of the four tables (north and south sides, facing the table);
+    far ones first so that early arrivals do not block the way to later ones."""
+    spots: list[Spot] = []
+    for tx, ty in ((7.5, 2.4), (11.5, 2.4), (7.5, 9.2), (11.5, 9.2)):
+        spots += [(tx, ty - 1.3, NORTH), (tx, ty + 1.3, SOUTH)]
+    doors = ((14.0, 6.0), (9.5, 12.5))
+    return sorted(spots, key=lambda p: -min(math.dist(p[:2], d) for d in doors))
+
+
+#: Round the coffee table (west side and south-west) and a row facing the television on the east wall.
+LOUNGE_SPOTS: list[Spot] = [
+    (28.0, 6.8, EAST), (28.0, 8.1, EAST), (28.0, 9.4, EAST), (28.0, 10.7, EAST),
+    (23.25, 9.0, EAST), (23.1, 7.4, 0.5),
+]
+
+
 def build() -> dict[str, object]:
     obstacles: list[Disk] = []
-    destinations: list[tuple[str, tuple[float, float]]] = [("entrance", (ENTRANCE_X, 1.6))]
+    destinations: list[tuple[str, tuple[float, float], list[Spot] | None]] = [
+        ("entrance", (ENTRANCE_X, 1.6), [(ENTRANCE_X, 1.6, SOUTH)]),
+    ]
 
     # Entrance hall (x 14-19): planters either side of the front door, visitors' sofa, hall table.
     obstacles += [Disk(14.55, 0.6, 0.35, "planter"), Disk(18.45, 0.6, 0.35, "planter")]
@@ -200,29 +233,29 @@ def build() -> dict[str, object]:
     obstacles.append(Disk(18.5, 11.2, 0.3, "hall table"))
 
     # Nurse station (x 19-24, y 0-5), door from the hall: the chair stops in front of the desk.
-    destinations.append(("nurse station", (20.85, 2.5)))
+    destinations.append(("nurse station", (20.85, 2.5), [(20.85, 2.5, EAST)]))
     obstacles += row(22.0, 1.3, 22.0, 3.5, 3, 0.4, "nurse station desk")
     obstacles.append(Disk(22.9, 2.4, 0.3, "nurse chair"))
     obstacles += row(23.55, 0.55, 23.55, 1.75, 2, 0.3, "medicine cabinet")
     obstacles.append(Disk(19.5, 4.45, 0.3, "filing cabinet"))
 
-    # Dining room (x 5-14): four tables; table 1 keeps its north side free for a wheelchair.
-    destinations.append(("dining room", (7.5, 3.7)))
-    obstacles += table_with_chairs(7.5, 2.4, "dining table 1", (0.0, 180.0, 270.0))
-    obstacles += table_with_chairs(11.5, 2.4, "dining table 2", (0.0, 90.0, 180.0, 270.0))
-    obstacles += table_with_chairs(7.5, 9.2, "dining table 3", (0.0, 90.0, 180.0, 270.0))
-    obstacles += table_with_chairs(11.5, 9.2, "dining table 4", (0.0, 90.0, 180.0, 270.0))
+    # Dining room (x 5-14): four tables, dining chairs east and west, wheelchair places north and south.
+    destinations.append(("dining room", (7.5, 3.7), dining_spots()))
+    obstacles += table_with_chairs(7.5, 2.4, "dining table 1", (0.0, 180.0))
+    obstacles += table_with_chairs(11.5, 2.4, "dining table 2", (0.0, 180.0))
+    obstacles += table_with_chairs(7.5, 9.2, "dining table 3", (0.0, 180.0))
+    obstacles += table_with_chairs(11.5, 9.2, "dining table 4", (0.0, 180.0))
     obstacles += row(5.45, 6.2, 5.45, 7.6, 3, 0.3, "sideboard")
     obstacles.append(Disk(13.45, 11.9, 0.35, "planter"))
 
     # Tea room (x 0-5, y 0-8), through the dining room: the chair pulls up to the tea counter.
-    destinations.append(("tea room", (1.55, 2.2)))
+    destinations.append(("tea room", (1.55, 2.2), [(1.55, 2.2, WEST)]))
     obstacles += row(0.5, 0.9, 0.5, 3.5, 4, 0.35, "tea counter")
     obstacles += table_with_chairs(2.7, 6.3, "tea table", (0.0, 180.0))
     obstacles.append(Disk(4.4, 0.7, 0.3, "tea trolley"))
 
     # Washroom (x 0-5, y 8-12.5), door from the corridor.
-    destinations.append(("washroom", (2.0, 9.8)))
+    destinations.append(("washroom", (2.0, 9.8), None))
     obstacles += [
         Disk(0.55, 9.0, 0.35, "toilet"),
         Disk(0.5, 11.3, 0.3, "basin"),
@@ -230,9 +263,9 @@ def build() -> dict[str, object]:
         Disk(4.55, 11.95, 0.25, "laundry basket"),
     ]
 
-    # Lounge (x 19-30, y 5-12.5, and the bay x 24-30, y 0-5): doors from the hall and the corridor.
-    # The chair joins the armchairs at the coffee table's open west side.
-    destinations.append(("lounge", (23.25, 9.0)))
+    # Lounge (x 19-30, y 5-12.5, and the bay x 24-30, y 0-5 where the chairs park): doors from the hall
+    # and the corridor. Places at the coffee table and a row facing the television on the east wall.
+    destinations.append(("lounge", (23.25, 9.0), LOUNGE_SPOTS))
     obstacles.append(Disk(24.5, 9.0, 0.5, "coffee table"))
     obstacles += [
         Disk(24.5, 10.3, 0.4, "armchair 1"),
@@ -241,12 +274,12 @@ def build() -> dict[str, object]:
     ]
     obstacles += row(20.6, 11.9, 22.6, 11.9, 3, 0.45, "sofa")
     obstacles.append(Disk(19.65, 5.65, 0.5, "piano"))
-    obstacles += row(29.55, 1.2, 29.55, 2.8, 3, 0.3, "tv unit")
-    obstacles += [Disk(27.4, 1.3, 0.4, "armchair 4"), Disk(27.4, 3.0, 0.4, "armchair 5")]
+    obstacles += row(29.55, 7.9, 29.55, 9.9, 3, 0.3, "tv unit")
     obstacles.append(Disk(29.4, 11.95, 0.35, "planter"))
+    destinations.append(("chair park", (27.0, 2.6), CHAIR_PARK))
 
     # Linen store and sluice room: staff only, doors too narrow for a chair.
-    destinations.append(("linen store", STORE_POINTS["linen store"]))
+    destinations.append(("linen store", STORE_POINTS["linen store"], None))
     obstacles += row(24.45, 15.6, 24.45, 19.4, 4, 0.3, "linen shelves")
     obstacles.append(Disk(26.5, 19.45, 0.3, "linen trolley"))
     obstacles += row(29.55, 16.8, 29.55, 19.2, 3, 0.3, "sluice sink")
@@ -254,24 +287,31 @@ def build() -> dict[str, object]:
 
     # Bedrooms: care bed head to the north wall in the middle of the room (carers reach both sides),
     # bedside table on the door side, wardrobe by the corridor wall away from the door, armchair.
-    # The chair's destination is at the foot of the bed.
+    # The chair's place is at the foot of the bed, facing it.
     for number in range(1, 7):
         west = (number - 1) * BEDROOM_WIDTH
         centre = west + BEDROOM_WIDTH / 2
         side = 1.0 if bedroom_door_x(number) > centre else -1.0  # towards the door
-        destinations.append((f"bedroom {number}", (centre, 16.5)))
+        destinations.append((f"bedroom {number}", (centre, 16.5), [(centre, 16.5, NORTH)]))
         obstacles += row(centre, 19.4, centre, 18.4, 3, 0.45, f"bed {number}")
         obstacles.append(Disk(centre + side * 0.8, 19.55, 0.25, f"bedside table {number}"))
         wardrobe_x = centre - side * 1.2
         obstacles += row(wardrobe_x - 0.35, 14.95, wardrobe_x + 0.35, 14.95, 2, 0.3, f"wardrobe {number}")
         obstacles.append(Disk(centre - side * 1.35, 17.4, 0.4, f"armchair, bedroom {number}"))
 
+    def destination_json(name: str, point: tuple[float, float], spots: list[Spot] | None) -> dict[str, object]:
+        entry: dict[str, object] = {"name": name, "x": round(point[0], 3), "y": round(point[1], 3)}
+        if spots:
+            entry["spots"] = [{"x": round(x, 3), "y": round(y, 3), **({} if th is None else {"theta": round(th, 4)})}
+                              for x, y, th in spots]
+        return entry
+
     return {
         "name": "Rosewood House, ground floor (one-storey care home, 30 m x 20 m)",
         "units": "m",
         "obstacles": [disk.as_json() for disk in obstacles],
         "walls": [segment.as_json() for segment in build_walls()],
-        "destinations": [{"name": name, "x": round(x, 3), "y": round(y, 3)} for name, (x, y) in destinations],
+        "destinations": [destination_json(name, point, spots) for name, point, spots in destinations],
         "chair": dict(CHAIR),
         "gains": dict(GAINS),
     }
@@ -388,6 +428,30 @@ def design_problems(plan: FloorPlan, margin: float = 0.15) -> list[str]:
             if w.distance(disk.x, disk.y) < disk.radius + w.thickness / 2:
                 problems.append(f"{disk.label} at ({disk.x}, {disk.y}) cuts into {w.label}")
     problems += loose_wall_ends(plan)
+    problems += spot_reachability_problems(plan)
+    return problems
+
+
+#: Where every chair trip can be started from: the middle of the entrance hall.
+HALL = (16.5, 6.0)
+
+
+def spot_reachability_problems(plan: FloorPlan, start: tuple[float, float] = HALL) -> list[str]:
+    """Spots a chair of the plan's size cannot reach from `start` while every other spot is taken: a full
+    dining room must still let the last chair in, a full chair park the last chair park."""
+    from floorplans.planning import plan_gains, plan_scene
+    from planner import NoRoute, Router
+
+    spots = [(d.name, k, x, y) for d in plan.destinations if d.spots for k, (x, y, _) in enumerate(d.spot_poses())]
+    router = Router(plan_scene(plan, plan_gains(plan)), PROTECTIVE_RADIUS)
+    problems = []
+    for name, k, x, y in spots:
+        others = [(ox, oy, PROTECTIVE_RADIUS) for other, m, ox, oy in spots if (other, m) != (name, k)]
+        try:
+            router.route(start, (x, y), extra=others)
+        except NoRoute as error:
+            problems.append(f"spot {k} ({x:g}, {y:g}) of {name!r} cannot be reached with the others taken: "
+                            f"{error.reason}")
     return problems
 
 

@@ -10,6 +10,7 @@ plan must fail loudly rather than silently fall back to a default.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Annotated, Literal
 
@@ -96,14 +97,40 @@ class Wall(BaseModel):
         return math.hypot(x - (self.x1 + t * dx), y - (self.y1 + t * dy))
 
 
+class Spot(BaseModel):
+    """One place a chair can park at a destination: a point for the chair's centre and how it faces."""
+
+    model_config = _STRICT
+
+    x: FiniteFloat = Field(description=f"x of the chair's centre point when parked here, {_LENGTH}")
+    y: FiniteFloat = Field(description=f"y of the chair's centre point when parked here, {_LENGTH}")
+    theta: FiniteFloat | None = Field(
+        default=None,
+        description="heading to turn to on arrival, radians from the +x axis counter-clockwise (e.g. facing "
+        "the table); omitted = arrive facing whichever way the approach left the chair",
+    )
+
+
 class Destination(BaseModel):
-    """A named point the chair's centre can be sent to (the target centre (a, b), paper eq. 10)."""
+    """A named place chairs are sent to (the target centre (a, b), paper eq. 10), with its parking spots."""
 
     model_config = _STRICT
 
     name: str = Field(description="unique name, matched case-insensitively, e.g. 'dining room'")
-    x: FiniteFloat = Field(description=f"x of the target point, {_LENGTH}")
-    y: FiniteFloat = Field(description=f"y of the target point, {_LENGTH}")
+    x: FiniteFloat = Field(description=f"x of the target point (the one spot when `spots` is absent), {_LENGTH}")
+    y: FiniteFloat = Field(description=f"y of the target point (the one spot when `spots` is absent), {_LENGTH}")
+    spots: list[Spot] | None = Field(
+        default=None,
+        min_length=1,
+        description="parking spots, each a pose; a trip takes the first one, in this order, that no chair "
+        "stands on and no other trip has claimed — list the ones farthest from the door first",
+    )
+
+    def spot_poses(self) -> list[tuple[float, float, float | None]]:
+        """(x, y, θ or None) of every spot; the destination's own point when it lists none."""
+        if not self.spots:
+            return [(self.x, self.y, None)]
+        return [(spot.x, spot.y, spot.theta) for spot in self.spots]
 
     @model_validator(mode="before")
     @classmethod
@@ -181,7 +208,8 @@ class FloorPlan(BaseModel):
 
     @model_validator(mode="after")
     def _check_consistency(self) -> FloorPlan:
-        issues = [*self._name_issues(), *self._inside_obstacle_issues(), *self._inside_wall_issues()]
+        issues = [*self._name_issues(), *self._inside_obstacle_issues(), *self._inside_wall_issues(),
+                  *self._spot_spacing_issues()]
         if issues:
             # FloorPlanError is a ValueError, so pydantic wraps it; parse_plan unwraps it again.
             raise FloorPlanError(issues)
@@ -202,29 +230,50 @@ class FloorPlan(BaseModel):
                 issues.append((path, message))
         return issues
 
+    def _points(self) -> list[tuple[str, str, float, float]]:
+        """(field path, description, x, y) of every destination point and every spot."""
+        points = []
+        for index, destination in enumerate(self.destinations):
+            points.append((f"destinations[{index}]", f"centre ({destination.x:g}, {destination.y:g}) of "
+                           f"{destination.name!r}", destination.x, destination.y))
+            for k, spot in enumerate(destination.spots or []):
+                points.append((f"destinations[{index}].spots[{k}]", f"spot {k} ({spot.x:g}, {spot.y:g}) of "
+                               f"{destination.name!r}", spot.x, spot.y))
+        return points
+
     def _inside_obstacle_issues(self) -> list[Issue]:
         # A chair's centre can never be inside a solid disk: such a destination is a typo in x or y.
         issues: list[Issue] = []
-        for index, destination in enumerate(self.destinations):
+        for path, where, x, y in self._points():
             for obstacle_index, obstacle in enumerate(self.obstacles):
-                if math.hypot(destination.x - obstacle.x, destination.y - obstacle.y) < obstacle.radius:
-                    where = f"centre ({destination.x:g}, {destination.y:g}) of {destination.name!r}"
-                    issues.append(
-                        (
-                            f"destinations[{index}]",
-                            f"{where} is inside {_describe_obstacle(obstacle_index, obstacle)}",
-                        )
-                    )
+                if math.hypot(x - obstacle.x, y - obstacle.y) < obstacle.radius:
+                    issues.append((path, f"{where} is inside {_describe_obstacle(obstacle_index, obstacle)}"))
         return issues
 
     def _inside_wall_issues(self) -> list[Issue]:
         # Like a centre inside a disk: a destination inside a wall's thickness is a typo in x or y.
         issues: list[Issue] = []
-        for index, destination in enumerate(self.destinations):
+        for path, where, x, y in self._points():
             for wall_index, wall in enumerate(self.walls):
-                if wall.distance(destination.x, destination.y) < wall.thickness / 2:
-                    where = f"centre ({destination.x:g}, {destination.y:g}) of {destination.name!r}"
-                    issues.append((f"destinations[{index}]", f"{where} is inside {_describe_wall(wall_index, wall)}"))
+                if wall.distance(x, y) < wall.thickness / 2:
+                    issues.append((path, f"{where} is inside {_describe_wall(wall_index, wall)}"))
+        return issues
+
+    def _spot_spacing_issues(self) -> list[Issue]:
+        # Two chairs of the plan's size parked on two spots closer than 2 r_w would overlap.
+        if self.chair is None:
+            return []
+        needed = 2.0 * self.chair.protective_radius
+        spots = [(index, k, destination.name, spot) for index, destination in enumerate(self.destinations)
+                 for k, spot in enumerate(destination.spots or [])]
+        issues: list[Issue] = []
+        for (_, k, name, spot), (j, m, other_name, other) in itertools.combinations(spots, 2):
+            distance = math.hypot(spot.x - other.x, spot.y - other.y)
+            if distance < needed:
+                issues.append((f"destinations[{j}].spots[{m}]",
+                               f"spot {m} ({other.x:g}, {other.y:g}) of {other_name!r} is {distance:.3g} from spot {k} "
+                               f"({spot.x:g}, {spot.y:g}) of {name!r}; two parked chairs of the plan's size need "
+                               f"at least 2 r_w = {needed:.3g}"))
         return issues
 
     # ----- look-ups -------------------------------------------------------------------------------
@@ -279,26 +328,28 @@ class FloorPlan(BaseModel):
             raise ValueError(f"protective_radius must be a finite number >= 0, got {protective_radius!r}")
         problems: list[str] = []
         for destination in self.destinations:
-            for obstacle_index, obstacle in enumerate(self.obstacles):
-                distance = math.hypot(destination.x - obstacle.x, destination.y - obstacle.y)
-                needed = obstacle.radius + protective_radius
-                if distance <= needed:
-                    problems.append(
-                        f"destination {destination.name!r} at ({destination.x:g}, {destination.y:g}) is "
-                        f"{distance:.3g} from the centre of {_describe_obstacle(obstacle_index, obstacle)}; "
-                        f"a chair needs more than {obstacle.radius:.3g} + {protective_radius:.3g} "
-                        f"= {needed:.3g}"
-                    )
-            for wall_index, wall in enumerate(self.walls):
-                distance = wall.distance(destination.x, destination.y)
-                needed = wall.thickness / 2 + protective_radius
-                if distance <= needed:
-                    problems.append(
-                        f"destination {destination.name!r} at ({destination.x:g}, {destination.y:g}) is "
-                        f"{distance:.3g} from the centre line of {_describe_wall(wall_index, wall)}; "
-                        f"a chair needs more than {wall.thickness / 2:.3g} + {protective_radius:.3g} "
-                        f"= {needed:.3g}"
-                    )
+            places = [(f"destination {destination.name!r}", destination.x, destination.y)]
+            places += [(f"spot {k} of destination {destination.name!r}", spot.x, spot.y)
+                       for k, spot in enumerate(destination.spots or [])]
+            for what, x, y in places:
+                for obstacle_index, obstacle in enumerate(self.obstacles):
+                    distance = math.hypot(x - obstacle.x, y - obstacle.y)
+                    needed = obstacle.radius + protective_radius
+                    if distance <= needed:
+                        problems.append(
+                            f"{what} at ({x:g}, {y:g}) is {distance:.3g} from the centre of "
+                            f"{_describe_obstacle(obstacle_index, obstacle)}; a chair needs more than "
+                            f"{obstacle.radius:.3g} + {protective_radius:.3g} = {needed:.3g}"
+                        )
+                for wall_index, wall in enumerate(self.walls):
+                    distance = wall.distance(x, y)
+                    needed = wall.thickness / 2 + protective_radius
+                    if distance <= needed:
+                        problems.append(
+                            f"{what} at ({x:g}, {y:g}) is {distance:.3g} from the centre line of "
+                            f"{_describe_wall(wall_index, wall)}; a chair needs more than "
+                            f"{wall.thickness / 2:.3g} + {protective_radius:.3g} = {needed:.3g}"
+                        )
         return problems
 
     def bounds(self, margin: float = 0.0) -> tuple[float, float, float, float]:
@@ -306,10 +357,11 @@ class FloorPlan(BaseModel):
 
         A wall counts as its two ends grown by half its thickness (the box of its rounded ends).
         """
-        xs_low = [o.x - o.radius for o in self.obstacles] + [d.x for d in self.destinations]
-        xs_high = [o.x + o.radius for o in self.obstacles] + [d.x for d in self.destinations]
-        ys_low = [o.y - o.radius for o in self.obstacles] + [d.y for d in self.destinations]
-        ys_high = [o.y + o.radius for o in self.obstacles] + [d.y for d in self.destinations]
+        points = [(x, y) for _, _, x, y in self._points()]
+        xs_low = [o.x - o.radius for o in self.obstacles] + [p[0] for p in points]
+        xs_high = [o.x + o.radius for o in self.obstacles] + [p[0] for p in points]
+        ys_low = [o.y - o.radius for o in self.obstacles] + [p[1] for p in points]
+        ys_high = [o.y + o.radius for o in self.obstacles] + [p[1] for p in points]
         for w in self.walls:
             half = w.thickness / 2
             xs_low.append(min(w.x1, w.x2) - half)

@@ -1,6 +1,8 @@
 """wheelchair-nav's planner: the LbCS controller of Kumar, Vanualailai & Prasad (2021), the chair's
 kinematics, and simulation. Pure mathematics: numpy and numba, no I/O outside the CLI."""
 
+from planner.fleet import Fleet, FleetCommand, FleetSettings, Phase, Wait, choose_spot
+from planner.fleet_sim import FleetChairResult, FleetResult, simulate_fleet
 from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
 from planner.routing import NoRoute, Route, Router, RouterCache
 from planner.simulation import (
@@ -28,9 +30,15 @@ __all__ = [
     "ChairGeometry",
     "Command",
     "Controller",
+    "Fleet",
+    "FleetChairResult",
+    "FleetCommand",
+    "FleetResult",
+    "FleetSettings",
     "Gains",
     "InvalidParameter",
     "NoRoute",
+    "Phase",
     "Route",
     "Router",
     "RouterCache",
@@ -38,11 +46,14 @@ __all__ = [
     "SimulationResult",
     "Status",
     "Trace",
+    "Wait",
     "advance_pose",
     "check_trip",
+    "choose_spot",
     "default_max_time",
     "default_tolerance",
     "normalize_angle",
     "simulate",
     "simulate_batch",
+    "simulate_fleet",
 ]

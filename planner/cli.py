@@ -1,6 +1,8 @@
-"""`python -m planner simulate PLAN --start X,Y,THETA --goal NAME|X,Y ...` — one run on a floor plan.
+"""`python -m planner simulate PLAN --start X,Y,THETA --goal NAME|X,Y ...` — one run on a floor plan;
+`python -m planner fleet PLAN --chair X,Y,THETA:GOAL --chair ...` — several chairs at once.
 
-Exit codes: 0 arrived, 1 stalled, 3 timeout, 4 rejected, 2 bad command line or floor plan.
+Exit codes: 0 arrived (every chair), 1 stalled, 3 timeout, 4 rejected (the worst chair's), 2 bad command
+line or floor plan.
 """
 
 from __future__ import annotations
@@ -69,6 +71,21 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     sim.add_argument("--trace", type=Path, metavar="FILE.csv", help="write one row per step or tick")
     sim.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the paper's figures 7-10 for the run")
+
+    fleet = commands.add_parser("fleet", help="drive several chairs on one floor at once (they share it)")
+    fleet.add_argument("plan", help="floor-plan JSON file, or the name of a shipped sample (e.g. care_home)")
+    fleet.add_argument("--chair", action="append", required=True, metavar="X,Y,THETA:GOAL", dest="chairs",
+                       help="one chair: start pose, then a destination name (it takes a free spot there) or "
+                            "X,Y; repeat for every chair")
+    fleet.add_argument("--parked", action="append", default=[], metavar="X,Y,THETA",
+                       help="a chair of the plan's size standing still throughout; repeatable")
+    fleet.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"control period, s (default {DEFAULT_DT})")
+    fleet.add_argument("--traffic-wait", type=float, default=300.0,
+                       help="a chair gives up after waiting this long for others in all, s (default 300)")
+    fleet.add_argument("--no-route", action="store_true",
+                       help="drive straight at the goals with the paper's controller (no routes, no passages)")
+    fleet.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    fleet.add_argument("--plot", type=Path, metavar="FILE.png", help="draw every chair's path on the floor")
     return parser
 
 
@@ -153,10 +170,89 @@ def simulate_command(args: argparse.Namespace) -> int:
     return EXIT_CODES[result.status]
 
 
+def fleet_command(args: argparse.Namespace) -> int:
+    from floorplans import FloorPlanError, load_plan
+    from floorplans.planning import plan_chair, plan_gains, plan_scene
+    from planner import FleetSettings, choose_spot, simulate_fleet
+
+    try:
+        plan = load_plan(args.plan)
+    except (FloorPlanError, OSError) as error:
+        raise UsageError(f"plan {args.plan}: {error}") from None
+    chair = plan_chair(plan)
+    if chair is None:
+        raise UsageError("the plan has no chair defaults; fleet runs use the plan's chair")
+    if not (math.isfinite(args.dt) and args.dt > 0):
+        raise UsageError(f"--dt: must be a finite number > 0, got {args.dt}")
+    if not (math.isfinite(args.traffic_wait) and args.traffic_wait > 0):
+        raise UsageError(f"--traffic-wait: must be a finite number > 0, got {args.traffic_wait}")
+    parked = [_numbers(text, 3, "--parked") for text in args.parked]
+    standing = np.array([(p[0], p[1], chair.protective_radius) for p in parked]).reshape(-1, 3)
+    claimed: dict[str, list[int]] = {}
+    rows, headings, spots, refused = [], [], [], {}
+    for index, text in enumerate(args.chairs):
+        start_text, separator, goal_text = text.partition(":")
+        if not separator or not goal_text:
+            raise UsageError(f"--chair {text!r}: expected X,Y,THETA:GOAL")
+        start = _numbers(start_text, 3, "--chair")
+        heading, spot = None, None
+        if "," in goal_text:
+            goal = _numbers(goal_text, 2, "--chair")
+        else:
+            try:
+                destination = plan.destination(goal_text)
+            except FloorPlanError as error:
+                raise UsageError(f"--chair {text!r}: {error}") from None
+            poses = destination.spot_poses()
+            taken = claimed.setdefault(destination.key, [])
+            spot = choose_spot(poses, chair.protective_radius, standing, taken)
+            if spot is None:
+                refused[index] = f"all {len(poses)} spots at {destination.name} are taken"
+                spot_pose = poses[0]
+            else:
+                taken.append(spot)
+                spot_pose = poses[spot]
+            goal, heading = (spot_pose[0], spot_pose[1]), spot_pose[2]
+        rows.append((chair, start, goal))
+        headings.append(heading)
+        spots.append(spot)
+    gains = plan_gains(plan)
+    scene = plan_scene(plan, gains)
+    result = simulate_fleet(scene, rows, gains, headings=headings, parked=[(chair, p) for p in parked], dt=args.dt,
+                            settings=FleetSettings(traffic_wait_s=args.traffic_wait), routing=not args.no_route,
+                            record=bool(args.plot), spots=spots)
+    summary = result.summary()
+    for index, why in refused.items():
+        summary["chairs"][index] = {**summary["chairs"][index], "status": Status.REJECTED.value, "reason": why}
+    if args.plot:
+        from planner.plot import PlottingUnavailable, plot_fleet, save_figure
+
+        try:
+            figure = plot_fleet([c.trace for c in result.chairs], [chair.protective_radius] * len(rows),
+                                [c.goal for c in result.chairs], scene,
+                                title=f"{args.plan}: {len(rows)} chairs, closest approach "
+                                      f"{result.min_pair_distance:.3g} m")
+            save_figure(figure, args.plot)
+        except PlottingUnavailable as error:
+            print(f"--plot: {error}", file=sys.stderr)
+            return EXIT_USAGE
+    statuses = [Status(entry["status"]) for entry in summary["chairs"]]
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for index, entry in enumerate(summary["chairs"]):
+            spot = "" if entry["spot"] is None else f" (spot {entry['spot']})"
+            print(f"chair {index}{spot}: {entry['status']}: {entry['reason']}")
+        print(f"closest approach between two chairs' disks: {summary['min_pair_distance']} m")
+    return max(EXIT_CODES[status] for status in statuses)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.command == "fleet":
+            return fleet_command(args)
         return simulate_command(args)
     except UsageError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -218,18 +218,57 @@ def arc(x, y, theta, v_right, v_left, duration, P):
     return axle_x + eta * math.cos(theta_new), axle_y + eta * math.sin(theta_new), theta_new, length, bulge
 
 
+# Rows of `caps`, the other chairs' committed motion for the safety filter: the segment from where a
+# chair is to where its held command ends, the distance its disk may stray from that segment (its arc's
+# bulge plus any uncertainty), and the least centre-line distance this chair must keep from the segment
+# (r_i + r_j + margin; the caller adds nothing else).
+K_X0, K_Y0, K_X1, K_Y1, K_REACH, K_NEED = 0, 1, 2, 3, 4, 5
+N_CAP_COLS = 6
+NO_CAPS = np.empty((0, N_CAP_COLS))
+
+
 @njit(**_JIT)
-def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, previous_speed):
+def _caps_clear(x, y, x1, y1, bulge, caps):
+    """Index of the first other chair whose committed capsule the chord (x, y)–(x1, y1) widened by
+    `bulge` comes too close to, or −1 when every pair keeps its distance.
+
+    Distances are between swept regions, so no instant of either motion brings the two disks within
+    the margin. A pair already closer than its need (a real chair's pose noise) passes only if this
+    motion gets no closer than it is now: never make it worse.
+    """
+    sx = x1 - x
+    sy = y1 - y
+    for k in range(caps.shape[0]):
+        ax = caps[k, K_X0]
+        ay = caps[k, K_Y0]
+        dx = caps[k, K_X1] - ax
+        dy = caps[k, K_Y1] - ay
+        reach = caps[k, K_REACH]
+        need = caps[k, K_NEED] + reach
+        d2 = _segment_segment_distance2(x, y, sx, sy, ax, ay, dx, dy)
+        if d2 > (need + bulge) * (need + bulge):
+            continue
+        now = math.sqrt(_point_segment_distance2(x, y, ax, ay, dx, dy))
+        if now < need and math.sqrt(d2) - bulge >= now - 1e-12 * (1.0 + now):
+            continue
+        return k
+    return -1
+
+
+@njit(**_JIT)
+def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, previous_speed, caps):
     """One control period of a real chair: command, comfort ramp, safety scaling, exact motion.
 
     The controller's wheel speeds (eq. 20) are held for `dt`. If they would speed a wheel up faster than
     P_AMAX from `previous_speed` (the larger wheel speed of the last command), both are scaled down to
     the ramp — the same arc, shorter. The command is accepted only if its arc keeps every obstacle's
     W_k > 0 along its whole length (the chord widened by the arc's bulge must clear every inflated
-    obstacle) and does not raise L. Otherwise both wheel speeds are halved, up to MAX_SCALINGS times;
+    obstacle), does not raise L, and keeps its distance from every other chair's committed motion
+    (`caps`, see `_caps_clear`). Otherwise both wheel speeds are halved, up to MAX_SCALINGS times;
     then the chair holds still. Scaling never changes the sign of dL/dt, and never raises a speed.
-    Returns (scale, ramp, v_R, v_L, dL/dt, x1, y1, θ1, L1, f1, g1, W_min1, length): `scale` the factor
-    applied in all (0: blocked), `ramp` the comfort part of it.
+    Returns (scale, ramp, v_R, v_L, dL/dt, x1, y1, θ1, L1, f1, g1, W_min1, length, bulge, cap): `scale`
+    the factor applied in all (0: blocked), `ramp` the comfort part of it, `cap` the other chair that
+    first refused a command (−1: none did).
     """
     v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
     wanted = max(abs(v_right), abs(v_left))
@@ -237,15 +276,60 @@ def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, 
     if wanted > 0.0:
         ramp = min(1.0, (previous_speed + P[P_AMAX] * dt) / wanted)
     scale = ramp
+    limiter = -1
     for _ in range(MAX_SCALINGS + 1):
         x1, y1, th1, length, bulge = arc(x, y, theta, scale * v_right, scale * v_left, dt, P)
         L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, P[P_ALPHA], ox, oy, R, R2, beta, walls, x, y, bulge)
         finite = math.isfinite(L1) and math.isfinite(f1) and math.isfinite(g1) and math.isfinite(th1)
         if finite and swept > 0.0 and w1 > 0.0 and L1 <= L:
-            return (scale, ramp, scale * v_right, scale * v_left, scale * l_dot,  # dL/dt is linear in the scale
-                    x1, y1, th1, L1, f1, g1, w1, length)
+            cap = _caps_clear(x, y, x1, y1, bulge, caps)
+            if cap < 0:
+                return (scale, ramp, scale * v_right, scale * v_left, scale * l_dot,  # dL/dt is linear in scale
+                        x1, y1, th1, L1, f1, g1, w1, length, bulge, limiter)
+            if limiter < 0:
+                limiter = cap
         scale *= 0.5
-    return 0.0, ramp, 0.0, 0.0, 0.0, x, y, theta, L, f, g, 0.0, 0.0
+    return 0.0, ramp, 0.0, 0.0, 0.0, x, y, theta, L, f, g, 0.0, 0.0, 0.0, limiter
+
+
+@njit(**_JIT)
+def turn_tick(x, y, theta, heading, dt, P, ox, oy, R, R2, beta, walls, previous_speed, caps, direction):
+    """One control period of a turn in place towards `heading` (wheels at ±w about the axle centre).
+
+    `direction` +1 turns counter-clockwise, −1 clockwise, 0 the shorter way.
+
+    The centre point, η ahead of the axle, swings on a circle of radius η; the arc is checked against
+    obstacles and other chairs exactly as a driving tick's is, and halved until it is clear. w is the
+    smaller of the wheel limits, the comfort ramp from `previous_speed`, and what turns exactly the
+    remaining angle in one period (no overshoot). Returns (scale, v_R, v_L, x1, y1, θ1, length, bulge,
+    cap) with scale 0 when no turn keeps clearance.
+    """
+    remaining = heading - theta
+    remaining = remaining - 2.0 * math.pi * math.floor((remaining + math.pi) / (2.0 * math.pi))
+    if direction > 0 and remaining < 0.0:
+        remaining += 2.0 * math.pi
+    elif direction < 0 and remaining > 0.0:
+        remaining -= 2.0 * math.pi
+    if remaining == 0.0:
+        return 1.0, 0.0, 0.0, x, y, theta, 0.0, 0.0, -1
+    # ω = r (v_R − v_L) / ς = 2 r w / ς for v_R = −v_L = w.
+    exact = abs(remaining) * P[P_S] / (2.0 * P[P_R] * dt)
+    w = min(exact, P[P_VRMAX], P[P_VLMAX], previous_speed + P[P_AMAX] * dt)
+    if remaining < 0.0:
+        w = -w
+    limiter = -1
+    scale = 1.0
+    for _ in range(MAX_SCALINGS + 1):
+        x1, y1, th1, length, bulge = arc(x, y, theta, scale * w, -scale * w, dt, P)
+        _, _, _, w1, swept = evaluate(x1, y1, x1, y1, 0.0, ox, oy, R, R2, beta, walls, x, y, bulge)
+        if swept > 0.0 and w1 > 0.0:
+            cap = _caps_clear(x, y, x1, y1, bulge, caps)
+            if cap < 0:
+                return scale, scale * w, -scale * w, x1, y1, th1, length, bulge, limiter
+            if limiter < 0:
+                limiter = cap
+        scale *= 0.5
+    return 0.0, 0.0, 0.0, x, y, theta, 0.0, 0.0, limiter
 
 
 @njit(**_JIT)
@@ -377,8 +461,8 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
             check_x = x
             check_y = y
         if sampled:
-            (scale, ramp, v_right, v_left, l_dot, x1, y1, th1, L1, f1, g1, w1, length) = sampled_tick(
-                x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, previous_speed)
+            (scale, ramp, v_right, v_left, l_dot, x1, y1, th1, L1, f1, g1, w1, length, _, _) = sampled_tick(
+                x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, previous_speed, NO_CAPS)
             if scale == 0.0:
                 outcome = BLOCKED
                 break

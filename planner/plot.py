@@ -105,6 +105,41 @@ def plot_run(
     return figure
 
 
+#: One colour per chair in fleet plots (Okabe & Ito, then greys).
+FLEET_COLOURS = (BLUE, ORANGE, GREEN, VERMILION, "#CC79A7", "#56B4E9", "#F0E442", "#000000")
+
+
+def plot_fleet(traces: Sequence[np.ndarray], radii: Sequence[float], goals: Sequence[Sequence[float]], scene: Scene,
+               *, title: str = "", snapshot_s: float = 10.0) -> Figure:
+    """Every chair's path on the floor, its disk every `snapshot_s` seconds (labelled with the time) and its
+    goal; `traces` rows (t, x, y, θ, ...) as `simulate_fleet` records them."""
+    figure = _pyplot_free_figure()
+    floor = figure.subplots(1, 1)
+    for k in range(scene.x.size):
+        floor.add_patch(_circle(scene.x[k], scene.y[k], scene.radius[k], fill=True, color=GREY, alpha=0.6))
+    for x1, y1, x2, y2, thickness, _ in scene.walls:
+        floor.plot([x1, x2], [y1, y2], color=GREY, linewidth=max(1.0, 2.0 * thickness * 20), solid_capstyle="round")
+    for index, (rows, radius, goal) in enumerate(zip(traces, radii, goals, strict=True)):
+        colour = FLEET_COLOURS[index % len(FLEET_COLOURS)]
+        if len(rows):
+            floor.plot(rows[:, 1], rows[:, 2], color=colour, linewidth=1.2, label=f"chair {index}")
+            marks = np.unique(np.searchsorted(rows[:, 0], np.arange(rows[0, 0], rows[-1, 0] + 1e-9, snapshot_s)))
+            for i in np.minimum(marks, len(rows) - 1):
+                x, y, th = rows[i, 1], rows[i, 2], rows[i, 3]
+                floor.add_patch(_circle(x, y, radius, fill=False, color=colour, linewidth=0.7))
+                floor.plot([x, x + radius * math.cos(th)], [y, y + radius * math.sin(th)], color=colour, linewidth=0.7)
+                floor.annotate(f"{rows[i, 0]:.0f} s", (x, y), fontsize=6, color=colour)
+        floor.plot(goal[0], goal[1], "*", color=colour, markersize=10)
+    floor.set_aspect("equal", adjustable="datalim")
+    floor.autoscale_view()
+    floor.set_xlabel("x (m)")
+    floor.set_ylabel("y (m)")
+    floor.legend(loc="best", fontsize=7)
+    if title:
+        floor.set_title(title)
+    return figure
+
+
 def _circle(x: float, y: float, radius: float, **style: object):
     from matplotlib.patches import Circle
 

@@ -183,6 +183,69 @@ def _widest(field, start_j, start_i, goal_j, goal_i, neighbours):
     return -np.inf
 
 
+@njit(**_JIT)
+def _stamp_disks(field, x0, y0, cell, xs, ys, rs, cap):
+    """`field` with the disks (xs, ys, rs) added as obstacles (in place): each cell's clearance becomes the
+    smaller of its own and its distance to every disk's surface, within `cap` of the disk."""
+    ny, nx = field.shape
+    for k in range(xs.size):
+        reach = rs[k] + cap
+        i0 = max(0, int((xs[k] - reach - x0) / cell))
+        i1 = min(nx - 1, int((xs[k] + reach - x0) / cell) + 1)
+        j0 = max(0, int((ys[k] - reach - y0) / cell))
+        j1 = min(ny - 1, int((ys[k] + reach - y0) / cell) + 1)
+        for j in range(j0, j1 + 1):
+            py = y0 + (j + 0.5) * cell
+            for i in range(i0, i1 + 1):
+                px = x0 + (i + 0.5) * cell
+                gap = math.sqrt((px - xs[k]) ** 2 + (py - ys[k]) ** 2) - rs[k]
+                if gap < field[j, i]:
+                    field[j, i] = gap
+    return field
+
+
+def _as_disks(extra: np.ndarray | Sequence[Sequence[float]] | None) -> np.ndarray:
+    """Extra disk obstacles as an (n, 3) array of x, y, radius (other chairs standing on the floor)."""
+    if extra is None:
+        return np.empty((0, 3))
+    disks = np.ascontiguousarray(np.asarray(extra, dtype=np.float64).reshape(-1, 3))
+    if not np.all(np.isfinite(disks)) or np.any(disks[:, 2] < 0):
+        raise ValueError("extra disks must be finite with radius ≥ 0")
+    return disks
+
+
+@dataclass(frozen=True)
+class Grid:
+    """One clearance grid: cell (j, i) has its centre at (x0 + (i + ½)·cell, y0 + (j + ½)·cell) and `field`
+    holds the distance from there to the nearest obstacle surface. Never changed once built: a Router that
+    grows builds a new one and swaps it in, so a reader holding a Grid always sees one consistent grid."""
+
+    x0: float
+    y0: float
+    cell: float
+    nx: int
+    ny: int
+    field: np.ndarray
+    version: int
+
+    def covers(self, x: float, y: float) -> bool:
+        return self.x0 <= x < self.x0 + self.nx * self.cell and self.y0 <= y < self.y0 + self.ny * self.cell
+
+    def cell_of(self, x: float, y: float) -> tuple[int, int]:
+        i = min(self.nx - 1, max(0, int((x - self.x0) / self.cell)))
+        j = min(self.ny - 1, max(0, int((y - self.y0) / self.cell)))
+        return j, i
+
+    def cells_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(j, i) index arrays of the cells holding `points` (n, 2), clamped to the grid."""
+        i = np.clip(((points[:, 0] - self.x0) / self.cell).astype(np.int64), 0, self.nx - 1)
+        j = np.clip(((points[:, 1] - self.y0) / self.cell).astype(np.int64), 0, self.ny - 1)
+        return j, i
+
+    def centre(self, j: int, i: int) -> tuple[float, float]:
+        return self.x0 + (i + 0.5) * self.cell, self.y0 + (j + 0.5) * self.cell
+
+
 class Router:
     """Routes for one scene and one chair size. Build once (the clearance grid is the costly part) and
     ask for many routes; callers cache it by floor-plan version and r_w. The grid covers the scene (or
@@ -207,54 +270,108 @@ class Router:
         xmin, ymin, xmax, ymax = xmin - pad, ymin - pad, xmax + pad, ymax + pad
         area = max((xmax - xmin) * (ymax - ymin), 1e-12)
         cell = self._cell_request
-        self.cell = float(cell) if cell else max(self.radius / CELLS_PER_RADIUS, math.sqrt(area / MAX_CELLS))
-        self.x0, self.y0 = xmin, ymin
-        self.nx = max(2, math.ceil((xmax - xmin) / self.cell))
-        self.ny = max(2, math.ceil((ymax - ymin) / self.cell))
+        cell = float(cell) if cell else max(self.radius / CELLS_PER_RADIUS, math.sqrt(area / MAX_CELLS))
+        nx = max(2, math.ceil((xmax - xmin) / cell))
+        ny = max(2, math.ceil((ymax - ymin) / cell))
         s = self.scene
-        self.field = _clearance_field(self.x0, self.y0, self.cell, self.nx, self.ny, s.x, s.y, s.radius, self._walls,
-                                      CLEARANCE_CAP_RADII * self.radius)
+        field = _clearance_field(xmin, ymin, cell, nx, ny, s.x, s.y, s.radius, self._walls,
+                                 CLEARANCE_CAP_RADII * self.radius)
+        previous = getattr(self, "grid", None)
+        # One assignment: readers on other threads see the old grid or the new one, never a mixture.
+        self.grid = Grid(xmin, ymin, cell, nx, ny, field, 1 if previous is None else previous.version + 1)
+
+    # The grid's parts, for readers that need only one of them (take `grid` once to read several).
+    @property
+    def version(self) -> int:
+        return self.grid.version
+
+    @property
+    def field(self) -> np.ndarray:
+        return self.grid.field
+
+    @property
+    def cell(self) -> float:
+        return self.grid.cell
+
+    @property
+    def x0(self) -> float:
+        return self.grid.x0
+
+    @property
+    def y0(self) -> float:
+        return self.grid.y0
+
+    @property
+    def nx(self) -> int:
+        return self.grid.nx
+
+    @property
+    def ny(self) -> int:
+        return self.grid.ny
 
     def _extend(self, *points: tuple[float, float]) -> None:
         """Grow the grid to take in `points` (with the usual padding) when they lie outside it."""
-        if all(self.covers(*p) for p in points):
+        grid = self.grid
+        if all(grid.covers(*p) for p in points):
             return
         pad = 2.0 * self.radius
-        xs = [self.x0 + pad, self.x0 + self.nx * self.cell - pad, *(p[0] for p in points)]
-        ys = [self.y0 + pad, self.y0 + self.ny * self.cell - pad, *(p[1] for p in points)]
+        xs = [grid.x0 + pad, grid.x0 + grid.nx * grid.cell - pad, *(p[0] for p in points)]
+        ys = [grid.y0 + pad, grid.y0 + grid.ny * grid.cell - pad, *(p[1] for p in points)]
         self._build((min(xs), min(ys), max(xs), max(ys)))
 
     def covers(self, x: float, y: float) -> bool:
-        return self.x0 <= x < self.x0 + self.nx * self.cell and self.y0 <= y < self.y0 + self.ny * self.cell
+        return self.grid.covers(x, y)
 
     def _cell_of(self, x: float, y: float) -> tuple[int, int]:
-        i = min(self.nx - 1, max(0, int((x - self.x0) / self.cell)))
-        j = min(self.ny - 1, max(0, int((y - self.y0) / self.cell)))
-        return j, i
+        return self.grid.cell_of(x, y)
 
     def _centre(self, j: int, i: int) -> tuple[float, float]:
-        return self.x0 + (i + 0.5) * self.cell, self.y0 + (j + 0.5) * self.cell
+        return self.grid.centre(j, i)
 
-    def _sight(self, a: Sequence[float], b: Sequence[float]) -> float:
+    def _sight(self, a: Sequence[float], b: Sequence[float], extra: np.ndarray | None = None) -> float:
         s = self.scene
-        return float(kernels.segment_clearance(a[0], a[1], b[0], b[1], s.x, s.y, s.radius, self._walls))
+        if extra is None or not extra.shape[0]:
+            return float(kernels.segment_clearance(a[0], a[1], b[0], b[1], s.x, s.y, s.radius, self._walls))
+        return float(kernels.segment_clearance(a[0], a[1], b[0], b[1], np.concatenate([s.x, extra[:, 0]]),
+                                               np.concatenate([s.y, extra[:, 1]]),
+                                               np.concatenate([s.radius, extra[:, 2]]), self._walls))
 
-    def _shortcut(self, points: list[tuple[float, float]], needed: float) -> list[tuple[float, float]]:
+    def sight(self, a: Sequence[float], b: Sequence[float], extra: np.ndarray | None = None) -> float:
+        """Least distance from the segment a–b to any obstacle's surface (and to the `extra` disks), m."""
+        return self._sight(a, b, None if extra is None else _as_disks(extra))
+
+    def clearance_at(self, x: float, y: float) -> float:
+        """The grid's clearance (distance to the nearest obstacle surface) at the cell holding (x, y), m."""
+        grid = self.grid
+        j, i = grid.cell_of(x, y)
+        return float(grid.field[j, i])
+
+    def _shortcut(self, points: list[tuple[float, float]], needed: float,
+                  extra: np.ndarray | None = None) -> list[tuple[float, float]]:
         """Greedy string pulling: from each kept point, jump to the farthest later point in sight."""
         kept = [points[0]]
         i = 0
         while i < len(points) - 1:
             j = len(points) - 1
-            while j > i + 1 and self._sight(points[i], points[j]) < needed:
+            while j > i + 1 and self._sight(points[i], points[j], extra) < needed:
                 j -= 1
             kept.append(points[j])
             i = j
         return kept
 
-    def route(self, start: Sequence[float], goal: Sequence[float]) -> Route:
-        """Waypoints from `start` (x, y) to `goal` (x, y); raises NoRoute with the reason."""
+    def route(self, start: Sequence[float], goal: Sequence[float],
+              extra: np.ndarray | Sequence[Sequence[float]] | None = None) -> Route:
+        """Waypoints from `start` (x, y) to `goal` (x, y); raises NoRoute with the reason.
+
+        `extra`: more disk obstacles for this route only, rows (x, y, radius) — other chairs standing on
+        the floor (their protective radius); the chair keeps its own radius plus a margin from them too.
+        """
         start_xy = (float(start[0]), float(start[1]))
         goal_xy = (float(goal[0]), float(goal[1]))
+        disks = _as_disks(extra)
+        if disks.shape[0]:
+            with self._lock:  # not remembered: the other chairs will have moved on
+                return self._plan(start_xy, goal_xy, disks)
         key = (*start_xy, *goal_xy)
         with self._lock:
             if key in self._routes:  # the same trip again (a routine from where the chair parks)
@@ -266,34 +383,42 @@ class Router:
                 self._routes.popitem(last=False)
             return found
 
-    def _plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> Route:
+    def _plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
+              extra: np.ndarray | None = None) -> Route:
+        extra = None if extra is None or not extra.shape[0] else extra
         self._extend(start_xy, goal_xy)
-        sj, si = self._cell_of(*start_xy)
-        gj, gi = self._cell_of(*goal_xy)
-        if self._sight(start_xy, goal_xy) >= self.radius * (1.0 + MARGINS[0]):
-            return self._made([goal_xy], start_xy, self.radius * MARGINS[0])
+        grid = self.grid
+        sj, si = grid.cell_of(*start_xy)
+        gj, gi = grid.cell_of(*goal_xy)
+        if self._sight(start_xy, goal_xy, extra) >= self.radius * (1.0 + MARGINS[0]):
+            return self._made([goal_xy], start_xy, self.radius * MARGINS[0], extra)
+        field = grid.field
+        if extra is not None:
+            field = _stamp_disks(grid.field.copy(), grid.x0, grid.y0, grid.cell, extra[:, 0], extra[:, 1],
+                                 extra[:, 2], CLEARANCE_CAP_RADII * self.radius)
         found: list[tuple[float, list[tuple[float, float]], float]] = []
         for fraction in reversed(MARGINS):  # tightest first: it is the shortest
             margin = fraction * self.radius
             # Between two neighbouring free centres the clearance dips by at most 0.71 cell (the field is
             # 1-Lipschitz); the margin, at least a cell, absorbs that, so the chair's disk stays clear.
-            free = self.field > self.radius + margin
+            free = field > self.radius + margin
             cells = _astar(free, sj, si, gj, gi, _NEIGHBOURS)
             if cells.shape[0] == 0:
                 break
-            points = [start_xy] + [self._centre(j, i) for j, i in cells[::-1][1:-1]] + [goal_xy]
+            points = [start_xy] + [grid.centre(j, i) for j, i in cells[::-1][1:-1]] + [goal_xy]
             # Start and goal may sit nearer obstacles than the margin; they are checked in full elsewhere.
-            kept = self._shortcut(points, self.radius + 0.5 * margin)
+            kept = self._shortcut(points, self.radius + 0.5 * margin, extra)
             length = sum(math.dist(p, q) for p, q in itertools.pairwise(kept))
             if found and length > MARGIN_DETOUR * found[0][0]:
                 break
             found.append((length, kept, margin))
         if not found:
-            raise NoRoute(self._why_not(sj, si, gj, gi))
+            raise NoRoute(self._why_not(sj, si, gj, gi, field))  # same grid: field is grid.field or its copy
         _, kept, margin = found[-1]
-        return self._made(kept[1:], start_xy, margin)
+        return self._made(kept[1:], start_xy, margin, extra)
 
-    def _made(self, waypoints: list[tuple[float, float]], start: tuple[float, float], margin: float) -> Route:
+    def _made(self, waypoints: list[tuple[float, float]], start: tuple[float, float], margin: float,
+              extra: np.ndarray | None = None) -> Route:
         points = [start]
         for point in waypoints:
             pieces = max(1, math.ceil(math.dist(points[-1], point) / self.max_leg))
@@ -302,11 +427,11 @@ class Router:
                         previous[1] + (point[1] - previous[1]) * k / pieces) for k in range(1, pieces + 1)]
         waypoints = points[1:]
         length = sum(math.dist(p, q) for p, q in itertools.pairwise(points))
-        narrowest = min(self._sight(p, q) for p, q in itertools.pairwise(points))
+        narrowest = min(self._sight(p, q, extra) for p, q in itertools.pairwise(points))
         return Route(np.array(waypoints, dtype=float).reshape(-1, 2), length, margin, narrowest)
 
-    def _why_not(self, sj: int, si: int, gj: int, gi: int) -> str:
-        width = float(_widest(self.field, sj, si, gj, gi, _NEIGHBOURS))
+    def _why_not(self, sj: int, si: int, gj: int, gi: int, field: np.ndarray | None = None) -> str:
+        width = float(_widest(self.field if field is None else field, sj, si, gj, gi, _NEIGHBOURS))
         if not math.isfinite(width) or width <= 0.0:
             return "destination enclosed: no way leads there from the start, whatever the chair's size"
         return (f"no gap wide enough for this chair: narrowest {2.0 * width:.3f} m, "
@@ -322,13 +447,16 @@ class RouterCache:
         self._routers: OrderedDict[Hashable, Router] = OrderedDict()
         self._lock = threading.Lock()
 
-    def get(self, key: Hashable, scene: Scene, protective_radius: float) -> Router:
+    def get(self, key: Hashable, scene: Scene, protective_radius: float,
+            extent: Sequence[float] | None = None) -> Router:
+        """The Router for `key`, built on first use over `extent` (xmin, ymin, xmax, ymax; default the
+        scene's obstacles)."""
         with self._lock:
             router = self._routers.get(key)
             if router is not None:
                 self._routers.move_to_end(key)
                 return router
-        router = Router(scene, protective_radius)  # built outside the lock: it takes a while
+        router = Router(scene, protective_radius, extent=extent)  # built outside the lock: it takes a while
         with self._lock:
             self._routers[key] = router
             while len(self._routers) > self._size:

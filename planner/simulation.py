@@ -506,7 +506,8 @@ class Controller:
             self._previous_speed = 0.0
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, False, True, pose)
         (scale, _, vr, vl, l_dot, x1, y1, th1, *_rest) = kernels.sampled_tick(
-            pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self._params, *ob.args(), self._previous_speed)
+            pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self._params, *ob.args(), self._previous_speed,
+            kernels.NO_CAPS)
         self._previous_speed = max(abs(vr), abs(vl))
         return Command(float(vr), float(vl), float(L), float(l_dot), float(scale), gap, distance, False,
                        scale == 0.0, (float(x1), float(y1), float(normalize_angle(th1))))

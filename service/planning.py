@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import planner
 from floorplans import FloorPlan
-from planner import ChairGeometry, Route, Scene
+from planner import ChairGeometry, Route, Router, Scene
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,12 @@ class RouterCache:
     def __init__(self, capacity: int = 16) -> None:
         self._routers = planner.RouterCache(size=capacity)
 
+    def router(self, plan: FloorPlan, scene: Scene, protective_radius: float) -> Router:
+        """The Router for ``plan`` and a chair of radius r_w (built once: the clearance grid is the costly part)."""
+        # Over everything the plan holds (destinations and spots too), so it need not grow later.
+        return self._routers.get((plan_key(plan), round(protective_radius, 9)), scene, protective_radius,
+                                 extent=plan.bounds())
+
     def route(
         self,
         plan: FloorPlan,
@@ -51,8 +57,12 @@ class RouterCache:
         goal: tuple[float, float],
     ) -> Route:
         """Waypoints (the goal last) from ``start`` to ``goal``; raises ``planner.NoRoute`` with the reason."""
-        key = (hashlib.sha256(plan.to_json(indent=None).encode()).hexdigest(), round(protective_radius, 9))
-        return self._routers.get(key, scene, protective_radius).route(start, goal)
+        return self.router(plan, scene, protective_radius).route(start, goal)
+
+
+def plan_key(plan: FloorPlan) -> str:
+    """A fingerprint of a plan's content: an edited plan gets new routers and a new floor coordinator."""
+    return hashlib.sha256(plan.to_json(indent=None).encode()).hexdigest()
 
 
 def position_clearance_problem(plan: FloorPlan, protective_radius: float, x: float, y: float) -> str | None:

@@ -87,6 +87,19 @@ class Settings(BaseSettings):
         description="plan a route of waypoints through free space before each trip (beyond the paper: plain "
         "LbCS is trapped behind walls); off drives straight at the destination with the paper's controller",
     )
+    traffic_wait_s: float = Field(
+        default=300.0,
+        gt=0,
+        le=86_400,
+        description="seconds a trip may wait for other chairs in all (a passage, a chair in the way, a free spot) "
+        "before it fails with that reason",
+    )
+    pair_margin_m: float = Field(
+        default=0.05,
+        gt=0,
+        le=1.0,
+        description="metres kept between two chairs' protective disks at every instant, beyond r_i + r_j",
+    )
     warm_up_planner: bool = Field(
         default=True, description="compile the planner's kernels at start-up so the first trip does not wait"
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 from sqlalchemy import select, update
@@ -11,6 +12,7 @@ from floorplans import Chair as ChairProfile
 from planner import InvalidParameter
 from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import ChairCreate
+from service.db import after_commit
 from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.floorplans.models import FloorPlanRecord
 from service.planning import ChairSize, position_clearance_problem
@@ -52,7 +54,8 @@ def profile_of(chair: ChairRecord) -> ChairProfile:
     )
 
 
-def create_chair(session: Session, data: ChairCreate) -> ChairRecord:
+def create_chair(session: Session, data: ChairCreate, runner: TripRunner | None = None) -> ChairRecord:
+    """Register a chair; once committed, ``runner`` (if given) adds it to its floor's other chairs."""
     plan_record = session.get(FloorPlanRecord, data.floorplan_id)
     if plan_record is None:
         raise InvalidInputError.at(("body", "floorplan_id"), f"no floor plan with id {data.floorplan_id}")
@@ -76,6 +79,15 @@ def create_chair(session: Session, data: ChairCreate) -> ChairRecord:
     problem = position_clearance_problem(plan, size.protective_radius, data.pose.x, data.pose.y)
     if problem:
         raise InvalidInputError.at(("body", "pose"), f"the chair cannot stand there: {problem}")
+    for other in session.scalars(select(ChairRecord).where(ChairRecord.floorplan_id == data.floorplan_id)):
+        gap = math.hypot(other.pose_x - data.pose.x, other.pose_y - data.pose.y) - (
+            other.size.protective_radius + size.protective_radius)
+        if gap <= 0:
+            raise InvalidInputError.at(
+                ("body", "pose"),
+                f"the chair cannot stand there: chair {other.id} ({other.name!r}) stands at ({other.pose_x:.3g}, "
+                f"{other.pose_y:.3g}); their protective disks would overlap by {-gap:.3g} m",
+            )
     chair = ChairRecord(
         name=data.name,
         floorplan_id=data.floorplan_id,
@@ -91,6 +103,9 @@ def create_chair(session: Session, data: ChairCreate) -> ChairRecord:
     )
     session.add(chair)
     session.flush()
+    if runner is not None:
+        chair_id, floorplan_id, pose = chair.id, chair.floorplan_id, chair.pose
+        after_commit(session, lambda: runner.place_chair(floorplan_id, chair_id, size, pose))
     return chair
 
 

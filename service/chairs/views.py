@@ -45,9 +45,10 @@ def _read_one(session: Session, chair: ChairRecord) -> ChairRead:
     response_model=ChairRead,
     responses={409: {"description": "a chair with this name exists"}},
 )
-def create_chair(data: ChairCreate, session: SessionDep) -> ChairRead:
-    """Register a chair on a floor plan; it must fit every destination and stand clear at `pose`."""
-    return to_read(service.create_chair(session, data), None)
+def create_chair(data: ChairCreate, session: SessionDep, runner: RunnerDep) -> ChairRead:
+    """Register a chair on a floor plan; it must fit every destination and stand clear at `pose`, also of
+    every other chair on the floor."""
+    return to_read(service.create_chair(session, data, runner), None)
 
 
 @router.get("", response_model=list[ChairRead])

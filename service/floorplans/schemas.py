@@ -34,3 +34,19 @@ class FloorPlanSummary(BaseModel):
 class DestinationList(BaseModel):
     floorplan_id: int = Field(description="floor plan id")
     destinations: list[Destination] = Field(description="named target points (x, y in the plan's units)")
+
+
+class SpotState(BaseModel):
+    destination: str = Field(description="the destination the spot belongs to")
+    index: int = Field(description="the spot's index in the destination's spots (0-based)")
+    x: float = Field(description="x of the spot, metres")
+    y: float = Field(description="y of the spot, metres")
+    theta: float | None = Field(description="heading a chair turns to there, radians; null: none")
+    state: str = Field(description="free; occupied (a chair stands on it); or claimed (a trip is on its way)")
+    chair_id: int | None = Field(description="the chair standing on it or bound for it, else null")
+    trip_id: int | None = Field(description="the trip that claimed it, else null")
+
+
+class SpotList(BaseModel):
+    floorplan_id: int = Field(description="floor plan id")
+    spots: list[SpotState] = Field(description="every spot of every destination, in plan order")

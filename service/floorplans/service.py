@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 
 from sqlalchemy import func, select
@@ -11,7 +12,10 @@ from floorplans import FloorPlan
 from service.chairs.models import ChairRecord, ChairStatus
 from service.errors import ConflictError, InvalidInputError, Location, NotFoundError
 from service.floorplans.models import FloorPlanRecord
+from service.floorplans.schemas import SpotState
 from service.planning import position_clearance_problem
+from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
+from service.trips.service import SPOT_MARGIN_M
 
 
 def list_plans(session: Session) -> list[FloorPlanRecord]:
@@ -105,3 +109,38 @@ def location_of(path: str) -> Location:
     for name, index in _PATH_PART.findall(path):
         parts.append(int(index) if index else name)
     return tuple(parts)
+
+
+def spot_states(session: Session, floorplan_id: int) -> list[SpotState]:
+    """Every spot of the plan: free, occupied by a chair standing on it, or claimed by an active trip."""
+    plan = get_plan(session, floorplan_id).plan()
+    chairs = _chairs_on(session, floorplan_id)
+    claims = {
+        (trip.destination_name, trip.spot_index): trip
+        for trip in session.scalars(
+            select(TripRecord).where(
+                TripRecord.floorplan_id == floorplan_id,
+                TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
+                TripRecord.spot_index.is_not(None),
+            )
+        )
+    }
+    states = []
+    for destination in plan.destinations:
+        for index, (x, y, theta) in enumerate(destination.spot_poses()):
+            trip = claims.get((destination.name, index))
+            if trip is not None and trip.goal_pending:
+                trip = None
+            standing = next((c for c in chairs if math.hypot(c.pose_x - x, c.pose_y - y)
+                             <= 2 * c.size.protective_radius + SPOT_MARGIN_M), None)
+            if trip is not None:
+                state, chair_id, trip_id = "claimed", trip.chair_id, trip.id
+                if standing is not None and standing.id == trip.chair_id:
+                    state = "occupied"
+            elif standing is not None:
+                state, chair_id, trip_id = "occupied", standing.id, None
+            else:
+                state, chair_id, trip_id = "free", None, None
+            states.append(SpotState(destination=destination.name, index=index, x=x, y=y, theta=theta, state=state,
+                                    chair_id=chair_id, trip_id=trip_id))
+    return states

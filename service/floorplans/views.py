@@ -8,7 +8,7 @@ from service.auth import authorize
 from service.deps import SessionDep
 from service.floorplans import service
 from service.floorplans.models import FloorPlanRecord
-from service.floorplans.schemas import DestinationList, FloorPlanRead, FloorPlanSummary, FloorPlanWrite
+from service.floorplans.schemas import DestinationList, FloorPlanRead, FloorPlanSummary, FloorPlanWrite, SpotList
 
 router = APIRouter(prefix="/floorplans", tags=["floor plans"], dependencies=[Depends(authorize)])
 
@@ -62,6 +62,13 @@ def list_destinations(floorplan_id: int, session: SessionDep) -> DestinationList
     """The named points chairs on this floor can be sent to (`POST /navigate` with `destination`)."""
     plan = service.get_plan(session, floorplan_id).plan()
     return DestinationList(floorplan_id=floorplan_id, destinations=list(plan.destinations))
+
+
+@router.get("/{floorplan_id}/spots", response_model=SpotList, responses=_PLAN_ID_DOC)
+def list_spots(floorplan_id: int, session: SessionDep) -> SpotList:
+    """Every parking spot of every destination and whether it is free, occupied by a chair standing on it,
+    or claimed by a trip on its way there (a destination without spots has its own point as its one spot)."""
+    return SpotList(floorplan_id=floorplan_id, spots=service.spot_states(session, floorplan_id))
 
 
 @router.put(

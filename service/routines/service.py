@@ -520,10 +520,11 @@ def run_now(
     routine = get_routine(session, routine_id)
     trip = navigate(
         session,
-        NavigateRequest(chair_id=routine.chair_id, destination=routine.destination),
+        NavigateRequest(chair_id=routine.chair_id, destination=routine.destination, wait=True),
         runner,
         source=TripSource.ROUTINE,
         routine_id=routine.id,
+        spot_deadline=now + dt.timedelta(seconds=settings.routine_grace_s),
     )
     occurrence = OccurrenceRecord(
         routine_id=routine.id,
@@ -703,12 +704,14 @@ def _attempt(
         return True
     occurrence.attempts += 1
     try:
+        # A routine queues for a spot within its grace period (first come first served) rather than fail.
         trip = navigate(
             session,
-            NavigateRequest(chair_id=occurrence.chair_id, destination=occurrence.destination),
+            NavigateRequest(chair_id=occurrence.chair_id, destination=occurrence.destination, wait=True),
             runner,
             source=TripSource.ROUTINE,
             routine_id=routine.id,
+            spot_deadline=occurrence.deadline_at,
         )
     except ConflictError as error:
         chair = session.get(ChairRecord, occurrence.chair_id)

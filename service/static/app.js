@@ -59,6 +59,7 @@
     chairs: [],
     trips: new Map(), // id -> trip (the latest page plus the chairs' current trips)
     paths: new Map(), // trip id -> {points: [[x, y]], fetchedAt, final}
+    spots: [], // GET /floorplans/{id}/spots: every parking spot and whether it is free
     agenda: { available: null, items: [], fetchedAt: 0 },
   };
 
@@ -238,6 +239,7 @@
     state.chairs = [];
     state.trips.clear();
     state.paths.clear();
+    state.spots = [];
     state.agenda = { available: null, items: [], fetchedAt: 0 };
     state.bounds = null;
     state.again = false;
@@ -338,6 +340,11 @@
     const extra = await Promise.all(missing.map((c) => api(`trips/${c.current_trip_id}`)));
     for (const trip of extra) trips.set(trip.id, trip);
     state.trips = trips;
+    if (state.planId !== null) {
+      const spots = await api(`floorplans/${state.planId}/spots`);
+      if (generation !== state.generation) return;
+      state.spots = spots.spots || [];
+    }
     await refreshPaths();
     const agendaDue = state.agenda.available === false ? AGENDA_RETRY_MS : AGENDA_REFRESH_MS;
     if (now - state.agenda.fetchedAt > agendaDue) await refreshAgenda();
@@ -605,13 +612,39 @@
       layer.append(group);
     }
 
+    // Parking spots under the chairs: a box (filled when taken) with a tick for the heading.
+    const spotLayer = svg('g', { class: 'spots' });
+    const half = Math.max(0.12, font * 0.3);
+    for (const spot of state.spots) {
+      const group = svg('g', {
+        class: `spot spot-${spot.state}`, 'data-destination': spot.destination, 'data-index': spot.index,
+        'data-state': spot.state,
+      });
+      const who = spot.chair_id !== null ? ` (${chairName(spot.chair_id)}${spot.trip_id !== null ? `, trip ${spot.trip_id}` : ''})` : '';
+      group.append(svgTitle(`${spot.destination}, spot ${spot.index + 1}: ${spot.state}${who}`));
+      group.append(svg('rect', { class: 'spot-box', x: spot.x - half, y: -spot.y - half, width: 2 * half, height: 2 * half }));
+      if (spot.theta !== null) {
+        group.append(svg('line', {
+          class: 'spot-heading', x1: spot.x, y1: -spot.y,
+          x2: spot.x + half * Math.cos(spot.theta), y2: -(spot.y + half * Math.sin(spot.theta)),
+        }));
+      }
+      spotLayer.append(group);
+    }
+    layer.append(spotLayer);
+
     for (const chair of chairsOnPlan()) {
       const colour = chairColour(chair.id);
       const { x, y, theta } = chair.pose;
       const r = chair.protective_radius;
       const info = CHAIR_STATUS[chair.status] || { label: chair.status };
-      const group = svg('g', { class: `chair chair-${chair.status}`, 'data-chair-id': chair.id });
-      group.append(svgTitle(`${chair.name}: ${info.label} at (${fmtNumber(x, 2)}, ${fmtNumber(y, 2)}), heading ${fmtNumber((theta * 180) / Math.PI, 0)}°`));
+      const trip = chair.current_trip_id ? state.trips.get(chair.current_trip_id) : null;
+      const waiting = trip && trip.waiting_for;
+      const group = svg('g', {
+        class: `chair chair-${chair.status}${waiting ? ' chair-waiting' : ''}`, 'data-chair-id': chair.id,
+        'data-waiting-for': waiting || null,
+      });
+      group.append(svgTitle(`${chair.name}: ${info.label} at (${fmtNumber(x, 2)}, ${fmtNumber(y, 2)}), heading ${fmtNumber((theta * 180) / Math.PI, 0)}°${waiting ? ` — ${waiting}` : ''}`));
       group.append(svg('circle', {
         class: 'chair-disk', cx: x, cy: -y, r, fill: colour, stroke: colour, 'stroke-width': stroke,
       }));
@@ -620,7 +653,18 @@
         stroke: '#000', 'stroke-width': stroke * 2,
       }));
       group.append(svg('circle', { class: 'chair-centre', cx: x, cy: -y, r: stroke * 1.5 }));
-      const label = chair.status === 'idle' || chair.status === 'busy' ? chair.name : `${chair.name} (${info.label})`;
+      let label = chair.status === 'idle' || chair.status === 'busy' ? chair.name : `${chair.name} (${info.label})`;
+      if (waiting) {
+        label = `◔ ${chair.name} (waiting)`;
+        // A dotted line to the chair it waits for, when the reason names one on this floor.
+        const named = /chair (\d+)/.exec(waiting);
+        const other = named ? chairsOnPlan().find((c) => c.id === Number(named[1])) : null;
+        if (other) {
+          group.append(svg('line', {
+            class: 'waits-for', x1: x, y1: -y, x2: other.pose.x, y2: -other.pose.y, 'stroke-width': stroke,
+          }));
+        }
+      }
       // Centred above the disk, but kept inside the map near its edges.
       const half = 0.32 * font * label.length;
       const lx = Math.min(Math.max(x, b.xmin + half), b.xmax - half);
@@ -632,7 +676,7 @@
     const chairs = chairsOnPlan();
     $('map-desc').textContent =
       `${plan.name}, drawn to scale: ${(plan.obstacles || []).length} obstacles, ${(plan.walls || []).length} walls, ` +
-      `${(plan.destinations || []).length} destinations. ` +
+      `${(plan.destinations || []).length} destinations, ${state.spots.filter((p) => p.state === 'free').length} of ${state.spots.length} spots free. ` +
       chairs.map((c) => `${c.name} is ${c.status} at (${fmtNumber(c.pose.x)}, ${fmtNumber(c.pose.y)}).`).join(' ');
   }
 
@@ -726,8 +770,14 @@
     const info = TRIP_STATUS[trip.status] || { icon: '?', label: trip.status, tone: 'warn' };
     const line = el('p', { className: 'trip-line' });
     line.append(statusPill(info, 'trip-status'), ' ', el('span', { className: 'trip-id', text: `Trip ${trip.id}` }));
-    line.append(` · ${withChair ? `${chairName(trip.chair_id)} → ` : 'to '}${destinationName(trip)}`);
+    const spot = trip.spot ? ` (spot ${trip.spot.index + 1})` : '';
+    line.append(` · ${withChair ? `${chairName(trip.chair_id)} → ` : 'to '}${destinationName(trip)}${spot}`);
     const parts = [line];
+    if (ACTIVE.has(trip.status) && trip.waiting_for) {
+      const wait = el('p', { className: 'trip-waiting' });
+      wait.append(el('span', { 'aria-hidden': 'true', text: '◔ ' }), `Waiting: ${trip.waiting_for}`);
+      parts.push(wait);
+    }
     if (ACTIVE.has(trip.status)) {
       const percent = Math.round((trip.progress || 0) * 100);
       const bar = el('progress', {
@@ -735,7 +785,7 @@
       });
       bar.textContent = `${percent} %`;
       let eta = '';
-      if (trip.status === 'queued') eta = 'checking the route…';
+      if (trip.status === 'queued') eta = trip.waiting_for ? 'waiting to start' : 'checking the route…';
       else if (Number.isFinite(trip.eta_s)) {
         eta = `ETA ${fmtDuration(trip.eta_s)} (about ${fmtClock(new Date(Date.now() + trip.eta_s * 1000), { seconds: false })})`;
       }
@@ -895,6 +945,7 @@
     const feedback = $('send-feedback');
     const chairId = Number($('send-chair').value);
     const destination = $('send-destination').value;
+    const wait = $('send-wait').checked;
     if (!chairId || !destination) {
       feedback.dataset.tone = 'error';
       feedback.textContent = 'Choose an idle chair and a destination.';
@@ -903,7 +954,7 @@
     const button = $('send-button');
     button.disabled = true;
     try {
-      const accepted = await api('navigate', { method: 'POST', body: { chair_id: chairId, destination } });
+      const accepted = await api('navigate', { method: 'POST', body: { chair_id: chairId, destination, wait } });
       feedback.dataset.tone = 'ok';
       feedback.textContent = `Trip ${accepted.trip_id}: ${chairName(chairId)} is on its way to ${accepted.destination.name || destination}.`;
     } catch (failure) {

@@ -5,7 +5,7 @@ from __future__ import annotations
 import datetime as dt
 from enum import StrEnum
 
-from sqlalchemy import Float, ForeignKey, Index, Integer, String
+from sqlalchemy import Boolean, Float, ForeignKey, Index, Integer, String, text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from service.db import Base, UTCDateTime, utcnow
@@ -34,6 +34,15 @@ class TripRecord(Base):
         Index("ix_trips_chair_status", "chair_id", "status"),
         Index("ix_trips_status", "status"),
         Index("ix_trips_created_at", "created_at"),
+        Index(
+            "ix_trips_active_spot",
+            "floorplan_id",
+            "destination_name",
+            "spot_index",
+            unique=True,
+            sqlite_where=text("status IN ('queued', 'running') AND spot_index IS NOT NULL"),
+            postgresql_where=text("status IN ('queued', 'running') AND spot_index IS NOT NULL"),
+        ),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -46,6 +55,16 @@ class TripRecord(Base):
     source: Mapped[str] = mapped_column(String(20), default=TripSource.ADHOC.value)
     # Routines arrive with the scheduler; until then this is a plain nullable number.
     routine_id: Mapped[int | None] = mapped_column(Integer, default=None, index=True)
+    floorplan_id: Mapped[int | None] = mapped_column(Integer, default=None, comment="the chair's floor then")
+    spot_index: Mapped[int | None] = mapped_column(Integer, default=None, comment="index in the destination's spots")
+    goal_theta: Mapped[float | None] = mapped_column(Float, default=None, comment="final heading, rad")
+    wait_for_spot: Mapped[bool] = mapped_column(Boolean, default=False)
+    spot_deadline: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)
+    goal_pending: Mapped[bool] = mapped_column(Boolean, default=False, comment="queued until its place is free")
+    waiting_for: Mapped[str | None] = mapped_column(String(500), default=None)
+    waited_s: Mapped[float] = mapped_column(Float, default=0.0, comment="chair-clock s")
+    preflight_status: Mapped[str | None] = mapped_column(String(20), default=None)
+    preflight_eta_s: Mapped[float | None] = mapped_column(Float, default=None, comment="chair-clock s")
 
     start_x: Mapped[float | None] = mapped_column(Float, default=None)
     start_y: Mapped[float | None] = mapped_column(Float, default=None)
@@ -93,3 +112,5 @@ class TelemetrySampleRecord(Base):
     v_left: Mapped[float] = mapped_column(Float, comment="rad/s")
     lyapunov: Mapped[float] = mapped_column(Float, comment="L")
     lyapunov_rate: Mapped[float] = mapped_column(Float, comment="dL/dt")
+    waypoint: Mapped[int] = mapped_column(Integer, default=0, comment="index of the route target L was built on")
+    phase: Mapped[str] = mapped_column(String(10), default="driving", comment="driving, waiting or turning")

@@ -1,56 +1,68 @@
-"""The trip runner: pre-flight, then one asyncio task per trip ticking at CONTROL_HZ.
+"""The trip runner: the control plane that drives every chair, on its own thread and event loop.
+
+Nothing a request handler, a database query, a report or the routine scheduler does runs on the control
+plane's loop, so none of it can hold up a control tick or an emergency stop. Request threads talk to the
+runner only through its thread-safe methods (``submit``, ``cancel_trip``, ``emergency_stop``,
+``place_chair``, ``driver_health``); the database is reached from the control plane only through the
+``TripStore`` writer thread.
 
 Life of a trip in here:
 
-1. ``submit`` (after the trip's row is committed) registers it and starts its task on the event loop.
-2. Pre-flight: the planner simulates the whole trip from the chair's current pose in ``sampled`` mode
-   with the very period the live loop will use. If that run does not arrive, the trip fails with the
-   planner's reason and the chair is never commanded.
-3. Ticks: read the pose, ask ``planner.Controller`` for wheel speeds, command them with a hold time of
-   one period, buffer a telemetry sample. A periodic flusher writes every trip's buffered samples and
-   progress in one transaction per batch (``TripStore.write_batch``).
-4. The trip ends when the controller says arrived (succeeded) or blocked (failed), when it overruns its
-   time budget, when the driver reports unhealthy, or when a caregiver cancels it or stops the chair.
-
-Request threads talk to the runner through the thread-safe methods ``submit``, ``cancel_trip`` and
-``emergency_stop``; everything else runs on the event loop.
+1. ``submit`` (after the trip's row is committed) registers it and starts its task on the control loop.
+2. A trip queued for a spot (``wait: true``, every spot taken) asks for one every second, first come
+   first served, until one is free or its deadline passes.
+3. Pre-flight (worker thread): ``planner.simulate_fleet`` drives the whole trip from the chair's pose
+   with the live control period, round the chairs standing on the floor and the spots other trips have
+   claimed, turning to the spot's heading at the end. If it does not arrive, the trip fails with the
+   planner's reason and the chair is never commanded. With other chairs on trips, a second run with
+   them moving too gives the ETA including the waits for them.
+4. The trip joins its floor's ``FloorLoop`` (``service.trips.floor``): one task per floor ticks every
+   chair on it at CONTROL_HZ through one ``planner.Fleet``. A periodic flusher writes every trip's
+   buffered samples and progress in one transaction per batch.
+5. The trip ends when the fleet says so (arrived, blocked, too slow, waited too long for traffic), when
+   the driver reports unhealthy, or when a caregiver cancels it or stops the chair.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import datetime as dt
 import gc
 import logging
 import math
 import sys
 import threading
 from collections.abc import Coroutine
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
-from floorplans.planning import plan_gains, plan_scene
 from planner import (
     ChairGeometry,
-    Command,
     Controller,
+    FleetChairResult,
+    FleetCommand,
+    FleetSettings,
     Gains,
-    NoRoute,
+    Phase,
     Router,
     Scene,
-    SimulationResult,
     simulate,
+    simulate_fleet,
 )
 from service.chairs.models import ChairStatus
+from service.db import utcnow
 from service.drivers.base import ChairDriver, DriverHealth, Pose3
 from service.drivers.registry import DriverRegistry
 from service.metrics import RunnerMetrics
-from service.planning import RouterCache
+from service.planning import ChairSize, RouterCache, plan_key
 from service.settings import Settings
-from service.trips.models import TripStatus
+from service.trips.floor import FloorLoop, FloorSnapshot
+from service.trips.models import TripSource, TripStatus
 from service.trips.store import Ending, Progress, SampleRow, TripJob, TripStore
 
 log = logging.getLogger(__name__)
@@ -59,9 +71,13 @@ T = TypeVar("T")
 
 # Wait this long (wall-clock seconds) for a trip to be halted and written before giving up on a request.
 HALT_TIMEOUT_S = 10.0
-# Extra chair-clock seconds a trip may take beyond TRIP_TIME_LIMIT_FACTOR × its pre-flight time.
+# Extra chair-clock seconds of driving a trip may take beyond TRIP_TIME_LIMIT_FACTOR × its pre-flight time.
 TRIP_TIME_SLACK_S = 30.0
+# Wall-clock seconds between a spot-waiting trip's attempts to claim a spot.
+SPOT_RETRY_S = 1.0
 GIL_SWITCH_INTERVAL_S = 0.001
+PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
+               Phase.PARKED: "driving"}
 
 
 @dataclass
@@ -75,23 +91,45 @@ class ActiveTrip:
     ending: Ending | None = None  # set by whoever stops the trip from outside, before cancelling the task
     finishing: bool = False  # the final write is under way; no more batches for it
     running: bool = False  # pre-flight passed; ticks are being run
+    floor: FloorLoop | None = None
+    outcome: asyncio.Future[Ending] | None = None  # set by the floor when the fleet ends the trip
+    goal: tuple[float, float] | None = None
+    heading: float | None = None
     pose: Pose3 | None = None
     samples: list[SampleRow] = field(default_factory=list)
     seq: int = 0
     distance_travelled: float = 0.0
-    controller: Controller | None = None
+    chair_started: float = 0.0  # floor chair clock when it started moving
     chair_seconds_per_metre: float = 0.0  # pre-flight time over route length: turns distance into ETA
     time_scale: float = 1.0
     ticks: int = 0
     late_ticks: int = 0
     max_lateness_s: float | None = None
     progress_dirty: bool = False
+    waiting_for: str | None = None
+    waited_s: float = 0.0
+    remaining: float | None = None  # along the route to the goal, m, as of the last tick
+
+    def note_tick(self, lateness: float, late: bool) -> None:
+        self.ticks += 1
+        if late:
+            self.late_ticks += 1
+        if self.max_lateness_s is None or lateness > self.max_lateness_s:
+            self.max_lateness_s = lateness
+
+    def record(self, t: float, pose: Pose3, v_right: float, v_left: float, command: FleetCommand) -> None:
+        # The column is NOT NULL and SQLite stores NaN as NULL: an undefined L (only inside an inflated
+        # obstacle) is stored as +inf, which the API shows as null.
+        L = command.L if math.isfinite(command.L) else math.inf
+        L_dot = command.L_dot if math.isfinite(command.L_dot) else 0.0
+        self.samples.append((self.seq, t, pose[0], pose[1], pose[2], v_right, v_left, L, L_dot, command.waypoint,
+                             PHASE_NAMES[command.phase]))
+        self.seq += 1
 
     def progress(self) -> Progress | None:
-        if self.pose is None or not self.running or self.controller is None:
+        if self.pose is None or not self.running or self.remaining is None:
             return None
-        # Along the route: to the active waypoint, then leg by leg to the goal.
-        remaining = self.controller.distance_remaining(self.pose[0], self.pose[1])
+        remaining = self.remaining
         done = self.distance_travelled / (self.distance_travelled + remaining) if remaining > 0 else 1.0
         eta_s = remaining * self.chair_seconds_per_metre / self.time_scale
         return Progress(
@@ -105,45 +143,109 @@ class ActiveTrip:
             ticks=self.ticks,
             late_ticks=self.late_ticks,
             max_tick_lateness_ms=None if self.max_lateness_s is None else self.max_lateness_s * 1000.0,
+            waiting_for=self.waiting_for,
+            waited_s=self.waited_s,
         )
+
+
+@dataclass(frozen=True)
+class Preflight:
+    """The pre-flight's verdict: the solo run (feasibility, the route) and the ETA with the fleet."""
+
+    run: FleetChairResult
+    eta_s: float  # chair-clock s, the waits for other chairs included
+
+
+class ControlPlane:
+    """A thread running its own asyncio event loop: where the chairs are driven."""
+
+    def __init__(self) -> None:
+        self.loop = asyncio.new_event_loop()
+        self._ready = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="control-plane", daemon=True)
+
+    def start(self) -> asyncio.AbstractEventLoop:
+        self.thread.start()
+        self._ready.wait()
+        return self.loop
+
+    def _run(self) -> None:
+        asyncio.set_event_loop(self.loop)
+        self.loop.call_soon(self._ready.set)
+        try:
+            self.loop.run_forever()
+        finally:
+            pending = [task for task in asyncio.all_tasks(self.loop) if not task.done()]
+            for task in pending:
+                task.cancel()
+            if pending:
+                self.loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+            self.loop.run_until_complete(self.loop.shutdown_default_executor())
+            self.loop.close()
+
+    def submit(self, coroutine: Coroutine[Any, Any, T]) -> Future[T]:
+        return asyncio.run_coroutine_threadsafe(coroutine, self.loop)
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self.thread.is_alive():
+            self.loop.call_soon_threadsafe(self.loop.stop)
+            self.thread.join(timeout_s)
 
 
 class TripRunner:
     def __init__(self, settings: Settings, session_factory: sessionmaker[Session]) -> None:
         self.settings = settings
         self.period_s = settings.control_period_s
+        self.control_dt = self.period_s * settings.time_scale  # chair seconds per tick
+        self.fleet_settings = FleetSettings(pair_margin=settings.pair_margin_m, traffic_wait_s=settings.traffic_wait_s)
         self.metrics = RunnerMetrics()
         self.store = TripStore(session_factory, self.metrics)
         self.drivers = DriverRegistry(settings.time_scale)
         self.routers = RouterCache()
+        self._control: ControlPlane | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._by_trip: dict[int, ActiveTrip] = {}
         self._by_chair: dict[int, ActiveTrip] = {}
+        self._floors: dict[int, FloorLoop] = {}
         self._flusher: asyncio.Task[None] | None = None
         self._closing = False
         self._warned_speed_limit = False
         self._speed_limits: dict[ChairGeometry, tuple[float, float]] = {}
 
-    # ----- life cycle (event loop) ----------------------------------------------------------------
+    # ----- life cycle -------------------------------------------------------------------------------
 
     async def start(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._flusher = self._loop.create_task(self._flush_periodically(), name="telemetry-flusher")
-        if self.settings.warm_up_planner:
-            # Compile the planner's kernels off the loop so the first trip's ticks are not held up.
-            await asyncio.to_thread(_warm_up_planner, self.period_s * self.settings.time_scale)
+        """Start the control plane's thread and loop (called on the application's loop)."""
+        self._control = ControlPlane()
+        self._loop = self._control.start()
+        await asyncio.wrap_future(self._control.submit(self._start_on_control_plane()))
         # Everything loaded so far (FastAPI, SQLAlchemy, numba's compiled kernels: ~200k objects) lives as
         # long as the process. Freezing it keeps full collections from scanning it again: otherwise one
-        # takes ~60 ms on this machine and every trip misses a tick.
+        # takes ~60 ms on this machine and every chair misses a tick.
         gc.collect()
         gc.freeze()
         # Request and writer threads run Python too; a thread holding the GIL keeps it for up to the
-        # switch interval (5 ms by default) before the loop gets it back — every wake-up of every tick.
+        # switch interval (5 ms by default) before the control loop gets it back.
         sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
         self.metrics.watch_garbage_collector()
 
+    async def _start_on_control_plane(self) -> None:
+        loop = asyncio.get_running_loop()
+        self._flusher = loop.create_task(self._flush_periodically(), name="telemetry-flusher")
+        if self.settings.warm_up_planner:
+            # Compile the planner's kernels off the loop so the first trip's ticks are not held up.
+            await asyncio.to_thread(_warm_up_planner, self.control_dt)
+
     async def shutdown(self) -> None:
         """Stop every chair that is moving; their trips end ``interrupted`` and the chairs ``stopped``."""
+        if self._control is None:
+            return
+        await asyncio.wrap_future(self._control.submit(self._shutdown_on_control_plane()))
+        self._control.stop()
+        self.store.close()
+        self.metrics.unwatch_garbage_collector()
+
+    async def _shutdown_on_control_plane(self) -> None:
         self._closing = True
         ending = Ending(
             TripStatus.INTERRUPTED,
@@ -157,10 +259,8 @@ class TripRunner:
             with contextlib.suppress(asyncio.CancelledError):
                 await self._flusher
         await self._flush_once()
-        self.store.close()
-        self.metrics.unwatch_garbage_collector()
 
-    # ----- thread-safe API for request handlers ---------------------------------------------------
+    # ----- thread-safe API for request handlers -----------------------------------------------------
 
     def submit(self, trip_id: int, chair_id: int) -> None:
         """Start driving a committed ``queued`` trip (callable from any thread)."""
@@ -181,6 +281,20 @@ class TripRunner:
         """The chair driver's health (a chair without a driver yet is taken as healthy)."""
         return self._call_from_thread(self._driver_health(chair_id))
 
+    def place_chair(self, floorplan_id: int, chair_id: int, size: ChairSize, pose: Pose3) -> None:
+        """A chair registered on a floor: the floor's other chairs must keep clear of it from now on."""
+        loop = self._require_loop()
+        loop.call_soon_threadsafe(self._place_chair, floorplan_id, chair_id, size, pose)
+
+    def chairs_on_trips(self) -> set[int]:
+        """Chairs with a queued or running trip in this process (control loop)."""
+        return set(self._by_chair)
+
+    def _place_chair(self, floorplan_id: int, chair_id: int, size: ChairSize, pose: Pose3) -> None:
+        floor = self._floors.get(floorplan_id)
+        if floor is not None:
+            floor.place(chair_id, size.geometry(), pose)
+
     async def _driver_health(self, chair_id: int) -> DriverHealth:
         driver = self.drivers.get(chair_id)
         return DriverHealth(ok=True, detail="no driver yet") if driver is None else await driver.health()
@@ -192,12 +306,12 @@ class TripRunner:
 
     def _call_from_thread(self, coroutine: Coroutine[Any, Any, T]) -> T:
         loop = self._require_loop()
-        if threading.get_ident() == getattr(loop, "_thread_id", None):
+        if self._control is not None and threading.current_thread() is self._control.thread:
             coroutine.close()
-            raise RuntimeError("blocking runner call made from the event loop thread")
+            raise RuntimeError("blocking runner call made from the control plane's own thread")
         return asyncio.run_coroutine_threadsafe(coroutine, loop).result(timeout=HALT_TIMEOUT_S)
 
-    # ----- halting (event loop) -------------------------------------------------------------------
+    # ----- halting (control loop) -------------------------------------------------------------------
 
     async def _halt_trip(self, trip_id: int, ending: Ending) -> bool:
         active = self._by_trip.get(trip_id)
@@ -219,8 +333,9 @@ class TripRunner:
     async def _halt(self, active: ActiveTrip, ending: Ending) -> None:
         if not active.finishing and active.ending is None:
             active.ending = ending
-            # Cancel before stopping: the task cannot run between these lines, and once cancelled it
-            # never reaches another wheel command.
+            # Out of the floor's hands before anything else: no further tick commands this chair.
+            if active.floor is not None:
+                active.floor.end(active.chair_id, ending.reason or ending.status.value)
             if active.task is not None:
                 active.task.cancel()
             if active.driver is not None:
@@ -230,7 +345,7 @@ class TripRunner:
             with contextlib.suppress(asyncio.CancelledError):
                 await asyncio.shield(active.task)
 
-    # ----- one trip (event loop) ------------------------------------------------------------------
+    # ----- one trip (control loop) ------------------------------------------------------------------
 
     def _start_trip(self, trip_id: int, chair_id: int) -> None:
         if trip_id in self._by_trip:
@@ -273,10 +388,14 @@ class TripRunner:
         active.finishing = True
         final_pose: Pose3 | None = None
         try:
+            if active.floor is not None:
+                active.floor.end(active.chair_id, (outcome.reason if outcome else None) or "trip ended")
             if active.driver is not None:
                 final_pose = await active.driver.stop()
                 if active.running:
                     active.pose = final_pose
+                if active.floor is not None and active.chair_id in active.floor.geometries:
+                    active.floor.place(active.chair_id, active.floor.geometries[active.chair_id], final_pose)
             if outcome is not None:
                 samples, active.samples = active.samples, []
                 await self.store.call(
@@ -298,127 +417,103 @@ class TripRunner:
                 del self._by_chair[active.chair_id]
             self.metrics.active_trips = len(self._by_trip)
 
+    def _floor_for(self, job: TripJob) -> FloorLoop:
+        """The floor's coordinator, built on first use and rebuilt when its plan was replaced."""
+        key = plan_key(job.plan)
+        floor = self._floors.get(job.floorplan_id)
+        if floor is None or (floor.key != key and not floor.trips):
+            floor = self._floors[job.floorplan_id] = FloorLoop(self, job.floorplan_id, key, job.plan)
+        floor.sync(job.floor_chairs)
+        return floor
+
+    async def _claim_goal(self, active: ActiveTrip, job: TripJob, floor: FloorLoop) -> TripJob | Ending | None:
+        """Wait for the trip's place (a free spot, or its point) to be free, first come first served, until
+        the trip's deadline."""
+        deadline = job.spot_deadline or (utcnow() + dt.timedelta(seconds=self.settings.traffic_wait_s))
+        last_reason = None
+        while True:
+            got = await self.store.call(self.store.claim_goal, job.trip_id, floor.live_poses())
+            if got is None or isinstance(got, TripJob):
+                return got
+            if got != last_reason:
+                last_reason = got
+                active.waiting_for = got
+                await self.store.call(self.store.set_waiting, job.trip_id, got)
+            if utcnow() >= deadline:
+                waited = (utcnow() - deadline).total_seconds()
+                return Ending(TripStatus.FAILED, f"its place did not become free in time: {got} (deadline passed "
+                              f"{waited:.0f} s ago)", ChairStatus.IDLE)
+            await asyncio.sleep(SPOT_RETRY_S)
+
     async def _run_trip(self, active: ActiveTrip) -> Ending | None:
         job = await self.store.call(self.store.load_job, active.trip_id)
         if job is None:
             return None  # cancelled or finished by someone else before it started
+        floor = self._floor_for(job)
         driver = self.drivers.get_or_create(job.chair_id, job.driver_kind, job.size, job.stored_pose)
         active.driver = driver
         health = await driver.health()
         if not health.ok:
             why = f"chair driver not healthy: {health.detail}"
             return Ending(TripStatus.FAILED, why, ChairStatus.OFFLINE, why)
-
         start = await driver.pose()
-        control_dt = self.period_s * driver.time_scale  # chair seconds per tick
-        geometry = job.size.geometry()
-        gains = plan_gains(job.plan)
-        scene = plan_scene(job.plan, gains)
-        self.metrics.preflights_total += 1
-        try:
-            route, preflight = await asyncio.to_thread(self._preflight, job, scene, geometry, gains, start, control_dt)
-        except NoRoute as no_route:
-            return Ending(TripStatus.FAILED, f"pre-flight found no route: {no_route.reason}", ChairStatus.IDLE)
-        if preflight.status != "arrived":
-            return Ending(TripStatus.FAILED, f"pre-flight {preflight.status}: {preflight.reason}", ChairStatus.IDLE)
-        # The live controller drives the very route the pre-flight arrived on, with the same period.
-        controller = Controller(scene, geometry, gains, goal=job.goal, dt=control_dt, waypoints=route)
-
         active.pose = start
+        geometry = job.size.geometry()
+        floor.place(job.chair_id, geometry, start)
+        if job.goal_pending:
+            claimed = await self._claim_goal(active, job, floor)
+            if claimed is None or isinstance(claimed, Ending):
+                return claimed
+            job = claimed
+            floor = self._floor_for(job)
+            active.waiting_for = None
+        active.goal = job.goal
+        active.heading = job.goal_theta
+
+        control_dt = self.control_dt
+        gains = floor.gains
+        self.metrics.preflights_total += 1
+        snapshot = floor.snapshot(job.chair_id)
+        preflight = await asyncio.to_thread(self._preflight, floor, job, floor.scene, geometry, gains, start,
+                                            control_dt, snapshot)
+        run = preflight.run
+        if not run.arrived:
+            return Ending(TripStatus.FAILED, f"pre-flight {run.status.value}: {run.reason}", ChairStatus.IDLE,
+                          preflight_status=run.status.value)
+        route = run.route
+        route_length = float(np.sum(np.hypot(*np.diff(route, axis=0).T))) if route.shape[0] > 1 else 0.0
         active.time_scale = driver.time_scale
-        active.controller = controller
-        route_length = controller.distance_remaining(start[0], start[1])
-        active.chair_seconds_per_metre = preflight.time_s / route_length if route_length > 0 else 0.0
-        first_eta = preflight.time_s / driver.time_scale
+        active.chair_seconds_per_metre = run.time_s / route_length if route_length > 0 else 0.0
         marked = await self.store.call(
             self.store.mark_running,
             job.trip_id,
             start,
-            preflight.time_s,
-            preflight.path_length,
-            preflight.min_clearance,
+            run.time_s,
+            run.path_length,
+            run.min_clearance,
             route_length,
-            first_eta,
+            preflight.eta_s / driver.time_scale,
+            run.status.value,
+            preflight.eta_s,
         )
         if not marked:
             return None
-        active.running = True
-        time_limit = preflight.time_s * self.settings.trip_time_limit_factor + TRIP_TIME_SLACK_S
-        return await self._tick_loop(active, driver, controller, geometry, control_dt, time_limit)
-
-    async def _tick_loop(
-        self,
-        active: ActiveTrip,
-        driver: ChairDriver,
-        controller: Controller,
-        geometry: ChairGeometry,
-        control_dt: float,
-        time_limit_s: float,
-    ) -> Ending:
+        # The live trip drives the very route the pre-flight arrived on, with the same period.
+        time_limit = run.time_s * self.settings.trip_time_limit_factor + TRIP_TIME_SLACK_S
+        priority = 0.0 if job.source == TripSource.ROUTINE.value else 1.0
         loop = asyncio.get_running_loop()
-        period = self.period_s
-        metrics = self.metrics
-        next_tick = loop.time()
-        next_health = next_tick + self.settings.health_check_s
-        trip_started = driver.now()
-        previous = active.pose
-        assert previous is not None
-        while True:
-            now = loop.time()
-            lateness = max(0.0, now - next_tick)
-            if metrics.observe_tick(lateness, period):
-                active.late_ticks += 1
-                next_tick = now  # skip the missed ticks rather than replaying them in a burst
-            active.ticks += 1
-            if active.max_lateness_s is None or lateness > active.max_lateness_s:
-                active.max_lateness_s = lateness
+        active.outcome = loop.create_future()
+        active.chair_started = floor.now()
+        active.pose = await driver.pose()
+        why = floor.begin(active, geometry, job.goal, job.goal_theta, route[1:] if route.shape[0] > 1 else None,
+                          priority, time_limit)
+        if why is not None:
+            return Ending(TripStatus.FAILED, f"cannot start: {why}", ChairStatus.IDLE)
+        active.floor = floor
+        active.running = True
+        return await active.outcome
 
-            pose = await driver.pose()
-            t = driver.now() - trip_started
-            command = controller.command(*pose)
-            active.distance_travelled += math.hypot(pose[0] - previous[0], pose[1] - previous[1])
-            active.pose = previous = pose
-            active.progress_dirty = True
-
-            if command.arrived or command.blocked:
-                # Stop at once (a late previous tick may still be holding a command) and log where it stood.
-                pose = active.pose = await driver.stop()
-                self._record(active, t, pose, 0.0, 0.0, command)
-                if command.arrived:
-                    return Ending(TripStatus.SUCCEEDED, None, ChairStatus.IDLE)
-                return Ending(
-                    TripStatus.FAILED,
-                    f"blocked at ({pose[0]:.3g}, {pose[1]:.3g}), {command.distance_to_goal:.3g} m from the "
-                    f"target: no wheel command keeps the chair clear of obstacles "
-                    f"(clearance {command.clearance:.3g} m)",
-                    ChairStatus.IDLE,
-                )
-            v_right, v_left = self._within_limits(command, geometry)
-            await driver.command_wheel_speeds(v_right, v_left, hold_s=control_dt)
-            self._record(active, t, pose, v_right, v_left, command)
-
-            if t > time_limit_s:
-                return Ending(
-                    TripStatus.FAILED,
-                    f"took longer than {time_limit_s:.0f} s (chair clock) at ({pose[0]:.3g}, {pose[1]:.3g}), "
-                    f"{command.distance_to_goal:.3g} m from the target",
-                    ChairStatus.IDLE,
-                )
-            if now >= next_health:
-                next_health = now + self.settings.health_check_s
-                health = await driver.health()
-                if not health.ok:
-                    why = f"chair driver not healthy: {health.detail}"
-                    return Ending(TripStatus.FAILED, why, ChairStatus.OFFLINE, why)
-
-            next_tick += period
-            await asyncio.sleep(max(0.0, next_tick - loop.time()))
-
-    def _record(self, active: ActiveTrip, t: float, pose: Pose3, v_right: float, v_left: float, cmd: Command) -> None:
-        active.samples.append((active.seq, t, pose[0], pose[1], pose[2], v_right, v_left, cmd.L, cmd.L_dot))
-        active.seq += 1
-
-    def _within_limits(self, command: Command, geometry: ChairGeometry) -> tuple[float, float]:
+    def within_limits(self, command: FleetCommand, geometry: ChairGeometry) -> tuple[float, float]:
         """The controller bounds the speeds itself (eqs 21–23); this is a second line of defence.
 
         Scaling both wheels by one factor keeps the arc's curvature: the chair drives a shorter piece of
@@ -435,25 +530,27 @@ class TripRunner:
             log.warning("controller asked for %.3g× the wheel-speed limit; scaled down", excess)
         return command.v_right / excess, command.v_left / excess
 
-    def _preflight(
-        self, job: TripJob, scene: Scene, geometry: ChairGeometry, gains: Gains, start: Pose3, dt: float
-    ) -> tuple[np.ndarray, SimulationResult]:
-        """Route through free space (setting ROUTING), then simulate the whole trip on it (worker thread).
+    def _preflight(self, floor: FloorLoop, job: TripJob, scene: Scene, geometry: ChairGeometry, gains: Gains,
+                   start: Pose3, dt_s: float, snapshot: FloorSnapshot) -> Preflight:
+        """The whole trip simulated before the chair moves (worker thread): round the standing chairs and
+        the claimed spots; then, with the other chairs on trips moving too, for the ETA with their waits."""
+        solo = simulate_fleet(scene, [(geometry, start, job.goal)], gains, headings=[job.goal_theta],
+                              parked=list(snapshot.parked), dt=dt_s, settings=self.fleet_settings,
+                              routing=self.settings.routing, routers=floor.router, record=False)
+        run = solo.chairs[0]
+        eta = run.time_s
+        if run.arrived and snapshot.movers:
+            movers = list(snapshot.movers)
+            standing = [p for p in snapshot.parked if all(p[1][:2] != m[2] for m in movers)]
+            crowd = simulate_fleet(
+                scene, [(geometry, start, job.goal)] + [(g, pose, goal) for g, pose, goal, _ in movers], gains,
+                headings=[job.goal_theta] + [heading for *_, heading in movers], parked=standing, dt=dt_s,
+                settings=self.fleet_settings, routing=self.settings.routing, routers=floor.router, record=False)
+            if crowd.chairs[0].arrived:
+                eta = max(eta, crowd.chairs[0].time_s)
+        return Preflight(run, eta)
 
-        Returns the route's intermediate waypoints and the run; raises ``NoRoute`` when there is none.
-        No re-route after a stall here: the live trip must be able to repeat exactly what was simulated.
-        """
-        if self.settings.routing:
-            route = self.routers.route(job.plan, scene, geometry.protective_radius, (start[0], start[1]), job.goal)
-            waypoints = route.waypoints[:-1]  # the goal is passed on its own
-        else:
-            waypoints = np.empty((0, 2))
-        result = simulate(
-            scene, geometry, gains, start=start, goal=job.goal, mode="sampled", dt=dt, record=False, waypoints=waypoints
-        )
-        return waypoints, result
-
-    # ----- telemetry batches (event loop) ---------------------------------------------------------
+    # ----- telemetry batches (control loop) ---------------------------------------------------------
 
     async def _flush_periodically(self) -> None:
         while True:
@@ -480,11 +577,15 @@ class TripRunner:
             await self.store.call(self.store.write_batch, samples, progress)
 
 
-def _warm_up_planner(dt: float) -> None:
-    """One tiny routed trip and one controller call, so numba compiles (or loads) every kernel now."""
+def _warm_up_planner(dt_s: float) -> None:
+    """Tiny trips through every kernel (routing, passages, a fleet with a final turn, the live controller),
+    so numba compiles (or loads) them all now, not during the first trip's ticks."""
     geometry = ChairGeometry(wheelbase=0.56, wheel_radius=0.17, eta=0.3, max_wheel_speed=5.0)
     scene = Scene.from_arrays([2.0], [0.3], [0.3], [0.01], walls=[[2.0, -2.0, 2.0, -1.0, 0.1, 0.01]])
     route = Router(scene, geometry.protective_radius).route((0.0, 0.0), (4.0, 0.0))
     waypoints = route.waypoints[:-1]
-    simulate(scene, geometry, Gains(), start=(0.0, 0.0, 0.0), goal=(4.0, 0.0), dt=dt, record=False, waypoints=waypoints)
-    Controller(scene, geometry, Gains(), goal=(4.0, 0.0), dt=dt, waypoints=waypoints).command(0.0, 0.0, 0.0)
+    simulate(scene, geometry, Gains(), start=(0.0, 0.0, 0.0), goal=(4.0, 0.0), dt=dt_s, record=False,
+             waypoints=waypoints)
+    Controller(scene, geometry, Gains(), goal=(4.0, 0.0), dt=dt_s, waypoints=waypoints).command(0.0, 0.0, 0.0)
+    simulate_fleet(scene, [(geometry, (0.0, 0.0, 0.0), (4.0, 0.0)), (geometry, (4.0, 1.5, 3.1), (0.0, 1.5))],
+                   Gains(), headings=[1.0, None], dt=dt_s, record=False)

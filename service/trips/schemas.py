@@ -25,6 +25,16 @@ class NavigateRequest(BaseModel):
     )
     x: float | None = Field(default=None, description="target x, metres; give x and y instead of destination")
     y: float | None = Field(default=None, description="target y, metres; give x and y instead of destination")
+    theta: float | None = Field(
+        default=None,
+        description="with x and y: the heading to turn to on arrival, radians (omitted: none); a destination's "
+        "spot brings its own",
+    )
+    wait: bool = Field(
+        default=False,
+        description="when every spot of the destination is taken: queue for the next free one (first come "
+        "first served, for up to TRAFFIC_WAIT_S) instead of answering 409",
+    )
 
     @model_validator(mode="after")
     def _one_target(self) -> NavigateRequest:
@@ -35,13 +45,22 @@ class NavigateRequest(BaseModel):
             raise ValueError("give a destination name, or x and y")
         if has_point and (self.x is None or self.y is None):
             raise ValueError("x and y must be given together")
+        if self.theta is not None and not has_point:
+            raise ValueError("theta goes with x and y; a destination's spots carry their own headings")
         return self
 
 
 class TripDestination(BaseModel):
     name: str | None = Field(description="destination name, or null when sent to a point")
-    x: float = Field(description="target x of the chair's centre point, metres")
-    y: float = Field(description="target y of the chair's centre point, metres")
+    x: float = Field(description="target x of the chair's centre point, metres (the spot's, once it has one)")
+    y: float = Field(description="target y of the chair's centre point, metres (the spot's, once it has one)")
+
+
+class TripSpot(BaseModel):
+    index: int = Field(description="which of the destination's spots (0-based, in the plan's order)")
+    x: float = Field(description="x of the spot, metres")
+    y: float = Field(description="y of the spot, metres")
+    theta: float | None = Field(description="heading the chair turns to there, radians; null: none")
 
 
 class NavigateAccepted(BaseModel):
@@ -54,9 +73,17 @@ class NavigateAccepted(BaseModel):
 
 
 class PreflightSummary(BaseModel):
-    time_s: float = Field(description="simulated trip duration, chair-clock seconds")
-    path_length: float = Field(description="length of the simulated path, metres")
-    min_clearance: float = Field(description="smallest gap between chair disk and any obstacle on it, metres")
+    status: str | None = Field(
+        description="the planner's status of the pre-flight run: arrived, stalled, timeout or rejected "
+        "(only arrived lets the chair move)"
+    )
+    time_s: float | None = Field(description="simulated trip duration, chair-clock seconds")
+    path_length: float | None = Field(description="length of the simulated path, metres")
+    min_clearance: float | None = Field(description="smallest gap between chair disk and any obstacle, metres")
+    eta_s: float | None = Field(
+        description="simulated duration with the floor's other chairs moving too (their waits included), "
+        "chair-clock seconds"
+    )
 
 
 class TickStats(BaseModel):
@@ -83,8 +110,14 @@ class TripRead(BaseModel):
     finished_at: dt.datetime | None = Field(description="when the trip ended (UTC)")
     source: TripSource = Field(description="'adhoc' (POST /navigate) or 'routine' (a schedule)")
     routine_id: int | None = Field(description="the routine that created the trip, else null")
-    preflight: PreflightSummary | None = Field(description="the pre-flight simulation's result, once it arrived")
+    preflight: PreflightSummary | None = Field(description="the pre-flight simulation's result, once it ran")
     tick_stats: TickStats = Field(description="control-loop timing of this trip")
+    spot: TripSpot | None = Field(description="the parking spot the trip takes at its destination, else null")
+    waiting_for: str | None = Field(
+        description="what the chair waits for right now, in plain words (another chair in a passage, a chair "
+        "in the way, a free spot), else null"
+    )
+    waited_s: float = Field(description="chair-clock seconds spent waiting for other chairs so far")
 
 
 class TripPage(BaseModel):
@@ -103,8 +136,10 @@ class TelemetrySample(BaseModel):
     theta: float = Field(description="heading, radians")
     v_right: float = Field(description="right wheel angular speed commanded from this pose, rad/s")
     v_left: float = Field(description="left wheel angular speed commanded from this pose, rad/s")
-    L: float = Field(description="Lyapunov function value at this pose (dimensionless)")
-    L_dot: float = Field(description="dL/dt under the commanded speeds, 1/s (≤ 0)")
+    L: float | None = Field(description="Lyapunov function value at this pose (null while waiting or turning)")
+    L_dot: float = Field(description="dL/dt under the commanded speeds, 1/s (≤ 0 while driving)")
+    waypoint: int = Field(description="index of the route target L is built on (L restarts at each switch)")
+    phase: str = Field(description="driving (by LbCS), waiting (for another chair) or turning (to the heading)")
 
 
 class Telemetry(BaseModel):
@@ -113,4 +148,4 @@ class Telemetry(BaseModel):
     samples: list[TelemetrySample] = Field(description="one per control tick (down-sampled by `every`)")
 
 
-TELEMETRY_CSV_COLUMNS = ("t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot")
+TELEMETRY_CSV_COLUMNS = ("t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot", "waypoint", "phase")

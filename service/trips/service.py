@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
 from sqlalchemy import func, select, update
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from floorplans import FloorPlanError
+from floorplans import Destination, FloorPlanError
+from planner import choose_spot
 from service.chairs.models import ChairRecord, ChairStatus
 from service.db import after_commit, utcnow
 from service.errors import ConflictError, InvalidInputError, NotFoundError
@@ -30,15 +34,80 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+#: Metres kept between two chairs' protective disks when deciding whether a spot or a point is taken.
+SPOT_MARGIN_M = 0.05
+
 
 @dataclass(frozen=True)
 class Goal:
     name: str | None
     x: float
     y: float
+    theta: float | None = None
+    spot: int | None = None  # index into the destination's spots; None: a point, or none free yet
 
 
-def _resolve_goal(session: Session, chair: ChairRecord, request: NavigateRequest) -> Goal:
+def parked_on(session: Session, floorplan_id: int, except_chair: int) -> list[tuple[int, float, float, float]]:
+    """The chairs standing on a floor without a trip of their own: (id, x, y, r_w) where the database last
+    saw them. A chair on a trip is on its way out of where it stands; the fleet waits for it to go."""
+    others = session.scalars(
+        select(ChairRecord).where(
+            ChairRecord.floorplan_id == floorplan_id,
+            ChairRecord.id != except_chair,
+            ChairRecord.status != ChairStatus.BUSY.value,
+        )
+    )
+    return [(c.id, c.pose_x, c.pose_y, c.size.protective_radius) for c in others]
+
+
+def active_trips_on(session: Session, floorplan_id: int, except_chair: int) -> list[TripRecord]:
+    return list(
+        session.scalars(
+            select(TripRecord).where(
+                TripRecord.floorplan_id == floorplan_id,
+                TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
+                TripRecord.chair_id != except_chair,
+            )
+        )
+    )
+
+
+def place_taken(session: Session, chair: ChairRecord, x: float, y: float,
+                parked: list[tuple[int, float, float, float]] | None = None) -> str | None:
+    """Why a chair of this size may not be sent to (x, y) now — a parked chair stands there, or another
+    trip is bound for it — or None when it may."""
+    radius = chair.size.protective_radius
+    parked = parked_on(session, chair.floorplan_id, chair.id) if parked is None else parked
+    for other_id, px, py, r in parked:
+        if math.hypot(px - x, py - y) <= r + radius + SPOT_MARGIN_M:
+            return f"chair {other_id} stands at ({px:.3g}, {py:.3g}), within reach of ({x:.3g}, {y:.3g})"
+    for trip in active_trips_on(session, chair.floorplan_id, chair.id):
+        if trip.goal_pending:
+            continue
+        if math.hypot(trip.goal_x - x, trip.goal_y - y) <= 2 * radius + SPOT_MARGIN_M:
+            return (f"chair {trip.chair_id} is on its way to ({trip.goal_x:.3g}, {trip.goal_y:.3g}) (trip {trip.id}), "
+                    f"within reach of ({x:.3g}, {y:.3g})")
+    return None
+
+
+def free_spot(session: Session, chair: ChairRecord, destination: Destination,
+              parked: list[tuple[int, float, float, float]] | None = None) -> int | None:
+    """The first spot of ``destination`` (in the plan's order) no parked chair stands on and no other
+    trip has claimed; the spot the chair stands on already counts as free for it."""
+    poses = destination.spot_poses()
+    claimed = [t.spot_index for t in active_trips_on(session, chair.floorplan_id, chair.id)
+               if t.destination_name == destination.name and t.spot_index is not None]
+    here = [k for k, (x, y, _) in enumerate(poses) if math.hypot(x - chair.pose_x, y - chair.pose_y) <= 1e-6]
+    if here and here[0] not in claimed:
+        return here[0]
+    parked = parked_on(session, chair.floorplan_id, chair.id) if parked is None else parked
+    disks = np.array([(x, y, r) for _, x, y, r in parked]).reshape(-1, 3)
+    return choose_spot(poses, chair.size.protective_radius, disks, claimed, margin=SPOT_MARGIN_M)
+
+
+def _resolve_goal(session: Session, chair: ChairRecord, request: NavigateRequest) -> tuple[Goal, str | None]:
+    """Where the chair goes: a free spot of the destination, or the point asked for; and, when that place
+    is taken (every spot, or the point), why — 409 for the caller unless the request says ``wait``."""
     plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
     assert plan_record is not None  # foreign key
     plan = plan_record.plan()
@@ -47,12 +116,29 @@ def _resolve_goal(session: Session, chair: ChairRecord, request: NavigateRequest
             destination = plan.destination(request.destination)
         except FloorPlanError as error:
             raise InvalidInputError.at(("body", "destination"), str(error)) from None
-        return Goal(destination.name, destination.x, destination.y)
+        poses = destination.spot_poses()
+        spot = free_spot(session, chair, destination)
+        if spot is None:
+            pending = sum(1 for t in active_trips_on(session, chair.floorplan_id, chair.id)
+                          if t.destination_name == destination.name and t.goal_pending)
+            queue = f"; {pending} trip(s) already waiting for one" if pending else ""
+            why = f"all {len(poses)} spot{'s' if len(poses) != 1 else ''} at {destination.name} are taken{queue}"
+            x, y, theta = poses[0]
+            return Goal(destination.name, x, y, theta, None), why
+        x, y, theta = poses[spot]
+        return Goal(destination.name, x, y, theta, spot), None
     assert request.x is not None and request.y is not None
     problem = position_clearance_problem(plan, chair.size.protective_radius, request.x, request.y)
     if problem:
         raise InvalidInputError.at(("body", "x"), f"the chair cannot stand at the target: {problem}")
-    return Goal(None, request.x, request.y)
+    return Goal(None, request.x, request.y, request.theta, None), place_taken(session, chair, request.x, request.y)
+
+
+def waiting_text(destination: str | None, x: float, y: float, taken: str) -> str:
+    """What a trip queued for its place says it waits for."""
+    if destination is not None:
+        return f"waiting for a free spot at {destination} ({taken})"
+    return f"waiting for ({x:.3g}, {y:.3g}) to be free: {taken}"
 
 
 def _why_not_idle(session: Session, chair: ChairRecord) -> str:
@@ -72,12 +158,21 @@ def navigate(
     runner: TripRunner,
     source: TripSource = TripSource.ADHOC,
     routine_id: int | None = None,
+    spot_deadline: dt.datetime | None = None,
 ) -> TripRecord:
-    """Create a ``queued`` trip and hand it to the runner once committed; 409 unless the chair is idle."""
+    """Create a ``queued`` trip and hand it to the runner once committed; 409 unless the chair is idle.
+
+    ``spot_deadline``: how long a trip with ``wait`` may queue for a spot (routines: their grace period;
+    otherwise WAIT for TRAFFIC_WAIT_S).
+    """
     chair = session.get(ChairRecord, request.chair_id)
     if chair is None:
         raise NotFoundError(f"chair {request.chair_id} not found")
-    goal = _resolve_goal(session, chair, request)
+    if chair.status != ChairStatus.IDLE:
+        raise ConflictError(_why_not_idle(session, chair))
+    goal, taken = _resolve_goal(session, chair, request)
+    if taken and not request.wait:
+        raise ConflictError(f"{taken}; send \"wait\": true to queue until it is free")
     # Claim the chair with a conditional UPDATE: of two simultaneous requests exactly one wins.
     claimed = session.execute(
         update(ChairRecord)
@@ -90,15 +185,26 @@ def navigate(
         raise ConflictError(_why_not_idle(session, chair))
     trip = TripRecord(
         chair_id=chair.id,
+        floorplan_id=chair.floorplan_id,
         destination_name=goal.name,
         goal_x=goal.x,
         goal_y=goal.y,
+        goal_theta=goal.theta,
+        spot_index=goal.spot,
+        wait_for_spot=bool(request.wait),
+        spot_deadline=spot_deadline,
+        goal_pending=taken is not None,
+        waiting_for=None if taken is None else waiting_text(goal.name, goal.x, goal.y, taken),
         status=TripStatus.QUEUED.value,
         source=source.value,
         routine_id=routine_id,
     )
     session.add(trip)
-    session.flush()
+    try:
+        session.flush()
+    except IntegrityError:
+        # Another request claimed the same spot between our read and this write (the unique index).
+        raise ConflictError(f"the spot at {goal.name} was just taken by another trip; try again") from None
     trip_id, chair_id = trip.id, chair.id
     after_commit(session, lambda: runner.submit(trip_id, chair_id))
     return trip

@@ -7,6 +7,7 @@ keep their order: a telemetry batch always lands before the trip's final status.
 from __future__ import annotations
 
 import asyncio
+import datetime as dt
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 from functools import partial
 from typing import TypeVar
 
-from sqlalchemy import bindparam, insert, update
+from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from floorplans import FloorPlan
@@ -28,8 +29,19 @@ from service.trips.models import ACTIVE_TRIP_STATUSES, TelemetrySampleRecord, Tr
 
 T = TypeVar("T")
 
-# (seq, t, x, y, theta, v_right, v_left, L, L_dot) — tuples, not dicts, because one is made per tick.
-SampleRow = tuple[int, float, float, float, float, float, float, float, float]
+# (seq, t, x, y, theta, v_right, v_left, L, L_dot, waypoint, phase) — tuples, not dicts: one is made per tick.
+SampleRow = tuple[int, float, float, float, float, float, float, float, float, int, str]
+
+
+@dataclass(frozen=True)
+class FloorChair:
+    """Another chair registered on the trip's floor, as the database knows it."""
+
+    chair_id: int
+    driver_kind: str
+    size: ChairSize
+    pose: Pose3
+    status: str
 
 
 @dataclass(frozen=True)
@@ -43,6 +55,15 @@ class TripJob:
     stored_pose: Pose3
     plan: FloorPlan
     goal: tuple[float, float]
+    floorplan_id: int = 0
+    goal_theta: float | None = None
+    destination_name: str | None = None
+    spot_index: int | None = None
+    wait_for_spot: bool = False
+    spot_deadline: dt.datetime | None = None
+    source: str = "adhoc"
+    floor_chairs: tuple[FloorChair, ...] = ()
+    goal_pending: bool = False  # queued until its spot or point is free (it was taken when asked for)
 
 
 @dataclass(frozen=True)
@@ -59,6 +80,8 @@ class Progress:
     ticks: int
     late_ticks: int
     max_tick_lateness_ms: float | None
+    waiting_for: str | None = None
+    waited_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -69,6 +92,7 @@ class Ending:
     reason: str | None
     chair_status: ChairStatus
     chair_reason: str | None = None
+    preflight_status: str | None = None  # the planner's status when the pre-flight decided the ending
 
 
 class TripStore:
@@ -96,15 +120,84 @@ class TripStore:
             assert chair is not None
             plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
             assert plan_record is not None
-            return TripJob(
-                trip_id=trip.id,
-                chair_id=chair.id,
-                driver_kind=chair.driver,
-                size=chair.size,
-                stored_pose=chair.pose,
-                plan=plan_record.plan(),
-                goal=(trip.goal_x, trip.goal_y),
-            )
+            return self._job(session, trip, chair, plan_record)
+
+    @staticmethod
+    def _job(session: Session, trip: TripRecord, chair: ChairRecord, plan_record: FloorPlanRecord) -> TripJob:
+        others = session.scalars(
+            select(ChairRecord).where(ChairRecord.floorplan_id == plan_record.id, ChairRecord.id != chair.id)
+        )
+        return TripJob(
+            trip_id=trip.id,
+            chair_id=chair.id,
+            driver_kind=chair.driver,
+            size=chair.size,
+            stored_pose=chair.pose,
+            plan=plan_record.plan(),
+            goal=(trip.goal_x, trip.goal_y),
+            floorplan_id=plan_record.id,
+            goal_theta=trip.goal_theta,
+            destination_name=trip.destination_name,
+            spot_index=trip.spot_index,
+            wait_for_spot=trip.wait_for_spot,
+            spot_deadline=trip.spot_deadline,
+            source=trip.source,
+            floor_chairs=tuple(FloorChair(c.id, c.driver, c.size, c.pose, c.status) for c in others),
+            goal_pending=trip.goal_pending,
+        )
+
+    def claim_goal(self, trip_id: int, live: dict[int, Pose3]) -> TripJob | str | None:
+        """Give a trip queued for its place (``wait``) a free spot, or its point once free; first come first
+        served among the trips queued for one destination.
+
+        ``live``: where the runner sees chairs now (the database's poses lag behind). Returns the job with
+        its place, a sentence saying what it still waits for, or None when the trip is no longer queued.
+        The unique index on active spots keeps two processes from claiming one spot.
+        """
+        from service.trips.service import free_spot, parked_on, place_taken, waiting_text  # navigate's rules
+
+        with unit_of_work(self._session_factory) as session:
+            trip = session.get(TripRecord, trip_id)
+            if trip is None or trip.status != TripStatus.QUEUED:
+                return None
+            chair = session.get(ChairRecord, trip.chair_id)
+            assert chair is not None
+            plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
+            assert plan_record is not None
+            if not trip.goal_pending:
+                return self._job(session, trip, chair, plan_record)
+            parked = [(cid, *live.get(cid, (x, y))[:2], r) for cid, x, y, r in
+                      parked_on(session, chair.floorplan_id, chair.id)]
+            if trip.destination_name is None:
+                taken = place_taken(session, chair, trip.goal_x, trip.goal_y, parked)
+                if taken:
+                    return waiting_text(None, trip.goal_x, trip.goal_y, taken)
+            else:
+                destination = plan_record.plan().destination(trip.destination_name)
+                earlier = session.scalar(
+                    select(TripRecord.id)
+                    .where(
+                        TripRecord.floorplan_id == trip.floorplan_id,
+                        TripRecord.destination_name == trip.destination_name,
+                        TripRecord.status == TripStatus.QUEUED.value,
+                        TripRecord.goal_pending.is_(True),
+                        TripRecord.id < trip.id,
+                    )
+                    .limit(1)
+                )
+                count = len(destination.spot_poses())
+                taken = f"all {count} spot{'s' if count != 1 else ''} at {destination.name} are taken"
+                if earlier is not None:
+                    return waiting_text(destination.name, 0.0, 0.0, f"{taken}; trip {earlier} asked first")
+                spot = free_spot(session, chair, destination, parked)
+                if spot is None:
+                    return waiting_text(destination.name, 0.0, 0.0, taken)
+                trip.spot_index = spot
+                trip.goal_x, trip.goal_y, trip.goal_theta = destination.spot_poses()[spot]
+            trip.goal_pending = False
+            trip.waiting_for = None
+            session.flush()
+            return self._job(session, trip, chair, plan_record)
 
     def mark_running(
         self,
@@ -115,6 +208,8 @@ class TripStore:
         min_clearance: float,
         route_length: float,
         eta_s: float,
+        preflight_status: str = "arrived",
+        preflight_eta_s: float | None = None,
     ) -> bool:
         with unit_of_work(self._session_factory) as session:
             result = session.execute(
@@ -134,10 +229,26 @@ class TripStore:
                     preflight_min_clearance=min_clearance,
                     distance_remaining=route_length,
                     eta_s=eta_s,
+                    preflight_status=preflight_status,
+                    preflight_eta_s=preflight_eta_s,
+                    waiting_for=None,
                 )
                 .execution_options(synchronize_session=False)
             )
             return result.rowcount == 1  # type: ignore[attr-defined]
+
+    def set_waiting(self, trip_id: int, waiting_for: str | None, preflight_status: str | None = None) -> None:
+        """What a queued trip waits for (a spot), or its pre-flight's planner status once known."""
+        values: dict[str, object] = {"waiting_for": waiting_for}
+        if preflight_status is not None:
+            values["preflight_status"] = preflight_status
+        with unit_of_work(self._session_factory) as session:
+            session.execute(
+                update(TripRecord)
+                .where(TripRecord.id == trip_id, TripRecord.status.in_(ACTIVE_TRIP_STATUSES))
+                .values(**values)
+                .execution_options(synchronize_session=False)
+            )
 
     def write_batch(self, samples: dict[int, list[SampleRow]], progress: list[Progress]) -> None:
         """One transaction: every buffered sample of every trip, and where each trip and chair stand."""
@@ -163,7 +274,10 @@ class TripStore:
                 "status": ending.status.value,
                 "reason": ending.reason,
                 "finished_at": utcnow(),
+                "waiting_for": None,
             }
+            if ending.preflight_status is not None:
+                values["preflight_status"] = ending.preflight_status
             if ending.status is TripStatus.SUCCEEDED:
                 values.update(progress=1.0, distance_remaining=0.0, eta_s=0.0)
             else:
@@ -216,6 +330,8 @@ class TripStore:
                         "b_ticks": p.ticks,
                         "b_late_ticks": p.late_ticks,
                         "b_max_tick_lateness_ms": p.max_tick_lateness_ms,
+                        "b_waiting_for": p.waiting_for,
+                        "b_waited_s": p.waited_s,
                     }
                     for p in progress
                 ],
@@ -235,7 +351,8 @@ class TripStore:
             )
 
 
-_SAMPLE_COLUMNS = ("trip_id", "seq", "t", "x", "y", "theta", "v_right", "v_left", "lyapunov", "lyapunov_rate")
+_SAMPLE_COLUMNS = ("trip_id", "seq", "t", "x", "y", "theta", "v_right", "v_left", "lyapunov", "lyapunov_rate",
+                   "waypoint", "phase")
 _INSERT_SAMPLES = insert(TelemetrySampleRecord.__table__)
 _trips = TripRecord.__table__
 _UPDATE_TRIP_PROGRESS = (
@@ -255,6 +372,8 @@ _UPDATE_TRIP_PROGRESS = (
                 "ticks",
                 "late_ticks",
                 "max_tick_lateness_ms",
+                "waiting_for",
+                "waited_s",
             )
         }
     )

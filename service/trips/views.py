@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import datetime as dt
 import io
+import math
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
@@ -26,6 +27,7 @@ from service.trips.schemas import (
     TripDestination,
     TripPage,
     TripRead,
+    TripSpot,
 )
 
 navigate_router = APIRouter(tags=["trips"], dependencies=[Depends(authorize)])
@@ -42,12 +44,17 @@ def _pose(x: float | None, y: float | None, theta: float | None) -> Pose | None:
 
 def to_read(trip: TripRecord) -> TripRead:
     preflight = None
-    if trip.preflight_time_s is not None:
+    if trip.preflight_time_s is not None or trip.preflight_status is not None:
         preflight = PreflightSummary(
+            status=trip.preflight_status,
             time_s=trip.preflight_time_s,
-            path_length=trip.preflight_path_length or 0.0,
-            min_clearance=trip.preflight_min_clearance or 0.0,
+            path_length=trip.preflight_path_length,
+            min_clearance=trip.preflight_min_clearance,
+            eta_s=trip.preflight_eta_s,
         )
+    spot = None
+    if trip.spot_index is not None:
+        spot = TripSpot(index=trip.spot_index, x=trip.goal_x, y=trip.goal_y, theta=trip.goal_theta)
     return TripRead(
         id=trip.id,
         chair_id=trip.chair_id,
@@ -66,6 +73,9 @@ def to_read(trip: TripRecord) -> TripRead:
         routine_id=trip.routine_id,
         preflight=preflight,
         tick_stats=TickStats(ticks=trip.ticks, late_ticks=trip.late_ticks, max_lateness_ms=trip.max_tick_lateness_ms),
+        spot=spot,
+        waiting_for=trip.waiting_for,
+        waited_s=trip.waited_s or 0.0,
     )
 
 
@@ -75,15 +85,19 @@ def to_read(trip: TripRecord) -> TripRead:
     response_model=NavigateAccepted,
     responses={
         404: {"description": "no chair with this id"},
-        409: {"description": "the chair is busy, stopped or offline"},
+        409: {"description": "the chair is busy, stopped or offline; every spot at the destination is taken "
+              "(unless `wait`); or another chair stands at, or is bound for, the point"},
         422: {"description": "unknown destination, or a target the chair cannot stand on"},
     },
 )
 def navigate(request: NavigateRequest, session: SessionDep, runner: RunnerDep, response: Response) -> NavigateAccepted:
     """Send an idle chair to a destination of its floor plan or to (x, y).
 
-    The trip starts `queued`: the planner first simulates the whole trip from the chair's pose, and only
-    if that run arrives does the chair move (`running`); otherwise the trip is `failed` with the reason.
+    A destination with parking spots gives the trip the first free one (`spot` on the trip); when all are
+    taken the answer is 409, or with `"wait": true` the trip queues for the next free spot. The trip
+    starts `queued`: the planner first simulates the whole trip from the chair's pose among the floor's
+    other chairs, and only if that run arrives does the chair move (`running`); otherwise the trip is
+    `failed` with the reason. While it waits for another chair, `waiting_for` says for what.
     """
     trip = service.navigate(session, request, runner)
     response.headers["Location"] = f"/trips/{trip.id}"
@@ -166,7 +180,7 @@ def get_telemetry(
 ) -> Response:
     """One sample per control tick (written in batches, so the newest half second may not be there yet).
 
-    Send `Accept: text/csv` for CSV with the columns t,x,y,theta,v_right,v_left,L,L_dot."""
+    Send `Accept: text/csv` for CSV with the columns t,x,y,theta,v_right,v_left,L,L_dot,waypoint,phase."""
     rows = service.telemetry(session, trip_id, every)
     if _wants_csv(request.headers.get("accept", "")):
         return Response(content=_csv(rows), media_type="text/csv; charset=utf-8")
@@ -182,8 +196,10 @@ def _sample(row: TelemetrySampleRecord) -> TelemetrySample:
         theta=row.theta,
         v_right=row.v_right,
         v_left=row.v_left,
-        L=row.lyapunov,
+        L=row.lyapunov if math.isfinite(row.lyapunov) else None,
         L_dot=row.lyapunov_rate,
+        waypoint=row.waypoint,
+        phase=row.phase,
     )
 
 
@@ -197,5 +213,6 @@ def _csv(rows: list[TelemetrySampleRecord]) -> str:
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(TELEMETRY_CSV_COLUMNS)
     for r in rows:
-        writer.writerow([repr(v) for v in (r.t, r.x, r.y, r.theta, r.v_right, r.v_left, r.lyapunov, r.lyapunov_rate)])
+        writer.writerow([*(repr(v) for v in (r.t, r.x, r.y, r.theta, r.v_right, r.v_left, r.lyapunov, r.lyapunov_rate)),
+                         r.waypoint, r.phase])
     return out.getvalue()

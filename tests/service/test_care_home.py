@@ -28,7 +28,12 @@ def test_bedroom_to_dining_room_keeps_clear_of_every_obstacle(tmp_path: Path) ->
         trip_id = navigate(client, chair["id"], destination="Dining room")["trip_id"]
         trip = wait_for_trip(client, trip_id, {"succeeded", "failed", "cancelled"}, timeout_s=60)
         assert trip["status"] == "succeeded", trip
-        assert math.hypot(trip["pose"]["x"] - dining.x, trip["pose"]["y"] - dining.y) < 0.05
+        # It took the dining room's first spot (a table's far side) and faces the table there.
+        spot = trip["spot"]
+        first = dining.spot_poses()[0]
+        assert (spot["index"], spot["x"], spot["y"], spot["theta"]) == (0, *first)
+        assert math.hypot(trip["pose"]["x"] - spot["x"], trip["pose"]["y"] - spot["y"]) < 0.1
+        assert abs(math.remainder(trip["pose"]["theta"] - spot["theta"], 2 * math.pi)) <= math.radians(5)
         samples = client.get(f"/trips/{trip_id}/telemetry", headers=VIEWER).json()["samples"]
 
     size = ChairSize(**plan.chair.model_dump())

@@ -439,3 +439,35 @@ def test_page_says_when_the_service_is_unreachable(open_page: Any, server: LiveS
     server.kill()
     expect(page.locator("#connection")).to_contain_text("connection problem")
     expect(page.locator("#map .chair")).to_have_count(2)  # the last known state stays on screen
+
+
+def test_spots_and_a_waiting_chair_are_drawn_with_what_it_waits_for(open_page: Any, http: httpx.Client) -> None:
+    from playwright.sync_api import expect
+
+    from .test_fleet_service import two_rooms
+
+    plan = http.post("/floorplans", json=two_rooms(), headers=CAREGIVER).json()
+    chairs = []
+    for name, (x, y, theta) in (("west-1", (5.0, 4.0, 0.0)), ("east-1", (9.0, 4.3, 3.14))):
+        body = {"name": name, "floorplan_id": plan["id"], "pose": {"x": x, "y": y, "theta": theta}}
+        chairs.append(http.post("/chairs", json=body, headers=CAREGIVER).json())
+    page, _ = open_page()
+    sign_in(page, VIEWER_KEY)
+    # Every spot (the West room's point counts as its one spot), all free to begin with.
+    spots = page.locator("#map .spot")
+    expect(spots).to_have_count(3)
+    expect(page.locator('#map .spot[data-state="free"]')).to_have_count(3)
+    # Send them through the one door in opposite directions: one waits, and the page says for what.
+    going_east = http.post("/navigate", json={"chair_id": chairs[0]["id"], "destination": "East room"},
+                           headers=CAREGIVER).json()["trip_id"]
+    http.post("/navigate", json={"chair_id": chairs[1]["id"], "destination": "West room"}, headers=CAREGIVER)
+    claimed = page.locator('#map .spot[data-destination="East room"][data-index="0"]')
+    expect(claimed).to_have_attribute("data-state", re.compile("claimed|occupied"))
+    waiting = page.locator("#map .chair.chair-waiting")
+    expect(waiting).to_have_count(1)
+    expect(waiting.locator(".chair-label")).to_contain_text("(waiting)")
+    expect(page.locator("#running-list .trip-waiting")).to_contain_text(re.compile(r"Waiting: waiting for chair \d+"))
+    screenshot(page, "dashboard-waiting.png")
+    assert wait_for_api(http, going_east, FINAL, timeout_s=60)["status"] == "succeeded"
+    expect(page.locator('#map .spot[data-destination="East room"][data-index="0"]')).to_have_attribute(
+        "data-state", "occupied")

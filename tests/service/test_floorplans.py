@@ -29,7 +29,7 @@ def test_create_read_list_replace_delete(client: TestClient) -> None:
         (plan["id"], len(plan["obstacles"]), ["Lounge", "Dining room", "Garden"])
     ]
     destinations = client.get(f"/floorplans/{plan['id']}/destinations", headers=VIEWER).json()
-    assert destinations["destinations"][1] == {"name": "Dining room", "x": 6.0, "y": 0.0}
+    assert destinations["destinations"][1] == {"name": "Dining room", "x": 6.0, "y": 0.0, "spots": None}
 
     changed = corridor_plan(destinations=[{"name": "Lounge", "x": 0.0, "y": 0.0}])
     replaced = client.put(f"/floorplans/{plan['id']}", json=changed, headers=CAREGIVER)

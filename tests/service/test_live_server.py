@@ -81,7 +81,7 @@ def test_trip_over_http_from_creation_to_success(servers: list[LiveServer], tmp_
         last = telemetry["samples"][-1]
         assert (last["x"], last["y"]) == pytest.approx((trip["pose"]["x"], trip["pose"]["y"]))
         csv_text = http.get(f"/trips/{trip['id']}/telemetry?every=5", headers={**VIEWER, "Accept": "text/csv"}).text
-        assert csv_text.splitlines()[0] == "t,x,y,theta,v_right,v_left,L,L_dot"
+        assert csv_text.splitlines()[0] == "t,x,y,theta,v_right,v_left,L,L_dot,waypoint,phase"
         assert len(csv_text.splitlines()) == 1 + len(telemetry["samples"][::5])
         assert http.get(f"/chairs/{chair_id}", headers=VIEWER).json()["status"] == "idle"
     assert server.terminate()

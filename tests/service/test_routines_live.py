@@ -62,7 +62,10 @@ def _wait_for(what: str, check: Callable[[], Any], timeout_s: float = 30.0) -> A
 
 
 def _setup(http: httpx.Client) -> list[int]:
-    plan = http.post("/floorplans", json=corridor_plan(), headers=CAREGIVER)
+    body = corridor_plan()
+    # A third place to go: each destination has one spot, and a chair standing on one keeps it taken.
+    body["destinations"].append({"name": "Porch", "x": 3.0, "y": 1.8})
+    plan = http.post("/floorplans", json=body, headers=CAREGIVER)
     assert plan.status_code == 201, plan.text
     chair_ids = []
     for name, y in (("chair-1", 0.0), ("chair-2", 1.5)):
@@ -179,7 +182,7 @@ def test_two_servers_on_one_database_make_one_trip_per_occurrence(
         leader, survivor = (first, two) if holder_pid == first.process.pid else (second, one)  # type: ignore[union-attr]
         assert holder_pid == leader.process.pid  # type: ignore[union-attr]
         leader.kill()
-        c = _routine(survivor, chair_one, _in(1.0), mode="depart_at", destination="Lounge")
+        c = _routine(survivor, chair_one, _in(1.0), mode="depart_at", destination="Porch")
         assert _finished_trip(survivor, c["id"])["status"] == "succeeded"
         assert len(_trips(survivor, c["id"])) == 1
         assert _lease_holder_pid(tmp_path / "live.db") != holder_pid

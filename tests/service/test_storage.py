@@ -101,3 +101,21 @@ def test_a_failed_write_leaves_the_data_unchanged(client: TestClient, plan_id: i
     bad = corridor_plan(destinations=[{"name": "Nowhere", "x": 3.0, "y": 0.2}])
     assert client.put(f"/floorplans/{plan_id}", json=bad, headers=CAREGIVER).status_code == 422
     assert client.get(f"/floorplans/{plan_id}", headers=VIEWER).json() == before
+
+
+def test_the_migrations_build_exactly_the_models_schema(tmp_path: Path) -> None:
+    """Alembic's own comparison of the migrated database with the ORM models finds nothing to add or drop."""
+    from alembic.autogenerate import compare_metadata
+    from alembic.migration import MigrationContext
+
+    from service.db import make_engine, upgrade_database
+    from service.models import Base
+
+    engine = make_engine(make_settings(tmp_path / "schema.db"))
+    upgrade_database(engine)
+    with engine.connect() as connection:
+        context = MigrationContext.configure(connection, opts={"compare_type": False})
+        differences = compare_metadata(context, Base.metadata)
+    engine.dispose()
+    # Comments and server defaults are not compared (SQLite keeps neither in a comparable form).
+    assert [d for d in differences if d[0] not in ("modify_comment", "modify_default")] == []

@@ -62,7 +62,9 @@ def test_telemetry_json_csv_and_every(client: TestClient, chair: dict[str, Any])
     telemetry = client.get(f"/trips/{trip_id}/telemetry", headers=VIEWER).json()
     samples = telemetry["samples"]
     assert telemetry["trip_id"] == trip_id and telemetry["every"] == 1
-    assert set(samples[0]) == {"t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot"}
+    assert set(samples[0]) == {"t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot", "waypoint", "phase"}
+    assert {s["phase"] for s in samples} == {"driving"}
+    assert [s["waypoint"] for s in samples] == sorted(s["waypoint"] for s in samples)
     assert samples[0]["x"] == pytest.approx(0.0) and samples[0]["t"] == pytest.approx(0.0, abs=0.1)
     assert [s["t"] for s in samples] == sorted(s["t"] for s in samples)
     assert samples[-1]["v_right"] == 0.0 and samples[-1]["v_left"] == 0.0
@@ -77,7 +79,7 @@ def test_telemetry_json_csv_and_every(client: TestClient, chair: dict[str, Any])
     assert response.headers["content-type"].startswith("text/csv")
     rows = list(csv.DictReader(io.StringIO(response.text)))
     assert len(rows) == len(samples)
-    assert list(rows[0]) == ["t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot"]
+    assert list(rows[0]) == ["t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot", "waypoint", "phase"]
     assert float(rows[5]["x"]) == samples[5]["x"]
 
     assert client.get(f"/trips/{trip_id}/telemetry", params={"every": 0}, headers=VIEWER).status_code == 422
@@ -91,7 +93,8 @@ def test_preflight_failure_fails_the_trip_and_the_chair_never_moves(
     trip_id = navigate(client, chair["id"], destination="Garden")["trip_id"]  # walled in
     trip = wait_for_trip(client, trip_id, FINAL)
     assert trip["status"] == "failed"
-    assert trip["reason"].startswith("pre-flight found no route: "), trip["reason"]
+    assert trip["reason"].startswith("pre-flight rejected: destination enclosed"), trip["reason"]
+    assert trip["preflight"]["status"] == "rejected"
     assert trip["started_at"] is None and trip["pose"] is None
     assert client.get(f"/trips/{trip_id}/telemetry", headers=VIEWER).json()["samples"] == []
     after = client.get(f"/chairs/{chair['id']}", headers=VIEWER).json()
@@ -193,7 +196,7 @@ def test_unknown_chair_is_404(client: TestClient, plan_id: int) -> None:
 
 
 def test_list_trips_filters_and_pages(client: TestClient, make_chair: Callable[..., dict[str, Any]]) -> None:
-    first, second = make_chair(x=0.0, y=0.0), make_chair(x=6.0, y=0.0)
+    first, second = make_chair(x=0.0, y=0.0), make_chair(x=6.0, y=1.5)  # clear of the Dining room's spot
     failed = navigate(client, second["id"], destination="Garden")["trip_id"]
     wait_for_trip(client, failed, FINAL)
     ids = []

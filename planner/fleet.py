@@ -1,0 +1,1199 @@
+"""Several chairs on one floor: the coordinator that drives them all at once, and `simulate_fleet`.
+
+One `Fleet` per floor holds every chair standing on it — parked or on a trip — and is ticked once per
+control period: `tick(now, poses)` returns one command per chair. The service's control loop, the
+pre-flight, the CLI, the tests and the benchmark all drive chairs through it; there is no second copy.
+
+For each chair on a trip, every tick, in priority order:
+
+1. **Other chairs are obstacles, always.** In L, each other chair j is a disk obstacle of radius r_j at
+   its current position, inflated by r_i: the moving-obstacle function MO_ij = ½(‖x_i − x_j‖² − (r_i +
+   r_j)²) of the authors' multi-robot LbCS papers (Prasad, Sharma & Vanualailai, Robotica 2016), with its
+   own weight `beta_chair`, entering L = αH + H(Σβ_k/W_k + Σβ_c/MO_ij) like the furniture. So a chair
+   swerves round another in the open instead of stopping.
+2. **The safety filter does not rely on the potential.** Every chair's last command is a *committed
+   capsule*: the segment from where it was commanded to where that command ends, widened by the arc's
+   bulge. A new command is accepted only if its own swept region keeps r_i + r_j + `pair_margin` from
+   every other chair's capsule; else it is halved (same arc, shorter), and at worst the chair holds
+   still — which is always safe, because its position was checked against every capsule committed
+   since. Pairwise, whoever decides later checks against the other's motion until the other decides
+   again, so no instant of any two motions brings two disks within the margin.
+3. **Coordination, so there are no deadlocks.** Narrow stretches of a route (`planner.traffic`) are
+   claimed before they are entered, first come first served; a chair whose claim is refused waits in a
+   refuge off the way of the chair it waits for (never inside the passage). In the open, a chair held up
+   by another for `impeded_after_s` either makes way (the lower priority one: it moves to a refuge off
+   the other's route and waits there until it has passed) or re-routes round it (a chair standing
+   still); one that cannot re-route asks the other to make way. Priority: the smaller `priority` key,
+   then the earlier start. A chair waiting on another says so (`waiting_for`); it never ends `stalled`
+   because of a chair, only `timeout` after `traffic_wait_s` of waiting in all.
+4. **Final heading.** A trip with a heading turns in place at its goal (wheels ±w about the axle, the
+   same clearance checks) until within `heading_tolerance`, and only then has arrived.
+
+Units: metres, seconds (of the chairs' clock), radians; wheel speeds rad/s.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from planner import kernels
+from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
+from planner.routing import NoRoute, Router
+from planner.simulation import (
+    DEFAULT_DT,
+    Status,
+    _Inflated,
+    check_trip,
+    default_max_time,
+    default_tolerance,
+    normalize_angle,
+    parameter_vector,
+    stall_parameters,
+)
+from planner.traffic import (
+    Claim,
+    Claims,
+    PassageMap,
+    Stretch,
+    point_at,
+    polyline_lengths,
+    project,
+    refuge,
+)
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class FleetSettings:
+    """How chairs share a floor. Lengths in metres, times in chair-clock seconds."""
+
+    pair_margin: float = 0.05  # kept between two chairs' protective disks at every instant, m
+    claim_margin: float = 0.2  # routes closer than r_i + r_j + this share a passage, m
+    beta_chair: float = 0.05  # β of the moving-obstacle term MO_ij in L, m² like β_k
+    traffic_wait_s: float = 300.0  # a trip fails for traffic after waiting this long in all
+    claim_ahead: float = 3.0  # ask for a narrow stretch this far before it starts, m
+    impeded_after_s: float = 1.5  # held up by a chair this long: make way, re-route or ask
+    retry_s: float = 2.0  # between attempts to re-route round a chair that is in the way
+    interaction_range: float = 1.0  # a chair within r_i + r_j + this ahead counts as in the way, m
+    heading_tolerance: float = math.radians(5.0)  # a final turn ends within this of the heading, rad
+    recheck_s: float = 0.25  # a refused claim is asked again this often
+
+    def __post_init__(self) -> None:
+        for name in ("pair_margin", "claim_margin", "beta_chair", "traffic_wait_s", "claim_ahead",
+                     "impeded_after_s", "retry_s", "interaction_range", "heading_tolerance", "recheck_s"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0):
+                raise InvalidParameter(name, f"must be a finite number > 0, got {value}")
+
+
+class Phase(StrEnum):
+    PARKED = "parked"  # on the floor, no trip
+    DRIVING = "driving"
+    WAITING = "waiting"  # holding (or on the way to a place to hold) because of another chair
+    TURNING = "turning"  # at the goal, turning in place to the final heading
+    DONE = "done"  # the trip ended; the chair is parked where it stopped
+
+
+@dataclass(frozen=True)
+class FleetCommand:
+    """One chair's command for one control period."""
+
+    chair: Hashable
+    v_right: float  # rad/s, hold for the period
+    v_left: float  # rad/s
+    phase: Phase
+    L: float  # Lyapunov function at the pose read (nan when not driving by LbCS)
+    L_dot: float  # dL/dt of this command there (≤ 0 while driving), 1/s
+    scale: float  # 1, or less when the safety filter shortened the command
+    clearance: float  # gap to the nearest obstacle disk or wall, m
+    pair_gap: float  # gap between this chair's protective disk and the nearest other chair's, m
+    waypoint: int  # index of the route target being driven to (L's target)
+    waiting_for: str | None  # why the chair waits, in plain words, or None
+    waiting_chair: Hashable | None  # the chair it waits for, or None
+    predicted_pose: Pose  # where the command takes the chair after the period
+    status: Status | None = None  # set on the tick the trip ends
+    reason: str | None = None
+
+
+@dataclass(frozen=True)
+class Wait:
+    """A spell of waiting for another chair: chair-clock seconds from the trip's start."""
+
+    start_s: float
+    end_s: float
+    reason: str
+
+
+def _kernel_walls(scene: Scene, radius: float) -> _Inflated:
+    chair = ChairGeometry(wheelbase=1.0, wheel_radius=1.0, eta=1.0, max_wheel_speed=1.0)
+    inflated = _Inflated.of(scene, chair)
+    # _Inflated inflates by the chair's r_w; redo it for `radius`.
+    R = scene.radius + radius
+    walls = inflated.walls.copy()
+    walls[:, kernels.W_R] = scene.walls[:, 4] / 2 + radius
+    walls[:, kernels.W_R2] = walls[:, kernels.W_R] ** 2
+    return _Inflated(scene.x, scene.y, R, R * R, scene.beta, walls)
+
+
+@dataclass
+class _Trip:
+    goal: tuple[float, float]
+    heading: float | None
+    priority: tuple[float, float, int]
+    started_at: float
+    max_move_s: float
+    tolerance: float
+    route: np.ndarray  # polyline from the start through the waypoints to the goal
+    lengths: np.ndarray
+    stretches: list[Stretch]
+    targets: np.ndarray  # what is being driven to now: waypoints, the last one the leg's end
+    leg: str = "goal"  # "goal", or "hold" (drive to targets[-1] and wait there)
+    wp: int = 0
+    phase: Phase = Phase.DRIVING
+    progress: float = 0.0
+    claim: Claim | None = None
+    held: list[Claim] = field(default_factory=list)
+    waiting_for: str | None = None
+    waiting_chair: Hashable | None = None
+    waiting_since: float | None = None
+    waited_s: float = 0.0
+    waits: list[Wait] = field(default_factory=list)
+    resume: str | None = None  # what ends the wait: "claim", "passed", "retry"
+    impeded_by: Hashable | None = None
+    impeded_since: float | None = None
+    make_way_for: Hashable | None = None
+    next_retry: float = 0.0
+    next_recheck: float = 0.0
+    check_t: float = 0.0
+    check_xy: tuple[float, float] = (0.0, 0.0)
+    reroutes: int = 0
+    moved_s: float = 0.0
+    path_length: float = 0.0
+    min_clearance: float = math.inf
+    min_pair_gap: float = math.inf
+    max_wheel_speed: float = 0.0
+    status: Status | None = None
+    reason: str | None = None
+    finished_at: float | None = None
+    reroute_note: str = ""
+    planned: bool = True  # False: route at the first tick
+    wanted: np.ndarray | None = None  # the route it waits to drive while chairs on trips stand on it
+    first_route: np.ndarray | None = None  # the route as first planned, start first (the pre-flight's)
+    # Final heading: the last target is moved to where a turn about the axle ends on the goal.
+    aimed: int = 0  # times the last target was re-aimed
+    turn_direction: int = 0  # 0 the shorter way; ±1 after the shorter way was blocked
+    time_limit_given: bool = False
+
+
+class _Member:
+    """A chair on the floor: its geometry, kernel parameters, pose and committed motion."""
+
+    def __init__(self, chair_id: Hashable, geometry: ChairGeometry, gains: Gains, pose: Pose,
+                 inflated: _Inflated) -> None:
+        self.id = chair_id
+        self.geometry = geometry
+        self.radius = geometry.protective_radius
+        self.params = parameter_vector(geometry, gains)
+        self.inflated = inflated
+        self.pose = pose
+        # The committed capsule: from (x0, y0) to (x1, y1), the chair's disk straying `reach` from it.
+        self.capsule = (pose[0], pose[1], pose[0], pose[1], 0.0)
+        self.trip: _Trip | None = None
+        self.previous_speed = 0.0
+
+    @property
+    def phase(self) -> Phase:
+        return Phase.PARKED if self.trip is None else self.trip.phase
+
+    @property
+    def moving(self) -> bool:
+        """On a trip and not standing still at a place it waits in."""
+        trip = self.trip
+        if trip is None or trip.phase is Phase.DONE:
+            return False
+        if trip.phase is Phase.WAITING and trip.leg == "hold":
+            a, b = trip.targets[-1]
+            return math.hypot(self.pose[0] - a, self.pose[1] - b) > max(trip.tolerance, 0.5 * self.radius)
+        return True
+
+
+class Fleet:
+    """The chairs of one floor and their trips; call `tick` once per control period `dt` (chair s).
+
+    `routers(radius)` gives the Router for a chair size (the service shares its cache); by default the
+    fleet builds and keeps its own. Not thread-safe: one floor, one coordinator, one thread.
+    """
+
+    def __init__(self, scene: Scene, gains: Gains, *, dt: float = DEFAULT_DT,
+                 settings: FleetSettings | None = None,
+                 routers: Callable[[float], Router] | None = None, routing: bool = True) -> None:
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidParameter("dt", f"must be a finite number > 0, got {dt}")
+        self.scene = scene
+        self.gains = gains
+        self.dt = float(dt)
+        self.settings = settings or FleetSettings()
+        self.routing = routing
+        self.claims = Claims(self.settings.claim_margin)
+        self._members: dict[Hashable, _Member] = {}
+        self._own_routers: dict[float, Router] = {}
+        self._routers = routers
+        self._passages: dict[float, PassageMap] = {}
+        self._inflated: dict[float, _Inflated] = {}
+        self._starts = 0
+        self.now = 0.0
+
+    # ----- the floor ------------------------------------------------------------------------------
+
+    def router(self, radius: float) -> Router:
+        key = round(float(radius), 9)
+        if self._routers is not None:
+            return self._routers(key)
+        if key not in self._own_routers:
+            self._own_routers[key] = Router(self.scene, key)
+        return self._own_routers[key]
+
+    def passages(self, radius: float) -> PassageMap:
+        router = self.router(radius)
+        key = round(float(radius), 9)
+        found = self._passages.get(key)
+        if found is None or found.router is not router or found.version != router.grid.version:
+            found = self._passages[key] = PassageMap(router, self.settings.pair_margin)
+        return found
+
+    def _inflated_for(self, radius: float) -> _Inflated:
+        key = round(float(radius), 9)
+        if key not in self._inflated:
+            self._inflated[key] = _kernel_walls(self.scene, key)
+        return self._inflated[key]
+
+    def place(self, chair_id: Hashable, geometry: ChairGeometry, pose: Sequence[float]) -> None:
+        """A chair standing on the floor (parked), or a parked chair's new pose. Refused inside an obstacle."""
+        pose3 = (float(pose[0]), float(pose[1]), float(pose[2]))
+        member = self._members.get(chair_id)
+        if member is not None and member.geometry == geometry:
+            member.pose = pose3
+            if member.trip is None or member.trip.phase is Phase.DONE:
+                member.capsule = (pose3[0], pose3[1], pose3[0], pose3[1], 0.0)
+            return
+        if member is not None and member.trip is not None and member.trip.phase is not Phase.DONE:
+            raise InvalidParameter("chair", f"chair {chair_id} is on a trip; its geometry cannot change now")
+        self._members[chair_id] = _Member(chair_id, geometry, self.gains, pose3,
+                                          self._inflated_for(geometry.protective_radius))
+
+    def remove(self, chair_id: Hashable) -> None:
+        """The chair leaves the floor (deleted, moved to another plan)."""
+        self.claims.release_chair(chair_id)
+        self._members.pop(chair_id, None)
+
+    def chair_ids(self) -> list[Hashable]:
+        return list(self._members)
+
+    def pose(self, chair_id: Hashable) -> Pose:
+        return self._members[chair_id].pose
+
+    def phase(self, chair_id: Hashable) -> Phase:
+        return self._members[chair_id].phase
+
+    def waiting_for(self, chair_id: Hashable) -> str | None:
+        trip = self._members[chair_id].trip
+        return None if trip is None else trip.waiting_for
+
+    def waited_s(self, chair_id: Hashable) -> float:
+        """Chair-clock seconds the chair's trip has waited for other chairs so far."""
+        trip = self._members[chair_id].trip
+        if trip is None:
+            return 0.0
+        return trip.waited_s + (0.0 if trip.waiting_since is None else self.now - trip.waiting_since)
+
+    def trip_summary(self, chair_id: Hashable) -> dict[str, object] | None:
+        member = self._members.get(chair_id)
+        if member is None or member.trip is None:
+            return None
+        trip = member.trip
+        return {
+            "phase": trip.phase.value,
+            "status": None if trip.status is None else trip.status.value,
+            "reason": trip.reason,
+            "waiting_for": trip.waiting_for,
+            "waited_s": trip.waited_s + (0.0 if trip.waiting_since is None else self.now - trip.waiting_since),
+            "waits": list(trip.waits),
+            "path_length": trip.path_length,
+            "min_clearance": trip.min_clearance,
+            "min_pair_gap": trip.min_pair_gap,
+            "max_wheel_speed": trip.max_wheel_speed,
+            "reroutes": trip.reroutes,
+            "distance_remaining": self.distance_remaining(chair_id),
+            "route": trip.route.copy() if trip.first_route is None else trip.first_route.copy(),
+        }
+
+    def others_as_disks(self, chair_id: Hashable | None = None, only_parked: bool = False) -> np.ndarray:
+        """Every other chair as a disk (x, y, protective radius); `only_parked`: those not driving."""
+        rows = [(m.pose[0], m.pose[1], m.radius) for m in self._members.values()
+                if m.id != chair_id and (not only_parked or not m.moving)]
+        return np.array(rows, dtype=float).reshape(-1, 3)
+
+    def occupied(self, x: float, y: float, radius: float, chair_id: Hashable | None = None) -> Hashable | None:
+        """The chair standing within reach of a chair of `radius` at (x, y) (parked or not), or None."""
+        for m in self._members.values():
+            if m.id == chair_id:
+                continue
+            if math.hypot(m.pose[0] - x, m.pose[1] - y) <= m.radius + radius + self.settings.pair_margin:
+                return m.id
+        return None
+
+    # ----- trips ----------------------------------------------------------------------------------
+
+    def start_trip(self, chair_id: Hashable, goal: Sequence[float], *, heading: float | None = None,
+                   priority: float = 0.0, now: float | None = None, waypoints: np.ndarray | None = None,
+                   max_time: float | None = None, tolerance: float | None = None,
+                   check_goal: bool = True) -> str | None:
+        """Send a parked chair to `goal` (x, y), turning to `heading` (rad) there if given.
+
+        `waypoints`: a route planned beforehand (the pre-flight's, goal last or not); else the fleet
+        routes round the obstacles and the chairs standing still. Returns why the trip cannot start, or
+        None. `priority`: smaller goes first where chairs meet (the service: routines 0, others 1).
+        `check_goal` False skips refusing a goal where another chair stands (it is about to leave).
+        """
+        member = self._members.get(chair_id)
+        if member is None:
+            return f"chair {chair_id} is not on this floor"
+        if member.trip is not None and member.trip.phase is not Phase.DONE:
+            return f"chair {chair_id} is already on a trip"
+        now = self.now if now is None else float(now)
+        x, y, _ = member.pose
+        problem = check_trip(self.scene, member.geometry, member.pose, goal)
+        if problem:
+            return problem
+        gx, gy = float(goal[0]), float(goal[1])
+        standing = self.occupied(gx, gy, member.radius, chair_id) if check_goal else None
+        if standing is not None and math.hypot(gx - x, gy - y) > 1e-9:
+            return f"chair {standing} stands at the goal ({gx:g}, {gy:g})"
+        if heading is not None and not math.isfinite(heading):
+            return f"heading: must be finite, got {heading}"
+        if waypoints is not None:
+            points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+            if points.shape[0] == 0 or not np.allclose(points[-1], (gx, gy)):
+                points = np.vstack([points, [[gx, gy]]])
+        else:
+            points = np.array([[gx, gy]])  # routed at the trip's first tick, round the chairs standing then
+        route = np.vstack([[[x, y]], points])
+        lengths = polyline_lengths(route)
+        self._starts += 1
+        trip = _Trip(goal=(gx, gy), heading=None if heading is None else float(heading),
+                     priority=(float(priority), now, self._starts), started_at=now,
+                     max_move_s=math.inf if max_time is None else float(max_time),
+                     tolerance=default_tolerance(member.geometry) if tolerance is None else float(tolerance),
+                     route=route, lengths=lengths, stretches=self._stretches(member, route),
+                     targets=np.ascontiguousarray(points), check_t=now, check_xy=(x, y),
+                     planned=waypoints is not None or not self.routing, time_limit_given=max_time is not None)
+        member.trip = trip
+        member.previous_speed = 0.0
+        return None
+
+    def stop_trip(self, chair_id: Hashable, reason: str, status: Status = Status.STALLED) -> None:
+        """End the chair's trip now (cancelled, emergency stop, lost link); it stays on the floor, parked."""
+        member = self._members.get(chair_id)
+        if member is None or member.trip is None or member.trip.phase is Phase.DONE:
+            return
+        self._end(member, status, reason)
+        member.capsule = (member.pose[0], member.pose[1], member.pose[0], member.pose[1], 0.0)
+
+    def clear_trip(self, chair_id: Hashable) -> None:
+        """Forget a finished trip (the chair is parked)."""
+        member = self._members.get(chair_id)
+        if member is not None and (member.trip is None or member.trip.phase is Phase.DONE):
+            member.trip = None
+
+    def distance_remaining(self, chair_id: Hashable) -> float:
+        """Along the route from the chair's progress to the goal, m."""
+        member = self._members[chair_id]
+        trip = member.trip
+        if trip is None:
+            return 0.0
+        if trip.phase is Phase.DONE:
+            return 0.0 if trip.status is Status.ARRIVED else float(trip.lengths[-1] - trip.progress)
+        x, y, _ = member.pose
+        ahead = trip.lengths > trip.progress
+        if not ahead.any():
+            return math.hypot(x - trip.goal[0], y - trip.goal[1])
+        first = int(np.argmax(ahead))
+        rest = float(trip.lengths[-1] - trip.lengths[first])
+        return math.hypot(x - trip.route[first, 0], y - trip.route[first, 1]) + rest
+
+    # ----- the tick -------------------------------------------------------------------------------
+
+    def tick(self, now: float, poses: Mapping[Hashable, Sequence[float]] | None = None) -> dict[Hashable, FleetCommand]:
+        """Read every chair's pose, decide every chair's command for the next `dt`. Chairs without a
+        running trip get a zero command (and a parked chair's capsule is its disk)."""
+        self.now = float(now)
+        if poses:
+            for chair_id, pose in poses.items():
+                member = self._members.get(chair_id)
+                if member is not None:
+                    member.pose = (float(pose[0]), float(pose[1]), float(pose[2]))
+        commands: dict[Hashable, FleetCommand] = {}
+        driving = [m for m in self._members.values() if m.trip is not None and m.trip.phase is not Phase.DONE]
+        for member in self._members.values():
+            if member.trip is None or member.trip.phase is Phase.DONE:
+                member.capsule = (member.pose[0], member.pose[1], member.pose[0], member.pose[1], 0.0)
+                member.previous_speed = 0.0
+        driving.sort(key=lambda m: m.trip.priority if m.trip is not None else (0.0, 0.0, 0))
+        self._break_cycles()
+        for member in driving:
+            commands[member.id] = self._tick_one(member)
+        for member in self._members.values():
+            if member.id not in commands:
+                commands[member.id] = self._idle_command(member)
+        return commands
+
+    def _idle_command(self, member: _Member) -> FleetCommand:
+        trip = member.trip
+        gap, pair = self._gaps(member)
+        return FleetCommand(member.id, 0.0, 0.0, member.phase, math.nan, 0.0, 0.0, gap, pair, 0, None, None,
+                            member.pose, None if trip is None else trip.status, None if trip is None else trip.reason)
+
+    def _gaps(self, member: _Member) -> tuple[float, float]:
+        ob = member.inflated
+        x, y, _ = member.pose
+        gap = float(kernels.clearance(x, y, ob.ox, ob.oy, ob.R, ob.walls))
+        pair = math.inf
+        for other in self._members.values():
+            if other is not member:
+                pair = min(pair, math.hypot(other.pose[0] - x, other.pose[1] - y) - other.radius - member.radius)
+        return gap, pair
+
+    def _obstacles(self, member: _Member) -> tuple[np.ndarray, ...]:
+        """Kernel arrays for one chair: the floor's obstacles and the other chairs as disks (MO_ij), and
+        the other chairs' committed capsules."""
+        ob = member.inflated
+        others = [m for m in self._members.values() if m is not member]
+        if not others:
+            return (*ob.args(), kernels.NO_CAPS)
+        ox = np.empty(ob.ox.size + len(others))
+        oy = np.empty_like(ox)
+        R = np.empty_like(ox)
+        beta = np.empty_like(ox)
+        n = ob.ox.size
+        ox[:n], oy[:n], R[:n], beta[:n] = ob.ox, ob.oy, ob.R, ob.beta
+        caps = np.empty((len(others), kernels.N_CAP_COLS))
+        for k, other in enumerate(others):
+            ox[n + k], oy[n + k] = other.pose[0], other.pose[1]
+            R[n + k] = other.radius + member.radius
+            beta[n + k] = self.settings.beta_chair
+            caps[k] = (*other.capsule[:4], other.capsule[4],
+                       other.radius + member.radius + self.settings.pair_margin)
+        return ox, oy, R, R * R, beta, ob.walls, caps
+
+    def _member_of_cap(self, member: _Member, index: int) -> _Member | None:
+        if index < 0:
+            return None
+        others = [m for m in self._members.values() if m is not member]
+        return others[index] if index < len(others) else None
+
+    def _tick_one(self, member: _Member) -> FleetCommand:
+        trip = member.trip
+        assert trip is not None
+        now = self.now
+        x, y, theta = member.pose
+        gap, pair = self._gaps(member)
+        if not trip.planned:
+            trip.planned = True
+            try:
+                points = self._route(member, (x, y), trip.goal)
+            except NoRoute as error:
+                # Only the chairs standing in the way block it: drive the way they block and wait at them.
+                try:
+                    points = self._route(member, (x, y), trip.goal, chairs=False)
+                except NoRoute:
+                    self._end(member, Status.REJECTED, error.reason)
+                    return self._hold(member, gap, pair)
+            self._set_route(member, points)
+        if not trip.time_limit_given and math.isinf(trip.max_move_s):
+            trip.max_move_s = default_max_time(member.geometry, (x, y), (x + float(trip.lengths[-1]), y))
+        trip.progress = project(trip.route, trip.lengths, x, y, trip.progress, window=2.0)
+        trip.min_clearance = min(trip.min_clearance, gap)
+        trip.min_pair_gap = min(trip.min_pair_gap, pair)
+
+        if trip.moved_s > trip.max_move_s:
+            self._end(member, Status.TIMEOUT,
+                      f"timeout after {trip.moved_s:.4g} s of driving at ({x:.4g}, {y:.4g}), "
+                      f"{math.hypot(x - trip.goal[0], y - trip.goal[1]):.4g} from the goal")
+            return self._hold(member, gap, pair)
+        waited = trip.waited_s + (0.0 if trip.waiting_since is None else now - trip.waiting_since)
+        if waited > self.settings.traffic_wait_s:
+            self._end(member, Status.TIMEOUT,
+                      f"waited {waited:.0f} s for other chairs, longer than the traffic wait limit of "
+                      f"{self.settings.traffic_wait_s:.0f} s: {trip.waiting_for or 'traffic'}")
+            return self._hold(member, gap, pair)
+
+        # Every tick not spent waiting for another chair counts against the driving budget, held or not:
+        # so no state can keep a chair out of both limits.
+        if trip.phase is not Phase.WAITING:
+            trip.moved_s += self.dt
+        self._update_claims(member)
+        if trip.make_way_for is not None and trip.phase is not Phase.TURNING and trip.resume != "turn":
+            self._make_way(member, trip.make_way_for)
+            trip.make_way_for = None
+        if trip.phase is Phase.WAITING:
+            self._check_wait_over(member)
+        if trip.phase is Phase.TURNING or (trip.phase is Phase.WAITING and trip.resume == "turn"):
+            return self._turn(member, gap, pair)
+        if trip.phase is Phase.WAITING and trip.leg == "hold" and self._at_end_of_leg(member):
+            self._watch_impediment(member, moved=False, limiter=None)
+            return self._hold(member, gap, pair)
+
+        # Drive by LbCS towards the active target.
+        ox, oy, R, R2, beta, walls, caps = self._obstacles(member)
+        ob = member.inflated
+        trip.wp = int(kernels.next_waypoint(x, y, trip.wp, trip.targets, member.radius, *ob.args()))
+        a, b = trip.targets[trip.wp]
+        last = trip.wp == trip.targets.shape[0] - 1
+        if last and trip.leg == "goal" and trip.heading is not None and trip.aimed == 0 and math.hypot(
+                x - trip.goal[0], y - trip.goal[1]) <= 2.0 * member.geometry.eta + member.radius:
+            self._aim_turn(member)
+            a, b = trip.targets[trip.wp]
+        if last and trip.leg == "goal" and math.hypot(x - a, y - b) <= trip.tolerance:
+            if trip.heading is None:
+                self._end(member, Status.ARRIVED, "")
+                return self._hold(member, gap, pair)
+            if self._aim_turn(member):
+                a, b = trip.targets[trip.wp]
+            else:
+                trip.phase = Phase.TURNING
+                return self._turn(member, gap, pair)
+        if last and trip.leg == "hold" and math.hypot(x - a, y - b) <= trip.tolerance:
+            return self._hold(member, gap, pair)
+        L, f, g, w, _ = kernels.evaluate(x, y, a, b, member.params[kernels.P_ALPHA], ox, oy, R, R2, beta, walls,
+                                         x, y, 0.0)
+        if not (w > 0.0 and math.isfinite(L)):
+            # Inside an inflated disk: only a chair can do this (pose noise); hold, it is on its way.
+            self._watch_impediment(member, moved=False, limiter=self._nearest_chair(member))
+            return self._hold(member, gap, pair, L=L)
+        (scale, _, vr, vl, l_dot, x1, y1, th1, _, _, _, _, length, bulge, limiter) = kernels.sampled_tick(
+            x, y, theta, a, b, L, f, g, self.dt, member.params, ox, oy, R, R2, beta, walls, member.previous_speed,
+            caps)
+        blocker = self._member_of_cap(member, int(limiter))
+        if scale == 0.0:
+            self._watch_impediment(member, moved=False, limiter=blocker)
+            return self._hold(member, gap, pair, L=L)
+        member.previous_speed = max(abs(vr), abs(vl))
+        member.capsule = (x, y, float(x1), float(y1), float(bulge))
+        trip.path_length += float(length)
+        trip.max_wheel_speed = max(trip.max_wheel_speed, abs(vr), abs(vl))
+        self._watch_impediment(member, moved=True, limiter=blocker if scale < 0.5 else None)
+        self._watch_stall(member)
+        if trip.phase is Phase.DONE:
+            return self._hold(member, gap, pair, L=L)
+        return FleetCommand(member.id, float(vr), float(vl), trip.phase, float(L), float(l_dot), float(scale), gap,
+                            pair, trip.wp, trip.waiting_for, trip.waiting_chair,
+                            (float(x1), float(y1), float(normalize_angle(th1))))
+
+    def _lyapunov(self, member: _Member) -> tuple[float, float, float]:
+        """L, f, g at the chair's pose for its active target (with the other chairs in it, as driving has)."""
+        trip = member.trip
+        assert trip is not None
+        x, y, _ = member.pose
+        a, b = trip.targets[min(trip.wp, trip.targets.shape[0] - 1)]
+        ox, oy, R, R2, beta, walls, _ = self._obstacles(member)
+        L, f, g, _, _ = kernels.evaluate(x, y, a, b, member.params[kernels.P_ALPHA], ox, oy, R, R2, beta, walls,
+                                         x, y, 0.0)
+        return float(L), float(f), float(g)
+
+    def _hold(self, member: _Member, gap: float, pair: float, L: float = math.nan) -> FleetCommand:
+        trip = member.trip
+        member.previous_speed = 0.0
+        member.capsule = (member.pose[0], member.pose[1], member.pose[0], member.pose[1], 0.0)
+        assert trip is not None
+        if not math.isfinite(L):
+            L = self._lyapunov(member)[0]
+        return FleetCommand(member.id, 0.0, 0.0, trip.phase, L, 0.0, 0.0, gap, pair, trip.wp, trip.waiting_for,
+                            trip.waiting_chair, member.pose, trip.status if trip.phase is Phase.DONE else None,
+                            trip.reason if trip.phase is Phase.DONE else None)
+
+    def _aim_turn(self, member: _Member) -> bool:
+        """Move the last target to where a turn in place ends with the centre point on the goal.
+
+        Turning about the axle swings the centre point (η ahead of it) round a circle of radius η: to end
+        at the goal G facing θ_s, the axle must stand at A = G − η u(θ_s), so the chair is sent to
+        A + η u(θ), θ its heading now. Re-aimed (at most three times) while the predicted end of the turn
+        is more than the tolerance from G; True when the target moved.
+        """
+        trip = member.trip
+        assert trip is not None and trip.heading is not None
+        _, _, theta = member.pose
+        eta = member.geometry.eta
+        gx, gy = trip.goal
+        ax, ay = gx - eta * math.cos(trip.heading), gy - eta * math.sin(trip.heading)
+        aim = (ax + eta * math.cos(theta), ay + eta * math.sin(theta))
+        current = trip.targets[-1]
+        if math.hypot(aim[0] - current[0], aim[1] - current[1]) <= trip.tolerance or trip.aimed >= 4:
+            return False
+        ob = member.inflated
+        if float(kernels.clearance(aim[0], aim[1], ob.ox, ob.oy, ob.R, ob.walls)) <= 0.0:
+            trip.aimed = 4  # no room there: turn at the goal itself
+            return False
+        standing = self.occupied(aim[0], aim[1], member.radius, member.id)
+        if standing is not None:
+            if not self._members[standing].moving:
+                trip.aimed = 4  # a parked chair there: turn at the goal itself
+            return False  # a chair passing by: aim again on a later tick
+        trip.aimed += 1
+        trip.targets = np.ascontiguousarray(np.vstack([trip.targets[:-1], [aim]]))
+        trip.wp = min(trip.wp, trip.targets.shape[0] - 1)
+        return True
+
+    def _turn(self, member: _Member, gap: float, pair: float) -> FleetCommand:
+        trip = member.trip
+        assert trip is not None and trip.heading is not None
+        x, y, theta = member.pose
+        error = float(normalize_angle(trip.heading - theta))
+        if abs(error) <= min(self.settings.heading_tolerance, math.radians(0.5)) or (
+                abs(error) <= self.settings.heading_tolerance and member.previous_speed == 0.0
+                and trip.impeded_since is not None):
+            self._end(member, Status.ARRIVED, "")
+            return self._hold(member, gap, pair)
+        ox, oy, R, R2, beta, walls, caps = self._obstacles(member)
+        scale, vr, vl, x1, y1, th1, length, bulge, limiter = kernels.turn_tick(
+            x, y, theta, trip.heading, self.dt, member.params, ox, oy, R, R2, beta, walls, member.previous_speed,
+            caps, trip.turn_direction)
+        if scale == 0.0:
+            blocker = self._member_of_cap(member, int(limiter))
+            if abs(error) <= self.settings.heading_tolerance:
+                self._end(member, Status.ARRIVED, "")
+                return self._hold(member, gap, pair)
+            if trip.turn_direction == 0:
+                # The shorter way round is blocked: the other way sweeps the other side of the axle.
+                trip.turn_direction = -1 if error > 0 else 1
+                return self._hold(member, gap, pair)
+            if blocker is not None and blocker.moving:
+                # A chair passing by: wait for it (the traffic wait limit applies), then try both ways again.
+                self._start_waiting(member, f"waiting for chair {blocker.id} to pass before turning to the "
+                                    f"spot's heading", blocker.id, "turn")
+                trip.turn_direction = 0
+                return self._hold(member, gap, pair)
+            what = "an obstacle" if blocker is None else f"chair {blocker.id} standing beside it"
+            self._end(member, Status.STALLED,
+                      f"reached the goal but cannot turn to the heading {trip.heading:.3g} rad without touching "
+                      f"{what} ({math.degrees(abs(error)):.0f}° left to turn either way)")
+            return self._hold(member, gap, pair)
+        if trip.phase is Phase.WAITING:
+            self._stop_waiting(member)
+            trip.phase = Phase.TURNING
+        member.previous_speed = max(abs(vr), abs(vl))
+        member.capsule = (x, y, float(x1), float(y1), float(bulge))
+        trip.path_length += float(length)
+        trip.max_wheel_speed = max(trip.max_wheel_speed, abs(vr), abs(vl))
+        # Not LbCS: the turn swings the centre point off the goal a little, so L may rise while it lasts.
+        L, f, g = self._lyapunov(member)
+        xd, yd, _ = kernels.velocity(theta, float(vr), float(vl), member.params)
+        return FleetCommand(member.id, float(vr), float(vl), Phase.TURNING, L, float(f * xd + g * yd), float(scale),
+                            gap, pair, trip.wp, trip.waiting_for, trip.waiting_chair,
+                            (float(x1), float(y1), float(normalize_angle(th1))))
+
+    def _at_end_of_leg(self, member: _Member) -> bool:
+        trip = member.trip
+        assert trip is not None
+        a, b = trip.targets[-1]
+        return math.hypot(member.pose[0] - a, member.pose[1] - b) <= max(trip.tolerance, 0.5 * member.radius)
+
+    def _end(self, member: _Member, status: Status, reason: str) -> None:
+        trip = member.trip
+        assert trip is not None
+        self._stop_waiting(member)
+        self.claims.release_chair(member.id)
+        trip.claim = None
+        trip.held = []
+        trip.phase = Phase.DONE
+        trip.status = status
+        trip.finished_at = self.now
+        if status is Status.ARRIVED and not reason:
+            x, y, theta = member.pose
+            off_goal = math.hypot(x - trip.goal[0], y - trip.goal[1])
+            reason = f"arrived {off_goal:.3g} from the goal after {self.now - trip.started_at:.4g} s"
+            if trip.heading is not None:
+                off = abs(float(normalize_angle(trip.heading - theta)))
+                reason += f", facing {theta:.3g} rad ({math.degrees(off):.1f}° from the spot's heading)"
+            if trip.waited_s > 0:
+                reason += f"; waited {trip.waited_s:.3g} s for other chairs"
+        trip.reason = reason + trip.reroute_note
+
+    # ----- waiting and claims ----------------------------------------------------------------------
+
+    def _start_waiting(self, member: _Member, reason: str, chair: Hashable | None, resume: str) -> None:
+        trip = member.trip
+        assert trip is not None
+        if trip.waiting_since is None:
+            trip.waiting_since = self.now
+        trip.phase = Phase.WAITING
+        trip.waiting_for = reason
+        trip.waiting_chair = chair
+        trip.resume = resume
+
+    def _stop_waiting(self, member: _Member) -> None:
+        trip = member.trip
+        assert trip is not None
+        if trip.waiting_since is not None:
+            trip.waited_s += self.now - trip.waiting_since
+            trip.waits.append(Wait(trip.waiting_since - trip.started_at, self.now - trip.started_at,
+                                   trip.waiting_for or "another chair"))
+        trip.waiting_since = None
+        trip.waiting_for = None
+        trip.waiting_chair = None
+        trip.resume = None
+        trip.wanted = None
+        if trip.phase is Phase.WAITING:
+            trip.phase = Phase.DRIVING
+        trip.impeded_by = None
+        trip.impeded_since = None
+        trip.check_t = self.now
+        trip.check_xy = (member.pose[0], member.pose[1])
+
+    def _update_claims(self, member: _Member) -> None:
+        """Let go of stretches behind the chair; ask for the next one when near it."""
+        trip = member.trip
+        assert trip is not None
+        for claim in list(trip.held):
+            claim.progress = trip.progress
+            if claim.done:
+                self.claims.release(claim)
+                trip.held.remove(claim)
+        if trip.claim is not None:
+            trip.claim.progress = trip.progress
+            if trip.claim.done:
+                self.claims.release(trip.claim)
+                trip.claim = None
+        if trip.claim is None:
+            nxt = next((s for s in trip.stretches if s.end_s > trip.progress
+                        and all(c.stretch is not s for c in trip.held)), None)
+            if nxt is None or trip.progress < nxt.start_s - self.settings.claim_ahead:
+                return
+            trip.claim = self.claims.make(member.id, member.radius, trip.route, nxt, self.now)
+            trip.claim.progress = trip.progress
+        claim = trip.claim
+        if claim.granted:
+            return
+        if self.now < trip.next_recheck and trip.resume == "claim":
+            return
+        trip.next_recheck = self.now + self.settings.recheck_s
+        if self.claims.request(claim):
+            trip.held.append(claim)
+            trip.claim = None
+            if trip.resume == "claim":
+                self._resume_route(member, claim.stretch.start_s)
+            return
+        if trip.resume == "claim":
+            return
+        blocker = self.claims.blocker(claim)
+        other = None if blocker is None else self._members.get(blocker.chair)
+        who = f"chair {blocker.chair}" if blocker is not None else "another chair"
+        self._start_waiting(member, f"waiting for {who} to clear {claim.stretch.label}", None if other is None
+                            else other.id, "claim")
+        # Wait before the stretch — or, if that is in the way of the chair waited for, in a refuge near it.
+        start = point_at(trip.route, max(claim.stretch.start_s, trip.progress))
+        if trip.progress >= claim.stretch.start_s:
+            start = np.array([member.pose[0], member.pose[1]])
+        avoid = [] if blocker is None else [blocker.samples]
+        place = self._waiting_place(member, start, avoid, other)
+        self._drive_to_hold(member, place)
+
+    def _waiting_place(self, member: _Member, near: np.ndarray, avoid: list[np.ndarray],
+                       other: _Member | None) -> tuple[float, float]:
+        keep = member.radius + (other.radius if other is not None else member.radius) + self.settings.claim_margin
+        clear = all(_distance_to_line(near, line) >= keep for line in avoid if line.shape[0])
+        statics = self.others_as_disks(member.id)
+        goals = [m.trip.goal for m in self._members.values()
+                 if m is not member and m.trip is not None and m.trip.phase is not Phase.DONE]
+        if goals:
+            statics = np.vstack([statics, [(gx, gy, member.radius) for gx, gy in goals]])
+        if clear and self.passages(member.radius).is_narrow(float(near[0]), float(near[1])) is False:
+            near_ok = all(math.hypot(near[0] - sx, near[1] - sy) >= sr + member.radius + 0.2
+                          for sx, sy, sr in statics)
+            if near_ok:
+                return float(near[0]), float(near[1])
+        router = self.router(member.radius)
+        found = refuge(router, self.passages(member.radius), (float(near[0]), float(near[1])), avoid, keep + 0.1,
+                       statics)
+        if found is None:
+            found = refuge(router, self.passages(member.radius), (member.pose[0], member.pose[1]), avoid,
+                           keep + 0.1, statics)
+        if found is None:
+            return member.pose[0], member.pose[1]
+        return found
+
+    def _drive_to_hold(self, member: _Member, place: tuple[float, float]) -> None:
+        """Drive to `place` (routing round obstacles and standing chairs) and hold there."""
+        trip = member.trip
+        assert trip is not None
+        x, y, _ = member.pose
+        if math.hypot(place[0] - x, place[1] - y) <= trip.tolerance:
+            points = np.array([place])
+        else:
+            try:
+                points = self._route(member, (x, y), place)
+            except NoRoute:
+                points = np.array([[x, y]])  # nowhere better to go: hold where it is
+        trip.targets = np.ascontiguousarray(points)
+        trip.wp = 0
+        trip.leg = "hold"
+
+    def _resume_route(self, member: _Member, from_s: float) -> None:
+        """Back onto the trip's route at arc length `from_s` (after waiting off it), then on to the goal."""
+        trip = member.trip
+        assert trip is not None
+        self._stop_waiting(member)
+        rejoin = point_at(trip.route, from_s)
+        later = trip.route[trip.lengths > from_s + 1e-9]
+        points = np.vstack([[rejoin], later]) if later.shape[0] else np.array([rejoin])
+        if points.shape[0] > 1 and math.hypot(*(points[0] - points[1])) < 1e-6:
+            points = points[1:]
+        x, y, _ = member.pose
+        if trip.leg == "hold" and math.hypot(rejoin[0] - x, rejoin[1] - y) > member.radius:
+            try:
+                back = self._route(member, (x, y), (float(rejoin[0]), float(rejoin[1])))
+                points = np.vstack([back[:-1], points]) if back.shape[0] > 1 else points
+            except NoRoute:
+                pass
+        trip.targets = np.ascontiguousarray(points)
+        trip.wp = 0
+        trip.leg = "goal"
+
+    def _check_wait_over(self, member: _Member) -> None:
+        trip = member.trip
+        assert trip is not None
+        if trip.resume in ("claim", "turn"):
+            return  # _update_claims resumes a claim when granted; _turn a turn once it is clear
+        if trip.resume == "passed":
+            other = self._members.get(trip.waiting_chair)
+            if other is None or other.trip is None or other.trip.phase is Phase.DONE:
+                self._replan(member, note=None)
+                return
+            if other.trip.phase is Phase.WAITING and other.trip.waiting_chair == member.id:
+                return  # it still waits for this chair to be out of its way
+            waited = self.now - (trip.waiting_since if trip.waiting_since is not None else self.now)
+            if waited >= self.settings.retry_s and not self._in_way_of(member, other):
+                self._replan(member, note=None)
+            return
+        if trip.resume == "retry" and self.now >= trip.next_retry:
+            trip.next_retry = self.now + self.settings.retry_s
+            other = self._members.get(trip.waiting_chair)
+            if other is None or not self._blocks(member, other):
+                self._replan(member, note=None)
+                return
+            self._route_round(member, other)
+
+    def _in_way_of(self, member: _Member, other: _Member) -> bool:
+        """Whether `member` stands within reach of what remains of `other`'s route."""
+        if other.trip is None:
+            return False
+        line = self._remaining_line(other)
+        keep = member.radius + other.radius + self.settings.claim_margin
+        return _distance_to_line(np.array(member.pose[:2]), line) < keep
+
+    def _blocks(self, member: _Member, other: _Member) -> bool:
+        """Whether `other` still stands in `member`'s way: near its remaining route, ahead of it."""
+        trip = member.trip
+        assert trip is not None
+        ahead = trip.route[trip.lengths >= trip.progress]
+        line = np.vstack([[member.pose[:2]], ahead]) if ahead.shape[0] else np.array([member.pose[:2]])
+        keep = member.radius + other.radius + self.settings.pair_margin + 0.05
+        return _distance_to_line(np.array(other.pose[:2]), line) < keep
+
+    # ----- held up by a chair ----------------------------------------------------------------------
+
+    def _nearest_chair(self, member: _Member) -> _Member | None:
+        best, best_gap = None, math.inf
+        for other in self._members.values():
+            if other is member:
+                continue
+            gap = (math.hypot(other.pose[0] - member.pose[0], other.pose[1] - member.pose[1])
+                   - other.radius - member.radius)
+            if gap < best_gap:
+                best, best_gap = other, gap
+        return best
+
+    def _chair_ahead(self, member: _Member) -> _Member | None:
+        """The nearest chair within the interaction range that lies towards the chair's target."""
+        trip = member.trip
+        assert trip is not None
+        x, y, _ = member.pose
+        a, b = trip.targets[min(trip.wp, trip.targets.shape[0] - 1)]
+        hx, hy = a - x, b - y
+        norm = math.hypot(hx, hy)
+        best, best_gap = None, math.inf
+        for other in self._members.values():
+            if other is member:
+                continue
+            dx, dy = other.pose[0] - x, other.pose[1] - y
+            gap = math.hypot(dx, dy) - other.radius - member.radius
+            if gap > self.settings.interaction_range:
+                continue
+            if norm > 1e-9 and (dx * hx + dy * hy) / norm < -0.5 * member.radius:
+                continue  # behind
+            if gap < best_gap:
+                best, best_gap = other, gap
+        return best
+
+    def _watch_impediment(self, member: _Member, moved: bool, limiter: _Member | None) -> None:
+        trip = member.trip
+        assert trip is not None
+        if trip.phase is Phase.WAITING and trip.resume in ("claim", "passed"):
+            return
+        culprit = limiter
+        if culprit is None and not moved:
+            culprit = self._chair_ahead(member)
+        if culprit is None:
+            if moved:
+                trip.impeded_by = None
+                trip.impeded_since = None
+            return
+        if trip.impeded_by != culprit.id:
+            trip.impeded_by = culprit.id
+            trip.impeded_since = self.now
+            return
+        if trip.impeded_since is None or self.now - trip.impeded_since < self.settings.impeded_after_s:
+            return
+        if trip.phase is Phase.WAITING and trip.resume == "retry":
+            return
+        trip.impeded_since = self.now
+        self._resolve(member, culprit)
+
+    def _watch_stall(self, member: _Member) -> None:
+        """No progress over a window while nothing else explains it: a local minimum of L; re-route once."""
+        trip = member.trip
+        assert trip is not None
+        window, distance = stall_parameters(member.geometry)
+        if self.now - trip.check_t < window:
+            return
+        x, y, _ = member.pose
+        a, b = trip.targets[min(trip.wp, trip.targets.shape[0] - 1)]
+        moved = math.hypot(x - trip.check_xy[0], y - trip.check_xy[1])
+        left = math.hypot(trip.check_xy[0] - a, trip.check_xy[1] - b)
+        trip.check_t, trip.check_xy = self.now, (x, y)
+        if moved >= min(distance, 0.5 * left):
+            return
+        culprit = self._chair_ahead(member)
+        if culprit is not None:
+            self._resolve(member, culprit)
+            return
+        if trip.reroutes == 0 and self.routing:
+            trip.reroutes += 1
+            trip.reroute_note = "; re-routed once after a stall"
+            self._replan(member, note=None)
+            return
+        self._end(member, Status.STALLED,
+                  f"stalled at ({x:.4g}, {y:.4g}), {math.hypot(x - trip.goal[0], y - trip.goal[1]):.4g} from the "
+                  f"goal: no progress for {window:.3g} s (a local minimum of the Lyapunov function)")
+
+    def _resolve(self, member: _Member, other: _Member) -> None:
+        """`member` has been held up by `other` for a while: make way, re-route round it, or ask it to."""
+        trip = member.trip
+        assert trip is not None
+        other_trip = other.trip
+        other_active = other_trip is not None and other_trip.phase is not Phase.DONE
+        if other_active and other.moving and other_trip.priority < trip.priority:
+            self._make_way(member, other.id)
+            return
+        self._route_round(member, other)
+
+    def _remaining_line(self, member: _Member) -> np.ndarray:
+        """Where a chair on a trip still means to go: from its pose along the route it wants (the one it
+        waits to drive, if it is held up) to its goal."""
+        trip = member.trip
+        assert trip is not None
+        if trip.wanted is not None:
+            return np.vstack([[member.pose[:2]], trip.wanted])
+        ahead = trip.route[trip.lengths >= trip.progress]
+        return np.vstack([[member.pose[:2]], ahead]) if ahead.shape[0] else np.array([member.pose[:2]])
+
+    def _make_way(self, member: _Member, for_chair: Hashable) -> None:
+        """Move to a refuge off `for_chair`'s remaining route and wait there until it has passed."""
+        trip = member.trip
+        other = self._members.get(for_chair)
+        assert trip is not None
+        if other is None or other.trip is None or other.trip.phase is Phase.DONE:
+            return
+        line = self._remaining_line(other)
+        self._start_waiting(member, f"making way for chair {other.id}", other.id, "passed")
+        place = self._waiting_place(member, np.array(member.pose[:2]), [line], other)
+        self._drive_to_hold(member, place)
+
+    def _route_round(self, member: _Member, other: _Member) -> None:
+        """A new route round `other` and every chair standing still. If there is none, wait and retry; if
+        one exists past the parked chairs alone, the chairs on trips standing on it are in the way — wait
+        for the nearest of them (a wait cycle between two chairs is broken in `_break_cycles`)."""
+        trip = member.trip
+        assert trip is not None
+        x, y, _ = member.pose
+        extra = [other.pose[0], other.pose[1], other.radius]
+        try:
+            points = self._route(member, (x, y), trip.goal, also=np.array([extra]))
+        except NoRoute:
+            blamed = other
+            try:
+                past_parked = self._route(member, (x, y), trip.goal, only_parked=True)
+            except NoRoute:
+                past_parked = None
+            if past_parked is not None:
+                trip.wanted = past_parked
+                line = np.vstack([[member.pose[:2]], past_parked])
+                in_way = [m for m in self._members.values() if m is not member and m.trip is not None
+                          and m.trip.phase is not Phase.DONE and not m.moving
+                          and _distance_to_line(np.array(m.pose[:2]), line) < m.radius + member.radius
+                          + self.settings.pair_margin]
+                if in_way:
+                    blamed = min(in_way, key=lambda m: math.dist(m.pose[:2], member.pose[:2]))
+            where = f"({blamed.pose[0]:.1f}, {blamed.pose[1]:.1f})"
+            if blamed.trip is not None and blamed.trip.phase is not Phase.DONE:
+                if blamed.trip.priority > trip.priority:
+                    blamed.trip.make_way_for = member.id
+                reason = f"waiting for chair {blamed.id} at {where} to make way"
+            else:
+                reason = f"waiting for chair {blamed.id}, parked at {where}, to move out of the way"
+            self._start_waiting(member, reason, blamed.id, "retry")
+            trip.next_retry = self.now + self.settings.retry_s
+            trip.targets = np.array([[x, y]])
+            trip.wp = 0
+            trip.leg = "hold"
+            return
+        self._stop_waiting(member)
+        self._set_route(member, points)
+
+    def _break_cycles(self) -> None:
+        """Chairs on trips waiting for each other in a ring (A for B, B for A, or longer): the one with the
+        lowest priority in the ring makes way for the chair that waits for it."""
+        waits = {m.id: m.trip.waiting_chair for m in self._members.values()
+                 if m.trip is not None and m.trip.phase is Phase.WAITING and m.trip.resume in ("retry", "turn")
+                 and m.trip.waiting_chair is not None}
+        for start in list(waits):
+            ring = [start]
+            while ring[-1] in waits and len(ring) <= len(waits):
+                nxt = waits[ring[-1]]
+                if nxt == start:
+                    members = [self._members[c] for c in ring]
+                    lowest = max(members, key=lambda m: m.trip.priority if m.trip is not None else (0.0, 0.0, 0))
+                    index = ring.index(lowest.id)
+                    waiting_for_lowest = ring[index - 1]
+                    self._make_way(lowest, waiting_for_lowest)
+                    for chair in ring:
+                        waits.pop(chair, None)
+                    break
+                if nxt in ring:
+                    break
+                ring.append(nxt)
+
+    def _replan(self, member: _Member, note: str | None) -> None:
+        """A fresh route from where the chair is to its goal, round every chair standing still."""
+        trip = member.trip
+        assert trip is not None
+        x, y, _ = member.pose
+        try:
+            points = self._route(member, (x, y), trip.goal)
+        except NoRoute as error:
+            blocker = self._nearest_chair(member)
+            if blocker is not None:
+                self._start_waiting(member, f"waiting for a way past chair {blocker.id}: {error.reason}", blocker.id,
+                                    "retry")
+                trip.next_retry = self.now + self.settings.retry_s
+                trip.targets = np.array([[x, y]])
+                trip.wp = 0
+                trip.leg = "hold"
+                return
+            self._end(member, Status.STALLED, f"stalled at ({x:.4g}, {y:.4g}): re-route failed: {error.reason}")
+            return
+        self._stop_waiting(member)
+        self._set_route(member, points)
+
+    def _set_route(self, member: _Member, points: np.ndarray) -> None:
+        trip = member.trip
+        assert trip is not None
+        x, y, _ = member.pose
+        self.claims.release_chair(member.id)
+        trip.claim = None
+        trip.held = []
+        trip.route = np.vstack([[[x, y]], points])
+        if trip.first_route is None:
+            trip.first_route = trip.route.copy()
+        trip.lengths = polyline_lengths(trip.route)
+        trip.stretches = self._stretches(member, trip.route)
+        trip.progress = 0.0
+        trip.targets = np.ascontiguousarray(points)
+        trip.wp = 0
+        trip.leg = "goal"
+        trip.check_t = self.now
+        trip.check_xy = (x, y)
+        # Already inside a narrow stretch: it is this chair's to leave (it cannot wait outside it).
+        for stretch in trip.stretches:
+            if stretch.start_s <= 0.0 < stretch.end_s:
+                claim = self.claims.make(member.id, member.radius, trip.route, stretch, self.now)
+                self.claims.request(claim)
+                claim.granted = True
+                trip.held.append(claim)
+
+    def _route(self, member: _Member, start: tuple[float, float], goal: tuple[float, float],
+               also: np.ndarray | None = None, chairs: bool = True, only_parked: bool = False) -> np.ndarray:
+        """Waypoints (goal last) round the floor's obstacles and every chair not driving (plus `also`);
+        `chairs` False: round the floor's obstacles only; `only_parked`: round the chairs without a trip."""
+        if not self.routing:
+            return np.array([goal], dtype=float)
+        standing = [(m.pose[0], m.pose[1], m.radius) for m in self._members.values()
+                    if chairs and m is not member and not m.moving
+                    and (not only_parked or m.trip is None or m.trip.phase is Phase.DONE)
+                    and math.hypot(m.pose[0] - goal[0], m.pose[1] - goal[1]) > 1e-9]
+        extra = np.array(standing, dtype=float).reshape(-1, 3)
+        if also is not None and also.shape[0]:
+            extra = np.vstack([extra, also])
+        # A chair the route starts next to would make the start look enclosed: keep what it stands in free.
+        if extra.shape[0]:
+            gaps = np.hypot(extra[:, 0] - start[0], extra[:, 1] - start[1]) - extra[:, 2] - member.radius
+            extra = extra[gaps > 0.06 * member.radius]
+        route = self.router(member.radius).route(start, goal, extra=extra if extra.shape[0] else None)
+        return np.ascontiguousarray(route.waypoints)
+
+    def _stretches(self, member: _Member, route: np.ndarray) -> list[Stretch]:
+        if not self.routing:
+            return []
+        buffer = 2.0 * member.radius + self.settings.claim_margin
+        return self.passages(member.radius).stretches(route, buffer=buffer, min_gap=2.0 * member.radius)
+
+
+def _distance_to_line(point: np.ndarray, line: np.ndarray) -> float:
+    line = np.asarray(line, dtype=float).reshape(-1, 2)
+    if line.shape[0] == 1:
+        return float(math.hypot(point[0] - line[0, 0], point[1] - line[0, 1]))
+    best = math.inf
+    for a, b in itertools.pairwise(line):
+        best = min(best, math.sqrt(kernels._point_segment_distance2(point[0], point[1], a[0], a[1], b[0] - a[0],
+                                                                     b[1] - a[1])))
+    return best
+
+
+# ----- spots ---------------------------------------------------------------------------------------
+
+
+def choose_spot(spots: Sequence[Sequence[float]], radius: float, standing: np.ndarray,
+                claimed: Sequence[int] = (), margin: float = FleetSettings.pair_margin) -> int | None:
+    """The first spot, in the order listed, that no other trip has claimed and no chair stands on.
+
+    `spots`: rows (x, y, ...); `standing`: other chairs as rows (x, y, protective radius). A spot is
+    taken when a chair's disk is within `margin` of the disk a chair of `radius` would fill there. List a
+    destination's spots farthest-from-the-door first, so that early arrivals do not block later ones.
+    """
+    taken = set(claimed)
+    standing = np.asarray(standing, dtype=float).reshape(-1, 3)
+    for index, spot in enumerate(spots):
+        if index in taken:
+            continue
+        if standing.shape[0]:
+            gaps = np.hypot(standing[:, 0] - spot[0], standing[:, 1] - spot[1]) - standing[:, 2] - radius
+            if np.any(gaps <= margin):
+                continue
+        return index
+    return None

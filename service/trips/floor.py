@@ -1,0 +1,229 @@
+"""One floor's chairs driven together: a ``planner.Fleet`` and the control task that ticks it.
+
+Every chair on a floor — parked or on a trip — is in the floor's fleet, so each trip's safety filter
+checks every other chair (issue "several chairs on one floor"). One task per floor ticks all of that
+floor's trips at CONTROL_HZ: read every driven chair's pose, ask the fleet for every command, send them.
+It runs on the control plane's event loop (``service.trips.runner``) and exits when its last trip ends.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from floorplans import FloorPlan
+from floorplans.planning import plan_gains, plan_scene
+from planner import ChairGeometry, Fleet, FleetCommand, Phase, Status
+from service.chairs.models import ChairStatus
+from service.drivers.base import Pose3
+from service.trips.models import TripStatus
+from service.trips.store import Ending, FloorChair
+
+if TYPE_CHECKING:
+    from planner import Router
+    from service.trips.runner import ActiveTrip, TripRunner
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FloorSnapshot:
+    """The other chairs on a floor as a pre-flight needs them (chair-clock poses, metres, radians)."""
+
+    parked: tuple[tuple[ChairGeometry, Pose3], ...]  # standing chairs, and spots other trips have claimed
+    movers: tuple[tuple[ChairGeometry, Pose3, tuple[float, float], float | None], ...]  # chairs on trips
+
+
+class FloorLoop:
+    def __init__(self, runner: TripRunner, floorplan_id: int, key: str, plan: FloorPlan) -> None:
+        self.runner = runner
+        self.floorplan_id = floorplan_id
+        self.key = key
+        self.plan = plan
+        gains = plan_gains(plan)
+        self.scene = plan_scene(plan, gains)
+        self.gains = gains
+        routers = runner.routers
+        known: dict[float, Router] = {}
+
+        def router(radius: float) -> Router:
+            # Kept here too: the shared cache hashes the whole plan to find it.
+            found = known.get(radius)
+            if found is None:
+                found = known[radius] = routers.router(plan, self.scene, radius)
+            return found
+
+        self.router = router
+        self.fleet = Fleet(self.scene, gains, dt=runner.control_dt, settings=runner.fleet_settings, routers=router,
+                           routing=runner.settings.routing)
+        self.trips: dict[int, ActiveTrip] = {}  # chair id → the trip it is driving on this floor
+        self.geometries: dict[int, ChairGeometry] = {}
+        self.task: asyncio.Task[None] | None = None
+        self._clock: Callable[[], float] = lambda: time.monotonic() * runner.settings.time_scale
+
+    def now(self) -> float:
+        """The floor's chair clock, s (all chairs on a floor share the service's time scale)."""
+        return self._clock()
+
+    # ----- who is on the floor ---------------------------------------------------------------------
+
+    def place(self, chair_id: int, geometry: ChairGeometry, pose: Pose3) -> None:
+        """A chair standing on the floor (not driving): its pose as the database knows it."""
+        if chair_id in self.trips:
+            return
+        self.geometries[chair_id] = geometry
+        self.fleet.place(chair_id, geometry, pose)
+
+    def sync(self, chairs: Iterable[FloorChair]) -> None:
+        for chair in chairs:
+            self.place(chair.chair_id, chair.size.geometry(), chair.pose)
+
+    def live_poses(self) -> dict[int, Pose3]:
+        """Where the floor sees each of its chairs now."""
+        return {c: self.fleet.pose(c) for c in self.fleet.chair_ids()}
+
+    def snapshot(self, chair_id: int) -> FloorSnapshot:
+        parked: list[tuple[ChairGeometry, Pose3]] = []
+        movers = []
+        leaving = self.runner.chairs_on_trips()
+        for other in self.fleet.chair_ids():
+            if other == chair_id or other not in self.geometries:
+                continue
+            geometry = self.geometries[other]
+            active = self.trips.get(other)
+            if active is None or active.goal is None:
+                # A chair whose trip has not started moving yet is leaving too: the fleet waits for it.
+                if other not in leaving:
+                    parked.append((geometry, self.fleet.pose(other)))
+                continue
+            pose = self.fleet.pose(other)
+            movers.append((geometry, pose, active.goal, active.heading))
+            # Its claimed place will be taken by the time this chair gets there — unless it is where this
+            # chair stands now (they swap places): then it is free until this chair has left.
+            mine = self.fleet.pose(chair_id) if chair_id in self.geometries else None
+            reach = geometry.protective_radius + self.geometries.get(chair_id, geometry).protective_radius
+            if mine is None or math.hypot(active.goal[0] - mine[0], active.goal[1] - mine[1]) > reach:
+                parked.append((geometry, (active.goal[0], active.goal[1], active.heading or 0.0)))
+        return FloorSnapshot(tuple(parked), tuple(movers))
+
+    # ----- trips -----------------------------------------------------------------------------------
+
+    def begin(self, active: ActiveTrip, geometry: ChairGeometry, goal: tuple[float, float], heading: float | None,
+              waypoints, priority: float, max_time: float) -> str | None:
+        """Start driving ``active`` on this floor; returns why it cannot start, or None."""
+        self.geometries[active.chair_id] = geometry
+        self.fleet.place(active.chair_id, geometry, active.pose or (0.0, 0.0, 0.0))
+        # The service gave the trip a place no parked chair stands on; a chair still there is leaving.
+        why = self.fleet.start_trip(active.chair_id, goal, heading=heading, priority=priority, now=self.now(),
+                                    waypoints=waypoints, max_time=max_time, check_goal=False)
+        if why is not None:
+            return why
+        self.trips[active.chair_id] = active
+        active.remaining = self.fleet.distance_remaining(active.chair_id)
+        if self.task is None or self.task.done():
+            self.task = asyncio.get_running_loop().create_task(self._run(), name=f"floor-{self.floorplan_id}")
+        return None
+
+    def end(self, chair_id: int, reason: str) -> None:
+        """Stop driving the chair's trip (cancelled, stopped, failed elsewhere); it stays on the floor, parked."""
+        self.fleet.stop_trip(chair_id, reason)
+        self.fleet.clear_trip(chair_id)
+        self.trips.pop(chair_id, None)
+
+    # ----- the control task ------------------------------------------------------------------------
+
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        runner = self.runner
+        period = runner.period_s
+        control_dt = runner.control_dt
+        metrics = runner.metrics
+        next_tick = loop.time()
+        next_health = next_tick + runner.settings.health_check_s
+        try:
+            while self.trips:
+                now = loop.time()
+                lateness = max(0.0, now - next_tick)
+                late = metrics.observe_tick(lateness, period)
+                if late:
+                    next_tick = now  # skip the missed ticks rather than replaying them in a burst
+                trips = list(self.trips.items())
+                poses: dict[int, Pose3] = {}
+                for chair_id, active in trips:
+                    active.note_tick(lateness, late)
+                    if active.driver is not None:
+                        poses[chair_id] = await active.driver.pose()
+                chair_now = self.now()
+                commands = self.fleet.tick(chair_now, poses)
+                for chair_id, active in trips:
+                    if self.trips.get(chair_id) is not active or active.driver is None:
+                        continue  # halted while this tick read poses
+                    await self._apply(active, commands[chair_id], poses[chair_id], chair_now, control_dt)
+                if now >= next_health:
+                    next_health = now + runner.settings.health_check_s
+                    for chair_id, active in list(self.trips.items()):
+                        if active.driver is None:
+                            continue
+                        health = await active.driver.health()
+                        if not health.ok and self.trips.get(chair_id) is active:
+                            why = f"chair driver not healthy: {health.detail}"
+                            await self._conclude(active, Ending(TripStatus.FAILED, why, ChairStatus.OFFLINE, why))
+                next_tick += period
+                await asyncio.sleep(max(0.0, next_tick - loop.time()))
+        except Exception as error:
+            log.exception("floor %s: control task failed", self.floorplan_id)
+            # Unknown state: stop every chair of the floor and keep it stopped until a person looks.
+            for _, active in list(self.trips.items()):
+                await self._conclude(active, Ending(TripStatus.FAILED, f"internal error: {error}", ChairStatus.STOPPED,
+                                                    "internal error on a trip"))
+
+    async def _apply(self, active: ActiveTrip, command: FleetCommand, pose: Pose3, chair_now: float,
+                     control_dt: float) -> None:
+        assert active.driver is not None
+        previous = active.pose or pose
+        active.distance_travelled += math.hypot(pose[0] - previous[0], pose[1] - previous[1])
+        active.pose = pose
+        active.progress_dirty = True
+        active.waiting_for = command.waiting_for
+        active.waited_s = self.fleet.waited_s(active.chair_id)
+        active.remaining = 0.0 if command.status is Status.ARRIVED else self.fleet.distance_remaining(active.chair_id)
+        t = chair_now - active.chair_started
+        if command.status is not None:
+            stopped = active.pose = await active.driver.stop()
+            active.record(t, stopped, 0.0, 0.0, command)
+            await self._conclude(active, _ending(command))
+            return
+        v_right, v_left = self.runner.within_limits(command, self.geometries[active.chair_id])
+        await active.driver.command_wheel_speeds(v_right, v_left, hold_s=control_dt)
+        active.record(t, pose, v_right, v_left, command)
+
+    async def _conclude(self, active: ActiveTrip, ending: Ending) -> None:
+        """The trip ended on this floor: stop the chair, hand the ending to the trip's task."""
+        if self.trips.get(active.chair_id) is not active:
+            return
+        self.fleet.stop_trip(active.chair_id, ending.reason or ending.status.value)
+        self.fleet.clear_trip(active.chair_id)
+        self.trips.pop(active.chair_id, None)
+        if active.driver is not None:
+            final = await active.driver.stop()
+            active.pose = final
+            self.fleet.place(active.chair_id, self.geometries[active.chair_id], final)
+        if active.outcome is not None and not active.outcome.done():
+            active.outcome.set_result(ending)
+
+
+def _ending(command: FleetCommand) -> Ending:
+    """The trip's ending from the fleet's final command (the planner's status and reason)."""
+    reason = command.reason or ""
+    if command.status is Status.ARRIVED:
+        return Ending(TripStatus.SUCCEEDED, None, ChairStatus.IDLE)
+    if command.status is Status.REJECTED:
+        return Ending(TripStatus.FAILED, f"no route: {reason}", ChairStatus.IDLE)
+    if command.phase is Phase.DONE and command.status is Status.TIMEOUT:
+        return Ending(TripStatus.FAILED, reason, ChairStatus.IDLE)
+    return Ending(TripStatus.FAILED, f"blocked: {reason}", ChairStatus.IDLE)

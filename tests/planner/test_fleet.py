@@ -1,0 +1,301 @@
+"""Several chairs on one floor (planner.fleet): no two chairs ever touch, nobody waits forever, spots and
+final headings. Distances are checked here with numpy on the recorded traces, not by the kernels."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from floorplans import load_plan
+from floorplans.planning import plan_chair, plan_gains, plan_scene
+from planner import (
+    ChairGeometry,
+    Fleet,
+    FleetSettings,
+    Gains,
+    Phase,
+    Scene,
+    Status,
+    advance_pose,
+    choose_spot,
+    simulate_fleet,
+)
+
+CARE_HOME = load_plan("care_home")
+CARE_GAINS = plan_gains(CARE_HOME)
+CARE_SCENE = plan_scene(CARE_HOME, CARE_GAINS)
+CARE_CHAIR = plan_chair(CARE_HOME)
+assert CARE_CHAIR is not None
+ENDED = {Status.ARRIVED, Status.STALLED, Status.TIMEOUT, Status.REJECTED}
+DRIVING = 1  # phase code of a row driven by LbCS (planner.fleet.PHASE_CODES)
+
+
+def room(width: float, depth: float, extra_walls: list[list[float]] = ()) -> list[list[float]]:
+    t = 0.2
+    walls = [[0, 0, width, 0, t, 0.01], [width, 0, width, depth, t, 0.01], [width, depth, 0, depth, t, 0.01],
+             [0, depth, 0, 0, t, 0.01]]
+    return walls + [list(w) for w in extra_walls]
+
+
+def pair_gaps(result, chairs: list[ChairGeometry], dt: float, substeps: int = 8) -> float:
+    """Smallest gap between two chairs' protective disks over the whole run: at every tick and at
+    `substeps` points of every arc between ticks (each chair parked at its final pose once done)."""
+    ticks = max(len(c.trace) for c in result.chairs)
+    fractions = np.linspace(0.0, 1.0, substeps + 1)
+    positions = np.empty((len(chairs), ticks, substeps + 1, 2))
+    for i, (chair, run) in enumerate(zip(chairs, result.chairs, strict=True)):
+        rows = run.trace
+        for k in range(ticks):
+            if k < len(rows):
+                pose = tuple(rows[k, 1:4])
+                vr, vl = rows[k, 4], rows[k, 5]
+            else:
+                pose, vr, vl = run.final_pose, 0.0, 0.0
+            for m, fraction in enumerate(fractions):
+                positions[i, k, m] = advance_pose(chair, pose, vr, vl, fraction * dt)[:2]
+    best = math.inf
+    for i in range(len(chairs)):
+        for j in range(i + 1, len(chairs)):
+            d = np.hypot(*(positions[i] - positions[j]).transpose(2, 0, 1))
+            best = min(best, float(d.min()) - chairs[i].protective_radius - chairs[j].protective_radius)
+    return best
+
+
+def assert_fleet_invariants(result, chairs: list[ChairGeometry], scene: Scene, dt: float,
+                            settings_: FleetSettings) -> None:
+    assert result.min_pair_distance > 0.0
+    # The filter keeps the pair margin on swept regions; the independent check must agree (rounding aside).
+    assert pair_gaps(result, chairs, dt) > settings_.pair_margin - 1e-6
+    for chair, run in zip(chairs, result.chairs, strict=True):
+        assert run.status in ENDED
+        assert run.reason
+        if run.status is Status.STALLED:
+            assert "chair" not in run.reason, "a chair must never end stalled because of another chair"
+        rows = run.trace
+        if not len(rows):
+            continue
+        assert np.all(np.abs(rows[:, 4]) <= chair.v_right_max + 1e-12)
+        assert np.all(np.abs(rows[:, 5]) <= chair.v_left_max + 1e-12)
+        driving = rows[:, 9] == DRIVING
+        assert np.all(rows[driving, 7] <= 0.0), "dL/dt ≤ 0 while driving by LbCS"
+        if scene.count:
+            gaps = np.array([scene.min_clearance(x, y, chair.protective_radius) for x, y in rows[:, 1:3]])
+            assert gaps.min() > 0.0
+
+
+@st.composite
+def floors(draw: st.DrawFn) -> tuple[Scene, list[ChairGeometry], list[tuple], list[tuple], list]:
+    width, depth = draw(st.sampled_from([(10.0, 8.0), (12.0, 6.0), (14.0, 9.0)]))
+    extra = []
+    if draw(st.booleans()):
+        # An inner wall with a door one chair wide (x = width / 2, door from y = door to door + 1.4).
+        door = draw(st.floats(1.0, depth - 2.4))
+        extra = [[width / 2, 0.0, width / 2, door, 0.12, 0.01], [width / 2, door + 1.4, width / 2, depth, 0.12, 0.01]]
+    count = draw(st.integers(0, 4))
+    disks = [(draw(st.floats(1.0, width - 1.0)), draw(st.floats(1.0, depth - 1.0)), draw(st.floats(0.15, 0.5)))
+             for _ in range(count)]
+    scene = Scene.from_arrays([d[0] for d in disks], [d[1] for d in disks], [d[2] for d in disks], [0.01],
+                              walls=room(width, depth, extra))
+    n = draw(st.integers(2, 6))
+    sizes = [ChairGeometry(wheelbase=0.5, wheel_radius=0.15, eta=0.25, max_wheel_speed=5.0),
+             ChairGeometry(wheelbase=0.56, wheel_radius=0.17, eta=0.28, max_wheel_speed=5.9)]
+    chairs = [sizes[draw(st.integers(0, 1))] for _ in range(n)]
+    # Starts and goals from a lattice 1.3 m apart (two chairs' disks never overlap), clear of obstacles.
+    lattice = [(x, y) for x in np.arange(0.8, width - 0.5, 1.3) for y in np.arange(0.8, depth - 0.5, 1.3)
+               if scene.min_clearance(x, y, 0.53) > 0.05]
+    assume(len(lattice) >= 2 * n)
+    picks = draw(st.lists(st.integers(0, len(lattice) - 1), min_size=2 * n, max_size=2 * n, unique=True))
+    starts = [(*lattice[k], draw(st.floats(-math.pi, math.pi))) for k in picks[:n]]
+    goals = [lattice[k] for k in picks[n:]]
+    headings = [draw(st.one_of(st.none(), st.floats(-math.pi, math.pi))) for _ in chairs]
+    return scene, chairs, starts, goals, headings
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
+                                                                  HealthCheck.data_too_large])
+@given(floor=floors(), dt=st.sampled_from([0.05, 0.1, 0.25]))
+def test_random_floors_keep_chairs_apart_and_every_chair_ends(floor, dt: float) -> None:
+    scene, chairs, starts, goals, headings = floor
+    fleet_settings = FleetSettings(traffic_wait_s=60.0)
+    result = simulate_fleet(scene, [(c, s, g) for c, s, g in zip(chairs, starts, goals, strict=True)], Gains(),
+                            headings=headings, dt=dt, settings=fleet_settings, max_time=400.0)
+    assert_fleet_invariants(result, chairs, scene, dt, fleet_settings)
+    # Bounded: nobody is left driving or waiting when the run ends.
+    assert result.time_s <= 400.0 + dt + 1e-9
+    for run, heading in zip(result.chairs, headings, strict=True):
+        if run.status is Status.ARRIVED and heading is not None:
+            assert abs(math.remainder(run.final_pose[2] - heading, 2 * math.pi)) <= math.radians(5.0) + 1e-9
+
+
+# ----- named cases ----------------------------------------------------------------------------------------
+
+CHAIR = ChairGeometry(wheelbase=0.56, wheel_radius=0.17, eta=0.28, max_wheel_speed=5.9)
+
+
+def run_named(scene: Scene, rows, **kwargs):
+    dt = kwargs.pop("dt", 0.05)
+    fleet_settings = kwargs.pop("settings", FleetSettings())
+    result = simulate_fleet(scene, rows, Gains(), dt=dt, settings=fleet_settings, **kwargs)
+    chairs = [r[0] for r in rows]
+    assert_fleet_invariants(result, chairs, scene, dt, fleet_settings)
+    return result
+
+
+def test_head_on_in_a_corridor_one_chair_wide() -> None:
+    # Two rooms joined by a corridor 1.4 m wide and 6 m long: two chairs cannot pass in it.
+    corridor = [[4, 0, 4, 3.3, 0.12, 0.01], [4, 4.7, 4, 8, 0.12, 0.01], [10, 0, 10, 3.3, 0.12, 0.01],
+                [10, 4.7, 10, 8, 0.12, 0.01], [4, 3.3, 10, 3.3, 0.12, 0.01], [4, 4.7, 10, 4.7, 0.12, 0.01]]
+    scene = Scene.from_arrays([], [], [], [], walls=room(14, 8, corridor),
+                              wall_labels=("outer",) * 4 + ("corridor wall",) * 6)
+    result = run_named(scene, [(CHAIR, (1.5, 4.0, 0.0), (12.5, 4.0)), (CHAIR, (12.5, 4.2, math.pi), (1.5, 4.0))])
+    assert all(run.arrived for run in result.chairs)
+    waited = [run for run in result.chairs if run.waits]
+    assert len(waited) == 1, "one chair waits for the other, outside the corridor"
+    assert "waiting for chair" in waited[0].waits[0].reason
+    assert "corridor wall" in waited[0].waits[0].reason
+
+
+def test_two_chairs_through_one_doorway_in_opposite_directions() -> None:
+    door = [[6, 0, 6, 3.2, 0.12, 0.01], [6, 4.8, 6, 8, 0.12, 0.01]]
+    scene = Scene.from_arrays([], [], [], [], walls=room(12, 8, door))
+    result = run_named(scene, [(CHAIR, (2.0, 4.0, 0.0), (10.0, 4.0)), (CHAIR, (10.0, 4.3, math.pi), (2.0, 4.0))])
+    assert all(run.arrived for run in result.chairs)
+    assert sum(1 for run in result.chairs if run.waited_s > 0) == 1
+
+
+def test_head_on_in_the_open_the_chairs_pass_each_other() -> None:
+    scene = Scene.from_arrays([], [], [], [], walls=room(12, 8))
+    result = run_named(scene, [(CHAIR, (2.0, 4.0, 0.0), (10.0, 4.0)), (CHAIR, (10.0, 4.0, math.pi), (2.0, 4.0))])
+    assert all(run.arrived for run in result.chairs)
+
+
+def test_four_way_crossing_in_the_care_home_hall() -> None:
+    half = math.pi / 2
+    rows = [(CARE_CHAIR, (16.5, 2.5, half), (16.5, 11.0)), (CARE_CHAIR, (16.5, 11.0, -half), (16.5, 2.5)),
+            (CARE_CHAIR, (12.5, 6.0, 0.0), (21.0, 8.5)), (CARE_CHAIR, (21.0, 8.5, math.pi), (12.5, 6.0))]
+    result = simulate_fleet(CARE_SCENE, rows, CARE_GAINS)
+    assert_fleet_invariants(result, [r[0] for r in rows], CARE_SCENE, 0.05, FleetSettings())
+    assert all(run.arrived for run in result.chairs), [run.reason for run in result.chairs]
+
+
+def test_eight_chairs_to_the_dining_room_at_once_each_to_its_own_spot() -> None:
+    park = CARE_HOME.destination("chair park").spot_poses()
+    dining = CARE_HOME.destination("dining room").spot_poses()
+    assert len(park) >= 8 and len(dining) >= 8
+    spots: list[int] = []
+    for _ in range(8):
+        spot = choose_spot(dining, CARE_CHAIR.protective_radius, np.empty((0, 3)), spots)
+        assert spot is not None
+        spots.append(spot)
+    assert sorted(spots) == list(range(8))
+    rows = [(CARE_CHAIR, park[i], dining[spots[i]][:2]) for i in range(8)]
+    result = simulate_fleet(CARE_SCENE, rows, CARE_GAINS, headings=[dining[s][2] for s in spots], record=True)
+    assert_fleet_invariants(result, [r[0] for r in rows], CARE_SCENE, 0.05, FleetSettings())
+    assert all(run.arrived for run in result.chairs), [run.reason for run in result.chairs]
+    for run, spot in zip(result.chairs, spots, strict=True):
+        x, y, theta = dining[spot]
+        assert math.hypot(run.final_pose[0] - x, run.final_pose[1] - y) < 0.1
+        assert abs(math.remainder(run.final_pose[2] - theta, 2 * math.pi)) <= math.radians(5.0)
+
+
+def test_a_spot_where_a_chair_is_parked_is_not_chosen_and_a_goal_there_is_refused() -> None:
+    dining = CARE_HOME.destination("dining room").spot_poses()
+    r = CARE_CHAIR.protective_radius
+    standing = np.array([[dining[0][0] + 0.3, dining[0][1], r]])
+    assert choose_spot(dining, r, standing) == 1
+    assert choose_spot(dining, r, standing, claimed=[1]) == 2
+    everywhere = np.array([[x, y, r] for x, y, _ in dining])
+    assert choose_spot(dining, r, everywhere) is None
+    fleet = Fleet(CARE_SCENE, CARE_GAINS)
+    fleet.place("parked", CARE_CHAIR, dining[0])
+    fleet.place("sent", CARE_CHAIR, (16.5, 6.0, 0.0))
+    why = fleet.start_trip("sent", dining[0][:2])
+    assert why is not None and "chair parked stands at the goal" in why
+    result = simulate_fleet(CARE_SCENE, [(CARE_CHAIR, (16.5, 6.0, 0.0), dining[0][:2])], CARE_GAINS,
+                            parked=[(CARE_CHAIR, dining[0])])
+    assert result.chairs[0].status is Status.REJECTED
+    assert "parked at the goal" in result.chairs[0].reason
+
+
+def test_a_parked_chair_in_a_corridor_is_routed_round_or_waited_for_with_a_reason() -> None:
+    # A corridor 2.6 m wide: room to pass a chair parked against one side, none past one in the middle.
+    walls = room(14, 2.8)
+    side = run_named(Scene.from_arrays([], [], [], [], walls=walls), [(CHAIR, (1.0, 1.4, 0.0), (13.0, 1.4))],
+                     parked=[(CHAIR, (7.0, 0.75, 0.0))])
+    assert side.chairs[0].arrived
+    # In the middle of a corridor one chair wide plus a bit: no way past; it waits, says why, gives up.
+    narrow = Scene.from_arrays([], [], [], [], walls=room(14, 1.7))
+    blocked = run_named(narrow, [(CHAIR, (1.0, 0.85, 0.0), (13.0, 0.85))], parked=[(CHAIR, (7.0, 0.85, 0.0))],
+                        settings=FleetSettings(traffic_wait_s=20.0))
+    run = blocked.chairs[0]
+    assert run.status in (Status.TIMEOUT, Status.REJECTED)
+    assert "chair 1" in run.reason
+
+
+def test_a_final_heading_is_reached_by_turning_in_place() -> None:
+    scene = Scene.from_arrays([], [], [], [], walls=room(8, 6))
+    for heading in (0.0, 1.2, math.pi, -2.0):
+        result = run_named(scene, [(CHAIR, (2.0, 3.0, 0.0), (6.0, 3.0))], headings=[heading])
+        run = result.chairs[0]
+        assert run.arrived
+        assert abs(math.remainder(run.final_pose[2] - heading, 2 * math.pi)) <= math.radians(5.0)
+        assert math.hypot(run.final_pose[0] - 6.0, run.final_pose[1] - 3.0) < 0.1
+        turning = run.trace[run.trace[:, 9] == 3]
+        if abs(heading) > 0.5:
+            assert len(turning), "the turn is done in place at the end"
+            # In place: wheels opposite (the axle centre does not move).
+            assert np.allclose(turning[:, 4], -turning[:, 5])
+
+
+def test_chairs_wait_for_each_other_with_a_reason_on_the_fleet() -> None:
+    door = [[6, 0, 6, 3.2, 0.12, 0.01], [6, 4.8, 6, 8, 0.12, 0.01]]
+    scene = Scene.from_arrays([], [], [], [], walls=room(12, 8, door), wall_labels=("outer",) * 4 + ("door wall",) * 2)
+    fleet = Fleet(scene, Gains(), dt=0.05)
+    fleet.place(1, CHAIR, (2.0, 4.0, 0.0))
+    fleet.place(2, CHAIR, (10.0, 4.3, math.pi))
+    assert fleet.start_trip(1, (10.0, 4.0), now=0.0, check_goal=False) is None
+    assert fleet.start_trip(2, (2.0, 4.0), now=0.0, check_goal=False) is None
+    commands = fleet.tick(0.0)
+    reasons = {c.chair: c.waiting_for for c in commands.values()}
+    assert reasons[1] is None
+    assert reasons[2] is not None
+    assert reasons[2].startswith("waiting for chair 1 to clear the passage by the door wall at (6.0, ")
+    assert commands[2].phase is Phase.WAITING and commands[2].waiting_chair == 1
+
+
+def test_fleet_cli_prints_one_json_line_and_exits_zero_when_all_arrive() -> None:
+    command = [sys.executable, "-m", "planner", "fleet", "care_home", "--chair", "16.5,1.6,1.57:dining room",
+               "--chair", "21.0,8.5,3.14:entrance", "--json"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert set(summary) >= {"chairs", "min_pair_distance", "waits"}
+    assert summary["min_pair_distance"] > 0
+    first = summary["chairs"][0]
+    assert set(first) >= {"status", "reason", "time_s", "path_length", "spot"}
+    assert first["status"] == "arrived" and first["spot"] == 0
+    assert summary["chairs"][1]["status"] == "arrived"
+
+
+def test_fleet_cli_refuses_bad_chairs_with_the_flag_named() -> None:
+    from planner.cli import main
+
+    assert main(["fleet", "care_home", "--chair", "16.5,1.6:dining room"]) == 2
+    assert main(["fleet", "care_home", "--chair", "16.5,1.6,0"]) == 2
+    assert main(["fleet", "care_home", "--chair", "16.5,1.6,0:kitchen"]) == 2
+
+
+@pytest.mark.parametrize("point", [(14.0, 6.0), (19.0, 8.5), (9.5, 12.5), (5.0, 13.5), (22.0, 13.5)])
+def test_doors_and_the_corridor_are_narrow_and_the_hall_is_not(point: tuple[float, float]) -> None:
+    fleet = Fleet(CARE_SCENE, CARE_GAINS)
+    passages = fleet.passages(CARE_CHAIR.protective_radius)
+    assert passages.is_narrow(*point)
+    for wide in ((16.5, 6.0), (9.5, 6.0), (26.0, 3.0)):
+        assert not passages.is_narrow(*wide)
