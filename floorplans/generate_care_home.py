@@ -198,9 +198,9 @@ NORTH, SOUTH, EAST, WEST = math.pi / 2, -math.pi / 2, 0.0, math.pi
 #: the way a chair drives in from the aisle: turning round in place there would swing the chair's centre
 #: point (η ahead of the axle) into its neighbours or the wall.
 CHAIR_PARK: list[Spot] = [
-    (24.85, 0.8, SOUTH), (26.1, 0.8, SOUTH), (27.35, 0.8, SOUTH), (28.6, 0.8, SOUTH),
+    (25.0, 0.8, SOUTH), (26.25, 0.8, SOUTH), (27.5, 0.8, SOUTH), (28.75, 0.8, SOUTH),
     (29.15, 2.9, EAST), (29.15, 4.15, EAST),
-    (24.75, 2.9, WEST), (24.75, 4.15, WEST),
+    (24.9, 2.9, WEST), (24.9, 4.15, WEST),
 ]
 
 
@@ -429,6 +429,36 @@ def design_problems(plan: FloorPlan, margin: float = 0.15) -> list[str]:
                 problems.append(f"{disk.label} at ({disk.x}, {disk.y}) cuts into {w.label}")
     problems += loose_wall_ends(plan)
     problems += spot_reachability_problems(plan)
+    problems += spot_turn_problems(plan)
+    return problems
+
+
+#: A chair arriving at a spot this far off its heading must still be able to turn to it there.
+TURN_ROOM_DEG = 60.0
+
+
+def spot_turn_problems(plan: FloorPlan, room_deg: float = TURN_ROOM_DEG) -> list[str]:
+    """Spots with a heading where a chair of the plan's size, arriving up to `room_deg` off it, cannot turn
+    in place to it: the turn swings the centre point round the axle (η behind it), and the chair's disk
+    must stay clear of every obstacle on that arc."""
+    from floorplans.planning import plan_gains, plan_scene
+
+    scene = plan_scene(plan, plan_gains(plan))
+    eta = CHAIR["eta"]
+    problems = []
+    for destination in plan.destinations:
+        for k, (x, y, theta) in enumerate(destination.spot_poses()):
+            if theta is None:
+                continue
+            axle = (x - eta * math.cos(theta), y - eta * math.sin(theta))
+            for offset in range(-int(room_deg), int(room_deg) + 1, 5):
+                phi = theta + math.radians(offset)
+                cx, cy = axle[0] + eta * math.cos(phi), axle[1] + eta * math.sin(phi)
+                gap = scene.min_clearance(cx, cy, PROTECTIVE_RADIUS)
+                if gap <= 0.02:
+                    problems.append(f"spot {k} ({x:g}, {y:g}) of {destination.name!r}: a chair arriving {offset}° off "
+                                    f"its heading has {gap:.3f} m to turn in")
+                    break
     return problems
 
 

@@ -44,7 +44,7 @@ import numpy as np
 
 from planner import kernels
 from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
-from planner.routing import NoRoute, Router
+from planner.routing import MARGINS, NoRoute, Router
 from planner.simulation import (
     DEFAULT_DT,
     Status,
@@ -68,6 +68,9 @@ from planner.traffic import (
 )
 
 Pose = tuple[float, float, float]
+
+#: A goal with a heading is approached from this many protective radii behind it, along the heading.
+APPROACH_RADII = 1.2
 
 
 @dataclass(frozen=True)
@@ -192,6 +195,14 @@ class _Trip:
     time_limit_given: bool = False
 
 
+# Columns of the fleet's per-chair arrays.
+_X, _Y, _RADIUS, _CAP = 0, 1, 2, 3
+_ROW = 8
+#: Other chairs farther than this (gap between disks, m) are left out of a chair's L and of its safety
+#: check for the tick — unless they could come that close within it (then they are in).
+INFLUENCE_M = 1.5
+
+
 class _Member:
     """A chair on the floor: its geometry, kernel parameters, pose and committed motion."""
 
@@ -202,11 +213,32 @@ class _Member:
         self.radius = geometry.protective_radius
         self.params = parameter_vector(geometry, gains)
         self.inflated = inflated
+        # Its row of the fleet's arrays (x, y, r_w, capsule x0, y0, x1, y1, reach): set by Fleet._reindex.
+        self.row = np.zeros(_ROW)
+        self.index = -1
         self.pose = pose
         # The committed capsule: from (x0, y0) to (x1, y1), the chair's disk straying `reach` from it.
         self.capsule = (pose[0], pose[1], pose[0], pose[1], 0.0)
         self.trip: _Trip | None = None
         self.previous_speed = 0.0
+
+    @property
+    def pose(self) -> Pose:
+        return self._pose
+
+    @pose.setter
+    def pose(self, value: Pose) -> None:
+        self._pose = value
+        self.row[_X], self.row[_Y] = value[0], value[1]
+
+    @property
+    def capsule(self) -> tuple[float, float, float, float, float]:
+        return self._capsule
+
+    @capsule.setter
+    def capsule(self, value: tuple[float, float, float, float, float]) -> None:
+        self._capsule = value
+        self.row[_CAP:_CAP + 5] = value
 
     @property
     def phase(self) -> Phase:
@@ -249,6 +281,21 @@ class Fleet:
         self._inflated: dict[float, _Inflated] = {}
         self._starts = 0
         self.now = 0.0
+        self._rows = np.zeros((0, _ROW))  # one row per chair (views of it live in each member)
+        self._order: list[_Member] = []
+        self._fastest = 0.0  # the largest top speed of any chair on the floor, m/s
+
+    def _reindex(self) -> None:
+        """Rebuild the per-chair arrays after a chair joined or left (each member writes through its row)."""
+        self._order = list(self._members.values())
+        rows = np.zeros((len(self._order), _ROW))
+        for index, member in enumerate(self._order):
+            rows[index] = member.row
+            rows[index, _RADIUS] = member.radius
+            member.row = rows[index]
+            member.index = index
+        self._rows = rows
+        self._fastest = max((m.geometry.max_linear_speed for m in self._order), default=0.0)
 
     # ----- the floor ------------------------------------------------------------------------------
 
@@ -287,11 +334,13 @@ class Fleet:
             raise InvalidParameter("chair", f"chair {chair_id} is on a trip; its geometry cannot change now")
         self._members[chair_id] = _Member(chair_id, geometry, self.gains, pose3,
                                           self._inflated_for(geometry.protective_radius))
+        self._reindex()
 
     def remove(self, chair_id: Hashable) -> None:
         """The chair leaves the floor (deleted, moved to another plan)."""
         self.claims.release_chair(chair_id)
-        self._members.pop(chair_id, None)
+        if self._members.pop(chair_id, None) is not None:
+            self._reindex()
 
     def chair_ids(self) -> list[Hashable]:
         return list(self._members)
@@ -464,39 +513,50 @@ class Fleet:
         ob = member.inflated
         x, y, _ = member.pose
         gap = float(kernels.clearance(x, y, ob.ox, ob.oy, ob.R, ob.walls))
-        pair = math.inf
-        for other in self._members.values():
-            if other is not member:
-                pair = min(pair, math.hypot(other.pose[0] - x, other.pose[1] - y) - other.radius - member.radius)
-        return gap, pair
+        if len(self._order) < 2:
+            return gap, math.inf
+        rows = self._rows
+        gaps = np.hypot(rows[:, _X] - x, rows[:, _Y] - y) - rows[:, _RADIUS] - member.radius
+        gaps[member.index] = math.inf
+        return gap, float(gaps.min())
+
+    def _near(self, member: _Member) -> np.ndarray:
+        """Indices of the other chairs that matter to `member` this tick: within INFLUENCE_M, or able to
+        come within the pair margin before the next tick (both at top speed, with room to spare)."""
+        rows = self._rows
+        x, y, _ = member.pose
+        reach = max(INFLUENCE_M, self.settings.pair_margin + 1.5 * (member.geometry.max_linear_speed
+                                                                      + self._fastest) * self.dt + 0.2)
+        # Distance to the nearer end of each capsule (a chair may be anywhere along it).
+        to_start = np.hypot(rows[:, _CAP] - x, rows[:, _CAP + 1] - y)
+        to_end = np.hypot(rows[:, _CAP + 2] - x, rows[:, _CAP + 3] - y)
+        gaps = np.minimum(to_start, to_end) - rows[:, _CAP + 4] - rows[:, _RADIUS] - member.radius
+        gaps[member.index] = math.inf
+        return np.flatnonzero(gaps < reach)
 
     def _obstacles(self, member: _Member) -> tuple[np.ndarray, ...]:
-        """Kernel arrays for one chair: the floor's obstacles and the other chairs as disks (MO_ij), and
-        the other chairs' committed capsules."""
+        """Kernel arrays for one chair: the floor's obstacles and the nearby other chairs as disks
+        (MO_ij), and those chairs' committed capsules."""
         ob = member.inflated
-        others = [m for m in self._members.values() if m is not member]
-        if not others:
+        near = self._near(member) if len(self._order) > 1 else np.empty(0, dtype=np.int64)
+        member.near = near
+        if near.size == 0:
             return (*ob.args(), kernels.NO_CAPS)
-        ox = np.empty(ob.ox.size + len(others))
-        oy = np.empty_like(ox)
-        R = np.empty_like(ox)
-        beta = np.empty_like(ox)
-        n = ob.ox.size
-        ox[:n], oy[:n], R[:n], beta[:n] = ob.ox, ob.oy, ob.R, ob.beta
-        caps = np.empty((len(others), kernels.N_CAP_COLS))
-        for k, other in enumerate(others):
-            ox[n + k], oy[n + k] = other.pose[0], other.pose[1]
-            R[n + k] = other.radius + member.radius
-            beta[n + k] = self.settings.beta_chair
-            caps[k] = (*other.capsule[:4], other.capsule[4],
-                       other.radius + member.radius + self.settings.pair_margin)
-        return ox, oy, R, R * R, beta, ob.walls, caps
+        rows = self._rows[near]
+        R_chairs = rows[:, _RADIUS] + member.radius
+        R = np.concatenate([ob.R, R_chairs])
+        caps = np.empty((near.size, kernels.N_CAP_COLS))
+        caps[:, :5] = rows[:, _CAP:_CAP + 5]
+        caps[:, kernels.K_NEED] = R_chairs + self.settings.pair_margin
+        return (np.concatenate([ob.ox, rows[:, _X]]), np.concatenate([ob.oy, rows[:, _Y]]), R, R * R,
+                np.concatenate([ob.beta, np.full(near.size, self.settings.beta_chair)]), ob.walls, caps)
 
     def _member_of_cap(self, member: _Member, index: int) -> _Member | None:
-        if index < 0:
+        """The chair behind row `index` of the capsules `_obstacles` last gave this member."""
+        near = getattr(member, "near", None)
+        if index < 0 or near is None or index >= near.size:
             return None
-        others = [m for m in self._members.values() if m is not member]
-        return others[index] if index < len(others) else None
+        return self._order[int(near[index])]
 
     def _tick_one(self, member: _Member) -> FleetCommand:
         trip = member.trip
@@ -800,7 +860,10 @@ class Fleet:
         start = point_at(trip.route, max(claim.stretch.start_s, trip.progress))
         if trip.progress >= claim.stretch.start_s:
             start = np.array([member.pose[0], member.pose[1]])
+        # Off the way of the chair waited for: its claimed stretch and wherever it goes after it.
         avoid = [] if blocker is None else [blocker.samples]
+        if other is not None and other.trip is not None:
+            avoid.append(self._remaining_line(other))
         place = self._waiting_place(member, start, avoid, other)
         self._drive_to_hold(member, place)
 
@@ -1067,21 +1130,26 @@ class Fleet:
         self._set_route(member, points)
 
     def _break_cycles(self) -> None:
-        """Chairs on trips waiting for each other in a ring (A for B, B for A, or longer): the one with the
-        lowest priority in the ring makes way for the chair that waits for it."""
+        """Chairs on trips waiting for each other in a ring (A for B, B for A, or longer). A chair waiting
+        for a passage another holds steps aside for that chair (the holder has the right of way);
+        otherwise the one with the lowest priority in the ring makes way for the chair that waits for it."""
         waits = {m.id: m.trip.waiting_chair for m in self._members.values()
-                 if m.trip is not None and m.trip.phase is Phase.WAITING and m.trip.resume in ("retry", "turn")
-                 and m.trip.waiting_chair is not None}
+                 if m.trip is not None and m.trip.phase is Phase.WAITING
+                 and m.trip.resume in ("retry", "turn", "claim") and m.trip.waiting_chair is not None}
         for start in list(waits):
             ring = [start]
             while ring[-1] in waits and len(ring) <= len(waits):
                 nxt = waits[ring[-1]]
                 if nxt == start:
                     members = [self._members[c] for c in ring]
-                    lowest = max(members, key=lambda m: m.trip.priority if m.trip is not None else (0.0, 0.0, 0))
-                    index = ring.index(lowest.id)
-                    waiting_for_lowest = ring[index - 1]
-                    self._make_way(lowest, waiting_for_lowest)
+                    claimants = [m for m in members if m.trip is not None and m.trip.resume == "claim"]
+                    if claimants:
+                        yielder = claimants[0]
+                        self._make_way(yielder, waits[yielder.id])
+                    else:
+                        lowest = max(members, key=lambda m: m.trip.priority if m.trip is not None else (0.0, 0.0, 0))
+                        index = ring.index(lowest.id)
+                        self._make_way(lowest, ring[index - 1])
                     for chair in ring:
                         waits.pop(chair, None)
                     break
@@ -1111,9 +1179,33 @@ class Fleet:
         self._stop_waiting(member)
         self._set_route(member, points)
 
+    def _with_approach(self, member: _Member, points: np.ndarray) -> np.ndarray:
+        """With a final heading: a waypoint `APPROACH_RADII` r_w behind the goal along that heading, so the
+        chair drives its last stretch facing the way it must end and the turn in place there is small
+        (left out where it is not clear, or not in plain sight of the goal and of the point before it)."""
+        trip = member.trip
+        assert trip is not None
+        if trip.heading is None or not self.routing or points.shape[0] == 0:
+            return points
+        gx, gy = trip.goal
+        back = APPROACH_RADII * member.radius
+        px, py = gx - back * math.cos(trip.heading), gy - back * math.sin(trip.heading)
+        previous = points[-2] if points.shape[0] > 1 else np.array(member.pose[:2])
+        if math.hypot(px - previous[0], py - previous[1]) < 0.5 * back or math.hypot(
+                gx - previous[0], gy - previous[1]) < back:
+            return points  # already coming from there, or starting next to the goal
+        router = self.router(member.radius)
+        need = member.radius * (1.0 + MARGINS[-1])
+        ob = member.inflated
+        if (float(kernels.clearance(px, py, ob.ox, ob.oy, ob.R, ob.walls)) <= MARGINS[-1] * member.radius
+                or router.sight((px, py), (gx, gy)) < need or router.sight(previous, (px, py)) < need):
+            return points
+        return np.vstack([points[:-1], [[px, py]], points[-1:]])
+
     def _set_route(self, member: _Member, points: np.ndarray) -> None:
         trip = member.trip
         assert trip is not None
+        points = self._with_approach(member, points)
         x, y, _ = member.pose
         self.claims.release_chair(member.id)
         trip.claim = None

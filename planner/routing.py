@@ -61,24 +61,33 @@ class Route:
 
 
 @njit(**_JIT)
+def _stamp_disks(field, x0, y0, cell, xs, ys, rs, cap):
+    """`field` with the disks (xs, ys, rs) added as obstacles (in place): each cell's clearance becomes the
+    smaller of its own and its distance to every disk's surface, within `cap` of the disk."""
+    ny, nx = field.shape
+    for k in range(xs.size):
+        reach = rs[k] + cap
+        i0 = max(0, int((xs[k] - reach - x0) / cell))
+        i1 = min(nx - 1, int((xs[k] + reach - x0) / cell) + 1)
+        j0 = max(0, int((ys[k] - reach - y0) / cell))
+        j1 = min(ny - 1, int((ys[k] + reach - y0) / cell) + 1)
+        for j in range(j0, j1 + 1):
+            py = y0 + (j + 0.5) * cell
+            for i in range(i0, i1 + 1):
+                px = x0 + (i + 0.5) * cell
+                gap = math.sqrt((px - xs[k]) ** 2 + (py - ys[k]) ** 2) - rs[k]
+                if gap < field[j, i]:
+                    field[j, i] = gap
+    return field
+
+
+@njit(**_JIT)
 def _clearance_field(x0, y0, cell, nx, ny, ox, oy, r, walls_raw, cap):
     """Distance from each cell centre to the nearest obstacle surface (negative inside), capped at
     `cap`. Each obstacle visits only the cells within `cap` of it, so the cost grows with the obstacles'
     count, not with the count times the grid."""
     field = np.full((ny, nx), cap)
-    for k in range(ox.size):
-        reach = r[k] + cap
-        i0 = max(0, int((ox[k] - reach - x0) / cell))
-        i1 = min(nx - 1, int((ox[k] + reach - x0) / cell) + 1)
-        j0 = max(0, int((oy[k] - reach - y0) / cell))
-        j1 = min(ny - 1, int((oy[k] + reach - y0) / cell) + 1)
-        for j in range(j0, j1 + 1):
-            py = y0 + (j + 0.5) * cell
-            for i in range(i0, i1 + 1):
-                px = x0 + (i + 0.5) * cell
-                gap = math.sqrt((px - ox[k]) ** 2 + (py - oy[k]) ** 2) - r[k]
-                if gap < field[j, i]:
-                    field[j, i] = gap
+    _stamp_disks(field, x0, y0, cell, ox, oy, r, cap)
     for k in range(walls_raw.shape[0]):
         ax, ay, bx, by = walls_raw[k, 0], walls_raw[k, 1], walls_raw[k, 2], walls_raw[k, 3]
         half = 0.5 * walls_raw[k, 4]
@@ -181,27 +190,6 @@ def _widest(field, start_j, start_i, goal_j, goal_i, neighbours):
                 best[jj, ii] = through
                 heapq.heappush(heap, (-through, jj * nx + ii))
     return -np.inf
-
-
-@njit(**_JIT)
-def _stamp_disks(field, x0, y0, cell, xs, ys, rs, cap):
-    """`field` with the disks (xs, ys, rs) added as obstacles (in place): each cell's clearance becomes the
-    smaller of its own and its distance to every disk's surface, within `cap` of the disk."""
-    ny, nx = field.shape
-    for k in range(xs.size):
-        reach = rs[k] + cap
-        i0 = max(0, int((xs[k] - reach - x0) / cell))
-        i1 = min(nx - 1, int((xs[k] + reach - x0) / cell) + 1)
-        j0 = max(0, int((ys[k] - reach - y0) / cell))
-        j1 = min(ny - 1, int((ys[k] + reach - y0) / cell) + 1)
-        for j in range(j0, j1 + 1):
-            py = y0 + (j + 0.5) * cell
-            for i in range(i0, i1 + 1):
-                px = x0 + (i + 0.5) * cell
-                gap = math.sqrt((px - xs[k]) ** 2 + (py - ys[k]) ** 2) - rs[k]
-                if gap < field[j, i]:
-                    field[j, i] = gap
-    return field
 
 
 def _as_disks(extra: np.ndarray | Sequence[Sequence[float]] | None) -> np.ndarray:

@@ -8,6 +8,7 @@ import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
@@ -37,6 +38,9 @@ from service.trips.views import router as trips_router
 
 log = logging.getLogger("service")
 
+#: A request meeting SQLite's write lock waits this long, then is answered 503 + Retry-After.
+REQUEST_BUSY_TIMEOUT_MS = 2000
+
 DESCRIPTION = """
 Drives autonomous wheelchairs around a care home with the Lyapunov-based control scheme of Kumar,
 Vanualailai & Prasad (PeerJ CS 2021). Lengths are metres, angles radians, wheel speeds rad/s, times
@@ -47,8 +51,12 @@ viewer keys may only read.
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
-    engine = make_engine(settings)
+    # Request handlers share one bounded pool; the control plane and the scheduler have their own small
+    # ones, so no burst of requests can make a trip's final status or a routine wait for a connection.
+    engine = make_engine(settings, busy_timeout_ms=REQUEST_BUSY_TIMEOUT_MS)
     session_factory = make_session_factory(engine)
+    control_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
+    scheduler_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -57,14 +65,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             recover_interrupted_trips(session)
         if not settings.parsed_api_keys:
             log.warning("no API keys configured (WHEELCHAIR_NAV_API_KEYS): every request will get 401")
-        runner = TripRunner(settings, session_factory)
+        # As many request threads as pooled connections: a handler never waits on its own pool's neighbours.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.db_pool_size
+        runner = TripRunner(settings, make_session_factory(control_engine))
         app.state.runner = runner
         await runner.start()
         # ----- routines scheduler (issue 4): fires routines while this process holds the lease -----
         app.state.eta_estimator = EtaEstimator(settings, runner.routers)
         scheduler = None
         if settings.scheduler_enabled:
-            scheduler = RoutineScheduler(settings, session_factory, runner, app.state.eta_estimator)
+            scheduler = RoutineScheduler(settings, make_session_factory(scheduler_engine), runner,
+                                         app.state.eta_estimator)
             scheduler.start()
         app.state.scheduler = scheduler
         # ----- end routines scheduler -----
@@ -74,7 +85,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if scheduler is not None:  # routines scheduler (issue 4): stop firing before the chairs stop
                 await asyncio.to_thread(scheduler.shutdown)
             await runner.shutdown()
-            engine.dispose()
+            for each in (engine, control_engine, scheduler_engine):
+                each.dispose()
 
     app = FastAPI(
         title="wheelchair-nav",

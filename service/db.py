@@ -10,6 +10,7 @@ import datetime as dt
 import logging
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -53,19 +54,26 @@ def utcnow() -> dt.datetime:
     return dt.datetime.now(dt.UTC)
 
 
-def _configure_sqlite_connection(dbapi_connection: Any, connection_record: Any) -> None:
+def _configure_sqlite_connection(dbapi_connection: Any, connection_record: Any, *,
+                                 busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_MS, max_pages: int | None = None) -> None:
     cursor = dbapi_connection.cursor()
     try:
         cursor.execute("PRAGMA journal_mode=WAL")
         cursor.execute("PRAGMA foreign_keys=ON")
-        cursor.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+        cursor.execute(f"PRAGMA busy_timeout={int(busy_timeout_ms)}")
         # WAL + NORMAL is durable across process crashes (only an OS crash can lose the last commits).
         cursor.execute("PRAGMA synchronous=NORMAL")
+        if max_pages is not None:
+            # A size cap (SQLITE_MAX_MB): past it writes fail as on a full disk, and are retried.
+            cursor.execute(f"PRAGMA max_page_count={int(max_pages)}")
     finally:
         cursor.close()
 
 
-def make_engine(settings: Settings) -> Engine:
+def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeout_s: float | None = None,
+                busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_MS) -> Engine:
+    """An engine with a bounded pool: at most ``pool_size`` connections (default: the request threads),
+    and a checkout that gives up after ``pool_timeout_s`` (answered 503 + Retry-After) instead of hanging."""
     url = settings.database_url
     connect_args: dict[str, Any] = {}
     is_sqlite = url.startswith("sqlite")
@@ -75,10 +83,15 @@ def make_engine(settings: Settings) -> Engine:
             path.parent.mkdir(parents=True, exist_ok=True)
         # Sessions move between the request thread pool and the runner's writer thread (never in parallel).
         connect_args["check_same_thread"] = False
-        connect_args["timeout"] = SQLITE_BUSY_TIMEOUT_MS / 1000
-    engine = create_engine(url, connect_args=connect_args, pool_pre_ping=not is_sqlite)
+        connect_args["timeout"] = busy_timeout_ms / 1000
+    options: dict[str, Any] = {}
+    if not (is_sqlite and settings.sqlite_path() is None):  # an in-memory database keeps its own pool
+        options.update(pool_size=pool_size or settings.db_pool_size, max_overflow=0,
+                       pool_timeout=settings.db_pool_timeout_s if pool_timeout_s is None else pool_timeout_s)
+    engine = create_engine(url, connect_args=connect_args, pool_pre_ping=not is_sqlite, **options)
     if is_sqlite:
-        event.listen(engine, "connect", _configure_sqlite_connection)
+        event.listen(engine, "connect", partial(_configure_sqlite_connection, busy_timeout_ms=busy_timeout_ms,
+                                                max_pages=settings.sqlite_max_pages()))
     return engine
 
 

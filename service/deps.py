@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -30,14 +30,9 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
     await run_in_threadpool(work.__exit__, None, None, None)
 
 
-async def get_read_session(request: Request) -> AsyncIterator[Session]:
-    """A session for the small, hot reads (a trip, a chair) that run on the event loop itself.
-
-    In SQLite's WAL mode a read never waits for a lock and these take well under a millisecond, which
-    is cheaper than the two thread-pool hops a unit of work costs (~1 ms of CPU per request, measured)
-    and so leaves more of the loop to the control ticks. Nothing is written, so nothing is committed.
-    Large reads (telemetry, floor-plan documents) still go through ``SessionDep`` in the pool.
-    """
+def get_read_session(request: Request) -> Iterator[Session]:
+    """A session for reads, opened and closed on a request thread (never on an event loop: a read that
+    waits for a pooled connection must not hold up anything else). Nothing is written or committed."""
     session: Session = request.app.state.session_factory()
     try:
         yield session

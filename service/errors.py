@@ -10,6 +10,8 @@ from collections.abc import Sequence
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 
 Location = tuple[str | int, ...]
 
@@ -57,5 +59,21 @@ def _service_error_response(request: Request, error: Exception) -> JSONResponse:
     return JSONResponse(status_code=error.status_code, content={"detail": detail})
 
 
+#: Seconds a client is asked to wait before trying again when the database is busy.
+RETRY_AFTER_S = 1
+
+
+def _database_busy_response(request: Request, error: Exception) -> JSONResponse:
+    """A request that could not get a connection in time, or met a locked/full database: 503, try again."""
+    text = str(getattr(error, "orig", None) or error).splitlines()[0][:120]
+    if isinstance(error, OperationalError) and not any(word in text for word in ("locked", "busy", "full")):
+        # Not a passing condition (a broken schema, say): a 500 that says so.
+        return JSONResponse(status_code=500, content={"detail": f"database error: {text}"})
+    return JSONResponse(status_code=503, headers={"Retry-After": str(RETRY_AFTER_S)},
+                        content={"detail": f"the database is busy ({text}); try again in {RETRY_AFTER_S} s"})
+
+
 def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ServiceError, _service_error_response)
+    app.add_exception_handler(PoolTimeoutError, _database_busy_response)
+    app.add_exception_handler(OperationalError, _database_busy_response)

@@ -20,8 +20,11 @@ class Health(BaseModel):
 
 
 class Readiness(BaseModel):
-    status: str = Field(description="'ready' when the database answers, else 'unavailable'")
+    status: str = Field(description="'ready' when the database answers and takes writes, else 'unavailable'")
     database: bool = Field(description="whether a SELECT 1 on the database succeeded")
+    writes: bool = Field(description="whether the control plane's last database write succeeded (a full "
+                         "disk or a locked database makes it retry, and the service not ready)")
+    detail: str | None = Field(default=None, description="what is wrong, when something is")
 
 
 @public_router.get("/healthz", response_model=Health)
@@ -32,10 +35,19 @@ async def healthz() -> Health:
 
 @router.get("/readyz", response_model=Readiness, responses={503: {"model": Readiness}})
 def readyz(request: Request) -> JSONResponse:
-    """The database is reachable."""
+    """The database is reachable and the control plane can write to it (telemetry, trips' final status)."""
     reachable = database_is_reachable(request.app.state.engine)
-    body = Readiness(status="ready" if reachable else "unavailable", database=reachable)
-    return JSONResponse(body.model_dump(), status_code=200 if reachable else 503)
+    writer = request.app.state.runner.store.writer
+    ready = reachable and writer.healthy
+    detail = None
+    if not reachable:
+        detail = "the database does not answer"
+    elif not writer.healthy:
+        detail = f"database writes fail and are being retried: {writer.last_error}"
+    body = Readiness(status="ready" if ready else "unavailable", database=reachable, writes=writer.healthy,
+                     detail=detail)
+    return JSONResponse(body.model_dump(), status_code=200 if ready else 503,
+                        headers=None if ready else {"Retry-After": "5"})
 
 
 @router.get("/metrics", response_class=PlainTextResponse)

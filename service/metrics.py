@@ -66,6 +66,11 @@ class RunnerMetrics:
         self.telemetry_samples_total = 0
         self.telemetry_batch_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0))
         self.active_trips = 0
+        self.telemetry_samples_shed_total = 0
+        self.db_write_failures_total = 0
+        self.writer_pending_samples = 0
+        self.stranded_trips_total = 0
+        self.emergency_stops_total = 0
         self.gc_pause_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5))
         self._gc_started: float | None = None
         self._lock = threading.Lock()  # for the counters touched from the writer thread
@@ -181,6 +186,36 @@ class RunnerMetrics:
             "counter",
             "telemetry batch transactions",
             [("", self.telemetry_batches_total)],
+        )
+        metric(
+            "wheelchair_nav_telemetry_samples_shed_total",
+            "counter",
+            "telemetry samples dropped because the database writer fell behind (the trips went on)",
+            [("", self.telemetry_samples_shed_total)],
+        )
+        metric(
+            "wheelchair_nav_db_write_failures_total",
+            "counter",
+            "database writes of the control plane that failed and were retried",
+            [("", self.db_write_failures_total)],
+        )
+        metric(
+            "wheelchair_nav_writer_pending_samples",
+            "gauge",
+            "telemetry samples waiting for the database writer",
+            [("", self.writer_pending_samples)],
+        )
+        metric(
+            "wheelchair_nav_stranded_trips_total",
+            "counter",
+            "queued or running trips no task was driving, ended by the supervisor",
+            [("", self.stranded_trips_total)],
+        )
+        metric(
+            "wheelchair_nav_emergency_stops_total",
+            "counter",
+            "emergency stops received",
+            [("", self.emergency_stops_total)],
         )
         histogram(
             "wheelchair_nav_telemetry_batch_seconds",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
@@ -78,6 +79,21 @@ class Settings(BaseSettings):
         description="a trip is stopped and failed after this many times its pre-flight time (+30 s)",
     )
     health_check_s: float = Field(default=1.0, gt=0, description="seconds between driver health checks on a trip")
+    db_pool_size: int = Field(
+        default=16, ge=1, le=256,
+        description="database connections for request handlers; also the number of request threads, so a "
+        "handler never waits for a connection another thread of its own pool holds",
+    )
+    db_pool_timeout_s: float = Field(
+        default=2.0, gt=0, le=60,
+        description="seconds a request waits for a database connection before it is answered 503 with "
+        "Retry-After (instead of hanging)",
+    )
+    sqlite_max_mb: float | None = Field(
+        default=None, gt=0,
+        description="cap on the SQLite file's size, MB (none by default): writes past it fail as on a full "
+        "disk — the control plane retries them and /readyz says 503 — instead of filling the disk",
+    )
     host: str = Field(default="127.0.0.1", description="address `serve` binds to")
     port: int = Field(default=8000, ge=0, le=65535, description="port `serve` listens on")
     log_level: str = Field(default="info", description="uvicorn/service log level")
@@ -86,6 +102,20 @@ class Settings(BaseSettings):
         default=True,
         description="plan a route of waypoints through free space before each trip (beyond the paper: plain "
         "LbCS is trapped behind walls); off drives straight at the destination with the paper's controller",
+    )
+    preflight_processes: int = Field(
+        default_factory=lambda: min(2, os.cpu_count() or 1), ge=0, le=64,
+        description="worker processes that run the pre-flights, off the control plane (0: threads of the "
+        "service process instead)",
+    )
+    routine_lead_s: float = Field(
+        default=30.0, ge=0, le=3600,
+        description="seconds before a routine's departure its trip is made and pre-flighted; the chair "
+        "still leaves at the departure time",
+    )
+    supervisor_s: float = Field(
+        default=2.0, gt=0, le=600,
+        description="seconds between the supervisor's looks for queued or running trips no task drives",
     )
     traffic_wait_s: float = Field(
         default=300.0,
@@ -163,6 +193,10 @@ class Settings(BaseSettings):
     def control_period_s(self) -> float:
         """Wall-clock seconds between two ticks of one trip."""
         return 1.0 / self.control_hz
+
+    def sqlite_max_pages(self) -> int | None:
+        """``sqlite_max_mb`` in SQLite pages (4096 bytes), or None."""
+        return None if self.sqlite_max_mb is None else max(16, int(self.sqlite_max_mb * 1e6 / 4096))
 
     def sqlite_path(self) -> Path | None:
         """The database file when the URL is a SQLite file, else None."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from sqlalchemy import select, update
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from floorplans import Chair as ChairProfile
@@ -106,23 +106,6 @@ def create_chair(session: Session, data: ChairCreate, runner: TripRunner | None 
     if runner is not None:
         chair_id, floorplan_id, pose = chair.id, chair.floorplan_id, chair.pose
         after_commit(session, lambda: runner.place_chair(floorplan_id, chair_id, size, pose))
-    return chair
-
-
-def emergency_stop(session: Session, chair_id: int, runner: TripRunner, reason: str | None) -> ChairRecord:
-    """Halt the chair now; its trip (if any) ends ``cancelled``; the chair stays ``stopped`` till released."""
-    get_chair(session, chair_id)  # 404 before anything happens
-    why = f"emergency stop: {reason}" if reason else "emergency stop"
-    # The runner halts the wheels first and finishes the trip in its own transaction; only then does
-    # this request write, so the two never hold SQLite's write lock against each other.
-    runner.emergency_stop(chair_id, why)
-    session.execute(
-        update(ChairRecord)
-        .where(ChairRecord.id == chair_id)
-        .values(status=ChairStatus.STOPPED.value, status_reason=why)
-    )
-    chair = session.get(ChairRecord, chair_id, populate_existing=True)
-    assert chair is not None
     return chair
 
 

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+import json
+import unicodedata
 
-from fastapi import APIRouter, Body, Depends, status
+from fastapi import APIRouter, Depends, Request, status
 from sqlalchemy.orm import Session
 
 from service.auth import authorize
@@ -12,6 +13,7 @@ from service.chairs import service
 from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import ChairCreate, ChairRead, Pose, StopRequest
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
+from service.errors import NotFoundError
 
 router = APIRouter(prefix="/chairs", tags=["chairs"], dependencies=[Depends(authorize)])
 
@@ -52,28 +54,75 @@ def create_chair(data: ChairCreate, session: SessionDep, runner: RunnerDep) -> C
 
 
 @router.get("", response_model=list[ChairRead])
-async def list_chairs(session: ReadSessionDep) -> list[ChairRead]:
+def list_chairs(session: ReadSessionDep) -> list[ChairRead]:
     chairs = service.list_chairs(session)
     trips = service.current_trip_ids(session, [chair.id for chair in chairs])
     return [to_read(chair, trips.get(chair.id)) for chair in chairs]
 
 
 @router.get("/{chair_id}", response_model=ChairRead, responses=_CHAIR_ID_DOC)
-async def get_chair(chair_id: int, session: ReadSessionDep) -> ChairRead:
+def get_chair(chair_id: int, session: ReadSessionDep) -> ChairRead:
     return _read_one(session, service.get_chair(session, chair_id))
 
 
-@router.post("/{chair_id}/stop", response_model=ChairRead, responses=_CHAIR_ID_DOC)
-def emergency_stop(
-    chair_id: int,
-    session: SessionDep,
-    runner: RunnerDep,
-    request: Annotated[StopRequest | None, Body()] = None,
-) -> ChairRead:
-    """Emergency stop: the wheels stop at once, the trip (if any) ends `cancelled` with the reason, and the
-    chair stays `stopped` until `POST /chairs/{id}/release`. Always allowed, also when already stopped."""
-    reason = request.reason if request else None
-    return _read_one(session, service.emergency_stop(session, chair_id, runner, reason))
+@router.post(
+    "/{chair_id}/stop",
+    response_model=ChairRead,
+    responses=_CHAIR_ID_DOC,
+    openapi_extra={
+        "requestBody": {
+            "required": False,
+            "content": {"application/json": {"schema": StopRequest.model_json_schema()}},
+            "description": "optional; any body is accepted — a reason that is not a short text is replaced",
+        }
+    },
+)
+async def emergency_stop(chair_id: int, request: Request, runner: RunnerDep) -> ChairRead:
+    """Emergency stop: the wheels stop at once — before the request's body is even read — the trip (if
+    any) ends `cancelled` with the reason, and the chair stays `stopped` until `POST /chairs/{id}/release`.
+    Always allowed, also when already stopped. The body is optional (`{"reason": "..."}`); a missing,
+    malformed, over-long or undecodable reason is replaced, never a cause to keep driving."""
+    runner.halt_now(chair_id)  # first: nothing below may delay it
+    reason = stop_reason(await _read_at_most(request, STOP_BODY_LIMIT))
+    why = f"emergency stop: {reason}" if reason else "emergency stop"
+    stored = await runner.emergency_stop_async(chair_id, why)
+    if stored is None:
+        raise NotFoundError(f"chair {chair_id} not found")
+    chair, trip_id = stored
+    return to_read(chair, trip_id)
+
+
+#: Bytes of an emergency stop's body that are read; the rest is ignored.
+STOP_BODY_LIMIT = 4096
+
+
+async def _read_at_most(request: Request, limit: int) -> bytes:
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk[: limit - len(body)]
+        if len(body) >= limit:
+            break
+    return bytes(body)
+
+
+def stop_reason(body: bytes) -> str | None:
+    """The reason of an emergency stop's body, if it is a short readable text; else a note saying so."""
+    if not body.strip():
+        return None
+    try:
+        data = json.loads(body.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        return "(the request's reason could not be read)"
+    reason = data.get("reason") if isinstance(data, dict) else None
+    if reason is None:
+        return None
+    if not isinstance(reason, str):
+        return "(the request's reason was not text)"
+    cleaned = "".join(ch for ch in unicodedata.normalize("NFC", reason.encode("utf-8", "replace").decode())
+                      if ch.isprintable() or ch == " ").strip()
+    if not cleaned:
+        return None
+    return cleaned if len(cleaned) <= 500 else cleaned[:497] + "..."
 
 
 @router.post(

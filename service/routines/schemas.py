@@ -228,7 +228,11 @@ class AgendaItem(BaseModel):
 class Agenda(BaseModel):
     date: dt.date = Field(description="the local day")
     timezone: str = Field(description="the IANA time zone the day is read in")
-    items: list[AgendaItem] = Field(description="that day's occurrences of every routine, in time order")
+    items: list[AgendaItem] = Field(description="that day's occurrences of every routine, in time order (a page)")
+    limit: int = Field(description="page size asked for")
+    offset: int = Field(description="occurrences skipped before this page")
+    has_more: bool = Field(description="whether more occurrences follow this page")
+    next_offset: int | None = Field(description="the offset of the next page, or null when this is the last")
 
 
 OUTCOME_OF_STATUS = {

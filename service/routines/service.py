@@ -18,9 +18,11 @@ How an occurrence lives (``process_routine``, run by the scheduler holding the l
 from __future__ import annotations
 
 import datetime as dt
+import heapq
+import itertools
 import logging
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING
 
 from sqlalchemy import func, select, update
@@ -73,6 +75,8 @@ log = logging.getLogger(__name__)
 
 # A waiting occurrence found this long past its deadline was not tried in time (the scheduler was down).
 LATE_SLACK_S = 5.0
+#: Occurrences on one page of the agenda unless asked otherwise (at most 1000).
+AGENDA_PAGE = 200
 _CHAIR_REASONS = {
     ChairStatus.BUSY.value: OccurrenceReason.CHAIR_BUSY,
     ChairStatus.STOPPED.value: OccurrenceReason.CHAIR_STOPPED,
@@ -586,9 +590,11 @@ def wake_times(session: Session, settings: Settings) -> dict[int, dt.datetime]:
             RoutineRecord.next_planned_at.is_not(None),
         )
     )
+    lead = dt.timedelta(seconds=settings.routine_lead_s)
     for routine in routines:
         assert routine.next_planned_at is not None
-        wakes[routine.id] = departure_of(routine, routine.next_planned_at, settings)
+        # Woken ahead of the departure: the trip is pre-flighted by then, and the chair leaves on time.
+        wakes[routine.id] = departure_of(routine, routine.next_planned_at, settings) - lead
     rows = session.execute(
         select(OccurrenceRecord.routine_id, OccurrenceRecord.next_attempt_at, OccurrenceRecord.due_at).where(
             OccurrenceRecord.status.in_(OPEN_OCCURRENCE_STATUSES)
@@ -629,9 +635,10 @@ def _record_due(
     grace = dt.timedelta(seconds=settings.routine_grace_s)
     recorded: list[OccurrenceRecord] = []
     cursor = routine.next_planned_at
+    lead = dt.timedelta(seconds=settings.routine_lead_s)
     while cursor is not None and len(recorded) < MAX_OCCURRENCES:
         due = departure_of(routine, cursor, settings)
-        if due > now:
+        if due - lead > now:
             break
         exists = session.scalar(
             select(OccurrenceRecord.id).where(
@@ -712,6 +719,7 @@ def _attempt(
             source=TripSource.ROUTINE,
             routine_id=routine.id,
             spot_deadline=occurrence.deadline_at,
+            depart_at=occurrence.due_at if occurrence.due_at > now else None,
         )
     except ConflictError as error:
         chair = session.get(ChairRecord, occurrence.chair_id)
@@ -755,12 +763,16 @@ def agenda(
     chair_id: int | None,
     settings: Settings,
     now: dt.datetime,
+    limit: int = AGENDA_PAGE,
+    offset: int = 0,
 ) -> Agenda:
-    """Every occurrence of every routine on the local day ``day``: recorded ones with their outcome, and
-    the ones still to come (``planned``, or ``skipped`` when a skip covers them)."""
+    """The local day ``day``'s occurrences of every routine in time order, ``limit`` of them from ``offset``:
+    recorded ones with their outcome, and the ones still to come (``planned``, or ``skipped`` when a skip
+    covers them). Only what the page needs is computed: the recorded rows are read in time order and
+    every routine's schedule is walked lazily, merged, and stopped once the page is full."""
     tz = zone(tz_name)
     start, end = local_day_bounds(day, tz)
-    items: list[AgendaItem] = []
+    wanted = offset + limit + 1  # one more than the page: is there a next one?
 
     # Cursors first, recorded rows second: an occurrence recorded in between then shows up in both (and is
     # taken from the rows), never in neither. (Reads here are not one snapshot.)
@@ -779,14 +791,17 @@ def agenda(
         .join(RoutineRecord, RoutineRecord.id == OccurrenceRecord.routine_id)
         .outerjoin(TripRecord, TripRecord.id == OccurrenceRecord.trip_id)
         .where(OccurrenceRecord.planned_at >= start, OccurrenceRecord.planned_at < end)
+        .order_by(OccurrenceRecord.planned_at, OccurrenceRecord.routine_id, OccurrenceRecord.id)
+        .limit(wanted)
     )
     if chair_id is not None:
         query = query.where(OccurrenceRecord.chair_id == chair_id)
+    recorded_items: list[AgendaItem] = []
     recorded: set[tuple[int, dt.datetime]] = set()
     for occurrence, routine, trip in session.execute(query):
         if not occurrence.manual:
             recorded.add((routine.id, occurrence.planned_at))
-        items.append(
+        recorded_items.append(
             AgendaItem(
                 routine_id=routine.id,
                 routine_name=routine.label or f"routine {routine.id}",
@@ -809,7 +824,7 @@ def agenda(
             )
         )
 
-    for routine in routines:
+    def planned_items(routine: RoutineRecord) -> Iterator[AgendaItem]:
         assert routine.next_planned_at is not None
         for planned in occurrences_of(routine).between(max(start, routine.next_planned_at), end):
             if (routine.id, planned) in recorded:
@@ -820,27 +835,32 @@ def agenda(
                 outcome, reason, detail = "skipped", OccurrenceReason.SKIPPED.value, skip_record.note
             else:
                 outcome, reason, detail = ("pending" if leaves <= now else "planned"), None, None
-            items.append(
-                AgendaItem(
-                    routine_id=routine.id,
-                    routine_name=routine.label or f"routine {routine.id}",
-                    label=routine.label,
-                    chair_id=routine.chair_id,
-                    destination=routine.destination,
-                    mode=RoutineMode(routine.mode),
-                    scheduled_at=planned.astimezone(tz),
-                    expected_departure=leaves.astimezone(tz),
-                    outcome=outcome,
-                    reason=reason,
-                    detail=detail,
-                    occurrence_id=None,
-                    manual=False,
-                    trip_id=None,
-                    trip_status=None,
-                    trip_reason=None,
-                    trip_started_at=None,
-                    trip_finished_at=None,
-                )
+            yield AgendaItem(
+                routine_id=routine.id,
+                routine_name=routine.label or f"routine {routine.id}",
+                label=routine.label,
+                chair_id=routine.chair_id,
+                destination=routine.destination,
+                mode=RoutineMode(routine.mode),
+                scheduled_at=planned.astimezone(tz),
+                expected_departure=leaves.astimezone(tz),
+                outcome=outcome,
+                reason=reason,
+                detail=detail,
+                occurrence_id=None,
+                manual=False,
+                trip_id=None,
+                trip_status=None,
+                trip_reason=None,
+                trip_started_at=None,
+                trip_finished_at=None,
             )
-    items.sort(key=lambda item: (item.scheduled_at, item.routine_id, item.occurrence_id or 0))
-    return Agenda(date=day, timezone=tz_name, items=items)
+
+    def order(item: AgendaItem) -> tuple[dt.datetime, int, int]:
+        return item.scheduled_at, item.routine_id, item.occurrence_id or 0
+
+    merged = heapq.merge(recorded_items, *(planned_items(r) for r in routines), key=order)
+    page = list(itertools.islice(merged, offset, wanted))
+    has_more = len(page) > limit
+    return Agenda(date=day, timezone=tz_name, items=page[:limit], limit=limit, offset=offset, has_more=has_more,
+                  next_offset=offset + limit if has_more else None)

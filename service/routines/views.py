@@ -173,6 +173,8 @@ def get_agenda(
     timezone: Annotated[
         str | None, Query(description="IANA time zone the day is read in; default the TIMEZONE setting")
     ] = None,
+    limit: Annotated[int, Query(ge=1, le=1000, description="page size")] = service.AGENDA_PAGE,
+    offset: Annotated[int, Query(ge=0, le=1_000_000, description="occurrences to skip")] = 0,
 ) -> Agenda:
     """The day's occurrences of every routine in time order: what is planned, and for the past ones the trip
     each made and how it ended — or why there was none (skipped, missed: chair busy, chair stopped, ...)."""
@@ -183,4 +185,5 @@ def get_agenda(
         raise InvalidInputError.at(("query", "timezone"), str(error)) from None
     now = utcnow()
     day = date or now.astimezone(zone(tz_name)).date()
-    return service.agenda(session, day, tz_name=tz_name, chair_id=chair_id, settings=settings, now=now)
+    return service.agenda(session, day, tz_name=tz_name, chair_id=chair_id, settings=settings, now=now, limit=limit,
+                          offset=offset)

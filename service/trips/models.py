@@ -65,6 +65,9 @@ class TripRecord(Base):
     waited_s: Mapped[float] = mapped_column(Float, default=0.0, comment="chair-clock s")
     preflight_status: Mapped[str | None] = mapped_column(String(20), default=None)
     preflight_eta_s: Mapped[float | None] = mapped_column(Float, default=None, comment="chair-clock s")
+    telemetry_shed: Mapped[int] = mapped_column(Integer, default=0, comment="samples lost to a lagging database")
+    depart_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None, comment="not before this (UTC)")
+    owner: Mapped[str | None] = mapped_column(String(100), default=None, comment="process driving it")
 
     start_x: Mapped[float | None] = mapped_column(Float, default=None)
     start_y: Mapped[float | None] = mapped_column(Float, default=None)

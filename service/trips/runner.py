@@ -31,6 +31,9 @@ import datetime as dt
 import gc
 import logging
 import math
+import os
+import secrets
+import socket
 import sys
 import threading
 from collections.abc import Coroutine
@@ -44,7 +47,6 @@ from sqlalchemy.orm import Session, sessionmaker
 from planner import (
     ChairGeometry,
     Controller,
-    FleetChairResult,
     FleetCommand,
     FleetSettings,
     Gains,
@@ -61,8 +63,9 @@ from service.drivers.registry import DriverRegistry
 from service.metrics import RunnerMetrics
 from service.planning import ChairSize, RouterCache, plan_key
 from service.settings import Settings
-from service.trips.floor import FloorLoop, FloorSnapshot
+from service.trips.floor import FloorLoop
 from service.trips.models import TripSource, TripStatus
+from service.trips.preflight import PreflightInput, PreflightPool
 from service.trips.store import Ending, Progress, SampleRow, TripJob, TripStore
 
 log = logging.getLogger(__name__)
@@ -75,6 +78,8 @@ HALT_TIMEOUT_S = 10.0
 TRIP_TIME_SLACK_S = 30.0
 # Wall-clock seconds between a spot-waiting trip's attempts to claim a spot.
 SPOT_RETRY_S = 1.0
+# A queued trip no process has taken after this long (wall-clock s) counts as stranded.
+STRANDED_AFTER_S = 10.0
 GIL_SWITCH_INTERVAL_S = 0.001
 PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
                Phase.PARKED: "driving"}
@@ -148,14 +153,6 @@ class ActiveTrip:
         )
 
 
-@dataclass(frozen=True)
-class Preflight:
-    """The pre-flight's verdict: the solo run (feasibility, the route) and the ETA with the fleet."""
-
-    run: FleetChairResult
-    eta_s: float  # chair-clock s, the waits for other chairs included
-
-
 class ControlPlane:
     """A thread running its own asyncio event loop: where the chairs are driven."""
 
@@ -202,6 +199,7 @@ class TripRunner:
         self.store = TripStore(session_factory, self.metrics)
         self.drivers = DriverRegistry(settings.time_scale)
         self.routers = RouterCache()
+        self.preflights = PreflightPool(settings.preflight_processes, self.routers)
         self._control: ControlPlane | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._by_trip: dict[int, ActiveTrip] = {}
@@ -211,6 +209,11 @@ class TripRunner:
         self._closing = False
         self._warned_speed_limit = False
         self._speed_limits: dict[ChairGeometry, tuple[float, float]] = {}
+        # Who drives a trip: written on the trip when this process takes it, so no other process's
+        # supervisor takes it for stranded.
+        self.owner = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
+        self._submitted: set[int] = set()  # handed over, not yet started on the control loop
+        self._supervisor: asyncio.Task[None] | None = None
 
     # ----- life cycle -------------------------------------------------------------------------------
 
@@ -232,6 +235,8 @@ class TripRunner:
     async def _start_on_control_plane(self) -> None:
         loop = asyncio.get_running_loop()
         self._flusher = loop.create_task(self._flush_periodically(), name="telemetry-flusher")
+        self._supervisor = loop.create_task(self._supervise(), name="supervisor")
+        self.preflights.start()
         if self.settings.warm_up_planner:
             # Compile the planner's kernels off the loop so the first trip's ticks are not held up.
             await asyncio.to_thread(_warm_up_planner, self.control_dt)
@@ -242,6 +247,7 @@ class TripRunner:
             return
         await asyncio.wrap_future(self._control.submit(self._shutdown_on_control_plane()))
         self._control.stop()
+        self.preflights.close()
         self.store.close()
         self.metrics.unwatch_garbage_collector()
 
@@ -254,18 +260,48 @@ class TripRunner:
             "the service shut down while the chair was on a trip; check the rider, then release the chair",
         )
         await asyncio.gather(*(self._halt(active, ending) for active in list(self._by_trip.values())))
-        if self._flusher is not None:
-            self._flusher.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._flusher
-        await self._flush_once()
+        for task in (self._flusher, self._supervisor):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+        self._flush_once()
 
     # ----- thread-safe API for request handlers -----------------------------------------------------
 
     def submit(self, trip_id: int, chair_id: int) -> None:
         """Start driving a committed ``queued`` trip (callable from any thread)."""
         loop = self._require_loop()
+        self._submitted.add(trip_id)
         loop.call_soon_threadsafe(self._start_trip, trip_id, chair_id)
+
+    def halt_now(self, chair_id: int) -> None:
+        """Stop the chair's wheels at once, before anything else is known or done (any thread; returns at
+        once). The trip's ending and the chair's state follow from ``emergency_stop``."""
+        self.metrics.emergency_stops_total += 1
+        self._require_loop().call_soon_threadsafe(self._halt_wheels, chair_id)
+
+    async def emergency_stop_async(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
+        """From an async handler: halt the chair, end its trip ``cancelled`` and keep it ``stopped`` (all on
+        the control plane and its own database connection); returns the chair as then stored, and its
+        active trip's id (None), or None when there is no such chair."""
+        future = asyncio.run_coroutine_threadsafe(self._emergency_stop(chair_id, reason), self._require_loop())
+        return await asyncio.wait_for(asyncio.wrap_future(future), HALT_TIMEOUT_S)
+
+    async def _emergency_stop(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
+        ending = Ending(TripStatus.CANCELLED, reason, ChairStatus.STOPPED, reason)
+        await self._halt_chair(chair_id, ending)
+        await self.store.call(self.store.stop_chair, chair_id, reason)
+        return await self.store.call(self.store.read_chair, chair_id)
+
+    def _halt_wheels(self, chair_id: int) -> None:
+        """On the control loop, first thing: no further command for this chair, and its wheels stopped."""
+        active = self._by_chair.get(chair_id)
+        if active is not None and active.floor is not None:
+            active.floor.end(chair_id, "emergency stop")
+        driver = active.driver if active is not None and active.driver is not None else self.drivers.get(chair_id)
+        if driver is not None:
+            asyncio.get_running_loop().create_task(driver.stop(), name=f"halt-{chair_id}")
 
     def cancel_trip(self, trip_id: int, reason: str) -> bool:
         """Stop the trip's chair and end it ``cancelled``; False when the runner is not driving it."""
@@ -348,6 +384,7 @@ class TripRunner:
     # ----- one trip (control loop) ------------------------------------------------------------------
 
     def _start_trip(self, trip_id: int, chair_id: int) -> None:
+        self._submitted.discard(trip_id)
         if trip_id in self._by_trip:
             return
         active = ActiveTrip(trip_id=trip_id, chair_id=chair_id)
@@ -446,7 +483,7 @@ class TripRunner:
             await asyncio.sleep(SPOT_RETRY_S)
 
     async def _run_trip(self, active: ActiveTrip) -> Ending | None:
-        job = await self.store.call(self.store.load_job, active.trip_id)
+        job = await self.store.call(self.store.load_job, active.trip_id, self.owner)
         if job is None:
             return None  # cancelled or finished by someone else before it started
         floor = self._floor_for(job)
@@ -471,15 +508,26 @@ class TripRunner:
         active.heading = job.goal_theta
 
         control_dt = self.control_dt
-        gains = floor.gains
         self.metrics.preflights_total += 1
         snapshot = floor.snapshot(job.chair_id)
-        preflight = await asyncio.to_thread(self._preflight, floor, job, floor.scene, geometry, gains, start,
-                                            control_dt, snapshot)
+        preflight = await self.preflights.run(PreflightInput(
+            job.plan, geometry, start, job.goal, job.goal_theta, snapshot.parked, snapshot.movers, control_dt,
+            self.fleet_settings, self.settings.routing))
         run = preflight.run
         if not run.arrived:
             return Ending(TripStatus.FAILED, f"pre-flight {run.status.value}: {run.reason}", ChairStatus.IDLE,
                           preflight_status=run.status.value)
+        if job.depart_at is not None and utcnow() < job.depart_at:
+            # Fired ahead so that the pre-flight is done in time: the chair leaves at its departure.
+            leave = job.depart_at
+            active.waiting_for = f"ready; leaves at {leave:%H:%M:%S} UTC (its scheduled departure)"
+            await self.store.call(self.store.set_waiting, job.trip_id, active.waiting_for, run.status.value)
+            await asyncio.sleep(max(0.0, (leave - utcnow()).total_seconds()))
+            active.waiting_for = None
+            moved = await driver.pose()
+            if math.hypot(moved[0] - start[0], moved[1] - start[1]) > 0.05:
+                return Ending(TripStatus.FAILED, "the chair moved while waiting to depart; send it again",
+                              ChairStatus.IDLE)
         route = run.route
         route_length = float(np.sum(np.hypot(*np.diff(route, axis=0).T))) if route.shape[0] > 1 else 0.0
         active.time_scale = driver.time_scale
@@ -530,37 +578,48 @@ class TripRunner:
             log.warning("controller asked for %.3g× the wheel-speed limit; scaled down", excess)
         return command.v_right / excess, command.v_left / excess
 
-    def _preflight(self, floor: FloorLoop, job: TripJob, scene: Scene, geometry: ChairGeometry, gains: Gains,
-                   start: Pose3, dt_s: float, snapshot: FloorSnapshot) -> Preflight:
-        """The whole trip simulated before the chair moves (worker thread): round the standing chairs and
-        the claimed spots; then, with the other chairs on trips moving too, for the ETA with their waits."""
-        solo = simulate_fleet(scene, [(geometry, start, job.goal)], gains, headings=[job.goal_theta],
-                              parked=list(snapshot.parked), dt=dt_s, settings=self.fleet_settings,
-                              routing=self.settings.routing, routers=floor.router, record=False)
-        run = solo.chairs[0]
-        eta = run.time_s
-        if run.arrived and snapshot.movers:
-            movers = list(snapshot.movers)
-            standing = [p for p in snapshot.parked if all(p[1][:2] != m[2] for m in movers)]
-            crowd = simulate_fleet(
-                scene, [(geometry, start, job.goal)] + [(g, pose, goal) for g, pose, goal, _ in movers], gains,
-                headings=[job.goal_theta] + [heading for *_, heading in movers], parked=standing, dt=dt_s,
-                settings=self.fleet_settings, routing=self.settings.routing, routers=floor.router, record=False)
-            if crowd.chairs[0].arrived:
-                eta = max(eta, crowd.chairs[0].time_s)
-        return Preflight(run, eta)
-
     # ----- telemetry batches (control loop) ---------------------------------------------------------
 
     async def _flush_periodically(self) -> None:
         while True:
             await asyncio.sleep(self.settings.telemetry_flush_s)
             try:
-                await self._flush_once()
+                self._flush_once()
             except Exception:
-                log.exception("telemetry batch failed; samples of this batch are lost, trips go on")
+                log.exception("could not hand telemetry to the writer; trips go on")
 
-    async def _flush_once(self) -> None:
+    async def _supervise(self) -> None:
+        """Trips queued or running in the database that no task drives (a failed hand-over, a crashed
+        task, a process that died before taking them) end with the reason, and their chairs are freed:
+        idle when it never moved, stopped (a caregiver checks the rider) when it was running."""
+        while True:
+            await asyncio.sleep(self.settings.supervisor_s)
+            try:
+                rows = await self.store.call(self.store.active_trips)
+                now = utcnow()
+                for trip_id, chair_id, status, owner, created_at in rows:
+                    if trip_id in self._by_trip or trip_id in self._submitted:
+                        continue
+                    mine = owner == self.owner
+                    if not mine and (owner is not None or (now - created_at).total_seconds() < STRANDED_AFTER_S):
+                        continue  # another process's, or just created and on its way here
+                    if status == TripStatus.RUNNING.value:
+                        ending = Ending(TripStatus.INTERRUPTED, "stranded: no task was driving the running trip "
+                                        "(found by the supervisor)", ChairStatus.STOPPED,
+                                        "a trip was left without a driver; check the rider, then release the chair")
+                    else:
+                        ending = Ending(TripStatus.FAILED, "stranded: the queued trip was never started (found by "
+                                        "the supervisor)", ChairStatus.IDLE)
+                    log.warning("trip %s %s: %s", trip_id, ending.status.value, ending.reason)
+                    await self.store.call(self.store.finish, trip_id, chair_id, ending, [], None, None)
+                    self.metrics.stranded_trips_total += 1
+                    self.metrics.trip_finished(ending.status.value)
+            except asyncio.CancelledError:
+                raise
+            except Exception:
+                log.exception("the supervisor's look at the trips failed; it tries again")
+
+    def _flush_once(self) -> None:
         samples: dict[int, list[SampleRow]] = {}
         progress: list[Progress] = []
         for active in self._by_trip.values():
@@ -574,7 +633,8 @@ class TripRunner:
                 if snapshot is not None:
                     progress.append(snapshot)
         if samples or progress:
-            await self.store.call(self.store.write_batch, samples, progress)
+            # Handed over, not awaited: the writer sheds what it cannot keep up with, never the loop.
+            self.store.writer.submit_telemetry(samples, progress)
 
 
 def _warm_up_planner(dt_s: float) -> None:

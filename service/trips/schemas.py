@@ -90,6 +90,11 @@ class TickStats(BaseModel):
     ticks: int = Field(description="control ticks run so far")
     late_ticks: int = Field(description="ticks that started later than one control period after their time")
     max_lateness_ms: float | None = Field(description="largest tick start delay, milliseconds")
+    samples_shed: int = Field(
+        default=0,
+        description="telemetry samples not stored because the database fell behind (the trip went on; "
+        "ticks = samples stored + samples shed)",
+    )
 
 
 class TripRead(BaseModel):

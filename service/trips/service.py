@@ -159,11 +159,13 @@ def navigate(
     source: TripSource = TripSource.ADHOC,
     routine_id: int | None = None,
     spot_deadline: dt.datetime | None = None,
+    depart_at: dt.datetime | None = None,
 ) -> TripRecord:
     """Create a ``queued`` trip and hand it to the runner once committed; 409 unless the chair is idle.
 
     ``spot_deadline``: how long a trip with ``wait`` may queue for a spot (routines: their grace period;
-    otherwise WAIT for TRAFFIC_WAIT_S).
+    otherwise TRAFFIC_WAIT_S). ``depart_at``: the chair does not move before then (a routine made ahead
+    of its departure, so that its pre-flight is done in time).
     """
     chair = session.get(ChairRecord, request.chair_id)
     if chair is None:
@@ -194,6 +196,7 @@ def navigate(
         wait_for_spot=bool(request.wait),
         spot_deadline=spot_deadline,
         goal_pending=taken is not None,
+        depart_at=depart_at,
         waiting_for=None if taken is None else waiting_text(goal.name, goal.x, goal.y, taken),
         status=TripStatus.QUEUED.value,
         source=source.value,

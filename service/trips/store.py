@@ -1,18 +1,15 @@
-"""Database work of the trip runner, done on one writer thread in the order it was asked for.
+"""Database work of the trip runner, done on its writer thread (``service.trips.writer``).
 
 A single thread means the runner's writes never compete with each other for SQLite's write lock and
-keep their order: a telemetry batch always lands before the trip's final status.
+keep their order: a trip's pending telemetry lands with (never after) its final status.
 """
 
 from __future__ import annotations
 
-import asyncio
 import datetime as dt
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import partial
 from typing import TypeVar
 
 from sqlalchemy import bindparam, insert, select, update
@@ -26,6 +23,7 @@ from service.floorplans.models import FloorPlanRecord
 from service.metrics import RunnerMetrics
 from service.planning import ChairSize
 from service.trips.models import ACTIVE_TRIP_STATUSES, TelemetrySampleRecord, TripRecord, TripStatus
+from service.trips.writer import DatabaseWriter
 
 T = TypeVar("T")
 
@@ -64,6 +62,7 @@ class TripJob:
     source: str = "adhoc"
     floor_chairs: tuple[FloorChair, ...] = ()
     goal_pending: bool = False  # queued until its spot or point is free (it was taken when asked for)
+    depart_at: dt.datetime | None = None  # the chair does not move before this (a routine fired ahead)
 
 
 @dataclass(frozen=True)
@@ -99,28 +98,70 @@ class TripStore:
     def __init__(self, session_factory: sessionmaker[Session], metrics: RunnerMetrics) -> None:
         self._session_factory = session_factory
         self._metrics = metrics
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trip-writer")
+        self.writer = DatabaseWriter(metrics, self.write_batch)
 
     async def call(self, function: Callable[..., T], *args: object) -> T:
-        loop = asyncio.get_running_loop()
-        return await loop.run_in_executor(self._executor, partial(function, *args))
+        """Run one of the operations below on the writer thread, ahead of telemetry; await the result."""
+        return await self.writer.call(function, *args)
 
-    def close(self) -> None:
-        self._executor.shutdown(wait=True)
+    def close(self, timeout_s: float = 8.0) -> None:
+        self.writer.close(timeout_s)
 
     # ----- operations (run on the writer thread) ------------------------------------------------
 
-    def load_job(self, trip_id: int) -> TripJob | None:
-        """The trip and its chair and plan, or None when the trip is no longer queued."""
+    def load_job(self, trip_id: int, owner: str) -> TripJob | None:
+        """The trip and its chair and plan, or None when the trip is no longer queued; the trip is marked
+        as this process's (``owner``) so that no other process's supervisor takes it for stranded."""
         with unit_of_work(self._session_factory) as session:
-            trip = session.get(TripRecord, trip_id)
-            if trip is None or trip.status != TripStatus.QUEUED:
+            found = self._queued(session, trip_id)
+            if found is None:
                 return None
-            chair = session.get(ChairRecord, trip.chair_id)
-            assert chair is not None
-            plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
-            assert plan_record is not None
-            return self._job(session, trip, chair, plan_record)
+            found[0].owner = owner
+            return self._job(session, *found)
+
+    def active_trips(self) -> list[tuple[int, int, str, str | None, dt.datetime]]:
+        """(id, chair id, status, owner, created at) of every queued or running trip."""
+        with unit_of_work(self._session_factory) as session:
+            rows = session.execute(
+                select(TripRecord.id, TripRecord.chair_id, TripRecord.status, TripRecord.owner,
+                       TripRecord.created_at).where(TripRecord.status.in_(ACTIVE_TRIP_STATUSES))
+            )
+            return [tuple(row) for row in rows]  # type: ignore[misc]
+
+    def stop_chair(self, chair_id: int, reason: str) -> None:
+        """An emergency stop of a chair with no trip in this process: it stays ``stopped`` until released."""
+        with unit_of_work(self._session_factory) as session:
+            session.execute(
+                update(ChairRecord)
+                .where(ChairRecord.id == chair_id)
+                .values(status=ChairStatus.STOPPED.value, status_reason=reason, updated_at=utcnow())
+                .execution_options(synchronize_session=False)
+            )
+
+    def read_chair(self, chair_id: int) -> tuple[ChairRecord, int | None] | None:
+        """The chair (detached) and its active trip's id, or None when there is no such chair."""
+        with unit_of_work(self._session_factory) as session:
+            chair = session.get(ChairRecord, chair_id)
+            if chair is None:
+                return None
+            trip_id = session.scalar(
+                select(TripRecord.id).where(TripRecord.chair_id == chair_id,
+                                            TripRecord.status.in_(ACTIVE_TRIP_STATUSES)).limit(1)
+            )
+            session.expunge(chair)
+            return chair, trip_id
+
+    @staticmethod
+    def _queued(session: Session, trip_id: int) -> tuple[TripRecord, ChairRecord, FloorPlanRecord] | None:
+        """A queued trip with its chair and its chair's plan (None: gone, or no longer queued)."""
+        trip = session.get(TripRecord, trip_id)
+        if trip is None or trip.status != TripStatus.QUEUED:
+            return None
+        chair = session.get(ChairRecord, trip.chair_id)
+        assert chair is not None  # foreign keys
+        plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
+        assert plan_record is not None
+        return trip, chair, plan_record
 
     @staticmethod
     def _job(session: Session, trip: TripRecord, chair: ChairRecord, plan_record: FloorPlanRecord) -> TripJob:
@@ -144,6 +185,7 @@ class TripStore:
             source=trip.source,
             floor_chairs=tuple(FloorChair(c.id, c.driver, c.size, c.pose, c.status) for c in others),
             goal_pending=trip.goal_pending,
+            depart_at=trip.depart_at,
         )
 
     def claim_goal(self, trip_id: int, live: dict[int, Pose3]) -> TripJob | str | None:
@@ -157,13 +199,10 @@ class TripStore:
         from service.trips.service import free_spot, parked_on, place_taken, waiting_text  # navigate's rules
 
         with unit_of_work(self._session_factory) as session:
-            trip = session.get(TripRecord, trip_id)
-            if trip is None or trip.status != TripStatus.QUEUED:
+            found = self._queued(session, trip_id)
+            if found is None:
                 return None
-            chair = session.get(ChairRecord, trip.chair_id)
-            assert chair is not None
-            plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
-            assert plan_record is not None
+            trip, chair, plan_record = found
             if not trip.goal_pending:
                 return self._job(session, trip, chair, plan_record)
             parked = [(cid, *live.get(cid, (x, y))[:2], r) for cid, x, y, r in
@@ -266,8 +305,12 @@ class TripStore:
         progress: Progress | None,
         final_pose: Pose3 | None,
     ) -> None:
-        """The trip's last samples, its final status and its chair's status and pose, in one transaction."""
+        """The trip's last samples (with those still pending on the writer), its final status and its
+        chair's status and pose, in one transaction."""
         started = time.perf_counter()
+        pending, pending_progress = self.writer.take_trip(trip_id)
+        samples = pending + samples
+        progress = progress or pending_progress
         with unit_of_work(self._session_factory) as session:
             self._write(session, {trip_id: samples} if samples else {}, [progress] if progress else [])
             values: dict[str, object] = {
@@ -275,6 +318,7 @@ class TripStore:
                 "reason": ending.reason,
                 "finished_at": utcnow(),
                 "waiting_for": None,
+                "telemetry_shed": self.writer.shed_for(trip_id),
             }
             if ending.preflight_status is not None:
                 values["preflight_status"] = ending.preflight_status
@@ -303,8 +347,7 @@ class TripStore:
             )
         self._metrics.observe_batch(len(samples), time.perf_counter() - started)
 
-    @staticmethod
-    def _write(session: Session, samples: dict[int, list[SampleRow]], progress: list[Progress]) -> None:
+    def _write(self, session: Session, samples: dict[int, list[SampleRow]], progress: list[Progress]) -> None:
         # Table-level (Core) executemany statements: several times less CPU than ORM bulk operations,
         # and CPU held by this thread is the GIL kept from the event loop that runs the ticks.
         rows = [
@@ -332,6 +375,7 @@ class TripStore:
                         "b_max_tick_lateness_ms": p.max_tick_lateness_ms,
                         "b_waiting_for": p.waiting_for,
                         "b_waited_s": p.waited_s,
+                        "b_telemetry_shed": self.writer.shed_for(p.trip_id),
                     }
                     for p in progress
                 ],
@@ -374,6 +418,7 @@ _UPDATE_TRIP_PROGRESS = (
                 "max_tick_lateness_ms",
                 "waiting_for",
                 "waited_s",
+                "telemetry_shed",
             )
         }
     )

@@ -72,7 +72,8 @@ def to_read(trip: TripRecord) -> TripRead:
         source=TripSource(trip.source),
         routine_id=trip.routine_id,
         preflight=preflight,
-        tick_stats=TickStats(ticks=trip.ticks, late_ticks=trip.late_ticks, max_lateness_ms=trip.max_tick_lateness_ms),
+        tick_stats=TickStats(ticks=trip.ticks, late_ticks=trip.late_ticks, max_lateness_ms=trip.max_tick_lateness_ms,
+                             samples_shed=trip.telemetry_shed or 0),
         spot=spot,
         waiting_for=trip.waiting_for,
         waited_s=trip.waited_s or 0.0,
@@ -112,7 +113,7 @@ def navigate(request: NavigateRequest, session: SessionDep, runner: RunnerDep, r
 
 
 @router.get("", response_model=TripPage)
-async def list_trips(
+def list_trips(
     session: ReadSessionDep,
     chair_id: Annotated[int | None, Query(description="only trips of this chair")] = None,
     trip_status: Annotated[TripStatus | None, Query(alias="status", description="only trips in this status")] = None,
@@ -147,7 +148,7 @@ def _as_utc(moment: dt.datetime | None) -> dt.datetime | None:
 
 
 @router.get("/{trip_id}", response_model=TripRead, responses=_TRIP_ID_DOC)
-async def get_trip(trip_id: int, session: ReadSessionDep) -> TripRead:
+def get_trip(trip_id: int, session: ReadSessionDep) -> TripRead:
     return to_read(service.get_trip(session, trip_id))
 
 

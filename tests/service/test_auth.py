@@ -74,7 +74,8 @@ def test_healthz_needs_no_key(client: TestClient) -> None:
 
 
 def test_readyz_reports_database(client: TestClient) -> None:
-    assert client.get("/readyz", headers=VIEWER).json() == {"status": "ready", "database": True}
+    assert client.get("/readyz", headers=VIEWER).json() == {"status": "ready", "database": True, "writes": True,
+                                                            "detail": None}
 
 
 def test_caregiver_may_write(client: TestClient) -> None:

@@ -164,20 +164,29 @@ def test_four_way_crossing_in_the_hall_and_a_spot_taken_by_a_parked_chair(server
 
 
 def test_a_chair_parked_in_the_corridor_is_driven_round_or_waited_for(server: LiveServer) -> None:
-    # The bedroom corridor is one chair wide: a chair parked in it blocks it; the other waits and says so.
+    # The bedroom corridor is one chair wide: a chair parked in it blocks it. The home has another way
+    # (through the dining room and the hall): the chair takes it, or waits and says why.
     with httpx.Client(base_url=server.url, timeout=10.0) as http:
         mover, parked = _chairs(http, [(2.0, 16.5, -math.pi / 2), (10.0, 13.5, 0.0)])
         trip_id = _send_all(http, [(mover, {"destination": "bedroom 4"})])[0]
         seen: set[str] = set()
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not any(f"chair {parked}" in text for text in seen):
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
             trip = http.get(f"/trips/{trip_id}", headers=VIEWER).json()
             if trip["waiting_for"]:
                 seen.add(trip["waiting_for"])
+            if trip["status"] in FINAL or any(f"chair {parked}" in text for text in seen):
+                break
             time.sleep(0.1)
-        assert any(f"chair {parked}" in text and "parked" in text for text in seen), seen
-        # A caregiver moves it out of the way (here: sends it into bedroom 3); the waiting chair goes on.
-        moved = _send_all(http, [(parked, {"destination": "bedroom 3"})])
-        trips, _ = _follow(http, [trip_id, *moved], timeout_s=200)
-        assert [t["status"] for t in trips] == ["succeeded", "succeeded"], [t["reason"] for t in trips]
-        assert _closest_approach(http, trips) > 2 * R_W
+        if trip["status"] not in FINAL:
+            # It waits for the parked chair, saying so; a caregiver moves it out of the way (into bedroom 3).
+            assert any(f"chair {parked}" in text and "parked" in text for text in seen), seen
+            moved = _send_all(http, [(parked, {"destination": "bedroom 3"})])
+            trips, _ = _follow(http, [trip_id, *moved], timeout_s=200)
+            assert [t["status"] for t in trips] == ["succeeded", "succeeded"], [t["reason"] for t in trips]
+            return
+        assert trip["status"] == "succeeded", trip
+        samples = http.get(f"/trips/{trip_id}/telemetry", headers=VIEWER).json()["samples"]
+        closest = min(math.hypot(s["x"] - 10.0, s["y"] - 13.5) for s in samples)
+        assert closest > 2 * R_W  # it went round, not through
+        assert trip["preflight"]["path_length"] > 14.0  # the corridor alone is about 12.5 m

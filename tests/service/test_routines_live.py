@@ -34,6 +34,8 @@ def _env(grace_s: float) -> dict[str, str]:
         "WHEELCHAIR_NAV_ROUTINE_RETRY_S": "0.5",
         "WHEELCHAIR_NAV_ROUTINE_GRACE_S": str(grace_s),
         "WHEELCHAIR_NAV_ARRIVE_BY_MARGIN_S": "0.5",
+        # Fired at the departure, not ahead of it (ROUTINE_LEAD_S): these tests time the firing itself.
+        "WHEELCHAIR_NAV_ROUTINE_LEAD_S": "0",
     }
 
 
@@ -137,8 +139,11 @@ def test_a_one_shot_makes_exactly_one_trip_and_a_stopped_chair_is_missed(start: 
         assert trip["status"] == "succeeded", trip
         assert (trip["source"], trip["routine_id"]) == ("routine", lunch["id"])
         assert trip["destination"]["name"] == "Dining room"
+        # Made (and pre-flighted) ahead of its departure (ROUTINE_LEAD_S), the chair set off on time.
         created = dt.datetime.fromisoformat(trip["created_at"])
-        assert abs((created - leaves).total_seconds()) < 1.0, (created, leaves)  # set off on time
+        started = dt.datetime.fromisoformat(trip["started_at"])
+        assert created <= leaves + dt.timedelta(seconds=0.5), (created, leaves)
+        assert -0.3 < (started - leaves).total_seconds() < 1.0, (started, leaves)
         assert dt.datetime.fromisoformat(trip["finished_at"]) < arrive + dt.timedelta(seconds=1.5)  # there by then
 
         missed = _wait_for(

@@ -1,0 +1,347 @@
+"""Real-time isolation under load (issue 10): the control loop and emergency stops while many clients use
+the API, and 1,000 routines due in one minute. A benchmark, not a test.
+
+    .venv/bin/python benchmarks/load_realtime.py                 # clients 10, 20, 50, 100 × chairs 20, 100
+    .venv/bin/python benchmarks/load_realtime.py --quick         # clients 10, 50 × chairs 20, 20 s each
+    .venv/bin/python benchmarks/load_realtime.py --routines 1000 # only the routines case
+
+Each run starts the real server (``wheelchair-nav serve``, TIME_SCALE 1, CONTROL_HZ 20) on a fresh SQLite
+file, registers the chairs on a floor of parallel lanes and sends each down its lane, then for
+``--duration`` s runs N client tasks in a separate process. Every client does what the dashboard does each
+second — ``GET /chairs``, ``GET /trips?limit=40``, ``GET /floorplans/{id}/spots`` at once, and a running
+trip's telemetry every other second — and one cycle in twenty ``POST /navigate`` (a busy chair: 409). An
+emergency-stop probe stops and releases an idle chair of its own every 2 s and times the stop. Reported:
+per-kind API latency, errors (any 5xx but a 503 with Retry-After, and transport errors), tick lateness
+from the server's ``/metrics`` against the machine floor (a bare 20 Hz asyncio loop in another process
+at the same time), and the server's CPU.
+
+The routines case: 1,000 chairs on ten floors of 100 lanes each and one routine per chair, their
+departures spread over one minute; reported is how late each chair started moving after its scheduled
+departure, how many trips failed or were left queued, and the ticks' lateness meanwhile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import datetime as dt
+import json
+import math
+import random
+import secrets
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import _report
+import httpx
+from load_service import (
+    CHAIR,
+    LANE_SPACING_M,
+    Server,
+    cpu_seconds,
+    histogram_delta,
+    histogram_quantile,
+    parse_metrics,
+    percentile,
+    start_jitter_probe,
+)
+
+LANE_M = 20.0
+
+
+def lanes(count: int, name: str, length: float = LANE_M) -> dict[str, Any]:
+    destinations = []
+    for lane in range(count):
+        y = lane * LANE_SPACING_M
+        destinations += [{"name": f"start-{lane}", "x": 0.0, "y": y}, {"name": f"end-{lane}", "x": length, "y": y}]
+    return {"name": name, "units": "m", "obstacles": [], "destinations": destinations, "chair": CHAIR,
+            "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0}}
+
+
+def setup_floor(http: httpx.Client, count: int, name: str, offset: int = 0, length: float = LANE_M,
+                probes: int = 0) -> tuple[int, list[int], list[int]]:
+    """A lanes floor with `count` chairs at the lanes' starts and `probes` more (for emergency stops)."""
+    plan = http.post("/floorplans", json=lanes(count + probes, name, length))
+    plan.raise_for_status()
+    plan_id = plan.json()["id"]
+    chairs = []
+    for lane in range(count + probes):
+        body = {"name": f"{name}-chair-{offset + lane}", "floorplan_id": plan_id,
+                "pose": {"x": 0.0, "y": lane * LANE_SPACING_M, "theta": 0.0}}
+        created = http.post("/chairs", json=body)
+        created.raise_for_status()
+        chairs.append(created.json()["id"])
+    return plan_id, chairs[:count], chairs[count:]
+
+
+async def client_loop(url: str, headers: dict[str, str], plan_id: int, trip_ids: list[int], chair_ids: list[int],
+                      stop_at: float, seed: int, out: dict[str, list[float]], errors: list[str]) -> None:
+    rng = random.Random(seed)
+    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30.0) as http:
+        cycle = 0
+        await asyncio.sleep(rng.uniform(0, 1))
+
+        async def get(kind: str, path: str, **kwargs: Any) -> None:
+            began = time.perf_counter()
+            try:
+                response = await http.request(kwargs.pop("method", "GET"), path, **kwargs)
+                status = response.status_code
+                if status >= 500 and not (status == 503 and "retry-after" in response.headers):
+                    errors.append(f"{kind} {status}")
+                elif status == 503:
+                    out.setdefault("503 with Retry-After", []).append(0.0)
+            except httpx.HTTPError as error:
+                errors.append(f"{kind} {type(error).__name__}")
+            out.setdefault(kind, []).append(time.perf_counter() - began)
+
+        while time.perf_counter() < stop_at:
+            due = time.perf_counter() + 1.0
+            calls = [get("GET /chairs", "/chairs"), get("GET /trips", "/trips?limit=40"),
+                     get("GET spots", f"/floorplans/{plan_id}/spots")]
+            if cycle % 2 == 0:
+                calls.append(get("GET telemetry", f"/trips/{rng.choice(trip_ids)}/telemetry?every=20"))
+            if cycle % 20 == seed % 20:
+                body = {"chair_id": rng.choice(chair_ids), "destination": "start-0"}
+                calls.append(get("POST /navigate", "/navigate", method="POST", json=body))
+            await asyncio.gather(*calls)
+            cycle += 1
+            await asyncio.sleep(max(0.0, due - time.perf_counter()))
+
+
+async def stop_probe(url: str, headers: dict[str, str], probe_ids: list[int], stop_at: float,
+                     out: list[float], errors: list[str]) -> None:
+    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30.0) as http:
+        k = 0
+        while time.perf_counter() < stop_at:
+            chair = probe_ids[k % len(probe_ids)]
+            began = time.perf_counter()
+            response = await http.post(f"/chairs/{chair}/stop", json={"reason": "load probe"})
+            out.append(time.perf_counter() - began)
+            if response.status_code != 200:
+                errors.append(f"stop {response.status_code}")
+            await http.post(f"/chairs/{chair}/release")
+            k += 1
+            await asyncio.sleep(2.0)
+
+
+def run_clients(payload: dict[str, Any]) -> dict[str, Any]:
+    """In a separate process (the clients must not share the server's CPU accounting)."""
+    out: dict[str, list[float]] = {}
+    stops: list[float] = []
+    errors: list[str] = []
+    stop_at = time.perf_counter() + payload["duration"]
+
+    async def main() -> None:
+        tasks = [client_loop(payload["url"], payload["headers"], payload["plan_id"], payload["trip_ids"],
+                             payload["chair_ids"], stop_at, seed, out, errors) for seed in range(payload["clients"])]
+        tasks.append(stop_probe(payload["url"], payload["headers"], payload["probe_ids"], stop_at, stops, errors))
+        await asyncio.gather(*tasks)
+
+    asyncio.run(main())
+    return {"latencies": out, "stops": stops, "errors": errors}
+
+
+_CLIENT_MAIN = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from load_realtime import run_clients
+print(json.dumps(run_clients(json.loads(sys.stdin.read()))))
+"""
+
+
+def measure(server: Server, http: httpx.Client, payload: dict[str, Any], duration: float) -> dict[str, Any]:
+    before = parse_metrics(http.get("/metrics").text)
+    cpu_before, wall_before = cpu_seconds(server.process.pid), time.perf_counter()
+    probe = start_jitter_probe(duration, 0)
+    clients = subprocess.run([sys.executable, "-c", _CLIENT_MAIN, str(Path(__file__).resolve().parent)],
+                             input=json.dumps(payload), capture_output=True, text=True, timeout=duration + 120)
+    if clients.returncode != 0:
+        raise RuntimeError(clients.stderr[-2000:])
+    result = json.loads(clients.stdout.strip().splitlines()[-1])
+    jitter = json.loads(probe.communicate(timeout=60)[0])
+    window = time.perf_counter() - wall_before
+    cpu = cpu_seconds(server.process.pid) - cpu_before
+    after = parse_metrics(http.get("/metrics").text)
+    ticks = after["wheelchair_nav_ticks_total"] - before["wheelchair_nav_ticks_total"]
+    late = after["wheelchair_nav_ticks_late_total"] - before["wheelchair_nav_ticks_late_total"]
+    lateness = histogram_delta(before, after, "wheelchair_nav_tick_lateness_seconds")
+    result.update(window=window, cpu=cpu, ticks=ticks, late=late, jitter=jitter,
+                  tick_p99_ms=histogram_quantile(lateness, 0.99) * 1000,
+                  tick_max_ms=after["wheelchair_nav_tick_lateness_max_seconds"] * 1000,
+                  shed=after.get("wheelchair_nav_telemetry_samples_shed_total", 0.0))
+    return result
+
+
+def run_load(chairs: int, clients: int, duration: float) -> dict[str, Any]:
+    key = secrets.token_urlsafe(16)
+    headers = {"Authorization": f"Bearer {key}"}
+    with tempfile.TemporaryDirectory(prefix="wcn-rt-") as tmp:
+        server = Server(Path(tmp), f"caregiver:{key}", "warning")
+        try:
+            with httpx.Client(base_url=server.url, headers=headers, timeout=60.0) as http:
+                plan_id, chair_ids, probe_ids = setup_floor(http, chairs, "load", probes=4)
+                trip_ids = []
+                for lane, chair in enumerate(chair_ids):
+                    accepted = http.post("/navigate", json={"chair_id": chair, "destination": f"end-{lane}"})
+                    accepted.raise_for_status()
+                    trip_ids.append(accepted.json()["trip_id"])
+                deadline = time.monotonic() + 120
+                while any(http.get(f"/trips/{t}").json()["status"] != "running" for t in trip_ids):
+                    if time.monotonic() > deadline:
+                        raise RuntimeError("trips did not all start")
+                    time.sleep(0.5)
+                payload = {"url": server.url, "headers": headers, "plan_id": plan_id, "trip_ids": trip_ids,
+                           "chair_ids": chair_ids, "probe_ids": probe_ids, "clients": clients, "duration": duration}
+                result = measure(server, http, payload, duration)
+                result["running_at_end"] = sum(http.get(f"/trips/{t}").json()["status"] == "running"
+                                               for t in trip_ids)
+        finally:
+            server.stop()
+    result.update(chairs=chairs, clients=clients)
+    return result
+
+
+def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
+    """`count` chairs on `floors` lanes floors, one one-shot routine each, departures spread over `spread_s`."""
+    key = secrets.token_urlsafe(16)
+    headers = {"Authorization": f"Bearer {key}"}
+    per_floor = math.ceil(count / floors)
+    with tempfile.TemporaryDirectory(prefix="wcn-routines-") as tmp:
+        server = Server(Path(tmp), f"caregiver:{key}", "warning")
+        try:
+            with httpx.Client(base_url=server.url, headers=headers, timeout=60.0) as http:
+                chairs: list[tuple[int, int]] = []
+                for floor in range(floors):
+                    _, ids, _ = setup_floor(http, per_floor, f"floor-{floor}", floor * per_floor, length=4.0)
+                    chairs += [(chair, lane) for lane, chair in enumerate(ids)]
+                chairs = chairs[:count]
+                first = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=45)
+                routines = []
+                for k, (chair, lane) in enumerate(chairs):
+                    due = first + dt.timedelta(seconds=spread_s * k / max(1, count - 1))
+                    body = {"chair_id": chair, "destination": f"end-{lane}", "mode": "depart_at",
+                            "schedule": {"at": due.isoformat()}}
+                    created = http.post("/routines", json=body)
+                    created.raise_for_status()
+                    routines.append((created.json()["id"], due))
+                before = parse_metrics(http.get("/metrics").text)
+                probe = start_jitter_probe((first - dt.datetime.now(dt.UTC)).total_seconds() + spread_s + 90, 0)
+                end = first + dt.timedelta(seconds=spread_s + 90)
+                while dt.datetime.now(dt.UTC) < end:
+                    time.sleep(2.0)
+                lateness, failed, queued, missing = [], 0, 0, 0
+                for routine_id, due in routines:
+                    items = http.get("/trips", params={"routine_id": routine_id}).json()["items"]
+                    if not items:
+                        missing += 1
+                        continue
+                    trip = items[0]
+                    if trip["status"] == "queued":
+                        queued += 1
+                    if trip["status"] == "failed":
+                        failed += 1
+                    if trip["started_at"]:
+                        started = dt.datetime.fromisoformat(trip["started_at"].replace("Z", "+00:00"))
+                        lateness.append((started - due).total_seconds())
+                after = parse_metrics(http.get("/metrics").text)
+                jitter = json.loads(probe.communicate(timeout=300)[0])
+        finally:
+            server.stop()
+    ticks = after["wheelchair_nav_ticks_total"] - before["wheelchair_nav_ticks_total"]
+    late = after["wheelchair_nav_ticks_late_total"] - before["wheelchair_nav_ticks_late_total"]
+    return {"count": count, "floors": floors, "spread_s": spread_s, "started": len(lateness), "failed": failed,
+            "queued": queued, "missing": missing, "start_lateness": lateness, "late_share": late / max(1, ticks),
+            "jitter": jitter}
+
+
+def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) -> str:
+    rows = []
+    for r in results:
+        lat = r["latencies"]
+        every = [v for kind, values in lat.items() if kind != "503 with Retry-After" for v in values]
+        kinds = {k: v for k, v in lat.items() if k != "503 with Retry-After"}
+        worst = max(kinds, key=lambda k: percentile(kinds[k], 0.99))
+        late_pct = 100.0 * r["late"] / max(1.0, r["ticks"])
+        rows.append([
+            str(r["chairs"]), str(r["clients"]), str(len(every)), str(len(r["errors"])),
+            str(len(lat.get("503 with Retry-After", []))),
+            f"{1000 * statistics.median(every):.1f} / {1000 * percentile(every, 0.99):.1f} / "
+            f"{1000 * max(every):.0f} ms",
+            f"{worst} {1000 * percentile(kinds[worst], 0.99):.0f} ms",
+            f"{1000 * percentile(r['stops'], 0.5):.1f} / {1000 * percentile(r['stops'], 0.99):.1f} ms",
+            f"{late_pct:.2f} % (floor {r['jitter']['late_share_pct']:.2f} %)",
+            f"≤{r['tick_p99_ms']:g} / {r['tick_max_ms']:.0f} ms (floor {r['jitter']['max_ms']:.0f})",
+            f"{100 * r['cpu'] / r['window']:.0f} %", f"{r['shed']:.0f}", f"{r['running_at_end']}/{r['chairs']}",
+        ])
+    header = ["chairs", "clients", "requests", "errors", "503 + Retry-After", "API p50 / p99 / max",
+              "slowest kind (p99)", "e-stop p50 / p99", "late ticks", "tick lateness p99 / max", "server CPU",
+              "samples shed", "trips running at end"]
+    lines = [_report.table(header, rows), ""]
+    if routines is not None:
+        lateness = routines["start_lateness"]
+        lines += [
+            f"Routines: {routines['count']} one-shot routines on {routines['floors']} floors, departures spread over "
+            f"{routines['spread_s']:.0f} s: {routines['started']} started, {routines['failed']} failed, "
+            f"{routines['queued']} left queued, {routines['missing']} made no trip; start after the scheduled "
+            f"departure p50 {statistics.median(lateness):.2f} s, p99 {percentile(lateness, 0.99):.2f} s, max "
+            f"{max(lateness):.2f} s; late ticks {100 * routines['late_share']:.2f} % (machine floor "
+            f"{routines['jitter']['late_share_pct']:.2f} %)." if lateness else
+            f"Routines: none of {routines['count']} started.",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--clients", type=int, nargs="+", default=[10, 20, 50, 100])
+    parser.add_argument("--chairs", type=int, nargs="+", default=[20, 100])
+    parser.add_argument("--duration", type=float, default=30.0, help="measurement window per run, s")
+    parser.add_argument("--routines", type=int, default=1000, help="routines in the one-minute case (0: skip)")
+    parser.add_argument("--routine-floors", type=int, default=10)
+    parser.add_argument("--only-routines", action="store_true")
+    parser.add_argument("--quick", action="store_true", help="clients 10 and 50, 20 chairs, 20 s; 200 routines")
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.clients, args.chairs, args.duration, args.routines = [10, 50], [20], 20.0, 200
+    watch = _report.CpuWatch()
+    results = []
+    if not args.only_routines:
+        for chairs in args.chairs:
+            for clients in args.clients:
+                print(f"{chairs} chairs, {clients} clients, {args.duration:g} s ...", file=sys.stderr, flush=True)
+                results.append(run_load(chairs, clients, args.duration))
+                print(json.dumps({k: v for k, v in results[-1].items() if k != "latencies"})[:600], file=sys.stderr)
+    routines = None
+    if args.routines:
+        print(f"{args.routines} routines ...", file=sys.stderr, flush=True)
+        routines = run_routines(args.routines, args.routine_floors, 60.0)
+    section = "\n".join([
+        "## Real-time isolation under load (`benchmarks/load_realtime.py`)",
+        "",
+        _report.machine_markdown([f"- TIME_SCALE 1, CONTROL_HZ 20, SQLite, {args.duration:g} s per run; "
+                                  f"{watch.summary()}"]),
+        "",
+        "Goals (issue 10): 100 clients with 100 chairs at 20 Hz: no errors but 409 and 503 with Retry-After, API "
+        "p99 ≤ 100 ms, late ticks ≤ the machine floor + 0.5 pp, no tick later than 100 ms, emergency stop p99 "
+        "≤ 100 ms. 1,000 routines due in one minute: each chair moves by its departure + 2 s, none fails for want "
+        "of CPU, none is left queued.",
+        "",
+        summarise(results, routines),
+        "Errors count every 5xx but a 503 with Retry-After, and transport errors; 409s (a busy chair) are answers. "
+        "The machine floor is what a bare 20 Hz asyncio loop in another process saw at the same time.",
+    ])
+    print(section)
+    if not args.no_write:
+        _report.write_section("realtime", section)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

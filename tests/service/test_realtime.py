@@ -1,0 +1,184 @@
+"""Real-time isolation (issue 10), as behaviour: an emergency stop with any body stops the chair; a trip no
+task drives is ended by the supervisor; a full database makes /readyz 503 and loses no trip's final
+status; a request that cannot get a database connection in time is answered 503 with Retry-After."""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from service.app import create_app
+
+from .conftest import CAREGIVER, VIEWER, corridor_plan, make_settings, navigate, wait_for_trip
+
+FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
+STOP_BODIES: list[tuple[dict[str, str], bytes]] = [
+    ({"Content-Type": "application/json"}, b'{"reason": "' + b"x" * 501 + b'"}'),  # over-long
+    ({"Content-Type": "application/json"}, b'{"reason": "rider unwell", "urgent": true}'),  # extra field
+    ({"Content-Type": "text/plain"}, b"stop it now"),  # not JSON
+    ({"Content-Type": "application/json"}, b'{"reason": '),  # broken JSON
+    ({"Content-Type": "application/json"}, b'{"reason": "\\ud800 lone surrogate"}'),
+    ({"Content-Type": "application/octet-stream"}, bytes(range(256)) * 64),  # binary, 16 KB
+    ({"Content-Type": "application/json"}, b'{"reason": 42}'),
+    ({}, b""),
+]
+
+
+@pytest.mark.parametrize(("headers", "body"), STOP_BODIES)
+def test_an_emergency_stop_with_any_body_stops_the_chair(client: TestClient, chair: dict[str, Any],
+                                                         headers: dict[str, str], body: bytes) -> None:
+    trip_id = navigate(client, chair["id"], destination="Dining room")["trip_id"]
+    wait_for_trip(client, trip_id, {"running"})
+    time.sleep(0.2)
+    stopped = client.post(f"/chairs/{chair['id']}/stop", content=body, headers={**CAREGIVER, **headers})
+    assert stopped.status_code == 200, stopped.text
+    assert stopped.json()["status"] == "stopped" and stopped.json()["current_trip_id"] is None
+    reason = stopped.json()["status_reason"]
+    assert reason.startswith("emergency stop")
+    assert len(reason) <= 520 and "\ud800" not in reason
+    trip = client.get(f"/trips/{trip_id}", headers=VIEWER).json()
+    assert trip["status"] == "cancelled" and trip["reason"] == reason
+    pose = client.get(f"/chairs/{chair['id']}", headers=VIEWER).json()["pose"]
+    time.sleep(0.3)
+    assert client.get(f"/chairs/{chair['id']}", headers=VIEWER).json()["pose"] == pose  # it stays put
+    driver = client.app.state.runner.drivers.get(chair["id"])  # type: ignore[attr-defined]
+    assert driver.wheel_speeds == (0.0, 0.0)
+
+
+def test_an_emergency_stop_needs_a_caregiver_key_and_an_existing_chair(client: TestClient,
+                                                                       chair: dict[str, Any]) -> None:
+    assert client.post(f"/chairs/{chair['id']}/stop").status_code == 401
+    assert client.post(f"/chairs/{chair['id']}/stop", headers=VIEWER).status_code == 403
+    assert client.post("/chairs/999/stop", headers=CAREGIVER).status_code == 404
+
+
+def test_a_stranded_trip_is_ended_by_the_supervisor(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path / "db.sqlite", supervisor_s=0.2)
+    with TestClient(create_app(settings)) as client:
+        plan_id = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
+        ids = []
+        for name, y in (("queued-one", 0.0), ("running-one", 1.5)):
+            body = {"name": name, "floorplan_id": plan_id, "pose": {"x": 0.0, "y": y}}
+            ids.append(client.post("/chairs", json=body, headers=CAREGIVER).json()["id"])
+        # Trips written behind the runner's back: nothing will ever drive them (as after a lost hand-over).
+        with sqlite3.connect(tmp_path / "db.sqlite") as db:
+            for chair_id, status, owner in ((ids[0], "queued", None), (ids[1], "running", "elsewhere")):
+                db.execute("UPDATE chairs SET status = 'busy' WHERE id = ?", (chair_id,))
+                db.execute(
+                    "INSERT INTO trips (chair_id, floorplan_id, goal_x, goal_y, status, source, progress, "
+                    "distance_travelled, ticks, late_ticks, created_at, wait_for_spot, waited_s, goal_pending, "
+                    "telemetry_shed, owner) VALUES (?, ?, 6, 0, ?, 'adhoc', 0, 0, 0, 0, "
+                    "datetime('now', '-1 minute'), 0, 0, 0, 0, ?)",
+                    (chair_id, plan_id, status, owner),
+                )
+            db.execute("UPDATE trips SET owner = ? WHERE chair_id = ?", (client.app.state.runner.owner, ids[1]))
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            trips = client.get("/trips", headers=VIEWER).json()["items"]
+            if all(t["status"] in FINAL for t in trips):
+                break
+            time.sleep(0.1)
+        by_chair = {t["chair_id"]: t for t in trips}
+        assert by_chair[ids[0]]["status"] == "failed" and "stranded" in by_chair[ids[0]]["reason"]
+        assert by_chair[ids[1]]["status"] == "interrupted" and "stranded" in by_chair[ids[1]]["reason"]
+        chairs = {c["id"]: c for c in client.get("/chairs", headers=VIEWER).json()}
+        assert chairs[ids[0]]["status"] == "idle"  # it never moved
+        assert chairs[ids[1]]["status"] == "stopped"  # a caregiver checks the rider first
+        metrics = client.get("/metrics", headers=VIEWER).text
+        assert "wheelchair_nav_stranded_trips_total 2" in metrics
+
+
+def test_a_full_database_makes_readyz_503_and_loses_no_final_status(tmp_path: Path) -> None:
+    database = tmp_path / "full.sqlite"
+    settings = make_settings(database, sqlite_max_mb=0.5)
+    with TestClient(create_app(settings)) as client:
+        plan_id = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
+        body = {"name": "chair-1", "floorplan_id": plan_id, "pose": {"x": 0.0, "y": 0.0}}
+        chair_id = client.post("/chairs", json=body, headers=CAREGIVER).json()["id"]
+        assert client.get("/readyz", headers=VIEWER).status_code == 200
+        trip_id = navigate(client, chair_id, destination="Dining room")["trip_id"]
+        wait_for_trip(client, trip_id, {"running"})
+        # Fill the file to its cap from outside (the service's connections keep the cap).
+        with sqlite3.connect(database) as db:
+            db.execute("PRAGMA max_page_count = 2147483646")
+            db.execute("CREATE TABLE ballast (x BLOB)")
+            db.execute("INSERT INTO ballast VALUES (zeroblob(600000))")
+        deadline = time.monotonic() + 20
+        ready = client.get("/readyz", headers=VIEWER)
+        while ready.status_code == 200 and time.monotonic() < deadline:
+            time.sleep(0.1)
+            ready = client.get("/readyz", headers=VIEWER)
+        assert ready.status_code == 503, ready.text
+        assert ready.json()["writes"] is False and "full" in ready.json()["detail"]
+        assert ready.headers["retry-after"]
+        # The trip goes on and ends while its writes wait; then there is room again.
+        time.sleep(4.0)
+        with sqlite3.connect(database) as db:
+            db.execute("DROP TABLE ballast")
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            ready = client.get("/readyz", headers=VIEWER)
+            trip = client.get(f"/trips/{trip_id}", headers=VIEWER).json()
+            if ready.status_code == 200 and trip["status"] in FINAL:
+                break
+            time.sleep(0.2)
+        assert ready.status_code == 200, ready.text
+        assert trip["status"] == "succeeded", trip
+        samples = client.get(f"/trips/{trip_id}/telemetry", headers=VIEWER).json()["samples"]
+        assert len(samples) + trip["tick_stats"]["samples_shed"] == trip["tick_stats"]["ticks"]
+        assert "wheelchair_nav_db_write_failures_total" in client.get("/metrics", headers=VIEWER).text
+
+
+def test_no_database_connection_in_time_is_503_with_retry_after(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path / "pool.sqlite", db_pool_size=1, db_pool_timeout_s=0.3)
+    with TestClient(create_app(settings)) as client:
+        client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER)
+        engine = client.app.state.engine  # type: ignore[attr-defined]
+        held = engine.connect()  # the only pooled connection, taken as a slow request would
+        try:
+            started = time.monotonic()
+            busy = client.get("/chairs", headers=VIEWER)
+            assert busy.status_code == 503
+            assert busy.headers["retry-after"] == "1"
+            assert "try again" in busy.json()["detail"]
+            assert time.monotonic() - started < 2.0
+            assert client.get("/healthz").status_code == 200  # the process itself answers
+        finally:
+            held.close()
+        assert client.get("/chairs", headers=VIEWER).status_code == 200
+
+
+def test_a_routine_is_made_and_pre_flighted_ahead_and_the_chair_leaves_on_time(tmp_path: Path) -> None:
+    import datetime as dt
+
+    settings = make_settings(tmp_path / "lead.sqlite", routine_lead_s=3.0, scheduler_poll_s=0.2)
+    with TestClient(create_app(settings)) as client:
+        plan_id = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
+        body = {"name": "chair-1", "floorplan_id": plan_id, "pose": {"x": 0.0, "y": 0.0}}
+        chair_id = client.post("/chairs", json=body, headers=CAREGIVER).json()["id"]
+        due = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=6)
+        routine = client.post("/routines", json={"chair_id": chair_id, "destination": "Dining room",
+                                                 "mode": "depart_at", "schedule": {"at": due.isoformat()}},
+                              headers=CAREGIVER)
+        assert routine.status_code == 201, routine.text
+        seen_ready = None
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            trips = client.get("/trips", params={"routine_id": routine.json()["id"]}, headers=VIEWER).json()["items"]
+            if trips and trips[0]["status"] == "queued" and (trips[0]["waiting_for"] or "").startswith("ready"):
+                seen_ready = trips[0]
+            if trips and trips[0]["started_at"]:
+                break
+            time.sleep(0.05)
+        assert seen_ready is not None, "the trip was made and pre-flighted before its departure"
+        assert seen_ready["preflight"]["status"] == "arrived"
+        created = dt.datetime.fromisoformat(trips[0]["created_at"].replace("Z", "+00:00"))
+        started = dt.datetime.fromisoformat(trips[0]["started_at"].replace("Z", "+00:00"))
+        assert created <= due - dt.timedelta(seconds=2)
+        assert due - dt.timedelta(seconds=0.3) <= started <= due + dt.timedelta(seconds=2)
+        assert wait_for_trip(client, trips[0]["id"], FINAL)["status"] == "succeeded"
