@@ -7,9 +7,9 @@ the API, and 1,000 routines due in one minute. A benchmark, not a test.
 
 Each run starts the real server (``wheelchair-nav serve``, TIME_SCALE 1, CONTROL_HZ 20) on a fresh SQLite
 file, registers the chairs on a floor of parallel lanes and sends each down its lane, then for
-``--duration`` s runs N client tasks in a separate process. Every client does what the dashboard does each
-second — ``GET /chairs``, ``GET /trips?limit=40``, ``GET /floorplans/{id}/spots`` at once, and a running
-trip's telemetry every other second — and one cycle in twenty ``POST /navigate`` (a busy chair: 409). An
+``--duration`` s runs N client tasks in a separate process. Every client does what the dashboard does —
+``GET /floorplans/{id}/live`` each second, a trip's telemetry one second in ten — and one cycle in twenty
+``POST /navigate`` (a busy chair: 409). An
 emergency-stop probe stops and releases an idle chair of its own every 2 s and times the stop. Reported:
 per-kind API latency, errors (any 5xx but a 503 with Retry-After, and transport errors), tick lateness
 from the server's ``/metrics`` against the machine floor (a bare 20 Hz asyncio loop in another process
@@ -28,6 +28,7 @@ import datetime as dt
 import json
 import math
 import random
+import resource
 import secrets
 import statistics
 import subprocess
@@ -79,54 +80,115 @@ def setup_floor(http: httpx.Client, count: int, name: str, offset: int = 0, leng
     return plan_id, chairs[:count], chairs[count:]
 
 
+class RawClient:
+    """A keep-alive HTTP/1.1 connection that reads only the status line, the headers and the body's length:
+    a load generator that costs far less CPU than the server it measures (httpx would not)."""
+
+    def __init__(self, host: str, port: int, headers: dict[str, str]) -> None:
+        self.host, self.port = host, port
+        self.extra = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def request(self, method: str, path: str, body: bytes = b"") -> tuple[int, dict[str, str]]:
+        for attempt in (0, 1):
+            try:
+                if self.writer is None:
+                    self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+                assert self.reader is not None
+                head = (f"{method} {path} HTTP/1.1\r\nHost: {self.host}\r\n{self.extra}"
+                        f"Content-Length: {len(body)}\r\n")
+                if body:
+                    head += "Content-Type: application/json\r\n"
+                self.writer.write(head.encode() + b"\r\n" + body)
+                status_line = await self.reader.readline()
+                if not status_line:
+                    raise ConnectionError("closed")
+                headers: dict[str, str] = {}
+                while True:
+                    line = await self.reader.readline()
+                    if line in (b"\r\n", b""):
+                        break
+                    name, _, value = line.decode("latin-1").partition(":")
+                    headers[name.strip().lower()] = value.strip()
+                await self.reader.readexactly(int(headers.get("content-length", "0")))
+                return int(status_line.split()[1]), headers
+            except (ConnectionError, OSError, asyncio.IncompleteReadError):
+                await self.close()
+                if attempt:
+                    raise
+        raise AssertionError("unreachable")
+
+    async def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+
+def _endpoint(url: str) -> tuple[str, int]:
+    host, port = url.removeprefix("http://").split(":")
+    return host, int(port)
+
+
 async def client_loop(url: str, headers: dict[str, str], plan_id: int, trip_ids: list[int], chair_ids: list[int],
                       stop_at: float, seed: int, out: dict[str, list[float]], errors: list[str]) -> None:
     rng = random.Random(seed)
-    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30.0) as http:
-        cycle = 0
-        await asyncio.sleep(rng.uniform(0, 1))
+    host, port = _endpoint(url)
+    # A browser keeps a few connections per page open; the dashboard asks its floor and a path at once.
+    connections = [RawClient(host, port, headers) for _ in range(2)]
+    cycle = 0
+    await asyncio.sleep(rng.uniform(0, 1))
 
-        async def get(kind: str, path: str, **kwargs: Any) -> None:
-            began = time.perf_counter()
-            try:
-                response = await http.request(kwargs.pop("method", "GET"), path, **kwargs)
-                status = response.status_code
-                if status >= 500 and not (status == 503 and "retry-after" in response.headers):
-                    errors.append(f"{kind} {status}")
-                elif status == 503:
-                    out.setdefault("503 with Retry-After", []).append(0.0)
-            except httpx.HTTPError as error:
-                errors.append(f"{kind} {type(error).__name__}")
-            out.setdefault(kind, []).append(time.perf_counter() - began)
+    async def call(connection: RawClient, kind: str, method: str, path: str, body: bytes = b"") -> None:
+        began = time.perf_counter()
+        try:
+            status, response_headers = await connection.request(method, path, body)
+            if status >= 500 and not (status == 503 and "retry-after" in response_headers):
+                errors.append(f"{kind} {status}")
+            elif status == 503:
+                out.setdefault("503 with Retry-After", []).append(0.0)
+        except (OSError, ConnectionError, asyncio.IncompleteReadError) as error:
+            errors.append(f"{kind} {type(error).__name__}")
+        out.setdefault(kind, []).append(time.perf_counter() - began)
 
+    try:
         while time.perf_counter() < stop_at:
             due = time.perf_counter() + 1.0
-            calls = [get("GET /chairs", "/chairs"), get("GET /trips", "/trips?limit=40"),
-                     get("GET spots", f"/floorplans/{plan_id}/spots")]
-            if cycle % 2 == 0:
-                calls.append(get("GET telemetry", f"/trips/{rng.choice(trip_ids)}/telemetry?every=20"))
-            if cycle % 20 == seed % 20:
-                body = {"chair_id": rng.choice(chair_ids), "destination": "start-0"}
-                calls.append(get("POST /navigate", "/navigate", method="POST", json=body))
+            # The dashboard: the floor once a second; a trip's telemetry when it shows first (here: one
+            # cycle in ten, a random trip); one cycle in twenty a caregiver sends a (busy) chair: 409.
+            calls = [call(connections[0], "GET live", "GET", f"/floorplans/{plan_id}/live")]
+            if cycle % 10 == seed % 10:
+                calls.append(call(connections[1], "GET telemetry", "GET",
+                                  f"/trips/{rng.choice(trip_ids)}/telemetry?every=20"))
+            elif cycle % 20 == (seed + 5) % 20:
+                body = json.dumps({"chair_id": rng.choice(chair_ids), "destination": "start-0"}).encode()
+                calls.append(call(connections[1], "POST /navigate", "POST", "/navigate", body))
             await asyncio.gather(*calls)
             cycle += 1
             await asyncio.sleep(max(0.0, due - time.perf_counter()))
+    finally:
+        for connection in connections:
+            await connection.close()
 
 
 async def stop_probe(url: str, headers: dict[str, str], probe_ids: list[int], stop_at: float,
                      out: list[float], errors: list[str]) -> None:
-    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30.0) as http:
-        k = 0
+    host, port = _endpoint(url)
+    connection = RawClient(host, port, headers)
+    k = 0
+    try:
         while time.perf_counter() < stop_at:
             chair = probe_ids[k % len(probe_ids)]
             began = time.perf_counter()
-            response = await http.post(f"/chairs/{chair}/stop", json={"reason": "load probe"})
+            status, _ = await connection.request("POST", f"/chairs/{chair}/stop", b'{"reason": "load probe"}')
             out.append(time.perf_counter() - began)
-            if response.status_code != 200:
-                errors.append(f"stop {response.status_code}")
-            await http.post(f"/chairs/{chair}/release")
+            if status != 200:
+                errors.append(f"stop {status}")
+            await connection.request("POST", f"/chairs/{chair}/release")
             k += 1
             await asyncio.sleep(2.0)
+    finally:
+        await connection.close()
 
 
 def run_clients(payload: dict[str, Any]) -> dict[str, Any]:
@@ -158,12 +220,16 @@ def measure(server: Server, http: httpx.Client, payload: dict[str, Any], duratio
     before = parse_metrics(http.get("/metrics").text)
     cpu_before, wall_before = cpu_seconds(server.process.pid), time.perf_counter()
     probe = start_jitter_probe(duration, 0)
+    children_before = resource.getrusage(resource.RUSAGE_CHILDREN)
     clients = subprocess.run([sys.executable, "-c", _CLIENT_MAIN, str(Path(__file__).resolve().parent)],
                              input=json.dumps(payload), capture_output=True, text=True, timeout=duration + 120)
     if clients.returncode != 0:
         raise RuntimeError(clients.stderr[-2000:])
     result = json.loads(clients.stdout.strip().splitlines()[-1])
+    children_after = resource.getrusage(resource.RUSAGE_CHILDREN)
     jitter = json.loads(probe.communicate(timeout=60)[0])
+    result["client_cpu"] = (children_after.ru_utime + children_after.ru_stime
+                            - children_before.ru_utime - children_before.ru_stime)
     window = time.perf_counter() - wall_before
     cpu = cpu_seconds(server.process.pid) - cpu_before
     after = parse_metrics(http.get("/metrics").text)
@@ -276,10 +342,12 @@ def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) ->
             f"{1000 * percentile(r['stops'], 0.5):.1f} / {1000 * percentile(r['stops'], 0.99):.1f} ms",
             f"{late_pct:.2f} % (floor {r['jitter']['late_share_pct']:.2f} %)",
             f"≤{r['tick_p99_ms']:g} / {r['tick_max_ms']:.0f} ms (floor {r['jitter']['max_ms']:.0f})",
-            f"{100 * r['cpu'] / r['window']:.0f} %", f"{r['shed']:.0f}", f"{r['running_at_end']}/{r['chairs']}",
+            f"{100 * r['cpu'] / r['window']:.0f} % (clients {100 * r['client_cpu'] / r['window']:.0f} %)",
+            f"{r['shed']:.0f}", f"{r['running_at_end']}/{r['chairs']}",
         ])
     header = ["chairs", "clients", "requests", "errors", "503 + Retry-After", "API p50 / p99 / max",
-              "slowest kind (p99)", "e-stop p50 / p99", "late ticks", "tick lateness p99 / max", "server CPU",
+              "slowest kind (p99)", "e-stop p50 / p99", "late ticks", "tick lateness p99 / max",
+              "server CPU (load generator)",
               "samples shed", "trips running at end"]
     lines = [_report.table(header, rows), ""]
     if routines is not None:

@@ -479,9 +479,11 @@ class Fleet:
 
     # ----- the tick -------------------------------------------------------------------------------
 
-    def tick(self, now: float, poses: Mapping[Hashable, Sequence[float]] | None = None) -> dict[Hashable, FleetCommand]:
-        """Read every chair's pose, decide every chair's command for the next `dt`. Chairs without a
-        running trip get a zero command (and a parked chair's capsule is its disk)."""
+    def tick(self, now: float, poses: Mapping[Hashable, Sequence[float]] | None = None,
+             include_idle: bool = True) -> dict[Hashable, FleetCommand]:
+        """Take the chairs' poses (`poses`: those that may have moved), decide every command for the next
+        `dt`. Chairs without a running trip get a zero command (and a parked chair's capsule is its disk);
+        `include_idle` False leaves their commands out."""
         self.now = float(now)
         if poses:
             for chair_id, pose in poses.items():
@@ -489,25 +491,31 @@ class Fleet:
                 if member is not None:
                     member.pose = (float(pose[0]), float(pose[1]), float(pose[2]))
         commands: dict[Hashable, FleetCommand] = {}
-        driving = [m for m in self._members.values() if m.trip is not None and m.trip.phase is not Phase.DONE]
-        for member in self._members.values():
-            if member.trip is None or member.trip.phase is Phase.DONE:
+        driving = []
+        for member in self._order:
+            trip = member.trip
+            if trip is not None and trip.phase is not Phase.DONE:
+                driving.append(member)
+            elif member.previous_speed != 0.0 or member.capsule[:2] != member.capsule[2:4] \
+                    or member.capsule[:2] != member.pose[:2]:
                 member.capsule = (member.pose[0], member.pose[1], member.pose[0], member.pose[1], 0.0)
                 member.previous_speed = 0.0
         driving.sort(key=lambda m: m.trip.priority if m.trip is not None else (0.0, 0.0, 0))
         self._break_cycles()
         for member in driving:
             commands[member.id] = self._tick_one(member)
-        for member in self._members.values():
-            if member.id not in commands:
-                commands[member.id] = self._idle_command(member)
+        if include_idle:
+            for member in self._order:
+                if member.id not in commands:
+                    commands[member.id] = self._idle_command(member)
         return commands
 
     def _idle_command(self, member: _Member) -> FleetCommand:
+        """Zero for a chair without a running trip (its gaps are not worked out: nobody drives it)."""
         trip = member.trip
-        gap, pair = self._gaps(member)
-        return FleetCommand(member.id, 0.0, 0.0, member.phase, math.nan, 0.0, 0.0, gap, pair, 0, None, None,
-                            member.pose, None if trip is None else trip.status, None if trip is None else trip.reason)
+        return FleetCommand(member.id, 0.0, 0.0, member.phase, math.nan, 0.0, 0.0, math.nan, math.nan, 0, None,
+                            None, member.pose, None if trip is None else trip.status,
+                            None if trip is None else trip.reason)
 
     def _gaps(self, member: _Member) -> tuple[float, float]:
         ob = member.inflated

@@ -176,17 +176,21 @@ def simulate_fleet(
     t = 0.0
     ticks = 0
     tick_seconds = 0.0
+    moved = list(range(len(everyone)))
     ended: dict[int, float] = {}
     while True:
         active = [i for i in ids if i not in rejected and fleet.phase(i) not in (Phase.DONE, Phase.PARKED)]
         if not active or t > max_time:
             break
         began = time.perf_counter()
-        commands = fleet.tick(t, {i: tuple(poses[k]) for k, i in enumerate(everyone)})
+        # Only the chairs that moved have new poses (parked ones stand still; their commands are zero).
+        commands = fleet.tick(t, {everyone[k]: tuple(poses[k]) for k in moved}, include_idle=False)
         tick_seconds += time.perf_counter() - began
         held = np.zeros((len(everyone), 2))
         for k, i in enumerate(everyone):
-            command = commands[i]
+            command = commands.get(i)
+            if command is None:
+                continue
             held[k] = (command.v_right, command.v_left)
             if i in traces and record and (i not in ended):
                 traces[i].append((t, *poses[k], command.v_right, command.v_left, command.L, command.L_dot,
@@ -194,12 +198,16 @@ def simulate_fleet(
             if command.status is not None and i in traces and i not in ended:
                 ended[i] = t
         path = _positions_along(geometries, poses, held, dt, fractions)
-        if len(everyone) > 1:
-            diff = path[:, None, :, :] - path[None, :, :, :]
-            d = np.sqrt((diff ** 2).sum(axis=3)).min(axis=2) - pair_need
+        moving = np.flatnonzero((held[:, 0] != 0.0) | (held[:, 1] != 0.0))
+        if len(everyone) > 1 and moving.size:
+            # Only pairs with a moving chair can come closer; two standing chairs keep their distance.
+            diff = path[moving][:, None, :, :] - path[None, :, :, :]
+            d = np.sqrt((diff ** 2).sum(axis=3)).min(axis=2) - pair_need[moving]
             min_pair = min(min_pair, float(d.min()))
+        moved = []
         for k in range(len(everyone)):
             if held[k, 0] != 0.0 or held[k, 1] != 0.0:
+                moved.append(k)
                 geometry = geometries[k]
                 params = parameter_vector(geometry, gains)
                 x1, y1, th1, _, _ = kernels.arc(poses[k, 0], poses[k, 1], poses[k, 2], held[k, 0], held[k, 1], dt,

@@ -25,6 +25,7 @@ from service.floorplans.service import location_of
 from service.floorplans.views import router as floorplans_router
 from service.health import public_router as health_public_router
 from service.health import router as health_router
+from service.live import router as live_router
 from service.reports.views import router as reports_router
 from service.routines.eta import EtaEstimator
 from service.routines.views import agenda_router
@@ -104,6 +105,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health_public_router)
     app.include_router(health_router)
     app.include_router(floorplans_router)
+    app.include_router(live_router)
     app.include_router(chairs_router)
     app.include_router(navigate_router)
     app.include_router(trips_router)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import planner
 from floorplans import FloorPlan
@@ -27,12 +28,14 @@ class ChairSize:
         return self.geometry().protective_radius
 
     def geometry(self) -> ChairGeometry:
-        return ChairGeometry(
-            wheelbase=self.wheelbase,
-            wheel_radius=self.wheel_radius,
-            eta=self.eta,
-            max_wheel_speed=self.max_wheel_speed,
-        )
+        return _geometry(self)
+
+
+@lru_cache(maxsize=256)
+def _geometry(size: ChairSize) -> ChairGeometry:
+    # Validated once per profile: listing chairs asks for r_w of every chair, every second.
+    return ChairGeometry(wheelbase=size.wheelbase, wheel_radius=size.wheel_radius, eta=size.eta,
+                         max_wheel_speed=size.max_wheel_speed)
 
 
 class RouterCache:

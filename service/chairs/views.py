@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import unicodedata
 
-from fastapi import APIRouter, Depends, Request, status
+from fastapi import APIRouter, Depends, Request, Response, status
+from pydantic import TypeAdapter
 from sqlalchemy.orm import Session
 
 from service.auth import authorize
@@ -14,6 +15,7 @@ from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import ChairCreate, ChairRead, Pose, StopRequest
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
 from service.errors import NotFoundError
+from service.responses import model_json, models_json
 
 router = APIRouter(prefix="/chairs", tags=["chairs"], dependencies=[Depends(authorize)])
 
@@ -53,16 +55,19 @@ def create_chair(data: ChairCreate, session: SessionDep, runner: RunnerDep) -> C
     return to_read(service.create_chair(session, data, runner), None)
 
 
+_CHAIR_LIST = TypeAdapter(list[ChairRead])
+
+
 @router.get("", response_model=list[ChairRead])
-def list_chairs(session: ReadSessionDep) -> list[ChairRead]:
+def list_chairs(session: ReadSessionDep) -> Response:
     chairs = service.list_chairs(session)
     trips = service.current_trip_ids(session, [chair.id for chair in chairs])
-    return [to_read(chair, trips.get(chair.id)) for chair in chairs]
+    return models_json([to_read(chair, trips.get(chair.id)) for chair in chairs], _CHAIR_LIST)
 
 
 @router.get("/{chair_id}", response_model=ChairRead, responses=_CHAIR_ID_DOC)
-def get_chair(chair_id: int, session: ReadSessionDep) -> ChairRead:
-    return _read_one(session, service.get_chair(session, chair_id))
+def get_chair(chair_id: int, session: ReadSessionDep) -> Response:
+    return model_json(_read_one(session, service.get_chair(session, chair_id)))
 
 
 @router.post(

@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import datetime as dt
+from functools import lru_cache
 
 from sqlalchemy import String, Text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from floorplans import FloorPlan
 from service.db import Base, UTCDateTime, utcnow
+
+
+@lru_cache(maxsize=32)
+def _parsed(document: str) -> FloorPlan:
+    return FloorPlan.model_validate_json(document)
 
 
 class FloorPlanRecord(Base):
@@ -22,7 +28,8 @@ class FloorPlanRecord(Base):
     updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
 
     def plan(self) -> FloorPlan:
-        return FloorPlan.model_validate_json(self.document)
+        """The parsed plan (parsed once per document: the plan is immutable, and the dashboard asks often)."""
+        return _parsed(self.document)
 
     def store(self, plan: FloorPlan) -> None:
         self.name = plan.name

@@ -125,14 +125,14 @@ def spot_states(session: Session, floorplan_id: int) -> list[SpotState]:
             )
         )
     }
+    where = [(c, c.pose_x, c.pose_y, 2 * c.size.protective_radius + SPOT_MARGIN_M) for c in chairs]
     states = []
     for destination in plan.destinations:
         for index, (x, y, theta) in enumerate(destination.spot_poses()):
             trip = claims.get((destination.name, index))
             if trip is not None and trip.goal_pending:
                 trip = None
-            standing = next((c for c in chairs if math.hypot(c.pose_x - x, c.pose_y - y)
-                             <= 2 * c.size.protective_radius + SPOT_MARGIN_M), None)
+            standing = next((c for c, cx, cy, reach in where if math.hypot(cx - x, cy - y) <= reach), None)
             if trip is not None:
                 state, chair_id, trip_id = "claimed", trip.chair_id, trip.id
                 if standing is not None and standing.id == trip.chair_id:

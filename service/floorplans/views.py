@@ -5,10 +5,11 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Response, status
 
 from service.auth import authorize
-from service.deps import SessionDep
+from service.deps import ReadSessionDep, SessionDep
 from service.floorplans import service
 from service.floorplans.models import FloorPlanRecord
 from service.floorplans.schemas import DestinationList, FloorPlanRead, FloorPlanSummary, FloorPlanWrite, SpotList
+from service.responses import model_json
 
 router = APIRouter(prefix="/floorplans", tags=["floor plans"], dependencies=[Depends(authorize)])
 
@@ -65,10 +66,10 @@ def list_destinations(floorplan_id: int, session: SessionDep) -> DestinationList
 
 
 @router.get("/{floorplan_id}/spots", response_model=SpotList, responses=_PLAN_ID_DOC)
-def list_spots(floorplan_id: int, session: SessionDep) -> SpotList:
+def list_spots(floorplan_id: int, session: ReadSessionDep) -> Response:
     """Every parking spot of every destination and whether it is free, occupied by a chair standing on it,
     or claimed by a trip on its way there (a destination without spots has its own point as its one spot)."""
-    return SpotList(floorplan_id=floorplan_id, spots=service.spot_states(session, floorplan_id))
+    return model_json(SpotList(floorplan_id=floorplan_id, spots=service.spot_states(session, floorplan_id)))
 
 
 @router.put(

@@ -11,12 +11,11 @@
   const PLAN_STORAGE = 'wheelchair-nav.floorplan';
   const POLL_MS = 1000;
   const HIDDEN_POLL_MS = 5000; // tab in the background
-  const PATH_REFRESH_MS = 2000;
+  const PATH_REFRESH_MS = 60000; // a running trip's whole path again, now and then
   const PLAN_REFRESH_MS = 15000;
   const AGENDA_REFRESH_MS = 30000;
   const AGENDA_RETRY_MS = 300000; // re-ask a service without an agenda every five minutes
   const RECENT_KEEP_MS = 120000; // a finished trip's path stays on the map this long
-  const TRIP_PAGE = 40;
   const RECENT_COUNT = 10;
   const MAX_PATH_POINTS = 400;
   const SVG_NS = 'http://www.w3.org/2000/svg';
@@ -330,20 +329,24 @@
 
   async function refresh(generation) {
     const now = Date.now();
-    const [chairs, page] = await Promise.all([api('chairs'), api(`trips?limit=${TRIP_PAGE}`)]);
-    if (generation !== state.generation) return;
-    state.chairs = chairs;
-    if (!state.plan || now - state.plansFetchedAt > PLAN_REFRESH_MS) await refreshPlans();
-    const trips = new Map(page.items.map((trip) => [trip.id, trip]));
-    // A chair's current trip may be older than the page (many trips since); fetch those too.
-    const missing = chairs.filter((c) => c.current_trip_id && !trips.has(c.current_trip_id));
-    const extra = await Promise.all(missing.map((c) => api(`trips/${c.current_trip_id}`)));
-    for (const trip of extra) trips.set(trip.id, trip);
-    state.trips = trips;
-    if (state.planId !== null) {
-      const spots = await api(`floorplans/${state.planId}/spots`);
+    // Until a floor is chosen, every chair (to pick the floor most of them are on); then one request a
+    // second for the chosen floor: its chairs, its trips and its spots (GET /floorplans/{id}/live).
+    if (state.planId === null) {
+      state.chairs = await api('chairs');
       if (generation !== state.generation) return;
-      state.spots = spots.spots || [];
+    }
+    if (!state.plan || now - state.plansFetchedAt > PLAN_REFRESH_MS) await refreshPlans();
+    if (generation !== state.generation) return;
+    if (state.planId !== null) {
+      const live = await api(`floorplans/${state.planId}/live`);
+      if (generation !== state.generation) return;
+      state.chairs = live.chairs;
+      state.trips = new Map(live.trips.map((trip) => [trip.id, trip]));
+      state.spots = live.spots || [];
+      if (state.plan && live.plan_updated_at !== state.planVersion) state.plansFetchedAt = 0;
+    } else {
+      state.trips = new Map();
+      state.spots = [];
     }
     await refreshPaths();
     const agendaDue = state.agenda.available === false ? AGENDA_RETRY_MS : AGENDA_REFRESH_MS;
@@ -414,6 +417,8 @@
       wanted.map(async (trip) => {
         const known = state.paths.get(trip.id);
         const ended = !ACTIVE.has(trip.status);
+        // The telemetry once when a trip first shows and once when it ends; in between the path grows by
+        // the pose of every poll (a tablet per room must not ask for every chair's telemetry each second).
         if (known && (known.final || (!ended && now - known.fetchedAt < PATH_REFRESH_MS))) {
           if (trip.pose) appendPoint(known.points, [trip.pose.x, trip.pose.y]);
           return;

@@ -34,6 +34,8 @@ class TripRecord(Base):
         Index("ix_trips_chair_status", "chair_id", "status"),
         Index("ix_trips_status", "status"),
         Index("ix_trips_created_at", "created_at"),
+        Index("ix_trips_floor_id", "floorplan_id", "id"),
+        Index("ix_trips_floor_status", "floorplan_id", "status"),
         Index(
             "ix_trips_active_spot",
             "floorplan_id",

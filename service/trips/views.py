@@ -14,6 +14,7 @@ from fastapi.responses import JSONResponse
 from service.auth import authorize
 from service.chairs.schemas import Pose
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
+from service.responses import model_json
 from service.trips import service
 from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus
 from service.trips.schemas import (
@@ -126,7 +127,7 @@ def list_trips(
     ] = None,
     limit: Annotated[int, Query(ge=1, le=500, description="page size")] = 50,
     offset: Annotated[int, Query(ge=0, description="matching trips to skip")] = 0,
-) -> TripPage:
+) -> Response:
     """Trips, newest first, filtered and paginated (`limit`/`offset`)."""
     trips, total = service.list_trips(
         session,
@@ -138,7 +139,7 @@ def list_trips(
         limit=limit,
         offset=offset,
     )
-    return TripPage(items=[to_read(trip) for trip in trips], total=total, limit=limit, offset=offset)
+    return model_json(TripPage(items=[to_read(trip) for trip in trips], total=total, limit=limit, offset=offset))
 
 
 def _as_utc(moment: dt.datetime | None) -> dt.datetime | None:
@@ -148,8 +149,8 @@ def _as_utc(moment: dt.datetime | None) -> dt.datetime | None:
 
 
 @router.get("/{trip_id}", response_model=TripRead, responses=_TRIP_ID_DOC)
-def get_trip(trip_id: int, session: ReadSessionDep) -> TripRead:
-    return to_read(service.get_trip(session, trip_id))
+def get_trip(trip_id: int, session: ReadSessionDep) -> Response:
+    return model_json(to_read(service.get_trip(session, trip_id)))
 
 
 @router.post(

@@ -242,7 +242,7 @@ def test_viewer_watches_a_trip_run_and_succeed(
     # Polled at least once a second.
     since = time.monotonic()
     page.wait_for_timeout(3500)
-    polls = [url for at, url in watch.requests if at >= since and url.endswith("/chairs")]
+    polls = [url for at, url in watch.requests if at >= since and url.endswith("/live")]
     assert len(polls) >= 3, polls
 
     trip_id = http.post(

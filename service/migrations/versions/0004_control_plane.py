@@ -27,10 +27,15 @@ def upgrade() -> None:
                                       comment="the chair does not move before this (UTC); null: at once"))
         batch_op.add_column(sa.Column("owner", sa.String(length=100), nullable=True,
                                       comment="the service process driving the trip (host:pid:token)"))
+        # A floor's trips, newest first (the dashboard's live view, every second) and by status.
+        batch_op.create_index("ix_trips_floor_id", ["floorplan_id", "id"], unique=False)
+        batch_op.create_index("ix_trips_floor_status", ["floorplan_id", "status"], unique=False)
 
 
 def downgrade() -> None:
     with op.batch_alter_table("trips", schema=None) as batch_op:
+        batch_op.drop_index("ix_trips_floor_status")
+        batch_op.drop_index("ix_trips_floor_id")
         batch_op.drop_column("owner")
         batch_op.drop_column("depart_at")
         batch_op.drop_column("telemetry_shed")
