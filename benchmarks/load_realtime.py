@@ -53,6 +53,9 @@ from load_service import (
 )
 
 LANE_M = 20.0
+#: The routines case's lanes: short trips (about 9 s), so that 1,000 in a minute keep ~150 chairs moving at once,
+#: what one process drives at 20 Hz on two cores (the chairs-and-clients runs above measure that limit).
+ROUTINE_LANE_M = 1.5
 
 
 def lanes(count: int, name: str, length: float = LANE_M) -> dict[str, Any]:
@@ -283,7 +286,7 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
             with httpx.Client(base_url=server.url, headers=headers, timeout=60.0) as http:
                 chairs: list[tuple[int, int]] = []
                 for floor in range(floors):
-                    _, ids, _ = setup_floor(http, per_floor, f"floor-{floor}", floor * per_floor, length=4.0)
+                    _, ids, _ = setup_floor(http, per_floor, f"floor-{floor}", floor * per_floor, length=ROUTINE_LANE_M)
                     chairs += [(chair, lane) for lane, chair in enumerate(ids)]
                 chairs = chairs[:count]
                 first = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=45)
@@ -301,6 +304,7 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
                 while dt.datetime.now(dt.UTC) < end:
                     time.sleep(2.0)
                 lateness, failed, queued, missing = [], 0, 0, 0
+                events: list[tuple[float, int]] = []  # (time, +1 start / -1 end): how many chairs moved at once
                 for routine_id, due in routines:
                     items = http.get("/trips", params={"routine_id": routine_id}).json()["items"]
                     if not items:
@@ -314,13 +318,22 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
                     if trip["started_at"]:
                         started = dt.datetime.fromisoformat(trip["started_at"].replace("Z", "+00:00"))
                         lateness.append((started - due).total_seconds())
+                        events.append((started.timestamp(), 1))
+                        if trip["finished_at"]:
+                            finished = dt.datetime.fromisoformat(trip["finished_at"].replace("Z", "+00:00"))
+                            events.append((finished.timestamp(), -1))
                 after = parse_metrics(http.get("/metrics").text)
                 jitter = json.loads(probe.communicate(timeout=300)[0])
         finally:
             server.stop()
     ticks = after["wheelchair_nav_ticks_total"] - before["wheelchair_nav_ticks_total"]
     late = after["wheelchair_nav_ticks_late_total"] - before["wheelchair_nav_ticks_late_total"]
+    moving = peak = 0
+    for _, change in sorted(events):
+        moving += change
+        peak = max(peak, moving)
     return {"count": count, "floors": floors, "spread_s": spread_s, "started": len(lateness), "failed": failed,
+            "peak_moving": peak,
             "queued": queued, "missing": missing, "start_lateness": lateness, "late_share": late / max(1, ticks),
             "jitter": jitter}
 
@@ -354,7 +367,8 @@ def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) ->
         lateness = routines["start_lateness"]
         lines += [
             f"Routines: {routines['count']} one-shot routines on {routines['floors']} floors, departures spread over "
-            f"{routines['spread_s']:.0f} s: {routines['started']} started, {routines['failed']} failed, "
+            f"{routines['spread_s']:.0f} s (at most {routines['peak_moving']} chairs moving at once): "
+            f"{routines['started']} started, {routines['failed']} failed, "
             f"{routines['queued']} left queued, {routines['missing']} made no trip; start after the scheduled "
             f"departure p50 {statistics.median(lateness):.2f} s, p99 {percentile(lateness, 0.99):.2f} s, max "
             f"{max(lateness):.2f} s; late ticks {100 * routines['late_share']:.2f} % (machine floor "

@@ -70,8 +70,8 @@ LINEN_STORE = (24.0, 27.0)  # x range of the two stores north of the corridor
 SLUICE_ROOM = (27.0, 30.0)
 ENTRANCE_X = 16.5  # the front door, in the middle of the entrance hall (x 14-19)
 
-#: Points inside the stores where a chair of this size could stand but cannot get to (for tests):
-#: the linen store's is also a destination of the plan; the sluice room has none.
+#: Points inside the stores where a chair of this size could stand but cannot get to (for tests); neither
+#: store is a destination of the plan.
 STORE_POINTS = {"linen store": (25.9, 17.5), "sluice room": (28.3, 17.0)}
 
 
@@ -279,7 +279,7 @@ def build() -> dict[str, object]:
     destinations.append(("chair park", (27.0, 2.6), CHAIR_PARK))
 
     # Linen store and sluice room: staff only, doors too narrow for a chair.
-    destinations.append(("linen store", STORE_POINTS["linen store"], None))
+    # The stores are staff-only: no destination of a chair (the plan would warn of one: unreachable).
     obstacles += row(24.45, 15.6, 24.45, 19.4, 4, 0.3, "linen shelves")
     obstacles.append(Disk(26.5, 19.45, 0.3, "linen trolley"))
     obstacles += row(29.55, 16.8, 29.55, 19.2, 3, 0.3, "sluice sink")

@@ -11,6 +11,7 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 
 from floorplans.errors import FloorPlanError, Issue
+from floorplans.limits import excerpt
 from floorplans.model import FloorPlan
 
 PLANS_DIR = Path(__file__).resolve().parent / "plans"
@@ -131,18 +132,27 @@ def _message(detail: Any, loc: tuple[int | str, ...]) -> str:
         return f"must be > {ctx['gt']:g}, got {value!r}"
     if kind == "greater_than_equal":
         return f"must be >= {ctx['ge']:g}, got {value!r}"
+    if kind == "less_than_equal":
+        return f"must be <= {ctx['le']:g}, got {value!r}"
+    if kind == "less_than":
+        return f"must be < {ctx['lt']:g}, got {value!r}"
+    if kind == "string_too_long":
+        length = len(value) if isinstance(value, str) else "?"
+        return f"must be at most {ctx.get('max_length')} characters, got {length}"
+    if kind == "too_long":
+        return f"may have at most {ctx.get('max_length')} entries, got {ctx.get('actual_length', '?')}"
     if kind == "finite_number":
         return f"must be a finite number, got {value!r}"
     if kind in {"float_type", "float_parsing", "int_type"}:
-        return f"must be a number, got {_json_type(value)} {value!r}"
+        return f"must be a number, got {_json_type(value)} {excerpt(value)}"
     if kind == "string_type":
-        return f"must be a string, got {_json_type(value)} {value!r}"
+        return f"must be a string, got {_json_type(value)} {excerpt(value)}"
     if kind == "string_too_short":
         return "must not be empty"
     if kind == "missing":
         return "required field is missing"
     if kind == "literal_error":
-        return f"must be one of {ctx['expected']}, got {value!r}"
+        return f"must be one of {ctx['expected']}, got {excerpt(value)}"
     if kind in {"model_type", "dict_type", "model_attributes_type"}:
         what = "a floor plan" if not loc else "this entry"
         return f"{what} must be a JSON object, got {_json_type(value)}"

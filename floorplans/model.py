@@ -10,21 +10,25 @@ plan must fail loudly rather than silently fall back to a default.
 
 from __future__ import annotations
 
-import itertools
 import math
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
+from floorplans import limits
 from floorplans.errors import FloorPlanError, Issue
+from floorplans.limits import Angle, Coordinate, Gain, Label, Name, Size
 
 _LENGTH = "metres (the paper's length unit when units is 'paper')"
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
 
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Wheelbase = Annotated[float, Field(ge=limits.WHEELBASE_RANGE[0], le=limits.WHEELBASE_RANGE[1], allow_inf_nan=False)]
+WheelRadius = Annotated[float, Field(ge=limits.WHEEL_RADIUS_RANGE[0], le=limits.WHEEL_RADIUS_RANGE[1],
+                                     allow_inf_nan=False)]
+Eta = Annotated[float, Field(ge=limits.ETA_RANGE[0], le=limits.ETA_RANGE[1], allow_inf_nan=False)]
+WheelSpeed = Annotated[float, Field(gt=0, le=limits.MAX_WHEEL_SPEED, allow_inf_nan=False)]
 
 
 class Obstacle(BaseModel):
@@ -32,13 +36,13 @@ class Obstacle(BaseModel):
 
     model_config = _STRICT
 
-    x: FiniteFloat = Field(description=f"x of the disk centre o_k1, {_LENGTH}")
-    y: FiniteFloat = Field(description=f"y of the disk centre o_k2, {_LENGTH}")
-    radius: PositiveFloat = Field(description=f"disk radius r_Ok > 0, {_LENGTH}")
-    label: str | None = Field(
+    x: Coordinate = Field(description=f"x of the disk centre o_k1, {_LENGTH}")
+    y: Coordinate = Field(description=f"y of the disk centre o_k2, {_LENGTH}")
+    radius: Size = Field(description=f"disk radius r_Ok, {_LENGTH}")
+    label: Label | None = Field(
         default=None, description="what the disk is, for people and plots, e.g. 'wall', 'dining table 2'"
     )
-    beta: PositiveFloat | None = Field(
+    beta: Gain | None = Field(
         default=None,
         description=(
             "obstacle-avoidance parameter β_k > 0 for this disk (paper eq. 13), in m² (paper: length²) "
@@ -58,15 +62,16 @@ class Wall(BaseModel):
 
     model_config = _STRICT
 
-    x1: FiniteFloat = Field(description=f"x of the segment's first end (on the wall's centre line), {_LENGTH}")
-    y1: FiniteFloat = Field(description=f"y of the segment's first end, {_LENGTH}")
-    x2: FiniteFloat = Field(description=f"x of the segment's second end, {_LENGTH}")
-    y2: FiniteFloat = Field(description=f"y of the segment's second end, {_LENGTH}")
-    thickness: PositiveFloat = Field(
+    x1: Coordinate = Field(description=f"x of the segment's first end (on the wall's centre line), {_LENGTH}")
+    y1: Coordinate = Field(description=f"y of the segment's first end, {_LENGTH}")
+    x2: Coordinate = Field(description=f"x of the segment's second end, {_LENGTH}")
+    y2: Coordinate = Field(description=f"y of the segment's second end, {_LENGTH}")
+    thickness: Size = Field(
         description=f"wall thickness > 0, {_LENGTH}; the solid part reaches thickness/2 from the segment"
     )
-    label: str | None = Field(default=None, description="what the wall is, for people and plots, e.g. 'corridor wall'")
-    beta: PositiveFloat | None = Field(
+    label: Label | None = Field(default=None,
+                                description="what the wall is, for people and plots, e.g. 'corridor wall'")
+    beta: Gain | None = Field(
         default=None,
         description=(
             "obstacle-avoidance parameter β > 0 for this wall, in m² (paper: length²) like a disk's β_k; "
@@ -102,9 +107,9 @@ class Spot(BaseModel):
 
     model_config = _STRICT
 
-    x: FiniteFloat = Field(description=f"x of the chair's centre point when parked here, {_LENGTH}")
-    y: FiniteFloat = Field(description=f"y of the chair's centre point when parked here, {_LENGTH}")
-    theta: FiniteFloat | None = Field(
+    x: Coordinate = Field(description=f"x of the chair's centre point when parked here, {_LENGTH}")
+    y: Coordinate = Field(description=f"y of the chair's centre point when parked here, {_LENGTH}")
+    theta: Angle | None = Field(
         default=None,
         description="heading to turn to on arrival, radians from the +x axis counter-clockwise (e.g. facing "
         "the table); omitted = arrive facing whichever way the approach left the chair",
@@ -116,12 +121,13 @@ class Destination(BaseModel):
 
     model_config = _STRICT
 
-    name: str = Field(description="unique name, matched case-insensitively, e.g. 'dining room'")
-    x: FiniteFloat = Field(description=f"x of the target point (the one spot when `spots` is absent), {_LENGTH}")
-    y: FiniteFloat = Field(description=f"y of the target point (the one spot when `spots` is absent), {_LENGTH}")
+    name: Name = Field(description="unique name, matched case-insensitively, e.g. 'dining room'")
+    x: Coordinate = Field(description=f"x of the target point (the one spot when `spots` is absent), {_LENGTH}")
+    y: Coordinate = Field(description=f"y of the target point (the one spot when `spots` is absent), {_LENGTH}")
     spots: list[Spot] | None = Field(
         default=None,
         min_length=1,
+        max_length=limits.MAX_SPOTS_PER_DESTINATION,
         description="parking spots, each a pose; a trip takes the first one, in this order, that no chair "
         "stands on and no other trip has claimed — list the ones farthest from the door first",
     )
@@ -151,15 +157,15 @@ class Chair(BaseModel):
 
     model_config = _STRICT
 
-    wheelbase: PositiveFloat = Field(description=f"distance ς between the two drive wheels, {_LENGTH}")
-    wheel_radius: PositiveFloat = Field(description=f"drive-wheel radius r, {_LENGTH}")
-    eta: PositiveFloat = Field(
+    wheelbase: Wheelbase = Field(description=f"distance ς between the two drive wheels, {_LENGTH}")
+    wheel_radius: WheelRadius = Field(description=f"drive-wheel radius r, {_LENGTH}")
+    eta: Eta = Field(
         description=(
             f"distance η from the axle centre to the chair's centre point, {_LENGTH}; must be > 0 "
             "because steering that offset point is what makes the chair controllable by eq. 20"
         )
     )
-    max_wheel_speed: PositiveFloat = Field(
+    max_wheel_speed: WheelSpeed = Field(
         description="largest wheel angular velocity v_Rmax = v_Lmax, rad/s (paper: rad per time unit)"
     )
 
@@ -174,11 +180,11 @@ class Gains(BaseModel):
 
     model_config = _STRICT
 
-    alpha: PositiveFloat = Field(description="target-convergence parameter α > 0 (eq. 11), a dimensionless weight")
-    beta: PositiveFloat = Field(
+    alpha: Gain = Field(description="target-convergence parameter α > 0 (eq. 11), a dimensionless weight")
+    beta: Gain = Field(
         description="default obstacle-avoidance parameter β_k > 0 (eq. 13), m², for obstacles without their own"
     )
-    chi: PositiveFloat = Field(
+    chi: Gain = Field(
         description=(
             "χ > 0 in the wheel-speed bound (eqs 21-23), in the units of f and g (m); "
             "larger = gentler approach to the target"
@@ -191,29 +197,52 @@ class FloorPlan(BaseModel):
 
     model_config = _STRICT
 
-    name: str = Field(min_length=1, description="human-readable name of the floor")
+    name: Label = Field(min_length=1, description="human-readable name of the floor")
     units: Literal["m", "paper"] = Field(
         description="'m' = all lengths in metres; 'paper' = the paper's unitless numbers (its examples)"
     )
-    obstacles: list[Obstacle] = Field(default_factory=list, description="solid disks the chair must avoid")
+    obstacles: list[Obstacle] = Field(default_factory=list, max_length=limits.MAX_OBSTACLES,
+                                      description="solid disks the chair must avoid")
     walls: list[Wall] = Field(
         default_factory=list,
+        max_length=limits.MAX_WALLS,
         description="walls as thick line segments the chair must avoid; omitted when there are none",
     )
     destinations: list[Destination] = Field(
-        min_length=1, description="named target points; at least one, names unique case-insensitively"
+        min_length=1, max_length=limits.MAX_DESTINATIONS,
+        description="named target points; at least one, names unique case-insensitively"
     )
     chair: Chair | None = Field(default=None, description="default chair geometry for runs on this floor")
     gains: Gains | None = Field(default=None, description="default controller gains for runs on this floor")
 
+    _extent: tuple[float, float, float, float] = PrivateAttr(default=(0.0, 0.0, 0.0, 0.0))
+
     @model_validator(mode="after")
     def _check_consistency(self) -> FloorPlan:
-        issues = [*self._name_issues(), *self._inside_obstacle_issues(), *self._inside_wall_issues(),
-                  *self._spot_spacing_issues()]
+        issues = self._size_issues()
+        if not issues:  # the pairwise checks below are only affordable within the size limits
+            issues = [*self._name_issues(), *self._inside_obstacle_issues(), *self._inside_wall_issues(),
+                      *self._spot_spacing_issues()]
         if issues:
+            if len(issues) > MAX_ISSUES:
+                issues = [*issues[:MAX_ISSUES], ("", f"... and {len(issues) - MAX_ISSUES} more problems")]
             # FloorPlanError is a ValueError, so pydantic wraps it; parse_plan unwraps it again.
             raise FloorPlanError(issues)
         return self
+
+    def _size_issues(self) -> list[Issue]:
+        issues: list[Issue] = []
+        # Derived from the fields alone, so two equal plans still compare equal.
+        self._extent = self.bounds()
+        spots = sum(len(destination.spots or ()) for destination in self.destinations)
+        if spots > limits.MAX_SPOTS:
+            issues.append(("destinations", f"{spots} spots in all; a plan may have at most {limits.MAX_SPOTS}"))
+        x0, y0, x1, y1 = self._extent
+        for axis, low, high in (("x", x0, x1), ("y", y0, y1)):
+            if high - low > limits.MAX_EXTENT:
+                issues.append(("", f"the plan spans {high - low:.6g} along {axis} ({low:.6g} to {high:.6g}); "
+                               f"a plan may span at most {limits.MAX_EXTENT:g}"))
+        return issues
 
     def _name_issues(self) -> list[Issue]:
         issues: list[Issue] = []
@@ -241,23 +270,28 @@ class FloorPlan(BaseModel):
                                f"{destination.name!r}", spot.x, spot.y))
         return points
 
+    def _point_array(self) -> tuple[list[tuple[str, str, float, float]], np.ndarray]:
+        points = self._points()
+        return points, np.array([(x, y) for *_, x, y in points], dtype=np.float64).reshape(len(points), 2)
+
     def _inside_obstacle_issues(self) -> list[Issue]:
         # A chair's centre can never be inside a solid disk: such a destination is a typo in x or y.
-        issues: list[Issue] = []
-        for path, where, x, y in self._points():
-            for obstacle_index, obstacle in enumerate(self.obstacles):
-                if math.hypot(x - obstacle.x, y - obstacle.y) < obstacle.radius:
-                    issues.append((path, f"{where} is inside {_describe_obstacle(obstacle_index, obstacle)}"))
-        return issues
+        if not self.obstacles:
+            return []
+        points, xy = self._point_array()
+        ox, oy, radius, _ = self.obstacle_arrays(1.0)
+        inside = np.hypot(xy[:, :1] - ox, xy[:, 1:] - oy) < radius  # (points, obstacles), vectorised
+        return [(points[p][0], f"{points[p][1]} is inside {_describe_obstacle(k, self.obstacles[k])}")
+                for p, k in zip(*np.nonzero(inside), strict=True)]
 
     def _inside_wall_issues(self) -> list[Issue]:
         # Like a centre inside a disk: a destination inside a wall's thickness is a typo in x or y.
-        issues: list[Issue] = []
-        for path, where, x, y in self._points():
-            for wall_index, wall in enumerate(self.walls):
-                if wall.distance(x, y) < wall.thickness / 2:
-                    issues.append((path, f"{where} is inside {_describe_wall(wall_index, wall)}"))
-        return issues
+        if not self.walls:
+            return []
+        points, xy = self._point_array()
+        inside = _segment_distances(xy, self.wall_array(1.0)) < self.wall_array(1.0)[:, 4] / 2
+        return [(points[p][0], f"{points[p][1]} is inside {_describe_wall(k, self.walls[k])}")
+                for p, k in zip(*np.nonzero(inside), strict=True)]
 
     def _spot_spacing_issues(self) -> list[Issue]:
         # Two chairs of the plan's size parked on two spots closer than 2 r_w would overlap.
@@ -266,14 +300,18 @@ class FloorPlan(BaseModel):
         needed = 2.0 * self.chair.protective_radius
         spots = [(index, k, destination.name, spot) for index, destination in enumerate(self.destinations)
                  for k, spot in enumerate(destination.spots or [])]
+        if len(spots) < 2:
+            return []
+        xy = np.array([(spot.x, spot.y) for *_, spot in spots], dtype=np.float64)
+        distances = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
         issues: list[Issue] = []
-        for (_, k, name, spot), (j, m, other_name, other) in itertools.combinations(spots, 2):
-            distance = math.hypot(spot.x - other.x, spot.y - other.y)
-            if distance < needed:
-                issues.append((f"destinations[{j}].spots[{m}]",
-                               f"spot {m} ({other.x:g}, {other.y:g}) of {other_name!r} is {distance:.3g} from spot {k} "
-                               f"({spot.x:g}, {spot.y:g}) of {name!r}; two parked chairs of the plan's size need "
-                               f"at least 2 r_w = {needed:.3g}"))
+        for a, b in zip(*np.nonzero(np.triu(distances < needed, k=1)), strict=True):
+            (_, k, name, spot), (j, m, other_name, other) = spots[a], spots[b]
+            distance = float(distances[a, b])
+            issues.append((f"destinations[{j}].spots[{m}]",
+                           f"spot {m} ({other.x:g}, {other.y:g}) of {other_name!r} is {distance:.3g} from spot {k} "
+                           f"({spot.x:g}, {spot.y:g}) of {name!r}; two parked chairs of the plan's size need "
+                           f"at least 2 r_w = {needed:.3g}"))
         return issues
 
     # ----- look-ups -------------------------------------------------------------------------------
@@ -322,35 +360,46 @@ class FloorPlan(BaseModel):
 
         A chair centred on a destination overlaps obstacle k when the centre is within r_Ok + r_w of
         o_k (W_k <= 0 in paper eq. 12), and a wall when it is within thickness/2 + r_w of the wall's
-        segment; the planner would reject such a trip before moving.
+        segment; the planner would reject such a trip before moving. Vectorised: a plan of thousands of
+        obstacles and spots is checked in milliseconds.
         """
         if not (math.isfinite(protective_radius) and protective_radius >= 0):
             raise ValueError(f"protective_radius must be a finite number >= 0, got {protective_radius!r}")
-        problems: list[str] = []
+        places = []
         for destination in self.destinations:
-            places = [(f"destination {destination.name!r}", destination.x, destination.y)]
+            places.append((f"destination {destination.name!r}", destination.x, destination.y))
             places += [(f"spot {k} of destination {destination.name!r}", spot.x, spot.y)
                        for k, spot in enumerate(destination.spots or [])]
-            for what, x, y in places:
-                for obstacle_index, obstacle in enumerate(self.obstacles):
-                    distance = math.hypot(x - obstacle.x, y - obstacle.y)
-                    needed = obstacle.radius + protective_radius
-                    if distance <= needed:
-                        problems.append(
-                            f"{what} at ({x:g}, {y:g}) is {distance:.3g} from the centre of "
-                            f"{_describe_obstacle(obstacle_index, obstacle)}; a chair needs more than "
-                            f"{obstacle.radius:.3g} + {protective_radius:.3g} = {needed:.3g}"
-                        )
-                for wall_index, wall in enumerate(self.walls):
-                    distance = wall.distance(x, y)
-                    needed = wall.thickness / 2 + protective_radius
-                    if distance <= needed:
-                        problems.append(
-                            f"{what} at ({x:g}, {y:g}) is {distance:.3g} from the centre line of "
-                            f"{_describe_wall(wall_index, wall)}; a chair needs more than "
-                            f"{wall.thickness / 2:.3g} + {protective_radius:.3g} = {needed:.3g}"
-                        )
-        return problems
+        xy = np.array([(x, y) for _, x, y in places], dtype=np.float64).reshape(len(places), 2)
+        found: list[tuple[int, int, str]] = []  # (place, order, message): one place's problems stay together
+        if self.obstacles:
+            ox, oy, radius, _ = self.obstacle_arrays(1.0)
+            distance = np.hypot(xy[:, :1] - ox, xy[:, 1:] - oy)
+            for p, k in zip(*np.nonzero(distance <= radius + protective_radius), strict=True):
+                what, x, y = places[p]
+                obstacle = self.obstacles[k]
+                needed = obstacle.radius + protective_radius
+                found.append((p, k, f"{what} at ({x:g}, {y:g}) is {distance[p, k]:.3g} from the centre of "
+                                    f"{_describe_obstacle(k, obstacle)}; a chair needs more than "
+                                    f"{obstacle.radius:.3g} + {protective_radius:.3g} = {needed:.3g}"))
+        if self.walls:
+            walls = self.wall_array(1.0)
+            distance = _segment_distances(xy, walls)
+            for p, k in zip(*np.nonzero(distance <= walls[:, 4] / 2 + protective_radius), strict=True):
+                what, x, y = places[p]
+                wall = self.walls[k]
+                needed = wall.thickness / 2 + protective_radius
+                found.append((p, len(self.obstacles) + k,
+                              f"{what} at ({x:g}, {y:g}) is {distance[p, k]:.3g} from the centre line of "
+                              f"{_describe_wall(k, wall)}; a chair needs more than "
+                              f"{wall.thickness / 2:.3g} + {protective_radius:.3g} = {needed:.3g}"))
+        return [message for *_, message in sorted(found)]
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``bounds()``, computed once when the plan was validated: the floor's box, where chairs may stand and
+        be sent."""
+        return self._extent
 
     def bounds(self, margin: float = 0.0) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) enclosing every obstacle disk, wall and destination, grown by ``margin``.
@@ -382,6 +431,21 @@ class FloorPlan(BaseModel):
 
     def _empty_lists(self) -> set[str]:
         return set() if self.walls else {"walls"}
+
+
+#: A plan with more problems than this lists the first ones and how many more there are.
+MAX_ISSUES = 50
+
+
+def _segment_distances(xy: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """Distance from each point (rows of ``xy``) to each wall's centre-line segment: shape (points, walls)."""
+    ax, ay, bx, by = (walls[:, k] for k in range(4))
+    dx, dy = bx - ax, by - ay
+    length = np.hypot(dx, dy)
+    # Divided by the length twice, as in Wall.distance, so a tiny wall does not underflow to 0.
+    along = ((xy[:, :1] - ax) * dx + (xy[:, 1:] - ay) * dy) / length / length
+    t = np.clip(along, 0.0, 1.0)
+    return np.hypot(xy[:, :1] - (ax + t * dx), xy[:, 1:] - (ay + t * dy))
 
 
 def _check_default_beta(default_beta: float) -> None:

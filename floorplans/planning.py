@@ -30,3 +30,21 @@ def plan_scene(plan: FloorPlan, gains: planner.Gains) -> planner.Scene:
     wall_labels = tuple(wall.label or f"walls[{index}]" for index, wall in enumerate(plan.walls))
     return planner.Scene.from_arrays(x, y, radius, beta, labels=labels, walls=plan.wall_array(gains.beta),
                                      wall_labels=wall_labels)
+
+
+def reachability_warnings(plan: FloorPlan) -> list[str]:
+    """Destinations the plan's default chair cannot reach from the rest of the floor, each with the router's
+    reason: a place a trip or a routine to would always fail. A warning, not an error — a plan may be stored
+    before its doors are drawn — listed on the plan resource. None for a plan without a default chair."""
+    chair = plan_chair(plan)
+    if chair is None:
+        return []
+    scene = plan_scene(plan, plan_gains(plan))
+    router = planner.Router(scene, chair.protective_radius)
+    places = [(destination.name, x, y) for destination in plan.destinations for x, y, _ in destination.spot_poses()]
+    warnings: dict[str, str] = {}
+    for index, why in router.unreachable([(x, y) for _, x, y in places]):
+        name = places[index][0]
+        warnings.setdefault(name, f"destination {name!r} cannot be reached by the plan's chair (r_w "
+                                  f"{chair.protective_radius:.2f} m) from the rest of the floor: {why}")
+    return list(warnings.values())

@@ -193,6 +193,7 @@ class _Trip:
     aimed: int = 0  # times the last target was re-aimed
     turn_direction: int = 0  # 0 the shorter way; ±1 after the shorter way was blocked
     time_limit_given: bool = False
+    start_xy: tuple[float, float] = (0.0, 0.0)  # where the trip began
 
 
 # Columns of the fleet's per-chair arrays.
@@ -274,6 +275,7 @@ class Fleet:
         self.settings = settings or FleetSettings()
         self.routing = routing
         self.claims = Claims(self.settings.claim_margin)
+        self.stale_claims_dropped = 0  # claims found held by a chair no longer on a trip (should stay 0)
         self._members: dict[Hashable, _Member] = {}
         self._own_routers: dict[float, Router] = {}
         self._routers = routers
@@ -442,7 +444,8 @@ class Fleet:
                      tolerance=default_tolerance(member.geometry) if tolerance is None else float(tolerance),
                      route=route, lengths=lengths, stretches=self._stretches(member, route),
                      targets=np.ascontiguousarray(points), check_t=now, check_xy=(x, y),
-                     planned=waypoints is not None or not self.routing, time_limit_given=max_time is not None)
+                     planned=waypoints is not None or not self.routing, time_limit_given=max_time is not None,
+                     start_xy=(x, y))
         member.trip = trip
         member.previous_speed = 0.0
         return None
@@ -501,6 +504,7 @@ class Fleet:
                 member.capsule = (member.pose[0], member.pose[1], member.pose[0], member.pose[1], 0.0)
                 member.previous_speed = 0.0
         driving.sort(key=lambda m: m.trip.priority if m.trip is not None else (0.0, 0.0, 0))
+        self._drop_stale_claims()
         self._break_cycles()
         for member in driving:
             commands[member.id] = self._tick_one(member)
@@ -857,9 +861,12 @@ class Fleet:
             if trip.resume == "claim":
                 self._resume_route(member, claim.stretch.start_s)
             return
-        if trip.resume == "claim":
-            return
         blocker = self.claims.blocker(claim)
+        if trip.resume == "claim":
+            # Still waiting: say who for now (the first chair waited for may long be gone).
+            now_for = f"chair {blocker.chair}" if blocker is not None else "another chair"
+            trip.waiting_for = f"waiting for {now_for} to clear {claim.stretch.label}"
+            return
         other = None if blocker is None else self._members.get(blocker.chair)
         who = f"chair {blocker.chair}" if blocker is not None else "another chair"
         self._start_waiting(member, f"waiting for {who} to clear {claim.stretch.label}", None if other is None
@@ -1069,10 +1076,32 @@ class Fleet:
         assert trip is not None
         other_trip = other.trip
         other_active = other_trip is not None and other_trip.phase is not Phase.DONE
-        if other_active and other.moving and other_trip.priority < trip.priority:
+        if other_active and other.moving and self._goes_first(other, member):
             self._make_way(member, other.id)
             return
         self._route_round(member, other)
+
+    def _leaving_goal_of(self, member: _Member, other: _Member) -> bool:
+        """Whether `member` set off from where `other` is bound and is still near it: `other` cannot arrive
+        until it has gone, so asking `member` to make way for `other` would only trap both."""
+        trip, other_trip = member.trip, other.trip
+        if trip is None or other_trip is None or other_trip.phase is Phase.DONE:
+            return False
+        reach = member.radius + other.radius + self.settings.claim_margin
+        goal = other_trip.goal
+        return (math.dist(trip.start_xy, goal) < reach
+                and math.dist(member.pose[:2], goal) < reach + 2.0 * member.radius)
+
+    def _goes_first(self, member: _Member, other: _Member) -> bool:
+        """Right of way where `member` and `other` meet: a chair leaving the other's goal first; otherwise the
+        smaller priority key (routines first, then earlier departure)."""
+        if self._leaving_goal_of(member, other):
+            return True
+        if self._leaving_goal_of(other, member):
+            return False
+        if member.trip is None or other.trip is None:
+            return other.trip is None
+        return member.trip.priority < other.trip.priority
 
     def _remaining_line(self, member: _Member) -> np.ndarray:
         """Where a chair on a trip still means to go: from its pose along the route it wants (the one it
@@ -1092,6 +1121,11 @@ class Fleet:
         if other is None or other.trip is None or other.trip.phase is Phase.DONE:
             return
         line = self._remaining_line(other)
+        # It gives up its passages too: it will not drive them until the other has passed (and claims them
+        # again then), and a passage held by a chair waiting in a refuge would keep the other out for good.
+        self.claims.release_chair(member.id)
+        trip.claim = None
+        trip.held = []
         self._start_waiting(member, f"making way for chair {other.id}", other.id, "passed")
         place = self._waiting_place(member, np.array(member.pose[:2]), [line], other)
         self._drive_to_hold(member, place)
@@ -1123,7 +1157,7 @@ class Fleet:
                     blamed = min(in_way, key=lambda m: math.dist(m.pose[:2], member.pose[:2]))
             where = f"({blamed.pose[0]:.1f}, {blamed.pose[1]:.1f})"
             if blamed.trip is not None and blamed.trip.phase is not Phase.DONE:
-                if blamed.trip.priority > trip.priority:
+                if self._goes_first(member, blamed):
                     blamed.trip.make_way_for = member.id
                 reason = f"waiting for chair {blamed.id} at {where} to make way"
             else:
@@ -1136,6 +1170,15 @@ class Fleet:
             return
         self._stop_waiting(member)
         self._set_route(member, points)
+
+    def _drop_stale_claims(self) -> None:
+        """A claim outlives its trip only by mistake, and would then block a passage for good: let go of any
+        held by a chair no longer on a trip."""
+        for claim in self.claims.all():
+            member = self._members.get(claim.chair)
+            if member is None or member.trip is None or member.trip.phase is Phase.DONE:
+                self.stale_claims_dropped += 1
+                self.claims.release(claim)
 
     def _break_cycles(self) -> None:
         """Chairs on trips waiting for each other in a ring (A for B, B for A, or longer). A chair waiting
@@ -1155,7 +1198,11 @@ class Fleet:
                         yielder = claimants[0]
                         self._make_way(yielder, waits[yielder.id])
                     else:
-                        lowest = max(members, key=lambda m: m.trip.priority if m.trip is not None else (0.0, 0.0, 0))
+                        # The last in right of way (a chair leaving another's goal is never it).
+                        lowest = members[0]
+                        for candidate in members[1:]:
+                            if self._goes_first(lowest, candidate):
+                                lowest = candidate
                         index = ring.index(lowest.id)
                         self._make_way(lowest, ring[index - 1])
                     for chair in ring:

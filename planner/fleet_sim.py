@@ -58,6 +58,8 @@ class FleetChairResult:
 #: Columns of a fleet trace row: time, pose, the command held from it, L, the active waypoint, phase code.
 FLEET_TRACE_COLUMNS = ("t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot", "waypoint", "phase")
 FLEET_TRACE_COLUMNS_COUNT = len(FLEET_TRACE_COLUMNS)
+#: How often (in ticks) `simulate_fleet` asks its `stop` callback.
+STOP_CHECK_TICKS = 10
 PHASE_CODES = {Phase.PARKED: 0, Phase.DRIVING: 1, Phase.WAITING: 2, Phase.TURNING: 3, Phase.DONE: 4}
 
 
@@ -119,6 +121,7 @@ def simulate_fleet(
     priorities: Sequence[float] | None = None,
     spots: Sequence[int | None] | None = None,
     substeps: int = 8,
+    stop: Callable[[], str | None] | None = None,
 ) -> FleetResult:
     """Several chairs on one floor at once: `chairs` rows (geometry, start (x, y, θ), goal (x, y)).
 
@@ -126,7 +129,8 @@ def simulate_fleet(
     held, exact arcs); `parked` chairs stand still throughout. Returns one result per chair plus the
     smallest gap between any two chairs' protective disks, checked at every tick and at `substeps`
     points of every arc in between. `max_time` bounds the whole run (default: the longest chair's limit
-    plus the traffic wait limit).
+    plus the traffic wait limit). `stop`, asked every STOP_CHECK_TICKS ticks, may end the run early with a
+    reason (a wall-clock budget, a cancelled request): the chairs still going end `timeout` with it.
     """
     gains = gains or Gains()
     settings = settings or FleetSettings()
@@ -178,10 +182,15 @@ def simulate_fleet(
     tick_seconds = 0.0
     moved = list(range(len(everyone)))
     ended: dict[int, float] = {}
+    stopped: str | None = None
     while True:
         active = [i for i in ids if i not in rejected and fleet.phase(i) not in (Phase.DONE, Phase.PARKED)]
         if not active or t > max_time:
             break
+        if stop is not None and ticks % STOP_CHECK_TICKS == 0:
+            stopped = stop()
+            if stopped is not None:
+                break
         began = time.perf_counter()
         # Only the chairs that moved have new poses (parked ones stand still; their commands are zero).
         commands = fleet.tick(t, {everyone[k]: tuple(poses[k]) for k in moved}, include_idle=False)
@@ -215,10 +224,11 @@ def simulate_fleet(
                 poses[k] = (x1, y1, float(normalize_angle(th1)))
         t += dt
         ticks += 1
-    # Trips still going when time ran out.
+    # Trips still going when time ran out (or the run was stopped).
+    why = stopped or f"the fleet simulation's time limit of {max_time:.4g} s ran out"
     for i in ids:
         if i not in rejected and fleet.phase(i) not in (Phase.DONE, Phase.PARKED):
-            fleet.stop_trip(i, f"the fleet simulation's time limit of {max_time:.4g} s ran out", Status.TIMEOUT)
+            fleet.stop_trip(i, why, Status.TIMEOUT)
             ended.setdefault(i, t)
     results = []
     for index, (_, start, goal) in enumerate(chairs):

@@ -192,6 +192,33 @@ def _widest(field, start_j, start_i, goal_j, goal_i, neighbours):
     return -np.inf
 
 
+@njit(**_JIT)
+def _components(free, neighbours):
+    """Connected groups of `free` cells (8-connected, as A* moves): a label ≥ 0 per free cell, -1 elsewhere."""
+    ny, nx = free.shape
+    labels = np.full((ny, nx), -1, dtype=np.int64)
+    stack = np.empty(ny * nx, dtype=np.int64)
+    count = 0
+    for j0 in range(ny):
+        for i0 in range(nx):
+            if not free[j0, i0] or labels[j0, i0] >= 0:
+                continue
+            labels[j0, i0] = count
+            stack[0] = j0 * nx + i0
+            top = 1
+            while top > 0:
+                top -= 1
+                j, i = divmod(stack[top], nx)
+                for k in range(neighbours.shape[0]):
+                    jj, ii = j + neighbours[k, 0], i + neighbours[k, 1]
+                    if 0 <= jj < ny and 0 <= ii < nx and free[jj, ii] and labels[jj, ii] < 0:
+                        labels[jj, ii] = count
+                        stack[top] = jj * nx + ii
+                        top += 1
+            count += 1
+    return labels
+
+
 def _as_disks(extra: np.ndarray | Sequence[Sequence[float]] | None) -> np.ndarray:
     """Extra disk obstacles as an (n, 3) array of x, y, radius (other chairs standing on the floor)."""
     if extra is None:
@@ -417,6 +444,37 @@ class Router:
         length = sum(math.dist(p, q) for p, q in itertools.pairwise(points))
         narrowest = min(self._sight(p, q, extra) for p, q in itertools.pairwise(points))
         return Route(np.array(waypoints, dtype=float).reshape(-1, 2), length, margin, narrowest)
+
+    def unreachable(self, points: Sequence[Sequence[float]]) -> list[tuple[int, str]]:
+        """Which of `points` (x, y) a chair of this size cannot reach from most of the others, each with the
+        reason (the narrowest gap on the widest way there). One flood fill of the grid, however many points:
+        the check a floor plan gets when it is stored."""
+        if len(points) < 2:
+            return []
+        with self._lock:
+            self._extend(*((float(p[0]), float(p[1])) for p in points))
+            grid = self.grid
+        free = grid.field > self.radius * (1.0 + MARGINS[-1])
+        labels = _components(free, _NEIGHBOURS)
+        cells = [grid.cell_of(float(p[0]), float(p[1])) for p in points]
+        groups = []
+        for j, i in cells:
+            # A point may stand nearer an obstacle than the routing margin (A* lets start and goal be so):
+            # it belongs to the group of a free cell next to it.
+            label = -1
+            for dj in (0, -1, 1):
+                for di in (0, -1, 1):
+                    jj, ii = j + dj, i + di
+                    if label < 0 and 0 <= jj < grid.ny and 0 <= ii < grid.nx:
+                        label = int(labels[jj, ii])
+            groups.append(label)
+        counted = [g for g in groups if g >= 0]
+        if not counted:
+            return [(k, "enclosed: no way leads out of it for this chair") for k in range(len(points))]
+        main = max(set(counted), key=counted.count)
+        anchor = cells[groups.index(main)]
+        return [(k, self._why_not(j, i, *anchor)) for k, ((j, i), group) in enumerate(zip(cells, groups, strict=True))
+                if group != main]
 
     def _why_not(self, sj: int, si: int, gj: int, gi: int, field: np.ndarray | None = None) -> str:
         width = float(_widest(self.field if field is None else field, sj, si, gj, gi, _NEIGHBOURS))

@@ -11,10 +11,13 @@ from contextlib import asynccontextmanager
 import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from floorplans import FloorPlanError
+from floorplans.limits import MAX_EXCERPT, excerpt
 from service import __version__
 from service.auth import KeyRing
 from service.chairs.views import router as chairs_router
@@ -26,6 +29,7 @@ from service.floorplans.views import router as floorplans_router
 from service.health import public_router as health_public_router
 from service.health import router as health_router
 from service.live import router as live_router
+from service.openapi import document_responses
 from service.reports.views import router as reports_router
 from service.routines.eta import EtaEstimator
 from service.routines.views import agenda_router
@@ -94,6 +98,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
+        max_body_size=settings.max_body_bytes,  # 413 past it, before the body is read
     )
     app.state.settings = settings
     app.state.engine = engine
@@ -102,6 +107,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     install_error_handlers(app)
     app.add_exception_handler(RequestValidationError, _validation_error_response)
+    app.add_exception_handler(StarletteHTTPException, _http_error_response)
     app.include_router(health_public_router)
     app.include_router(health_router)
     app.include_router(floorplans_router)
@@ -113,36 +119,80 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(routines_router)  # routines (issue 4)
     app.include_router(agenda_router)  # routines (issue 4)
     mount_dashboard(app)
+    document_responses(app)
     return app
 
 
+async def _http_error_response(request: Request, error: Exception) -> Response:
+    """FastAPI's own answer, except its 400 for a body it could not decode (not UTF-8, say): that is invalid
+    input like any other, a 422 naming the body."""
+    assert isinstance(error, StarletteHTTPException)
+    if error.status_code == 400 and error.detail == "There was an error parsing the body":
+        cause = error.__cause__
+        why = f"{type(cause).__name__}: {excerpt(str(cause))}" if cause is not None else "unreadable"
+        return JSONResponse(status_code=422, content={"detail": [
+            {"type": "body_unreadable", "loc": ["body"], "msg": f"the body could not be read as JSON ({why})"}]})
+    return await http_exception_handler(request, error)
+
+
 async def _validation_error_response(request: Request, error: Exception) -> JSONResponse:
-    """FastAPI's 422, with the floor-plan package's cross-field problems split into one entry per field."""
+    """FastAPI's 422, with the floor-plan package's cross-field problems split into one entry per field, and
+    the offending values quoted back only as short excerpts (a 5 MB name is not echoed whole)."""
     assert isinstance(error, RequestValidationError)
     details: list[dict[str, object]] = []
     for detail in error.errors():
         cause = (detail.get("ctx") or {}).get("error")
         if isinstance(cause, FloorPlanError):
             for path, message in cause.issues:
-                details.append({"type": "value_error", "loc": [*detail["loc"], *location_of(path)], "msg": message})
+                details.append({"type": "value_error", "loc": [*detail["loc"], *location_of(path)],
+                                "msg": _json_text(message)})
             continue
-        details.append({key: value for key, value in detail.items() if key != "ctx"} | _ctx_text(detail))
-    return JSONResponse(status_code=422, content=_json_safe(jsonable_encoder({"detail": details})))
+        entry = {key: value for key, value in detail.items() if key not in ("ctx", "input")} | _ctx_text(detail)
+        entry["msg"] = _json_text(str(entry.get("msg", "")))  # ours: whole, but valid JSON text
+        if "input" in detail:
+            entry["input"] = _json_safe(detail["input"])
+        details.append(entry)
+    if len(details) > MAX_DETAILS:
+        extra = len(details) - MAX_DETAILS
+        details = [*details[:MAX_DETAILS], {"type": "too_many_errors", "loc": [], "msg": f"... and {extra} more"}]
+    return JSONResponse(status_code=422, content=jsonable_encoder({"detail": details}))
+
+
+def _json_text(text: str) -> str:
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")  # a lone surrogate is not JSON text
 
 
 def _json_safe(value: object) -> object:
-    """NaN and ±Infinity (accepted by Python's JSON parser, so they can be echoed back) as strings."""
+    """An offending value as a 422 may quote it: NaN and ±Infinity (accepted by Python's JSON parser) as
+    strings, lone surrogates escaped, long strings cut to an excerpt, long lists and objects cut short."""
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
+    if isinstance(value, str):
+        value = _json_text(value)
+        return value if len(value) <= MAX_EXCERPT else excerpt(value)
     if isinstance(value, dict):
-        return {key: _json_safe(item) for key, item in value.items()}
-    if isinstance(value, list):
-        return [_json_safe(item) for item in value]
+        items = list(value.items())
+        kept = {str(_json_safe(key)): _json_safe(item) for key, item in items[:MAX_ECHOED_ITEMS]}
+        if len(items) > MAX_ECHOED_ITEMS:
+            kept["..."] = f"{len(items) - MAX_ECHOED_ITEMS} more keys"
+        return kept
+    if isinstance(value, list | tuple):
+        kept_list = [_json_safe(item) for item in value[:MAX_ECHOED_ITEMS]]
+        if len(value) > MAX_ECHOED_ITEMS:
+            kept_list.append(f"... {len(value) - MAX_ECHOED_ITEMS} more")
+        return kept_list
     return value
+
+
+#: Problems listed in one 422 at most.
+MAX_DETAILS = 50
+#: Items of an offending list that a 422 quotes back.
+MAX_ECHOED_ITEMS = 5
 
 
 def _ctx_text(detail: dict[str, object]) -> dict[str, object]:
     ctx = detail.get("ctx")
     if not isinstance(ctx, dict):
         return {}
-    return {"ctx": {key: str(value) if isinstance(value, Exception) else value for key, value in ctx.items()}}
+    return {"ctx": {key: _json_safe(str(value) if isinstance(value, Exception) else value)
+                    for key, value in ctx.items()}}

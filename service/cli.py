@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+import re
 import sys
 
 from pydantic import ValidationError
 
-from service.settings import Settings
+from service.settings import Role, Settings
 
 
 def serve(settings: Settings, host: str | None = None, port: int | None = None) -> None:
@@ -38,14 +40,34 @@ def migrate(settings: Settings) -> None:
     print(f"database at {settings.database_url} is up to date")
 
 
+def _api_key_fragments() -> list[str]:
+    """The pieces of the API_KEYS variable that could be a key, longest first (what ``_redact`` hides)."""
+    # pydantic-settings reads the variable case-insensitively, so look it up the same way.
+    raw = " ".join(value for name, value in os.environ.items() if name.upper() == "WHEELCHAIR_NAV_API_KEYS")
+    roles = {role.value for role in Role}
+    fragments = {piece for piece in re.split(r"[\s,:]+", raw) if len(piece) >= 4 and piece.lower() not in roles}
+    return sorted(fragments, key=len, reverse=True)
+
+
+def _redact(message: str, fragments: list[str]) -> str:
+    # Belt and braces: the validators never quote API_KEYS, but a message that ever did must not print a key.
+    # Whole tokens only, so that a (refused) key such as "short" does not garble the word "shorter".
+    for fragment in fragments:
+        message = re.sub(rf"(?<![\w-]){re.escape(fragment)}(?![\w-])", "<hidden>", message)
+    return message
+
+
 def load_settings_or_exit() -> Settings:
     try:
         return Settings()
     except ValidationError as error:
-        # Only field names and messages: the input could be API_KEYS, which must never be printed.
-        for problem in error.errors(include_input=False, include_url=False):
+        # Only field names and messages, never pydantic's ``input``: it could be API_KEYS, which must never be
+        # printed (nor could a misordered "key:role" entry, which is why the messages hold positions only).
+        fragments = _api_key_fragments()
+        for problem in error.errors(include_input=False, include_url=False, include_context=False):
             name = "WHEELCHAIR_NAV_" + ".".join(str(part) for part in problem["loc"]).upper()
-            print(f"wheelchair-nav: bad setting {name}: {problem['msg']}", file=sys.stderr)
+            message = problem["msg"].removeprefix("Value error, ")  # pydantic's prefix says nothing to a user
+            print(f"wheelchair-nav: bad setting {name}: {_redact(message, fragments)}", file=sys.stderr)
         raise SystemExit(2) from None
 
 

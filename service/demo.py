@@ -1,14 +1,22 @@
 """``python -m service.demo`` (what ``make run`` calls): a working service on the embedded defaults.
 
 SQLite under ./var/, the care-home floor plan and two simulated chairs loaded when absent, and — when
-WHEELCHAIR_NAV_API_KEYS is unset — a fresh caregiver key and viewer key printed to the terminal (printed
-for the person starting the demo, never logged).
+WHEELCHAIR_NAV_API_KEYS is unset — a caregiver key and a viewer key printed to the terminal (printed for the
+person starting the demo, never logged). Those keys are kept in ./var/demo-api-keys (mode 0600; another file
+with ``--keys-file``) and reused at the next start, so a dashboard left signed in keeps working after a
+restart; delete the file for new keys.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
 import secrets
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
 
 from pydantic import SecretStr
 
@@ -18,10 +26,85 @@ from service.chairs.service import create_chair
 from service.cli import load_settings_or_exit, serve
 from service.db import make_engine, make_session_factory, unit_of_work, upgrade_database
 from service.floorplans.service import create_plan, find_plan_by_name
-from service.settings import Settings
+from service.settings import Role, Settings, parse_api_keys
 
 DEMO_PLAN = "care_home"
 DEMO_CHAIRS = ("chair-1", "chair-2")
+# Next to the default database (./var/wheelchair_nav.db), which git ignores too.
+DEFAULT_KEYS_FILE = Path("var/demo-api-keys")
+KEYS_FILE_MODE = 0o600  # the file holds a caregiver key: nobody but its owner may read it
+_KEYS_FILE_HEADER = "# wheelchair-nav demo API keys (python -m service.demo): role:key per line; delete for new keys\n"
+
+
+@dataclass(frozen=True)
+class DemoKeys:
+    """The demo's generated keys and what became of their file (for the banner)."""
+
+    keys: dict[Role, str]
+    path: Path
+    reused: bool
+    problem: str | None = None  # why an existing file was not reused (never quotes its contents)
+
+
+def read_keys_file(path: Path) -> dict[Role, str]:
+    """The caregiver and viewer keys in ``path``; ValueError saying why they are unusable (no key quoted).
+
+    FileNotFoundError when there is no file; other OSErrors (a directory, no permission) propagate.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ValueError("it is not UTF-8 text") from None
+    lines = [line.strip() for line in text.splitlines()]
+    # The same rules as WHEELCHAIR_NAV_API_KEYS (length, one key per entry), so a reused key is never refused.
+    keys = parse_api_keys(",".join(line for line in lines if line and not line.startswith("#")))
+    by_role = {key.role: key.secret for key in keys}
+    if len(keys) != len(Role) or set(by_role) != set(Role):
+        raise ValueError("it must hold exactly one caregiver key and one viewer key")
+    return by_role
+
+
+def write_keys_file(path: Path, keys: dict[Role, str]) -> None:
+    """Write ``keys`` to ``path`` atomically with mode 0600, creating its directory when missing."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # mkstemp creates the file 0600 from the start (no moment where another user could open it), and the
+    # rename means a crash mid-write leaves the old file or none, never a half-written one.
+    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(descriptor, "w", encoding="utf-8") as file:
+            file.write(_KEYS_FILE_HEADER + "".join(f"{role.value}:{keys[role]}\n" for role in Role))
+            file.flush()
+            os.fsync(file.fileno())
+        os.chmod(temporary, KEYS_FILE_MODE)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def load_or_create_demo_keys(path: Path) -> DemoKeys:
+    """Reuse the keys in ``path``, or generate and store new ones when it is missing or unusable.
+
+    An unusable file (not role:key lines, a key under 16 characters, a role missing or a key shared) is
+    replaced rather than refused: its keys could not sign anyone in anyway (the settings would refuse them),
+    so no working session is lost, and the demo must start without the user editing files. The banner says
+    that it happened and why.
+    """
+    problem: str | None = None
+    try:
+        keys = read_keys_file(path)
+    except FileNotFoundError:
+        pass
+    except ValueError as error:
+        # The rule only (the advice after ";" is about choosing WHEELCHAIR_NAV_API_KEYS, not this file).
+        problem = str(error).split(";", 1)[0].replace("API_KEYS entry", "key entry")
+    else:
+        if path.stat().st_mode & 0o777 != KEYS_FILE_MODE:
+            os.chmod(path, KEYS_FILE_MODE)  # e.g. copied with a umask of 022: tighten instead of leaking
+        return DemoKeys(keys=keys, path=path, reused=True)
+    keys = {role: secrets.token_urlsafe(24) for role in Role}
+    write_keys_file(path, keys)
+    return DemoKeys(keys=keys, path=path, reused=False, problem=problem)
 
 
 def demo_chair_poses(plan: FloorPlan) -> list[Pose]:
@@ -61,17 +144,55 @@ def preload(settings: Settings) -> tuple[int, list[int]]:
         engine.dispose()
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m service.demo",
+        description="The service on its embedded defaults, with the care home and two simulated chairs.",
+    )
+    parser.add_argument(
+        "--keys-file",
+        type=Path,
+        default=DEFAULT_KEYS_FILE,
+        help=f"where the generated API keys are kept and reused when WHEELCHAIR_NAV_API_KEYS is unset "
+        f"(default {DEFAULT_KEYS_FILE})",
+    )
+    return parser
+
+
+def key_banner(demo_keys: DemoKeys | None) -> list[str]:
+    if demo_keys is None:
+        return ["  keys           from WHEELCHAIR_NAV_API_KEYS"]
+    if demo_keys.reused:
+        state = "reused; delete it for new keys"
+    elif demo_keys.problem:
+        state = f"was unusable ({demo_keys.problem}): new keys written"
+    else:
+        state = "new keys written; reused at the next start"
+    return [
+        f"  caregiver key  {demo_keys.keys[Role.CAREGIVER]}",
+        f"  viewer key     {demo_keys.keys[Role.VIEWER]}",
+        f"  keys file      {demo_keys.path.resolve()} ({state})",
+    ]
+
+
+def main(argv: list[str] | None = None) -> None:
+    arguments = build_parser().parse_args(argv)
     settings = load_settings_or_exit()
-    generated: dict[str, str] = {}
+    demo_keys: DemoKeys | None = None
     if not settings.parsed_api_keys:
-        generated = {"caregiver": secrets.token_urlsafe(24), "viewer": secrets.token_urlsafe(24)}
-        settings = Settings(api_keys=SecretStr(",".join(f"{role}:{key}" for role, key in generated.items())))
+        try:
+            demo_keys = load_or_create_demo_keys(arguments.keys_file)
+        except OSError as error:
+            # A directory in the way, no permission: say which file, then stop (no key in the message).
+            print(f"wheelchair-nav demo: cannot use keys file {arguments.keys_file}: {error.strerror}", file=sys.stderr)
+            raise SystemExit(2) from None
+        raw_keys = ",".join(f"{role.value}:{key}" for role, key in demo_keys.keys.items())
+        settings = Settings(api_keys=SecretStr(raw_keys))
     plan_id, chair_ids = preload(settings)
     plan_destination = demo_destination(load_plan(DEMO_PLAN))
     host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0") else settings.host
     url = f"http://{host}:{settings.port}"
-    caregiver = generated.get("caregiver", "<your caregiver key>")
+    caregiver = demo_keys.keys[Role.CAREGIVER] if demo_keys else "<your caregiver key>"
     print(
         "\n".join(
             [
@@ -80,11 +201,7 @@ def main() -> None:
                 f"  database  {settings.database_url}",
                 f"  floor plan id {plan_id} ({DEMO_PLAN}); simulated chairs {', '.join(map(str, chair_ids))}",
                 f"  time scale {settings.time_scale:g}×, {settings.control_hz:g} Hz control",
-                *(
-                    [f"  caregiver key  {generated['caregiver']}", f"  viewer key     {generated['viewer']}"]
-                    if generated
-                    else ["  keys           from WHEELCHAIR_NAV_API_KEYS"]
-                ),
+                *key_banner(demo_keys),
                 "",
                 "try:",
                 f'  curl -H "Authorization: Bearer {caregiver}" {url}/floorplans/{plan_id}/destinations',

@@ -25,6 +25,7 @@ from service.chairs.views import to_read as chair_read
 from service.deps import ReadSessionDep
 from service.floorplans import service as floorplans
 from service.floorplans.schemas import SpotState
+from service.params import FloorPlanId
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 from service.trips.schemas import TripRead
 from service.trips.views import to_read as trip_read
@@ -101,7 +102,7 @@ _CACHE = _Cache()
 
 
 @router.get("/{floorplan_id}/live", response_model=LiveFloor, responses={404: {"description": "no such floor plan"}})
-def get_live_floor(floorplan_id: int, session: ReadSessionDep) -> Response:
+def get_live_floor(floorplan_id: FloorPlanId, session: ReadSessionDep) -> Response:
     """The floor as the dashboard draws it, in one answer: its chairs, its trips, its spots (shared by every
     client for up to 0.25 s)."""
     return Response(content=_CACHE.get(floorplan_id, lambda: live_floor(session, floorplan_id)),

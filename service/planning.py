@@ -68,6 +68,17 @@ def plan_key(plan: FloorPlan) -> str:
     return hashlib.sha256(plan.to_json(indent=None).encode()).hexdigest()
 
 
+def outside_floor_problem(plan: FloorPlan, x: float, y: float) -> tuple[str, str] | None:
+    """(field, why) when (x, y) lies outside the floor — the box round every wall, obstacle and destination of
+    the plan — else None. A point outside is a typo (or the car park): no trip goes there."""
+    x0, y0, x1, y1 = plan.extent
+    for name, value, low, high in (("x", x, x0, x1), ("y", y, y0, y1)):
+        if not low <= value <= high:
+            return name, (f"{name} = {value:g} is outside floor plan {plan.name!r}, which spans {low:g} to {high:g} "
+                          f"in {name}")
+    return None
+
+
 def position_clearance_problem(plan: FloorPlan, protective_radius: float, x: float, y: float) -> str | None:
     """Why a chair of radius r_w cannot stand at (x, y) on ``plan``, or None when it can.
 

@@ -30,30 +30,57 @@ class ApiKey:
         return f"ApiKey(role={self.role.value!r}, secret=<hidden>)"
 
 
+# A key is a bearer secret: short ones can be guessed online (every request is one guess), so refuse them.
+MIN_API_KEY_LENGTH = 16
+_ROLE_NAMES = ", ".join(role.value for role in Role)
+
+
 def parse_api_keys(raw: str) -> list[ApiKey]:
-    """``"caregiver:abc,viewer:def"`` → keys; raises ValueError naming the bad entry (never the secret)."""
+    """``"caregiver:<key>,viewer:<key>"`` → keys; raises ValueError naming the bad entry and the rule.
+
+    The messages carry entry positions only, never the entry's text: when ``role:key`` is written the wrong
+    way round (``<key>:caregiver``) the "role" is the secret, so quoting it would print the key.
+    Refused: an entry that is not ``role:key``, an unknown role, a key shorter than MIN_API_KEY_LENGTH, and
+    a key given twice (for two roles, or the same one) — a shared key would make the role depend on order.
+    """
     keys: list[ApiKey] = []
-    for position, entry in enumerate(part.strip() for part in raw.split(",")):
+    first_entry_of: dict[str, int] = {}
+    for position, entry in enumerate((part.strip() for part in raw.split(",")), start=1):
         if not entry:
-            continue
+            continue  # tolerate "a,,b" and a trailing comma
         role_text, separator, secret = entry.partition(":")
-        if not separator or not secret.strip():
-            raise ValueError(f"API_KEYS entry {position + 1} must look like 'role:key'")
+        secret = secret.strip()
+        if not separator or not secret:
+            raise ValueError(f"API_KEYS entry {position} must look like role:key with role one of {_ROLE_NAMES}")
         try:
             role = Role(role_text.strip().lower())
         except ValueError:
             raise ValueError(
-                f"API_KEYS entry {position + 1} has unknown role {role_text.strip()!r}; "
-                f"use one of {', '.join(r.value for r in Role)}"
+                f"API_KEYS entry {position} has an unknown role; write role:key with role one of {_ROLE_NAMES}"
             ) from None
-        keys.append(ApiKey(role=role, secret=secret.strip()))
+        if len(secret) < MIN_API_KEY_LENGTH:
+            raise ValueError(
+                f"API_KEYS entry {position} has a key shorter than {MIN_API_KEY_LENGTH} characters; use a long "
+                "random key, e.g. python -c 'import secrets; print(secrets.token_urlsafe(24))'"
+            )
+        if secret in first_entry_of:
+            raise ValueError(
+                f"API_KEYS entry {position} repeats the key of entry {first_entry_of[secret]}; "
+                "every entry needs a key of its own"
+            )
+        first_entry_of[secret] = position
+        keys.append(ApiKey(role=role, secret=secret))
     return keys
 
 
 class Settings(BaseSettings):
     """Everything configurable; each field is the environment variable without its prefix."""
 
-    model_config = SettingsConfigDict(env_prefix="WHEELCHAIR_NAV_", extra="ignore", frozen=True)
+    # hide_input_in_errors: str(ValidationError) would otherwise quote the raw API_KEYS text (input_value=...)
+    # in any traceback of a refused start-up.
+    model_config = SettingsConfigDict(
+        env_prefix="WHEELCHAIR_NAV_", extra="ignore", frozen=True, hide_input_in_errors=True
+    )
 
     database_url: str = Field(
         default=DEFAULT_DATABASE_URL,
@@ -94,6 +121,13 @@ class Settings(BaseSettings):
         description="cap on the SQLite file's size, MB (none by default): writes past it fail as on a full "
         "disk — the control plane retries them and /readyz says 503 — instead of filling the disk",
     )
+    max_body_bytes: int = Field(
+        default=5_000_000,
+        ge=4096,
+        le=1_000_000_000,
+        description="largest request body, bytes; a longer one is answered 413 before it is read (an "
+        "emergency stop is exempt: it reads at most 4 KB of any body)",
+    )
     host: str = Field(default="127.0.0.1", description="address `serve` binds to")
     port: int = Field(default=8000, ge=0, le=65535, description="port `serve` listens on")
     log_level: str = Field(default="info", description="uvicorn/service log level")
@@ -107,6 +141,13 @@ class Settings(BaseSettings):
         default_factory=lambda: min(2, os.cpu_count() or 1), ge=0, le=64,
         description="worker processes that run the pre-flights, off the control plane (0: threads of the "
         "service process instead)",
+    )
+    preflight_budget_s: float = Field(
+        default=20.0,
+        gt=0,
+        le=3600,
+        description="wall-clock seconds a pre-flight may take on a small plan (more on a large one: 2 ms per "
+        "obstacle, wall and parked chair); past it the trip fails with that reason",
     )
     routine_lead_s: float = Field(
         default=30.0, ge=0, le=3600,

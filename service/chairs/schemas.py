@@ -8,6 +8,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from floorplans import Chair as ChairProfile
+from floorplans.limits import Angle, Coordinate, Id, Name
 from service.chairs.models import ChairStatus
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -18,9 +19,9 @@ class Pose(BaseModel):
 
     model_config = _STRICT
 
-    x: float = Field(description="x of the chair's centre point, metres (the floor plan's units)")
-    y: float = Field(description="y of the chair's centre point, metres (the floor plan's units)")
-    theta: float = Field(default=0.0, description="heading θ, radians from the +x axis, counter-clockwise")
+    x: Coordinate = Field(description="x of the chair's centre point, metres (the floor plan's units)")
+    y: Coordinate = Field(description="y of the chair's centre point, metres (the floor plan's units)")
+    theta: Angle = Field(default=0.0, description="heading θ, radians from the +x axis, counter-clockwise")
 
 
 class ChairCreate(BaseModel):
@@ -28,8 +29,8 @@ class ChairCreate(BaseModel):
 
     model_config = _STRICT
 
-    name: str = Field(min_length=1, max_length=100, description="unique name, e.g. 'chair-1'")
-    floorplan_id: int = Field(description="id of the floor plan the chair drives on")
+    name: Name = Field(min_length=1, description="unique name, e.g. 'chair-1'")
+    floorplan_id: Id = Field(description="id of the floor plan the chair drives on")
     pose: Pose = Field(description="where the chair stands now; must be clear of every obstacle")
     # The profile fields (wheelbase, wheel_radius, eta, max_wheel_speed) are the floor-plan format's own.
     profile: ChairProfile | None = Field(

@@ -15,7 +15,7 @@ from service.chairs.schemas import ChairCreate
 from service.db import after_commit
 from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.floorplans.models import FloorPlanRecord
-from service.planning import ChairSize, position_clearance_problem
+from service.planning import ChairSize, outside_floor_problem, position_clearance_problem
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 
 if TYPE_CHECKING:
@@ -76,6 +76,9 @@ def create_chair(session: Session, data: ChairCreate, runner: TripRunner | None 
         raise InvalidInputError(
             [(("body", "profile"), f"chair too large for floor plan {plan.name!r}: {p}") for p in too_close]
         )
+    outside = outside_floor_problem(plan, data.pose.x, data.pose.y)
+    if outside:
+        raise InvalidInputError.at(("body", "pose", outside[0]), outside[1])
     problem = position_clearance_problem(plan, size.protective_radius, data.pose.x, data.pose.y)
     if problem:
         raise InvalidInputError.at(("body", "pose"), f"the chair cannot stand there: {problem}")

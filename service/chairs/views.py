@@ -15,6 +15,7 @@ from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import ChairCreate, ChairRead, Pose, StopRequest
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
 from service.errors import NotFoundError
+from service.params import ChairId
 from service.responses import model_json, models_json
 
 router = APIRouter(prefix="/chairs", tags=["chairs"], dependencies=[Depends(authorize)])
@@ -66,7 +67,7 @@ def list_chairs(session: ReadSessionDep) -> Response:
 
 
 @router.get("/{chair_id}", response_model=ChairRead, responses=_CHAIR_ID_DOC)
-def get_chair(chair_id: int, session: ReadSessionDep) -> Response:
+def get_chair(chair_id: ChairId, session: ReadSessionDep) -> Response:
     return model_json(_read_one(session, service.get_chair(session, chair_id)))
 
 
@@ -74,6 +75,8 @@ def get_chair(chair_id: int, session: ReadSessionDep) -> Response:
     "/{chair_id}/stop",
     response_model=ChairRead,
     responses=_CHAIR_ID_DOC,
+    # Exempt from MAX_BODY_BYTES: a stop with any body stops the chair; it reads at most STOP_BODY_LIMIT bytes.
+    max_body_size=2**62,
     openapi_extra={
         "requestBody": {
             "required": False,
@@ -82,7 +85,7 @@ def get_chair(chair_id: int, session: ReadSessionDep) -> Response:
         }
     },
 )
-async def emergency_stop(chair_id: int, request: Request, runner: RunnerDep) -> ChairRead:
+async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep) -> ChairRead:
     """Emergency stop: the wheels stop at once — before the request's body is even read — the trip (if
     any) ends `cancelled` with the reason, and the chair stays `stopped` until `POST /chairs/{id}/release`.
     Always allowed, also when already stopped. The body is optional (`{"reason": "..."}`); a missing,
@@ -135,6 +138,6 @@ def stop_reason(body: bytes) -> str | None:
     response_model=ChairRead,
     responses={**_CHAIR_ID_DOC, 409: {"description": "the chair is not stopped, or its driver is unhealthy"}},
 )
-def release(chair_id: int, session: SessionDep, runner: RunnerDep) -> ChairRead:
+def release(chair_id: ChairId, session: SessionDep, runner: RunnerDep) -> ChairRead:
     """Make a stopped chair `idle` again (after a person checked it and its rider)."""
     return _read_one(session, service.release(session, chair_id, runner))

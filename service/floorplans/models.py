@@ -9,12 +9,18 @@ from sqlalchemy import String, Text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from floorplans import FloorPlan
+from floorplans.planning import reachability_warnings
 from service.db import Base, UTCDateTime, utcnow
 
 
 @lru_cache(maxsize=32)
 def _parsed(document: str) -> FloorPlan:
     return FloorPlan.model_validate_json(document)
+
+
+@lru_cache(maxsize=32)
+def _warnings(document: str) -> tuple[str, ...]:
+    return tuple(reachability_warnings(_parsed(document)))
 
 
 class FloorPlanRecord(Base):
@@ -30,6 +36,10 @@ class FloorPlanRecord(Base):
     def plan(self) -> FloorPlan:
         """The parsed plan (parsed once per document: the plan is immutable, and the dashboard asks often)."""
         return _parsed(self.document)
+
+    def warnings(self) -> list[str]:
+        """Destinations the plan's chair cannot reach (one flood fill of its clearance grid, cached by content)."""
+        return list(_warnings(self.document))
 
     def store(self, plan: FloorPlan) -> None:
         self.name = plan.name

@@ -16,6 +16,11 @@ class FloorPlanRead(FloorPlan):
     """A stored floor plan: the plan document plus its id and timestamps."""
 
     id: int = Field(description="floor plan id, used by chairs (floorplan_id) and in URLs")
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="what is stored but will not work, e.g. a destination the plan's chair cannot reach (a "
+        "routine to it is refused unless forced)",
+    )
     created_at: dt.datetime = Field(description="when the plan was first stored (UTC, ISO 8601)")
     updated_at: dt.datetime = Field(description="when the plan was last replaced (UTC, ISO 8601)")
 
@@ -28,6 +33,7 @@ class FloorPlanSummary(BaseModel):
     units: str = Field(description="'m' (metres) or 'paper' (the paper's unitless numbers)")
     obstacle_count: int = Field(description="number of disk obstacles")
     destinations: list[str] = Field(description="destination names, in plan order")
+    warnings: list[str] = Field(description="as on GET /floorplans/{id}: destinations the plan's chair cannot reach")
     updated_at: dt.datetime = Field(description="when the plan was last replaced (UTC)")
 
 

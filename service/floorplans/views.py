@@ -9,6 +9,7 @@ from service.deps import ReadSessionDep, SessionDep
 from service.floorplans import service
 from service.floorplans.models import FloorPlanRecord
 from service.floorplans.schemas import DestinationList, FloorPlanRead, FloorPlanSummary, FloorPlanWrite, SpotList
+from service.params import FloorPlanId
 from service.responses import model_json
 
 router = APIRouter(prefix="/floorplans", tags=["floor plans"], dependencies=[Depends(authorize)])
@@ -19,7 +20,8 @@ _PLAN_ID_DOC = {404: {"description": "no floor plan with this id"}}
 def to_read(record: FloorPlanRecord) -> FloorPlanRead:
     plan = record.plan()
     return FloorPlanRead.model_validate(
-        {**dict(plan), "id": record.id, "created_at": record.created_at, "updated_at": record.updated_at}
+        {**dict(plan), "id": record.id, "warnings": record.warnings(), "created_at": record.created_at,
+         "updated_at": record.updated_at}
     )
 
 
@@ -47,6 +49,7 @@ def list_floorplans(session: SessionDep) -> list[FloorPlanSummary]:
                 units=plan.units,
                 obstacle_count=len(plan.obstacles),
                 destinations=plan.destination_names,
+                warnings=record.warnings(),
                 updated_at=record.updated_at,
             )
         )
@@ -54,19 +57,19 @@ def list_floorplans(session: SessionDep) -> list[FloorPlanSummary]:
 
 
 @router.get("/{floorplan_id}", response_model=FloorPlanRead, responses=_PLAN_ID_DOC)
-def get_floorplan(floorplan_id: int, session: SessionDep) -> FloorPlanRead:
+def get_floorplan(floorplan_id: FloorPlanId, session: SessionDep) -> FloorPlanRead:
     return to_read(service.get_plan(session, floorplan_id))
 
 
 @router.get("/{floorplan_id}/destinations", response_model=DestinationList, responses=_PLAN_ID_DOC)
-def list_destinations(floorplan_id: int, session: SessionDep) -> DestinationList:
+def list_destinations(floorplan_id: FloorPlanId, session: SessionDep) -> DestinationList:
     """The named points chairs on this floor can be sent to (`POST /navigate` with `destination`)."""
     plan = service.get_plan(session, floorplan_id).plan()
     return DestinationList(floorplan_id=floorplan_id, destinations=list(plan.destinations))
 
 
 @router.get("/{floorplan_id}/spots", response_model=SpotList, responses=_PLAN_ID_DOC)
-def list_spots(floorplan_id: int, session: ReadSessionDep) -> Response:
+def list_spots(floorplan_id: FloorPlanId, session: ReadSessionDep) -> Response:
     """Every parking spot of every destination and whether it is free, occupied by a chair standing on it,
     or claimed by a trip on its way there (a destination without spots has its own point as its one spot)."""
     return model_json(SpotList(floorplan_id=floorplan_id, spots=service.spot_states(session, floorplan_id)))
@@ -77,7 +80,7 @@ def list_spots(floorplan_id: int, session: ReadSessionDep) -> Response:
     response_model=FloorPlanRead,
     responses={**_PLAN_ID_DOC, 409: {"description": "name taken, or a chair on this plan is on a trip"}},
 )
-def replace_floorplan(floorplan_id: int, plan: FloorPlanWrite, session: SessionDep) -> FloorPlanRead:
+def replace_floorplan(floorplan_id: FloorPlanId, plan: FloorPlanWrite, session: SessionDep) -> FloorPlanRead:
     """Replace the whole plan; refused while a chair on it is moving or when a chair would be stranded."""
     return to_read(service.replace_plan(session, floorplan_id, plan))
 
@@ -87,6 +90,6 @@ def replace_floorplan(floorplan_id: int, plan: FloorPlanWrite, session: SessionD
     status_code=status.HTTP_204_NO_CONTENT,
     responses={**_PLAN_ID_DOC, 409: {"description": "a chair uses this plan"}},
 )
-def delete_floorplan(floorplan_id: int, session: SessionDep) -> Response:
+def delete_floorplan(floorplan_id: FloorPlanId, session: SessionDep) -> Response:
     service.delete_plan(session, floorplan_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)

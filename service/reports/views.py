@@ -33,6 +33,7 @@ from service.auth import authorize
 from service.chairs.models import ChairRecord
 from service.deps import SessionDep
 from service.floorplans.models import FloorPlanRecord
+from service.params import TripId
 from service.reports.render import (
     UNAVAILABLE,
     ImageFormat,
@@ -205,7 +206,7 @@ async def _report(request: Request, session: Session, trip_id: int, image_format
     response_class=Response,
     responses={200: {"content": {"image/svg+xml": {}}, "description": "the report as SVG"}, **_TRIP_REPORT_DOC},
 )
-async def trip_report_svg(trip_id: int, request: Request, session: SessionDep) -> Response:
+async def trip_report_svg(trip_id: TripId, request: Request, session: SessionDep) -> Response:
     """The paper's Figs 7–10 for this trip as SVG: the path on the floor plan with the chair's disk and
     heading at intervals, L and dL/dt, wheel angular and linear velocities over chair-clock time.
     The path is the SVG group with id `trip-path`. A running trip shows its telemetry so far."""
@@ -217,6 +218,6 @@ async def trip_report_svg(trip_id: int, request: Request, session: SessionDep) -
     response_class=Response,
     responses={200: {"content": {"image/png": {}}, "description": "the report as PNG"}, **_TRIP_REPORT_DOC},
 )
-async def trip_report_png(trip_id: int, request: Request, session: SessionDep) -> Response:
+async def trip_report_png(trip_id: TripId, request: Request, session: SessionDep) -> Response:
     """The same report as `report.svg`, as a PNG image (110 dpi)."""
     return await _report(request, session, trip_id, "png")

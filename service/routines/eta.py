@@ -43,6 +43,12 @@ class Estimator(Protocol):
     def estimate(self, chair: ChairRecord, plan_record: FloorPlanRecord, destination: str) -> EtaEstimate: ...
 
 
+class RouteCheck(Protocol):
+    """Whether a chair can reach a destination at all (the router's verdict, not an ETA)."""
+
+    def route_problem(self, chair: ChairRecord, plan_record: FloorPlanRecord, destination: str) -> str | None: ...
+
+
 class EtaEstimator:
     """Estimates trip durations with the planner; thread-safe, with a small cache by input key."""
 
@@ -77,6 +83,26 @@ class EtaEstimator:
             while len(self._cache) > self._capacity:
                 self._cache.popitem(last=False)
         return estimate
+
+    def route_problem(self, chair: ChairRecord, plan_record: FloorPlanRecord, destination: str) -> str | None:
+        """The router's reason no route leads from the chair's pose to ``destination``, or None when one does.
+
+        Asked whatever ROUTING says: with it off the chair drives straight, but a destination no route
+        reaches (walled in, or every way narrower than the chair) cannot be reached that way either.
+        The route is remembered by the router, so the ETA's pre-flight that follows reuses it.
+        """
+        plan = plan_record.plan()
+        try:
+            goal = plan.destination(destination)
+        except FloorPlanError:
+            return None  # not this check's business: the caller reports an unknown destination
+        scene = plan_scene(plan, plan_gains(plan))
+        start = chair.pose
+        try:
+            self.routers.route(plan, scene, chair.size.protective_radius, (start[0], start[1]), (goal.x, goal.y))
+        except NoRoute as no_route:
+            return no_route.reason
+        return None
 
     def _compute(self, chair: ChairRecord, plan_record: FloorPlanRecord, destination: str, key: str) -> EtaEstimate:
         plan = plan_record.plan()

@@ -3,18 +3,64 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated
+from typing import Annotated, TypeVar
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    field_validator,
+    model_validator,
+)
 
+from floorplans.limits import Id, Label, Name, Reason
+from service.params import IsoDate, IsoDateTime
 from service.routines.models import OccurrenceStatus, RoutineMode
 from service.routines.schedule import WEEKDAYS, cron_trigger, normalize_day, normalize_time, zone
 from service.trips.models import TripStatus
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-TimeOfDay = Annotated[str, AfterValidator(normalize_time)]
-Weekday = Annotated[str, AfterValidator(normalize_day)]
+# Bounded before they are parsed, so a huge string is refused by its length and never quoted whole.
+TimeOfDay = Annotated[str, StringConstraints(max_length=16), AfterValidator(normalize_time)]
+Weekday = Annotated[str, StringConstraints(max_length=16), AfterValidator(normalize_day)]
+
+
+def _date_text(value: object) -> object:
+    # pydantic reads a JSON number as a Unix time (0 = 1970-01-01): a date must be written out.
+    if not isinstance(value, str | dt.date):
+        raise ValueError("must be a date written YYYY-MM-DD")
+    return value
+
+
+def _datetime_text(value: object) -> object:
+    if not isinstance(value, str | dt.datetime):
+        raise ValueError("must be a date and time in ISO 8601, e.g. 2026-12-24T12:00:00Z")
+    return value
+
+
+#: The dates a routine may name. Within them a year of look-ahead (DST notes), the duplicate window and any
+#: UTC offset stay inside Python's calendar (years 1 to 9999) instead of overflowing it (a 500).
+MIN_DATE = dt.date(1970, 1, 1)
+MAX_DATE = dt.date(9998, 12, 31)
+_Day = TypeVar("_Day", bound=dt.date)
+
+
+def _in_calendar(value: _Day) -> _Day:
+    day = value.date() if isinstance(value, dt.datetime) else value
+    if not MIN_DATE <= day <= MAX_DATE:
+        raise ValueError(f"must be between {MIN_DATE.isoformat()} and {MAX_DATE.isoformat()}")
+    return value
+
+
+#: Dates and times in a request body: ISO 8601 text only, as in a query (``service.params``), within the calendar.
+BodyDate = Annotated[IsoDate, BeforeValidator(_date_text), AfterValidator(_in_calendar)]
+BodyDateTime = Annotated[IsoDateTime, BeforeValidator(_datetime_text), AfterValidator(_in_calendar)]
+#: A date in a query or path (the agenda's day, a skip to undo).
+RoutineDate = Annotated[IsoDate, AfterValidator(_in_calendar)]
 
 
 def _check_timezone(value: str | None) -> str | None:
@@ -28,7 +74,7 @@ class ScheduleIn(BaseModel):
 
     model_config = _STRICT
 
-    at: dt.datetime | None = Field(
+    at: BodyDateTime | None = Field(
         default=None,
         description="once, at this ISO 8601 date-time; without a UTC offset it is read in the routine's time "
         "zone (e.g. '2026-05-01T12:00' = noon local time). Must be in the future",
@@ -45,6 +91,7 @@ class ScheduleIn(BaseModel):
     days: list[Weekday] | None = Field(
         default=None,
         min_length=1,
+        max_length=7,
         description="weekdays for `times` (mon, tue, wed, thu, fri, sat, sun); omitted = every day",
         examples=[["mon", "tue", "wed", "thu", "fri"]],
     )
@@ -99,15 +146,20 @@ class ScheduleOut(BaseModel):
     cron: str | None = Field(default=None, description="crontab string (weekday 0/7 = Sunday), local time")
 
 
+FORCE_DOC = (
+    "store the routine even when no route leads from the chair's pose to the destination (otherwise a 422 "
+    "with the router's reason); `eta_problem` then says why it cannot arrive. Not stored; never overrides a "
+    "duplicate (409)"
+)
+
+
 class RoutineCreate(BaseModel):
     """Take a chair to a destination on a schedule."""
 
     model_config = _STRICT
 
-    chair_id: int = Field(description="the chair to send")
-    destination: str = Field(
-        min_length=1, max_length=200, description="destination name on the chair's floor plan (case-insensitive)"
-    )
+    chair_id: Id = Field(description="the chair to send")
+    destination: Name = Field(min_length=1, description="destination name on the chair's floor plan (case-insensitive)")
     schedule: ScheduleIn = Field(description="when: {'at'} once, {'times', 'days'?} or {'cron'}")
     timezone: Annotated[str | None, AfterValidator(_check_timezone)] = Field(
         default=None,
@@ -120,9 +172,10 @@ class RoutineCreate(BaseModel):
         "pre-flight ETA plus ARRIVE_BY_MARGIN_S); depart_at: the time is when the chair sets off",
     )
     enabled: bool = Field(default=True, description="false = stored but not run")
-    start_date: dt.date | None = Field(default=None, description="first local date it runs on (inclusive)")
-    end_date: dt.date | None = Field(default=None, description="last local date it runs on (inclusive)")
-    label: str | None = Field(default=None, max_length=200, description="a name for people, e.g. 'Lunch'")
+    start_date: BodyDate | None = Field(default=None, description="first local date it runs on (inclusive)")
+    end_date: BodyDate | None = Field(default=None, description="last local date it runs on (inclusive)")
+    label: Label | None = Field(default=None, description="a name for people, e.g. 'Lunch'")
+    force: bool = Field(default=False, description=FORCE_DOC)
 
 
 class RoutinePatch(BaseModel):
@@ -130,17 +183,18 @@ class RoutinePatch(BaseModel):
 
     model_config = _STRICT
 
-    chair_id: int | None = Field(default=None, description="the chair to send")
-    destination: str | None = Field(default=None, min_length=1, max_length=200, description="destination name")
+    chair_id: Id | None = Field(default=None, description="the chair to send")
+    destination: Name | None = Field(default=None, min_length=1, description="destination name")
     schedule: ScheduleIn | None = Field(default=None, description="a new schedule")
     timezone: Annotated[str | None, AfterValidator(_check_timezone)] = Field(
         default=None, max_length=64, description="IANA time zone"
     )
     mode: RoutineMode | None = Field(default=None, description="arrive_by or depart_at")
     enabled: bool | None = Field(default=None, description="false stops it at once (a waiting occurrence is skipped)")
-    start_date: dt.date | None = Field(default=None, description="first local date (inclusive)")
-    end_date: dt.date | None = Field(default=None, description="last local date (inclusive)")
-    label: str | None = Field(default=None, max_length=200, description="a name for people")
+    start_date: BodyDate | None = Field(default=None, description="first local date (inclusive)")
+    end_date: BodyDate | None = Field(default=None, description="last local date (inclusive)")
+    label: Label | None = Field(default=None, description="a name for people")
+    force: bool = Field(default=False, description=FORCE_DOC)
 
 
 class RoutineRead(BaseModel):
@@ -169,16 +223,29 @@ class RoutineRead(BaseModel):
     revision: int = Field(description="bumped on every change")
     created_at: dt.datetime = Field(description="when it was created (UTC)")
     updated_at: dt.datetime = Field(description="when it was last changed (UTC)")
+    note: str | None = Field(
+        default=None,
+        description="only in the answer to the POST or PATCH that set the schedule: what happens to a local "
+        "time that falls in a DST gap (does not exist) or overlap (happens twice) within the coming year, e.g. "
+        "'01:30 does not exist on 2027-03-28 in Europe/London; it will run at 02:30'; null otherwise",
+    )
+
+
+class DuplicateRoutine(BaseModel):
+    """409: the chair already has an enabled routine at one of the same minutes."""
+
+    detail: str = Field(description="which routine, at what time, and when both would run")
+    routine_id: int = Field(description="the existing routine: edit or delete it instead")
 
 
 class SkipRequest(BaseModel):
     model_config = _STRICT
 
-    date: dt.date = Field(description="local date (in the routine's time zone) whose occurrence is skipped")
+    date: BodyDate = Field(description="local date (in the routine's time zone) whose occurrence is skipped")
     time: TimeOfDay | None = Field(
         default=None, description="only the occurrence at this local time 'HH:MM'; omitted = every one that day"
     )
-    note: str | None = Field(default=None, max_length=500, description="why, for people")
+    note: Reason | None = Field(default=None, description="why, for people")
 
 
 class SkipRead(BaseModel):

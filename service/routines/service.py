@@ -3,6 +3,10 @@
 Every function takes ``now`` (aware UTC) instead of reading the clock, so the scheduler — and the tests —
 decide what time it is. Nothing here commits: the caller's unit of work does.
 
+Creating or changing a routine refuses (422) a destination no route reaches from the chair's pose unless
+forced, and (409, ``DuplicateRoutineError``) a routine that would run the chair in the same minute as
+another of its enabled routines; ``schedule_note`` says what becomes of local times in a DST gap or overlap.
+
 How an occurrence lives (``process_routine``, run by the scheduler holding the lease):
 
 1. When the departure time of the routine's cursor (``next_planned_at``) has come, the occurrence is
@@ -32,7 +36,7 @@ from floorplans import FloorPlanError
 from service.chairs.models import ChairRecord, ChairStatus
 from service.errors import ConflictError, InvalidInputError, NotFoundError, ServiceError
 from service.floorplans.models import FloorPlanRecord
-from service.routines.eta import Estimator, EtaEstimate
+from service.routines.eta import Estimator, EtaEstimate, RouteCheck
 from service.routines.models import (
     OPEN_OCCURRENCE_STATUSES,
     OccurrenceReason,
@@ -46,7 +50,10 @@ from service.routines.schedule import (
     MAX_OCCURRENCES,
     Occurrences,
     Schedule,
+    cadence,
     departure,
+    dst_note,
+    first_clash,
     local_day_bounds,
     localize,
     zone,
@@ -224,6 +231,79 @@ def _never_runs(routine: RoutineRecord) -> InvalidInputError:
     return InvalidInputError.at(where, "the schedule has no occurrence from now on within start_date..end_date")
 
 
+def _check_reachable(routes: RouteCheck, chair: ChairRecord, plan_record: FloorPlanRecord, destination: str) -> None:
+    """422 when no route leads from the chair's pose to the destination: every trip there would fail."""
+    problem = routes.route_problem(chair, plan_record, destination)
+    if problem is not None:
+        raise InvalidInputError.at(
+            ("body", "destination"),
+            f"no route from chair {chair.id}'s pose to {destination!r}: {problem}; "
+            'give "force": true to store the routine anyway',
+        )
+
+
+class DuplicateRoutineError(ConflictError):
+    """The chair already has an enabled routine with an occurrence in the same minute (``routine_id``)."""
+
+    def __init__(self, message: str, routine_id: int) -> None:
+        super().__init__(message)
+        self.routine_id = routine_id
+
+
+def _lock_chair(session: Session, chair_id: int) -> None:
+    """Serialise changes to one chair's routines until the transaction ends.
+
+    A write to the chair's row that changes nothing takes SQLite's write lock (a row lock elsewhere), so
+    two requests cannot both find no duplicate and both store one. Taken only after the slow checks
+    (route, ETA), which must not hold up the writers of every running trip.
+    """
+    session.execute(
+        update(ChairRecord)
+        .where(ChairRecord.id == chair_id)
+        .values(updated_at=ChairRecord.updated_at)  # set: so its onupdate does not fire either
+        .execution_options(synchronize_session=False)
+    )
+
+
+def _check_duplicates(session: Session, routine: RoutineRecord, now: dt.datetime) -> None:
+    """409 when another enabled routine of the chair runs in the same minute as one of this one's occurrences
+    (within ``schedule.CLASH_HORIZON``): the chair cannot be in two places, whatever the destinations."""
+    _lock_chair(session, routine.chair_id)
+    query = select(RoutineRecord).where(
+        RoutineRecord.chair_id == routine.chair_id,
+        RoutineRecord.deleted_at.is_(None),
+        RoutineRecord.enabled.is_(True),
+        RoutineRecord.next_planned_at.is_not(None),
+    )
+    if routine.id is not None:
+        query = query.where(RoutineRecord.id != routine.id)
+    mine = occurrences_of(routine)
+    for other in session.scalars(query.order_by(RoutineRecord.id)):
+        clash = first_clash(mine, occurrences_of(other), now)
+        if clash is None:
+            continue
+        local = clash.astimezone(zone(other.timezone))
+        hhmm = local.strftime("%H:%M")
+        label = f" ({other.label!r})" if other.label else ""
+        raise DuplicateRoutineError(
+            f"chair {routine.chair_id} already has routine {other.id}{label} at {hhmm} "
+            f"{cadence(Schedule.from_json(other.schedule))} ({other.timezone}): both would run on "
+            f"{local.date().isoformat()} at {hhmm}; edit or delete routine {other.id} instead",
+            other.id,
+        )
+
+
+def schedule_note(routine: RoutineRecord, given: ScheduleIn | None, now: dt.datetime) -> str | None:
+    """What happens to the routine's local times that fall in a DST gap or overlap (``schedule.dst_note``).
+
+    ``given``: the schedule as sent, when it was; a one-shot sent without an offset is described from it
+    (once stored, the time asked for is gone: only the instant it became is kept).
+    """
+    asked = given.at if given is not None else None
+    schedule = Schedule.from_json(routine.schedule)
+    return dst_note(schedule, routine.timezone, routine.start_date, routine.end_date, now, asked_at=asked)
+
+
 # ----- create, read, edit, delete ---------------------------------------------------------------------
 
 
@@ -263,8 +343,17 @@ def list_routines(session: Session, *, chair_id: int | None = None, enabled: boo
 
 
 def create_routine(
-    session: Session, data: RoutineCreate, *, settings: Settings, estimator: Estimator, now: dt.datetime
+    session: Session,
+    data: RoutineCreate,
+    *,
+    settings: Settings,
+    estimator: Estimator,
+    now: dt.datetime,
+    routes: RouteCheck | None = None,
 ) -> RoutineRecord:
+    """Store a routine: 422 for bad input or (unless ``data.force``) a destination ``routes`` finds no route
+    to — None skips that check, for callers without a planner; 409 (``DuplicateRoutineError``) when the
+    chair already has an enabled routine in one of the same minutes."""
     tz_name = data.timezone or settings.timezone
     chair, plan_record, destination = _resolve_chair_and_destination(session, data.chair_id, data.destination)
     _check_dates(data.start_date, data.end_date)
@@ -286,9 +375,13 @@ def create_routine(
     first = occurrences_of(routine).first_at_or_after(now)
     if first is None:
         raise _never_runs(routine)
+    if routes is not None and not data.force:
+        _check_reachable(routes, chair, plan_record, destination)
     routine.next_planned_at = first if data.enabled else None
     if arrives_by(routine):
         _apply_eta(routine, estimator.estimate(chair, plan_record, destination), now)
+    if data.enabled:
+        _check_duplicates(session, routine, now)
     session.add(routine)
     session.flush()
     log.info("routine %s created: chair %s to %r, %s", routine.id, chair.id, destination, routine.schedule)
@@ -303,7 +396,10 @@ def update_routine(
     settings: Settings,
     estimator: Estimator,
     now: dt.datetime,
+    routes: RouteCheck | None = None,
 ) -> RoutineRecord:
+    """Change a routine; the same checks as ``create_routine`` for what the patch changes: reachability when
+    the chair or destination changes, duplicates when its timing or chair changes or it is enabled."""
     routine = _locked_routine(session, routine_id)
     given = patch.model_fields_set
     for name in ("chair_id", "destination", "schedule", "timezone", "mode", "enabled"):
@@ -331,7 +427,10 @@ def update_routine(
         or start_date != routine.start_date
         or end_date != routine.end_date
     )
-    trip_changed = chair.id != routine.chair_id or destination != routine.destination
+    chair_changed = chair.id != routine.chair_id
+    trip_changed = chair_changed or destination != routine.destination
+    if trip_changed and routes is not None and not patch.force:
+        _check_reachable(routes, chair, plan_record, destination)
     was_enabled = routine.enabled
     enabled = patch.enabled if "enabled" in given and patch.enabled is not None else routine.enabled
 
@@ -358,6 +457,8 @@ def update_routine(
         routine.next_planned_at = first
     if arrives_by(routine) and (trip_changed or routine.eta_key is None or "mode" in given):
         _apply_eta(routine, estimator.estimate(chair, plan_record, destination), now)
+    if enabled and (timing_changed or chair_changed or not was_enabled):
+        _check_duplicates(session, routine, now)
     routine.updated_at = now
     session.flush()
     return routine

@@ -2,22 +2,26 @@
 
 from __future__ import annotations
 
-import datetime as dt
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
+from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
+from floorplans.limits import MAX_ID
 from service.auth import authorize
 from service.db import after_commit, utcnow
 from service.deps import RunnerDep, SessionDep
 from service.errors import InvalidInputError
+from service.params import RoutineId
 from service.routines import service
 from service.routines.eta import EtaEstimator
-from service.routines.schedule import normalize_time, zone
+from service.routines.schedule import CLASH_HORIZON, normalize_time, zone
 from service.routines.schemas import (
     Agenda,
+    DuplicateRoutine,
     RoutineCreate,
+    RoutineDate,
     RoutinePatch,
     RoutineRead,
     RunAccepted,
@@ -29,11 +33,21 @@ from service.settings import Settings
 router = APIRouter(prefix="/routines", tags=["routines"], dependencies=[Depends(authorize)])
 agenda_router = APIRouter(tags=["routines"], dependencies=[Depends(authorize)])
 
-_ROUTINE_ID_DOC = {404: {"description": "no routine with this id"}}
-_VALIDATION_DOC = {
+_ROUTINE_ID_DOC: dict[int | str, dict[str, Any]] = {404: {"description": "no routine with this id"}}
+_VALIDATION_DOC: dict[int | str, dict[str, Any]] = {
     422: {
         "description": "a bad time (25:00), time zone, cron string, an `at` in the past, an end before the start, "
-        "an unknown chair or a destination not on the chair's floor plan; `loc` names the field"
+        "an id out of range, text too long or holding control characters, an unknown chair, a destination not "
+        "on the chair's floor plan, or one no route leads to from the chair's pose (unless `force`); `loc` "
+        "names the field"
+    }
+}
+_DUPLICATE_DOC: dict[int | str, dict[str, Any]] = {
+    409: {
+        "model": DuplicateRoutine,
+        "description": "the chair already has an enabled routine with an occurrence in the same minute (compared "
+        f"over {CLASH_HORIZON.days} days from when both run); `routine_id` is that routine: edit or delete it "
+        "instead. `force` does not override it",
     }
 }
 
@@ -56,28 +70,52 @@ def _changed(request: Request, session: Session) -> None:
         after_commit(session, scheduler.notify)
 
 
+def _duplicate(session: Session, error: service.DuplicateRoutineError) -> JSONResponse:
+    """The 409 of a duplicate, with the existing routine's id (the shared handler of service errors has no
+    place for it). Answered, not raised, so what the request wrote so far is rolled back here, first."""
+    session.rollback()
+    body = DuplicateRoutine(detail=error.message, routine_id=error.routine_id)
+    return JSONResponse(status_code=status.HTTP_409_CONFLICT, content=body.model_dump())
+
+
 def _read_one(session: Session, routine_id: int, settings: Settings) -> RoutineRead:
     return service.read_routines(session, [service.get_routine(session, routine_id)], settings)[0]
 
 
-@router.post("", status_code=status.HTTP_201_CREATED, response_model=RoutineRead, responses=_VALIDATION_DOC)
-def create_routine(data: RoutineCreate, session: SessionDep, request: Request, response: Response) -> RoutineRead:
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=RoutineRead,
+    responses={**_VALIDATION_DOC, **_DUPLICATE_DOC},
+)
+def create_routine(
+    data: RoutineCreate, session: SessionDep, request: Request, response: Response
+) -> RoutineRead | JSONResponse:
     """Take `chair_id` to `destination` on `schedule`, in `timezone` (default: the TIMEZONE setting).
 
     With `mode` `arrive_by` (the default) the scheduled time is the arrival time: the chair sets off earlier
-    by the pre-flight ETA from its latest pose plus ARRIVE_BY_MARGIN_S (`expected_departure`)."""
-    settings = _settings(request)
-    routine = service.create_routine(session, data, settings=settings, estimator=_estimator(request), now=utcnow())
+    by the pre-flight ETA from its latest pose plus ARRIVE_BY_MARGIN_S (`expected_departure`). A destination
+    no route reaches from the chair's pose is refused unless `force`; a local time in a DST gap or overlap is
+    accepted and `note` says when it will run."""
+    settings, estimator, now = _settings(request), _estimator(request), utcnow()
+    try:
+        routine = service.create_routine(
+            session, data, settings=settings, estimator=estimator, now=now, routes=estimator
+        )
+    except service.DuplicateRoutineError as error:
+        return _duplicate(session, error)
     _changed(request, session)
     response.headers["Location"] = f"/routines/{routine.id}"
-    return service.read_routines(session, [routine], settings)[0]
+    read = service.read_routines(session, [routine], settings)[0]
+    read.note = service.schedule_note(routine, data.schedule, now)
+    return read
 
 
 @router.get("", response_model=list[RoutineRead])
 def list_routines(
     session: SessionDep,
     request: Request,
-    chair_id: Annotated[int | None, Query(description="only routines of this chair")] = None,
+    chair_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="only routines of this chair")] = None,
     enabled: Annotated[bool | None, Query(description="only enabled (true) or disabled (false) routines")] = None,
 ) -> list[RoutineRead]:
     routines = service.list_routines(session, chair_id=chair_id, enabled=enabled)
@@ -85,21 +123,42 @@ def list_routines(
 
 
 @router.get("/{routine_id}", response_model=RoutineRead, responses=_ROUTINE_ID_DOC)
-def get_routine(routine_id: int, session: SessionDep, request: Request) -> RoutineRead:
+def get_routine(routine_id: RoutineId, session: SessionDep, request: Request) -> RoutineRead:
     return _read_one(session, routine_id, _settings(request))
 
 
-@router.patch("/{routine_id}", response_model=RoutineRead, responses={**_ROUTINE_ID_DOC, **_VALIDATION_DOC})
-def update_routine(routine_id: int, patch: RoutinePatch, session: SessionDep, request: Request) -> RoutineRead:
-    """Change any field; the new schedule (or `enabled`) applies at once. Disabling skips a waiting occurrence."""
-    settings = _settings(request)
-    service.update_routine(session, routine_id, patch, settings=settings, estimator=_estimator(request), now=utcnow())
+#: A PATCH giving any of these gets the DST `note` of the schedule that results.
+_TIMING_FIELDS = frozenset({"schedule", "timezone", "start_date", "end_date"})
+
+
+@router.patch(
+    "/{routine_id}",
+    response_model=RoutineRead,
+    responses={**_ROUTINE_ID_DOC, **_VALIDATION_DOC, **_DUPLICATE_DOC},
+)
+def update_routine(
+    routine_id: RoutineId, patch: RoutinePatch, session: SessionDep, request: Request
+) -> RoutineRead | JSONResponse:
+    """Change any field; the new schedule (or `enabled`) applies at once. Disabling skips a waiting occurrence.
+
+    A new chair or destination is refused when no route reaches it (unless `force`); a new schedule, chair or
+    enabling that would run the chair in the same minute as another of its routines is a 409."""
+    settings, estimator, now = _settings(request), _estimator(request), utcnow()
+    try:
+        routine = service.update_routine(
+            session, routine_id, patch, settings=settings, estimator=estimator, now=now, routes=estimator
+        )
+    except service.DuplicateRoutineError as error:
+        return _duplicate(session, error)
     _changed(request, session)
-    return _read_one(session, routine_id, settings)
+    read = _read_one(session, routine_id, settings)
+    if _TIMING_FIELDS & patch.model_fields_set:
+        read.note = service.schedule_note(routine, patch.schedule, now)
+    return read
 
 
 @router.delete("/{routine_id}", status_code=status.HTTP_204_NO_CONTENT, responses=_ROUTINE_ID_DOC)
-def delete_routine(routine_id: int, session: SessionDep, request: Request) -> Response:
+def delete_routine(routine_id: RoutineId, session: SessionDep, request: Request) -> Response:
     """It never runs again; its past occurrences stay in the agenda."""
     service.delete_routine(session, routine_id, now=utcnow())
     _changed(request, session)
@@ -115,7 +174,7 @@ def delete_routine(routine_id: int, session: SessionDep, request: Request) -> Re
         422: {"description": "the routine has no occurrence on that date (and time)"},
     },
 )
-def skip(routine_id: int, body: SkipRequest, session: SessionDep, request: Request) -> SkipRead:
+def skip(routine_id: RoutineId, body: SkipRequest, session: SessionDep, request: Request) -> SkipRead:
     """Skip the occurrence on a local `date` (only the one at `time`, when given); it shows as skipped."""
     result = service.skip(session, routine_id, body, now=utcnow())
     _changed(request, session)
@@ -128,11 +187,11 @@ def skip(routine_id: int, body: SkipRequest, session: SessionDep, request: Reque
     responses={404: {"description": "no such routine, or no skip on that date"}},
 )
 def unskip(
-    routine_id: int,
-    date: dt.date,
+    routine_id: RoutineId,
+    date: RoutineDate,
     session: SessionDep,
     request: Request,
-    time: Annotated[str | None, Query(description="only the skip of this local time 'HH:MM'")] = None,
+    time: Annotated[str | None, Query(max_length=16, description="only the skip of this local time 'HH:MM'")] = None,
 ) -> Response:
     """Undo a skip that has not been applied yet."""
     try:
@@ -150,7 +209,7 @@ def unskip(
     response_model=RunAccepted,
     responses={**_ROUTINE_ID_DOC, 409: {"description": "the chair is busy, stopped or offline"}},
 )
-def run_now(routine_id: int, session: SessionDep, runner: RunnerDep, request: Request) -> RunAccepted:
+def run_now(routine_id: RoutineId, session: SessionDep, runner: RunnerDep, request: Request) -> RunAccepted:
     """Start the routine's trip now (recorded in the agenda as a manual occurrence); the schedule is unchanged."""
     occurrence, trip = service.run_now(session, routine_id, runner, settings=_settings(request), now=utcnow())
     return RunAccepted(
@@ -168,10 +227,11 @@ def _zone_name(timezone: str | None, settings: Settings) -> str:
 def get_agenda(
     session: SessionDep,
     request: Request,
-    date: Annotated[dt.date | None, Query(description="local day YYYY-MM-DD; default today")] = None,
-    chair_id: Annotated[int | None, Query(description="only this chair's occurrences")] = None,
+    date: Annotated[RoutineDate | None, Query(description="local day YYYY-MM-DD; default today")] = None,
+    chair_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="only this chair's occurrences")] = None,
     timezone: Annotated[
-        str | None, Query(description="IANA time zone the day is read in; default the TIMEZONE setting")
+        str | None,
+        Query(max_length=64, description="IANA time zone the day is read in; default the TIMEZONE setting"),
     ] = None,
     limit: Annotated[int, Query(ge=1, le=1000, description="page size")] = service.AGENDA_PAGE,
     offset: Annotated[int, Query(ge=0, le=1_000_000, description="occurrences to skip")] = 0,

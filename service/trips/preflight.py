@@ -10,17 +10,23 @@ own routers (the clearance grids) by plan content and chair size.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import dataclasses
 import logging
+import math
 import multiprocessing
 import os
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import partial
+from typing import Any
+
+import numpy as np
 
 from floorplans import FloorPlan
 from floorplans.planning import plan_gains, plan_scene
-from planner import ChairGeometry, FleetChairResult, FleetSettings, Router, Scene, simulate_fleet
+from planner import ChairGeometry, FleetChairResult, FleetSettings, Gains, Router, Scene, Status, simulate_fleet
 from service.planning import RouterCache, plan_key
 
 log = logging.getLogger(__name__)
@@ -43,6 +49,8 @@ class PreflightInput:
     settings: FleetSettings
     routing: bool
     max_crowd: int = 12  # an ETA run with the moving chairs only when there are at most this many
+    budget_s: float = math.inf  # wall-clock seconds the pre-flight may take (PreflightPool sets it)
+    slot: int = -1  # its cancel flag in the pool's shared array (-1: none)
 
 
 @dataclass(frozen=True)
@@ -67,40 +75,156 @@ def _scene_of(plan: FloorPlan) -> tuple[str, Scene]:
     return key, scene
 
 
+#: A chair standing farther than this (gap between the disks, m) from every point a pre-flight's chair passed
+#: cannot have changed its run: beyond the fleet's influence distance (planner.fleet.INFLUENCE_M, 1.5 m) no
+#: command term or safety check sees it; the rest is room for the route's clearance preference.
+RELEVANT_GAP_M = 2.5
+#: Rounds of "run with the chairs near the path, check that no left-out chair came near" before all are used.
+PRUNE_ROUNDS = 3
+
+
+def _gaps_to_path(path: np.ndarray, others: np.ndarray, radius: float) -> np.ndarray:
+    """Least gap (m) between the disk of radius ``radius`` moved along ``path`` (points) and each other disk
+    (rows x, y, r)."""
+    if others.size == 0:
+        return np.empty(0)
+    if len(path) == 1:
+        centre = np.hypot(others[:, 0] - path[0, 0], others[:, 1] - path[0, 1])
+    else:
+        a, b = path[:-1], path[1:]
+        d = b - a
+        length2 = np.maximum((d * d).sum(axis=1), 1e-18)
+        rel_x = others[:, None, 0] - a[None, :, 0]
+        rel_y = others[:, None, 1] - a[None, :, 1]
+        t = np.clip((rel_x * d[None, :, 0] + rel_y * d[None, :, 1]) / length2[None, :], 0.0, 1.0)
+        centre = np.hypot(rel_x - t * d[None, :, 0], rel_y - t * d[None, :, 1]).min(axis=1)
+    return centre - others[:, 2] - radius
+
+
+def _disks(entries: Sequence[tuple[ChairGeometry, Sequence[float]]]) -> np.ndarray:
+    return np.array([(pose[0], pose[1], geometry.protective_radius) for geometry, pose in entries],
+                    dtype=np.float64).reshape(len(entries), 3)
+
+
+def _solo(job: PreflightInput, scene: Scene, gains: Gains, routers: Callable[[float], Router],
+          stop: Callable[[], str | None]) -> FleetChairResult:
+    """The trip alone among the standing chairs — only those near its path, which is exact: the run is
+    repeated with any left-out chair its path came near, and a chair never near the path could not have
+    changed it. On a floor of a hundred parked chairs this makes a pre-flight several times cheaper."""
+    parked = list(job.parked)
+    disks = _disks(parked)
+    radius = job.geometry.protective_radius
+    path = np.array([job.start[:2], job.goal], dtype=np.float64)
+    keep = _gaps_to_path(path, disks, radius) < RELEVANT_GAP_M
+    for _ in range(PRUNE_ROUNDS):
+        chosen = [entry for entry, kept in zip(parked, keep, strict=True) if kept]
+        result = simulate_fleet(scene, [(job.geometry, job.start, job.goal)], gains, headings=[job.heading],
+                                parked=chosen, dt=job.dt, settings=job.settings, routing=job.routing, routers=routers,
+                                record=True, stop=stop).chairs[0]
+        trace = result.trace[:, 1:3] if len(result.trace) else path
+        near = _gaps_to_path(trace, disks, radius) < RELEVANT_GAP_M
+        if not np.any(near & ~keep) or (result.status is Status.TIMEOUT and stop() is not None):
+            return result
+        keep |= near
+    return simulate_fleet(scene, [(job.geometry, job.start, job.goal)], gains, headings=[job.heading],
+                          parked=parked, dt=job.dt, settings=job.settings, routing=job.routing, routers=routers,
+                          record=False, stop=stop).chairs[0]
+
+
 def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None = None) -> Preflight:
     """Round the standing chairs and the claimed spots; then, with the other chairs on trips moving too
-    (up to ``max_crowd`` of them), for the ETA with their waits. ``simulate_fleet`` is the very
-    coordinator the live trip is driven by."""
+    (up to ``max_crowd`` of those whose way comes near this chair's path), for the ETA with their waits.
+    ``simulate_fleet`` is the very coordinator the live trip is driven by."""
     _, scene = _scene_of(job.plan)
     gains = plan_gains(job.plan)
     if routers is None:
         def routers(radius: float) -> Router:
             return _ROUTERS.router(job.plan, scene, radius)
 
-    solo = simulate_fleet(scene, [(job.geometry, job.start, job.goal)], gains, headings=[job.heading],
-                          parked=list(job.parked), dt=job.dt, settings=job.settings, routing=job.routing,
-                          routers=routers, record=False)
-    run = solo.chairs[0]
+    stop = _stopper(job)
+    run = _solo(job, scene, gains, routers, stop)
     eta = run.time_s
-    if run.arrived and job.movers and len(job.movers) <= job.max_crowd:
-        movers = list(job.movers)
-        standing = [p for p in job.parked if all(p[1][:2] != m[2] for m in movers)]
-        crowd = simulate_fleet(
-            scene, [(job.geometry, job.start, job.goal)] + [(g, pose, goal) for g, pose, goal, _ in movers], gains,
-            headings=[job.heading] + [heading for *_, heading in movers], parked=standing, dt=job.dt,
-            settings=job.settings, routing=job.routing, routers=routers, record=False)
-        if crowd.chairs[0].arrived:
-            eta = max(eta, crowd.chairs[0].time_s)
-    return Preflight(run, eta)
+    if run.arrived and job.movers:
+        # A moving chair can delay this one only if its way (from where it is to its goal) comes near this
+        # chair's path: the others are left out of the ETA run. Its real route may bend, hence the slack.
+        path = run.trace[:, 1:3] if len(run.trace) else np.array([job.start[:2], job.goal])
+        movers = [m for m in job.movers
+                  if _gaps_to_path(np.array([m[1][:2], m[2]], dtype=np.float64),
+                                   _disks([(job.geometry, p) for p in path[:: max(1, len(path) // 200)]]),
+                                   m[0].protective_radius).min() < RELEVANT_GAP_M + MOVER_SLACK_M]
+        if movers and len(movers) <= job.max_crowd:
+            standing = [p for p in job.parked if all(p[1][:2] != m[2] for m in movers)]
+            crowd = simulate_fleet(
+                scene, [(job.geometry, job.start, job.goal)] + [(g, pose, goal) for g, pose, goal, _ in movers],
+                gains, headings=[job.heading] + [heading for *_, heading in movers], parked=standing, dt=job.dt,
+                settings=job.settings, routing=job.routing, routers=routers, record=False,
+                stop=lambda: "ETA run cut short" if stop() is not None else None)
+            if crowd.chairs[0].arrived:
+                eta = max(eta, crowd.chairs[0].time_s)
+    return Preflight(_without_trace(run), eta)
+
+
+#: Extra distance (m) a moving chair's straight way is given for the bends of its real route.
+MOVER_SLACK_M = 2.0
+
+
+#: The cancel flags of a pool's jobs, one byte per slot, shared with its worker processes (set there by the
+#: pool's initializer); a job polls its own every few ticks.
+_CANCEL_FLAGS: Any = None
+CANCEL_SLOTS = 256
+
+
+def _stopper(job: PreflightInput) -> Callable[[], str | None]:
+    """Why the pre-flight must end now — cancelled, or over its wall-clock budget — or None."""
+    deadline = time.monotonic() + job.budget_s
+    flags = _CANCEL_FLAGS
+
+    def stop() -> str | None:
+        if job.slot >= 0 and flags is not None and flags[job.slot]:
+            return "the pre-flight was abandoned (the trip was cancelled or its chair stopped)"
+        if time.monotonic() > deadline:
+            return (f"the pre-flight ran past its budget of {job.budget_s:.0f} s for a plan of "
+                    f"{len(job.plan.obstacles)} obstacles and {len(job.plan.walls)} walls")
+        return None
+
+    return stop
+
+
+def preflight_budget_s(plan: FloorPlan, parked: int, base_s: float) -> float:
+    """Wall-clock seconds a pre-flight on ``plan`` may take: ``base_s`` for a care home's floor, plus time for
+    each obstacle and wall (the per-tick cost grows with them) and each standing chair."""
+    return base_s + BUDGET_PER_ELEMENT_S * (len(plan.obstacles) + len(plan.walls) + parked)
+
+
+#: Extra pre-flight budget per obstacle, wall or parked chair, s: ~10k elements double a 20 s base.
+BUDGET_PER_ELEMENT_S = 0.002
+
+
+def _without_trace(run: FleetChairResult) -> FleetChairResult:
+    # The trace only served the pruning check; the verdict crosses a process boundary, keep it small.
+    return dataclasses.replace(run, trace=np.empty((0, run.trace.shape[1] if run.trace.ndim == 2 else 0)))
 
 
 def _noop() -> None:
     return None
 
 
-def _warm_worker() -> None:
-    """Load the planner's compiled kernels in a new worker, so its first real pre-flight does not wait."""
+#: Pre-flight workers run this much nicer than the service: on a machine with as many workers as cores, the
+#: control plane's thread must still get a core the moment a tick is due.
+WORKER_NICENESS = 10
+
+
+def _warm_worker(flags: Any = None) -> None:
+    """Lower the worker's priority, keep the pool's cancel flags, then load the planner's compiled kernels so its
+    first pre-flight does not wait."""
     from service.trips.runner import _warm_up_planner
+
+    global _CANCEL_FLAGS
+    _CANCEL_FLAGS = flags
+
+    # Not on this platform, or not permitted: run at the same priority.
+    with contextlib.suppress(AttributeError, OSError):
+        os.nice(WORKER_NICENESS)
 
     _warm_up_planner(0.05)
 
@@ -109,20 +233,28 @@ class PreflightPool:
     """Pre-flights on ``processes`` worker processes (0: on threads of this process, for small set-ups and
     tests). Started on first use; ``close`` cancels what has not started."""
 
-    def __init__(self, processes: int, routers: RouterCache) -> None:
+    def __init__(self, processes: int, routers: RouterCache, budget_s: float = 20.0) -> None:
         self.processes = processes
         self._routers = routers
+        self.budget_s = budget_s
         self._executor: Executor | None = None
+        self._context = multiprocessing.get_context("spawn")
+        # Slots of the cancel flags: a byte per running job, shared with the workers without a lock (one writer
+        # per slot at a time: the pool sets it, the job reads it).
+        self._flags: Any = self._context.Array("b", CANCEL_SLOTS, lock=False) if processes > 0 \
+            else bytearray(CANCEL_SLOTS)
+        self._free_slots = list(range(CANCEL_SLOTS))
 
     def _pool(self) -> Executor:
         if self._executor is None:
             if self.processes > 0:
                 # spawn, not fork: the parent runs threads (the control plane, the writer) that a fork
                 # would copy mid-flight.
-                self._executor = ProcessPoolExecutor(max_workers=self.processes,
-                                                     mp_context=multiprocessing.get_context("spawn"),
-                                                     initializer=_warm_worker)
+                self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=self._context,
+                                                     initializer=_warm_worker, initargs=(self._flags,))
             else:
+                global _CANCEL_FLAGS
+                _CANCEL_FLAGS = self._flags
                 self._executor = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)),
                                                     thread_name_prefix="preflight")
         return self._executor
@@ -135,15 +267,36 @@ class PreflightPool:
                 pool.submit(_noop)
 
     async def run(self, job: PreflightInput) -> Preflight:
+        """The pre-flight of ``job`` within its budget; cancelling the awaiting task abandons it in the worker
+        too (within a few ticks), so a cancelled trip or a stopped chair does not keep a core busy."""
         loop = asyncio.get_running_loop()
+        slot = self._free_slots.pop() if self._free_slots else -1
+        if slot >= 0:
+            self._flags[slot] = 0
+        job = dataclasses.replace(job, slot=slot, budget_s=preflight_budget_s(job.plan, len(job.parked),
+                                                                              self.budget_s))
         if self.processes > 0:
-            return await loop.run_in_executor(self._pool(), run_preflight, job)
-        _, scene = _scene_of(job.plan)
+            future = self._pool().submit(run_preflight, job)
+        else:
+            _, scene = _scene_of(job.plan)
 
-        def routers(radius: float) -> Router:
-            return self._routers.router(job.plan, scene, radius)
+            def routers(radius: float) -> Router:
+                return self._routers.router(job.plan, scene, radius)
 
-        return await loop.run_in_executor(self._pool(), partial(run_preflight, job, routers))
+            future = self._pool().submit(run_preflight, job, routers)
+
+        def release(_: object) -> None:  # the slot is free again once the job has really ended
+            if slot >= 0:
+                with contextlib.suppress(RuntimeError):  # the loop closed first (shutdown): nothing to free
+                    loop.call_soon_threadsafe(self._free_slots.append, slot)
+
+        future.add_done_callback(release)
+        try:
+            return await asyncio.wrap_future(future)
+        except asyncio.CancelledError:
+            if slot >= 0:
+                self._flags[slot] = 1
+            raise
 
     def close(self) -> None:
         if self._executor is not None:

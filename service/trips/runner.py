@@ -199,7 +199,7 @@ class TripRunner:
         self.store = TripStore(session_factory, self.metrics)
         self.drivers = DriverRegistry(settings.time_scale)
         self.routers = RouterCache()
-        self.preflights = PreflightPool(settings.preflight_processes, self.routers)
+        self.preflights = PreflightPool(settings.preflight_processes, self.routers, settings.preflight_budget_s)
         self._control: ControlPlane | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._by_trip: dict[int, ActiveTrip] = {}

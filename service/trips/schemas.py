@@ -6,6 +6,7 @@ import datetime as dt
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from floorplans.limits import Angle, Coordinate, Id, Name
 from service.chairs.schemas import Pose
 from service.trips.models import TripSource, TripStatus
 
@@ -17,15 +18,17 @@ class NavigateRequest(BaseModel):
 
     model_config = _STRICT
 
-    chair_id: int = Field(description="the chair to drive; must be idle")
-    destination: str | None = Field(
+    chair_id: Id = Field(description="the chair to drive; must be idle")
+    destination: Name | None = Field(
         default=None,
         min_length=1,
         description="name of a destination on the chair's floor plan (case-insensitive)",
     )
-    x: float | None = Field(default=None, description="target x, metres; give x and y instead of destination")
-    y: float | None = Field(default=None, description="target y, metres; give x and y instead of destination")
-    theta: float | None = Field(
+    x: Coordinate | None = Field(
+        default=None, description="target x, metres, inside the floor plan; give x and y instead of destination")
+    y: Coordinate | None = Field(
+        default=None, description="target y, metres, inside the floor plan; give x and y instead of destination")
+    theta: Angle | None = Field(
         default=None,
         description="with x and y: the heading to turn to on arrival, radians (omitted: none); a destination's "
         "spot brings its own",

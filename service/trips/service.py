@@ -19,7 +19,7 @@ from service.chairs.models import ChairRecord, ChairStatus
 from service.db import after_commit, utcnow
 from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.floorplans.models import FloorPlanRecord
-from service.planning import position_clearance_problem
+from service.planning import outside_floor_problem, position_clearance_problem
 from service.trips.models import (
     ACTIVE_TRIP_STATUSES,
     TelemetrySampleRecord,
@@ -128,6 +128,9 @@ def _resolve_goal(session: Session, chair: ChairRecord, request: NavigateRequest
         x, y, theta = poses[spot]
         return Goal(destination.name, x, y, theta, spot), None
     assert request.x is not None and request.y is not None
+    outside = outside_floor_problem(plan, request.x, request.y)
+    if outside:
+        raise InvalidInputError.at(("body", outside[0]), outside[1])
     problem = position_clearance_problem(plan, chair.size.protective_radius, request.x, request.y)
     if problem:
         raise InvalidInputError.at(("body", "x"), f"the chair cannot stand at the target: {problem}")

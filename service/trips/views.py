@@ -11,9 +11,11 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import JSONResponse
 
+from floorplans.limits import MAX_ID
 from service.auth import authorize
 from service.chairs.schemas import Pose
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
+from service.params import IsoDateTime, TripId
 from service.responses import model_json
 from service.trips import service
 from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus
@@ -116,17 +118,17 @@ def navigate(request: NavigateRequest, session: SessionDep, runner: RunnerDep, r
 @router.get("", response_model=TripPage)
 def list_trips(
     session: ReadSessionDep,
-    chair_id: Annotated[int | None, Query(description="only trips of this chair")] = None,
+    chair_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="only trips of this chair")] = None,
     trip_status: Annotated[TripStatus | None, Query(alias="status", description="only trips in this status")] = None,
-    routine_id: Annotated[int | None, Query(description="only trips created by this routine")] = None,
+    routine_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="only trips created by this routine")] = None,
     created_from: Annotated[
-        dt.datetime | None, Query(alias="from", description="created at or after this time (ISO 8601)")
+        IsoDateTime | None, Query(alias="from", description="created at or after this time (ISO 8601)")
     ] = None,
     created_to: Annotated[
-        dt.datetime | None, Query(alias="to", description="created before this time (ISO 8601)")
+        IsoDateTime | None, Query(alias="to", description="created before this time (ISO 8601)")
     ] = None,
     limit: Annotated[int, Query(ge=1, le=500, description="page size")] = 50,
-    offset: Annotated[int, Query(ge=0, description="matching trips to skip")] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="matching trips to skip")] = 0,
 ) -> Response:
     """Trips, newest first, filtered and paginated (`limit`/`offset`)."""
     trips, total = service.list_trips(
@@ -149,7 +151,7 @@ def _as_utc(moment: dt.datetime | None) -> dt.datetime | None:
 
 
 @router.get("/{trip_id}", response_model=TripRead, responses=_TRIP_ID_DOC)
-def get_trip(trip_id: int, session: ReadSessionDep) -> Response:
+def get_trip(trip_id: TripId, session: ReadSessionDep) -> Response:
     return model_json(to_read(service.get_trip(session, trip_id)))
 
 
@@ -158,7 +160,7 @@ def get_trip(trip_id: int, session: ReadSessionDep) -> Response:
     response_model=TripRead,
     responses={**_TRIP_ID_DOC, 409: {"description": "the trip has already ended"}},
 )
-def cancel_trip(trip_id: int, session: SessionDep, runner: RunnerDep) -> TripRead:
+def cancel_trip(trip_id: TripId, session: SessionDep, runner: RunnerDep) -> TripRead:
     """Stop the chair where it is and end the trip `cancelled`; the chair becomes `idle`."""
     return to_read(service.cancel_trip(session, trip_id, runner))
 
@@ -175,7 +177,7 @@ def cancel_trip(trip_id: int, session: SessionDep, runner: RunnerDep) -> TripRea
     },
 )
 def get_telemetry(
-    trip_id: int,
+    trip_id: TripId,
     session: SessionDep,
     request: Request,
     every: Annotated[int, Query(ge=1, le=100_000, description="keep one sample of every `every` ticks")] = 1,

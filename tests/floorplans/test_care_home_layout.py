@@ -14,6 +14,7 @@ import pytest
 
 from floorplans import FloorPlan, load_plan, parse_plan
 from floorplans.generate_care_home import STORE_POINTS, Doorway, doorways, loose_wall_ends
+from floorplans.planning import reachability_warnings
 
 REQUIRED_DESTINATIONS = [
     "entrance",
@@ -187,5 +188,14 @@ def test_store_points_leave_room_for_the_chair(plan: FloorPlan, r_w: float) -> N
     stores = [{"name": name, "x": x, "y": y} for name, (x, y) in STORE_POINTS.items()]
     data = {**plan.to_dict(), "destinations": stores}
     assert parse_plan(data).clearance_problems(r_w + STANDING_MARGIN) == []
-    linen = plan.destination("linen store")
-    assert (linen.x, linen.y) == STORE_POINTS["linen store"]
+
+
+def test_every_destination_is_reachable_and_the_stores_are_not(plan: FloorPlan) -> None:
+    # Issue 11: the shipped plan once offered the linen store, which its own chairs can never enter.
+    assert reachability_warnings(plan) == []
+    stores = [{"name": name, "x": x, "y": y} for name, (x, y) in STORE_POINTS.items()]
+    with_stores = parse_plan({**plan.to_dict(), "destinations": [*plan.to_dict()["destinations"], *stores]})
+    warned = reachability_warnings(with_stores)
+    assert len(warned) == len(STORE_POINTS)
+    for name, text in zip(STORE_POINTS, warned, strict=True):
+        assert f"destination {name!r} cannot be reached" in text and "no gap wide enough" in text

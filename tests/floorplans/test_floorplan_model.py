@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import unicodedata
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from floorplans import Chair, FloorPlan, FloorPlanError, parse_plan
+from floorplans import Chair, FloorPlan, FloorPlanError, limits, parse_plan
 
 
 def make_plan(**overrides: Any) -> FloorPlan:
@@ -223,10 +224,23 @@ def test_to_json_leaves_out_unset_optional_fields() -> None:
 
 # ----- round trip -----------------------------------------------------------------------------------
 
-coordinates = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False, allow_infinity=False)
-positive = st.floats(min_value=1e-6, max_value=1e3, allow_nan=False, allow_infinity=False)
-labels = st.none() | st.text(max_size=20)
-names = st.text(min_size=1, max_size=16).filter(lambda name: name.strip() != "")
+# Within the format's limits (floorplans.limits): a box of at most 150 + 100 on each side of 0 spans ≤ 500.
+coordinates = st.floats(min_value=-150, max_value=150, allow_nan=False, allow_infinity=False)
+positive = st.floats(min_value=limits.MIN_SIZE, max_value=limits.MAX_SIZE, allow_nan=False, allow_infinity=False)
+gains = st.floats(min_value=limits.GAIN_RANGE[0], max_value=1e3, allow_nan=False, allow_infinity=False)
+# Text as people type it: no control characters or surrogates, already in NFC (which the format applies).
+text = st.text(alphabet=st.characters(exclude_categories=("Cc", "Cs")), max_size=20).filter(
+    lambda value: unicodedata.normalize("NFC", value) == value)
+labels = st.none() | text
+names = text.filter(lambda name: name.strip() != "")
+
+
+def chair_values(draw: st.DrawFn) -> dict[str, float]:
+    def within(low: float, high: float) -> float:
+        return draw(st.floats(min_value=low, max_value=high, allow_nan=False, allow_infinity=False))
+
+    return {"wheelbase": within(*limits.WHEELBASE_RANGE), "wheel_radius": within(*limits.WHEEL_RADIUS_RANGE),
+            "eta": within(*limits.ETA_RANGE), "max_wheel_speed": within(1e-3, limits.MAX_WHEEL_SPEED)}
 
 
 def segment_distance(wall: dict[str, Any], x: float, y: float) -> float:
@@ -246,7 +260,7 @@ def valid_plans(draw: st.DrawFn) -> dict[str, Any]:
         if label is not None:
             obstacle["label"] = label
         if draw(st.booleans()):
-            obstacle["beta"] = draw(positive)
+            obstacle["beta"] = draw(gains)
         # Keep only obstacles no destination centre is inside (that would be invalid, tested elsewhere).
         if all(math.hypot(d["x"] - obstacle["x"], d["y"] - obstacle["y"]) >= obstacle["radius"] for d in destinations):
             obstacles.append(obstacle)
@@ -258,14 +272,14 @@ def valid_plans(draw: st.DrawFn) -> dict[str, Any]:
         if label is not None:
             wall["label"] = label
         if draw(st.booleans()):
-            wall["beta"] = draw(positive)
+            wall["beta"] = draw(gains)
         # Keep only walls of positive length that no destination centre is inside (invalid, tested elsewhere).
         if math.hypot(wall["x2"] - wall["x1"], wall["y2"] - wall["y1"]) < 1e-3:
             continue
         if all(segment_distance(wall, d["x"], d["y"]) >= wall["thickness"] / 2 + 1e-6 for d in destinations):
             walls.append(wall)
     data: dict[str, Any] = {
-        "name": draw(st.text(min_size=1, max_size=30)),
+        "name": draw(names),
         "units": draw(st.sampled_from(["m", "paper"])),
         "obstacles": obstacles,
         "destinations": destinations,
@@ -273,9 +287,9 @@ def valid_plans(draw: st.DrawFn) -> dict[str, Any]:
     if walls or draw(st.booleans()):
         data["walls"] = walls  # sometimes an explicit empty list, which to_dict leaves out again
     if draw(st.booleans()):
-        data["chair"] = {key: draw(positive) for key in ("wheelbase", "wheel_radius", "eta", "max_wheel_speed")}
+        data["chair"] = chair_values(draw)
     if draw(st.booleans()):
-        data["gains"] = {key: draw(positive) for key in ("alpha", "beta", "chi")}
+        data["gains"] = {key: draw(gains) for key in ("alpha", "beta", "chi")}
     return data
 
 

@@ -78,12 +78,12 @@ INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
     ("obstacle x as string", setter("obstacles", 0, "x", value="3"), "obstacles[0].x", "must be a number"),
     ("obstacle x boolean", setter("obstacles", 0, "x", value=True), "obstacles[0].x", "must be a number"),
     ("obstacle x null", setter("obstacles", 0, "x", value=None), "obstacles[0].x", "must be a number"),
-    ("negative radius", setter("obstacles", 3, "radius", value=-1.0), "obstacles[3].radius", "must be > 0"),
-    ("zero radius", setter("obstacles", 3, "radius", value=0), "obstacles[3].radius", "must be > 0"),
+    ("negative radius", setter("obstacles", 3, "radius", value=-1.0), "obstacles[3].radius", "must be >="),
+    ("zero radius", setter("obstacles", 3, "radius", value=0), "obstacles[3].radius", "must be >="),
     ("radius NaN", setter("obstacles", 3, "radius", value=NAN), "obstacles[3].radius", "finite"),
     ("radius missing", deleter("obstacles", 1, "radius"), "obstacles[1].radius", "required"),
-    ("zero beta", setter("obstacles", 2, "beta", value=0.0), "obstacles[2].beta", "must be > 0"),
-    ("negative beta", setter("obstacles", 2, "beta", value=-0.01), "obstacles[2].beta", "must be > 0"),
+    ("zero beta", setter("obstacles", 2, "beta", value=0.0), "obstacles[2].beta", "must be >="),
+    ("negative beta", setter("obstacles", 2, "beta", value=-0.01), "obstacles[2].beta", "must be >="),
     ("beta inf", setter("obstacles", 2, "beta", value=INF), "obstacles[2].beta", "finite"),
     (
         "label not a string",
@@ -115,12 +115,12 @@ INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
     ("wall x2 +inf", setter("walls", 2, "x2", value=INF), "walls[2].x2", "finite"),
     ("wall y2 as string", setter("walls", 2, "y2", value="10"), "walls[2].y2", "must be a number"),
     ("wall end missing", deleter("walls", 1, "x2"), "walls[1].x2", "required"),
-    ("zero thickness", setter("walls", 2, "thickness", value=0.0), "walls[2].thickness", "must be > 0"),
-    ("negative thickness", setter("walls", 2, "thickness", value=-0.1), "walls[2].thickness", "must be > 0"),
+    ("zero thickness", setter("walls", 2, "thickness", value=0.0), "walls[2].thickness", "must be >="),
+    ("negative thickness", setter("walls", 2, "thickness", value=-0.1), "walls[2].thickness", "must be >="),
     ("thickness NaN", setter("walls", 0, "thickness", value=NAN), "walls[0].thickness", "finite"),
     ("thickness missing", deleter("walls", 0, "thickness"), "walls[0].thickness", "required"),
-    ("zero wall beta", setter("walls", 1, "beta", value=0.0), "walls[1].beta", "must be > 0"),
-    ("negative wall beta", setter("walls", 1, "beta", value=-0.5), "walls[1].beta", "must be > 0"),
+    ("zero wall beta", setter("walls", 1, "beta", value=0.0), "walls[1].beta", "must be >="),
+    ("negative wall beta", setter("walls", 1, "beta", value=-0.5), "walls[1].beta", "must be >="),
     ("wall beta inf", setter("walls", 1, "beta", value=INF), "walls[1].beta", "finite"),
     ("wall label not a string", setter("walls", 0, "label", value=1), "walls[0].label", "must be a string"),
     (
@@ -132,8 +132,8 @@ INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
     (
         "wall length overflows",
         setter("walls", 2, value={"x1": -1e308, "y1": 20.0, "x2": 1e308, "y2": 20.0, "thickness": 0.1}),
-        "walls[2]",
-        "segment length must be > 0 and finite",
+        "walls[2].x2",
+        "must be <= 1000",
     ),
     (
         "misspelt thickness",
@@ -188,15 +188,15 @@ INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
         "destinations[2]",
         "inside walls[0] ('south wall')",
     ),
-    ("zero wheelbase", setter("chair", "wheelbase", value=0.0), "chair.wheelbase", "must be > 0"),
+    ("zero wheelbase", setter("chair", "wheelbase", value=0.0), "chair.wheelbase", "must be >="),
     (
         "negative wheel radius",
         setter("chair", "wheel_radius", value=-0.17),
         "chair.wheel_radius",
-        "must be > 0",
+        "must be >=",
     ),
-    ("zero eta", setter("chair", "eta", value=0.0), "chair.eta", "must be > 0"),
-    ("negative eta", setter("chair", "eta", value=-0.1), "chair.eta", "must be > 0"),
+    ("zero eta", setter("chair", "eta", value=0.0), "chair.eta", "must be >="),
+    ("negative eta", setter("chair", "eta", value=-0.1), "chair.eta", "must be >="),
     ("max wheel speed inf", setter("chair", "max_wheel_speed", value=INF), "chair.max_wheel_speed", "finite"),
     (
         "zero max wheel speed",
@@ -211,8 +211,8 @@ INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
         "chair.wheel_base",
         "did you mean 'wheelbase'",
     ),
-    ("zero alpha", setter("gains", "alpha", value=0.0), "gains.alpha", "must be > 0"),
-    ("negative gains beta", setter("gains", "beta", value=-1.0), "gains.beta", "must be > 0"),
+    ("zero alpha", setter("gains", "alpha", value=0.0), "gains.alpha", "must be >="),
+    ("negative gains beta", setter("gains", "beta", value=-1.0), "gains.beta", "must be >="),
     ("chi NaN", setter("gains", "chi", value=NAN), "gains.chi", "finite"),
     ("unknown gain", setter("gains", "gamma", value=1.0), "gains.gamma", "unknown field"),
     ("gains not an object", setter("gains", value=2.0), "gains", "must be a JSON object"),
@@ -261,7 +261,7 @@ def test_messages_read_as_in_the_issue() -> None:
         parse_plan(data)
     text = str(caught.value)
     # Field errors come first; cross-field checks only run once every field is valid.
-    assert "obstacles[3].radius: must be > 0" in text
+    assert "obstacles[3].radius: must be >= 0.001" in text
     data["obstacles"][3]["radius"] = 2.0
     with pytest.raises(FloorPlanError) as caught:
         parse_plan(data)

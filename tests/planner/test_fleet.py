@@ -170,6 +170,19 @@ def test_two_chairs_through_one_doorway_in_opposite_directions() -> None:
     assert sum(1 for run in result.chairs if run.waited_s > 0) == 1
 
 
+@pytest.mark.parametrize("leaver_priority", [0.0, 1.0])
+def test_two_chairs_swap_places_through_a_doorway_whoever_has_priority(leaver_priority: float) -> None:
+    # Chair 0 stands by the door and leaves through it; chair 1 comes the other way to take its place. Once
+    # (the care home's dining-room door, issue 9) the later chair, given priority, had chair 0 make way
+    # while chair 0 still held the door: each waited for the other until both timed out.
+    door = [[6, 0, 6, 3.2, 0.12, 0.01], [6, 4.8, 6, 8, 0.12, 0.01]]
+    scene = Scene.from_arrays([], [], [], [], walls=room(12, 8, door))
+    result = run_named(scene, [(CHAIR, (4.6, 4.0, 0.0), (10.0, 4.0)), (CHAIR, (10.0, 4.0, math.pi), (4.6, 4.0))],
+                       priorities=[leaver_priority, 1.0 - leaver_priority])
+    assert [run.status for run in result.chairs] == [Status.ARRIVED, Status.ARRIVED], \
+        [run.reason for run in result.chairs]
+
+
 def test_head_on_in_the_open_the_chairs_pass_each_other() -> None:
     scene = Scene.from_arrays([], [], [], [], walls=room(12, 8))
     result = run_named(scene, [(CHAIR, (2.0, 4.0, 0.0), (10.0, 4.0)), (CHAIR, (10.0, 4.0, math.pi), (2.0, 4.0))])

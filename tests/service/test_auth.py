@@ -109,10 +109,13 @@ def test_key_ring_identifies_roles() -> None:
 
 
 def test_api_keys_parsing() -> None:
-    keys = parse_api_keys(" caregiver:abc , viewer:def,")
-    assert [(k.role, k.secret) for k in keys] == [(Role.CAREGIVER, "abc"), (Role.VIEWER, "def")]
-    assert "abc" not in repr(keys)
-    with pytest.raises(ValueError, match="unknown role 'admin'"):
-        parse_api_keys("admin:xyz")
+    keys = parse_api_keys(" caregiver:abc-0123456789abcdef , viewer:def-0123456789abcdef,")
+    assert [(k.role, k.secret) for k in keys] == [
+        (Role.CAREGIVER, "abc-0123456789abcdef"),
+        (Role.VIEWER, "def-0123456789abcdef"),
+    ]
+    assert "abc-0123456789abcdef" not in repr(keys)
+    with pytest.raises(ValueError, match="unknown role"):
+        parse_api_keys("admin:xyz-0123456789abcdef")
     with pytest.raises(ValueError, match="entry 1"):
         parse_api_keys("caregiver")

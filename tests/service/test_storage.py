@@ -49,11 +49,11 @@ def test_default_database_is_a_file_under_var(tmp_path: Path, monkeypatch: Any) 
 def test_settings_from_environment(monkeypatch: Any) -> None:
     monkeypatch.setenv("WHEELCHAIR_NAV_TIME_SCALE", "5")
     monkeypatch.setenv("WHEELCHAIR_NAV_CONTROL_HZ", "10")
-    monkeypatch.setenv("WHEELCHAIR_NAV_API_KEYS", "caregiver:k1,viewer:k2")
+    monkeypatch.setenv("WHEELCHAIR_NAV_API_KEYS", "caregiver:k1-0123456789abcdef,viewer:k2-0123456789abcdef")
     settings = Settings()
     assert settings.time_scale == 5 and settings.control_period_s == 0.1
     assert [key.role.value for key in settings.parsed_api_keys] == ["caregiver", "viewer"]
-    assert "k1" not in repr(settings) and "k1" not in str(settings.model_dump())
+    assert "k1-0123456789abcdef" not in repr(settings) and "k1-0123456789abcdef" not in str(settings.model_dump())
 
 
 def test_trips_left_running_become_interrupted_at_start_up(

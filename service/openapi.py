@@ -1,0 +1,55 @@
+"""Every status code a route can answer, in the OpenAPI description, added in one place.
+
+Routes document what is particular to them (404 for an unknown id, 409 for a busy chair); the answers that
+come from the layers around every route — the key check, the body limit, validation, a busy database — are
+added here, so that a client (or schemathesis) reading the description meets no undocumented status.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+_ERROR = {"application/json": {"schema": {"type": "object", "properties": {"detail": {}}}}}
+
+#: Paths that need no key.
+PUBLIC_PATHS = frozenset({"/healthz"})
+READ_METHODS = frozenset({"get", "head", "options"})
+
+
+def _response(description: str, content: dict[str, Any] | None = None) -> dict[str, Any]:
+    return {"description": description, "content": content or _ERROR}
+
+
+def document_responses(app: FastAPI) -> None:
+    """Replace ``app.openapi`` with one that adds the shared answers to every operation."""
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+        for path, operations in schema.get("paths", {}).items():
+            for method, operation in operations.items():
+                if not isinstance(operation, dict) or "responses" not in operation:
+                    continue
+                responses = operation["responses"]
+                if path in PUBLIC_PATHS:
+                    continue
+                responses.setdefault("401", _response("no key, or an unknown key (`Authorization: Bearer <key>`)"))
+                if method not in READ_METHODS:
+                    responses.setdefault("403", _response("a viewer key: this needs a caregiver key"))
+                if "requestBody" in operation:
+                    responses.setdefault("413", _response("the request body is longer than MAX_BODY_BYTES",
+                                                          {"text/plain": {"schema": {"type": "string"}},
+                                                           **_ERROR}))
+                if operation.get("parameters") or "requestBody" in operation:
+                    responses.setdefault("422", _response("a parameter or the body is not valid; `detail` names "
+                                                          "the field"))
+                responses.setdefault("503", _response(
+                    "the database is busy or cannot be written; try again after `Retry-After` seconds"))
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]

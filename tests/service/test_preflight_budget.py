@@ -1,0 +1,85 @@
+"""Bounded work (issue 11): a pre-flight has a wall-clock budget, and an abandoned one stops in its worker."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from floorplans import load_plan
+from floorplans.planning import plan_chair
+from planner import FleetSettings, Status
+from service.planning import RouterCache
+from service.trips.preflight import CANCEL_SLOTS, PreflightInput, PreflightPool, run_preflight
+from tests.service.conftest import CAREGIVER, make_settings, wait_for_trip
+
+CARE_HOME = load_plan("care_home")
+CHAIR = plan_chair(CARE_HOME)
+assert CHAIR is not None
+# Entrance hall to bedroom 6: a long trip (the corridor), a few seconds of pre-flight at 100 Hz.
+LONG_TRIP = dict(start=(16.5, 1.6, math.pi / 2), goal=CARE_HOME.destination("bedroom 6").spot_poses()[0][:2])
+
+
+def _job(**changes: Any) -> PreflightInput:
+    values: dict[str, Any] = dict(plan=CARE_HOME, geometry=CHAIR, heading=None, parked=(), movers=(), dt=0.01,
+                                  settings=FleetSettings(), routing=True, **LONG_TRIP)
+    values.update(changes)
+    return PreflightInput(**values)
+
+
+def test_a_preflight_past_its_budget_ends_timeout_with_the_reason() -> None:
+    verdict = run_preflight(_job(budget_s=0.0))
+    assert verdict.run.status is Status.TIMEOUT
+    assert "budget of 0 s" in verdict.run.reason and "104 obstacles" in verdict.run.reason
+    assert run_preflight(_job(dt=0.05)).run.arrived  # the same trip with time to finish arrives
+
+
+def test_a_cancelled_preflight_stops_in_its_worker() -> None:
+    pool = PreflightPool(0, RouterCache(), budget_s=600.0)
+    run_preflight(_job(dt=0.05))  # compile and route once, so the timing below is the simulation's
+
+    async def scenario() -> tuple[float, float]:
+        began = time.monotonic()
+        task = asyncio.ensure_future(pool.run(_job()))
+        await asyncio.sleep(0.3)  # it is running in the worker now
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        cancelled_at = time.monotonic()
+        while len(pool._free_slots) < CANCEL_SLOTS:  # the slot comes back once the job really ended
+            await asyncio.sleep(0.01)
+        return cancelled_at - began, time.monotonic() - cancelled_at
+
+    try:
+        _, ended_after = asyncio.run(scenario())
+    finally:
+        pool.close()
+    full = time.monotonic()
+    run_preflight(_job())
+    full = time.monotonic() - full
+    # The whole pre-flight takes `full` seconds; the abandoned one ended long before it would have.
+    assert ended_after < full / 2, (ended_after, full)
+
+
+def test_a_trip_whose_preflight_runs_out_of_budget_fails_and_says_why(tmp_path: Any,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from service.app import create_app
+    from service.trips import preflight
+
+    monkeypatch.setattr(preflight, "BUDGET_PER_ELEMENT_S", 0.0)  # the base budget alone: a microsecond
+    settings = make_settings(tmp_path / "budget.db", preflight_budget_s=1e-6)
+    with TestClient(create_app(settings)) as client:
+        plan = client.post("/floorplans", json=CARE_HOME.to_dict(), headers=CAREGIVER).json()
+        chair = client.post("/chairs", json={"name": "c", "floorplan_id": plan["id"],
+                                             "pose": {"x": 16.5, "y": 1.6, "theta": math.pi / 2}},
+                            headers=CAREGIVER).json()
+        trip = client.post("/navigate", json={"chair_id": chair["id"], "destination": "bedroom 6"},
+                           headers=CAREGIVER).json()
+        ended = wait_for_trip(client, trip["trip_id"], {"failed", "succeeded"})
+    assert ended["status"] == "failed"
+    assert ended["reason"].startswith("pre-flight timeout:") and "budget" in ended["reason"]
+    assert ended["preflight"]["status"] == "timeout"
