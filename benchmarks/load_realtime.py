@@ -53,9 +53,9 @@ from load_service import (
 )
 
 LANE_M = 20.0
-#: The routines case's lanes: short trips (about 9 s), so that 1,000 in a minute keep ~150 chairs moving at once,
+#: The routines case's lanes: short trips (about 10 s), so that 1,000 in a minute keep about 150 chairs moving at once,
 #: what one process drives at 20 Hz on two cores (the chairs-and-clients runs above measure that limit).
-ROUTINE_LANE_M = 1.5
+ROUTINE_LANE_M = 1.0
 
 
 def lanes(count: int, name: str, length: float = LANE_M) -> dict[str, Any]:
@@ -338,6 +338,74 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
             "jitter": jitter}
 
 
+def largest_plan() -> dict[str, Any]:
+    """The largest plan the limits allow in one body (floorplans.limits): 10,000 obstacles with 200-character
+    labels and 10,000 walls, on a 400 m × 400 m floor, with 1,000 destinations."""
+    from floorplans import limits
+
+    side = 100
+    obstacles = [{"x": 4.0 * (k % side) + 2.0, "y": 4.0 * (k // side) + 2.0, "radius": 0.3,
+                  "label": f"{k:05d}" + "o" * (limits.MAX_LABEL - 5)} for k in range(limits.MAX_OBSTACLES)]
+    walls = [{"x1": 4.0 * (k % side) + 0.5, "y1": 4.0 * (k // side) + 0.5, "x2": 4.0 * (k % side) + 1.0,
+              "y2": 4.0 * (k // side) + 0.5, "thickness": 0.05} for k in range(limits.MAX_WALLS)]
+    destinations = [{"name": f"d{k}", "x": 4.0 * (k % side) + 3.5, "y": 4.0 * (k // side) + 3.5}
+                    for k in range(limits.MAX_DESTINATIONS)]
+    return {"name": "largest", "units": "m", "obstacles": obstacles, "walls": walls, "destinations": destinations,
+            "chair": CHAIR, "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0}}
+
+
+def run_worst_request(chairs: int, rounds: int) -> dict[str, Any]:
+    """`chairs` drive while one client sends the heaviest requests it can build: store the largest plan the limits
+    allow, read it back, list the plans, and a 5 MB body refused at the limit; tick lateness meanwhile."""
+    key = secrets.token_urlsafe(16)
+    headers = {"Authorization": f"Bearer {key}"}
+    body = json.dumps(largest_plan()).encode()
+    with tempfile.TemporaryDirectory(prefix="wcn-worst-") as tmp:
+        server = Server(Path(tmp), f"caregiver:{key}", "warning")
+        try:
+            with httpx.Client(base_url=server.url, headers=headers, timeout=300.0) as http:
+                _, chair_ids, _ = setup_floor(http, chairs, "load", length=60.0)
+                for lane, chair in enumerate(chair_ids):
+                    http.post("/navigate", json={"chair_id": chair, "destination": f"end-{lane}"}).raise_for_status()
+                time.sleep(5.0)
+                before = parse_metrics(http.get("/metrics").text)
+                timings: dict[str, list[float]] = {}
+                began = time.perf_counter()
+                for round_ in range(rounds):
+                    for kind, call in (
+                        ("POST /floorplans (largest plan)", lambda r=round_: http.post(
+                            "/floorplans", content=body.replace(b'"largest"', f'"largest {r}"'.encode()),
+                            headers={"Content-Type": "application/json"})),
+                        ("GET /floorplans/{id} (largest)", lambda: http.get("/floorplans/2")),
+                        ("GET /floorplans", lambda: http.get("/floorplans")),
+                        ("POST 6 MB body (413)", lambda: http.post(
+                            "/floorplans", content=b" " * 6_000_000, headers={"Content-Type": "application/json"})),
+                    ):
+                        start = time.perf_counter()
+                        response = call()
+                        timings.setdefault(kind, []).append(time.perf_counter() - start)
+                        if response.status_code >= 500:
+                            raise RuntimeError(f"{kind}: {response.status_code} {response.text[:200]}")
+                window = time.perf_counter() - began
+                after = parse_metrics(http.get("/metrics").text)
+        finally:
+            server.stop()
+    ticks = after["wheelchair_nav_ticks_total"] - before["wheelchair_nav_ticks_total"]
+    late = after["wheelchair_nav_ticks_late_total"] - before["wheelchair_nav_ticks_late_total"]
+    lateness = histogram_delta(before, after, "wheelchair_nav_tick_lateness_seconds")
+    return {"chairs": chairs, "rounds": rounds, "body_mb": len(body) / 1e6, "window": window, "ticks": ticks,
+            "late": late, "tick_p99_ms": histogram_quantile(lateness, 0.99) * 1000,
+            "tick_max_ms": after["wheelchair_nav_tick_lateness_max_seconds"] * 1000, "timings": timings}
+
+
+def summarise_worst(worst: dict[str, Any]) -> str:
+    slowest = "; ".join(f"{kind} {statistics.median(values):.2f} s" for kind, values in worst["timings"].items())
+    return (f"Worst requests ({worst['rounds']} rounds while {worst['chairs']} chairs drove; the largest plan is a "
+            f"{worst['body_mb']:.1f} MB body): median {slowest}. Late ticks meanwhile "
+            f"{100 * worst['late'] / max(1, worst['ticks']):.2f} % of {worst['ticks']:.0f}, lateness p99 "
+            f"≤{worst['tick_p99_ms']:g} ms, max {worst['tick_max_ms']:.0f} ms (since start).\n")
+
+
 def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) -> str:
     rows = []
     for r in results:
@@ -387,6 +455,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--routines", type=int, default=1000, help="routines in the one-minute case (0: skip)")
     parser.add_argument("--routine-floors", type=int, default=10)
     parser.add_argument("--only-routines", action="store_true")
+    parser.add_argument("--worst-rounds", type=int, default=3, help="rounds of the worst requests (0: skip)")
     parser.add_argument("--quick", action="store_true", help="clients 10 and 50, 20 chairs, 20 s; 200 routines")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
@@ -400,6 +469,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{chairs} chairs, {clients} clients, {args.duration:g} s ...", file=sys.stderr, flush=True)
                 results.append(run_load(chairs, clients, args.duration))
                 print(json.dumps({k: v for k, v in results[-1].items() if k != "latencies"})[:600], file=sys.stderr)
+    worst = None
+    if args.worst_rounds and not args.only_routines:
+        print("worst requests ...", file=sys.stderr, flush=True)
+        worst = run_worst_request(20, args.worst_rounds)
     routines = None
     if args.routines:
         print(f"{args.routines} routines ...", file=sys.stderr, flush=True)
@@ -416,6 +489,7 @@ def main(argv: list[str] | None = None) -> int:
         "of CPU, none is left queued.",
         "",
         summarise(results, routines),
+        summarise_worst(worst) if worst is not None else "",
         "Errors count every 5xx but a 503 with Retry-After, and transport errors; 409s (a busy chair) are answers. "
         "The machine floor is what a bare 20 Hz asyncio loop in another process saw at the same time.",
     ])

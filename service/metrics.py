@@ -62,6 +62,7 @@ class RunnerMetrics:
         self.trips_started_total = 0
         self.trips_finished_total: dict[str, int] = {}
         self.preflights_total = 0
+        self.capacity_waits_total = 0  # trips that waited for control capacity (MAX_DRIVING_CHAIRS)
         self.telemetry_batches_total = 0
         self.telemetry_samples_total = 0
         self.telemetry_batch_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0))
@@ -174,6 +175,12 @@ class RunnerMetrics:
             "counter",
             "pre-flight simulations run",
             [("", self.preflights_total)],
+        )
+        metric(
+            "wheelchair_nav_capacity_waits_total",
+            "counter",
+            "trips that waited to start because MAX_DRIVING_CHAIRS chairs were driving",
+            [("", self.capacity_waits_total)],
         )
         metric(
             "wheelchair_nav_telemetry_samples_total",

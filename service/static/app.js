@@ -376,6 +376,7 @@
       state.planId = chosen.id;
       state.planVersion = chosen.updated_at;
       state.bounds = null; // redraw the static layer
+      renderPlanWarnings();
     }
   }
 
@@ -683,6 +684,14 @@
       `${plan.name}, drawn to scale: ${(plan.obstacles || []).length} obstacles, ${(plan.walls || []).length} walls, ` +
       `${(plan.destinations || []).length} destinations, ${state.spots.filter((p) => p.state === 'free').length} of ${state.spots.length} spots free. ` +
       chairs.map((c) => `${c.name} is ${c.status} at (${fmtNumber(c.pose.x)}, ${fmtNumber(c.pose.y)}).`).join(' ');
+  }
+
+  // What the stored plan says will not work (e.g. a destination its chair cannot reach).
+  function renderPlanWarnings() {
+    const list = $("plan-warnings");
+    const warnings = (state.plan && state.plan.warnings) || [];
+    list.replaceChildren(...warnings.map((text) => el("li", {}, text)));
+    list.hidden = warnings.length === 0;
   }
 
   function renderPlanPicker() {

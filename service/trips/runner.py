@@ -81,6 +81,8 @@ SPOT_RETRY_S = 1.0
 # A queued trip no process has taken after this long (wall-clock s) counts as stranded.
 STRANDED_AFTER_S = 10.0
 GIL_SWITCH_INTERVAL_S = 0.001
+#: How often a trip waiting for control capacity looks again, s.
+CAPACITY_RETRY_S = 0.1
 PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
                Phase.PARKED: "driving"}
 
@@ -454,6 +456,25 @@ class TripRunner:
                 del self._by_chair[active.chair_id]
             self.metrics.active_trips = len(self._by_trip)
 
+    def driving_count(self) -> int:
+        """Chairs this process is driving now, on every floor."""
+        return sum(len(floor.trips) for floor in self._floors.values())
+
+    async def _wait_for_capacity(self, active: ActiveTrip, trip_id: int, preflight_status: str) -> None:
+        """Start moving only while the control plane has room (MAX_DRIVING_CHAIRS): past it every chair's
+        ticks would come late, so a trip waits in its place — first come first served — rather than slow
+        the chairs already moving."""
+        limit = self.settings.max_driving_chairs
+        while self.driving_count() >= limit:
+            why = f"waiting for control capacity: {limit} chairs are driving, this process's limit"
+            if active.waiting_for != why:
+                active.waiting_for = why
+                self.metrics.capacity_waits_total += 1
+                await self.store.call(self.store.set_waiting, trip_id, why, preflight_status)
+            await asyncio.sleep(CAPACITY_RETRY_S)
+        if active.waiting_for is not None and active.waiting_for.startswith("waiting for control capacity"):
+            active.waiting_for = None
+
     def _floor_for(self, job: TripJob) -> FloorLoop:
         """The floor's coordinator, built on first use and rebuilt when its plan was replaced."""
         key = plan_key(job.plan)
@@ -528,6 +549,7 @@ class TripRunner:
             if math.hypot(moved[0] - start[0], moved[1] - start[1]) > 0.05:
                 return Ending(TripStatus.FAILED, "the chair moved while waiting to depart; send it again",
                               ChairStatus.IDLE)
+        await self._wait_for_capacity(active, job.trip_id, run.status.value)
         route = run.route
         route_length = float(np.sum(np.hypot(*np.diff(route, axis=0).T))) if route.shape[0] > 1 else 0.0
         active.time_scale = driver.time_scale

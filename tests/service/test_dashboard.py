@@ -471,3 +471,14 @@ def test_spots_and_a_waiting_chair_are_drawn_with_what_it_waits_for(open_page: A
     assert wait_for_api(http, going_east, FINAL, timeout_s=60)["status"] == "succeeded"
     expect(page.locator('#map .spot[data-destination="East room"][data-index="0"]')).to_have_attribute(
         "data-state", "occupied")
+
+
+def test_a_plan_warning_is_shown_above_the_map(open_page: Any, floor: dict[str, Any]) -> None:
+    from playwright.sync_api import expect
+
+    # The corridor plan's Garden is walled in (issue 11: a destination its chair can never reach is flagged).
+    page, _ = open_page()
+    sign_in(page, VIEWER_KEY)
+    warnings = page.locator("#plan-warnings")
+    expect(warnings).to_be_visible()
+    expect(warnings).to_contain_text("'Garden' cannot be reached")

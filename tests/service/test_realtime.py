@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 
-from .conftest import CAREGIVER, VIEWER, corridor_plan, make_settings, navigate, wait_for_trip
+from .conftest import CAREGIVER, CHAIR_PROFILE, VIEWER, corridor_plan, make_settings, navigate, wait_for_trip
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 STOP_BODIES: list[tuple[dict[str, str], bytes]] = [
@@ -182,3 +182,35 @@ def test_a_routine_is_made_and_pre_flighted_ahead_and_the_chair_leaves_on_time(t
         assert created <= due - dt.timedelta(seconds=2)
         assert due - dt.timedelta(seconds=0.3) <= started <= due + dt.timedelta(seconds=2)
         assert wait_for_trip(client, trips[0]["id"], FINAL)["status"] == "succeeded"
+
+
+def test_a_trip_past_the_driving_limit_waits_for_capacity_and_then_goes(tmp_path: Path) -> None:
+    # Issue 10: past what the control plane can tick on time, a trip waits (saying so) instead of slowing
+    # the chairs already moving; it starts once one of them has arrived.
+    settings = make_settings(tmp_path / "capacity.db", max_driving_chairs=1)
+    with TestClient(create_app(settings)) as client:
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+        first, second = (client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"],
+                                                      "profile": CHAIR_PROFILE,
+                                                      "pose": {"x": 0.0, "y": 1.8 * k, "theta": 0.0}},
+                                     headers=CAREGIVER).json() for k in (0, 1))
+        one = client.post("/navigate", json={"chair_id": first["id"], "x": 5.0, "y": 0.0}, headers=CAREGIVER).json()
+        wait_for_trip(client, one["trip_id"], {"running"})
+        two = client.post("/navigate", json={"chair_id": second["id"], "x": 5.0, "y": 1.8},
+                          headers=CAREGIVER).json()
+        seen = set()
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            trip = client.get(f"/trips/{two['trip_id']}", headers=CAREGIVER).json()
+            if trip["waiting_for"]:
+                seen.add(trip["waiting_for"])
+            if trip["status"] in ("succeeded", "failed"):
+                break
+            time.sleep(0.05)
+        assert trip["status"] == "succeeded", trip
+        assert any("waiting for control capacity" in text for text in seen), seen
+        first_trip = client.get(f"/trips/{one['trip_id']}", headers=CAREGIVER).json()
+        assert first_trip["status"] == "succeeded"
+        # It started only after the first had finished.
+        assert trip["started_at"] >= first_trip["finished_at"]
+        assert "wheelchair_nav_capacity_waits_total 1" in client.get("/metrics", headers=CAREGIVER).text

@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from .conftest import CAREGIVER, VIEWER, navigate, wait_for_trip
+from .conftest import CAREGIVER, TEST_CONTROL_HZ, TEST_TIME_SCALE, VIEWER, navigate, wait_for_trip
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 
@@ -65,7 +65,9 @@ def test_telemetry_json_csv_and_every(client: TestClient, chair: dict[str, Any])
     assert set(samples[0]) == {"t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot", "waypoint", "phase"}
     assert {s["phase"] for s in samples} == {"driving"}
     assert [s["waypoint"] for s in samples] == sorted(s["waypoint"] for s in samples)
-    assert samples[0]["x"] == pytest.approx(0.0) and samples[0]["t"] == pytest.approx(0.0, abs=0.1)
+    # t counts from the moment the trip started moving; the floor's first tick comes within one period of it.
+    period = TEST_TIME_SCALE / TEST_CONTROL_HZ  # chair-clock s
+    assert samples[0]["x"] == pytest.approx(0.0) and 0.0 <= samples[0]["t"] <= period + 0.05
     assert [s["t"] for s in samples] == sorted(s["t"] for s in samples)
     assert samples[-1]["v_right"] == 0.0 and samples[-1]["v_left"] == 0.0
     assert all(abs(s["v_right"]) <= 5.0 + 1e-9 and abs(s["v_left"]) <= 5.0 + 1e-9 for s in samples)
