@@ -16,6 +16,7 @@ import logging
 import math
 import multiprocessing
 import os
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
@@ -205,8 +206,8 @@ def _without_trace(run: FleetChairResult) -> FleetChairResult:
     return dataclasses.replace(run, trace=np.empty((0, run.trace.shape[1] if run.trace.ndim == 2 else 0)))
 
 
-def _noop() -> None:
-    return None
+def _noop() -> int:
+    return os.getpid()
 
 
 #: Pre-flight workers run this much nicer than the service: on a machine with as many workers as cores, the
@@ -214,13 +215,32 @@ def _noop() -> None:
 WORKER_NICENESS = 10
 
 
-def _warm_worker(flags: Any = None) -> None:
-    """Lower the worker's priority, keep the pool's cancel flags, then load the planner's compiled kernels so its
-    first pre-flight does not wait."""
+#: How often a worker checks that the service that started it is still alive, s.
+PARENT_POLL_S = 1.0
+
+
+def _exit_with(parent: int) -> None:
+    """End this worker when the service that started it is gone. A service killed with -9 cannot shut its pool
+    down, and its workers would otherwise wait for work for ever (each holding a few hundred MB)."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _warm_worker(flags: Any = None, parent: int | None = None) -> None:
+    """Lower the worker's priority, keep the pool's cancel flags, end with the service, then load the planner's
+    compiled kernels so its first pre-flight does not wait."""
     from service.trips.runner import _warm_up_planner
 
     global _CANCEL_FLAGS
     _CANCEL_FLAGS = flags
+    if parent is not None:
+        _exit_with(parent)
 
     # Not on this platform, or not permitted: run at the same priority.
     with contextlib.suppress(AttributeError, OSError):
@@ -251,7 +271,7 @@ class PreflightPool:
                 # spawn, not fork: the parent runs threads (the control plane, the writer) that a fork
                 # would copy mid-flight.
                 self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=self._context,
-                                                     initializer=_warm_worker, initargs=(self._flags,))
+                                                     initializer=_warm_worker, initargs=(self._flags, os.getpid()))
             else:
                 global _CANCEL_FLAGS
                 _CANCEL_FLAGS = self._flags

@@ -83,3 +83,41 @@ def test_a_trip_whose_preflight_runs_out_of_budget_fails_and_says_why(tmp_path: 
     assert ended["status"] == "failed"
     assert ended["reason"].startswith("pre-flight timeout:") and "budget" in ended["reason"]
     assert ended["preflight"]["status"] == "timeout"
+
+
+_POOL_THEN_SLEEP = """
+import sys, time
+from service.planning import RouterCache
+from service.trips.preflight import PreflightPool, _noop
+pool = PreflightPool(1, RouterCache())
+print(pool._pool().submit(_noop).result(), flush=True)
+time.sleep(600)
+"""
+
+
+def test_pre_flight_workers_end_when_the_service_is_killed() -> None:
+    # Once, every service killed with -9 (a test, a crash) left its pre-flight workers waiting for ever, a
+    # few hundred MB each: dozens of them filled the machine's memory.
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    service = subprocess.Popen([sys.executable, "-c", _POOL_THEN_SLEEP], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(service.stdout.readline())
+        os.kill(worker, 0)  # alive
+        service.send_signal(signal.SIGKILL)
+        service.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                os.kill(worker, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.1)
+        os.kill(worker, signal.SIGKILL)
+        raise AssertionError("the worker outlived its service")
+    finally:
+        if service.poll() is None:
+            service.kill()
