@@ -38,6 +38,9 @@ T = TypeVar("T")
 
 #: Samples kept waiting for the database before the oldest are shed (about 10 s of 100 chairs at 20 Hz).
 MAX_PENDING_SAMPLES = 20_000
+#: Telemetry samples written per transaction at most (whole trips' worth): short enough that an urgent write
+#: queued behind a batch waits milliseconds, not a long backlog's transaction.
+BATCH_SAMPLES = 400
 RETRY_FIRST_S = 0.05
 RETRY_MAX_S = 2.0
 
@@ -156,14 +159,28 @@ class DatabaseWriter:
                 return False
             job = self._urgent.popleft() if self._urgent else None
             if job is None:
-                samples, self._samples = self._samples, {}
+                samples = self._take_samples(BATCH_SAMPLES)
                 progress, self._progress = list(self._progress.values()), {}
-                self._pending = 0
         if job is not None:
             self._run_urgent(job)
         else:
             self._run_batch(samples, progress)
         return True
+
+    def _take_samples(self, limit: int) -> dict[int, list]:
+        """Pending samples of whole trips, about ``limit`` in all (at least one trip's): a long backlog is
+        written in several short transactions, so an urgent write (an emergency stop, a final status) never
+        waits behind one long one."""
+        taken: dict[int, list] = {}
+        count = 0
+        for trip_id in list(self._samples):
+            if taken and count + len(self._samples[trip_id]) > limit:
+                break
+            rows = self._samples.pop(trip_id)
+            taken[trip_id] = rows
+            count += len(rows)
+        self._pending -= count
+        return taken
 
     def _retrying(self, work: Callable[[], T], what: str) -> T:
         delay = RETRY_FIRST_S
