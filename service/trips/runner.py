@@ -207,6 +207,7 @@ class TripRunner:
         self._by_trip: dict[int, ActiveTrip] = {}
         self._by_chair: dict[int, ActiveTrip] = {}
         self._floors: dict[int, FloorLoop] = {}
+        self._admitted: set[int] = set()  # trips let through to drive (MAX_DRIVING_CHAIRS)
         self._flusher: asyncio.Task[None] | None = None
         self._closing = False
         self._warned_speed_limit = False
@@ -451,27 +452,31 @@ class TripRunner:
         except Exception:
             log.exception("could not record the end of trip %s", active.trip_id)
         finally:
+            self._admitted.discard(active.trip_id)
             self._by_trip.pop(active.trip_id, None)
             if self._by_chair.get(active.chair_id) is active:
                 del self._by_chair[active.chair_id]
             self.metrics.active_trips = len(self._by_trip)
 
     def driving_count(self) -> int:
-        """Chairs this process is driving now, on every floor."""
-        return sum(len(floor.trips) for floor in self._floors.values())
+        """Chairs this process is driving now (or has let through to drive), on every floor."""
+        return len(self._admitted)
 
     async def _wait_for_capacity(self, active: ActiveTrip, trip_id: int, preflight_status: str) -> None:
         """Start moving only while the control plane has room (MAX_DRIVING_CHAIRS): past it every chair's
         ticks would come late, so a trip waits in its place — first come first served — rather than slow
         the chairs already moving."""
         limit = self.settings.max_driving_chairs
-        while self.driving_count() >= limit:
+        # Counted from the moment a trip is let through, not from when its floor first ticks it: trips let
+        # through together would otherwise all see room and overrun the limit.
+        while len(self._admitted) >= limit:
             why = f"waiting for control capacity: {limit} chairs are driving, this process's limit"
             if active.waiting_for != why:
                 active.waiting_for = why
                 self.metrics.capacity_waits_total += 1
                 await self.store.call(self.store.set_waiting, trip_id, why, preflight_status)
             await asyncio.sleep(CAPACITY_RETRY_S)
+        self._admitted.add(trip_id)
         if active.waiting_for is not None and active.waiting_for.startswith("waiting for control capacity"):
             active.waiting_for = None
 

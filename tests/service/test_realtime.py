@@ -214,3 +214,26 @@ def test_a_trip_past_the_driving_limit_waits_for_capacity_and_then_goes(tmp_path
         # It started only after the first had finished.
         assert trip["started_at"] >= first_trip["finished_at"]
         assert "wheelchair_nav_capacity_waits_total 1" in client.get("/metrics", headers=CAREGIVER).text
+
+
+def test_trips_let_through_together_never_overrun_the_driving_limit(tmp_path: Path) -> None:
+    # Trips whose pre-flights end together once all saw room and drove past the limit (268 chairs moving
+    # under a limit of 150 in the 1,000-routines benchmark).
+    settings = make_settings(tmp_path / "overrun.db", max_driving_chairs=2)
+    with TestClient(create_app(settings)) as client:
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+        chairs = [client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
+                                               "pose": {"x": 0.0, "y": -1.8 + 1.2 * k, "theta": 0.0}},
+                              headers=CAREGIVER).json() for k in range(4)]
+        trips = [client.post("/navigate", json={"chair_id": c["id"], "x": 4.5, "y": -1.8 + 1.2 * k},
+                             headers=CAREGIVER).json()["trip_id"] for k, c in enumerate(chairs)]
+        most = 0
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            statuses = [client.get(f"/trips/{t}", headers=CAREGIVER).json()["status"] for t in trips]
+            most = max(most, statuses.count("running"))
+            if all(s in ("succeeded", "failed") for s in statuses):
+                break
+            time.sleep(0.02)
+        assert statuses == ["succeeded"] * 4
+        assert most <= 2
