@@ -1121,11 +1121,13 @@ class Fleet:
         if other is None or other.trip is None or other.trip.phase is Phase.DONE:
             return
         line = self._remaining_line(other)
-        # It gives up its passages too: it will not drive them until the other has passed (and claims them
-        # again then), and a passage held by a chair waiting in a refuge would keep the other out for good.
-        self.claims.release_chair(member.id)
-        trip.claim = None
-        trip.held = []
+        # If the other waits for a passage this chair holds, this chair gives it up: it will not drive it until
+        # the other has passed (and claims it again then); held by a chair waiting in a refuge, it would keep
+        # the other out for good — each waiting for the other.
+        if other.trip.resume == "claim" and other.trip.waiting_chair == member.id:
+            self.claims.release_chair(member.id)
+            trip.claim = None
+            trip.held = []
         self._start_waiting(member, f"making way for chair {other.id}", other.id, "passed")
         place = self._waiting_place(member, np.array(member.pose[:2]), [line], other)
         self._drive_to_hold(member, place)

@@ -143,11 +143,11 @@ class Settings(BaseSettings):
         "service process instead)",
     )
     max_driving_chairs: int = Field(
-        default=150,
+        default=100,
         ge=1,
         le=100_000,
         description="chairs one process drives at once; a trip past it waits (queued, saying so) until one "
-        "ends, so the chairs moving keep their 20 Hz ticks (~150 on 2 cores, see BENCHMARKS.md)",
+        "ends, so the chairs moving keep their 20 Hz ticks (about 100 on 2 cores, see BENCHMARKS.md)",
     )
     preflight_budget_s: float = Field(
         default=20.0,
