@@ -225,13 +225,14 @@ def test_trips_let_through_together_never_overrun_the_driving_limit(tmp_path: Pa
         chairs = [client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
                                                "pose": {"x": 0.0, "y": -1.8 + 1.2 * k, "theta": 0.0}},
                               headers=CAREGIVER).json() for k in range(4)]
-        trips = [client.post("/navigate", json={"chair_id": c["id"], "x": 4.5, "y": -1.8 + 1.2 * k},
+        trips = [client.post("/navigate", json={"chair_id": c["id"], "x": 1.5, "y": -1.8 + 1.2 * k},
                              headers=CAREGIVER).json()["trip_id"] for k, c in enumerate(chairs)]
         most = 0
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
+            # One query, one snapshot (reading the trips one by one would straddle a hand-over).
+            most = max(most, client.get("/trips", params={"status": "running"}, headers=CAREGIVER).json()["total"])
             statuses = [client.get(f"/trips/{t}", headers=CAREGIVER).json()["status"] for t in trips]
-            most = max(most, statuses.count("running"))
             if all(s in ("succeeded", "failed") for s in statuses):
                 break
             time.sleep(0.02)
