@@ -727,10 +727,13 @@ class Fleet:
         assert trip is not None and trip.heading is not None
         x, y, theta = member.pose
         error = float(normalize_angle(trip.heading - theta))
+        # Arrival is judged on a pose read after a held tick: a live chair keeps turning on its last
+        # command until the next one arrives, so a chair seen on the heading mid-turn is first held.
+        settled = member.previous_speed == 0.0
         if abs(error) <= min(self.settings.heading_tolerance, math.radians(0.5)) or (
-                abs(error) <= self.settings.heading_tolerance and member.previous_speed == 0.0
-                and trip.impeded_since is not None):
-            self._end(member, Status.ARRIVED, "")
+                abs(error) <= self.settings.heading_tolerance and settled and trip.impeded_since is not None):
+            if settled:
+                self._end(member, Status.ARRIVED, "")
             return self._hold(member, gap, pair)
         ox, oy, R, R2, beta, walls, caps = self._obstacles(member)
         scale, vr, vl, x1, y1, th1, length, bulge, limiter = kernels.turn_tick(
@@ -739,7 +742,8 @@ class Fleet:
         if scale == 0.0:
             blocker = self._member_of_cap(member, int(limiter))
             if abs(error) <= self.settings.heading_tolerance:
-                self._end(member, Status.ARRIVED, "")
+                if settled:
+                    self._end(member, Status.ARRIVED, "")
                 return self._hold(member, gap, pair)
             if trip.turn_direction == 0:
                 # The shorter way round is blocked: the other way sweeps the other side of the axle.

@@ -19,8 +19,9 @@ from numba import njit, prange
 
 # Indices into the parameter vector.
 # P_AMAX: comfort limit on how fast the sampled controller may speed a wheel up, rad/s² (inf: none).
-P_ALPHA, P_CHI, P_S, P_R, P_ETA, P_VRMAX, P_VLMAX, P_AMAX = 0, 1, 2, 3, 4, 5, 6, 7
-N_PARAMS = 8
+# P_TURN_DECEL: yaw deceleration a turn in place brakes at as it nears its heading, rad/s².
+P_ALPHA, P_CHI, P_S, P_R, P_ETA, P_VRMAX, P_VLMAX, P_AMAX, P_TURN_DECEL = 0, 1, 2, 3, 4, 5, 6, 7, 8
+N_PARAMS = 9
 
 # Run outcomes (planner.simulate turns them into Status and a reason).
 ARRIVED, STALLED, BLOCKED, TIMEOUT, NONFINITE, RUNNING, STEP_LIMIT = 0, 1, 2, 3, 4, 5, 6
@@ -300,8 +301,11 @@ def turn_tick(x, y, theta, heading, dt, P, ox, oy, R, R2, beta, walls, previous_
 
     The centre point, η ahead of the axle, swings on a circle of radius η; the arc is checked against
     obstacles and other chairs exactly as a driving tick's is, and halved until it is clear. w is the
-    smaller of the wheel limits, the comfort ramp from `previous_speed`, and what turns exactly the
-    remaining angle in one period (no overshoot). Returns (scale, v_R, v_L, x1, y1, θ1, length, bulge,
+    smaller of the wheel limits, the comfort ramp from `previous_speed`, what turns exactly the
+    remaining angle in one period, and the yaw rate from which braking at P_TURN_DECEL stops the chair
+    within the angle left, √(2 α |Δθ|). The last bounds the overshoot when a command is applied late (a
+    live chair keeps its previous command until the next one arrives): near the heading the chair is
+    already slow. Returns (scale, v_R, v_L, x1, y1, θ1, length, bulge,
     cap) with scale 0 when no turn keeps clearance.
     """
     remaining = heading - theta
@@ -313,8 +317,10 @@ def turn_tick(x, y, theta, heading, dt, P, ox, oy, R, R2, beta, walls, previous_
     if remaining == 0.0:
         return 1.0, 0.0, 0.0, x, y, theta, 0.0, 0.0, -1
     # ω = r (v_R − v_L) / ς = 2 r w / ς for v_R = −v_L = w.
-    exact = abs(remaining) * P[P_S] / (2.0 * P[P_R] * dt)
-    w = min(exact, P[P_VRMAX], P[P_VLMAX], previous_speed + P[P_AMAX] * dt)
+    to_wheel = P[P_S] / (2.0 * P[P_R])  # wheel speed per yaw rate
+    exact = abs(remaining) * to_wheel / dt
+    braking = math.sqrt(2.0 * P[P_TURN_DECEL] * abs(remaining)) * to_wheel
+    w = min(exact, braking, P[P_VRMAX], P[P_VLMAX], previous_speed + P[P_AMAX] * dt)
     if remaining < 0.0:
         w = -w
     limiter = -1

@@ -19,6 +19,9 @@ MODES: tuple[str, ...] = ("paper", "sampled")
 
 #: Default control period of `sampled` mode (20 Hz), s.
 DEFAULT_DT = 0.05
+# Yaw deceleration a turn in place brakes at towards its heading, rad/s²: a quarter turn takes ~1.8 s
+# and a late command overshoots by little (see kernels.turn_tick).
+TURN_YAW_DECEL = 1.0
 
 
 class Status(StrEnum):
@@ -67,6 +70,7 @@ def parameter_vector(chair: ChairGeometry, gains: Gains) -> np.ndarray:
     params[kernels.P_VRMAX] = chair.v_right_max
     params[kernels.P_VLMAX] = chair.v_left_max
     params[kernels.P_AMAX] = math.inf if chair.max_wheel_accel is None else chair.max_wheel_accel
+    params[kernels.P_TURN_DECEL] = TURN_YAW_DECEL
     return params
 
 

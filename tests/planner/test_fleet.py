@@ -312,3 +312,32 @@ def test_doors_and_the_corridor_are_narrow_and_the_hall_is_not(point: tuple[floa
     assert passages.is_narrow(*point)
     for wide in ((16.5, 6.0), (9.5, 6.0), (26.0, 3.0)):
         assert not passages.is_narrow(*wide)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_turn_ends_on_its_heading_when_its_commands_take_effect_late(seed: int) -> None:
+    # A live chair keeps its previous command until the next one arrives: here each new command takes
+    # effect a random part of a tick (up to 0.8) after the pose it was computed from was read, as when
+    # the runner's ticks come late. Regression: CI saw a chair end 6° off its spot's heading; arrival was
+    # judged on a pose read while the chair still turned on a fast command, then it stopped wherever
+    # that command had taken it.
+    rng = np.random.default_rng(seed)
+    scene = Scene.from_arrays([], [], [], [], walls=room(8, 6))
+    dt = 0.25  # the live tests' 40 Hz at time scale 10
+    for heading in (math.pi / 2, -2.5, math.pi, -0.7):
+        fleet = Fleet(scene, Gains(), dt=dt)
+        pose = (2.0, 3.0, 0.0)
+        fleet.place(1, CHAIR, pose)
+        assert fleet.start_trip(1, (5.0, 3.0), heading=heading, now=0.0, check_goal=False) is None
+        in_flight = (0.0, 0.0)
+        for k in range(2000):
+            command = fleet.tick(k * dt, {1: pose})[1]
+            lag = float(rng.uniform(0.0, 0.8))
+            pose = advance_pose(CHAIR, pose, *in_flight, lag * dt)  # the old command, until the new one lands
+            if command.status is not None:
+                break
+            in_flight = (command.v_right, command.v_left)
+            pose = advance_pose(CHAIR, pose, *in_flight, (1.0 - lag) * dt)
+        assert command.status is Status.ARRIVED, command.reason
+        # Where the chair stopped, not where it was last seen.
+        assert abs(math.remainder(pose[2] - heading, 2 * math.pi)) <= math.radians(5.0), heading
