@@ -222,6 +222,9 @@ class _Member:
         self.capsule = (pose[0], pose[1], pose[0], pose[1], 0.0)
         self.trip: _Trip | None = None
         self.previous_speed = 0.0
+        # How long after its pose was read a command may take effect (a bridged chair's link), s: the
+        # safety check of each tick covers the period plus this.
+        self.lag_s = 0.0
 
     @property
     def pose(self) -> Pose:
@@ -337,6 +340,20 @@ class Fleet:
         self._members[chair_id] = _Member(chair_id, geometry, self.gains, pose3,
                                           self._inflated_for(geometry.protective_radius))
         self._reindex()
+
+    def set_link(self, chair_id: Hashable, lag_s: float, max_wheel_speed: float | None = None) -> None:
+        """A chair whose commands take effect up to `lag_s` s after its pose was read (a remote chair's
+        round trip): every tick's safety check, and the motion the other chairs keep clear of, cover
+        dt + lag_s instead of dt. `max_wheel_speed` (rad/s) slows it down below its own limit; None lifts
+        that cap."""
+        member = self._members[chair_id]
+        if not (math.isfinite(lag_s) and lag_s >= 0.0):
+            raise InvalidParameter("lag_s", f"must be a finite number ≥ 0, got {lag_s}")
+        member.lag_s = float(lag_s)
+        right, left = member.geometry.v_right_max, member.geometry.v_left_max
+        if max_wheel_speed is not None:
+            right, left = min(right, max_wheel_speed), min(left, max_wheel_speed)
+        member.params[kernels.P_VRMAX], member.params[kernels.P_VLMAX] = right, left
 
     def remove(self, chair_id: Hashable) -> None:
         """The chair leaves the floor (deleted, moved to another plan)."""
@@ -538,7 +555,8 @@ class Fleet:
         rows = self._rows
         x, y, _ = member.pose
         reach = max(INFLUENCE_M, self.settings.pair_margin + 1.5 * (member.geometry.max_linear_speed
-                                                                      + self._fastest) * self.dt + 0.2)
+                                                                      + self._fastest) * (self.dt + member.lag_s)
+                    + 0.2)
         # Distance to the nearer end of each capsule (a chair may be anywhere along it).
         to_start = np.hypot(rows[:, _CAP] - x, rows[:, _CAP + 1] - y)
         to_end = np.hypot(rows[:, _CAP + 2] - x, rows[:, _CAP + 3] - y)
@@ -650,7 +668,8 @@ class Fleet:
             self._watch_impediment(member, moved=False, limiter=self._nearest_chair(member))
             return self._hold(member, gap, pair, L=L)
         (scale, _, vr, vl, l_dot, x1, y1, th1, _, _, _, _, length, bulge, limiter) = kernels.sampled_tick(
-            x, y, theta, a, b, L, f, g, self.dt, member.params, ox, oy, R, R2, beta, walls, member.previous_speed,
+            x, y, theta, a, b, L, f, g, self.dt + member.lag_s, member.params, ox, oy, R, R2, beta, walls,
+            member.previous_speed,
             caps)
         blocker = self._member_of_cap(member, int(limiter))
         if scale == 0.0:
@@ -658,7 +677,7 @@ class Fleet:
             return self._hold(member, gap, pair, L=L)
         member.previous_speed = max(abs(vr), abs(vl))
         member.capsule = (x, y, float(x1), float(y1), float(bulge))
-        trip.path_length += float(length)
+        trip.path_length += float(length) * self.dt / (self.dt + member.lag_s)  # the arc checked is longer
         trip.max_wheel_speed = max(trip.max_wheel_speed, abs(vr), abs(vl))
         self._watch_impediment(member, moved=True, limiter=blocker if scale < 0.5 else None)
         self._watch_stall(member)
@@ -737,7 +756,8 @@ class Fleet:
             return self._hold(member, gap, pair)
         ox, oy, R, R2, beta, walls, caps = self._obstacles(member)
         scale, vr, vl, x1, y1, th1, length, bulge, limiter = kernels.turn_tick(
-            x, y, theta, trip.heading, self.dt, member.params, ox, oy, R, R2, beta, walls, member.previous_speed,
+            x, y, theta, trip.heading, self.dt + member.lag_s, member.params, ox, oy, R, R2, beta, walls,
+            member.previous_speed,
             caps, trip.turn_direction)
         if scale == 0.0:
             blocker = self._member_of_cap(member, int(limiter))
@@ -765,7 +785,7 @@ class Fleet:
             trip.phase = Phase.TURNING
         member.previous_speed = max(abs(vr), abs(vl))
         member.capsule = (x, y, float(x1), float(y1), float(bulge))
-        trip.path_length += float(length)
+        trip.path_length += float(length) * self.dt / (self.dt + member.lag_s)  # the arc checked is longer
         trip.max_wheel_speed = max(trip.max_wheel_speed, abs(vr), abs(vl))
         # Not LbCS: the turn swings the centre point off the goal a little, so L may rise while it lasts.
         L, f, g = self._lyapunov(member)

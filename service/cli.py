@@ -82,10 +82,18 @@ def build_parser() -> argparse.ArgumentParser:
     serve_parser.add_argument("--host", help="address to bind (default WHEELCHAIR_NAV_HOST or 127.0.0.1)")
     serve_parser.add_argument("--port", type=int, help="port (default WHEELCHAIR_NAV_PORT or 8000)")
     commands.add_parser("migrate", help="create or upgrade the database schema and exit")
+    commands.add_parser("chair-sim", add_help=False,
+                        help="a simulated ROS chair behind rosbridge v2, with fault injection (see chair-sim -h)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["chair-sim"]:
+        # A tool of its own (no service settings): its options are its own parser's.
+        from service.chair_sim import main as chair_sim
+
+        return chair_sim(argv[1:])
     arguments = build_parser().parse_args(argv)
     settings = load_settings_or_exit()
     if arguments.command == "serve":

@@ -72,6 +72,7 @@ class RunnerMetrics:
         self.writer_pending_samples = 0
         self.stranded_trips_total = 0
         self.emergency_stops_total = 0
+        self.link_losses_total = 0  # bridged chairs' trips ended by the link watchdog
         self.gc_pause_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5))
         self._gc_started: float | None = None
         self._lock = threading.Lock()  # for the counters touched from the writer thread
@@ -223,6 +224,12 @@ class RunnerMetrics:
             "counter",
             "emergency stops received",
             [("", self.emergency_stops_total)],
+        )
+        metric(
+            "wheelchair_nav_link_losses_total",
+            "counter",
+            "trips of bridged chairs ended because no fresh pose came (link down, pose too old)",
+            [("", self.link_losses_total)],
         )
         histogram(
             "wheelchair_nav_telemetry_batch_seconds",

@@ -94,6 +94,18 @@ class Settings(BaseSettings):
         default=1.0, gt=0, le=1000, description="simulated chairs run this many times faster than real time"
     )
     control_hz: float = Field(default=20.0, gt=0, le=1000, description="control ticks per second per trip")
+    bridge_hosts: str = Field(
+        default="",
+        max_length=10_000,
+        description="comma-separated host names or addresses a bridged chair's URL may name (empty: any); "
+        "a caregiver key then cannot point the service at an arbitrary host",
+    )
+    link_timeout_s: float = Field(
+        default=0.5,
+        gt=0,
+        le=1.0,
+        description="a bridged chair whose last pose is older than this, seconds, is stopped and its trip failed",
+    )
     telemetry_flush_s: float = Field(
         default=0.5,
         gt=0,

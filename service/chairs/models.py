@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import datetime as dt
 from enum import StrEnum
+from typing import Any
 
-from sqlalchemy import Float, ForeignKey, String
+from sqlalchemy import JSON, Float, ForeignKey, String
 from sqlalchemy.orm import Mapped, mapped_column
 
 from service.db import Base, UTCDateTime, utcnow
@@ -25,7 +26,10 @@ class ChairRecord(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(String(100), unique=True)
     floorplan_id: Mapped[int] = mapped_column(ForeignKey("floorplans.id", ondelete="RESTRICT"), index=True)
-    driver: Mapped[str] = mapped_column(String(20), comment="driver kind: 'sim'")
+    driver: Mapped[str] = mapped_column(String(20), comment="driver kind: 'sim' or 'rosbridge'")
+    bridge: Mapped[dict[str, Any] | None] = mapped_column(
+        JSON, default=None, comment="rosbridge link settings (driver 'rosbridge'); null otherwise"
+    )
     wheelbase: Mapped[float] = mapped_column(Float, comment="m")
     wheel_radius: Mapped[float] = mapped_column(Float, comment="m")
     eta: Mapped[float] = mapped_column(Float, comment="m, axle centre to centre point")

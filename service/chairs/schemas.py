@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import datetime as dt
 from typing import Literal
+from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from floorplans import Chair as ChairProfile
 from floorplans.limits import Angle, Coordinate, Id, Name
@@ -24,6 +25,48 @@ class Pose(BaseModel):
     theta: Angle = Field(default=0.0, description="heading θ, radians from the +x axis, counter-clockwise")
 
 
+# ROS 2 names: tokens of letters, digits and underscores, not starting with a digit, joined by '/'.
+_ROS_NAME = r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
+_FRAME_ID = r"^[A-Za-z_][A-Za-z0-9_./-]*$"
+
+
+class BridgeSettings(BaseModel):
+    """How to reach a chair over rosbridge (protocol v2) and which topics and frame it uses."""
+
+    model_config = _STRICT
+
+    url: str = Field(max_length=2000, description="rosbridge WebSocket URL, e.g. 'ws://chair-3.local:9090'")
+    cmd_vel_topic: str = Field(default="/cmd_vel", max_length=200, pattern=_ROS_NAME,
+                               description="topic the chair's base takes velocity commands on")
+    stamped: bool = Field(default=False, description="publish geometry_msgs/TwistStamped instead of Twist")
+    pose_topic: str = Field(default="/odom", max_length=200, pattern=_ROS_NAME,
+                            description="topic the chair publishes its localised pose on (base_link)")
+    pose_type: Literal["nav_msgs/Odometry", "geometry_msgs/PoseWithCovarianceStamped"] = Field(
+        default="nav_msgs/Odometry", description="message type of the pose topic"
+    )
+    frame: str = Field(default="map", max_length=100, pattern=_FRAME_ID,
+                       description="frame_id the pose must come in: the floor plan's frame (poses in any other "
+                       "frame are not used)")
+
+    @field_validator("url")
+    @classmethod
+    def _websocket_url(cls, url: str) -> str:
+        try:
+            parts = urlsplit(url)
+            port = parts.port
+        except ValueError as error:
+            raise ValueError(f"not a URL: {error}") from None
+        if parts.scheme not in ("ws", "wss"):
+            raise ValueError("must be a ws:// or wss:// URL")
+        if not parts.hostname:
+            raise ValueError("must name a host, e.g. ws://chair-3.local:9090")
+        if port == 0:
+            raise ValueError("port 0 is not a port")
+        if any(ord(c) < 33 for c in url):
+            raise ValueError("must not contain spaces or control characters")
+        return url
+
+
 class ChairCreate(BaseModel):
     """A chair to register; it starts `idle` at `pose` on floor plan `floorplan_id`."""
 
@@ -37,17 +80,49 @@ class ChairCreate(BaseModel):
         default=None,
         description="the chair's geometry and wheel-speed limit; omitted = the floor plan's chair",
     )
-    driver: Literal["sim"] = Field(
+    driver: Literal["sim", "rosbridge"] = Field(
         default="sim",
-        description="how the service talks to the chair: 'sim' (simulated; bridged chairs later)",
+        description="how the service talks to the chair: 'sim' (simulated) or 'rosbridge' (a real ROS chair "
+        "over rosbridge; needs `bridge`)",
     )
+    bridge: BridgeSettings | None = Field(default=None, description="link settings; required for 'rosbridge'")
+
+    @model_validator(mode="after")
+    def _bridge_matches_driver(self) -> ChairCreate:
+        if self.driver == "rosbridge" and self.bridge is None:
+            raise ValueError("bridge: a 'rosbridge' chair needs its link settings, at least {\"url\": ...}")
+        if self.driver == "sim" and self.bridge is not None:
+            raise ValueError("bridge: only a 'rosbridge' chair has link settings")
+        return self
+
+
+class ChairUpdate(BaseModel):
+    """New link settings of a bridged chair (while it is not on a trip)."""
+
+    model_config = _STRICT
+
+    bridge: BridgeSettings = Field(description="the chair's rosbridge link settings")
+
+
+class LinkRead(BaseModel):
+    state: Literal["idle", "connecting", "connected", "lost"] = Field(
+        description="idle (not opened yet), connecting, connected, lost (reconnecting with backoff)"
+    )
+    url: str = Field(description="rosbridge URL")
+    pose_age_s: float | None = Field(description="seconds since the last pose arrived (null: none yet)")
+    latency_ms: float | None = Field(description="median command→pose round trip, milliseconds (null: none seen)")
+    latency_p99_ms: float | None = Field(description="99th percentile of the round trip, milliseconds")
+    losses: int = Field(description="times the link went down since the service started")
+    detail: str | None = Field(description="what is wrong, if anything")
 
 
 class ChairRead(BaseModel):
     id: int = Field(description="chair id")
     name: str = Field(description="unique name")
     floorplan_id: int = Field(description="floor plan the chair drives on")
-    driver: str = Field(description="driver kind ('sim')")
+    driver: str = Field(description="driver kind ('sim' or 'rosbridge')")
+    bridge: BridgeSettings | None = Field(description="rosbridge link settings (null for simulated chairs)")
+    link: LinkRead | None = Field(description="the bridged chair's link now (null: simulated, or no link opened)")
     profile: ChairProfile = Field(description="geometry (metres) and wheel-speed limit (rad/s)")
     protective_radius: float = Field(
         description="r_w = sqrt((wheelbase/2)² + (eta + wheel_radius)²), metres: the disk kept off obstacles"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from typing import TYPE_CHECKING
+from urllib.parse import urlsplit
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -11,7 +12,7 @@ from sqlalchemy.orm import Session
 from floorplans import Chair as ChairProfile
 from planner import InvalidParameter
 from service.chairs.models import ChairRecord, ChairStatus
-from service.chairs.schemas import ChairCreate
+from service.chairs.schemas import ChairCreate, ChairUpdate
 from service.db import after_commit
 from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.floorplans.models import FloorPlanRecord
@@ -61,6 +62,13 @@ def create_chair(session: Session, data: ChairCreate, runner: TripRunner | None 
         raise InvalidInputError.at(("body", "floorplan_id"), f"no floor plan with id {data.floorplan_id}")
     if session.scalar(select(ChairRecord.id).where(ChairRecord.name == data.name)) is not None:
         raise ConflictError(f"a chair named {data.name!r} already exists")
+    if data.driver == "rosbridge" and runner is not None:
+        if runner.settings.time_scale != 1.0:
+            raise InvalidInputError.at(("body", "driver"), "a bridged chair drives in real time; this service "
+                                       f"runs simulated time ×{runner.settings.time_scale:g} "
+                                       "(WHEELCHAIR_NAV_TIME_SCALE)")
+        assert data.bridge is not None  # the schema's rule
+        _check_bridge_host(data.bridge.url, runner.settings.bridge_hosts)
     plan = plan_record.plan()
     profile = data.profile or plan.chair
     if profile is None:
@@ -95,6 +103,7 @@ def create_chair(session: Session, data: ChairCreate, runner: TripRunner | None 
         name=data.name,
         floorplan_id=data.floorplan_id,
         driver=data.driver,
+        bridge=None if data.bridge is None else data.bridge.model_dump(),
         wheelbase=size.wheelbase,
         wheel_radius=size.wheel_radius,
         eta=size.eta,
@@ -109,6 +118,29 @@ def create_chair(session: Session, data: ChairCreate, runner: TripRunner | None 
     if runner is not None:
         chair_id, floorplan_id, pose = chair.id, chair.floorplan_id, chair.pose
         after_commit(session, lambda: runner.place_chair(floorplan_id, chair_id, size, pose))
+    return chair
+
+
+def _check_bridge_host(url: str, allowed: str) -> None:
+    hosts = {host.strip().lower() for host in allowed.split(",") if host.strip()}
+    host = (urlsplit(url).hostname or "").lower()
+    if hosts and host not in hosts:
+        raise InvalidInputError.at(("body", "bridge", "url"), f"host {host!r} is not one this service may "
+                                   f"connect to (WHEELCHAIR_NAV_BRIDGE_HOSTS: {', '.join(sorted(hosts))})")
+
+
+def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: TripRunner) -> ChairRecord:
+    """New link settings of a bridged chair; refused while it is on a trip (its link is in use)."""
+    chair = get_chair(session, chair_id)
+    if chair.driver != "rosbridge":
+        raise InvalidInputError.at(("body", "bridge"), f"chair {chair_id} is a {chair.driver!r} chair; only a "
+                                   "'rosbridge' chair has link settings")
+    if chair.status == ChairStatus.BUSY or current_trip_ids(session, [chair_id]):
+        raise ConflictError(f"chair {chair_id} is on a trip; change its link settings when it has ended")
+    _check_bridge_host(data.bridge.url, runner.settings.bridge_hosts)
+    chair.bridge = data.bridge.model_dump()
+    session.flush()
+    after_commit(session, lambda: runner.bridge_changed(chair_id))
     return chair
 
 

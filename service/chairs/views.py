@@ -12,8 +12,9 @@ from sqlalchemy.orm import Session
 from service.auth import authorize
 from service.chairs import service
 from service.chairs.models import ChairRecord, ChairStatus
-from service.chairs.schemas import ChairCreate, ChairRead, Pose, StopRequest
+from service.chairs.schemas import BridgeSettings, ChairCreate, ChairRead, ChairUpdate, LinkRead, Pose, StopRequest
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
+from service.drivers.base import LinkState
 from service.errors import NotFoundError
 from service.params import ChairId
 from service.responses import model_json, models_json
@@ -23,12 +24,28 @@ router = APIRouter(prefix="/chairs", tags=["chairs"], dependencies=[Depends(auth
 _CHAIR_ID_DOC = {404: {"description": "no chair with this id"}}
 
 
-def to_read(chair: ChairRecord, current_trip_id: int | None) -> ChairRead:
+def _link(state: LinkState | None) -> LinkRead | None:
+    if state is None:
+        return None
+    return LinkRead(
+        state=state.state,  # type: ignore[arg-type]
+        url=state.url,
+        pose_age_s=state.pose_age_s,
+        latency_ms=None if state.latency_s is None else state.latency_s * 1000.0,
+        latency_p99_ms=None if state.latency_p99_s is None else state.latency_p99_s * 1000.0,
+        losses=state.losses,
+        detail=state.detail,
+    )
+
+
+def to_read(chair: ChairRecord, current_trip_id: int | None, link: LinkState | None = None) -> ChairRead:
     return ChairRead(
         id=chair.id,
         name=chair.name,
         floorplan_id=chair.floorplan_id,
         driver=chair.driver,
+        bridge=None if chair.bridge is None else BridgeSettings.model_validate(chair.bridge),
+        link=_link(link),
         profile=service.profile_of(chair),
         protective_radius=chair.size.protective_radius,
         pose=Pose(x=chair.pose_x, y=chair.pose_y, theta=chair.pose_theta),
@@ -40,8 +57,8 @@ def to_read(chair: ChairRecord, current_trip_id: int | None) -> ChairRead:
     )
 
 
-def _read_one(session: Session, chair: ChairRecord) -> ChairRead:
-    return to_read(chair, service.current_trip_ids(session, [chair.id]).get(chair.id))
+def _read_one(session: Session, chair: ChairRecord, runner: RunnerDep) -> ChairRead:
+    return to_read(chair, service.current_trip_ids(session, [chair.id]).get(chair.id), runner.link_state(chair.id))
 
 
 @router.post(
@@ -60,15 +77,29 @@ _CHAIR_LIST = TypeAdapter(list[ChairRead])
 
 
 @router.get("", response_model=list[ChairRead])
-def list_chairs(session: ReadSessionDep) -> Response:
+def list_chairs(session: ReadSessionDep, runner: RunnerDep) -> Response:
     chairs = service.list_chairs(session)
     trips = service.current_trip_ids(session, [chair.id for chair in chairs])
-    return models_json([to_read(chair, trips.get(chair.id)) for chair in chairs], _CHAIR_LIST)
+    return models_json([to_read(chair, trips.get(chair.id), runner.link_state(chair.id)) for chair in chairs],
+                       _CHAIR_LIST)
 
 
 @router.get("/{chair_id}", response_model=ChairRead, responses=_CHAIR_ID_DOC)
-def get_chair(chair_id: ChairId, session: ReadSessionDep) -> Response:
-    return model_json(_read_one(session, service.get_chair(session, chair_id)))
+def get_chair(chair_id: ChairId, session: ReadSessionDep, runner: RunnerDep) -> Response:
+    """The chair; a bridged chair's `link` says whether it is connected, how old its pose is and the
+    command→pose round trip measured."""
+    return model_json(_read_one(session, service.get_chair(session, chair_id), runner))
+
+
+@router.patch(
+    "/{chair_id}",
+    response_model=ChairRead,
+    responses={**_CHAIR_ID_DOC, 409: {"description": "the chair is on a trip"}},
+)
+def update_chair(chair_id: ChairId, data: ChairUpdate, session: SessionDep, runner: RunnerDep) -> ChairRead:
+    """New rosbridge link settings of a bridged chair (not while it is on a trip); the old link is closed
+    and the next trip opens the new one."""
+    return _read_one(session, service.update_bridge(session, chair_id, data, runner), runner)
 
 
 @router.post(
@@ -140,4 +171,4 @@ def stop_reason(body: bytes) -> str | None:
 )
 def release(chair_id: ChairId, session: SessionDep, runner: RunnerDep) -> ChairRead:
     """Make a stopped chair `idle` again (after a person checked it and its rider)."""
-    return _read_one(session, service.release(session, chair_id, runner))
+    return _read_one(session, service.release(session, chair_id, runner), runner)

@@ -20,7 +20,7 @@ from floorplans import FloorPlan
 from floorplans.planning import plan_gains, plan_scene
 from planner import ChairGeometry, Fleet, FleetCommand, Phase, Status
 from service.chairs.models import ChairStatus
-from service.drivers.base import Pose3
+from service.drivers.base import LinkLost, Pose3, link_limits
 from service.trips.models import TripStatus
 from service.trips.store import Ending, FloorChair
 
@@ -124,9 +124,30 @@ class FloorLoop:
         if why is not None:
             return why
         self.trips[active.chair_id] = active
+        self.check_link(active)
         active.remaining = self.fleet.distance_remaining(active.chair_id)
         if self.task is None or self.task.done():
             self.task = asyncio.get_running_loop().create_task(self._run(), name=f"floor-{self.floorplan_id}")
+        return None
+
+    def check_link(self, active: ActiveTrip) -> str | None:
+        """Fit the chair's safety check and speed to its link's measured round trip (bridged chairs);
+        returns why the link is too slow to drive on, or None."""
+        if active.driver is None:
+            return None
+        lag = active.driver.latency_bound_s()
+        if lag == active.link_lag_s:
+            return None
+        geometry = self.geometries[active.chair_id]
+        cap, too_slow = link_limits(lag, self.runner.control_dt, geometry.max_linear_speed, geometry.wheel_radius,
+                                    self.runner.settings.link_timeout_s)
+        if too_slow is not None:
+            return too_slow
+        active.link_lag_s = lag
+        self.fleet.set_link(active.chair_id, lag, cap)
+        if cap is not None:
+            log.info("chair %s: round trip %.0f ms, slowed to %.2f m/s", active.chair_id, lag * 1000,
+                     cap * geometry.wheel_radius)
         return None
 
     def end(self, chair_id: int, reason: str) -> None:
@@ -154,10 +175,21 @@ class FloorLoop:
                     next_tick = now  # skip the missed ticks rather than replaying them in a burst
                 trips = list(self.trips.items())
                 poses: dict[int, Pose3] = {}
+                lost: list[tuple[ActiveTrip, LinkLost]] = []
                 for chair_id, active in trips:
                     active.note_tick(lateness, late)
                     if active.driver is not None:
-                        poses[chair_id] = await active.driver.pose()
+                        try:
+                            poses[chair_id] = await active.driver.pose()
+                        except LinkLost as why:
+                            lost.append((active, why))
+                for active, why in lost:
+                    # The link watchdog: no fresh pose, no driving. Zero velocity goes out while the link is
+                    # up; the chair stays stopped until a caregiver has checked the rider.
+                    runner.metrics.link_losses_total += 1
+                    log.warning("trip %s: %s", active.trip_id, why)
+                    await self._conclude(active, Ending(TripStatus.FAILED, str(why), ChairStatus.STOPPED, str(why)))
+                trips = [(chair_id, active) for chair_id, active in trips if chair_id in poses]
                 chair_now = self.now()
                 commands = self.fleet.tick(chair_now, poses)
                 for chair_id, active in trips:
@@ -168,6 +200,11 @@ class FloorLoop:
                     next_health = now + runner.settings.health_check_s
                     for chair_id, active in list(self.trips.items()):
                         if active.driver is None:
+                            continue
+                        too_slow = self.check_link(active)
+                        if too_slow is not None:
+                            why = f"lost contact with chair {chair_id}: {too_slow}"
+                            await self._conclude(active, Ending(TripStatus.FAILED, why, ChairStatus.STOPPED, why))
                             continue
                         health = await active.driver.health()
                         if not health.ok and self.trips.get(chair_id) is active:

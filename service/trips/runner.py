@@ -58,7 +58,7 @@ from planner import (
 )
 from service.chairs.models import ChairStatus
 from service.db import utcnow
-from service.drivers.base import ChairDriver, DriverHealth, Pose3
+from service.drivers.base import ChairDriver, DriverHealth, LinkLost, LinkState, Pose3, link_limits
 from service.drivers.registry import DriverRegistry
 from service.metrics import RunnerMetrics
 from service.planning import ChairSize, RouterCache, plan_key
@@ -98,6 +98,7 @@ class ActiveTrip:
     ending: Ending | None = None  # set by whoever stops the trip from outside, before cancelling the task
     finishing: bool = False  # the final write is under way; no more batches for it
     running: bool = False  # pre-flight passed; ticks are being run
+    link_lag_s: float = 0.0  # the round trip its floor's safety check allows for (bridged chairs)
     floor: FloorLoop | None = None
     outcome: asyncio.Future[Ending] | None = None  # set by the floor when the fleet ends the trip
     goal: tuple[float, float] | None = None
@@ -199,7 +200,7 @@ class TripRunner:
         self.fleet_settings = FleetSettings(pair_margin=settings.pair_margin_m, traffic_wait_s=settings.traffic_wait_s)
         self.metrics = RunnerMetrics()
         self.store = TripStore(session_factory, self.metrics)
-        self.drivers = DriverRegistry(settings.time_scale)
+        self.drivers = DriverRegistry(settings.time_scale, settings.link_timeout_s)
         self.routers = RouterCache()
         self.preflights = PreflightPool(settings.preflight_processes, self.routers, settings.preflight_budget_s)
         self._control: ControlPlane | None = None
@@ -269,6 +270,7 @@ class TripRunner:
                 with contextlib.suppress(asyncio.CancelledError):
                     await task
         self._flush_once()
+        await asyncio.to_thread(self.drivers.close_all)
 
     # ----- thread-safe API for request handlers -----------------------------------------------------
 
@@ -324,6 +326,24 @@ class TripRunner:
         """A chair registered on a floor: the floor's other chairs must keep clear of it from now on."""
         loop = self._require_loop()
         loop.call_soon_threadsafe(self._place_chair, floorplan_id, chair_id, size, pose)
+
+    def link_state(self, chair_id: int) -> LinkState | None:
+        """The chair's link as its driver last saw it (any thread; reads a snapshot, never waits)."""
+        driver = self.drivers.get(chair_id)
+        return None if driver is None else driver.link_state()
+
+    def bridge_changed(self, chair_id: int) -> None:
+        """The chair's link settings changed: its old link is closed; the next trip opens the new one."""
+        loop = self._require_loop()
+
+        def drop() -> None:
+            if chair_id in self._by_chair:
+                return  # on a trip (refused by the API): the settings apply from its next trip
+            driver = self.drivers.forget(chair_id)
+            if driver is not None:
+                loop.run_in_executor(None, driver.close)
+
+        loop.call_soon_threadsafe(drop)
 
     def chairs_on_trips(self) -> set[int]:
         """Chairs with a queued or running trip in this process (control loop)."""
@@ -416,6 +436,10 @@ class TripRunner:
                 ChairStatus.STOPPED,
                 "trip task cancelled",
             )
+        except LinkLost as lost:
+            # Before the floor's watchdog had it (the start's pose read): the same ending.
+            self.metrics.link_losses_total += 1
+            outcome = Ending(TripStatus.FAILED, str(lost), ChairStatus.STOPPED, str(lost))
         except Exception as error:
             log.exception("trip %s failed with an internal error", active.trip_id)
             # Unknown state: keep the chair stopped until a person looks at it.
@@ -513,7 +537,10 @@ class TripRunner:
         if job is None:
             return None  # cancelled or finished by someone else before it started
         floor = self._floor_for(job)
-        driver = self.drivers.get_or_create(job.chair_id, job.driver_kind, job.size, job.stored_pose)
+        driver, replaced = self.drivers.get_or_create(job.chair_id, job.driver_kind, job.size, job.stored_pose,
+                                                      job.bridge)
+        if replaced is not None:
+            asyncio.get_running_loop().run_in_executor(None, replaced.close)
         active.driver = driver
         health = await driver.health()
         if not health.ok:
@@ -522,6 +549,10 @@ class TripRunner:
         start = await driver.pose()
         active.pose = start
         geometry = job.size.geometry()
+        _, too_slow = link_limits(driver.latency_bound_s(), self.control_dt, geometry.max_linear_speed,
+                                  geometry.wheel_radius, self.settings.link_timeout_s)
+        if too_slow is not None:
+            return Ending(TripStatus.FAILED, f"chair {job.chair_id} cannot be driven: {too_slow}", ChairStatus.IDLE)
         floor.place(job.chair_id, geometry, start)
         if job.goal_pending:
             claimed = await self._claim_goal(active, job, floor)

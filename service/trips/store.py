@@ -10,7 +10,7 @@ import datetime as dt
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session, sessionmaker
@@ -63,6 +63,7 @@ class TripJob:
     floor_chairs: tuple[FloorChair, ...] = ()
     goal_pending: bool = False  # queued until its spot or point is free (it was taken when asked for)
     depart_at: dt.datetime | None = None  # the chair does not move before this (a routine fired ahead)
+    bridge: dict[str, Any] | None = None  # link settings of a rosbridge chair
 
 
 @dataclass(frozen=True)
@@ -175,6 +176,7 @@ class TripStore:
             size=chair.size,
             stored_pose=chair.pose,
             plan=plan_record.plan(),
+            bridge=chair.bridge,
             goal=(trip.goal_x, trip.goal_y),
             floorplan_id=plan_record.id,
             goal_theta=trip.goal_theta,

@@ -341,3 +341,42 @@ def test_a_turn_ends_on_its_heading_when_its_commands_take_effect_late(seed: int
         assert command.status is Status.ARRIVED, command.reason
         # Where the chair stopped, not where it was last seen.
         assert abs(math.remainder(pose[2] - heading, 2 * math.pi)) <= math.radians(5.0), heading
+
+
+@pytest.mark.parametrize("lag", [0.1, 0.3])
+def test_a_chair_whose_commands_come_late_arrives_clear_and_within_its_link_cap(lag: float) -> None:
+    # A bridged chair: every command takes effect `lag` s after the pose it was computed from was read,
+    # the chair going on with its previous command meanwhile. Declared with Fleet.set_link, the lag
+    # lengthens every tick's checked arc to dt + lag, and the link's speed cap holds at every tick; the
+    # real path, checked finely, never touches the pillar it skims.
+    scene = Scene.from_arrays([4.0], [3.35], [0.4], [0.01], walls=room(8, 6))
+    dt, cap = 0.05, 3.0
+    fleet = Fleet(scene, Gains(), dt=dt)
+    pose = (1.5, 3.0, 0.0)
+    fleet.place(1, CHAIR, pose)
+    fleet.set_link(1, lag, max_wheel_speed=cap)
+    assert fleet.start_trip(1, (6.5, 3.0), now=0.0, check_goal=False) is None
+    pending: list[tuple[float, tuple[float, float]]] = []  # (takes effect at, wheel speeds)
+    applied = (0.0, 0.0)
+    t, least, checked = 0.0, math.inf, 0
+    for _ in range(4000):
+        command = fleet.tick(t, {1: pose})[1]
+        if command.status is not None:
+            break
+        assert max(abs(command.v_right), abs(command.v_left)) <= cap + 1e-9
+        if command.phase is Phase.DRIVING:
+            # The committed arc (whose end other chairs keep clear of) is the motion over dt + lag.
+            end = advance_pose(CHAIR, pose, command.v_right, command.v_left, dt + lag)
+            assert command.predicted_pose == pytest.approx(end, abs=1e-9)
+            checked += 1
+        pending.append((t + lag, (command.v_right, command.v_left)))
+        for _step in range(10):  # the real chair between ticks, finely
+            t_next = t + dt / 10
+            while pending and pending[0][0] <= t_next:
+                applied = pending.pop(0)[1]
+            pose = advance_pose(CHAIR, pose, *applied, dt / 10)
+            least = min(least, scene.min_clearance(pose[0], pose[1], CHAIR.protective_radius))
+            t = t_next
+    assert command.status is Status.ARRIVED, command.reason
+    assert least > 0.0
+    assert checked > 50

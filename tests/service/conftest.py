@@ -67,6 +67,7 @@ def make_settings(database: Path, **overrides: Any) -> Settings:
         "control_hz": TEST_CONTROL_HZ,
         "telemetry_flush_s": 0.1,
         "access_log": False,
+        "bridge_hosts": "127.0.0.1",  # network tests talk only to loopback
         # Pre-flights on threads (a worker process per app would add seconds to every test; the live-server
         # tests run the real process pool), and routines fired at their departure, not ahead of it.
         "preflight_processes": 0,

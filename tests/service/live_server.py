@@ -28,6 +28,7 @@ class LiveServer:
             **os.environ,
             "WHEELCHAIR_NAV_DATABASE_URL": f"sqlite:///{database}",
             "WHEELCHAIR_NAV_ACCESS_LOG": "false",
+            "WHEELCHAIR_NAV_BRIDGE_HOSTS": "127.0.0.1",  # network tests talk only to loopback
             **env,
         }
         self.log_path = log_path
