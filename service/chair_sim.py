@@ -276,11 +276,16 @@ class ChairSim:
         while True:
             await asyncio.sleep(period)
             now = self.clock()
-            self.state.advance(now - last, self.faults.slip)
-            last = now
-            if self.state.moving and now - self.state.last_command_at > self.cmd_timeout_s:
+            deadline = self.state.last_command_at + self.cmd_timeout_s
+            if self.state.moving and deadline < now:
+                # The base's own velocity timeout, at its very instant (not at the next physics step).
+                self.state.advance(max(0.0, deadline - last), self.faults.slip)
                 self.state.v_right = self.state.v_left = 0.0
-                self.event("timeout_stop", since_last_command_s=now - self.state.last_command_at)
+                self.event("timeout_stop", since_last_command_s=self.cmd_timeout_s, late_s=now - deadline,
+                           at=time.time() - (now - deadline))
+            else:
+                self.state.advance(now - last, self.faults.slip)
+            last = now
             tick += 1
             if tick % pose_every == 0:
                 self._publish_pose()

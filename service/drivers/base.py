@@ -60,6 +60,9 @@ class ChairDriver(ABC):
     async def health(self) -> DriverHealth:
         """Whether the chair can be driven (link up, no fault)."""
 
+    async def wait_ready(self, timeout_s: float) -> None:  # noqa: B027 - a simulated chair is always ready
+        """Until the chair can be driven (a bridged chair: link up, a fresh pose), at most `timeout_s`."""
+
     def link_state(self) -> LinkState | None:
         """The link to a bridged chair (None: no link, e.g. simulated)."""
         return None

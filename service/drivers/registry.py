@@ -13,9 +13,10 @@ DRIVER_KINDS = ("sim", "rosbridge")
 
 
 class DriverRegistry:
-    def __init__(self, time_scale: float, link_timeout_s: float = 0.5) -> None:
+    def __init__(self, time_scale: float, link_timeout_s: float = 0.5, period_s: float = 0.05) -> None:
         self.time_scale = time_scale
         self.link_timeout_s = link_timeout_s
+        self.period_s = period_s
         self._drivers: dict[int, ChairDriver] = {}
         self._bridges: dict[int, dict[str, Any]] = {}  # the settings each bridged driver was opened with
 
@@ -46,7 +47,7 @@ class DriverRegistry:
                 from service.drivers.rosbridge import BridgeConfig, BridgedChair
 
                 driver = BridgedChair(chair_id, BridgeConfig(**bridge), size.wheelbase, size.wheel_radius, size.eta,
-                                      self.link_timeout_s, stored_pose)
+                                      self.link_timeout_s, stored_pose, self.period_s)
                 driver.connect()
                 self._bridges[chair_id] = dict(bridge)
             else:

@@ -61,13 +61,18 @@ class BridgedChair(ChairDriver):
     time_scale = 1.0
 
     def __init__(self, chair_id: int, config: BridgeConfig, wheelbase: float, wheel_radius: float, eta: float,
-                 link_timeout_s: float, fallback_pose: Pose3, clock: Callable[[], float] = time.monotonic) -> None:
+                 link_timeout_s: float, fallback_pose: Pose3, period_s: float = 0.05,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.chair_id = chair_id
         self.config = config
         self.wheelbase = wheelbase
         self.wheel_radius = wheel_radius
         self.eta = eta
         self.link_timeout_s = link_timeout_s
+        # Judged at ticks: a pose that will be past the timeout by the next tick is too old already, so the
+        # chair is stopped within the timeout, not a tick after it.
+        self.pose_age_limit_s = max(0.0, link_timeout_s - period_s)
+        self.period_s = period_s
         self._clock = clock
         self._lock = threading.Lock()  # pose fields are written on roslibpy's thread
         self._pose: Pose3 | None = None
@@ -133,6 +138,9 @@ class BridgedChair(ChairDriver):
         self._publish(0.0, 0.0)
         try:
             ros.off("close", self._on_close)
+            # roslibpy has no public way to stop a factory that is reconnecting (close() only acts on an open
+            # link): without this, a dropped chair's old settings would be retried for the process's life.
+            ros.factory._stop = True
             ros.close(timeout=2.0)
         except Exception:
             log.debug("chair %s: closing the link", self.chair_id, exc_info=True)
@@ -189,12 +197,13 @@ class BridgedChair(ChairDriver):
             connected, pose, age, wrong = self._connected, self._pose, self._clock() - self._pose_at, self._wrong_frame
         if not connected:
             raise LinkLost(f"lost contact with chair {self.chair_id}: the link to {self.config.url} is down")
-        if pose is None or age > self.link_timeout_s:
+        if pose is None or age > self.pose_age_limit_s:
             if wrong is not None:
                 raise LinkLost(f"lost contact with chair {self.chair_id}: its pose comes in frame {wrong!r}, "
                                f"not the floor plan's {self.config.frame!r}")
             what = "no pose yet" if pose is None else f"no pose for {age:.2f} s"
-            raise LinkLost(f"lost contact with chair {self.chair_id}: {what} (link timeout {self.link_timeout_s} s)")
+            raise LinkLost(f"lost contact with chair {self.chair_id}: {what} (link timeout {self.link_timeout_s:g} s, "
+                           f"checked every {self.period_s:g} s)")
         return pose
 
     async def pose(self) -> Pose3:
@@ -231,18 +240,18 @@ class BridgedChair(ChairDriver):
             pose = self._pose
         return self._fallback_pose if pose is None else pose
 
-    async def wait_ready(self, timeout_s: float = CONNECT_WAIT_S) -> None:
+    async def wait_ready(self, timeout_s: float = CONNECT_WAIT_S) -> None:  # at a trip's start, not on a floor loop
         """Until the link is up and a fresh pose has come (or the time is up)."""
         self.connect()
         deadline = self._clock() + timeout_s
         while self._clock() < deadline:
             with self._lock:
-                if self._connected and self._clock() - self._pose_at <= self.link_timeout_s:
+                if self._connected and self._clock() - self._pose_at <= self.pose_age_limit_s:
                     return
             await asyncio.sleep(0.05)
 
     async def health(self) -> DriverHealth:
-        await self.wait_ready()
+        """Never waits (it runs on a floor's control loop): the link as it is now."""
         try:
             self._fresh_pose()
         except LinkLost as lost:

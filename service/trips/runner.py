@@ -74,6 +74,8 @@ T = TypeVar("T")
 
 # Wait this long (wall-clock seconds) for a trip to be halted and written before giving up on a request.
 HALT_TIMEOUT_S = 10.0
+# How long a trip waits for a bridged chair's link (opened at its first trip) and a first pose, s.
+DRIVER_READY_WAIT_S = 5.0
 # Extra chair-clock seconds of driving a trip may take beyond TRIP_TIME_LIMIT_FACTOR × its pre-flight time.
 TRIP_TIME_SLACK_S = 30.0
 # Wall-clock seconds between a spot-waiting trip's attempts to claim a spot.
@@ -200,7 +202,7 @@ class TripRunner:
         self.fleet_settings = FleetSettings(pair_margin=settings.pair_margin_m, traffic_wait_s=settings.traffic_wait_s)
         self.metrics = RunnerMetrics()
         self.store = TripStore(session_factory, self.metrics)
-        self.drivers = DriverRegistry(settings.time_scale, settings.link_timeout_s)
+        self.drivers = DriverRegistry(settings.time_scale, settings.link_timeout_s, settings.control_period_s)
         self.routers = RouterCache()
         self.preflights = PreflightPool(settings.preflight_processes, self.routers, settings.preflight_budget_s)
         self._control: ControlPlane | None = None
@@ -542,6 +544,7 @@ class TripRunner:
         if replaced is not None:
             asyncio.get_running_loop().run_in_executor(None, replaced.close)
         active.driver = driver
+        await driver.wait_ready(DRIVER_READY_WAIT_S)  # a bridged chair's link, opened just now
         health = await driver.health()
         if not health.ok:
             why = f"chair driver not healthy: {health.detail}"

@@ -58,13 +58,16 @@ class ChairSimProcess:
         rows = [json.loads(line) for line in self.log_path.read_text().splitlines() if line.strip()]
         return [row for row in rows if kind is None or row["event"] == kind]
 
-    def wheels_stopped_at(self, after: float) -> float | None:
-        """Wall time the wheels stood still for good after `after`: a zero command or the chair's own timeout."""
+    def wheels_stopped_at(self, after: float, before: float = math.inf) -> float | None:
+        """Wall time the wheels stood still (until `before`) after `after`: a zero command or the chair's own
+        timeout."""
         stopped = None
         for row in self.events():
-            if row["t"] < after:
+            if row["t"] < after or row["t"] >= before:
                 continue
-            if row["event"] == "timeout_stop" or (row["event"] == "command" and row["v"] == 0 and row["omega"] == 0):
+            if row["event"] == "timeout_stop":
+                stopped = stopped or row["at"]  # the instant the base's own timeout stopped it
+            elif row["event"] == "command" and row["v"] == 0 and row["omega"] == 0:
                 stopped = stopped or row["t"]
             elif row["event"] == "command":
                 stopped = None  # moving again

@@ -143,7 +143,8 @@ def test_bridged_trips_arrive_through_latency_drop_noise_and_slip(
 
 def test_a_lost_link_stops_the_chair_and_fails_its_trip_with_the_reason(
         server: LiveServer, sims: list[ChairSimProcess], tmp_path: Path) -> None:
-    cases = {"cut": ("--disconnect-after", "5"), "frozen": ("--freeze-after", "5"), "crash": ("--crash-after", "5")}
+    cases = {"cut": ("--disconnect-after", "5", "--down-for", "2"), "frozen": ("--freeze-after", "5"),
+             "crash": ("--crash-after", "5")}
     with httpx.Client(base_url=server.url, timeout=10.0) as http:
         started = {name: _start(sims, tmp_path, name, *flags) for name, flags in cases.items()}
         chairs = {name: _bridged_chair(http, sim, name) for name, sim in started.items()}
@@ -163,19 +164,39 @@ def test_a_lost_link_stops_the_chair_and_fails_its_trip_with_the_reason(
         assert "no pose for" in trips["frozen"]["reason"]
         metrics = http.get("/metrics", headers=VIEWER).text
         assert "wheelchair_nav_link_losses_total 3" in metrics
+        assert http.get("/readyz", headers=VIEWER).status_code == 200  # one chair's link is not the service's health
+
+        # The cut link comes back (reconnected in the background, with backoff): once a caregiver has
+        # released the chair it drives again.
+        chair = chairs["cut"]
+        deadline = time.monotonic() + 30
+        while True:
+            link = http.get(f"/chairs/{chair}", headers=VIEWER).json()["link"]
+            if link["state"] == "connected" and link["pose_age_s"] < LINK_TIMEOUT_S:  # poses flow again
+                break
+            assert time.monotonic() < deadline, f"the link did not come back: {link}"
+            time.sleep(0.3)
+        assert link["losses"] >= 1
+        assert http.post(f"/chairs/{chair}/release", headers=CAREGIVER).status_code == 200
+        again = http.post("/navigate", json={"chair_id": chair, "destination": "door"}, headers=CAREGIVER)
+        assert again.status_code == 202, again.text
+        [back] = _follow(http, [again.json()["trip_id"]])
+        assert back["status"] == "succeeded", back["reason"]
 
     cut = started["cut"]
     commands = [row for row in cut.events("command") if row["v"] or row["omega"]]
     disconnect = cut.events("disconnect")[0]["t"]
     last = max(row["t"] for row in commands if row["t"] <= disconnect)
-    stopped = cut.wheels_stopped_at(last)
-    assert stopped is not None and stopped - last <= CHAIR_TIMEOUT_S + 0.05  # by the chair's own timeout
+    reconnected = min(row["t"] for row in cut.events("connected") if row["t"] > disconnect)
+    stopped = cut.wheels_stopped_at(last, before=reconnected)
+    assert stopped is not None and stopped - last <= CHAIR_TIMEOUT_S + 0.01  # by the chair's own timeout
 
     frozen = started["frozen"]
     freeze = frozen.events("listening")[0]["t"] + 5.0
     halted = frozen.wheels_stopped_at(freeze)
-    # The watchdog's zero command: within the link timeout of the last pose, plus a tick and the loopback.
-    assert halted is not None and halted - freeze <= LINK_TIMEOUT_S + 0.2, halted - freeze
+    # The watchdog's zero command: within the link timeout of the last pose (judged a tick early, so that the
+    # next tick would not be too late), plus the loopback.
+    assert halted is not None and halted - freeze <= LINK_TIMEOUT_S + 0.03, halted - freeze
     zero = [row for row in frozen.events("command") if row["t"] >= freeze and row["v"] == 0 and row["omega"] == 0]
     assert zero, "the service sent zero velocity while the link was up"
 
@@ -203,4 +224,4 @@ def test_the_chair_stops_by_its_own_timeout_when_the_service_dies(
     last = moving[-1]["t"]
     assert last <= killed
     stops = [row for row in sim.events("timeout_stop") if row["t"] >= last]
-    assert stops and stops[0]["since_last_command_s"] <= CHAIR_TIMEOUT_S + 0.05, stops
+    assert stops and stops[0]["at"] - last <= CHAIR_TIMEOUT_S + 0.01, stops
