@@ -17,8 +17,13 @@ $(STAMP): pyproject.toml
 lint: $(STAMP)
 	$(VENV)/bin/ruff check planner floorplans service tests benchmarks
 
+# The database-heavy tests again on PostgreSQL, when a server answers (tests/postgres_pass.py).
+PG_TESTS := tests/service/test_storage.py tests/service/test_chairs.py tests/service/test_trips.py \
+            tests/service/test_routines_api.py tests/service/test_realtime.py tests/service/test_bridge_api.py
+
 test: lint
 	$(PY) -m pytest -q
+	$(PY) tests/postgres_pass.py $(PG_TESTS)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py

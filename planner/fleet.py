@@ -769,9 +769,12 @@ class Fleet:
                 # The shorter way round is blocked: the other way sweeps the other side of the axle.
                 trip.turn_direction = -1 if error > 0 else 1
                 return self._hold(member, gap, pair)
-            if blocker is not None and blocker.moving:
-                # A chair passing by: wait for it (the traffic wait limit applies), then try both ways again.
-                self._start_waiting(member, f"waiting for chair {blocker.id} to pass before turning to the "
+            if blocker is not None:
+                # Another chair in the way of the turn, passing by or standing: wait for it (the traffic wait
+                # limit applies, so a chair that never moves ends the trip as traffic, not a stall), then try
+                # both ways again.
+                what = "pass" if blocker.moving else "move"
+                self._start_waiting(member, f"waiting for chair {blocker.id} to {what} before turning to the "
                                     f"spot's heading", blocker.id, "turn")
                 trip.turn_direction = 0
                 return self._hold(member, gap, pair)

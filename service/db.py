@@ -16,7 +16,7 @@ from typing import Any
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import DateTime, Engine, create_engine, event, text
+from sqlalchemy import DateTime, Engine, String, create_engine, event, text
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 from sqlalchemy.types import TypeDecorator
 
@@ -48,6 +48,24 @@ class UTCDateTime(TypeDecorator[dt.datetime]):
 
     def process_result_value(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
         return None if value is None else value.replace(tzinfo=dt.UTC)
+
+
+class ClippedString(TypeDecorator[str]):
+    """A bounded text column for the service's own messages (reasons, waits): a value past the length is
+    shortened with an ellipsis, never refused — PostgreSQL refuses an over-long value (SQLite does not), and
+    an emergency stop's or a trip's final record must not fail on the length of its reason."""
+
+    impl = String
+    cache_ok = True
+
+    def process_bind_param(self, value: str | None, dialect: Any) -> str | None:
+        length = self.impl.length  # type: ignore[attr-defined]
+        return value if value is None or length is None else clip_text(value, length)
+
+
+def clip_text(text: str, length: int) -> str:
+    """`text`, shortened to `length` characters with an ellipsis when longer."""
+    return text if len(text) <= length else text[: length - 1] + "…"
 
 
 def utcnow() -> dt.datetime:

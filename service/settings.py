@@ -84,7 +84,8 @@ class Settings(BaseSettings):
 
     database_url: str = Field(
         default=DEFAULT_DATABASE_URL,
-        description="SQLAlchemy URL; the default is a SQLite file under ./var/ (created when missing)",
+        description="SQLAlchemy URL: a SQLite file under ./var/ by default (created when missing), or PostgreSQL "
+        "as postgresql+psycopg://user:password@host:5432/dbname",
     )
     api_keys: SecretStr = Field(
         default=SecretStr(""),

@@ -9,7 +9,7 @@ from typing import Any
 from sqlalchemy import JSON, Float, ForeignKey, String
 from sqlalchemy.orm import Mapped, mapped_column
 
-from service.db import Base, UTCDateTime, utcnow
+from service.db import Base, ClippedString, UTCDateTime, utcnow
 from service.planning import ChairSize
 
 
@@ -39,7 +39,7 @@ class ChairRecord(Base):
     pose_y: Mapped[float] = mapped_column(Float, comment="m")
     pose_theta: Mapped[float] = mapped_column(Float, comment="rad")
     status: Mapped[str] = mapped_column(String(20), default=ChairStatus.IDLE.value)
-    status_reason: Mapped[str | None] = mapped_column(String(500), default=None)
+    status_reason: Mapped[str | None] = mapped_column(ClippedString(500), default=None)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
     updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
 

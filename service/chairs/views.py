@@ -13,6 +13,7 @@ from service.auth import authorize
 from service.chairs import service
 from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import BridgeSettings, ChairCreate, ChairRead, ChairUpdate, LinkRead, Pose, StopRequest
+from service.db import clip_text
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
 from service.drivers.base import LinkState
 from service.errors import NotFoundError
@@ -123,7 +124,8 @@ async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep)
     malformed, over-long or undecodable reason is replaced, never a cause to keep driving."""
     runner.halt_now(chair_id)  # first: nothing below may delay it
     reason = stop_reason(await _read_at_most(request, STOP_BODY_LIMIT))
-    why = f"emergency stop: {reason}" if reason else "emergency stop"
+    # One text for the chair and its trip, within the chair's 500 characters.
+    why = clip_text(f"emergency stop: {reason}", REASON_LENGTH) if reason else "emergency stop"
     stored = await runner.emergency_stop_async(chair_id, why)
     if stored is None:
         raise NotFoundError(f"chair {chair_id} not found")
@@ -133,6 +135,8 @@ async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep)
 
 #: Bytes of an emergency stop's body that are read; the rest is ignored.
 STOP_BODY_LIMIT = 4096
+#: Characters of a stop's recorded reason (the chair's status_reason column).
+REASON_LENGTH = 500
 
 
 async def _read_at_most(request: Request, limit: int) -> bytes:

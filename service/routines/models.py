@@ -14,7 +14,7 @@ from enum import StrEnum
 from sqlalchemy import Boolean, Date, Float, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import Mapped, mapped_column
 
-from service.db import Base, UTCDateTime, utcnow
+from service.db import Base, ClippedString, UTCDateTime, utcnow
 
 
 class RoutineMode(StrEnum):
@@ -61,7 +61,7 @@ class RoutineRecord(Base):
     next_planned_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)
     # Pre-flight estimate of the trip from the chair's latest idle pose (arrive_by departs this much early).
     eta_s: Mapped[float | None] = mapped_column(Float, default=None, comment="wall-clock s")
-    eta_problem: Mapped[str | None] = mapped_column(String(1000), default=None)
+    eta_problem: Mapped[str | None] = mapped_column(ClippedString(1000), default=None)
     eta_key: Mapped[str | None] = mapped_column(String(200), default=None, comment="inputs the estimate is for")
     eta_updated_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)
     # Bumped on every change made through the API: other processes' schedulers notice changes by it.
@@ -93,7 +93,7 @@ class OccurrenceRecord(Base):
     manual: Mapped[bool] = mapped_column(Boolean, default=False, comment="POST /routines/{id}/run")
     status: Mapped[str] = mapped_column(String(20), default=OccurrenceStatus.PENDING.value)
     reason: Mapped[str | None] = mapped_column(String(40), default=None)
-    detail: Mapped[str | None] = mapped_column(String(1000), default=None)
+    detail: Mapped[str | None] = mapped_column(ClippedString(1000), default=None)
     trip_id: Mapped[int | None] = mapped_column(ForeignKey("trips.id", ondelete="SET NULL"), default=None, index=True)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     next_attempt_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)

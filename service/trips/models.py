@@ -8,7 +8,7 @@ from enum import StrEnum
 from sqlalchemy import Boolean, Float, ForeignKey, Index, Integer, String, text
 from sqlalchemy.orm import Mapped, mapped_column
 
-from service.db import Base, UTCDateTime, utcnow
+from service.db import Base, ClippedString, UTCDateTime, utcnow
 
 
 class TripStatus(StrEnum):
@@ -53,23 +53,39 @@ class TripRecord(Base):
     goal_x: Mapped[float] = mapped_column(Float, comment="m")
     goal_y: Mapped[float] = mapped_column(Float, comment="m")
     status: Mapped[str] = mapped_column(String(20), default=TripStatus.QUEUED.value)
-    reason: Mapped[str | None] = mapped_column(String(1000), default=None)
+    reason: Mapped[str | None] = mapped_column(ClippedString(1000), default=None)
     source: Mapped[str] = mapped_column(String(20), default=TripSource.ADHOC.value)
     # Routines arrive with the scheduler; until then this is a plain nullable number.
     routine_id: Mapped[int | None] = mapped_column(Integer, default=None, index=True)
     floorplan_id: Mapped[int | None] = mapped_column(Integer, default=None, comment="the chair's floor then")
-    spot_index: Mapped[int | None] = mapped_column(Integer, default=None, comment="index in the destination's spots")
+    spot_index: Mapped[int | None] = mapped_column(
+        Integer, default=None, comment="index in the destination's spots, null: a point or none yet"
+    )
     goal_theta: Mapped[float | None] = mapped_column(Float, default=None, comment="final heading, rad")
-    wait_for_spot: Mapped[bool] = mapped_column(Boolean, default=False)
-    spot_deadline: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)
-    goal_pending: Mapped[bool] = mapped_column(Boolean, default=False, comment="queued until its place is free")
-    waiting_for: Mapped[str | None] = mapped_column(String(500), default=None)
-    waited_s: Mapped[float] = mapped_column(Float, default=0.0, comment="chair-clock s")
-    preflight_status: Mapped[str | None] = mapped_column(String(20), default=None)
-    preflight_eta_s: Mapped[float | None] = mapped_column(Float, default=None, comment="chair-clock s")
-    telemetry_shed: Mapped[int] = mapped_column(Integer, default=0, comment="samples lost to a lagging database")
-    depart_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None, comment="not before this (UTC)")
-    owner: Mapped[str | None] = mapped_column(String(100), default=None, comment="process driving it")
+    wait_for_spot: Mapped[bool] = mapped_column(
+        Boolean, default=False, comment="queue for a spot or a free goal instead of 409"
+    )
+    spot_deadline: Mapped[dt.datetime | None] = mapped_column(
+        UTCDateTime, default=None, comment="give up waiting for a spot after this (UTC)"
+    )
+    goal_pending: Mapped[bool] = mapped_column(Boolean, default=False, comment="queued until its spot or point is free")
+    waiting_for: Mapped[str | None] = mapped_column(ClippedString(500), default=None)
+    waited_s: Mapped[float] = mapped_column(Float, default=0.0, comment="chair-clock s spent waiting for other chairs")
+    preflight_status: Mapped[str | None] = mapped_column(
+        String(20), default=None, comment="planner status of the pre-flight: arrived, stalled, timeout, rejected"
+    )
+    preflight_eta_s: Mapped[float | None] = mapped_column(
+        Float, default=None, comment="chair-clock s the pre-flight with the other chairs took"
+    )
+    telemetry_shed: Mapped[int] = mapped_column(
+        Integer, default=0, comment="samples not stored because the database fell behind"
+    )
+    depart_at: Mapped[dt.datetime | None] = mapped_column(
+        UTCDateTime, default=None, comment="the chair does not move before this (UTC); null: at once"
+    )
+    owner: Mapped[str | None] = mapped_column(
+        String(100), default=None, comment="the service process driving the trip (host:pid:token)"
+    )
 
     start_x: Mapped[float | None] = mapped_column(Float, default=None)
     start_y: Mapped[float | None] = mapped_column(Float, default=None)

@@ -7,7 +7,9 @@ TIME_SCALE times faster than real time so trips take a few seconds.
 from __future__ import annotations
 
 import copy
+import os
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -59,9 +61,57 @@ def corridor_plan(name: str = "Test corridor", **changes: Any) -> dict[str, Any]
     return plan
 
 
+# WHEELCHAIR_NAV_TEST_POSTGRES=postgresql://postgres@127.0.0.1:5432/postgres runs the service tests on
+# PostgreSQL: each test gets a database of its own, created here and dropped at the end of the session.
+TEST_POSTGRES = os.environ.get("WHEELCHAIR_NAV_TEST_POSTGRES", "")
+_created_databases: list[str] = []
+
+
+def database_url_for(database: Path) -> str:
+    """The test's database: the SQLite file `database`, or a new PostgreSQL database in PostgreSQL mode."""
+    if not TEST_POSTGRES:
+        return f"sqlite:///{database}"
+    import psycopg
+
+    name = f"wn_test_{uuid.uuid4().hex[:16]}"
+    with psycopg.connect(TEST_POSTGRES, autocommit=True) as admin:
+        admin.execute(f'CREATE DATABASE "{name}"')
+    _created_databases.append(name)
+    base = TEST_POSTGRES.rsplit("/", 1)[0].replace("postgresql://", "postgresql+psycopg://", 1)
+    return f"{base}/{name}"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _drop_test_databases() -> Iterator[None]:
+    yield
+    if TEST_POSTGRES and _created_databases:
+        import psycopg
+
+        with psycopg.connect(TEST_POSTGRES, autocommit=True) as admin:
+            for name in _created_databases:
+                admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+sqlite_only = pytest.mark.skipif(bool(TEST_POSTGRES), reason="SQLite's own behaviour (file, pragmas, size cap)")
+
+
+def run_sql(settings: Settings, statement: str, params: dict[str, Any] | None = None) -> Any:
+    """One statement on the test's database from outside the service (as another process would), committed;
+    returns the first column of the first row, if any."""
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(settings.database_url)
+    try:
+        with engine.begin() as connection:
+            result = connection.execute(text(statement), params or {})
+            return result.scalar() if result.returns_rows else None
+    finally:
+        engine.dispose()
+
+
 def make_settings(database: Path, **overrides: Any) -> Settings:
     values: dict[str, Any] = {
-        "database_url": f"sqlite:///{database}",
+        "database_url": database_url_for(database),
         "api_keys": SecretStr(f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}"),
         "time_scale": TEST_TIME_SCALE,
         "control_hz": TEST_CONTROL_HZ,

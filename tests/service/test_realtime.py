@@ -4,6 +4,7 @@ status; a request that cannot get a database connection in time is answered 503 
 
 from __future__ import annotations
 
+import datetime as dt
 import sqlite3
 import time
 from pathlib import Path
@@ -14,7 +15,17 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 
-from .conftest import CAREGIVER, CHAIR_PROFILE, VIEWER, corridor_plan, make_settings, navigate, wait_for_trip
+from .conftest import (
+    CAREGIVER,
+    CHAIR_PROFILE,
+    VIEWER,
+    corridor_plan,
+    make_settings,
+    navigate,
+    run_sql,
+    sqlite_only,
+    wait_for_trip,
+)
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 STOP_BODIES: list[tuple[dict[str, str], bytes]] = [
@@ -40,7 +51,8 @@ def test_an_emergency_stop_with_any_body_stops_the_chair(client: TestClient, cha
     assert stopped.json()["status"] == "stopped" and stopped.json()["current_trip_id"] is None
     reason = stopped.json()["status_reason"]
     assert reason.startswith("emergency stop")
-    assert len(reason) <= 520 and "\ud800" not in reason
+    # Within the chair's 500 characters (PostgreSQL refuses more: the stop's record failed there).
+    assert len(reason) <= 500 and "\ud800" not in reason
     trip = client.get(f"/trips/{trip_id}", headers=VIEWER).json()
     assert trip["status"] == "cancelled" and trip["reason"] == reason
     pose = client.get(f"/chairs/{chair['id']}", headers=VIEWER).json()["pose"]
@@ -66,17 +78,17 @@ def test_a_stranded_trip_is_ended_by_the_supervisor(tmp_path: Path) -> None:
             body = {"name": name, "floorplan_id": plan_id, "pose": {"x": 0.0, "y": y}}
             ids.append(client.post("/chairs", json=body, headers=CAREGIVER).json()["id"])
         # Trips written behind the runner's back: nothing will ever drive them (as after a lost hand-over).
-        with sqlite3.connect(tmp_path / "db.sqlite") as db:
-            for chair_id, status, owner in ((ids[0], "queued", None), (ids[1], "running", "elsewhere")):
-                db.execute("UPDATE chairs SET status = 'busy' WHERE id = ?", (chair_id,))
-                db.execute(
+        a_minute_ago = dt.datetime.now(dt.UTC).replace(tzinfo=None) - dt.timedelta(minutes=1)
+        for chair_id, status, owner in ((ids[0], "queued", None), (ids[1], "running", "elsewhere")):
+            run_sql(settings, "UPDATE chairs SET status = 'busy' WHERE id = :id", {"id": chair_id})
+            run_sql(settings,
                     "INSERT INTO trips (chair_id, floorplan_id, goal_x, goal_y, status, source, progress, "
                     "distance_travelled, ticks, late_ticks, created_at, wait_for_spot, waited_s, goal_pending, "
-                    "telemetry_shed, owner) VALUES (?, ?, 6, 0, ?, 'adhoc', 0, 0, 0, 0, "
-                    "datetime('now', '-1 minute'), 0, 0, 0, 0, ?)",
-                    (chair_id, plan_id, status, owner),
-                )
-            db.execute("UPDATE trips SET owner = ? WHERE chair_id = ?", (client.app.state.runner.owner, ids[1]))
+                    "telemetry_shed, owner) VALUES (:chair, :plan, 6, 0, :status, 'adhoc', 0, 0, 0, 0, :created, "
+                    "false, 0, false, 0, :owner)",
+                    {"chair": chair_id, "plan": plan_id, "status": status, "created": a_minute_ago, "owner": owner})
+        run_sql(settings, "UPDATE trips SET owner = :owner WHERE chair_id = :chair",
+                {"owner": client.app.state.runner.owner, "chair": ids[1]})
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
             trips = client.get("/trips", headers=VIEWER).json()["items"]
@@ -93,6 +105,7 @@ def test_a_stranded_trip_is_ended_by_the_supervisor(tmp_path: Path) -> None:
         assert "wheelchair_nav_stranded_trips_total 2" in metrics
 
 
+@sqlite_only
 def test_a_full_database_makes_readyz_503_and_loses_no_final_status(tmp_path: Path) -> None:
     database = tmp_path / "full.sqlite"
     settings = make_settings(database, sqlite_max_mb=0.5)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import sqlite3
+import datetime as dt
 from pathlib import Path
 from typing import Any
 
@@ -14,9 +14,10 @@ from service.app import create_app
 from service.db import MIGRATIONS_DIR, make_engine
 from service.settings import Settings
 
-from .conftest import CAREGIVER, VIEWER, make_settings, navigate, wait_for_trip
+from .conftest import CAREGIVER, VIEWER, make_settings, navigate, run_sql, sqlite_only, wait_for_trip
 
 
+@sqlite_only
 def test_sqlite_connections_use_wal_foreign_keys_and_a_busy_timeout(settings: Settings) -> None:
     engine = make_engine(settings)
     with engine.connect() as connection:
@@ -26,11 +27,13 @@ def test_sqlite_connections_use_wal_foreign_keys_and_a_busy_timeout(settings: Se
     engine.dispose()
 
 
-def test_migrations_run_at_start_up(client: TestClient, database_path: Path) -> None:
-    stored = sqlite3.connect(database_path)
-    tables = {row[0] for row in stored.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-    version = stored.execute("SELECT version_num FROM alembic_version").fetchone()[0]
-    stored.close()
+def test_migrations_run_at_start_up(client: TestClient, settings: Settings) -> None:
+    from sqlalchemy import create_engine, inspect
+
+    engine = create_engine(settings.database_url)
+    tables = set(inspect(engine).get_table_names())
+    engine.dispose()
+    version = run_sql(settings, "SELECT version_num FROM alembic_version")
     assert {"floorplans", "chairs", "trips", "telemetry_samples", "routines", "alembic_version"} <= tables
     # Upgraded to the newest revision the package ships.
     scripts = ScriptDirectory(str(MIGRATIONS_DIR))
@@ -64,19 +67,15 @@ def test_trips_left_running_become_interrupted_at_start_up(
     client.__exit__(None, None, None)  # stop the first process's app
 
     # What a killed process leaves behind: a running trip and a busy chair.
-    stored = sqlite3.connect(database_path)
-    stored.execute(
-        "INSERT INTO trips (chair_id, goal_x, goal_y, status, source, progress, distance_travelled, ticks,"
-        " late_ticks, created_at)"
-        " VALUES (?, 0, 0, 'running', 'adhoc', 0.3, 1.0, 10, 0, '2026-01-01 00:00:00')",
-        (chair["id"],),
-    )
-    stored.execute("UPDATE chairs SET status = 'busy' WHERE id = ?", (chair["id"],))
-    stored.commit()
-    stale = stored.execute("SELECT max(id) FROM trips").fetchone()[0]
-    stored.close()
+    run_sql(settings,
+            "INSERT INTO trips (chair_id, floorplan_id, goal_x, goal_y, status, source, progress, distance_travelled,"
+            " ticks, late_ticks, created_at, wait_for_spot, waited_s, goal_pending, telemetry_shed)"
+            " VALUES (:chair, :plan, 0, 0, 'running', 'adhoc', 0.3, 1.0, 10, 0, :created, false, 0, false, 0)",
+            {"chair": chair["id"], "plan": chair["floorplan_id"], "created": dt.datetime(2026, 1, 1)})
+    run_sql(settings, "UPDATE chairs SET status = 'busy' WHERE id = :id", {"id": chair["id"]})
+    stale = run_sql(settings, "SELECT max(id) FROM trips")
 
-    with TestClient(create_app(make_settings(database_path))) as again:
+    with TestClient(create_app(settings)) as again:
         trip = again.get(f"/trips/{stale}", headers=VIEWER).json()
         assert trip["status"] == "interrupted" and trip["finished_at"] is not None
         assert trip["progress"] == 0.3
@@ -113,9 +112,13 @@ def test_the_migrations_build_exactly_the_models_schema(tmp_path: Path) -> None:
 
     engine = make_engine(make_settings(tmp_path / "schema.db"))
     upgrade_database(engine)
+    on_postgres = engine.dialect.name == "postgresql"
     with engine.connect() as connection:
-        context = MigrationContext.configure(connection, opts={"compare_type": False})
+        # PostgreSQL keeps types and comments as declared: both are compared there (SQLite keeps neither in
+        # a comparable form). Server defaults that migrations add for existing rows are not in the models.
+        context = MigrationContext.configure(connection, opts={"compare_type": on_postgres})
         differences = compare_metadata(context, Base.metadata)
     engine.dispose()
-    # Comments and server defaults are not compared (SQLite keeps neither in a comparable form).
-    assert [d for d in differences if d[0] not in ("modify_comment", "modify_default")] == []
+    ignored = ("modify_default",) if on_postgres else ("modify_comment", "modify_default")
+    items = [item for d in differences for item in (d if isinstance(d, list) else [d])]
+    assert [item for item in items if item[0] not in ignored] == []

@@ -22,8 +22,12 @@ def upgrade() -> None:
     with op.batch_alter_table("chairs", schema=None) as batch_op:
         batch_op.add_column(sa.Column("bridge", sa.JSON(), nullable=True,
                                       comment="rosbridge link settings (driver 'rosbridge'); null otherwise"))
+        batch_op.alter_column("driver", existing_type=sa.String(length=20), existing_nullable=False,
+                              comment="driver kind: 'sim' or 'rosbridge'", existing_comment="driver kind: 'sim'")
 
 
 def downgrade() -> None:
     with op.batch_alter_table("chairs", schema=None) as batch_op:
+        batch_op.alter_column("driver", existing_type=sa.String(length=20), existing_nullable=False,
+                              comment="driver kind: 'sim'", existing_comment="driver kind: 'sim' or 'rosbridge'")
         batch_op.drop_column("bridge")
