@@ -59,3 +59,17 @@ def test_stop_halts_immediately() -> None:
         assert (await chair.health()).ok
 
     asyncio.run(scenario())
+
+
+def test_a_slow_link_slows_the_chair_and_a_too_slow_one_is_refused_with_the_figures() -> None:
+    from service.drivers.base import BLIND_TRAVEL_M, link_limits
+
+    # A fast link: no cap (one command at top speed carries the chair less than the blind-travel budget).
+    assert link_limits(0.01, 0.05, 1.0, 0.17, 0.5) == (None, None)
+    # 300 ms: one command may act for 0.35 s, so the chair goes at most BLIND_TRAVEL_M in that time.
+    cap, refused = link_limits(0.3, 0.05, 1.0, 0.17, 0.5)
+    assert refused is None and cap is not None
+    assert cap * 0.17 * (0.05 + 0.3) == pytest.approx(BLIND_TRAVEL_M)
+    # Past the link timeout a pose is too old by the time it is acted on.
+    cap, refused = link_limits(0.62, 0.05, 1.0, 0.17, 0.5)
+    assert cap is None and refused is not None and "620 ms" in refused and "500 ms" in refused
