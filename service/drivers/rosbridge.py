@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 
 CONNECT_WAIT_S = 5.0  # how long a trip's start waits for the link and a first pose
 LATENCY_WINDOW = 200  # round trips kept for the latency figures
+MIN_ROUND_TRIPS = 3  # measured before the link's own figure replaces the worst case
 RECONNECT_MAX_DELAY_S = 10.0
 # A command is matched by the odometry's twist within these (its round trip is then measured).
 MATCH_V = 0.02  # m/s
@@ -276,9 +277,15 @@ class BridgedChair(ChairDriver):
                          losses=self.losses, detail=detail)
 
     def latency_bound_s(self) -> float:
-        """The command→pose round trip the safety check allows for (p99 of those measured; 0 before any)."""
+        """The command→pose round trip the safety check allows for: the p99 of those measured, or — before
+        MIN_ROUND_TRIPS are, or for a pose type without a twist to measure by — the link timeout, the worst
+        the watchdog lets through (the chair then goes slowly rather than on an unknown link)."""
         state = self.link_state()
-        return state.latency_p99_s or 0.0
+        with self._lock:
+            measured = len(self._round_trips)
+        if measured < MIN_ROUND_TRIPS or state.latency_p99_s is None:
+            return self.link_timeout_s
+        return state.latency_p99_s
 
 
 def host_of(url: str) -> str:
