@@ -176,16 +176,17 @@ class BridgedChair(ChairDriver):
                 self._match(now, twist)
 
     def _match(self, now: float, twist: tuple[float, float]) -> None:
-        """The round trip of a command: from its publication to the first odometry showing its twist."""
-        while self._pending:
-            sent_at, v, omega = self._pending[0]
+        """The round trip of a command: from its publication to the first odometry showing its twist. Of
+        several commands the twist matches, the oldest counts (the longer, safe side: the newest may not
+        have reached the chair yet); those before it were overtaken and are not measured."""
+        while self._pending and now - self._pending[0][0] > 2.0:
+            self._pending.popleft()  # never seen (dropped, or overtaken): not measured
+        for k in range(len(self._pending)):
+            sent_at, v, omega = self._pending[k]
             if abs(twist[0] - v) <= MATCH_V and abs(twist[1] - omega) <= MATCH_OMEGA:
                 self._round_trips.append(now - sent_at)
-                self._pending.clear()
-                return
-            if now - sent_at > 2.0:
-                self._pending.popleft()  # never seen (dropped, or overtaken by the next): not measured
-            else:
+                for _ in range(k + 1):
+                    self._pending.popleft()
                 return
 
     # ----- ChairDriver -------------------------------------------------------------------------------
