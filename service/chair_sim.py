@@ -33,6 +33,8 @@ from typing import Any, TextIO
 from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
+from service.drivers.rosbridge import ros_stamp
+
 log = logging.getLogger("chair-sim")
 
 PHYSICS_HZ = 100.0
@@ -228,7 +230,7 @@ class ChairSim:
         v, omega = s.twist()
         now = time.time()
         return {
-            "header": {"stamp": {"sec": int(now), "nanosec": int((now % 1.0) * 1e9)}, "frame_id": self.frame},
+            "header": {"stamp": ros_stamp(now), "frame_id": self.frame},
             "child_frame_id": "base_link",
             "pose": {
                 "pose": {

@@ -28,7 +28,6 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
-from urllib.parse import urlsplit
 
 from service.drivers.base import ChairDriver, DriverHealth, LinkLost, LinkState, Pose3
 
@@ -90,7 +89,6 @@ class BridgedChair(ChairDriver):
         self._ros: Any = None
         self._cmd: Any = None
         self._odom: Any = None
-        self._connect_started = -math.inf
 
     # ----- connection ------------------------------------------------------------------------------
 
@@ -103,7 +101,6 @@ class BridgedChair(ChairDriver):
 
         # Class-level in roslibpy: a lost chair is retried at 1 s, ×2.7, at most every 10 s (not 3600).
         AsyncioRosBridgeClientFactory.set_max_delay(RECONNECT_MAX_DELAY_S)
-        self._connect_started = self._clock()
         ros = roslibpy.Ros(self.config.url, transport="asyncio")
         ros.on("ready", self._on_ready)
         ros.on("close", self._on_close)
@@ -220,7 +217,7 @@ class BridgedChair(ChairDriver):
         twist = {"linear": {"x": v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": omega}}
         if self.config.stamped:
             now = time.time()
-            message = {"header": {"stamp": {"sec": int(now), "nanosec": int((now % 1.0) * 1e9)},
+            message = {"header": {"stamp": ros_stamp(now),
                                   "frame_id": "base_link"}, "twist": twist}
         else:
             message = twist
@@ -289,5 +286,6 @@ class BridgedChair(ChairDriver):
         return state.latency_p99_s
 
 
-def host_of(url: str) -> str:
-    return urlsplit(url).hostname or ""
+def ros_stamp(wall_time: float) -> dict[str, int]:
+    """A ROS 2 ``builtin_interfaces/Time`` for a wall-clock time (seconds since the epoch)."""
+    return {"sec": int(wall_time), "nanosec": int((wall_time % 1.0) * 1e9)}

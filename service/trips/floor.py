@@ -188,7 +188,7 @@ class FloorLoop:
                     # up; the chair stays stopped until a caregiver has checked the rider.
                     runner.metrics.link_losses_total += 1
                     log.warning("trip %s: %s", active.trip_id, why)
-                    await self._conclude(active, Ending(TripStatus.FAILED, str(why), ChairStatus.STOPPED, str(why)))
+                    await self._conclude(active, link_lost_ending(str(why)))
                 trips = [(chair_id, active) for chair_id, active in trips if chair_id in poses]
                 chair_now = self.now()
                 commands = self.fleet.tick(chair_now, poses)
@@ -204,7 +204,7 @@ class FloorLoop:
                         too_slow = self.check_link(active)
                         if too_slow is not None:
                             why = f"lost contact with chair {chair_id}: {too_slow}"
-                            await self._conclude(active, Ending(TripStatus.FAILED, why, ChairStatus.STOPPED, why))
+                            await self._conclude(active, link_lost_ending(why))
                             continue
                         health = await active.driver.health()
                         if not health.ok and self.trips.get(chair_id) is active:
@@ -252,6 +252,12 @@ class FloorLoop:
             self.fleet.place(active.chair_id, self.geometries[active.chair_id], final)
         if active.outcome is not None and not active.outcome.done():
             active.outcome.set_result(ending)
+
+
+def link_lost_ending(why: str) -> Ending:
+    """A bridged chair lost: the trip fails with the reason, the chair stays stopped until a caregiver has
+    checked the rider."""
+    return Ending(TripStatus.FAILED, why, ChairStatus.STOPPED, why)
 
 
 def _ending(command: FleetCommand) -> Ending:

@@ -63,7 +63,7 @@ from service.drivers.registry import DriverRegistry
 from service.metrics import RunnerMetrics
 from service.planning import ChairSize, RouterCache, plan_key
 from service.settings import Settings
-from service.trips.floor import FloorLoop
+from service.trips.floor import FloorLoop, link_lost_ending
 from service.trips.models import TripSource, TripStatus
 from service.trips.preflight import PreflightInput, PreflightPool
 from service.trips.store import Ending, Progress, SampleRow, TripJob, TripStore
@@ -441,7 +441,7 @@ class TripRunner:
         except LinkLost as lost:
             # Before the floor's watchdog had it (the start's pose read): the same ending.
             self.metrics.link_losses_total += 1
-            outcome = Ending(TripStatus.FAILED, str(lost), ChairStatus.STOPPED, str(lost))
+            outcome = link_lost_ending(str(lost))
         except Exception as error:
             log.exception("trip %s failed with an internal error", active.trip_id)
             # Unknown state: keep the chair stopped until a person looks at it.

@@ -89,6 +89,16 @@ def _follow(http: httpx.Client, trip_ids: list[int], timeout_s: float = 120.0) -
     raise AssertionError(f"trips still running after {timeout_s} s: {[t['status'] for t in trips]}")
 
 
+def _drive_all(http: httpx.Client, chairs: dict[str, int], destination: str) -> dict[str, dict[str, Any]]:
+    """Send every chair to `destination` at once; their trips once all have ended, by case name."""
+    trip_ids = {}
+    for name, chair in chairs.items():
+        accepted = http.post("/navigate", json={"chair_id": chair, "destination": destination}, headers=CAREGIVER)
+        assert accepted.status_code == 202, accepted.text
+        trip_ids[name] = accepted.json()["trip_id"]
+    return dict(zip(trip_ids, _follow(http, list(trip_ids.values())), strict=True))
+
+
 def _start(sims: list[ChairSimProcess], tmp_path: Path, name: str, *flags: str) -> ChairSimProcess:
     sim = ChairSimProcess.for_centre_point(tmp_path / f"{name}.jsonl", START, ETA, *flags).start()
     sims.append(sim)
@@ -112,12 +122,7 @@ def test_bridged_trips_arrive_through_latency_drop_noise_and_slip(
     with httpx.Client(base_url=server.url, timeout=10.0) as http:
         chairs = {name: _bridged_chair(http, _start(sims, tmp_path, name, *flags), name)
                   for name, flags in cases.items()}
-        trip_ids = {}
-        for name, chair in chairs.items():
-            accepted = http.post("/navigate", json={"chair_id": chair, "destination": "window"}, headers=CAREGIVER)
-            assert accepted.status_code == 202, accepted.text
-            trip_ids[name] = accepted.json()["trip_id"]
-        trips = dict(zip(trip_ids, _follow(http, list(trip_ids.values())), strict=True))
+        trips = _drive_all(http, chairs, "window")
         for name, trip in trips.items():
             assert trip["status"] == "succeeded", (name, trip["reason"])
             clearance, count = _least_clearance(http, trip["id"])
@@ -148,12 +153,7 @@ def test_a_lost_link_stops_the_chair_and_fails_its_trip_with_the_reason(
     with httpx.Client(base_url=server.url, timeout=10.0) as http:
         started = {name: _start(sims, tmp_path, name, *flags) for name, flags in cases.items()}
         chairs = {name: _bridged_chair(http, sim, name) for name, sim in started.items()}
-        trip_ids = {}
-        for name, chair in chairs.items():
-            accepted = http.post("/navigate", json={"chair_id": chair, "destination": "window"}, headers=CAREGIVER)
-            assert accepted.status_code == 202, accepted.text
-            trip_ids[name] = accepted.json()["trip_id"]
-        trips = dict(zip(trip_ids, _follow(http, list(trip_ids.values())), strict=True))
+        trips = _drive_all(http, chairs, "window")
         for name, trip in trips.items():
             assert trip["status"] == "failed", (name, trip["status"], trip["reason"])
             assert trip["reason"].startswith(f"lost contact with chair {chairs[name]}"), trip["reason"]
