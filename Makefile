@@ -19,7 +19,8 @@ lint: $(STAMP)
 
 # The database-heavy tests again on PostgreSQL, when a server answers (tests/postgres_pass.py).
 PG_TESTS := tests/service/test_storage.py tests/service/test_chairs.py tests/service/test_trips.py \
-            tests/service/test_routines_api.py tests/service/test_realtime.py tests/service/test_bridge_api.py
+            tests/service/test_routines_api.py tests/service/test_realtime.py tests/service/test_bridge_api.py \
+            tests/service/test_floor_leases.py tests/service/test_cluster_live.py
 
 test: lint
 	$(PY) -m pytest -q

@@ -1,7 +1,7 @@
 # Container image of the service. Build from the repository root:
 #   docker build -f deploy/Dockerfile -t wheelchair-nav .
 #   docker run --env-file deploy/wheelchair-nav.env -v wcn-data:/var/lib/wheelchair-nav -p 8000:8000 wheelchair-nav
-# Run exactly one container per database: the trip runner lives in the process.
+# On SQLite run one container per database file; on PostgreSQL several (see deploy/compose.yaml).
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 \

@@ -21,8 +21,9 @@ from floorplans.limits import MAX_EXCERPT, excerpt
 from service import __version__
 from service.auth import KeyRing
 from service.chairs.views import router as chairs_router
+from service.cluster.ownership import FloorOwnership
 from service.dashboard import mount_dashboard
-from service.db import make_engine, make_session_factory, unit_of_work, upgrade_database
+from service.db import make_engine, make_session_factory, upgrade_database
 from service.errors import install_error_handlers
 from service.floorplans.service import location_of
 from service.floorplans.views import router as floorplans_router
@@ -37,7 +38,6 @@ from service.routines.views import router as routines_router
 from service.scheduler import RoutineScheduler
 from service.settings import Settings
 from service.trips.runner import TripRunner
-from service.trips.service import recover_interrupted_trips
 from service.trips.views import navigate_router
 from service.trips.views import router as trips_router
 
@@ -62,12 +62,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     session_factory = make_session_factory(engine)
     control_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
     scheduler_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
+    # Short busy timeout: a lease renewal stuck behind a write lock must not outlast the lease.
+    ownership_engine = make_engine(settings, pool_size=2, pool_timeout_s=5.0,
+                                   busy_timeout_ms=int(settings.floor_lease_s * 1000 / 4))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         upgrade_database(engine)
-        with unit_of_work(session_factory) as session:
-            recover_interrupted_trips(session)
         if not settings.parsed_api_keys:
             log.warning("no API keys configured (WHEELCHAIR_NAV_API_KEYS): every request will get 401")
         # As many request threads as pooled connections: a handler never waits on its own pool's neighbours.
@@ -75,6 +76,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         runner = TripRunner(settings, make_session_factory(control_engine))
         app.state.runner = runner
         await runner.start()
+        # Floors this process drives (several processes may share the database). Its first look runs now:
+        # the floors of a dead process (kill -9 before this start, say) are taken, their trips interrupted.
+        ownership = FloorOwnership(settings, make_session_factory(ownership_engine), runner)
+        runner.ownership = ownership
+        await asyncio.to_thread(ownership.start)
         # ----- routines scheduler (issue 4): fires routines while this process holds the lease -----
         app.state.eta_estimator = EtaEstimator(settings, runner.routers)
         scheduler = None
@@ -89,8 +95,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             if scheduler is not None:  # routines scheduler (issue 4): stop firing before the chairs stop
                 await asyncio.to_thread(scheduler.shutdown)
-            await runner.shutdown()
-            for each in (engine, control_engine, scheduler_engine):
+            await runner.shutdown()  # hands back the trips whose chairs have not moved
+            await asyncio.to_thread(ownership.stop)  # then the floors, so another process takes them at once
+            for each in (engine, control_engine, scheduler_engine, ownership_engine):
                 each.dispose()
 
     app = FastAPI(

@@ -10,8 +10,10 @@ from collections.abc import Sequence
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DataError, IntegrityError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
+
+from floorplans.limits import excerpt
 
 Location = tuple[str | int, ...]
 
@@ -48,6 +50,12 @@ class InvalidInputError(ServiceError):
         return cls([(location, message)])
 
 
+class UnavailableError(ServiceError):
+    """Valid, but another party has not answered in time (another service process): 503, try again."""
+
+    status_code = 503
+
+
 def _service_error_response(request: Request, error: Exception) -> JSONResponse:
     assert isinstance(error, ServiceError)
     if isinstance(error, InvalidInputError):
@@ -56,7 +64,8 @@ def _service_error_response(request: Request, error: Exception) -> JSONResponse:
         ]
     else:
         detail = error.message
-    return JSONResponse(status_code=error.status_code, content={"detail": detail})
+    headers = {"Retry-After": str(RETRY_AFTER_S)} if error.status_code == 503 else None
+    return JSONResponse(status_code=error.status_code, content={"detail": detail}, headers=headers)
 
 
 #: Seconds a client is asked to wait before trying again when the database is busy.
@@ -73,7 +82,23 @@ def _database_busy_response(request: Request, error: Exception) -> JSONResponse:
                         content={"detail": f"the database is busy ({text}); try again in {RETRY_AFTER_S} s"})
 
 
+def _database_refused_response(request: Request, error: Exception) -> JSONResponse:
+    """The database refused a value (PostgreSQL: too long for its column, out of range) or a row (a unique name
+    or a reference taken by a request at the same moment). Inputs are bounded before they reach the database
+    (``floorplans.limits``: lengths are counted after NFC, as stored), so this is a backstop: a 422 naming the
+    body, or a 409 for a conflicting row — never a 500. The database's message is quoted as an excerpt."""
+    text = excerpt(str(getattr(error, "orig", None) or error).splitlines()[0])
+    if isinstance(error, IntegrityError):
+        return JSONResponse(status_code=409, content={
+            "detail": f"the change conflicts with the stored data, perhaps with a change made at the same moment "
+                      f"({text}); read the current state and try again"})
+    return JSONResponse(status_code=422, content={"detail": [{
+        "type": "value_error", "loc": ["body"], "msg": f"a value does not fit the database ({text})"}]})
+
+
 def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ServiceError, _service_error_response)
+    app.add_exception_handler(DataError, _database_refused_response)
+    app.add_exception_handler(IntegrityError, _database_refused_response)
     app.add_exception_handler(PoolTimeoutError, _database_busy_response)
     app.add_exception_handler(OperationalError, _database_busy_response)

@@ -229,6 +229,22 @@ class Settings(BaseSettings):
         "processes, retries)",
     )
 
+    floor_lease_s: float = Field(
+        default=3.0,
+        ge=0.5,
+        le=60.0,
+        description="seconds a process's lease on a floor (the right to drive its chairs) lasts unrenewed: "
+        "after its owner dies another process takes the floor this long later (renewed every quarter of it; "
+        "an owner that could not renew it for three quarters stops driving the floor)",
+    )
+    cluster_poll_s: float = Field(
+        default=0.1,
+        gt=0,
+        le=5.0,
+        description="seconds between a process's looks for work queued by other processes (trips on its "
+        "floors, stop and cancel requests); on PostgreSQL LISTEN/NOTIFY wakes it at once besides",
+    )
+
     @field_validator("api_keys")
     @classmethod
     def _keys_parse(cls, value: SecretStr) -> SecretStr:

@@ -140,7 +140,8 @@ def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: Tr
     _check_bridge_host(data.bridge.url, runner.settings.bridge_hosts)
     chair.bridge = data.bridge.model_dump()
     session.flush()
-    after_commit(session, lambda: runner.bridge_changed(chair_id))
+    floorplan_id = chair.floorplan_id
+    after_commit(session, lambda: runner.bridge_changed(chair_id, floorplan_id))
     return chair
 
 

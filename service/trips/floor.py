@@ -173,6 +173,12 @@ class FloorLoop:
                 late = metrics.observe_tick(lateness, period)
                 if late:
                     next_tick = now  # skip the missed ticks rather than replaying them in a burst
+                if not runner.owns(self.floorplan_id):
+                    # The lease lapsed (this process stalled, or the database is unreachable): another
+                    # process may own the floor now. Not one more command: every chair stops here.
+                    for _, active in list(self.trips.items()):
+                        await self._conclude(active, lease_lost_ending())
+                    break
                 trips = list(self.trips.items())
                 poses: dict[int, Pose3] = {}
                 lost: list[tuple[ActiveTrip, LinkLost]] = []
@@ -252,6 +258,12 @@ class FloorLoop:
             self.fleet.place(active.chair_id, self.geometries[active.chair_id], final)
         if active.outcome is not None and not active.outcome.done():
             active.outcome.set_result(ending)
+
+
+def lease_lost_ending() -> Ending:
+    why = "this process no longer holds the floor's lease (it stalled, or the database could not be reached)"
+    return Ending(TripStatus.INTERRUPTED, f"stopped: {why}", ChairStatus.STOPPED,
+                  f"{why}; check the rider, then release the chair")
 
 
 def link_lost_ending(why: str) -> Ending:

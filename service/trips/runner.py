@@ -36,10 +36,11 @@ import secrets
 import socket
 import sys
 import threading
+import time
 from collections.abc import Coroutine
 from concurrent.futures import Future
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
@@ -68,6 +69,9 @@ from service.trips.models import TripSource, TripStatus
 from service.trips.preflight import PreflightInput, PreflightPool
 from service.trips.store import Ending, Progress, SampleRow, TripJob, TripStore
 
+if TYPE_CHECKING:
+    from service.cluster.ownership import FloorOwnership
+
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
@@ -85,6 +89,12 @@ STRANDED_AFTER_S = 10.0
 GIL_SWITCH_INTERVAL_S = 0.001
 #: How often a trip waiting for control capacity looks again, s.
 CAPACITY_RETRY_S = 0.1
+#: How often the control loop checks that it still holds the leases of the floors it drives, s.
+LEASE_WATCH_S = 0.1
+#: How long a stop or cancel for a chair another process drives waits for that process to act, s.
+REMOTE_WAIT_S = 3.0
+#: How often it looks meanwhile, s.
+REMOTE_POLL_S = 0.05
 PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
                Phase.PARKED: "driving"}
 
@@ -95,10 +105,12 @@ class ActiveTrip:
 
     trip_id: int
     chair_id: int
+    floorplan_id: int | None = None
     task: asyncio.Task[None] | None = None
     driver: ChairDriver | None = None
     ending: Ending | None = None  # set by whoever stops the trip from outside, before cancelling the task
     finishing: bool = False  # the final write is under way; no more batches for it
+    handed_back: bool = False  # given back unstarted (shutdown, lost floor): nothing is written for it
     running: bool = False  # pre-flight passed; ticks are being run
     link_lag_s: float = 0.0  # the round trip its floor's safety check allows for (bridged chairs)
     floor: FloorLoop | None = None
@@ -218,6 +230,12 @@ class TripRunner:
         # Who drives a trip: written on the trip when this process takes it, so no other process's
         # supervisor takes it for stranded.
         self.owner = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
+        self.store.owner = self.owner
+        # Which floors this process may drive, and until when (monotonic s): set by the floor ownership
+        # thread (``service.cluster.ownership``) as it takes and renews their leases.
+        self.ownership: FloorOwnership | None = None
+        self._floor_deadlines: dict[int, float] = {}
+        self._lease_watch: asyncio.Task[None] | None = None
         self._submitted: set[int] = set()  # handed over, not yet started on the control loop
         self._supervisor: asyncio.Task[None] | None = None
 
@@ -242,6 +260,7 @@ class TripRunner:
         loop = asyncio.get_running_loop()
         self._flusher = loop.create_task(self._flush_periodically(), name="telemetry-flusher")
         self._supervisor = loop.create_task(self._supervise(), name="supervisor")
+        self._lease_watch = loop.create_task(self._watch_leases(), name="lease-watch")
         self.preflights.start()
         if self.settings.warm_up_planner:
             # Compile the planner's kernels off the loop so the first trip's ticks are not held up.
@@ -265,8 +284,14 @@ class TripRunner:
             ChairStatus.STOPPED,
             "the service shut down while the chair was on a trip; check the rider, then release the chair",
         )
+        # Trips whose chair has not moved yet are handed back (another process starts them); the moving
+        # ones stop: a chair is never handed over mid-trip.
+        unstarted = [active for active in self._by_trip.values() if not active.running]
+        await asyncio.gather(*(self._hand_back(active) for active in unstarted))
         await asyncio.gather(*(self._halt(active, ending) for active in list(self._by_trip.values())))
-        for task in (self._flusher, self._supervisor):
+        if unstarted:
+            await self.store.call(self.store.hand_back, [active.trip_id for active in unstarted])
+        for task in (self._flusher, self._supervisor, self._lease_watch):
             if task is not None:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -276,11 +301,77 @@ class TripRunner:
 
     # ----- thread-safe API for request handlers -----------------------------------------------------
 
-    def submit(self, trip_id: int, chair_id: int) -> None:
-        """Start driving a committed ``queued`` trip (callable from any thread)."""
+    def submit(self, trip_id: int, chair_id: int, floorplan_id: int) -> None:
+        """A ``queued`` trip was committed (any thread): drive it now if this process owns its floor; else
+        the floor's owner starts it (told by NOTIFY or finding it when it polls), or this process takes the
+        floor if nobody holds it."""
+        if self.owns(floorplan_id):
+            self.submit_local(trip_id, chair_id, floorplan_id)
+        elif self.ownership is not None:
+            self.ownership.wake()
+
+    def submit_local(self, trip_id: int, chair_id: int, floorplan_id: int) -> None:
+        """Start driving a committed ``queued`` trip on a floor this process owns (callable from any thread;
+        a trip already started is left alone)."""
         loop = self._require_loop()
+        if trip_id in self._submitted:
+            return
         self._submitted.add(trip_id)
-        loop.call_soon_threadsafe(self._start_trip, trip_id, chair_id)
+        loop.call_soon_threadsafe(self._start_trip, trip_id, chair_id, floorplan_id)
+
+    def owns(self, floorplan_id: int) -> bool:
+        """True while this process holds the floor's lease (as of its last renewal)."""
+        deadline = self._floor_deadlines.get(floorplan_id)
+        return deadline is not None and time.monotonic() < deadline
+
+    def set_floor_deadline(self, floors: set[int], deadline: float) -> None:
+        """The floor ownership thread renewed (or took) ``floors``: drive them until ``deadline``
+        (monotonic s); any other floor is no longer ours."""
+        self._floor_deadlines = dict.fromkeys(floors, deadline)
+
+    def drop_floor(self, floorplan_id: int, reason: str) -> None:
+        """This process no longer holds the floor (any thread): its moving chairs stop and their trips end
+        ``interrupted``; its unstarted trips are handed back untouched (the floor's new owner starts them)."""
+        self._floor_deadlines.pop(floorplan_id, None)
+        loop = self._require_loop()
+        loop.call_soon_threadsafe(lambda: loop.create_task(self._drop_floor(floorplan_id, reason)))
+
+    async def _drop_floor(self, floorplan_id: int, reason: str) -> None:
+        trips = [active for active in self._by_trip.values() if active.floorplan_id == floorplan_id]
+        if not trips:
+            return
+        log.error("floor %s given up with %d trip(s) on it: %s", floorplan_id, len(trips), reason)
+        ending = Ending(TripStatus.INTERRUPTED, f"stopped: {reason}", ChairStatus.STOPPED,
+                        f"{reason}; check the rider, then release the chair")
+        await asyncio.gather(*(self._hand_back(active) for active in trips if not active.running))
+        await asyncio.gather(*(self._halt(active, ending) for active in trips if active.running))
+
+    async def _watch_leases(self) -> None:
+        """On the control loop: a floor whose lease this process could not renew in time is given up here,
+        even when the ownership thread itself is stuck (the database hangs)."""
+        while True:
+            await asyncio.sleep(LEASE_WATCH_S)
+            now = time.monotonic()
+            for floorplan_id in {active.floorplan_id for active in self._by_trip.values()}:
+                if floorplan_id is None:
+                    continue
+                deadline = self._floor_deadlines.get(floorplan_id)
+                if deadline is not None and now >= deadline:
+                    del self._floor_deadlines[floorplan_id]
+                    await self._drop_floor(floorplan_id, "this process could not renew its lease on the floor in "
+                                           "time (the database did not answer)")
+
+    async def _hand_back(self, active: ActiveTrip) -> None:
+        """Stop working on a trip whose chair has not moved, writing nothing: another process takes it."""
+        if active.finishing or active.ending is not None or active.running:
+            return
+        active.handed_back = True
+        if active.floor is not None:
+            active.floor.end(active.chair_id, "handed back")
+        if active.task is not None:
+            active.task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await asyncio.shield(active.task)
 
     def halt_now(self, chair_id: int) -> None:
         """Stop the chair's wheels at once, before anything else is known or done (any thread; returns at
@@ -297,9 +388,18 @@ class TripRunner:
 
     async def _emergency_stop(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
         ending = Ending(TripStatus.CANCELLED, reason, ChairStatus.STOPPED, reason)
-        await self._halt_chair(chair_id, ending)
+        here = await self._halt_chair(chair_id, ending)
         await self.store.call(self.store.stop_chair, chair_id, reason)
-        return await self.store.call(self.store.read_chair, chair_id)
+        stored = await self.store.call(self.store.read_chair, chair_id)
+        if here or stored is None or stored[1] is None:
+            return stored
+        # Its trip is driven by another process: ask the floor's owner, and wait (briefly) until it acted.
+        await self.store.call(self.store.post_request, stored[0].floorplan_id, "stop", chair_id, None, reason)
+        deadline = time.monotonic() + REMOTE_WAIT_S
+        while stored is not None and stored[1] is not None and time.monotonic() < deadline:
+            await asyncio.sleep(REMOTE_POLL_S)
+            stored = await self.store.call(self.store.read_chair, chair_id)
+        return stored
 
     def _halt_wheels(self, chair_id: int) -> None:
         """On the control loop, first thing: no further command for this chair, and its wheels stopped."""
@@ -311,9 +411,25 @@ class TripRunner:
             asyncio.get_running_loop().create_task(driver.stop(), name=f"halt-{chair_id}")
 
     def cancel_trip(self, trip_id: int, reason: str) -> bool:
-        """Stop the trip's chair and end it ``cancelled``; False when the runner is not driving it."""
+        """Stop the trip's chair and end it ``cancelled``; False when this process is not driving it."""
         ending = Ending(TripStatus.CANCELLED, reason, ChairStatus.IDLE)
         return self._call_from_thread(self._halt_trip(trip_id, ending))
+
+    def cancel_remote_trip(self, trip_id: int, floorplan_id: int, reason: str) -> bool:
+        """Ask the process driving the trip to cancel it and wait (briefly) until it has ended; False when
+        it has not ended meanwhile (request thread)."""
+        return self._call_from_thread(self._cancel_remote(trip_id, floorplan_id, reason))
+
+    async def _cancel_remote(self, trip_id: int, floorplan_id: int, reason: str) -> bool:
+        if await self._halt_trip(trip_id, Ending(TripStatus.CANCELLED, reason, ChairStatus.IDLE)):
+            return True  # it came here meanwhile
+        await self.store.call(self.store.post_request, floorplan_id, "cancel", None, trip_id, reason)
+        deadline = time.monotonic() + REMOTE_WAIT_S
+        while time.monotonic() < deadline:
+            if not await self.store.call(self.store.trip_is_active, trip_id):
+                return True
+            await asyncio.sleep(REMOTE_POLL_S)
+        return False
 
     def emergency_stop(self, chair_id: int, reason: str) -> bool:
         """Halt the chair's wheels now and end its trip ``cancelled``; the chair becomes ``stopped``."""
@@ -325,18 +441,48 @@ class TripRunner:
         return self._call_from_thread(self._driver_health(chair_id))
 
     def place_chair(self, floorplan_id: int, chair_id: int, size: ChairSize, pose: Pose3) -> None:
-        """A chair registered on a floor: the floor's other chairs must keep clear of it from now on."""
+        """A chair registered on a floor: the floor's other chairs must keep clear of it from now on (told
+        to the floor's owner when that is another process)."""
         loop = self._require_loop()
         loop.call_soon_threadsafe(self._place_chair, floorplan_id, chair_id, size, pose)
+        if not self.owns(floorplan_id):
+            self._post_soon(floorplan_id, "place", chair_id)
+
+    def place_stored_chair(self, floorplan_id: int, chair_id: int) -> None:
+        """Another process registered a chair on a floor this process drives: keep clear of it (as stored)."""
+        loop = self._require_loop()
+
+        async def place() -> None:
+            stored = await self.store.call(self.store.read_chair, chair_id)
+            if stored is not None:
+                chair = stored[0]
+                self._place_chair(floorplan_id, chair_id, chair.size, chair.pose)
+
+        loop.call_soon_threadsafe(lambda: loop.create_task(place()))
+
+    def _post_soon(self, floorplan_id: int, kind: str, chair_id: int | None) -> None:
+        """Post a control request for the floor's owner from the control plane's writer (any thread)."""
+        loop = self._require_loop()
+
+        async def post() -> None:
+            try:
+                await self.store.call(self.store.post_request, floorplan_id, kind, chair_id, None, None)
+            except Exception:
+                log.exception("could not post a %s request for floor %s", kind, floorplan_id)
+
+        loop.call_soon_threadsafe(lambda: loop.create_task(post()))
 
     def link_state(self, chair_id: int) -> LinkState | None:
         """The chair's link as its driver last saw it (any thread; reads a snapshot, never waits)."""
         driver = self.drivers.get(chair_id)
         return None if driver is None else driver.link_state()
 
-    def bridge_changed(self, chair_id: int) -> None:
-        """The chair's link settings changed: its old link is closed; the next trip opens the new one."""
+    def bridge_changed(self, chair_id: int, floorplan_id: int | None = None) -> None:
+        """The chair's link settings changed: its old link is closed; the next trip opens the new one (in
+        the floor's owner too, when that is another process)."""
         loop = self._require_loop()
+        if floorplan_id is not None and not self.owns(floorplan_id):
+            self._post_soon(floorplan_id, "link", chair_id)
 
         def drop() -> None:
             if chair_id in self._by_chair:
@@ -408,17 +554,15 @@ class TripRunner:
 
     # ----- one trip (control loop) ------------------------------------------------------------------
 
-    def _start_trip(self, trip_id: int, chair_id: int) -> None:
+    def _start_trip(self, trip_id: int, chair_id: int, floorplan_id: int | None = None) -> None:
         self._submitted.discard(trip_id)
-        if trip_id in self._by_trip:
-            return
-        active = ActiveTrip(trip_id=trip_id, chair_id=chair_id)
+        if trip_id in self._by_trip or self._closing:
+            return  # already driven; or shutting down: left queued for another process (or the next start)
+        active = ActiveTrip(trip_id=trip_id, chair_id=chair_id, floorplan_id=floorplan_id)
         self._by_trip[trip_id] = active
         self._by_chair[chair_id] = active
         self.metrics.trips_started_total += 1
         self.metrics.active_trips = len(self._by_trip)
-        if self._closing:
-            active.ending = Ending(TripStatus.INTERRUPTED, "the service was shutting down", ChairStatus.IDLE)
         active.task = self._require_loop().create_task(self._drive(active), name=f"trip-{trip_id}")
 
     async def _drive(self, active: ActiveTrip) -> None:
@@ -432,7 +576,7 @@ class TripRunner:
             task = asyncio.current_task()
             if task is not None:
                 task.uncancel()
-            outcome = active.ending or Ending(
+            outcome = None if active.handed_back else active.ending or Ending(
                 TripStatus.INTERRUPTED,
                 "the trip's task was cancelled",
                 ChairStatus.STOPPED,
@@ -659,11 +803,10 @@ class TripRunner:
                 rows = await self.store.call(self.store.active_trips)
                 now = utcnow()
                 for trip_id, chair_id, status, owner, created_at in rows:
-                    if trip_id in self._by_trip or trip_id in self._submitted:
-                        continue
-                    mine = owner == self.owner
-                    if not mine and (owner is not None or (now - created_at).total_seconds() < STRANDED_AFTER_S):
-                        continue  # another process's, or just created and on its way here
+                    if trip_id in self._by_trip or trip_id in self._submitted or owner != self.owner:
+                        continue  # driven; or another process's (or nobody's yet: the floor's owner starts it)
+                    if status == TripStatus.QUEUED.value and (now - created_at).total_seconds() < STRANDED_AFTER_S:
+                        continue  # just taken, on its way to a task
                     if status == TripStatus.RUNNING.value:
                         ending = Ending(TripStatus.INTERRUPTED, "stranded: no task was driving the running trip "
                                         "(found by the supervisor)", ChairStatus.STOPPED,

@@ -9,15 +9,16 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from sqlalchemy import func, select, update
+from sqlalchemy import func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from floorplans import Destination, FloorPlanError
 from planner import choose_spot
 from service.chairs.models import ChairRecord, ChairStatus
+from service.cluster import leases
 from service.db import after_commit, utcnow
-from service.errors import ConflictError, InvalidInputError, NotFoundError
+from service.errors import ConflictError, InvalidInputError, NotFoundError, UnavailableError
 from service.floorplans.models import FloorPlanRecord
 from service.planning import outside_floor_problem, position_clearance_problem
 from service.trips.models import (
@@ -211,8 +212,9 @@ def navigate(
     except IntegrityError:
         # Another request claimed the same spot between our read and this write (the unique index).
         raise ConflictError(f"the spot at {goal.name} was just taken by another trip; try again") from None
-    trip_id, chair_id = trip.id, chair.id
-    after_commit(session, lambda: runner.submit(trip_id, chair_id))
+    trip_id, chair_id, floorplan_id = trip.id, chair.id, chair.floorplan_id
+    leases.notify(session, f"trip {floorplan_id}")  # the floor's owner, if another process (PostgreSQL)
+    after_commit(session, lambda: runner.submit(trip_id, chair_id, floorplan_id))
     return trip
 
 
@@ -262,11 +264,20 @@ def cancel_trip(session: Session, trip_id: int, runner: TripRunner) -> TripRecor
     if not trip.is_active:
         raise ConflictError(f"trip {trip_id} has already ended ({trip.status})")
     reason = "cancelled by a caregiver"
-    if not runner.cancel_trip(trip_id, reason):
-        # Not in the runner (it ended this instant, or was never handed over): settle it here.
+    if runner.cancel_trip(trip_id, reason):
+        pass
+    elif trip.owner is not None and trip.owner != runner.owner:
+        # Another process drives it: asked through the database; it ends the trip (or its floor's next
+        # owner does, if it died).
+        if not runner.cancel_remote_trip(trip_id, trip.floorplan_id, reason):
+            raise UnavailableError(f"trip {trip_id} is driven by another service process that has not answered "
+                                   "yet; try again")
+    else:
+        # Not taken by any process yet (or it ended this instant): settle it here.
         session.execute(
             update(TripRecord)
-            .where(TripRecord.id == trip_id, TripRecord.status.in_(ACTIVE_TRIP_STATUSES))
+            .where(TripRecord.id == trip_id, TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
+                   or_(TripRecord.owner.is_(None), TripRecord.owner == runner.owner))
             .values(status=TripStatus.CANCELLED.value, reason=reason, finished_at=utcnow(), eta_s=None)
             .execution_options(synchronize_session=False)
         )
@@ -288,36 +299,3 @@ def telemetry(session: Session, trip_id: int, every: int) -> list[TelemetrySampl
     if every > 1:
         query = query.where(TelemetrySampleRecord.seq % every == 0)
     return list(session.scalars(query.order_by(TelemetrySampleRecord.seq)))
-
-
-def recover_interrupted_trips(session: Session) -> list[int]:
-    """At start-up: trips left ``queued``/``running`` by a dead process become ``interrupted``.
-
-    Their chairs are set ``stopped``: nobody knows what happened to the rider since, so a caregiver
-    must look and release the chair. Returns the ids of the trips changed.
-    """
-    stale = list(session.scalars(select(TripRecord).where(TripRecord.status.in_(ACTIVE_TRIP_STATUSES))))
-    now = utcnow()
-    for trip in stale:
-        trip.reason = f"the service stopped while the trip was {trip.status}; found at start-up"
-        trip.status = TripStatus.INTERRUPTED.value
-        trip.finished_at = now
-        trip.eta_s = None
-    chair_ids = {trip.chair_id for trip in stale}
-    # A chair claimed ("busy") by a trip that never got written is stranded the same way.
-    chair_ids.update(session.scalars(select(ChairRecord.id).where(ChairRecord.status == ChairStatus.BUSY.value)))
-    if chair_ids:
-        session.execute(
-            update(ChairRecord)
-            .where(ChairRecord.id.in_(chair_ids))
-            .values(
-                status=ChairStatus.STOPPED.value,
-                status_reason="the service restarted during a trip; check the rider, then release the chair",
-                updated_at=now,
-            )
-            .execution_options(synchronize_session=False)
-        )
-    session.flush()
-    if stale:
-        log.warning("marked %d trip(s) interrupted at start-up: %s", len(stale), [t.id for t in stale])
-    return [trip.id for trip in stale]

@@ -12,11 +12,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from sqlalchemy import bindparam, insert, select, update
+from sqlalchemy import bindparam, insert, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from floorplans import FloorPlan
 from service.chairs.models import ChairRecord, ChairStatus
+from service.cluster import leases
 from service.db import unit_of_work, utcnow
 from service.drivers.base import Pose3
 from service.floorplans.models import FloorPlanRecord
@@ -100,6 +101,7 @@ class TripStore:
         self._session_factory = session_factory
         self._metrics = metrics
         self.writer = DatabaseWriter(metrics, self.write_batch)
+        self.owner = ""  # the process (host:pid:token) whose trips these are; set by the runner
 
     async def call(self, function: Callable[..., T], *args: object) -> T:
         """Run one of the operations below on the writer thread, ahead of telemetry; await the result."""
@@ -115,8 +117,8 @@ class TripStore:
         as this process's (``owner``) so that no other process's supervisor takes it for stranded."""
         with unit_of_work(self._session_factory) as session:
             found = self._queued(session, trip_id)
-            if found is None:
-                return None
+            if found is None or found[0].owner not in (None, owner):
+                return None  # ended, or another process's
             found[0].owner = owner
             return self._job(session, *found)
 
@@ -255,7 +257,8 @@ class TripStore:
         with unit_of_work(self._session_factory) as session:
             result = session.execute(
                 update(TripRecord)
-                .where(TripRecord.id == trip_id, TripRecord.status == TripStatus.QUEUED.value)
+                .where(TripRecord.id == trip_id, TripRecord.status == TripStatus.QUEUED.value,
+                       TripRecord.owner == self.owner)  # not if the floor's new owner has taken it back
                 .values(
                     status=TripStatus.RUNNING.value,
                     started_at=utcnow(),
@@ -290,6 +293,32 @@ class TripStore:
                 .values(**values)
                 .execution_options(synchronize_session=False)
             )
+
+    def hand_back(self, trip_ids: list[int]) -> None:
+        """Queued trips this process had taken but not started: left for whoever owns their floor next."""
+        with unit_of_work(self._session_factory) as session:
+            session.execute(
+                update(TripRecord)
+                .where(TripRecord.id.in_(trip_ids), TripRecord.status == TripStatus.QUEUED.value,
+                       TripRecord.owner == self.owner)
+                .values(owner=None)
+                .execution_options(synchronize_session=False)
+            )
+            floors = session.scalars(select(TripRecord.floorplan_id).where(TripRecord.id.in_(trip_ids)))
+            for floorplan_id in set(floors):
+                leases.notify(session, f"trip {floorplan_id}")
+
+    def post_request(self, floorplan_id: int, kind: str, chair_id: int | None, trip_id: int | None,
+                     reason: str | None) -> None:
+        """A stop, cancel, new chair or new link for the process that drives the floor."""
+        with unit_of_work(self._session_factory) as session:
+            leases.post_request(session, floorplan_id, kind, self.owner, chair_id=chair_id, trip_id=trip_id,
+                                reason=reason)
+
+    def trip_is_active(self, trip_id: int) -> bool:
+        with unit_of_work(self._session_factory) as session:
+            status = session.scalar(select(TripRecord.status).where(TripRecord.id == trip_id))
+            return status in ACTIVE_TRIP_STATUSES
 
     def write_batch(self, samples: dict[int, list[SampleRow]], progress: list[Progress]) -> None:
         """One transaction: every buffered sample of every trip, and where each trip and chair stand."""
@@ -328,12 +357,15 @@ class TripStore:
                 values.update(progress=1.0, distance_remaining=0.0, eta_s=0.0)
             else:
                 values.update(eta_s=None)  # it will not arrive
-            session.execute(
+            ended = session.execute(
                 update(TripRecord)
-                .where(TripRecord.id == trip_id, TripRecord.status.in_(ACTIVE_TRIP_STATUSES))
+                .where(TripRecord.id == trip_id, TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
+                       or_(TripRecord.owner == self.owner, TripRecord.owner.is_(None)))
                 .values(**values)
                 .execution_options(synchronize_session=False)
             )
+            if ended.rowcount != 1:  # type: ignore[attr-defined]
+                return  # ended already (by a caregiver, or by the floor's new owner): its chair is not ours
             chair_values: dict[str, object] = {
                 "status": ending.chair_status.value,
                 "status_reason": ending.chair_reason,
@@ -352,6 +384,15 @@ class TripStore:
     def _write(self, session: Session, samples: dict[int, list[SampleRow]], progress: list[Progress]) -> None:
         # Table-level (Core) executemany statements: several times less CPU than ORM bulk operations,
         # and CPU held by this thread is the GIL kept from the event loop that runs the ticks.
+        trip_ids = {*samples, *(p.trip_id for p in progress)}
+        if trip_ids:
+            # Only trips still this process's: after its floor was taken over (it stalled past its lease),
+            # what it still had buffered must not land on trips the new owner has ended.
+            ours = set(session.scalars(select(TripRecord.id).where(
+                TripRecord.id.in_(trip_ids), TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
+                or_(TripRecord.owner == self.owner, TripRecord.owner.is_(None)))))
+            samples = {trip_id: rows for trip_id, rows in samples.items() if trip_id in ours}
+            progress = [p for p in progress if p.trip_id in ours]
         rows = [
             dict(zip(_SAMPLE_COLUMNS, (trip_id, *sample), strict=True))
             for trip_id, trip_rows in samples.items()

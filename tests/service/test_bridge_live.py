@@ -186,8 +186,10 @@ def test_a_lost_link_stops_the_chair_and_fails_its_trip_with_the_reason(
     cut = started["cut"]
     commands = [row for row in cut.events("command") if row["v"] or row["omega"]]
     disconnect = cut.events("disconnect")[0]["t"]
-    last = max(row["t"] for row in commands if row["t"] <= disconnect)
     reconnected = min(row["t"] for row in cut.events("connected") if row["t"] > disconnect)
+    # The chair's own timeout counts from the last command it received: one already in its socket's buffer
+    # when the link was cut may be read just after the cut is logged (seen on a loaded machine).
+    last = max(row["t"] for row in commands if row["t"] < reconnected)
     stopped = cut.wheels_stopped_at(last, before=reconnected)
     assert stopped is not None and stopped - last <= CHAIR_TIMEOUT_S + 0.01  # by the chair's own timeout
 

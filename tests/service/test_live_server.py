@@ -119,10 +119,11 @@ def test_kill_mid_trip_then_restart_marks_it_interrupted(servers: list[LiveServe
     with httpx.Client(base_url=restarted.url, timeout=10.0) as http:
         trip = http.get(f"/trips/{trip_id}", headers=VIEWER).json()
         assert trip["status"] == "interrupted"
-        assert "service stopped while the trip was running" in trip["reason"]
+        assert "process driving it" in trip["reason"] and "stopped while the trip was running" in trip["reason"]
+        assert "no longer exists on this host" in trip["reason"]  # not waited out: its process is gone
         assert trip["finished_at"] is not None and trip["progress"] >= before["progress"]
         chair = http.get(f"/chairs/{chair_id}", headers=VIEWER).json()
-        assert chair["status"] == "stopped" and "restarted" in chair["status_reason"]
+        assert chair["status"] == "stopped" and "stopped during a trip" in chair["status_reason"]
         assert (chair["pose"]["x"], chair["pose"]["y"]) == pytest.approx(pose_at_kill)  # where it last was
         # Nothing else lost or changed.
         assert http.get(f"/floorplans/{plan_id}", headers=VIEWER).json() == plan_before

@@ -77,9 +77,11 @@ def test_a_stranded_trip_is_ended_by_the_supervisor(tmp_path: Path) -> None:
         for name, y in (("queued-one", 0.0), ("running-one", 1.5)):
             body = {"name": name, "floorplan_id": plan_id, "pose": {"x": 0.0, "y": y}}
             ids.append(client.post("/chairs", json=body, headers=CAREGIVER).json()["id"])
-        # Trips written behind the runner's back: nothing will ever drive them (as after a lost hand-over).
+        # Trips this process took (owner) but no task of it drives (as after a lost hand-over). A queued trip
+        # that no process has taken is not stranded: it is the queue, and the floor's owner starts it.
         a_minute_ago = dt.datetime.now(dt.UTC).replace(tzinfo=None) - dt.timedelta(minutes=1)
-        for chair_id, status, owner in ((ids[0], "queued", None), (ids[1], "running", "elsewhere")):
+        mine = client.app.state.runner.owner
+        for chair_id, status, owner in ((ids[0], "queued", mine), (ids[1], "running", mine)):
             run_sql(settings, "UPDATE chairs SET status = 'busy' WHERE id = :id", {"id": chair_id})
             run_sql(settings,
                     "INSERT INTO trips (chair_id, floorplan_id, goal_x, goal_y, status, source, progress, "
@@ -87,8 +89,6 @@ def test_a_stranded_trip_is_ended_by_the_supervisor(tmp_path: Path) -> None:
                     "telemetry_shed, owner) VALUES (:chair, :plan, 6, 0, :status, 'adhoc', 0, 0, 0, 0, :created, "
                     "false, 0, false, 0, :owner)",
                     {"chair": chair_id, "plan": plan_id, "status": status, "created": a_minute_ago, "owner": owner})
-        run_sql(settings, "UPDATE trips SET owner = :owner WHERE chair_id = :chair",
-                {"owner": client.app.state.runner.owner, "chair": ids[1]})
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
             trips = client.get("/trips", headers=VIEWER).json()["items"]

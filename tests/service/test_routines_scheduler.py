@@ -43,7 +43,7 @@ class FakeRunner:
     def __init__(self) -> None:
         self.submitted: list[tuple[int, int]] = []
 
-    def submit(self, trip_id: int, chair_id: int) -> None:
+    def submit(self, trip_id: int, chair_id: int, floorplan_id: int) -> None:
         self.submitted.append((trip_id, chair_id))
 
 

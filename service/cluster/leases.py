@@ -1,0 +1,229 @@
+"""Floor leases and control requests: functions on a session, so tests can drive them with any clock.
+
+A floor's lease row names the one process that drives its chairs until ``expires_at``. Taking it is a
+compare-and-set on (holder, expires_at) as read, so of two processes racing for a lapsed lease exactly
+one wins; renewing it is an UPDATE that matches only while it is still ours and unexpired. Lease times
+are compared with each process's own clock: processes sharing a database must share a clock (one host, or
+NTP-synchronised hosts, skew well below the lease).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import socket
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from sqlalchemy import delete, func, or_, select, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from service.chairs.models import ChairRecord, ChairStatus
+from service.cluster.models import ControlRequestRecord, FloorLeaseRecord
+from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord, TripStatus
+
+#: The PostgreSQL channel every process listens on: "trip <floor>", "request <floor>", "released <floor>".
+CHANNEL = "wheelchair_nav"
+
+#: Control requests older than this (s) are deleted; their owner has long acted on them (or died).
+REQUEST_KEEP_S = 600.0
+
+
+@dataclass(frozen=True)
+class Takeover:
+    """A floor this process has just taken: from whom, and what that ended."""
+
+    floorplan_id: int
+    previous_holder: str | None
+    interrupted: tuple[int, ...]  # running trips of the previous holder, now interrupted
+    requeued: tuple[int, ...]  # its queued trips (their chairs never moved), now this process's to start
+
+
+def holder_is_dead_here(holder: str | None) -> bool:
+    """True when ``holder`` names a process on this host that no longer exists (kill -9, then a restart):
+    its lease need not be waited out. A process on another host is judged by its lease only."""
+    if not holder:
+        return False
+    parts = holder.split(":")
+    if len(parts) < 3 or parts[0] != socket.gethostname():
+        return False
+    try:
+        pid = int(parts[1])
+    except ValueError:
+        return False
+    if pid == os.getpid():
+        return False  # ourselves, under another token: not dead, and not ours either
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False  # exists, someone else's
+    return False
+
+
+def notify(session: Session, message: str) -> None:
+    """Tell every process listening (PostgreSQL: delivered when the transaction commits; elsewhere
+    nothing: the others poll)."""
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(select(func.pg_notify(CHANNEL, message)))
+
+
+def lease_of(session: Session, floorplan_id: int) -> tuple[str | None, dt.datetime | None]:
+    row = session.get(FloorLeaseRecord, floorplan_id, populate_existing=True)
+    return (None, None) if row is None else (row.holder, row.expires_at)
+
+
+def try_take_floor(session: Session, floorplan_id: int, holder: str, now: dt.datetime, lease_s: float
+                   ) -> tuple[bool, str | None, str]:
+    """Take the floor's lease if it is free, lapsed, ours or held by a process known dead; returns
+    (taken, previous holder, how the previous holder's hold ended)."""
+    current, expires_at = lease_of(session, floorplan_id)
+    expires = now + dt.timedelta(seconds=lease_s)
+    if current == holder:
+        return True, holder, "ours"
+    if current is None:
+        how = "nobody held the floor"
+    elif expires_at is None or expires_at <= now:
+        how = "its lease on the floor lapsed"
+    elif holder_is_dead_here(current):
+        how = "its process no longer exists on this host"
+    else:
+        return False, current, "held"
+    table = FloorLeaseRecord
+    if session.get(FloorLeaseRecord, floorplan_id) is None:
+        try:
+            with session.begin_nested():
+                session.add(FloorLeaseRecord(floorplan_id=floorplan_id, holder=holder, acquired_at=now,
+                                             renewed_at=now, expires_at=expires, handovers=0))
+            return True, None, how
+        except IntegrityError:
+            return False, None, "held"  # another process inserted it first
+    # Compare-and-set on what we read: a holder that renewed meanwhile (or a rival that won) keeps it.
+    same_holder = table.holder.is_(None) if current is None else table.holder == current
+    same_expiry = table.expires_at.is_(None) if expires_at is None else table.expires_at == expires_at
+    result = session.execute(
+        update(table)
+        .where(table.floorplan_id == floorplan_id, same_holder, same_expiry)
+        .values(holder=holder, acquired_at=now, renewed_at=now, expires_at=expires, handovers=table.handovers + 1)
+        .execution_options(synchronize_session=False)
+    )
+    return result.rowcount == 1, current, how  # type: ignore[attr-defined]
+
+
+def renew_floors(session: Session, holder: str, now: dt.datetime, lease_s: float) -> set[int]:
+    """Renew every lease ``holder`` still holds unexpired; returns those floors (the others are lost)."""
+    table = FloorLeaseRecord
+    session.execute(
+        update(table)
+        .where(table.holder == holder, table.expires_at > now)
+        .values(renewed_at=now, expires_at=now + dt.timedelta(seconds=lease_s))
+        .execution_options(synchronize_session=False)
+    )
+    return set(session.scalars(select(table.floorplan_id).where(table.holder == holder, table.expires_at > now)))
+
+
+def release_floors(session: Session, holder: str, floors: Iterable[int] | None = None) -> list[int]:
+    """Give up ``holder``'s leases (all, or those of ``floors``) so another process takes them at once."""
+    table = FloorLeaseRecord
+    conditions = [table.holder == holder]
+    if floors is not None:
+        conditions.append(table.floorplan_id.in_(list(floors)))
+    released = list(session.scalars(select(table.floorplan_id).where(*conditions)))
+    if released:
+        session.execute(update(table).where(*conditions).values(holder=None, expires_at=None)
+                        .execution_options(synchronize_session=False))
+        for floorplan_id in released:
+            notify(session, f"released {floorplan_id}")
+    return released
+
+
+def floors_with_work(session: Session) -> set[int]:
+    """Floors with a queued or running trip: each needs a live owner."""
+    return set(session.scalars(
+        select(TripRecord.floorplan_id).where(TripRecord.status.in_(ACTIVE_TRIP_STATUSES)).distinct()))
+
+
+def take_over(session: Session, floorplan_id: int, holder: str, previous: str | None, now: dt.datetime,
+              how: str = "its lease on the floor lapsed") -> Takeover:
+    """What a floor's new owner does first, in the transaction that took the lease: the running trips of
+    any other process end ``interrupted`` and their chairs ``stopped`` (nobody knows what became of the
+    rider since; a caregiver checks and releases — never drive on silently); queued trips another process
+    had taken but not started (their chairs never moved) become this process's to start; a chair left
+    ``busy`` without a trip is stopped the same way."""
+    trips = TripRecord
+    who = previous or "none recorded"
+    running = list(session.scalars(select(trips).where(
+        trips.floorplan_id == floorplan_id, trips.status == TripStatus.RUNNING.value,
+        or_(trips.owner.is_(None), trips.owner != holder))))
+    for trip in running:
+        trip.status = TripStatus.INTERRUPTED.value
+        trip.reason = (f"the service process driving it ({trip.owner or who}) stopped while the trip was running "
+                       f"({how}); the floor was taken over by {holder}")
+        trip.finished_at = now
+        trip.eta_s = None
+        trip.waiting_for = None
+    requeued = list(session.scalars(select(trips.id).where(
+        trips.floorplan_id == floorplan_id, trips.status == TripStatus.QUEUED.value,
+        trips.owner.is_not(None), trips.owner != holder)))
+    if requeued:
+        session.execute(update(trips).where(trips.id.in_(requeued)).values(owner=None)
+                        .execution_options(synchronize_session=False))
+    active_chairs = select(trips.chair_id).where(trips.status.in_(ACTIVE_TRIP_STATUSES))
+    stranded = set(session.scalars(select(ChairRecord.id).where(
+        ChairRecord.floorplan_id == floorplan_id, ChairRecord.status == ChairStatus.BUSY.value,
+        ChairRecord.id.not_in(active_chairs))))
+    stranded.update(trip.chair_id for trip in running)
+    if stranded:
+        session.execute(
+            update(ChairRecord).where(ChairRecord.id.in_(stranded)).values(
+                status=ChairStatus.STOPPED.value,
+                status_reason="the service process driving the chair stopped during a trip; check the rider, "
+                "then release the chair",
+                updated_at=now)
+            .execution_options(synchronize_session=False))
+    session.flush()
+    return Takeover(floorplan_id, previous, tuple(trip.id for trip in running), tuple(requeued))
+
+
+def unowned_queued_trips(session: Session, floors: Iterable[int]) -> list[tuple[int, int, int]]:
+    """(trip, chair, floor) of queued trips on ``floors`` that no process has taken yet, oldest first."""
+    floor_ids = list(floors)
+    if not floor_ids:
+        return []
+    trips = TripRecord
+    rows = session.execute(select(trips.id, trips.chair_id, trips.floorplan_id).where(
+        trips.floorplan_id.in_(floor_ids), trips.status == TripStatus.QUEUED.value, trips.owner.is_(None))
+        .order_by(trips.id))
+    return [(row[0], row[1], row[2]) for row in rows]
+
+
+def post_request(session: Session, floorplan_id: int, kind: str, sender: str, *, chair_id: int | None = None,
+                 trip_id: int | None = None, reason: str | None = None) -> None:
+    """Ask the floor's owner (whoever it is) to act; it reads the request within its poll interval, or at
+    once on PostgreSQL."""
+    session.add(ControlRequestRecord(floorplan_id=floorplan_id, kind=kind, chair_id=chair_id, trip_id=trip_id,
+                                     reason=reason, sender=sender))
+    session.flush()
+    notify(session, f"request {floorplan_id}")
+
+
+def requests_since(session: Session, since: dt.datetime, floors: Iterable[int], sender: str
+                   ) -> list[ControlRequestRecord]:
+    """Requests for ``floors`` created since ``since`` by other processes, oldest first (the caller keeps
+    the ids it has handled: ids are not committed in order, so a window of time is read, not an id cursor)."""
+    floor_ids = list(floors)
+    if not floor_ids:
+        return []
+    table = ControlRequestRecord
+    rows = list(session.scalars(select(table).where(
+        table.created_at >= since, table.floorplan_id.in_(floor_ids), table.sender != sender).order_by(table.id)))
+    for row in rows:
+        session.expunge(row)
+    return rows
+
+
+def prune_requests(session: Session, now: dt.datetime) -> None:
+    session.execute(delete(ControlRequestRecord).where(
+        ControlRequestRecord.created_at < now - dt.timedelta(seconds=REQUEST_KEEP_S)))

@@ -1,0 +1,226 @@
+"""Floor ownership: which process drives which floor, when several service processes share a database.
+
+**Why floors.** The chairs of one floor are driven by one ``planner.Fleet`` (they must see each other
+tick by tick), so a floor is the unit of ownership: exactly one live process drives all its chairs.
+
+**Why a lease row, not an advisory lock.** A PostgreSQL advisory lock is held by a connection: it frees
+itself when the holder's connection drops (quick fail-over) but it exists only on PostgreSQL, ties up a
+connection per process, and says nothing when the holder is alive but stalled with its connection open. A
+lease row with a heartbeat works the same on SQLite and PostgreSQL, shows who drives what (and since when),
+expires by time — so a holder cut off from the database knows *by its own clock* when it must stop driving
+— and is the same mechanism as the routine scheduler's lease. Its cost is a write per process every
+``FLOOR_LEASE_S``/4 and a fail-over that waits out the lease (3 s by default: the chairs of a dead process
+have stopped by their own command hold time long before).
+
+**How it runs.** A thread per process (this class), with its own connection, never the control plane's
+loop:
+
+1. Renews this process's leases every quarter lease; a lease it failed to renew for three quarters of
+   the lease (database unreachable, process stalled) is given up *before* anyone else can take it: the
+   floor's trips end ``interrupted`` and its chairs stop.
+2. Takes every floor that has a queued or running trip and no live owner (free, lapsed, or held by a
+   process on this host that no longer exists); taking a floor ends the previous owner's running trips
+   ``interrupted`` with the reason and stops their chairs, and re-queues the trips it had not started.
+3. Hands this process's floors' queued trips that no process has taken to the trip runner.
+4. Carries out control requests (stop, cancel, new chair, new link) that other processes posted for this
+   process's floors.
+
+It wakes when a trip is queued or a request posted: on PostgreSQL by LISTEN/NOTIFY (the notification is
+sent in the request's own transaction), otherwise by polling every ``CLUSTER_POLL_S``; a request handled by
+this very process wakes it at once. On shutdown it hands its not-yet-started trips back and releases its
+leases, so another process takes the floors at once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import logging
+import threading
+import time
+from typing import TYPE_CHECKING, Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from service.cluster import leases
+from service.db import unit_of_work, utcnow
+from service.settings import Settings
+
+if TYPE_CHECKING:
+    from service.trips.runner import TripRunner
+
+log = logging.getLogger(__name__)
+
+#: Renew the leases this often, as a share of the lease.
+RENEW_SHARE = 0.25
+#: Stop driving a floor whose lease has not been renewed for this share of the lease.
+SELF_FENCE_SHARE = 0.75
+#: Seconds of control requests re-read on every look (ids are not committed in order).
+REQUEST_WINDOW_S = 30.0
+
+
+class FloorOwnership:
+    def __init__(self, settings: Settings, session_factory: sessionmaker[Session], runner: TripRunner) -> None:
+        self.settings = settings
+        self.lease_s = settings.floor_lease_s
+        self.poll_s = settings.cluster_poll_s
+        self._session_factory = session_factory
+        self.runner = runner
+        self.holder = runner.owner
+        self.floors: set[int] = set()
+        self._wake = threading.Event()
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="floor-ownership", daemon=True)
+        self._next_renew = 0.0
+        self._handled: dict[int, float] = {}  # control request id → monotonic time handled
+        self._since = utcnow()
+        self._last_prune = 0.0
+        self._listener: Any = None
+        self.takeovers_total = 0
+        self.failed_steps_total = 0
+
+    # ----- life cycle -----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """First look synchronously (start-up recovery: floors of dead processes are taken now), then the
+        thread."""
+        self._listener = self._listen()
+        self.step()
+        self._thread.start()
+
+    def wake(self) -> None:
+        """Something for this process to look at now (a trip queued on a floor it may take)."""
+        self._wake.set()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop looking; the runner has already handed back its unstarted trips. Release every lease so
+        another process takes the floors at once (it is told on PostgreSQL)."""
+        self._stopping.set()
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+        try:
+            with unit_of_work(self._session_factory) as session:
+                released = leases.release_floors(session, self.holder)
+            if released:
+                log.info("released floors %s", sorted(released))
+        except Exception:
+            log.exception("could not release the floor leases; they lapse in %.0f s", self.lease_s)
+        self.floors.clear()
+        if self._listener is not None:
+            with contextlib.suppress(Exception):
+                self._listener.close()
+
+    # ----- one look ---------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._stopping.is_set():
+            self._wait()
+            if self._stopping.is_set():
+                break
+            try:
+                self.step()
+            except Exception:
+                self.failed_steps_total += 1
+                log.exception("floor ownership: a look at the database failed; trying again")
+
+    def step(self) -> None:
+        monotonic = time.monotonic()
+        now = utcnow()
+        taken: list[leases.Takeover] = []
+        with unit_of_work(self._session_factory) as session:
+            if monotonic >= self._next_renew:
+                held = leases.renew_floors(session, self.holder, now, self.lease_s)
+                lost = self.floors - held
+                self.floors = held
+                # The floors are ours until the lease we just wrote lapses; stop driving a little before.
+                self.runner.set_floor_deadline(held, monotonic + SELF_FENCE_SHARE * self.lease_s)
+                for floorplan_id in lost:
+                    self.runner.drop_floor(floorplan_id, "this process lost its lease on the floor (another process "
+                                           "has it, or the database could not be reached)")
+                self._next_renew = monotonic + RENEW_SHARE * self.lease_s
+            for floorplan_id in sorted(leases.floors_with_work(session) - self.floors):
+                got, previous, how = leases.try_take_floor(session, floorplan_id, self.holder, now, self.lease_s)
+                if got:
+                    taken.append(leases.take_over(session, floorplan_id, self.holder, previous, now, how))
+        for takeover in taken:
+            self.floors.add(takeover.floorplan_id)
+            self.takeovers_total += 1
+            log.warning("took floor %s (previous owner %s): %d running trip(s) interrupted, %d queued taken on",
+                        takeover.floorplan_id, takeover.previous_holder or "none", len(takeover.interrupted),
+                        len(takeover.requeued))
+        if taken:
+            self.runner.set_floor_deadline(self.floors, monotonic + SELF_FENCE_SHARE * self.lease_s)
+        if not self.floors:
+            return
+        with unit_of_work(self._session_factory) as session:
+            queued = leases.unowned_queued_trips(session, self.floors)
+            requests = leases.requests_since(session, now - dt.timedelta(seconds=REQUEST_WINDOW_S), self.floors,
+                                             self.holder)
+            if monotonic - self._last_prune > 60.0:
+                self._last_prune = monotonic
+                leases.prune_requests(session, now)
+        for trip_id, chair_id, floorplan_id in queued:
+            self.runner.submit_local(trip_id, chair_id, floorplan_id)
+        for request in requests:
+            if request.id in self._handled:
+                continue
+            self._handled[request.id] = monotonic
+            self._carry_out(request)
+        for request_id, at in list(self._handled.items()):
+            if monotonic - at > 2 * REQUEST_WINDOW_S:
+                del self._handled[request_id]
+
+    def _carry_out(self, request: Any) -> None:
+        runner = self.runner
+        log.info("control request %s from %s: %s chair %s trip %s", request.id, request.sender, request.kind,
+                 request.chair_id, request.trip_id)
+        try:
+            if request.kind == "stop" and request.chair_id is not None:
+                runner.emergency_stop(request.chair_id, request.reason or "emergency stop")
+            elif request.kind == "cancel" and request.trip_id is not None:
+                runner.cancel_trip(request.trip_id, request.reason or "cancelled by a caregiver")
+            elif request.kind == "place" and request.chair_id is not None:
+                runner.place_stored_chair(request.floorplan_id, request.chair_id)
+            elif request.kind == "link" and request.chair_id is not None:
+                runner.bridge_changed(request.chair_id)
+        except Exception:
+            log.exception("control request %s (%s) failed", request.id, request.kind)
+
+    # ----- waking up --------------------------------------------------------------------------------
+
+    def _listen(self) -> Any:
+        """A connection LISTENing on the channel (PostgreSQL), or None (poll only)."""
+        url = self.settings.database_url
+        if not url.startswith("postgresql"):
+            return None
+        try:
+            import psycopg
+
+            from service.db import libpq_url
+
+            connection = psycopg.connect(libpq_url(url), autocommit=True)
+            connection.execute(f"LISTEN {leases.CHANNEL}")
+            return connection
+        except Exception:
+            log.exception("could not LISTEN for floor work; polling every %.2f s instead", self.poll_s)
+            return None
+
+    def _wait(self) -> None:
+        deadline = time.monotonic() + self.poll_s
+        while not self._wake.is_set() and not self._stopping.is_set():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            if self._listener is None:
+                self._wake.wait(left)
+                continue
+            try:
+                if any(True for _ in self._listener.notifies(timeout=min(left, 0.05), stop_after=1)):
+                    break
+            except Exception:
+                log.exception("the LISTEN connection failed; polling")
+                with contextlib.suppress(Exception):
+                    self._listener.close()
+                self._listener = None
+        self._wake.clear()

@@ -1,0 +1,284 @@
+"""Several service processes on one database, end to end: real uvicorn processes on loopback ports.
+
+Each floor is driven by exactly one live process (its lease); any process serves any request. Run on
+SQLite here and on PostgreSQL by the PostgreSQL pass (LISTEN/NOTIFY there). Chairs run 10× real time;
+every wait has a deadline.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import signal
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, text
+
+from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan, database_url_for
+from .live_server import LiveServer
+
+FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
+LEASE_S = 2.0
+
+
+class Cluster:
+    def __init__(self, tmp_path: Path) -> None:
+        self.tmp_path = tmp_path
+        self.database_url = database_url_for(tmp_path / "cluster.db")
+        self.servers: list[LiveServer] = []
+
+    def start(self, name: str, **env: str) -> LiveServer:
+        values = {
+            "WHEELCHAIR_NAV_DATABASE_URL": self.database_url,
+            "WHEELCHAIR_NAV_API_KEYS": f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}",
+            "WHEELCHAIR_NAV_TIME_SCALE": "10",
+            "WHEELCHAIR_NAV_CONTROL_HZ": "40",
+            "WHEELCHAIR_NAV_TELEMETRY_FLUSH_S": "0.1",
+            "WHEELCHAIR_NAV_FLOOR_LEASE_S": str(LEASE_S),
+            "WHEELCHAIR_NAV_SCHEDULER_LEASE_S": "2",
+            "WHEELCHAIR_NAV_SCHEDULER_POLL_S": "0.25",
+            **env,
+        }
+        server = LiveServer(self.tmp_path / "unused.db", values, self.tmp_path / f"{name}.log")
+        self.servers.append(server)
+        return server.start()
+
+    def sql(self, statement: str, params: dict[str, Any] | None = None) -> list[tuple[Any, ...]]:
+        engine = create_engine(self.database_url)
+        try:
+            with engine.begin() as connection:
+                result = connection.execute(text(statement), params or {})
+                return [tuple(row) for row in result] if result.returns_rows else []
+        finally:
+            engine.dispose()
+
+    def floor_holder_pid(self, floorplan_id: int) -> int | None:
+        rows = self.sql("SELECT holder FROM floor_leases WHERE floorplan_id = :id", {"id": floorplan_id})
+        return int(rows[0][0].split(":")[1]) if rows and rows[0][0] else None
+
+
+@pytest.fixture
+def cluster(tmp_path: Path) -> Iterator[Cluster]:
+    made = Cluster(tmp_path)
+    yield made
+    for server in made.servers:
+        if server.process is not None and server.process.poll() is None:
+            os.kill(server.process.pid, signal.SIGCONT)  # in case a test left it frozen
+        server.kill()
+
+
+def _wait_for(what: str, check: Callable[[], Any], timeout_s: float = 30.0) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        result = check()
+        if result:
+            return result
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def _setup(http: httpx.Client, chairs: int = 3) -> tuple[int, list[int]]:
+    body = corridor_plan()
+    body["destinations"].append({"name": "Porch", "x": 3.0, "y": 1.8})
+    plan = http.post("/floorplans", json=body, headers=CAREGIVER)
+    assert plan.status_code == 201, plan.text
+    plan_id = plan.json()["id"]
+    ids = []
+    for index in range(chairs):
+        body = {"name": f"chair-{index + 1}", "floorplan_id": plan_id, "pose": {"x": 0.0, "y": 1.5 * index - 1.5}}
+        response = http.post("/chairs", json=body, headers=CAREGIVER)
+        assert response.status_code == 201, response.text
+        ids.append(response.json()["id"])
+    return plan_id, ids
+
+
+def _send(http: httpx.Client, chair_id: int, destination: str | tuple[float, float] = "Dining room") -> int:
+    target = {"destination": destination} if isinstance(destination, str) else dict(zip("xy", destination, strict=True))
+    response = http.post("/navigate", json={"chair_id": chair_id, **target}, headers=CAREGIVER)
+    assert response.status_code == 202, response.text
+    return response.json()["trip_id"]
+
+
+def _trip(http: httpx.Client, trip_id: int) -> dict[str, Any]:
+    response = http.get(f"/trips/{trip_id}", headers=VIEWER)
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def _until(http: httpx.Client, trip_id: int, statuses: set[str], timeout_s: float = 40.0) -> dict[str, Any]:
+    return _wait_for(f"trip {trip_id} {statuses}", lambda: (t := _trip(http, trip_id))["status"] in statuses and t,
+                     timeout_s)
+
+
+def _assert_telemetry_whole(cluster: Cluster, trip_id: int) -> int:
+    """One driver wrote the trip's samples: numbered 0..n-1 without a gap or a double."""
+    rows = cluster.sql("SELECT seq FROM telemetry_samples WHERE trip_id = :id ORDER BY seq", {"id": trip_id})
+    seqs = [row[0] for row in rows]
+    assert seqs == list(range(len(seqs))), f"trip {trip_id}: samples {seqs[:5]}… not one contiguous run"
+    return len(seqs)
+
+
+def test_trips_asked_of_either_process_are_driven_once_by_the_floors_owner(cluster: Cluster) -> None:
+    first = cluster.start("first")
+    second = cluster.start("second")
+    with httpx.Client(base_url=first.url, timeout=10.0) as one, httpx.Client(base_url=second.url, timeout=10.0) as two:
+        plan_id, chairs = _setup(one)
+        trips = [_send(one, chairs[0]), _send(two, chairs[2], "Porch")]
+        for trip_id in trips:
+            assert _until(two, trip_id, FINAL)["status"] == "succeeded"
+        owners = {row[0] for row in cluster.sql("SELECT owner FROM trips")}
+        assert len(owners) == 1, owners  # one process drove the floor
+        holder = cluster.floor_holder_pid(plan_id)
+        assert holder in (first.process.pid, second.process.pid)  # type: ignore[union-attr]
+        assert owners.pop().split(":")[1] == str(holder)
+        for trip_id in trips:
+            assert _assert_telemetry_whole(cluster, trip_id) > 0
+        # A stop and a cancel asked of the process that does not drive the floor reach the one that does.
+        other = two if holder == first.process.pid else one  # type: ignore[union-attr]
+        cancelled = _send(other, chairs[1], (4.5, -1.2))
+        _until(other, cancelled, {"running"})
+        answer = other.post(f"/trips/{cancelled}/cancel", headers=CAREGIVER)
+        assert answer.status_code == 200, answer.text
+        assert answer.json()["status"] == "cancelled"
+        stopped = _send(other, chairs[0], (1.5, -1.5))
+        _until(other, stopped, {"running"})
+        answer = other.post(f"/chairs/{chairs[0]}/stop", json={"reason": "rider asked"}, headers=CAREGIVER)
+        assert answer.status_code == 200 and answer.json()["status"] == "stopped", answer.text
+        ended = _until(other, stopped, FINAL, timeout_s=5.0)
+        assert ended["status"] == "cancelled" and "rider asked" in ended["reason"]
+        poses = [_trip(one, stopped)["pose"]["x"]]
+        time.sleep(0.5)
+        poses.append(_trip(one, stopped)["pose"]["x"])
+        assert poses[0] == pytest.approx(poses[1], abs=1e-6)  # it does not drive on
+    assert first.terminate() and second.terminate()
+
+
+def test_kill_9_of_the_floors_owner_the_other_takes_the_floor_within_the_lease(cluster: Cluster) -> None:
+    first = cluster.start("first")
+    second = cluster.start("second")
+    with httpx.Client(base_url=first.url, timeout=10.0) as one, httpx.Client(base_url=second.url, timeout=10.0) as two:
+        plan_id, chairs = _setup(one)
+        trip_id = _send(one, chairs[0])
+        _until(one, trip_id, {"running"})
+        owner_pid = cluster.floor_holder_pid(plan_id)
+        owner, survivor, survivor_http = ((first, second, two) if owner_pid == first.process.pid  # type: ignore[union-attr]
+                                          else (second, first, one))
+        time.sleep(0.6)  # a few telemetry batches
+        # Frozen, not dead (a stalled host): nobody on this host can tell, so the lease is waited out.
+        os.kill(owner.process.pid, signal.SIGSTOP)  # type: ignore[union-attr]
+        frozen_at = time.monotonic()
+        samples_at_freeze = _assert_telemetry_whole(cluster, trip_id)
+        ended = _until(survivor_http, trip_id, FINAL, timeout_s=LEASE_S + 5.0)
+        took_s = time.monotonic() - frozen_at
+        assert ended["status"] == "interrupted", ended
+        assert "stopped while the trip was running" in ended["reason"]
+        assert "lease on the floor lapsed" in ended["reason"]
+        assert took_s <= LEASE_S + 1.0 + 0.5, f"took {took_s:.2f} s"  # lease + 1 s (+ this test's polling)
+        assert cluster.floor_holder_pid(plan_id) == survivor.process.pid  # type: ignore[union-attr]
+        chair = survivor_http.get(f"/chairs/{chairs[0]}", headers=VIEWER).json()
+        assert chair["status"] == "stopped"  # a caregiver checks the rider; never driven on silently
+        assert _assert_telemetry_whole(cluster, trip_id) == samples_at_freeze  # all there, nothing after
+
+        # The frozen process wakes: it has lost the floor and must not drive or write for it any more.
+        os.kill(owner.process.pid, signal.SIGCONT)  # type: ignore[union-attr]
+        new_trip = _send(survivor_http, chairs[2], "Porch")
+        assert _until(survivor_http, new_trip, FINAL)["status"] == "succeeded"
+        time.sleep(1.0)
+        assert _trip(survivor_http, trip_id)["status"] == "interrupted"
+        assert _assert_telemetry_whole(cluster, trip_id) == samples_at_freeze
+        owners = {row[0] for row in cluster.sql("SELECT owner FROM trips WHERE id = :id", {"id": new_trip})}
+        assert owners == {cluster.sql("SELECT holder FROM floor_leases")[0][0]}
+
+        # kill -9 of the new owner: the first process (alive again) takes the floor back.
+        survivor.kill()
+        owner_http = one if owner is first else two
+        again = _send(owner_http, chairs[1], (4.5, -1.2))
+        assert _until(owner_http, again, FINAL, timeout_s=LEASE_S + 40.0)["status"] == "succeeded"
+
+
+def test_sigterm_hands_the_floor_over_without_interrupting_queued_trips(cluster: Cluster) -> None:
+    # One chair at a time on the first process: the second trip waits (queued, its chair never moved).
+    # Slow chairs on the first process, so that the moving one is still moving when it is told to stop.
+    first = cluster.start("first", WHEELCHAIR_NAV_MAX_DRIVING_CHAIRS="1", WHEELCHAIR_NAV_TIME_SCALE="2")
+    with httpx.Client(base_url=first.url, timeout=10.0) as one:
+        plan_id, chairs = _setup(one)
+        moving = _send(one, chairs[0])
+        _until(one, moving, {"running"})
+        waiting = _send(one, chairs[2], "Porch")
+        _wait_for("the second trip to wait for capacity",
+                  lambda: "control capacity" in (_trip(one, waiting)["waiting_for"] or ""), 10.0)
+        second = cluster.start("second")
+        handed_at = time.monotonic()
+        assert first.terminate()
+    with httpx.Client(base_url=second.url, timeout=10.0) as two:
+        interrupted = _trip(two, moving)
+        assert interrupted["status"] == "interrupted" and "shut down" in interrupted["reason"]  # it was moving
+        running = _until(two, waiting, {"running"} | FINAL, timeout_s=15.0)
+        assert running["status"] == "running", running  # handed over, not interrupted
+        assert time.monotonic() - handed_at < LEASE_S + 10.0
+        assert cluster.floor_holder_pid(plan_id) == second.process.pid  # type: ignore[union-attr]
+        assert _until(two, waiting, FINAL)["status"] == "succeeded"
+        assert _assert_telemetry_whole(cluster, waiting) > 0
+
+
+def test_routine_occurrences_fire_exactly_once_across_a_fail_over(cluster: Cluster) -> None:
+    env = {"WHEELCHAIR_NAV_ROUTINE_RETRY_S": "0.5", "WHEELCHAIR_NAV_ROUTINE_GRACE_S": "4",
+           "WHEELCHAIR_NAV_ROUTINE_LEAD_S": "0", "WHEELCHAIR_NAV_ARRIVE_BY_MARGIN_S": "0.5"}
+    first = cluster.start("first", **env)
+    second = cluster.start("second", **env)
+    count = 200
+    with httpx.Client(base_url=first.url, timeout=20.0) as one, httpx.Client(base_url=second.url, timeout=20.0) as two:
+        # A hall with a chair per routine (a chair has one routine a minute: a second is a duplicate), all
+        # but three stopped: their occurrences are missed ("chair stopped"), recorded once each; the three
+        # idle ones make real trips.
+        hall = {"name": "Hall", "units": "m", "obstacles": [], "walls": [],
+                "destinations": [{"name": "West", "x": 0.0, "y": 0.0}, {"name": "East", "x": 30.0, "y": 20.0}],
+                "chair": {"wheelbase": 0.56, "wheel_radius": 0.17, "eta": 0.30, "max_wheel_speed": 5.0}}
+        plan = one.post("/floorplans", json=hall, headers=CAREGIVER)
+        assert plan.status_code == 201, plan.text
+        chairs = []
+        for index in range(count):
+            pose = {"x": 2.0 + 1.25 * (index % 20), "y": 2.0 + 1.25 * (index // 20), "theta": 0.0}
+            body = {"name": f"chair-{index}", "floorplan_id": plan.json()["id"], "pose": pose}
+            made = one.post("/chairs", json=body, headers=CAREGIVER)
+            assert made.status_code == 201, made.text
+            chairs.append(made.json()["id"])
+            if index >= 3:
+                assert one.post(f"/chairs/{chairs[-1]}/stop", headers=CAREGIVER).status_code == 200
+        leader_pid = int(cluster.sql("SELECT holder FROM scheduler_lease WHERE name = 'routines'")[0][0].split(":")[1])
+        leader, survivor = (first, two) if leader_pid == first.process.pid else (second, one)  # type: ignore[union-attr]
+        routine_ids = []
+        created = time.monotonic()
+        for index, chair_id in enumerate(chairs):  # each due 4 s after it is made: firing spans the creation
+            when = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=4)
+            destination = ("East", "West")[index % 2] if index < 3 else "East"
+            body = {"chair_id": chair_id, "destination": destination, "schedule": {"at": when.isoformat()},
+                    "mode": "depart_at", "label": f"r{index}"}
+            response = survivor.post("/routines", json=body, headers=CAREGIVER)
+            assert response.status_code == 201, response.text
+            routine_ids.append(response.json()["id"])
+            if index == count // 2:
+                half_at = time.monotonic()
+        time.sleep(max(0.0, half_at + 4.5 - time.monotonic()))
+        leader.kill()  # mid-way through the firing
+        killed_after_s = time.monotonic() - created
+        _wait_for("every occurrence settled", lambda: len(cluster.sql(
+            "SELECT DISTINCT routine_id FROM routine_occurrences WHERE status NOT IN ('pending', 'waiting')"))
+            == count, timeout_s=90.0)
+        occurrences = cluster.sql("SELECT routine_id, status, reason, trip_id FROM routine_occurrences")
+        assert sorted(row[0] for row in occurrences) == sorted(routine_ids), killed_after_s  # none doubled or lost
+        for routine_id, status, reason, trip_id in occurrences:
+            assert (status == "started") == (trip_id is not None), (routine_id, status, reason)
+            assert status in ("started", "missed"), (routine_id, status)
+            assert status == "started" or reason, (routine_id, status)  # a missed one says why
+        assert sum(row[1] == "started" for row in occurrences) >= 1
+        trips_per_routine = cluster.sql("SELECT routine_id, count(*) FROM trips WHERE routine_id IS NOT NULL "
+                                        "GROUP BY routine_id")
+        assert all(n == 1 for _, n in trips_per_routine)
+        holder = cluster.sql("SELECT holder FROM scheduler_lease WHERE name = 'routines'")[0][0]
+        assert int(holder.split(":")[1]) != leader_pid  # the survivor fired the rest

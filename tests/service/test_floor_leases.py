@@ -1,0 +1,108 @@
+"""Floor leases on a session with a controlled clock: who may drive a floor, and what taking it ends."""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+
+from service.app import create_app
+from service.chairs.models import ChairRecord
+from service.cluster import leases
+from service.db import make_engine, make_session_factory, unit_of_work
+from service.settings import Settings
+from service.trips.models import TripRecord
+
+from .conftest import CAREGIVER, corridor_plan, make_settings, run_sql
+
+T0 = dt.datetime(2026, 12, 15, 12, 0, tzinfo=dt.UTC)
+LEASE_S = 3.0
+
+
+def _floor_with_chairs(tmp_path: Path) -> tuple[Settings, int, list[int]]:
+    """A plan and three chairs, written by the real app (which then shuts down and releases its leases)."""
+    settings = make_settings(tmp_path / "leases.db")
+    with TestClient(create_app(settings)) as client:
+        plan_id = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
+        chairs = [client.post("/chairs", json={"name": f"c{i}", "floorplan_id": plan_id,
+                                               "pose": {"x": 0.0, "y": 1.5 * i - 1.5}}, headers=CAREGIVER).json()["id"]
+                  for i in range(3)]
+    return settings, plan_id, chairs
+
+
+def test_one_holder_at_a_time_until_the_lease_lapses(tmp_path: Path) -> None:
+    settings, plan_id, _ = _floor_with_chairs(tmp_path)
+    sessions = make_session_factory(make_engine(settings))
+    with unit_of_work(sessions) as session:
+        assert leases.try_take_floor(session, plan_id, "a:1:x", T0, LEASE_S)[0]
+    with unit_of_work(sessions) as session:
+        taken, holder, how = leases.try_take_floor(session, plan_id, "b:2:y", T0 + dt.timedelta(seconds=2), LEASE_S)
+        assert (taken, holder, how) == (False, "a:1:x", "held")
+        assert leases.renew_floors(session, "a:1:x", T0 + dt.timedelta(seconds=2), LEASE_S) == {plan_id}
+    with unit_of_work(sessions) as session:  # renewed at 2 s: still held at 4 s
+        assert not leases.try_take_floor(session, plan_id, "b:2:y", T0 + dt.timedelta(seconds=4), LEASE_S)[0]
+    with unit_of_work(sessions) as session:  # lapsed at 5 s
+        taken, holder, how = leases.try_take_floor(session, plan_id, "b:2:y", T0 + dt.timedelta(seconds=5.1), LEASE_S)
+        assert (taken, holder, how) == (True, "a:1:x", "its lease on the floor lapsed")
+        # The old holder's renewal finds nothing to renew: it has lost the floor.
+        assert leases.renew_floors(session, "a:1:x", T0 + dt.timedelta(seconds=5.2), LEASE_S) == set()
+    with unit_of_work(sessions) as session:
+        assert leases.release_floors(session, "b:2:y") == [plan_id]
+        assert leases.lease_of(session, plan_id) == (None, None)
+        assert leases.try_take_floor(session, plan_id, "a:1:x", T0 + dt.timedelta(seconds=6), LEASE_S)[:2] == (
+            True, None)
+        handovers = session.scalar(select(leases.FloorLeaseRecord.handovers))
+        assert handovers == 2
+
+
+def test_a_dead_process_on_this_host_is_not_waited_out(tmp_path: Path) -> None:
+    settings, plan_id, _ = _floor_with_chairs(tmp_path)
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    dead = f"{socket.gethostname()}:{gone.pid}:dead"
+    alive = f"{socket.gethostname()}:{os.getppid()}:alive"
+    assert leases.holder_is_dead_here(dead) and not leases.holder_is_dead_here(alive)
+    assert not leases.holder_is_dead_here(f"elsewhere:{gone.pid}:x")  # another host: judged by its lease
+    sessions = make_session_factory(make_engine(settings))
+    with unit_of_work(sessions) as session:
+        assert leases.try_take_floor(session, plan_id, dead, T0, LEASE_S)[0]
+    with unit_of_work(sessions) as session:
+        taken, _, how = leases.try_take_floor(session, plan_id, "b:2:y", T0 + dt.timedelta(seconds=1), LEASE_S)
+        assert taken and how == "its process no longer exists on this host"
+
+
+def test_taking_a_floor_interrupts_the_old_owners_running_trips_and_takes_its_queued_ones(tmp_path: Path) -> None:
+    settings, plan_id, chairs = _floor_with_chairs(tmp_path)
+    for chair_id, status, owner in ((chairs[0], "running", "old:1:a"), (chairs[1], "queued", "old:1:a"),
+                                    (chairs[2], "queued", None)):
+        run_sql(settings, "UPDATE chairs SET status = 'busy' WHERE id = :id", {"id": chair_id})
+        run_sql(settings,
+                "INSERT INTO trips (chair_id, floorplan_id, goal_x, goal_y, status, source, progress, "
+                "distance_travelled, ticks, late_ticks, created_at, wait_for_spot, waited_s, goal_pending, "
+                "telemetry_shed, owner) VALUES (:chair, :plan, 6, 0, :status, 'adhoc', 0, 0, 0, 0, :created, "
+                "false, 0, false, 0, :owner)",
+                {"chair": chair_id, "plan": plan_id, "status": status, "created": T0.replace(tzinfo=None),
+                 "owner": owner})
+    sessions = make_session_factory(make_engine(settings))
+    with unit_of_work(sessions) as session:
+        assert leases.floors_with_work(session) == {plan_id}
+        done = leases.take_over(session, plan_id, "new:2:b", "old:1:a", T0, "its lease on the floor lapsed")
+    with unit_of_work(sessions) as session:
+        trips = {t.chair_id: t for t in session.scalars(select(TripRecord))}
+        chair_rows = {c.id: c for c in session.scalars(select(ChairRecord))}
+        assert len(done.interrupted) == 1 and len(done.requeued) == 1
+        running = trips[chairs[0]]
+        assert running.status == "interrupted" and "stopped while the trip was running" in running.reason
+        assert "old:1:a" in running.reason and "new:2:b" in running.reason
+        assert chair_rows[chairs[0]].status == "stopped"  # a caregiver checks the rider
+        # Queued ones never moved: the new owner starts them, oldest first.
+        assert trips[chairs[1]].status == "queued" and trips[chairs[1]].owner is None
+        assert trips[chairs[2]].status == "queued"
+        assert chair_rows[chairs[1]].status == "busy" and chair_rows[chairs[2]].status == "busy"
+        assert [row[1] for row in leases.unowned_queued_trips(session, {plan_id})] == [chairs[1], chairs[2]]
