@@ -155,10 +155,12 @@ def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None
                                    m[0].protective_radius).min() < RELEVANT_GAP_M + MOVER_SLACK_M]
         if movers and len(movers) <= job.max_crowd:
             standing = [p for p in job.parked if all(p[1][:2] != m[2] for m in movers)]
+            # Ranked as live: every moving chair set off before this trip, so it goes first where they meet.
             crowd = simulate_fleet(
                 scene, [(job.geometry, job.start, job.goal)] + [(g, pose, goal) for g, pose, goal, _ in movers],
                 gains, headings=[job.heading] + [heading for *_, heading in movers], parked=standing, dt=job.dt,
                 settings=job.settings, routing=job.routing, routers=routers, record=False,
+                priorities=[LAST_PRIORITY] + [MOVER_PRIORITY] * len(movers),
                 stop=lambda: "ETA run cut short" if stop() is not None else None)
             if crowd.chairs[0].arrived:
                 eta = max(eta, crowd.chairs[0].time_s)
@@ -167,6 +169,13 @@ def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None
 
 #: Extra distance (m) a moving chair's straight way is given for the bends of its real route.
 MOVER_SLACK_M = 2.0
+#: Ranks in the ETA run (planner.fleet: the smaller `priority` goes first where chairs meet, ties to the earlier
+#: start). Live, the runner gives routines 0 and ad-hoc trips 1, ties going to the earlier start: every moving
+#: chair started before this trip, so each ranks before it unless this trip is a routine and that one ad hoc
+#: (the pre-flight is not told which: then its ETA errs long). The simulation starts all chairs at once, so
+#: this trip's chair is ranked after every moving chair explicitly; the moving chairs tie, in listed order.
+LAST_PRIORITY = 2.0
+MOVER_PRIORITY = 0.0
 
 
 #: The cancel flags of a pool's jobs, one byte per slot, shared with its worker processes (set there by the

@@ -6,11 +6,12 @@ import copy
 import json
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
 
-from floorplans import FloorPlanError, parse_plan
+from floorplans import FloorPlanError, load_plan, parse_plan
 
 
 def valid_plan() -> dict[str, Any]:
@@ -188,6 +189,25 @@ INVALID_CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
         "destinations[2]",
         "inside walls[0] ('south wall')",
     ),
+    (
+        "spot inside an obstacle",
+        setter("destinations", 0, "spots", value=[{"x": 2.5, "y": 2.5}, {"x": 5.1, "y": 4.9, "theta": 0.0}]),
+        "destinations[0].spots[1]",
+        "spot 1 (5.1, 4.9) of 'dining room' is inside obstacles[3] ('table') at (5, 5) radius 0.5",
+    ),
+    (
+        "spot inside a wall",
+        setter("destinations", 1, "spots", value=[{"x": 8.0, "y": 8.0}, {"x": 9.97, "y": 6.0}]),
+        "destinations[1].spots[1]",
+        "spot 1 (9.97, 6) of 'lounge' is inside walls[1] from (10, -3) to (10, 10) thickness 0.15",
+    ),
+    (
+        "two spots of a destination closer than 2 r_w",
+        setter("destinations", 0, "spots", value=[{"x": 2.5, "y": 2.5}, {"x": 3.2, "y": 2.5}]),
+        "destinations[0].spots[1]",
+        "spot 1 (3.2, 2.5) of 'dining room' is 0.7 from spot 0 (2.5, 2.5) of 'dining room'; two parked chairs "
+        "of the plan's size need at least 2 r_w = 1.06",
+    ),
     ("zero wheelbase", setter("chair", "wheelbase", value=0.0), "chair.wheelbase", "must be >="),
     (
         "negative wheel radius",
@@ -323,6 +343,64 @@ def test_a_destination_inside_a_disk_and_a_wall_gets_both_issues() -> None:
     messages = [message for path, message in caught.value.issues if path == "destinations[2]"]
     assert len(messages) == 2
     assert "inside obstacles[4] ('radiator')" in messages[0] and "inside walls[1]" in messages[1]
+
+
+def test_spots_of_two_destinations_closer_than_2_r_w_are_refused_naming_the_later_spot() -> None:
+    data = valid_plan()
+    data["destinations"][0]["spots"] = [{"x": 2.5, "y": 2.5}]
+    data["destinations"][2]["spots"] = [{"x": -3.0, "y": 3.0}, {"x": 2.5, "y": 1.7}]
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    assert caught.value.issues == [
+        (
+            "destinations[2].spots[1]",
+            "spot 1 (2.5, 1.7) of 'tea room' is 0.8 from spot 0 (2.5, 2.5) of 'dining room'; two parked chairs of the "
+            "plan's size need at least 2 r_w = 1.06",
+        )
+    ]
+
+
+def test_spots_just_over_2_r_w_apart_are_allowed() -> None:
+    # The plan's chair: r_w = hypot(0.56 / 2, 0.28 + 0.17) ≈ 0.530 m, so 2 r_w ≈ 1.060 m.
+    data = valid_plan()
+    data["destinations"][0]["spots"] = [{"x": 2.5, "y": 2.5}, {"x": 3.57, "y": 2.5}, {"x": 2.5, "y": 1.43}]
+    assert len(parse_plan(data).destination("dining room").spot_poses()) == 3
+    data["destinations"][0]["spots"][1]["x"] = 3.55  # 1.05 m: two chairs parked there would overlap
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    assert caught.value.paths == ["destinations[0].spots[1]"]
+
+
+def test_spacing_follows_the_plans_chair() -> None:
+    # Spots 1.2 m apart suit the plan's 0.53 m chair, not a chair of r_w ≈ 0.81 m made the plan's default.
+    data = valid_plan()
+    data["destinations"][0]["spots"] = [{"x": 2.5, "y": 2.5}, {"x": 3.7, "y": 2.5}]
+    assert parse_plan(data).destination("dining room").spots is not None
+    data["chair"] = {"wheelbase": 0.8, "wheel_radius": 0.2, "eta": 0.5, "max_wheel_speed": 4.0}
+    with pytest.raises(FloorPlanError) as caught:
+        parse_plan(data)
+    assert caught.value.paths == ["destinations[0].spots[1]"]
+    assert "need at least 2 r_w = 1.61" in str(caught.value)
+
+
+def test_bad_spots_in_a_plan_file_are_refused_by_the_loader_naming_each_spot(tmp_path: Path) -> None:
+    data = valid_plan()
+    data["destinations"][1]["spots"] = [
+        {"x": 8.0, "y": 8.0, "theta": 0.0},
+        {"x": 5.2, "y": 5.1, "theta": 1.57},  # on the table
+        {"x": 8.5, "y": 8.0},  # 0.5 m from spot 0
+    ]
+    path = tmp_path / "bad_spots.json"
+    path.write_text(json.dumps(data), encoding="utf-8")
+    with pytest.raises(FloorPlanError) as caught:
+        load_plan(path)
+    error = caught.value
+    assert error.source == str(path)
+    assert error.paths == ["destinations[1].spots[1]", "destinations[1].spots[2]"]
+    text = str(error)
+    assert f"invalid floor plan {path} (2 problems)" in text
+    assert "destinations[1].spots[1]: spot 1 (5.2, 5.1) of 'lounge' is inside obstacles[3] ('table')" in text
+    assert "destinations[1].spots[2]: spot 2 (8.5, 8) of 'lounge' is 0.5 from spot 0 (8, 8) of 'lounge'" in text
 
 
 def test_root_must_be_an_object() -> None:

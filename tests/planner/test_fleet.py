@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -35,6 +36,7 @@ CARE_CHAIR = plan_chair(CARE_HOME)
 assert CARE_CHAIR is not None
 ENDED = {Status.ARRIVED, Status.STALLED, Status.TIMEOUT, Status.REJECTED}
 DRIVING = 1  # phase code of a row driven by LbCS (planner.fleet.PHASE_CODES)
+WAITING = 2  # phase code of a row spent waiting for another chair (or on the way to where it waits)
 
 
 def room(width: float, depth: float, extra_walls: list[list[float]] = ()) -> list[list[float]]:
@@ -118,6 +120,40 @@ def floors(draw: st.DrawFn) -> tuple[Scene, list[ChairGeometry], list[tuple], li
     return scene, chairs, starts, goals, headings
 
 
+NAMED_CHAIR = re.compile(r"\bchair (\d+)\b")
+
+
+def waiting_cycle_at_timeouts(result) -> list[str]:
+    """Traffic timeouts that only ended a waiting cycle: at the instant a chair gave up for traffic, follow whom
+    it waited for, whom that chair waited for then, and so on (each wait's reason names the chair). The chain
+    must end at a chair that was not waiting — parked, or driving — and never come back round: a ring of chairs
+    each waiting for the next is a deadlock the coordinator must break itself, not the wait limit."""
+    problems = []
+    for index, run in enumerate(result.chairs):
+        if not run.traffic_timeout:
+            continue
+        at = run.time_s
+        chain, said = [index], [run.reason]
+        named = NAMED_CHAIR.search(run.reason.partition(": ")[2])
+        while named is not None:
+            other = int(named.group(1))
+            if other in chain:
+                ring = " → ".join(f"chair {k}" for k in [*chain, other])
+                problems.append(f"chair {index} timed out at {at:g} s, ending a waiting cycle {ring} ("
+                                + "; ".join(f"chair {k}: {text}" for k, text in zip(chain, said, strict=True)) + ")")
+                break
+            chain.append(other)
+            them = result.chairs[other]
+            if them.time_s < at - 1e-9:
+                break  # its trip had ended: it stood parked, and a parked chair waits for nobody
+            covering = [w for w in them.waits if w.start_s - 1e-9 <= at <= w.end_s + 1e-9]
+            if not covering:
+                break  # not waiting: it was driving
+            said.append(covering[-1].reason)
+            named = NAMED_CHAIR.search(covering[-1].reason)
+    return problems
+
+
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
                                                                   HealthCheck.data_too_large])
 @given(floor=floors(), dt=st.sampled_from([0.05, 0.1, 0.25]))
@@ -132,6 +168,10 @@ def test_random_floors_keep_chairs_apart_and_every_chair_ends(floor, dt: float) 
     for run, heading in zip(result.chairs, headings, strict=True):
         if run.status is Status.ARRIVED and heading is not None:
             assert abs(math.remainder(run.final_pose[2] - heading, 2 * math.pi)) <= math.radians(5.0) + 1e-9
+    # Not asserted here yet: that no traffic timeout ends a ring of chairs waiting for each other
+    # (``waiting_cycle_at_timeouts``). About 1 example in 700 still finds one — the open bug pinned by
+    # test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the_wait_limit — and a
+    # randomly failing suite blocks every change; the check joins this test when that bug is fixed.
 
 
 # ----- named cases ----------------------------------------------------------------------------------------
@@ -148,6 +188,24 @@ def run_named(scene: Scene, rows, **kwargs):
     return result
 
 
+def assert_waited_before_the_passage(scene: Scene, result, chairs: list[ChairGeometry]) -> None:
+    """The one chair that waited did so outside the one-way passage (the fleet's PassageMap of the floor):
+    at no tick of its wait, on its way to where it waits included, was its centre in a narrow place, and
+    where it waited kept its disk clear of every point at which the other chair drove through the passage."""
+    (waiter,) = [k for k, run in enumerate(result.chairs) if run.waits]
+    (other,) = [k for k in range(len(chairs)) if k != waiter]
+    passages = Fleet(scene, Gains()).passages(chairs[waiter].protective_radius)
+    rows = result.chairs[waiter].trace
+    waiting = rows[rows[:, 9] == WAITING]
+    assert len(waiting), "the wait is in the trace"
+    assert not passages.narrow_along(waiting[:, 1:3]).any(), "it waits before the passage, not inside it"
+    driven = result.chairs[other].trace[:, 1:3]
+    through = driven[passages.narrow_along(driven)]
+    assert len(through), "the other chair drove through the passage"
+    gap = np.hypot(waiting[:, None, 0] - through[None, :, 0], waiting[:, None, 1] - through[None, :, 1]).min()
+    assert gap > chairs[waiter].protective_radius + chairs[other].protective_radius, gap
+
+
 def test_head_on_in_a_corridor_one_chair_wide() -> None:
     # Two rooms joined by a corridor 1.4 m wide and 6 m long: two chairs cannot pass in it.
     corridor = [[4, 0, 4, 3.3, 0.12, 0.01], [4, 4.7, 4, 8, 0.12, 0.01], [10, 0, 10, 3.3, 0.12, 0.01],
@@ -160,6 +218,7 @@ def test_head_on_in_a_corridor_one_chair_wide() -> None:
     assert len(waited) == 1, "one chair waits for the other, outside the corridor"
     assert "waiting for chair" in waited[0].waits[0].reason
     assert "corridor wall" in waited[0].waits[0].reason
+    assert_waited_before_the_passage(scene, result, [CHAIR, CHAIR])
 
 
 def test_two_chairs_through_one_doorway_in_opposite_directions() -> None:
@@ -168,6 +227,7 @@ def test_two_chairs_through_one_doorway_in_opposite_directions() -> None:
     result = run_named(scene, [(CHAIR, (2.0, 4.0, 0.0), (10.0, 4.0)), (CHAIR, (10.0, 4.3, math.pi), (2.0, 4.0))])
     assert all(run.arrived for run in result.chairs)
     assert sum(1 for run in result.chairs if run.waited_s > 0) == 1
+    assert_waited_before_the_passage(scene, result, [CHAIR, CHAIR])
 
 
 @pytest.mark.parametrize("leaver_priority", [0.0, 1.0])
@@ -181,6 +241,25 @@ def test_two_chairs_swap_places_through_a_doorway_whoever_has_priority(leaver_pr
                        priorities=[leaver_priority, 1.0 - leaver_priority])
     assert [run.status for run in result.chairs] == [Status.ARRIVED, Status.ARRIVED], \
         [run.reason for run in result.chairs]
+
+
+@pytest.mark.xfail(strict=True, reason="open bug (found by the property test above): a chair asked to make way "
+                   "that has no way out is asked again every retry, and the chair it makes way for waits for it until "
+                   "the traffic wait limit; _break_cycles leaves make-way waits out of its rings")
+def test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the_wait_limit() -> None:
+    # Hypothesis's example, four of its six chairs: chair 2 parks at its goal by the west wall; chair 3 (bound
+    # north past it) and chair 1 (bound for a point beside it) meet there. Chair 1 has the right of way and asks
+    # chair 3 to make way; hemmed in by the wall, chair 2 and chair 1 itself, chair 3 cannot, and each waits for
+    # the other until chair 1 gives up at the wait limit (60 s).
+    walls = room(10.0, 8.0, [[5.0, 0.0, 5.0, 1.5, 0.12, 0.01], [5.0, 2.9, 5.0, 8.0, 0.12, 0.01]])
+    scene = Scene.from_arrays([4.5786, 2.2575, 8.0], [1.2151, 2.1611, 5.1527], [0.2, 0.1855, 0.2231], [0.01],
+                              walls=walls)
+    small = ChairGeometry(wheelbase=0.5, wheel_radius=0.15, eta=0.25, max_wheel_speed=5.0)
+    rows = [(CHAIR, (0.8, 6.0, 0.0), (6.0, 6.0)), (small, (3.4, 6.0, 0.0), (0.8, 3.4)),
+            (CHAIR, (2.1, 4.7, -1.906), (0.8, 4.7)), (small, (2.1, 3.4, 0.1168), (0.8, 7.3))]
+    result = run_named(scene, rows, headings=[None, 1.6059, None, -1.4341], dt=0.25,
+                       settings=FleetSettings(traffic_wait_s=60.0), max_time=400.0)
+    assert waiting_cycle_at_timeouts(result) == []
 
 
 def test_head_on_in_the_open_the_chairs_pass_each_other() -> None:

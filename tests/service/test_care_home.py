@@ -9,6 +9,7 @@ from fastapi.testclient import TestClient
 
 from floorplans import load_plan
 from service.app import create_app
+from service.demo import DEMO_CHAIRS
 from service.planning import ChairSize, position_clearance_problem
 
 from .conftest import CAREGIVER, VIEWER, make_settings, navigate, wait_for_trip
@@ -43,3 +44,43 @@ def test_bedroom_to_dining_room_keeps_clear_of_every_obstacle(tmp_path: Path) ->
     assert touching == []
     limit = plan.chair.max_wheel_speed + 1e-9
     assert all(abs(s["v_right"]) <= limit and abs(s["v_left"]) <= limit for s in samples)
+
+
+def test_the_shipped_care_home_has_spots_for_its_tables_rooms_and_chairs() -> None:
+    # Issue 9: at least 8 places at the dining-room tables, 6 in the lounge, exactly 1 per bedroom, and a parking
+    # area by the nurse station with a place for every chair the home ships with (the demo's).
+    plan = load_plan("care_home")
+    assert plan.chair is not None
+    r_w = plan.chair.protective_radius
+
+    def spots(name: str) -> list[tuple[float, float, float | None]]:
+        destination = plan.destination(name)
+        assert destination.spots is not None, name  # listed, not just the destination's point
+        return destination.spot_poses()
+
+    dining = spots("dining room")
+    assert len(dining) >= 8
+    tables = [
+        o
+        for o in plan.obstacles
+        if o.label is not None and o.label.startswith("dining table") and not o.label.endswith("chair")
+    ]
+    assert len(tables) == 4
+    for x, y, theta in dining:  # each at a table, facing it
+        table = min(tables, key=lambda o: math.dist((o.x, o.y), (x, y)))
+        assert math.dist((table.x, table.y), (x, y)) < table.radius + r_w + 0.6, (x, y)
+        assert theta is not None
+        assert abs(math.remainder(math.atan2(table.y - y, table.x - x) - theta, 2 * math.pi)) < math.radians(10)
+    assert len(spots("lounge")) == 6
+    bedrooms = [d for d in plan.destinations if d.name.startswith("bedroom ")]
+    assert len(bedrooms) == 6
+    assert [len(spots(d.name)) for d in bedrooms] == [1] * 6
+    park = spots("chair park")
+    assert len(park) >= len(DEMO_CHAIRS)
+    # Near the nurse station: in the bay beyond its east wall, within a few metres of its desk.
+    nurse = plan.destination("nurse station")
+    [east_wall] = [w for w in plan.walls if w.label == "nurse station wall" and w.x1 == w.x2]
+    assert east_wall.x1 > nurse.x
+    for x, y, _ in park:
+        assert x > east_wall.x1 and min(east_wall.y1, east_wall.y2) < y < max(east_wall.y1, east_wall.y2), (x, y)
+        assert math.dist((x, y), (nurse.x, nurse.y)) < 9.0

@@ -126,6 +126,21 @@ def test_head_on_in_the_bedroom_corridor_one_waits_with_a_reason(server: LiveSer
             assert abs(math.remainder(trip["pose"]["theta"] - trip["spot"]["theta"], 2 * math.pi)) <= math.radians(5)
 
 
+def test_two_chairs_through_the_dining_room_door_in_opposite_directions(server: LiveServer) -> None:
+    # The double door between the dining room and the hall (1.8 m at x = 14) is too narrow for two chairs side by
+    # side: one chair leaves the dining room through it while the other comes in from the hall.
+    with httpx.Client(base_url=server.url, timeout=10.0) as http:
+        one, two = _chairs(http, [(12.0, 6.0, 0.0), (16.5, 6.3, math.pi)])
+        trip_ids = _send_all(http, [(one, {"x": 17.8, "y": 6.0}), (two, {"x": 10.8, "y": 6.3})])
+        trips, seen = _follow(http, trip_ids)
+        assert [t["status"] for t in trips] == ["succeeded", "succeeded"], [t["reason"] for t in trips]
+        assert any(text.startswith("waiting for chair") and "dining room wall" in text for text in seen), seen
+        assert max(t["waited_s"] for t in trips) > 0
+        assert _closest_approach(http, trips) > 2 * R_W
+        for trip, (x, y) in zip(trips, ((17.8, 6.0), (10.8, 6.3)), strict=True):
+            assert math.hypot(trip["pose"]["x"] - x, trip["pose"]["y"] - y) < 0.35
+
+
 def test_eight_chairs_from_the_park_to_the_dining_room_at_once(server: LiveServer) -> None:
     park = PLAN.destination("chair park").spot_poses()
     dining = PLAN.destination("dining room").spot_poses()

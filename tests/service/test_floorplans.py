@@ -76,6 +76,37 @@ def test_destination_inside_an_obstacle_is_422(client: TestClient) -> None:
     assert response.json()["detail"][0]["loc"] == ["body", "destinations", 0]
 
 
+def test_spots_inside_an_obstacle_or_too_close_together_are_422_naming_each_spot(client: TestClient) -> None:
+    plan = corridor_plan(
+        destinations=[
+            {"name": "Lounge", "x": 0.0, "y": 0.0, "spots": [{"x": 0.0, "y": 0.0}, {"x": 3.1, "y": 0.3}]},
+            {
+                "name": "Dining room",
+                "x": 6.0,
+                "y": 0.0,
+                "spots": [{"x": 6.0, "y": 0.0, "theta": 0.0}, {"x": 6.0, "y": 0.8, "theta": 0.0}],
+            },
+        ]
+    )
+    response = client.post("/floorplans", json=plan, headers=CAREGIVER)
+    assert response.status_code == 422, response.text
+    detail = {tuple(d["loc"]): d["msg"] for d in response.json()["detail"]}
+    assert set(detail) == {("body", "destinations", 0, "spots", 1), ("body", "destinations", 1, "spots", 1)}
+    assert (
+        "spot 1 (3.1, 0.3) of 'Lounge' is inside obstacles[0] ('armchair')"
+        in detail[("body", "destinations", 0, "spots", 1)]
+    )
+    # The plan's chair has r_w ≈ 0.547 m: two parked chairs need 1.09 m between the spots.
+    assert (
+        "spot 1 (6, 0.8) of 'Dining room' is 0.8 from spot 0 (6, 0) of 'Dining room'; two parked chairs of "
+        "the plan's size need at least 2 r_w = 1.09"
+    ) in detail[("body", "destinations", 1, "spots", 1)]
+    assert client.get("/floorplans", headers=VIEWER).json() == []  # nothing stored
+    plan["destinations"][0]["spots"][1] = {"x": 0.0, "y": 1.2}
+    plan["destinations"][1]["spots"][1]["y"] = 1.2
+    assert client.post("/floorplans", json=plan, headers=CAREGIVER).status_code == 201
+
+
 def test_destination_too_close_for_the_plans_chair_is_422(client: TestClient) -> None:
     # Armchair radius 0.5 m + chair radius 0.55 m: 0.9 m from its centre is outside the disk, yet too close.
     plan = corridor_plan(destinations=[{"name": "By the armchair", "x": 3.0, "y": 1.1}])
