@@ -64,7 +64,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     scheduler_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
     # Short busy timeout: a lease renewal stuck behind a write lock must not outlast the lease.
     ownership_engine = make_engine(settings, pool_size=2, pool_timeout_s=5.0,
-                                   busy_timeout_ms=int(settings.floor_lease_s * 1000 / 4))
+                                   busy_timeout_ms=int(settings.floor_lease * 1000 / 4))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

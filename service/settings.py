@@ -73,6 +73,12 @@ def parse_api_keys(raw: str) -> list[ApiKey]:
     return keys
 
 
+#: Floor lease on PostgreSQL (row locks: a long write elsewhere does not hold up the renewal), s.
+DEFAULT_FLOOR_LEASE_S = 3.0
+#: Floor lease on SQLite (one writer at a time: the renewal waits behind any long write), s.
+SQLITE_FLOOR_LEASE_S = 10.0
+
+
 class Settings(BaseSettings):
     """Everything configurable; each field is the environment variable without its prefix."""
 
@@ -229,13 +235,15 @@ class Settings(BaseSettings):
         "processes, retries)",
     )
 
-    floor_lease_s: float = Field(
-        default=3.0,
+    floor_lease_s: float | None = Field(
+        default=None,
         ge=0.5,
         le=60.0,
         description="seconds a process's lease on a floor (the right to drive its chairs) lasts unrenewed: "
         "after its owner dies another process takes the floor this long later (renewed every quarter of it; "
-        "an owner that could not renew it for three quarters stops driving the floor)",
+        "an owner that could not renew it for three quarters stops driving the floor). Default 3 s on "
+        "PostgreSQL; 10 s on SQLite, where one long write (storing a 5 MB plan: ~3 s) holds every other "
+        "writer, the renewal included, and a shorter lease would stop the chairs for it",
     )
     cluster_poll_s: float = Field(
         default=0.1,
@@ -265,6 +273,13 @@ class Settings(BaseSettings):
     @cached_property
     def parsed_api_keys(self) -> list[ApiKey]:
         return parse_api_keys(self.api_keys.get_secret_value())
+
+    @property
+    def floor_lease(self) -> float:
+        """``floor_lease_s``, or its default for the database in use."""
+        if self.floor_lease_s is not None:
+            return self.floor_lease_s
+        return SQLITE_FLOOR_LEASE_S if self.database_url.startswith("sqlite") else DEFAULT_FLOOR_LEASE_S
 
     @property
     def control_period_s(self) -> float:

@@ -62,7 +62,7 @@ REQUEST_WINDOW_S = 30.0
 class FloorOwnership:
     def __init__(self, settings: Settings, session_factory: sessionmaker[Session], runner: TripRunner) -> None:
         self.settings = settings
-        self.lease_s = settings.floor_lease_s
+        self.lease_s = settings.floor_lease
         self.poll_s = settings.cluster_poll_s
         self._session_factory = session_factory
         self.runner = runner

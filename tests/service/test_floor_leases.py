@@ -106,3 +106,11 @@ def test_taking_a_floor_interrupts_the_old_owners_running_trips_and_takes_its_qu
         assert trips[chairs[2]].status == "queued"
         assert chair_rows[chairs[1]].status == "busy" and chair_rows[chairs[2]].status == "busy"
         assert [row[1] for row in leases.unowned_queued_trips(session, {plan_id})] == [chairs[1], chairs[2]]
+
+
+def test_the_lease_defaults_to_3_s_on_postgresql_and_10_s_on_sqlite() -> None:
+    # On SQLite every writer waits behind the longest write (storing a 5 MB plan held the lock ~3 s): a 3 s lease
+    # there made the owner give its floor up, stopping every chair on it, for one big request.
+    assert Settings(database_url="postgresql+psycopg://u@h/d").floor_lease == 3.0
+    assert Settings(database_url="sqlite:///x.db").floor_lease == 10.0
+    assert Settings(database_url="sqlite:///x.db", floor_lease_s=2.0).floor_lease == 2.0
