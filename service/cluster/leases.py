@@ -83,12 +83,13 @@ def try_take_floor(session: Session, floorplan_id: int, holder: str, now: dt.dat
     expires = now + dt.timedelta(seconds=lease_s)
     if current == holder:
         return True, holder, "ours"
+    # A holder known dead is said so even when its lease has lapsed too (a restart slower than the lease).
     if current is None:
         how = "nobody held the floor"
-    elif expires_at is None or expires_at <= now:
-        how = "its lease on the floor lapsed"
     elif holder_is_dead_here(current):
         how = "its process no longer exists on this host"
+    elif expires_at is None or expires_at <= now:
+        how = "its lease on the floor lapsed"
     else:
         return False, current, "held"
     table = FloorLeaseRecord
@@ -209,19 +210,19 @@ def post_request(session: Session, floorplan_id: int, kind: str, sender: str, *,
     notify(session, f"request {floorplan_id}")
 
 
-def requests_since(session: Session, since: dt.datetime, floors: Iterable[int], sender: str
-                   ) -> list[ControlRequestRecord]:
-    """Requests for ``floors`` created since ``since`` by other processes, oldest first (the caller keeps
-    the ids it has handled: ids are not committed in order, so a window of time is read, not an id cursor)."""
-    floor_ids = list(floors)
-    if not floor_ids:
+def requests_since(session: Session, since: dict[int, dt.datetime], sender: str) -> list[ControlRequestRecord]:
+    """Requests by other processes for each floor of ``since`` created since its time, oldest first (the
+    caller keeps the ids it has handled: ids are not committed in order, so a window of time is read, not an
+    id cursor)."""
+    if not since:
         return []
     table = ControlRequestRecord
     rows = list(session.scalars(select(table).where(
-        table.created_at >= since, table.floorplan_id.in_(floor_ids), table.sender != sender).order_by(table.id)))
+        table.created_at >= min(since.values()), table.floorplan_id.in_(list(since)), table.sender != sender)
+        .order_by(table.id)))
     for row in rows:
         session.expunge(row)
-    return rows
+    return [row for row in rows if row.created_at >= since[row.floorplan_id]]
 
 
 def prune_requests(session: Session, now: dt.datetime) -> None:

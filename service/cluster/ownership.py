@@ -73,7 +73,10 @@ class FloorOwnership:
         self._thread = threading.Thread(target=self._run, name="floor-ownership", daemon=True)
         self._next_renew = 0.0
         self._handled: dict[int, float] = {}  # control request id → monotonic time handled
-        self._since = utcnow()
+        # When this process took each floor: a request posted before was for the previous owner, who acted
+        # on it or died (then taking the floor stopped its chairs) — replaying it could stop a chair since
+        # released.
+        self._taken_at: dict[int, dt.datetime] = {}
         self._last_prune = 0.0
         self._listener: Any = None
         self.takeovers_total = 0
@@ -136,8 +139,8 @@ class FloorOwnership:
                 # The floors are ours until the lease we just wrote lapses; stop driving a little before.
                 self.runner.set_floor_deadline(held, monotonic + SELF_FENCE_SHARE * self.lease_s)
                 for floorplan_id in lost:
-                    self.runner.drop_floor(floorplan_id, "this process lost its lease on the floor (another process "
-                                           "has it, or the database could not be reached)")
+                    self._taken_at.pop(floorplan_id, None)
+                    self.runner.drop_floor(floorplan_id)
                 self._next_renew = monotonic + RENEW_SHARE * self.lease_s
             for floorplan_id in sorted(leases.floors_with_work(session) - self.floors):
                 got, previous, how = leases.try_take_floor(session, floorplan_id, self.holder, now, self.lease_s)
@@ -145,6 +148,7 @@ class FloorOwnership:
                     taken.append(leases.take_over(session, floorplan_id, self.holder, previous, now, how))
         for takeover in taken:
             self.floors.add(takeover.floorplan_id)
+            self._taken_at[takeover.floorplan_id] = now
             self.takeovers_total += 1
             log.warning("took floor %s (previous owner %s): %d running trip(s) interrupted, %d queued taken on",
                         takeover.floorplan_id, takeover.previous_holder or "none", len(takeover.interrupted),
@@ -155,8 +159,9 @@ class FloorOwnership:
             return
         with unit_of_work(self._session_factory) as session:
             queued = leases.unowned_queued_trips(session, self.floors)
-            requests = leases.requests_since(session, now - dt.timedelta(seconds=REQUEST_WINDOW_S), self.floors,
-                                             self.holder)
+            window = now - dt.timedelta(seconds=REQUEST_WINDOW_S)
+            since = {floor: max(window, self._taken_at.get(floor, window)) for floor in self.floors}
+            requests = leases.requests_since(session, since, self.holder)
             if monotonic - self._last_prune > 60.0:
                 self._last_prune = monotonic
                 leases.prune_requests(session, now)

@@ -37,7 +37,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Coroutine
+from collections.abc import Awaitable, Callable, Coroutine
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -64,7 +64,7 @@ from service.drivers.registry import DriverRegistry
 from service.metrics import RunnerMetrics
 from service.planning import ChairSize, RouterCache, plan_key
 from service.settings import Settings
-from service.trips.floor import FloorLoop, link_lost_ending
+from service.trips.floor import FloorLoop, lease_lost_ending, link_lost_ending
 from service.trips.models import TripSource, TripStatus
 from service.trips.preflight import PreflightInput, PreflightPool
 from service.trips.store import Ending, Progress, SampleRow, TripJob, TripStore
@@ -105,7 +105,7 @@ class ActiveTrip:
 
     trip_id: int
     chair_id: int
-    floorplan_id: int | None = None
+    floorplan_id: int
     task: asyncio.Task[None] | None = None
     driver: ChairDriver | None = None
     ending: Ending | None = None  # set by whoever stops the trip from outside, before cancelling the task
@@ -213,7 +213,10 @@ class TripRunner:
         self.control_dt = self.period_s * settings.time_scale  # chair seconds per tick
         self.fleet_settings = FleetSettings(pair_margin=settings.pair_margin_m, traffic_wait_s=settings.traffic_wait_s)
         self.metrics = RunnerMetrics()
-        self.store = TripStore(session_factory, self.metrics)
+        # Who drives a trip: written on the trip when this process takes it, so no other process's
+        # supervisor takes it for stranded, and every write for it is fenced on it.
+        self.owner = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
+        self.store = TripStore(session_factory, self.metrics, self.owner)
         self.drivers = DriverRegistry(settings.time_scale, settings.link_timeout_s, settings.control_period_s)
         self.routers = RouterCache()
         self.preflights = PreflightPool(settings.preflight_processes, self.routers, settings.preflight_budget_s)
@@ -227,10 +230,6 @@ class TripRunner:
         self._closing = False
         self._warned_speed_limit = False
         self._speed_limits: dict[ChairGeometry, tuple[float, float]] = {}
-        # Who drives a trip: written on the trip when this process takes it, so no other process's
-        # supervisor takes it for stranded.
-        self.owner = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
-        self.store.owner = self.owner
         # Which floors this process may drive, and until when (monotonic s): set by the floor ownership
         # thread (``service.cluster.ownership``) as it takes and renews their leases.
         self.ownership: FloorOwnership | None = None
@@ -329,20 +328,20 @@ class TripRunner:
         (monotonic s); any other floor is no longer ours."""
         self._floor_deadlines = dict.fromkeys(floors, deadline)
 
-    def drop_floor(self, floorplan_id: int, reason: str) -> None:
-        """This process no longer holds the floor (any thread): its moving chairs stop and their trips end
-        ``interrupted``; its unstarted trips are handed back untouched (the floor's new owner starts them)."""
+    def drop_floor(self, floorplan_id: int) -> None:
+        """This process no longer holds the floor's lease (any thread): its moving chairs stop and their trips
+        end ``interrupted``; its unstarted trips are handed back untouched (the floor's new owner starts them)."""
         self._floor_deadlines.pop(floorplan_id, None)
         loop = self._require_loop()
-        loop.call_soon_threadsafe(lambda: loop.create_task(self._drop_floor(floorplan_id, reason)))
+        loop.call_soon_threadsafe(lambda: loop.create_task(self._drop_floor(floorplan_id)))
 
-    async def _drop_floor(self, floorplan_id: int, reason: str) -> None:
+    async def _drop_floor(self, floorplan_id: int) -> None:
         trips = [active for active in self._by_trip.values() if active.floorplan_id == floorplan_id]
         if not trips:
             return
-        log.error("floor %s given up with %d trip(s) on it: %s", floorplan_id, len(trips), reason)
-        ending = Ending(TripStatus.INTERRUPTED, f"stopped: {reason}", ChairStatus.STOPPED,
-                        f"{reason}; check the rider, then release the chair")
+        # The same ending as the floor's own tick gives when it finds the lease gone first.
+        ending = lease_lost_ending()
+        log.error("floor %s given up with %d trip(s) on it: %s", floorplan_id, len(trips), ending.reason)
         await asyncio.gather(*(self._hand_back(active) for active in trips if not active.running))
         await asyncio.gather(*(self._halt(active, ending) for active in trips if active.running))
 
@@ -353,13 +352,10 @@ class TripRunner:
             await asyncio.sleep(LEASE_WATCH_S)
             now = time.monotonic()
             for floorplan_id in {active.floorplan_id for active in self._by_trip.values()}:
-                if floorplan_id is None:
-                    continue
                 deadline = self._floor_deadlines.get(floorplan_id)
                 if deadline is not None and now >= deadline:
                     del self._floor_deadlines[floorplan_id]
-                    await self._drop_floor(floorplan_id, "this process could not renew its lease on the floor in "
-                                           "time (the database did not answer)")
+                    await self._drop_floor(floorplan_id)
 
     async def _hand_back(self, active: ActiveTrip) -> None:
         """Stop working on a trip whose chair has not moved, writing nothing: another process takes it."""
@@ -395,10 +391,13 @@ class TripRunner:
             return stored
         # Its trip is driven by another process: ask the floor's owner, and wait (briefly) until it acted.
         await self.store.call(self.store.post_request, stored[0].floorplan_id, "stop", chair_id, None, reason)
-        deadline = time.monotonic() + REMOTE_WAIT_S
-        while stored is not None and stored[1] is not None and time.monotonic() < deadline:
-            await asyncio.sleep(REMOTE_POLL_S)
+
+        async def trip_ended() -> bool:
+            nonlocal stored
             stored = await self.store.call(self.store.read_chair, chair_id)
+            return stored is None or stored[1] is None
+
+        await _wait_for_remote(trip_ended)
         return stored
 
     def _halt_wheels(self, chair_id: int) -> None:
@@ -424,12 +423,11 @@ class TripRunner:
         if await self._halt_trip(trip_id, Ending(TripStatus.CANCELLED, reason, ChairStatus.IDLE)):
             return True  # it came here meanwhile
         await self.store.call(self.store.post_request, floorplan_id, "cancel", None, trip_id, reason)
-        deadline = time.monotonic() + REMOTE_WAIT_S
-        while time.monotonic() < deadline:
-            if not await self.store.call(self.store.trip_is_active, trip_id):
-                return True
-            await asyncio.sleep(REMOTE_POLL_S)
-        return False
+
+        async def trip_ended() -> bool:
+            return not await self.store.call(self.store.trip_is_active, trip_id)
+
+        return await _wait_for_remote(trip_ended)
 
     def emergency_stop(self, chair_id: int, reason: str) -> bool:
         """Halt the chair's wheels now and end its trip ``cancelled``; the chair becomes ``stopped``."""
@@ -554,7 +552,7 @@ class TripRunner:
 
     # ----- one trip (control loop) ------------------------------------------------------------------
 
-    def _start_trip(self, trip_id: int, chair_id: int, floorplan_id: int | None = None) -> None:
+    def _start_trip(self, trip_id: int, chair_id: int, floorplan_id: int) -> None:
         self._submitted.discard(trip_id)
         if trip_id in self._by_trip or self._closing:
             return  # already driven; or shutting down: left queued for another process (or the next start)
@@ -839,6 +837,16 @@ class TripRunner:
         if samples or progress:
             # Handed over, not awaited: the writer sheds what it cannot keep up with, never the loop.
             self.store.writer.submit_telemetry(samples, progress)
+
+
+async def _wait_for_remote(done: Callable[[], Awaitable[bool]]) -> bool:
+    """Poll ``done`` until it says the other process has acted, for at most REMOTE_WAIT_S; its last answer."""
+    deadline = time.monotonic() + REMOTE_WAIT_S
+    while not await done():
+        if time.monotonic() >= deadline:
+            return False
+        await asyncio.sleep(REMOTE_POLL_S)
+    return True
 
 
 def _warm_up_planner(dt_s: float) -> None:

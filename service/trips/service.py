@@ -264,11 +264,11 @@ def cancel_trip(session: Session, trip_id: int, runner: TripRunner) -> TripRecor
     if not trip.is_active:
         raise ConflictError(f"trip {trip_id} has already ended ({trip.status})")
     reason = "cancelled by a caregiver"
+    driven_elsewhere = trip.owner is not None and trip.owner != runner.owner
     if runner.cancel_trip(trip_id, reason):
-        pass
-    elif trip.owner is not None and trip.owner != runner.owner:
-        # Another process drives it: asked through the database; it ends the trip (or its floor's next
-        # owner does, if it died).
+        pass  # driven here: stopped and ended
+    elif driven_elsewhere:
+        # Asked through the database; that process ends the trip (or its floor's next owner does, if it died).
         if not runner.cancel_remote_trip(trip_id, trip.floorplan_id, reason):
             raise UnavailableError(f"trip {trip_id} is driven by another service process that has not answered "
                                    "yet; try again")

@@ -97,11 +97,11 @@ class Ending:
 
 
 class TripStore:
-    def __init__(self, session_factory: sessionmaker[Session], metrics: RunnerMetrics) -> None:
+    def __init__(self, session_factory: sessionmaker[Session], metrics: RunnerMetrics, owner: str) -> None:
         self._session_factory = session_factory
         self._metrics = metrics
         self.writer = DatabaseWriter(metrics, self.write_batch)
-        self.owner = ""  # the process (host:pid:token) whose trips these are; set by the runner
+        self.owner = owner  # the process (host:pid:token) whose trips these are: its writes are fenced on it
 
     async def call(self, function: Callable[..., T], *args: object) -> T:
         """Run one of the operations below on the writer thread, ahead of telemetry; await the result."""

@@ -114,3 +114,22 @@ def test_the_lease_defaults_to_3_s_on_postgresql_and_10_s_on_sqlite() -> None:
     assert Settings(database_url="postgresql+psycopg://u@h/d").floor_lease == 3.0
     assert Settings(database_url="sqlite:///x.db").floor_lease == 10.0
     assert Settings(database_url="sqlite:///x.db", floor_lease_s=2.0).floor_lease == 2.0
+
+
+def test_a_request_posted_before_the_floor_was_taken_is_not_carried_out_by_the_new_owner(tmp_path: Path) -> None:
+    # A stop asked of the previous owner was acted on by it (or it died, and taking the floor stopped its chairs);
+    # replayed by the new owner it would stop a chair released since.
+    settings, plan_id, chairs = _floor_with_chairs(tmp_path)
+    sessions = make_session_factory(make_engine(settings))
+    with unit_of_work(sessions) as session:
+        leases.post_request(session, plan_id, "stop", "a:1:x", chair_id=chairs[0], reason="rider asked")
+    posted = dt.datetime.now(dt.UTC)
+    with unit_of_work(sessions) as session:
+        before = posted - dt.timedelta(seconds=30)
+        def stops(since: dt.datetime, reader: str) -> list[int | None]:
+            return [r.chair_id for r in leases.requests_since(session, {plan_id: since}, reader) if r.kind == "stop"]
+
+        assert stops(before, "b:2:y") == [chairs[0]]
+        assert stops(before, "a:1:x") == []  # not its own
+        assert stops(posted + dt.timedelta(seconds=1), "b:2:y") == []
+        assert leases.requests_since(session, {}, "b:2:y") == []
