@@ -7,6 +7,7 @@ TIME_SCALE times faster than real time so trips take a few seconds.
 from __future__ import annotations
 
 import copy
+import datetime as dt
 import os
 import time
 import uuid
@@ -107,6 +108,20 @@ def run_sql(settings: Settings, statement: str, params: dict[str, Any] | None = 
             return result.scalar() if result.returns_rows else None
     finally:
         engine.dispose()
+
+
+def insert_trip(settings: Settings, chair_id: int, plan_id: int, status: str, owner: str | None,
+                created_at: dt.datetime) -> None:
+    """A trip written straight into the database (as another process, or a lost hand-over, would leave it),
+    its chair marked busy; goal (6, 0) of the corridor plan."""
+    run_sql(settings, "UPDATE chairs SET status = 'busy' WHERE id = :id", {"id": chair_id})
+    run_sql(settings,
+            "INSERT INTO trips (chair_id, floorplan_id, goal_x, goal_y, status, source, progress, "
+            "distance_travelled, ticks, late_ticks, created_at, wait_for_spot, waited_s, goal_pending, "
+            "telemetry_shed, owner) VALUES (:chair, :plan, 6, 0, :status, 'adhoc', 0, 0, 0, 0, :created, "
+            "false, 0, false, 0, :owner)",
+            {"chair": chair_id, "plan": plan_id, "status": status,
+             "created": created_at.astimezone(dt.UTC).replace(tzinfo=None), "owner": owner})
 
 
 def make_settings(database: Path, **overrides: Any) -> Settings:

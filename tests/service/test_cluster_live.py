@@ -11,7 +11,7 @@ import datetime as dt
 import os
 import signal
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,7 @@ import pytest
 from sqlalchemy import create_engine, text
 
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan, database_url_for
-from .live_server import LiveServer
+from .live_server import LiveServer, wait_for
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 LEASE_S = 2.0
@@ -72,16 +72,6 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
         server.kill()
 
 
-def _wait_for(what: str, check: Callable[[], Any], timeout_s: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        result = check()
-        if result:
-            return result
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.05)
-
-
 def _setup(http: httpx.Client, chairs: int = 3) -> tuple[int, list[int]]:
     body = corridor_plan()
     body["destinations"].append({"name": "Porch", "x": 3.0, "y": 1.8})
@@ -111,7 +101,7 @@ def _trip(http: httpx.Client, trip_id: int) -> dict[str, Any]:
 
 
 def _until(http: httpx.Client, trip_id: int, statuses: set[str], timeout_s: float = 40.0) -> dict[str, Any]:
-    return _wait_for(f"trip {trip_id} {statuses}", lambda: (t := _trip(http, trip_id))["status"] in statuses and t,
+    return wait_for(f"trip {trip_id} {statuses}", lambda: (t := _trip(http, trip_id))["status"] in statuses and t,
                      timeout_s)
 
 
@@ -210,7 +200,7 @@ def test_sigterm_hands_the_floor_over_without_interrupting_queued_trips(cluster:
         moving = _send(one, chairs[0])
         _until(one, moving, {"running"})
         waiting = _send(one, chairs[2], "Porch")
-        _wait_for("the second trip to wait for capacity",
+        wait_for("the second trip to wait for capacity",
                   lambda: "control capacity" in (_trip(one, waiting)["waiting_for"] or ""), 10.0)
         second = cluster.start("second")
         handed_at = time.monotonic()
@@ -267,7 +257,7 @@ def test_routine_occurrences_fire_exactly_once_across_a_fail_over(cluster: Clust
         time.sleep(max(0.0, half_at + 4.5 - time.monotonic()))
         leader.kill()  # mid-way through the firing
         killed_after_s = time.monotonic() - created
-        _wait_for("every occurrence settled", lambda: len(cluster.sql(
+        wait_for("every occurrence settled", lambda: len(cluster.sql(
             "SELECT DISTINCT routine_id FROM routine_occurrences WHERE status NOT IN ('pending', 'waiting')"))
             == count, timeout_s=90.0)
         occurrences = cluster.sql("SELECT routine_id, status, reason, trip_id FROM routine_occurrences")

@@ -19,7 +19,7 @@ from service.db import make_engine, make_session_factory, unit_of_work
 from service.settings import Settings
 from service.trips.models import TripRecord
 
-from .conftest import CAREGIVER, corridor_plan, make_settings, run_sql
+from .conftest import CAREGIVER, corridor_plan, insert_trip, make_settings
 
 T0 = dt.datetime(2026, 12, 15, 12, 0, tzinfo=dt.UTC)
 LEASE_S = 3.0
@@ -81,14 +81,7 @@ def test_taking_a_floor_interrupts_the_old_owners_running_trips_and_takes_its_qu
     settings, plan_id, chairs = _floor_with_chairs(tmp_path)
     for chair_id, status, owner in ((chairs[0], "running", "old:1:a"), (chairs[1], "queued", "old:1:a"),
                                     (chairs[2], "queued", None)):
-        run_sql(settings, "UPDATE chairs SET status = 'busy' WHERE id = :id", {"id": chair_id})
-        run_sql(settings,
-                "INSERT INTO trips (chair_id, floorplan_id, goal_x, goal_y, status, source, progress, "
-                "distance_travelled, ticks, late_ticks, created_at, wait_for_spot, waited_s, goal_pending, "
-                "telemetry_shed, owner) VALUES (:chair, :plan, 6, 0, :status, 'adhoc', 0, 0, 0, 0, :created, "
-                "false, 0, false, 0, :owner)",
-                {"chair": chair_id, "plan": plan_id, "status": status, "created": T0.replace(tzinfo=None),
-                 "owner": owner})
+        insert_trip(settings, chair_id, plan_id, status, owner, T0)
     sessions = make_session_factory(make_engine(settings))
     with unit_of_work(sessions) as session:
         assert leases.floors_with_work(session) == {plan_id}

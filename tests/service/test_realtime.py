@@ -20,9 +20,9 @@ from .conftest import (
     CHAIR_PROFILE,
     VIEWER,
     corridor_plan,
+    insert_trip,
     make_settings,
     navigate,
-    run_sql,
     sqlite_only,
     wait_for_trip,
 )
@@ -79,16 +79,10 @@ def test_a_stranded_trip_is_ended_by_the_supervisor(tmp_path: Path) -> None:
             ids.append(client.post("/chairs", json=body, headers=CAREGIVER).json()["id"])
         # Trips this process took (owner) but no task of it drives (as after a lost hand-over). A queued trip
         # that no process has taken is not stranded: it is the queue, and the floor's owner starts it.
-        a_minute_ago = dt.datetime.now(dt.UTC).replace(tzinfo=None) - dt.timedelta(minutes=1)
+        a_minute_ago = dt.datetime.now(dt.UTC) - dt.timedelta(minutes=1)
         mine = client.app.state.runner.owner
         for chair_id, status, owner in ((ids[0], "queued", mine), (ids[1], "running", mine)):
-            run_sql(settings, "UPDATE chairs SET status = 'busy' WHERE id = :id", {"id": chair_id})
-            run_sql(settings,
-                    "INSERT INTO trips (chair_id, floorplan_id, goal_x, goal_y, status, source, progress, "
-                    "distance_travelled, ticks, late_ticks, created_at, wait_for_spot, waited_s, goal_pending, "
-                    "telemetry_shed, owner) VALUES (:chair, :plan, 6, 0, :status, 'adhoc', 0, 0, 0, 0, :created, "
-                    "false, 0, false, 0, :owner)",
-                    {"chair": chair_id, "plan": plan_id, "status": status, "created": a_minute_ago, "owner": owner})
+            insert_trip(settings, chair_id, plan_id, status, owner, a_minute_ago)
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
             trips = client.get("/trips", headers=VIEWER).json()["items"]

@@ -19,6 +19,7 @@ import pytest
 
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer
+from .live_server import wait_for as _wait_for
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 
@@ -51,16 +52,6 @@ def start(tmp_path: Path) -> Iterator[Callable[..., LiveServer]]:
     yield launch
     for server in started:
         server.kill()
-
-
-def _wait_for(what: str, check: Callable[[], Any], timeout_s: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        result = check()
-        if result:
-            return result
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.1)
 
 
 def _setup(http: httpx.Client) -> list[int]:
