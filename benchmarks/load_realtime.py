@@ -338,25 +338,41 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
             "jitter": jitter}
 
 
-def largest_plan() -> dict[str, Any]:
+def largest_plan(body_bytes: int = 5_000_000) -> dict[str, Any]:
     """The largest plan the limits allow in one body (floorplans.limits): 10,000 obstacles with 200-character
-    labels and 10,000 walls, on a 400 m × 400 m floor, with 1,000 destinations."""
+    labels and 10,000 walls, on a 400 m × 400 m floor, with 1,000 destinations; the walls' labels as long as
+    leaves the body just under ``body_bytes`` (MAX_BODY_BYTES)."""
     from floorplans import limits
 
     side = 100
     obstacles = [{"x": 4.0 * (k % side) + 2.0, "y": 4.0 * (k // side) + 2.0, "radius": 0.3,
                   "label": f"{k:05d}" + "o" * (limits.MAX_LABEL - 5)} for k in range(limits.MAX_OBSTACLES)]
     walls = [{"x1": 4.0 * (k % side) + 0.5, "y1": 4.0 * (k // side) + 0.5, "x2": 4.0 * (k % side) + 1.0,
-              "y2": 4.0 * (k // side) + 0.5, "thickness": 0.05} for k in range(limits.MAX_WALLS)]
+              "y2": 4.0 * (k // side) + 0.5, "thickness": 0.05, "label": ""} for k in range(limits.MAX_WALLS)]
     destinations = [{"name": f"d{k}", "x": 4.0 * (k % side) + 3.5, "y": 4.0 * (k // side) + 3.5}
                     for k in range(limits.MAX_DESTINATIONS)]
-    return {"name": "largest", "units": "m", "obstacles": obstacles, "walls": walls, "destinations": destinations,
+    plan = {"name": "largest", "units": "m", "obstacles": obstacles, "walls": walls, "destinations": destinations,
             "chair": CHAIR, "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0}}
+    label = min(limits.MAX_LABEL, max(0, (body_bytes - 1_000 - len(json.dumps(plan))) // limits.MAX_WALLS))
+    for k, wall in enumerate(walls):
+        wall["label"] = (f"{k:05d}" + "w" * label)[:label]
+    return plan
+
+
+#: The worst-request case's lanes: long enough that every chair still drives when the last round is done
+#: (0.85 m/s top speed: about 140 s), so the ticks counted are those of chairs really driving.
+WORST_LANE_M = 120.0
 
 
 def run_worst_request(chairs: int, rounds: int) -> dict[str, Any]:
     """`chairs` drive while one client sends the heaviest requests it can build: store the largest plan the limits
-    allow, read it back, list the plans, and a 5 MB body refused at the limit; tick lateness meanwhile."""
+    allow (a body just under MAX_BODY_BYTES), read it back, list the plans, and a 6 MB body refused at the limit;
+    tick lateness meanwhile.
+
+    Every chair is driving when the rounds begin (the trips are `running`, not still queued for their pre-flight)
+    and still driving when they end (else the run fails: the ticks would not be those of driving chairs). The
+    server's ``wheelchair_nav_ticks_total`` counts one tick per floor, whatever its chairs — one lanes floor here,
+    so about 20 a second — and each trip counts its own chair's ticks (``tick_stats``): those are summed."""
     key = secrets.token_urlsafe(16)
     headers = {"Authorization": f"Bearer {key}"}
     body = json.dumps(largest_plan()).encode()
@@ -364,19 +380,43 @@ def run_worst_request(chairs: int, rounds: int) -> dict[str, Any]:
         server = Server(Path(tmp), f"caregiver:{key}", "warning")
         try:
             with httpx.Client(base_url=server.url, headers=headers, timeout=300.0) as http:
-                _, chair_ids, _ = setup_floor(http, chairs, "load", length=60.0)
+                _, chair_ids, _ = setup_floor(http, chairs, "load", length=WORST_LANE_M)
+                trip_ids = []
                 for lane, chair in enumerate(chair_ids):
-                    http.post("/navigate", json={"chair_id": chair, "destination": f"end-{lane}"}).raise_for_status()
-                time.sleep(5.0)
+                    accepted = http.post("/navigate", json={"chair_id": chair, "destination": f"end-{lane}"})
+                    accepted.raise_for_status()
+                    trip_ids.append(accepted.json()["trip_id"])
+                deadline = time.monotonic() + 120
+                while any(http.get(f"/trips/{t}").json()["status"] != "running" for t in trip_ids):
+                    if time.monotonic() > deadline:
+                        raise RuntimeError("trips did not all start")
+                    time.sleep(0.5)
+                time.sleep(1.0)  # every trip's tick count flushed once
+
+                def chair_ticks() -> tuple[float, float]:
+                    stats = [http.get(f"/trips/{t}").json()["tick_stats"] for t in trip_ids]
+                    return sum(s["ticks"] for s in stats), sum(s["late_ticks"] for s in stats)
+
                 before = parse_metrics(http.get("/metrics").text)
+                ticks_before, late_before = chair_ticks()
                 timings: dict[str, list[float]] = {}
                 began = time.perf_counter()
                 for round_ in range(rounds):
+                    stored: dict[str, int] = {}
+
+                    def post_largest(r: int = round_, into: dict[str, int] = stored) -> httpx.Response:
+                        content = body.replace(b'"largest"', f'"largest {r}"'.encode(), 1)
+                        response = http.post("/floorplans", content=content,
+                                             headers={"Content-Type": "application/json"})
+                        if response.status_code != 201:
+                            raise RuntimeError(f"the largest plan was not stored: {response.status_code} "
+                                               f"{response.text[:200]}")
+                        into["id"] = response.json()["id"]
+                        return response
+
                     for kind, call in (
-                        ("POST /floorplans (largest plan)", lambda r=round_: http.post(
-                            "/floorplans", content=body.replace(b'"largest"', f'"largest {r}"'.encode()),
-                            headers={"Content-Type": "application/json"})),
-                        ("GET /floorplans/{id} (largest)", lambda: http.get("/floorplans/2")),
+                        ("POST /floorplans (largest plan)", post_largest),
+                        ("GET /floorplans/{id} (largest)", lambda into=stored: http.get(f"/floorplans/{into['id']}")),
                         ("GET /floorplans", lambda: http.get("/floorplans")),
                         ("POST 6 MB body (413)", lambda: http.post(
                             "/floorplans", content=b" " * 6_000_000, headers={"Content-Type": "application/json"})),
@@ -387,23 +427,32 @@ def run_worst_request(chairs: int, rounds: int) -> dict[str, Any]:
                         if response.status_code >= 500:
                             raise RuntimeError(f"{kind}: {response.status_code} {response.text[:200]}")
                 window = time.perf_counter() - began
+                time.sleep(1.0)  # the last ticks' counts flushed
                 after = parse_metrics(http.get("/metrics").text)
+                ticks_after, late_after = chair_ticks()
+                running = sum(http.get(f"/trips/{t}").json()["status"] == "running" for t in trip_ids)
+                if running < chairs:
+                    raise RuntimeError(f"only {running} of {chairs} chairs still drove after the worst requests: "
+                                       "make the lanes longer, or see why their trips ended")
         finally:
             server.stop()
-    ticks = after["wheelchair_nav_ticks_total"] - before["wheelchair_nav_ticks_total"]
-    late = after["wheelchair_nav_ticks_late_total"] - before["wheelchair_nav_ticks_late_total"]
+    floor_ticks = after["wheelchair_nav_ticks_total"] - before["wheelchair_nav_ticks_total"]
     lateness = histogram_delta(before, after, "wheelchair_nav_tick_lateness_seconds")
-    return {"chairs": chairs, "rounds": rounds, "body_mb": len(body) / 1e6, "window": window, "ticks": ticks,
-            "late": late, "tick_p99_ms": histogram_quantile(lateness, 0.99) * 1000,
+    return {"chairs": chairs, "rounds": rounds, "body_mb": len(body) / 1e6, "window": window,
+            "floor_ticks": floor_ticks, "ticks": ticks_after - ticks_before, "late": late_after - late_before,
+            "expected_ticks": chairs * 20.0 * window, "running": running,
+            "tick_p99_ms": histogram_quantile(lateness, 0.99) * 1000,
             "tick_max_ms": after["wheelchair_nav_tick_lateness_max_seconds"] * 1000, "timings": timings}
 
 
 def summarise_worst(worst: dict[str, Any]) -> str:
     slowest = "; ".join(f"{kind} {statistics.median(values):.2f} s" for kind, values in worst["timings"].items())
-    return (f"Worst requests ({worst['rounds']} rounds while {worst['chairs']} chairs drove; the largest plan is a "
-            f"{worst['body_mb']:.1f} MB body): median {slowest}. Late ticks meanwhile "
-            f"{100 * worst['late'] / max(1, worst['ticks']):.2f} % of {worst['ticks']:.0f}, lateness p99 "
-            f"≤{worst['tick_p99_ms']:g} ms, max {worst['tick_max_ms']:.0f} ms (since start).\n")
+    return (f"Worst requests ({worst['rounds']} rounds while {worst['chairs']} chairs drove, {worst['running']} of "
+            f"them still driving at the end; the largest plan is a {worst['body_mb']:.1f} MB body): median "
+            f"{slowest}. Late ticks meanwhile {100 * worst['late'] / max(1, worst['ticks']):.2f} % of "
+            f"{worst['ticks']:.0f} chair ticks ({worst['chairs']} chairs × 20 Hz × {worst['window']:.1f} s would be "
+            f"{worst['expected_ticks']:.0f}; the floor's control loop ticked {worst['floor_ticks']:.0f} times), "
+            f"lateness p99 ≤{worst['tick_p99_ms']:g} ms, max {worst['tick_max_ms']:.0f} ms (since start).\n")
 
 
 def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) -> str:

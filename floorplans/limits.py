@@ -9,9 +9,13 @@ use these types; the README lists the limits.
 from __future__ import annotations
 
 import unicodedata
-from typing import Annotated
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Annotated, Any
 
-from pydantic import AfterValidator, Field, StringConstraints
+from pydantic import AfterValidator, Field, GetJsonSchemaHandler
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import PydanticCustomError, core_schema
 
 #: |x| and |y| of anything on a plan (obstacle centres, wall ends, destinations, spots, chair poses), in the
 #: plan's units — metres; a building a kilometre across is far larger than any care home.
@@ -68,9 +72,51 @@ def excerpt(value: object, limit: int = MAX_EXCERPT) -> str:
     return text if len(text) <= limit else f"{text[: limit - 1]}… ({len(text)} characters)"
 
 
-Name = Annotated[str, StringConstraints(max_length=MAX_NAME), AfterValidator(clean_text)]
-Label = Annotated[str, StringConstraints(max_length=MAX_LABEL), AfterValidator(clean_text)]
-Reason = Annotated[str, StringConstraints(max_length=MAX_REASON), AfterValidator(clean_text)]
+#: NFC lengthens a string at most threefold (UAX #15: U+FB2C, one character, is three in NFC), so a string longer
+#: than three times a limit is refused before it is scanned or normalised.
+NFC_MAX_EXPANSION = 3
+
+
+def bounded_text(max_length: int) -> Callable[[str], str]:
+    """A validator: ``clean_text`` of the value, refused (``string_too_long``) when the *normalised* text is
+    longer than ``max_length`` characters — the length the database column holds. A value far too long is
+    refused before it is scanned at all."""
+
+    def check(value: str) -> str:
+        if len(value) > NFC_MAX_EXPANSION * max_length:
+            raise PydanticCustomError(
+                "string_too_long", "String should have at most {max_length} characters", {"max_length": max_length}
+            )
+        text = clean_text(value)
+        if len(text) > max_length:
+            raise PydanticCustomError(
+                "string_too_long",
+                "String should have at most {max_length} characters (it has {actual_length} in Unicode NFC)",
+                {"max_length": max_length, "actual_length": len(text)},
+            )
+        return text
+
+    return check
+
+
+@dataclass(frozen=True)
+class _MaxLength:
+    """States ``maxLength`` in the JSON schema; the limit itself is checked by ``bounded_text``, after NFC."""
+
+    max_length: int
+
+    def __get_pydantic_json_schema__(
+        self, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler
+    ) -> JsonSchemaValue:
+        value: dict[str, Any] = handler.resolve_ref_schema(handler(schema))
+        value["maxLength"] = self.max_length
+        return value
+
+
+# The length is that of the stored text — NFC first, then the limit: 100 × U+FB2C is 300 characters in NFC.
+Name = Annotated[str, AfterValidator(bounded_text(MAX_NAME)), _MaxLength(MAX_NAME)]
+Label = Annotated[str, AfterValidator(bounded_text(MAX_LABEL)), _MaxLength(MAX_LABEL)]
+Reason = Annotated[str, AfterValidator(bounded_text(MAX_REASON)), _MaxLength(MAX_REASON)]
 
 Coordinate = Annotated[float, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE, allow_inf_nan=False)]
 Angle = Annotated[float, Field(ge=-MAX_ANGLE, le=MAX_ANGLE, allow_inf_nan=False)]

@@ -40,6 +40,9 @@ def document_responses(app: FastAPI) -> None:
                 responses.setdefault("401", _response("no key, or an unknown key (`Authorization: Bearer <key>`)"))
                 if method not in READ_METHODS:
                     responses.setdefault("403", _response("a viewer key: this needs a caregiver key"))
+                    # A row the database refuses (a name taken by a request at the same moment): see errors.py.
+                    responses.setdefault("409", _response("the change conflicts with the stored data, perhaps "
+                                                          "with a change made at the same moment; try again"))
                 if "requestBody" in operation:
                     responses.setdefault("413", _response("the request body is longer than MAX_BODY_BYTES",
                                                           {"text/plain": {"schema": {"type": "string"}},

@@ -11,11 +11,20 @@ from sqlalchemy.orm import Mapped, mapped_column
 from floorplans import FloorPlan
 from floorplans.planning import reachability_warnings
 from service.db import Base, UTCDateTime, utcnow
+from service.lru import LruCache
+
+#: Parsed plans by document. A plan just stored is put here as it was validated, so that answering its POST
+#: or PUT (while the write transaction is open) need not parse the document again: for the largest plan the
+#: limits allow that takes seconds, and SQLite's write lock is held meanwhile.
+_PLANS: LruCache[str, FloorPlan] = LruCache(32)
 
 
-@lru_cache(maxsize=32)
 def _parsed(document: str) -> FloorPlan:
-    return FloorPlan.model_validate_json(document)
+    plan = _PLANS.get(document)
+    if plan is None:
+        plan = FloorPlan.model_validate_json(document)
+        _PLANS.put(document, plan)
+    return plan
 
 
 @lru_cache(maxsize=32)
@@ -42,5 +51,9 @@ class FloorPlanRecord(Base):
         return list(_warnings(self.document))
 
     def store(self, plan: FloorPlan) -> None:
+        """Take ``plan`` (validated), and work out its warnings now: callers store a plan before they write,
+        so the database's write lock is not held while a large plan's reachability is computed."""
         self.name = plan.name
         self.document = plan.to_json(indent=None)
+        _PLANS.put(self.document, plan)
+        self.warnings()

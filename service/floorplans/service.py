@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 import re
 
@@ -12,14 +13,45 @@ from floorplans import FloorPlan
 from service.chairs.models import ChairRecord, ChairStatus
 from service.errors import ConflictError, InvalidInputError, Location, NotFoundError
 from service.floorplans.models import FloorPlanRecord
-from service.floorplans.schemas import SpotState
+from service.floorplans.schemas import FloorPlanSummary, SpotState
+from service.lru import LruCache
 from service.planning import position_clearance_problem
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 from service.trips.service import SPOT_MARGIN_M
 
+#: Largest page of GET /floorplans, and its default.
+MAX_PLAN_PAGE = 500
+DEFAULT_PLAN_PAGE = 100
+#: Summaries of stored plans by (id, updated_at) — a plan's version, since every replace moves updated_at: listing
+#: plans parses only those not seen in this version (the dashboard lists them every few seconds, and parsing a
+#: large plan takes seconds). Two full pages are kept.
+_summaries: LruCache[tuple[int, dt.datetime], FloorPlanSummary] = LruCache(2 * MAX_PLAN_PAGE)
 
-def list_plans(session: Session) -> list[FloorPlanRecord]:
-    return list(session.scalars(select(FloorPlanRecord).order_by(FloorPlanRecord.id)))
+
+def summary_of(record: FloorPlanRecord) -> FloorPlanSummary:
+    plan = record.plan()
+    return FloorPlanSummary(id=record.id, name=plan.name, units=plan.units, obstacle_count=len(plan.obstacles),
+                            destinations=plan.destination_names, warnings=record.warnings(),
+                            updated_at=record.updated_at)
+
+
+def list_plan_summaries(session: Session, *, limit: int, offset: int) -> tuple[list[FloorPlanSummary], int]:
+    """One page of plan summaries, oldest first, and how many plans there are. Only the ids and versions are
+    read for the page; a plan's document is read and parsed only when its version has no summary yet."""
+    total = session.scalar(select(func.count()).select_from(FloorPlanRecord)) or 0
+    page = session.execute(
+        select(FloorPlanRecord.id, FloorPlanRecord.updated_at).order_by(FloorPlanRecord.id).limit(limit).offset(offset)
+    ).all()
+    found = {(plan_id, updated): _summaries.get((plan_id, updated)) for plan_id, updated in page}
+    missing = [plan_id for (plan_id, _), summary in found.items() if summary is None]
+    if missing:
+        for record in session.scalars(select(FloorPlanRecord).where(FloorPlanRecord.id.in_(missing))):
+            summary = summary_of(record)
+            _summaries.put((record.id, record.updated_at), summary)
+            found[(record.id, record.updated_at)] = summary
+    # A plan replaced between the two reads is listed as it is now.
+    by_id = {key[0]: summary for key, summary in found.items() if summary is not None}
+    return [by_id[plan_id] for plan_id, _ in page if plan_id in by_id], total
 
 
 def get_plan(session: Session, floorplan_id: int) -> FloorPlanRecord:

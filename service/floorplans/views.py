@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Response, status
+from typing import Annotated
 
+from fastapi import APIRouter, Depends, Query, Response, status
+
+from floorplans.limits import MAX_ID
 from service.auth import authorize
 from service.deps import ReadSessionDep, SessionDep
 from service.floorplans import service
@@ -18,10 +21,12 @@ _PLAN_ID_DOC = {404: {"description": "no floor plan with this id"}}
 
 
 def to_read(record: FloorPlanRecord) -> FloorPlanRead:
+    # Built from the plan as validated, not validated again: a POST or PUT answers inside its write transaction
+    # (SQLite's write lock held), and validating the largest plan the limits allow takes about a second.
     plan = record.plan()
-    return FloorPlanRead.model_validate(
-        {**dict(plan), "id": record.id, "warnings": record.warnings(), "created_at": record.created_at,
-         "updated_at": record.updated_at}
+    return FloorPlanRead.model_construct(
+        **dict(plan), id=record.id, warnings=record.warnings(), created_at=record.created_at,
+        updated_at=record.updated_at,
     )
 
 
@@ -36,23 +41,26 @@ def create_floorplan(plan: FloorPlanWrite, session: SessionDep) -> FloorPlanRead
     return to_read(service.create_plan(session, plan))
 
 
-@router.get("", response_model=list[FloorPlanSummary])
-def list_floorplans(session: SessionDep) -> list[FloorPlanSummary]:
-    """All stored floor plans, oldest first."""
-    summaries = []
-    for record in service.list_plans(session):
-        plan = record.plan()
-        summaries.append(
-            FloorPlanSummary(
-                id=record.id,
-                name=plan.name,
-                units=plan.units,
-                obstacle_count=len(plan.obstacles),
-                destinations=plan.destination_names,
-                warnings=record.warnings(),
-                updated_at=record.updated_at,
-            )
-        )
+#: The response header with the number of stored plans (the body is one page of them).
+TOTAL_HEADER = "X-Total-Count"
+
+
+@router.get(
+    "",
+    response_model=list[FloorPlanSummary],
+    responses={200: {"description": "one page of plans, oldest first", "headers": {TOTAL_HEADER: {
+        "description": "number of stored floor plans (all pages)", "schema": {"type": "integer"}}}}},
+)
+def list_floorplans(
+    session: ReadSessionDep,
+    response: Response,
+    limit: Annotated[int, Query(ge=1, le=service.MAX_PLAN_PAGE, description="page size")] = service.DEFAULT_PLAN_PAGE,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="plans to skip")] = 0,
+) -> list[FloorPlanSummary]:
+    """Stored floor plans, oldest first, a page at a time (`limit`/`offset`, as `GET /trips`); the
+    `X-Total-Count` header says how many there are in all. The body stays a plain list."""
+    summaries, total = service.list_plan_summaries(session, limit=limit, offset=offset)
+    response.headers[TOTAL_HEADER] = str(total)
     return summaries
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import importlib.util
 import io
 import os
+import signal
 import threading
 import time
 from collections.abc import Hashable
@@ -75,6 +76,43 @@ def render(inputs: ReportInputs, image_format: ImageFormat) -> bytes:
         buffer = io.BytesIO()
         save_figure(figure, buffer, image_format)
     return buffer.getvalue()
+
+
+class RenderBudgetExceeded(Exception):
+    """Drawing a report ran past its time budget (raised in the renderer process, re-raised in the service)."""
+
+
+#: After the budget, the alarm repeats this often (s), in case a drawing library swallowed the first one.
+ALARM_REPEAT_S = 0.5
+
+
+def render_within(inputs: ReportInputs, image_format: ImageFormat, budget_s: float) -> bytes:
+    """``render`` cut short with ``RenderBudgetExceeded`` once it has run ``budget_s`` seconds.
+
+    In the renderer process a SIGALRM timer interrupts matplotlib wherever it is, and the process is free for
+    the next report at once. Off the main thread (no signals there) the drawing runs unbounded: the service
+    only draws on the renderer process's main thread.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
+        return render(inputs, image_format)
+    try:  # imported before the timer starts: an import cut short by the alarm would leave half a module
+        import matplotlib.backends.backend_agg
+        import matplotlib.backends.backend_svg
+        import matplotlib.figure
+        import matplotlib.patches  # noqa: F401
+    except ImportError as error:
+        raise PlottingUnavailable(UNAVAILABLE) from error
+
+    def over_budget(signum: int, frame: object) -> None:
+        raise RenderBudgetExceeded(f"drawing it ran past its budget of {budget_s:.3g} s")
+
+    previous = signal.signal(signal.SIGALRM, over_budget)
+    signal.setitimer(signal.ITIMER_REAL, max(budget_s, 1e-3), ALARM_REPEAT_S)
+    try:
+        return render(inputs, image_format)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def tag_path(figure: object, trace: Trace) -> None:

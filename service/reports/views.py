@@ -6,16 +6,22 @@ care-home plan with hundreds of disks takes one to three seconds) and holds the 
 would make the control ticks of running trips late. So the database read runs in the thread pool and the
 drawing in a separate renderer process (one, started on the first report, reports queue for it), and
 reports of finished trips are kept in a small cache.
+
+Every drawing has a time budget derived from what it draws (``report_budget_s``: a base plus time per
+obstacle, wall and telemetry sample), enforced in the renderer process. A trip whose report cannot be drawn
+— a goal no floor plan holds (trips stored before the inputs were bounded may have one at 1e308), a drawing
+that fails or runs past its budget — is answered 422 with the reason; a renderer with too many reports
+queued, or one that stopped or stopped answering, 503 with Retry-After. Never a 500.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import multiprocessing
 import os
 import threading
-from collections import OrderedDict
 from collections.abc import Hashable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -26,6 +32,7 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from floorplans.limits import MAX_COORDINATE, excerpt
 from floorplans.planning import plan_gains, plan_scene
 from planner import Trace
 from planner.plot import PlottingUnavailable
@@ -33,13 +40,15 @@ from service.auth import authorize
 from service.chairs.models import ChairRecord
 from service.deps import SessionDep
 from service.floorplans.models import FloorPlanRecord
+from service.lru import LruCache
 from service.params import TripId
 from service.reports.render import (
     UNAVAILABLE,
     ImageFormat,
+    RenderBudgetExceeded,
     ReportInputs,
     plotting_available,
-    render,
+    render_within,
     watch_parent,
 )
 from service.trips import service as trips_service
@@ -53,11 +62,57 @@ MEDIA_TYPES: dict[ImageFormat, str] = {"svg": "image/svg+xml", "png": "image/png
 MAX_POINTS = 5000
 CACHE_ENTRIES = 16
 
+#: A drawing's time budget: this much for any report, plus per obstacle or wall and per telemetry sample drawn.
+#: A care home (about a hundred disks and walls) draws in one to three seconds; the largest plan the limits
+#: allow (10,000 obstacles and 10,000 walls) in about a minute, within its 82 s.
+REPORT_BUDGET_S = 20.0
+REPORT_BUDGET_PER_ELEMENT_S = 0.003
+REPORT_BUDGET_PER_SAMPLE_S = 0.0005
+#: Reports waiting for (or being drawn by) the renderer at most; one more is answered 503 with Retry-After.
+MAX_QUEUED_REPORTS = 4
+#: Seconds a client is asked to wait when the renderer is busy or was restarted.
+RENDER_RETRY_AFTER_S = 10
+#: Past its budget, the renderer gets this much longer to answer before it is taken to hang and is replaced.
+RENDER_GRACE_S = 10.0
+
 _TRIP_REPORT_DOC: dict[int | str, dict[str, object]] = {
     404: {"description": "no trip with this id"},
+    422: {
+        "description": "this trip's report cannot be drawn (`detail` says why): a goal or pose no floor plan "
+        "holds, or a drawing that failed or ran past its time budget"
+    },
     501: {"description": "matplotlib is not installed on the server"},
-    503: {"description": "the report renderer process stopped; try again"},
+    503: {
+        "description": "the report renderer is busy (too many reports queued) or stopped; try again after "
+        "`Retry-After` seconds"
+    },
 }
+
+
+def report_budget_s(inputs: ReportInputs) -> float:
+    """Wall-clock seconds drawing ``inputs`` may take: ``REPORT_BUDGET_S`` plus time for every obstacle, wall and
+    sample (the drawing's cost grows with each)."""
+    elements = int(inputs.scene.x.size) + len(inputs.scene.walls)
+    return REPORT_BUDGET_S + REPORT_BUDGET_PER_ELEMENT_S * elements + REPORT_BUDGET_PER_SAMPLE_S * len(inputs.trace)
+
+
+def cannot_draw(why: str) -> HTTPException:
+    return HTTPException(
+        status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=f"this trip's report cannot be drawn: {why}"
+    )
+
+
+def _drawable_problem(goal: tuple[float, float], trace: Trace) -> str | None:
+    """Why the goal or the recorded path is no point on any floor plan, or None. Trips stored before inputs were
+    bounded may hold a goal at 1e308 (matplotlib's limits overflow) or infinity (a figure of nothing)."""
+    if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in goal):
+        return (
+            f"its goal ({goal[0]:g}, {goal[1]:g}) is no point of any floor plan (|x|, |y| <= "
+            f"{MAX_COORDINATE:g}); the trip was stored before targets were checked"
+        )
+    if len(trace) and not (np.all(np.isfinite(trace.x)) and np.all(np.isfinite(trace.y))):
+        return "its telemetry holds a pose that is not a finite number"
+    return None
 
 
 def load_inputs(session: Session, trip_id: int) -> ReportInputs:
@@ -71,7 +126,10 @@ def load_inputs(session: Session, trip_id: int) -> ReportInputs:
     assert chair is not None  # foreign key
     plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
     assert plan_record is not None  # foreign key
-    plan = plan_record.plan()
+    try:
+        plan = plan_record.plan()
+    except ValueError as error:  # a plan stored before plans were bounded, past today's limits
+        raise cannot_draw(f"its floor plan is not valid under today's limits: {excerpt(str(error), 200)}") from None
 
     every = max(1, math.ceil(trip.ticks / MAX_POINTS))
     rows = trips_service.telemetry(session, trip_id, every)
@@ -85,13 +143,22 @@ def load_inputs(session: Session, trip_id: int) -> ReportInputs:
         rows.append(last)  # the path ends where the chair ended
 
     destination = trip.destination_name or f"({trip.goal_x:g}, {trip.goal_y:g})"
+    trace = _trace(rows)
+    goal = (trip.goal_x, trip.goal_y)
+    problem = _drawable_problem(goal, trace)
+    if problem is not None:
+        raise cannot_draw(problem)
+    try:
+        geometry = chair.size.geometry()
+    except ValueError as error:  # a profile stored before profiles were bounded
+        raise cannot_draw(f"its chair's profile is not valid: {excerpt(str(error), 200)}") from None
     return ReportInputs(
         trip_id=trip.id,
         title=f"Trip {trip.id}: {chair.name} to {destination} — {trip.status}",
-        trace=_trace(rows),
+        trace=trace,
         scene=plan_scene(plan, plan_gains(plan)),
-        chair=chair.size.geometry(),
-        goal=(trip.goal_x, trip.goal_y),
+        chair=geometry,
+        goal=goal,
         finished=not trip.is_active,
         version=(trip.status, len(rows), last.seq if last else None, plan_record.updated_at, chair.updated_at),
     )
@@ -114,29 +181,6 @@ def _trace(rows: list[TelemetrySampleRecord]) -> Trace:
     )
 
 
-class _ReportCache:
-    """The last few reports of finished trips (they no longer change), keyed by trip, format and version.
-
-    Only touched from the event loop, so it needs no lock.
-    """
-
-    def __init__(self, entries: int) -> None:
-        self.entries = entries
-        self._items: OrderedDict[Hashable, bytes] = OrderedDict()
-
-    def get(self, key: Hashable) -> bytes | None:
-        body = self._items.get(key)
-        if body is not None:
-            self._items.move_to_end(key)
-        return body
-
-    def put(self, key: Hashable, body: bytes) -> None:
-        self._items[key] = body
-        self._items.move_to_end(key)
-        while len(self._items) > self.entries:
-            self._items.popitem(last=False)
-
-
 _renderer: ProcessPoolExecutor | None = None
 _renderer_lock = threading.Lock()
 
@@ -155,18 +199,72 @@ def _renderer_pool() -> ProcessPoolExecutor:
         return _renderer
 
 
-def _discard_renderer(pool: ProcessPoolExecutor) -> None:
+def _discard_renderer(pool: ProcessPoolExecutor, kill: bool = False) -> None:
+    """Forget ``pool`` (the next report starts a new renderer); ``kill``: end its process too (it hangs)."""
     global _renderer
     with _renderer_lock:
         if _renderer is pool:
             _renderer = None
+    if kill:
+        for process in list(getattr(pool, "_processes", {}).values()):
+            with contextlib.suppress(Exception):  # already gone
+                process.kill()
     pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _cache(request: Request) -> _ReportCache:
+#: Budgets (s) of the reports submitted to the renderer and not answered yet, by request; shared by every app.
+_queued: dict[int, float] = {}
+_queued_lock = threading.Lock()
+
+
+def _renderer_busy() -> HTTPException:
+    return HTTPException(
+        status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
+        headers={"Retry-After": str(RENDER_RETRY_AFTER_S)},
+        detail=f"the report renderer is busy with {MAX_QUEUED_REPORTS} reports; try again in {RENDER_RETRY_AFTER_S} s",
+    )
+
+
+async def _draw(inputs: ReportInputs, image_format: ImageFormat) -> bytes:
+    """The report drawn by the renderer process within its budget; HTTPException 422/501/503 otherwise."""
+    budget = report_budget_s(inputs)
+    ticket = object()
+    with _queued_lock:
+        if len(_queued) >= MAX_QUEUED_REPORTS:
+            raise _renderer_busy()
+        ahead = sum(_queued.values())  # each report ahead ends within its own budget
+        _queued[id(ticket)] = budget
+    pool = _renderer_pool()
+    try:
+        future = pool.submit(render_within, inputs, image_format, budget)
+        try:
+            return await asyncio.wait_for(asyncio.wrap_future(future), ahead + budget + RENDER_GRACE_S)
+        except PlottingUnavailable:
+            raise HTTPException(status_code=status.HTTP_501_NOT_IMPLEMENTED, detail=UNAVAILABLE) from None
+        except RenderBudgetExceeded as error:
+            elements = f"{int(inputs.scene.x.size):,} obstacles, {len(inputs.scene.walls):,} walls"
+            raise cannot_draw(f"{error} for {elements} and {len(inputs.trace):,} samples") from None
+        except (BrokenProcessPool, TimeoutError) as error:
+            # Stopped (BrokenProcessPool), or not answering long past every budget ahead of this one (hung in
+            # native code the alarm cannot interrupt): replaced by a new one for the next report.
+            _discard_renderer(pool, kill=isinstance(error, TimeoutError))
+            raise HTTPException(
+                status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
+                headers={"Retry-After": str(RENDER_RETRY_AFTER_S)},
+                detail="the report renderer stopped unexpectedly; try again",
+            ) from None
+        except Exception as error:  # the drawing failed on this trip's data: say why, never a 500
+            raise cannot_draw(f"{type(error).__name__}: {excerpt(str(error), 200)}") from None
+    finally:
+        with _queued_lock:
+            _queued.pop(id(ticket), None)
+
+
+def _cache(request: Request) -> LruCache[Hashable, bytes]:
+    """The last few reports of finished trips (they no longer change), keyed by trip, format and version."""
     state = request.app.state
     if getattr(state, "report_cache", None) is None:
-        state.report_cache = _ReportCache(CACHE_ENTRIES)
+        state.report_cache = LruCache(CACHE_ENTRIES)
     return state.report_cache
 
 
@@ -178,17 +276,7 @@ async def _report(request: Request, session: Session, trip_id: int, image_format
     key = (inputs.trip_id, image_format, inputs.version)
     body = cache.get(key) if inputs.finished else None
     if body is None:
-        pool = _renderer_pool()
-        try:
-            body = await asyncio.wrap_future(pool.submit(render, inputs, image_format))
-        except PlottingUnavailable:
-            raise HTTPException(status_code=status.HTTP_501_NOT_IMPLEMENTED, detail=UNAVAILABLE) from None
-        except BrokenProcessPool:
-            _discard_renderer(pool)  # the next report starts a new one
-            raise HTTPException(
-                status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
-                detail="the report renderer stopped unexpectedly; try again",
-            ) from None
+        body = await _draw(inputs, image_format)
         if inputs.finished:
             cache.put(key, body)
     return Response(

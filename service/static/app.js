@@ -191,7 +191,7 @@
     error.textContent = '';
     state.key = key;
     try {
-      await api('floorplans'); // any read: does the service accept this key at all?
+      await api('floorplans?limit=1'); // any read: does the service accept this key at all?
     } catch (failure) {
       state.key = null;
       if (failure instanceof ApiError && failure.status === 401) {
@@ -354,7 +354,8 @@
   }
 
   async function refreshPlans() {
-    const plans = await api('floorplans');
+    // One page of the largest size (GET /floorplans is paginated; X-Total-Count says how many there are).
+    const plans = await api('floorplans?limit=500');
     state.plans = plans;
     state.plansFetchedAt = Date.now();
     const stored = Number(sessionStorage.getItem(PLAN_STORAGE));

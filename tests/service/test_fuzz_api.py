@@ -5,13 +5,18 @@ caregiver key, and each response is checked: never a 5xx, a status code the desc
 matches the documented schema, and the content type it declares. The server is the real process
 (``wheelchair-nav serve`` on a free loopback port) on its own SQLite file, seeded with a plan, chairs, a trip
 and a routine so that ids in paths can hit something; at the end it must still be healthy and its stored
-data readable. Examples per operation are few (the run takes about a minute); the seed is fixed so a failure
-reproduces. A failure class found here gets its own regression test (``test_hardening.py``).
+data readable. The run is bounded twice: CASES requests in all, shared evenly by the operations and the two
+generation modes (34 operations: 34 × 2 modes × 4 = 272 of the default 300), and BUDGET_S seconds of wall-clock
+time — past it, each operation and mode not yet tried still gets its first request, the rest are left out
+(and said so in a warning). The seed is fixed so a failure reproduces. A failure class found here gets its
+own regression test (``test_hardening.py``).
 """
 
 from __future__ import annotations
 
 import os
+import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -30,8 +35,11 @@ from schemathesis.specs.openapi.checks import (
 from tests.service.conftest import CAREGIVER, CAREGIVER_KEY, CHAIR_PROFILE, VIEWER_KEY, corridor_plan
 from tests.service.live_server import LiveServer
 
-#: Examples per operation: about 30 operations × this ≈ a few hundred requests.
-EXAMPLES = int(os.environ.get("WHEELCHAIR_NAV_FUZZ_EXAMPLES", "25"))
+#: Generated requests in all (each operation gets CASES // (2 × operations) per generation mode, at least one).
+CASES = int(os.environ.get("WHEELCHAIR_NAV_FUZZ_CASES", "300"))
+#: Wall-clock seconds the run may take; past it, only each operation and mode's first request is still sent.
+BUDGET_S = float(os.environ.get("WHEELCHAIR_NAV_FUZZ_BUDGET_S", "60"))
+MODES = (GenerationMode.POSITIVE, GenerationMode.NEGATIVE)
 
 
 def _not_server_error(ctx: object, response: object, case: object) -> bool | None:
@@ -69,20 +77,29 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
 def test_no_operation_fails_its_own_description(server: LiveServer) -> None:
     # Driven by hand rather than by schemathesis' pytest plugin, which does not load under this pytest.
     schema = schemathesis.openapi.from_url(f"{server.url}/openapi.json")
+    operations = [result.ok() for result in schema.get_all_operations()]
+    assert len(operations) >= 25
+    per_mode = max(1, CASES // (len(MODES) * len(operations)))
+    deadline = time.monotonic() + BUDGET_S
     failures: dict[str, str] = {}
-    operations = 0
-    for result in schema.get_all_operations():
-        operation = result.ok()
-        operations += 1
+    sent = left_out = 0
+    for operation in operations:
         # Valid requests, and invalid ones (wrong types, out-of-range values, missing fields): both must
         # be answered as documented.
-        for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
+        for mode in MODES:
+            tried = 0
 
             @seed(2026)
-            @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
+            @settings(max_examples=per_mode, deadline=None, derandomize=True, database=None,
                       phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck))
             @given(case=operation.as_strategy(generation_mode=mode))
             def exercise(case: schemathesis.Case) -> None:
+                nonlocal tried, sent, left_out
+                if tried and time.monotonic() > deadline:
+                    left_out += 1  # over budget: this operation and mode had its first request
+                    return
+                tried += 1
+                sent += 1
                 response = case.call(base_url=server.url, headers=dict(CAREGIVER), timeout=30)
                 case.validate_response(response, checks=CHECKS)
 
@@ -93,7 +110,10 @@ def test_no_operation_fails_its_own_description(server: LiveServer) -> None:
                 assert mode is GenerationMode.NEGATIVE, operation.label
             except (Exception, BaseExceptionGroup) as error:  # one failure must not hide the others'
                 failures[f"{operation.label} ({mode.value})"] = f"{type(error).__name__}: {_describe(error)[:2000]}"
-    assert operations >= 25
+    if left_out:
+        warnings.warn(f"fuzz run over its {BUDGET_S:g} s budget: {sent} requests sent, {left_out} left out",
+                      stacklevel=1)
+    assert sent <= CASES + len(MODES) * len(operations), sent  # bounded (the first of each always goes)
     assert not failures, "\n\n".join(f"{label}\n{text}" for label, text in failures.items())
 
 

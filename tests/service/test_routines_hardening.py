@@ -153,6 +153,18 @@ def test_text_fields_refuse_control_characters(
     assert client.get(f"/routines/{routine['id']}", headers=VIEWER).json()["label"] is None
 
 
+def test_a_label_with_a_lone_surrogate_is_422_naming_it(client: TestClient, chair: dict) -> None:
+    # Not text at all (and not storable as UTF-8): once a 500 from the fuzz run. Sent as a \ud800 escape.
+    for label in ("\ud800", "Lunch \udfff"):
+        [(loc, _, msg)] = problems(send(client, "POST", "/routines", body(chair["id"], label=label)))
+        assert loc == ["body", "label"] and "lone surrogate" in msg
+    assert client.get("/routines", headers=VIEWER).json() == []
+    routine = create(client, chair["id"], label="Lunch")
+    [(loc, _, msg)] = problems(send(client, "PATCH", f"/routines/{routine['id']}", {"label": "\ud800"}))
+    assert loc == ["body", "label"] and "lone surrogate U+D800" in msg
+    assert client.get(f"/routines/{routine['id']}", headers=VIEWER).json()["label"] == "Lunch"
+
+
 def test_text_is_stored_in_nfc(client: TestClient, chair: dict) -> None:
     routine = create(client, chair["id"], label="Cafe\u0301 at noon")  # e + combining accent
     assert routine["label"] == "Caf\u00e9 at noon"
@@ -461,3 +473,62 @@ def test_force_stores_it_with_the_eta_problem(client: TestClient, chair: dict) -
     again = client.patch(f"/routines/{lounge['id']}", json={"destination": "Garden", "force": True},
                          headers=CAREGIVER)
     assert again.status_code == 200 and again.json()["destination"] == "Garden"
+
+
+# ----- 5. the ETA's pre-flight has a wall-clock budget -----------------------------------------------------
+
+
+def test_an_eta_past_its_budget_is_stored_as_the_eta_problem(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The estimate runs in the request thread: past the pre-flight's budget for the plan it stops, and the
+    # routine is stored as any routine whose ETA cannot be computed is (accepted, with `eta_problem`).
+    from service.app import create_app
+    from service.trips import preflight
+
+    from .conftest import make_settings
+
+    monkeypatch.setattr(preflight, "BUDGET_PER_ELEMENT_S", 0.0)
+    with TestClient(create_app(make_settings(tmp_path / "eta.db", preflight_budget_s=1e-6))) as client:
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+        chair = client.post("/chairs", json={"name": "c", "floorplan_id": plan["id"], "pose": {"x": 0, "y": 0}},
+                            headers=CAREGIVER).json()
+        routine = create(client, chair["id"])
+        assert routine["eta_s"] is None
+        assert routine["eta_problem"] == (
+            "the ETA's pre-flight ran past its budget of 1e-06 s for a plan of 12 obstacles and 4 walls")
+        patched = client.patch(f"/routines/{routine['id']}", json={"destination": "Lounge"},
+                               headers=CAREGIVER)
+        assert patched.status_code == 200 and patched.json()["eta_problem"].startswith("the ETA's pre-flight ran")
+
+
+def test_the_eta_simulation_stops_within_its_budget() -> None:
+    import math
+    import time
+
+    import numpy as np
+
+    from floorplans import load_plan
+    from floorplans.planning import plan_chair, plan_gains, plan_scene
+    from service.routines.eta import EtaEstimator
+
+    plan = load_plan("care_home")
+    geometry = plan_chair(plan)
+    assert geometry is not None
+    scene, gains = plan_scene(plan, plan_gains(plan)), plan_gains(plan)
+    # Entrance hall to bedroom 6 straight at the goal, at 1 kHz: thousands of steps, then a stall or arrival.
+    start, goal = (16.5, 1.6, math.pi / 2), plan.destination("bedroom 6").spot_poses()[0][:2]
+
+    def within(budget_s: float) -> tuple[object, float]:
+        began = time.monotonic()
+        result = EtaEstimator._simulate_within(began + budget_s, scene, geometry, gains, start, goal, 0.001,
+                                               np.empty((0, 2)))
+        return result, time.monotonic() - began
+
+    full, full_s = within(600.0)
+    assert full is not None and full.steps > 2_000
+    cut, cut_s = within(full_s / 8)
+    assert cut is None  # the budget ran out before the run could end
+    assert cut_s < full_s / 2, (cut_s, full_s)
+    again, _ = within(600.0)
+    assert again is not None and (again.status, again.time_s) == (full.status, full.time_s)  # deterministic
