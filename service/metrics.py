@@ -73,6 +73,8 @@ class RunnerMetrics:
         self.stranded_trips_total = 0
         self.emergency_stops_total = 0
         self.link_losses_total = 0  # bridged chairs' trips ended by the link watchdog
+        self.floor_takeovers_total = 0  # floors this process took (free, or from a process gone)
+        self.ownership_failures_total = 0  # looks at the floor leases that failed (database unreachable)
         self.gc_pause_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5))
         self._gc_started: float | None = None
         self._lock = threading.Lock()  # for the counters touched from the writer thread
@@ -230,6 +232,19 @@ class RunnerMetrics:
             "counter",
             "trips of bridged chairs ended because no fresh pose came (link down, pose too old)",
             [("", self.link_losses_total)],
+        )
+        metric(
+            "wheelchair_nav_floor_takeovers_total",
+            "counter",
+            "floors this process took to drive (nobody held them, or their owner was gone)",
+            [("", self.floor_takeovers_total)],
+        )
+        metric(
+            "wheelchair_nav_floor_ownership_failures_total",
+            "counter",
+            "looks at the floor leases that failed (the database could not be reached); the floors' chairs stop "
+            "when their lease cannot be renewed in time",
+            [("", self.ownership_failures_total)],
         )
         histogram(
             "wheelchair_nav_telemetry_batch_seconds",

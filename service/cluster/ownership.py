@@ -67,7 +67,9 @@ class FloorOwnership:
         self._session_factory = session_factory
         self.runner = runner
         self.holder = runner.owner
-        self.floors: set[int] = set()
+        # The floors this process holds, each until when it may drive it (monotonic s): a quarter of a lease
+        # before the lease it last wrote for that floor lapses. The runner gets a copy at every change.
+        self._deadlines: dict[int, float] = {}
         self._wake = threading.Event()
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="floor-ownership", daemon=True)
@@ -79,8 +81,6 @@ class FloorOwnership:
         self._taken_at: dict[int, dt.datetime] = {}
         self._last_prune = 0.0
         self._listener: Any = None
-        self.takeovers_total = 0
-        self.failed_steps_total = 0
 
     # ----- life cycle -----------------------------------------------------------------------------
 
@@ -109,7 +109,7 @@ class FloorOwnership:
                 log.info("released floors %s", sorted(released))
         except Exception:
             log.exception("could not release the floor leases; they lapse in %.0f s", self.lease_s)
-        self.floors.clear()
+        self._deadlines = {}
         if self._listener is not None:
             with contextlib.suppress(Exception):
                 self._listener.close()
@@ -124,49 +124,51 @@ class FloorOwnership:
             try:
                 self.step()
             except Exception:
-                self.failed_steps_total += 1
+                self.runner.metrics.ownership_failures_total += 1
                 log.exception("floor ownership: a look at the database failed; trying again")
 
     def step(self) -> None:
         monotonic = time.monotonic()
         now = utcnow()
         taken: list[leases.Takeover] = []
+        renewed: set[int] | None = None
         with unit_of_work(self._session_factory) as session:
             if monotonic >= self._next_renew:
-                held = leases.renew_floors(session, self.holder, now, self.lease_s)
-                lost = self.floors - held
-                self.floors = held
-                # The floors are ours until the lease we just wrote lapses; stop driving a little before.
-                self.runner.set_floor_deadline(held, monotonic + SELF_FENCE_SHARE * self.lease_s)
-                for floorplan_id in lost:
-                    self._taken_at.pop(floorplan_id, None)
-                    self.runner.drop_floor(floorplan_id)
-                self._next_renew = monotonic + RENEW_SHARE * self.lease_s
-            for floorplan_id in sorted(leases.floors_with_work(session) - self.floors):
+                renewed = leases.renew_floors(session, self.holder, now, self.lease_s)
+            held = set(self._deadlines) if renewed is None else renewed
+            for floorplan_id in sorted(leases.floors_with_work(session) - held):
                 got, previous, how = leases.try_take_floor(session, floorplan_id, self.holder, now, self.lease_s)
                 if got:
                     taken.append(leases.take_over(session, floorplan_id, self.holder, previous, now, how))
+        # Committed: only now are the leases written ours (a failed commit leaves the old deadline to run out).
+        deadline = monotonic + SELF_FENCE_SHARE * self.lease_s
+        if renewed is not None:
+            for floorplan_id in set(self._deadlines) - renewed:
+                self._taken_at.pop(floorplan_id, None)
+                self.runner.drop_floor(floorplan_id)
+            self._deadlines = dict.fromkeys(renewed, deadline)
+            self._next_renew = monotonic + RENEW_SHARE * self.lease_s
         for takeover in taken:
-            self.floors.add(takeover.floorplan_id)
+            self._deadlines[takeover.floorplan_id] = deadline
             self._taken_at[takeover.floorplan_id] = now
-            self.takeovers_total += 1
+            self.runner.metrics.floor_takeovers_total += 1
             log.warning("took floor %s (previous owner %s): %d running trip(s) interrupted, %d queued taken on",
                         takeover.floorplan_id, takeover.previous_holder or "none", len(takeover.interrupted),
                         len(takeover.requeued))
-        if taken:
-            self.runner.set_floor_deadline(self.floors, monotonic + SELF_FENCE_SHARE * self.lease_s)
-        if not self.floors:
+        # A floor just taken is the runner's only once the trips queued on it are handed over, oldest first: a
+        # trip asked for meanwhile would otherwise start first (the runner starts trips of floors it owns at
+        # once), and its pre-flight would take the chairs of the earlier trips, not yet leaving, for parked.
+        fresh = {takeover.floorplan_id for takeover in taken}
+        self.runner.set_floor_deadlines({f: d for f, d in self._deadlines.items() if f not in fresh})
+        if not self._deadlines:
             return
-        with unit_of_work(self._session_factory) as session:
-            queued = leases.unowned_queued_trips(session, self.floors)
-            window = now - dt.timedelta(seconds=REQUEST_WINDOW_S)
-            since = {floor: max(window, self._taken_at.get(floor, window)) for floor in self.floors}
-            requests = leases.requests_since(session, since, self.holder)
-            if monotonic - self._last_prune > 60.0:
-                self._last_prune = monotonic
-                leases.prune_requests(session, now)
-        for trip_id, chair_id, floorplan_id in queued:
-            self.runner.submit_local(trip_id, chair_id, floorplan_id)
+        try:
+            queued, requests = self._floor_work(now, monotonic)
+            for trip_id, chair_id, floorplan_id in queued:
+                self.runner.submit_local(trip_id, chair_id, floorplan_id)
+        finally:
+            if fresh:
+                self.runner.set_floor_deadlines(dict(self._deadlines))
         for request in requests:
             if request.id in self._handled:
                 continue
@@ -175,6 +177,18 @@ class FloorOwnership:
         for request_id, at in list(self._handled.items()):
             if monotonic - at > 2 * REQUEST_WINDOW_S:
                 del self._handled[request_id]
+
+    def _floor_work(self, now: dt.datetime, monotonic: float) -> tuple[list[tuple[int, int, int]], list[Any]]:
+        """This process's floors' queued trips nobody has taken (oldest first), and the requests for them."""
+        with unit_of_work(self._session_factory) as session:
+            queued = leases.unowned_queued_trips(session, self._deadlines)
+            window = now - dt.timedelta(seconds=REQUEST_WINDOW_S)
+            since = {floor: max(window, self._taken_at.get(floor, window)) for floor in self._deadlines}
+            requests = leases.requests_since(session, since, self.holder)
+            if monotonic - self._last_prune > 60.0:
+                self._last_prune = monotonic
+                leases.prune_requests(session, now)
+        return queued, requests
 
     def _carry_out(self, request: Any) -> None:
         runner = self.runner

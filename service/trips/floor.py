@@ -63,6 +63,9 @@ class FloorLoop:
                            routing=runner.settings.routing)
         self.trips: dict[int, ActiveTrip] = {}  # chair id → the trip it is driving on this floor
         self.geometries: dict[int, ChairGeometry] = {}
+        # Chairs the database had claimed for a trip (``busy``) when a trip last started here: trips queued
+        # before it — by another process, or not yet handed to this one — whose chairs are leaving too.
+        self._claimed: set[int] = set()
         self.task: asyncio.Task[None] | None = None
         self._clock: Callable[[], float] = lambda: time.monotonic() * runner.settings.time_scale
 
@@ -80,8 +83,12 @@ class FloorLoop:
         self.fleet.place(chair_id, geometry, pose)
 
     def sync(self, chairs: Iterable[FloorChair]) -> None:
+        claimed = set()
         for chair in chairs:
             self.place(chair.chair_id, chair.size.geometry(), chair.pose)
+            if chair.status == ChairStatus.BUSY.value:
+                claimed.add(chair.chair_id)
+        self._claimed = claimed
 
     def live_poses(self) -> dict[int, Pose3]:
         """Where the floor sees each of its chairs now."""
@@ -90,7 +97,7 @@ class FloorLoop:
     def snapshot(self, chair_id: int) -> FloorSnapshot:
         parked: list[tuple[ChairGeometry, Pose3]] = []
         movers = []
-        leaving = self.runner.chairs_on_trips()
+        leaving = self.runner.chairs_on_trips() | self._claimed
         for other in self.fleet.chair_ids():
             if other == chair_id or other not in self.geometries:
                 continue

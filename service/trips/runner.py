@@ -323,10 +323,10 @@ class TripRunner:
         deadline = self._floor_deadlines.get(floorplan_id)
         return deadline is not None and time.monotonic() < deadline
 
-    def set_floor_deadline(self, floors: set[int], deadline: float) -> None:
-        """The floor ownership thread renewed (or took) ``floors``: drive them until ``deadline``
-        (monotonic s); any other floor is no longer ours."""
-        self._floor_deadlines = dict.fromkeys(floors, deadline)
+    def set_floor_deadlines(self, deadlines: dict[int, float]) -> None:
+        """The floor ownership thread renewed or took floors: drive each until its deadline (monotonic s);
+        any other floor is no longer ours."""
+        self._floor_deadlines = deadlines
 
     def drop_floor(self, floorplan_id: int) -> None:
         """This process no longer holds the floor's lease (any thread): its moving chairs stop and their trips
