@@ -212,6 +212,8 @@ def fleet_command(args: argparse.Namespace) -> int:
             else:
                 taken.append(spot)
                 spot_pose = poses[spot]
+                # The chair sent there stands there: spots too close to it are taken as well.
+                standing = np.vstack([standing, [(spot_pose[0], spot_pose[1], chair.protective_radius)]])
             goal, heading = (spot_pose[0], spot_pose[1]), spot_pose[2]
         rows.append((chair, start, goal))
         headings.append(heading)

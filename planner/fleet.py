@@ -172,6 +172,12 @@ class _Trip:
     impeded_by: Hashable | None = None
     impeded_since: float | None = None
     make_way_for: Hashable | None = None
+    # Making way: for whom, and since when (kept across re-asks, so a make-way that gets nowhere shows).
+    making_way_for: Hashable | None = None
+    making_way_since: float = 0.0
+    making_way_xy: tuple[float, float] = (0.0, 0.0)
+    # Chairs this trip gave up its right of way to, after they could not make way for it.
+    defers_to: set[Hashable] = field(default_factory=set)
     next_retry: float = 0.0
     next_recheck: float = 0.0
     check_t: float = 0.0
@@ -1121,7 +1127,12 @@ class Fleet:
 
     def _goes_first(self, member: _Member, other: _Member) -> bool:
         """Right of way where `member` and `other` meet: a chair leaving the other's goal first; otherwise the
-        smaller priority key (routines first, then earlier departure)."""
+        smaller priority key (routines first, then earlier departure) — unless one gave its right of way
+        to the other after that one could not make way for it."""
+        if member.trip is not None and other.id in member.trip.defers_to:
+            return False
+        if other.trip is not None and member.id in other.trip.defers_to:
+            return True
         if self._leaving_goal_of(member, other):
             return True
         if self._leaving_goal_of(other, member):
@@ -1155,9 +1166,30 @@ class Fleet:
             self.claims.release_chair(member.id)
             trip.claim = None
             trip.held = []
+        if trip.making_way_for != other.id or math.dist(trip.making_way_xy, member.pose[:2]) > member.radius:
+            trip.making_way_for, trip.making_way_since = other.id, self.now
+            trip.making_way_xy = (member.pose[0], member.pose[1])
         self._start_waiting(member, f"making way for chair {other.id}", other.id, "passed")
-        place = self._waiting_place(member, np.array(member.pose[:2]), [line], other)
+        # Off its way, and out of reach of its turn about the axle (the centre point swings round a
+        # circle of radius η): a chair hemmed in may have to turn before it can go anywhere.
+        eta = other.geometry.eta
+        x, y, theta = other.pose
+        ax, ay = x - eta * math.cos(theta), y - eta * math.sin(theta)
+        angles = np.linspace(0.0, 2.0 * math.pi, 13)
+        swing = np.column_stack([ax + eta * np.cos(angles), ay + eta * np.sin(angles)])
+        place = self._waiting_place(member, np.array(member.pose[:2]), [line, swing], other)
         self._drive_to_hold(member, place)
+
+    def _cannot_make_way(self, member: _Member, other: _Member) -> bool:
+        """Whether `other`, asked to make way for `member`, has been at it for long enough to be out of the
+        way by now and has hardly moved: hemmed in, it cannot, and asking again only keeps both waiting."""
+        other_trip = other.trip
+        if other_trip is None or other_trip.phase is not Phase.WAITING or other_trip.resume != "passed" \
+                or other_trip.making_way_for != member.id:
+            return False
+        patience = 2.0 * self.settings.retry_s + self.settings.impeded_after_s
+        return (self.now - other_trip.making_way_since >= patience
+                and math.dist(other_trip.making_way_xy, other.pose[:2]) <= other.radius)
 
     def _route_round(self, member: _Member, other: _Member) -> None:
         """A new route round `other` and every chair standing still. If there is none, wait and retry; if
@@ -1186,6 +1218,14 @@ class Fleet:
                     blamed = min(in_way, key=lambda m: math.dist(m.pose[:2], member.pose[:2]))
             where = f"({blamed.pose[0]:.1f}, {blamed.pose[1]:.1f})"
             if blamed.trip is not None and blamed.trip.phase is not Phase.DONE:
+                if self._goes_first(member, blamed) and self._cannot_make_way(member, blamed):
+                    # It cannot get out of this chair's way: this chair gives up its right of way and makes
+                    # way for it instead (room to turn included), and it drives on.
+                    trip.defers_to.add(blamed.id)
+                    blamed.trip.making_way_for = None
+                    self._replan(blamed, note=None)
+                    self._make_way(member, blamed.id)
+                    return
                 if self._goes_first(member, blamed):
                     blamed.trip.make_way_for = member.id
                 reason = f"waiting for chair {blamed.id} at {where} to make way"

@@ -37,6 +37,9 @@ MAX_LEG_RADII = 4.0
 #: Grid cells: no coarser than r_w / CELLS_PER_RADIUS unless that would make more than MAX_CELLS.
 #: Fine cells matter: a gap is found only if a cell centre lies where the clearance suffices.
 MAX_CELLS = 2_000_000
+#: Grid cells a RouterCache holds at most: four grids of the largest size (a router of MAX_CELLS cells holds
+#: ~31 MB, ~66 MB at the peak of a search; BENCHMARKS.md), however many small ones that is.
+ROUTER_CACHE_CELLS = 4 * MAX_CELLS
 CELLS_PER_RADIUS = 20.0
 #: Clearances are computed exactly up to this many r_w from an obstacle, and capped there.
 CLEARANCE_CAP_RADII = 3.0
@@ -488,10 +491,16 @@ class RouterCache:
     """Routers by key — e.g. (floor plan id, plan version, r_w) — so each plan and chair size builds its
     clearance grid once. Least recently used ones are dropped; safe to share between threads."""
 
-    def __init__(self, size: int = ROUTER_CACHE) -> None:
+    def __init__(self, size: int = ROUTER_CACHE, max_cells: int = ROUTER_CACHE_CELLS) -> None:
         self._size = size
+        self._max_cells = max_cells
         self._routers: OrderedDict[Hashable, Router] = OrderedDict()
         self._lock = threading.Lock()
+
+    def cells(self) -> int:
+        """Grid cells held by the cached routers (each about 16 bytes while cached, more during a search)."""
+        with self._lock:
+            return sum(router.grid.nx * router.grid.ny for router in self._routers.values())
 
     def get(self, key: Hashable, scene: Scene, protective_radius: float,
             extent: Sequence[float] | None = None) -> Router:
@@ -505,6 +514,9 @@ class RouterCache:
         router = Router(scene, protective_radius, extent=extent)  # built outside the lock: it takes a while
         with self._lock:
             self._routers[key] = router
-            while len(self._routers) > self._size:
-                self._routers.popitem(last=False)
+            # Bounded by count and by memory: a few routers of the largest plans fill it as a dozen small ones do.
+            held = sum(r.grid.nx * r.grid.ny for r in self._routers.values())
+            while len(self._routers) > 1 and (len(self._routers) > self._size or held > self._max_cells):
+                _, dropped = self._routers.popitem(last=False)
+                held -= dropped.grid.nx * dropped.grid.ny
         return router

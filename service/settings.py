@@ -175,6 +175,14 @@ class Settings(BaseSettings):
         description="wall-clock seconds a pre-flight may take on a small plan (more on a large one: 2 ms per "
         "obstacle, wall and parked chair); past it the trip fails with that reason",
     )
+    preflight_memory_mb: float = Field(
+        default=512.0,
+        ge=0,
+        le=65536,
+        description="memory (MB) a pre-flight may take on top of what its worker process holds, on a small plan "
+        "(more on a large one: 20 kB per obstacle, wall and parked chair); past it the trip fails with that "
+        "reason. Enforced in worker processes only (not with PREFLIGHT_PROCESSES=0); 0: no memory budget",
+    )
     routine_lead_s: float = Field(
         default=30.0, ge=0, le=3600,
         description="seconds before a routine's departure its trip is made and pre-flighted; the chair "

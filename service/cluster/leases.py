@@ -10,7 +10,9 @@ NTP-synchronised hosts, skew well below the lease).
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
 import os
+import secrets
 import socket
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -40,13 +42,33 @@ class Takeover:
     requeued: tuple[int, ...]  # its queued trips (their chairs never moved), now this process's to start
 
 
+#: Longest host name kept whole in a process identity; longer ones are shortened with a hash (the trip's
+#: `owner` column holds 100 characters, the lease's `holder` 200).
+HOST_PART_MAX = 64
+
+
+def host_part() -> str:
+    """This host, as process identities name it: the host name, shortened with a hash of it past
+    HOST_PART_MAX characters (some platforms allow 255), without ':' (the identity's separator)."""
+    host = socket.gethostname().replace(":", "_")
+    if len(host) > HOST_PART_MAX:
+        host = host[:HOST_PART_MAX - 9] + "~" + hashlib.sha256(host.encode()).hexdigest()[:8]
+    return host
+
+
+def process_identity() -> str:
+    """Who this process is, for trip owners and lease holders: host, pid and a random token (a pid comes
+    back after a restart; the token tells the two lives apart). At most HOST_PART_MAX + 30 characters."""
+    return f"{host_part()}:{os.getpid()}:{secrets.token_hex(4)}"
+
+
 def holder_is_dead_here(holder: str | None) -> bool:
     """True when ``holder`` names a process on this host that no longer exists (kill -9, then a restart):
     its lease need not be waited out. A process on another host is judged by its lease only."""
     if not holder:
         return False
     parts = holder.split(":")
-    if len(parts) < 3 or parts[0] != socket.gethostname():
+    if len(parts) < 3 or parts[0] != host_part():
         return False
     try:
         pid = int(parts[1])

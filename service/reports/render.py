@@ -19,6 +19,7 @@ import numpy as np
 
 from planner import ChairGeometry, Scene, Trace
 from planner.plot import PlottingUnavailable, plot_run, save_figure
+from service.budgets import memory_budget
 
 ImageFormat = Literal["svg", "png"]
 # The id of the SVG group holding the trip's path, for people and programs reading the SVG.
@@ -47,12 +48,19 @@ def watch_parent(parent_pid: int, interval_s: float = 0.5) -> None:
     its graceful shutdown skips atexit); without this the renderer would live on as an orphan.
     """
 
+    global _IN_RENDERER
+    _IN_RENDERER = True
+
     def watch() -> None:
         while os.getppid() == parent_pid:
             time.sleep(interval_s)
         os._exit(0)
 
     threading.Thread(target=watch, name="watch-service-process", daemon=True).start()
+
+
+#: True in the renderer process (it draws one report at a time: a memory cap there holds one drawing).
+_IN_RENDERER = False
 
 
 def plotting_available() -> bool:
@@ -86,12 +94,13 @@ class RenderBudgetExceeded(Exception):
 ALARM_REPEAT_S = 0.5
 
 
-def render_within(inputs: ReportInputs, image_format: ImageFormat, budget_s: float) -> bytes:
-    """``render`` cut short with ``RenderBudgetExceeded`` once it has run ``budget_s`` seconds.
+def render_within(inputs: ReportInputs, image_format: ImageFormat, budget_s: float, memory_bytes: int = 0) -> bytes:
+    """``render`` cut short with ``RenderBudgetExceeded`` once it has run ``budget_s`` seconds, or with
+    ``MemoryBudgetExceeded`` once it needs ``memory_bytes`` more than the renderer held when it began.
 
     In the renderer process a SIGALRM timer interrupts matplotlib wherever it is, and the process is free for
     the next report at once. Off the main thread (no signals there) the drawing runs unbounded: the service
-    only draws on the renderer process's main thread.
+    only draws on the renderer process's main thread. The memory cap is set in the renderer process only.
     """
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
         return render(inputs, image_format)
@@ -109,7 +118,8 @@ def render_within(inputs: ReportInputs, image_format: ImageFormat, budget_s: flo
     previous = signal.signal(signal.SIGALRM, over_budget)
     signal.setitimer(signal.ITIMER_REAL, max(budget_s, 1e-3), ALARM_REPEAT_S)
     try:
-        return render(inputs, image_format)
+        with memory_budget(memory_bytes if _IN_RENDERER else 0, "drawing it"):
+            return render(inputs, image_format)
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, previous)

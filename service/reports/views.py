@@ -7,7 +7,8 @@ would make the control ticks of running trips late. So the database read runs in
 drawing in a separate renderer process (one, started on the first report, reports queue for it), and
 reports of finished trips are kept in a small cache.
 
-Every drawing has a time budget derived from what it draws (``report_budget_s``: a base plus time per
+Every drawing has a time and a memory budget derived from what it draws (``report_budget_s``,
+``report_memory_bytes``: a base plus time and bytes per
 obstacle, wall and telemetry sample), enforced in the renderer process. A trip whose report cannot be drawn
 — a goal no floor plan holds (trips stored before the inputs were bounded may have one at 1e308), a drawing
 that fails or runs past its budget — is answered 422 with the reason; a renderer with too many reports
@@ -37,6 +38,7 @@ from floorplans.planning import plan_gains, plan_scene
 from planner import Trace
 from planner.plot import PlottingUnavailable
 from service.auth import authorize
+from service.budgets import MB, MemoryBudgetExceeded
 from service.chairs.models import ChairRecord
 from service.deps import SessionDep
 from service.floorplans.models import FloorPlanRecord
@@ -68,6 +70,11 @@ CACHE_ENTRIES = 16
 REPORT_BUDGET_S = 20.0
 REPORT_BUDGET_PER_ELEMENT_S = 0.003
 REPORT_BUDGET_PER_SAMPLE_S = 0.0005
+#: A drawing's memory budget (on top of what the renderer holds): this much for any report, plus per obstacle
+#: or wall and per sample drawn (matplotlib keeps a few artists and paths per element).
+REPORT_MEMORY_MB = 256.0
+REPORT_MEMORY_PER_ELEMENT_BYTES = 20_000
+REPORT_MEMORY_PER_SAMPLE_BYTES = 2_000
 #: Reports waiting for (or being drawn by) the renderer at most; one more is answered 503 with Retry-After.
 MAX_QUEUED_REPORTS = 4
 #: Seconds a client is asked to wait when the renderer is busy or was restarted.
@@ -79,7 +86,7 @@ _TRIP_REPORT_DOC: dict[int | str, dict[str, object]] = {
     404: {"description": "no trip with this id"},
     422: {
         "description": "this trip's report cannot be drawn (`detail` says why): a goal or pose no floor plan "
-        "holds, or a drawing that failed or ran past its time budget"
+        "holds, or a drawing that failed or ran past its time or memory budget"
     },
     501: {"description": "matplotlib is not installed on the server"},
     503: {
@@ -94,6 +101,13 @@ def report_budget_s(inputs: ReportInputs) -> float:
     sample (the drawing's cost grows with each)."""
     elements = int(inputs.scene.x.size) + len(inputs.scene.walls)
     return REPORT_BUDGET_S + REPORT_BUDGET_PER_ELEMENT_S * elements + REPORT_BUDGET_PER_SAMPLE_S * len(inputs.trace)
+
+
+def report_memory_bytes(inputs: ReportInputs) -> int:
+    """Memory drawing ``inputs`` may take in the renderer process, bytes (see REPORT_MEMORY_MB)."""
+    elements = int(inputs.scene.x.size) + len(inputs.scene.walls)
+    return int(REPORT_MEMORY_MB * MB + REPORT_MEMORY_PER_ELEMENT_BYTES * elements
+               + REPORT_MEMORY_PER_SAMPLE_BYTES * len(inputs.trace))
 
 
 def cannot_draw(why: str) -> HTTPException:
@@ -236,12 +250,12 @@ async def _draw(inputs: ReportInputs, image_format: ImageFormat) -> bytes:
         _queued[id(ticket)] = budget
     pool = _renderer_pool()
     try:
-        future = pool.submit(render_within, inputs, image_format, budget)
+        future = pool.submit(render_within, inputs, image_format, budget, report_memory_bytes(inputs))
         try:
             return await asyncio.wait_for(asyncio.wrap_future(future), ahead + budget + RENDER_GRACE_S)
         except PlottingUnavailable:
             raise HTTPException(status_code=status.HTTP_501_NOT_IMPLEMENTED, detail=UNAVAILABLE) from None
-        except RenderBudgetExceeded as error:
+        except (RenderBudgetExceeded, MemoryBudgetExceeded) as error:
             elements = f"{int(inputs.scene.x.size):,} obstacles, {len(inputs.scene.walls):,} walls"
             raise cannot_draw(f"{error} for {elements} and {len(inputs.trace):,} samples") from None
         except (BrokenProcessPool, TimeoutError) as error:

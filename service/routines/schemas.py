@@ -232,10 +232,12 @@ class RoutineRead(BaseModel):
 
 
 class DuplicateRoutine(BaseModel):
-    """409: the chair already has an enabled routine at one of the same minutes."""
+    """409: the chair already has an enabled routine at one of the same minutes — or, without `routine_id`,
+    the change conflicted with another made at the same moment (read the current state and try again)."""
 
-    detail: str = Field(description="which routine, at what time, and when both would run")
-    routine_id: int = Field(description="the existing routine: edit or delete it instead")
+    detail: str = Field(description="which routine, at what time, and when both would run; or what conflicted")
+    routine_id: int | None = Field(default=None, description="the existing routine: edit or delete it instead "
+                                   "(absent when the conflict was with a change made at the same moment)")
 
 
 class SkipRequest(BaseModel):

@@ -36,7 +36,8 @@ class FloorSnapshot:
     """The other chairs on a floor as a pre-flight needs them (chair-clock poses, metres, radians)."""
 
     parked: tuple[tuple[ChairGeometry, Pose3], ...]  # standing chairs, and spots other trips have claimed
-    movers: tuple[tuple[ChairGeometry, Pose3, tuple[float, float], float | None], ...]  # chairs on trips
+    # Chairs on trips, oldest trip first: geometry, pose, goal, heading, routine or ad hoc.
+    movers: tuple[tuple[ChairGeometry, Pose3, tuple[float, float], float | None, bool], ...]
 
 
 class FloorLoop:
@@ -109,14 +110,14 @@ class FloorLoop:
                     parked.append((geometry, self.fleet.pose(other)))
                 continue
             pose = self.fleet.pose(other)
-            movers.append((geometry, pose, active.goal, active.heading))
+            movers.append((active.trip_id, (geometry, pose, active.goal, active.heading, active.routine)))
             # Its claimed place will be taken by the time this chair gets there — unless it is where this
             # chair stands now (they swap places): then it is free until this chair has left.
             mine = self.fleet.pose(chair_id) if chair_id in self.geometries else None
             reach = geometry.protective_radius + self.geometries.get(chair_id, geometry).protective_radius
             if mine is None or math.hypot(active.goal[0] - mine[0], active.goal[1] - mine[1]) > reach:
                 parked.append((geometry, (active.goal[0], active.goal[1], active.heading or 0.0)))
-        return FloorSnapshot(tuple(parked), tuple(movers))
+        return FloorSnapshot(tuple(parked), tuple(mover for _, mover in sorted(movers, key=lambda m: m[0])))
 
     # ----- trips -----------------------------------------------------------------------------------
 

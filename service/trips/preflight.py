@@ -10,6 +10,7 @@ own routers (the clearance grids) by plan content and chair size.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import dataclasses
 import logging
@@ -28,6 +29,7 @@ import numpy as np
 from floorplans import FloorPlan
 from floorplans.planning import plan_gains, plan_scene
 from planner import ChairGeometry, FleetChairResult, FleetSettings, Gains, Router, Scene, Status, simulate_fleet
+from service.budgets import MB, MemoryBudgetExceeded, memory_budget
 from service.planning import RouterCache, plan_key
 
 log = logging.getLogger(__name__)
@@ -45,12 +47,15 @@ class PreflightInput:
     goal: tuple[float, float]
     heading: float | None
     parked: tuple[tuple[ChairGeometry, Pose3], ...]  # chairs standing, spots others claimed
-    movers: tuple[tuple[ChairGeometry, Pose3, tuple[float, float], float | None], ...]  # chairs on trips
+    # Chairs on trips, in the order they set off: geometry, pose, goal, heading, routine (True) or ad hoc.
+    movers: tuple[tuple[ChairGeometry, Pose3, tuple[float, float], float | None, bool], ...]
     dt: float  # chair-clock s per control tick (the live period)
     settings: FleetSettings
     routing: bool
+    routine: bool = False  # this trip is a routine's (it goes before ad-hoc trips where chairs meet)
     max_crowd: int = 12  # an ETA run with the moving chairs only when there are at most this many
     budget_s: float = math.inf  # wall-clock seconds the pre-flight may take (PreflightPool sets it)
+    memory_bytes: int = 0  # memory it may take in its worker process (0: no cap; PreflightPool sets it)
     slot: int = -1  # its cancel flag in the pool's shared array (-1: none)
 
 
@@ -135,7 +140,20 @@ def _solo(job: PreflightInput, scene: Scene, gains: Gains, routers: Callable[[fl
 def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None = None) -> Preflight:
     """Round the standing chairs and the claimed spots; then, with the other chairs on trips moving too
     (up to ``max_crowd`` of those whose way comes near this chair's path), for the ETA with their waits.
-    ``simulate_fleet`` is the very coordinator the live trip is driven by."""
+    ``simulate_fleet`` is the very coordinator the live trip is driven by. In a worker process the run is
+    held to ``job.memory_bytes``: past it the verdict is ``rejected`` with that reason."""
+    try:
+        with memory_budget(job.memory_bytes if _IN_WORKER else 0,
+                           f"the pre-flight (a plan of {len(job.plan.obstacles)} obstacles and "
+                           f"{len(job.plan.walls)} walls)"):
+            return _run_preflight(job, routers)
+    except MemoryBudgetExceeded as error:
+        refused = FleetChairResult(Status.REJECTED, str(error), 0.0, 0.0, math.inf, 0.0, (), job.start, job.goal,
+                                   job.heading)
+        return Preflight(refused, math.inf)
+
+
+def _run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None) -> Preflight:
     _, scene = _scene_of(job.plan)
     gains = plan_gains(job.plan)
     if routers is None:
@@ -157,10 +175,11 @@ def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None
             standing = [p for p in job.parked if all(p[1][:2] != m[2] for m in movers)]
             # Ranked as live: every moving chair set off before this trip, so it goes first where they meet.
             crowd = simulate_fleet(
-                scene, [(job.geometry, job.start, job.goal)] + [(g, pose, goal) for g, pose, goal, _ in movers],
-                gains, headings=[job.heading] + [heading for *_, heading in movers], parked=standing, dt=job.dt,
+                scene, [(job.geometry, job.start, job.goal)] + [(g, pose, goal) for g, pose, goal, *_ in movers],
+                gains, headings=[job.heading] + [heading for *_, heading, _ in movers], parked=standing, dt=job.dt,
                 settings=job.settings, routing=job.routing, routers=routers, record=False,
-                priorities=[LAST_PRIORITY] + [MOVER_PRIORITY] * len(movers),
+                priorities=[eta_priority(job.routine)] + [eta_priority(routine, moving=True)
+                                                          for *_, routine in movers],
                 stop=lambda: "ETA run cut short" if stop() is not None else None)
             if crowd.chairs[0].arrived:
                 eta = max(eta, crowd.chairs[0].time_s)
@@ -169,18 +188,21 @@ def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None
 
 #: Extra distance (m) a moving chair's straight way is given for the bends of its real route.
 MOVER_SLACK_M = 2.0
-#: Ranks in the ETA run (planner.fleet: the smaller `priority` goes first where chairs meet, ties to the earlier
-#: start). Live, the runner gives routines 0 and ad-hoc trips 1, ties going to the earlier start: every moving
-#: chair started before this trip, so each ranks before it unless this trip is a routine and that one ad hoc
-#: (the pre-flight is not told which: then its ETA errs long). The simulation starts all chairs at once, so
-#: this trip's chair is ranked after every moving chair explicitly; the moving chairs tie, in listed order.
-LAST_PRIORITY = 2.0
-MOVER_PRIORITY = 0.0
+def eta_priority(routine: bool, moving: bool = False) -> float:
+    """A chair's rank in the ETA run (planner.fleet: the smaller `priority` goes first where chairs meet, ties
+    to the earlier start). Live, the runner gives routines 0 and ad-hoc trips 1, ties going to the earlier
+    start: every moving chair set off before this trip, so it ranks before this one in its own class. The
+    simulation starts all chairs at once, so this trip's chair is put after the moving chairs of its class
+    (+0.5), and before the ad-hoc ones if it is a routine's; the moving chairs tie within a class, in listed
+    (start) order."""
+    return (0.0 if routine else 1.0) + (0.0 if moving else 0.5)
 
 
 #: The cancel flags of a pool's jobs, one byte per slot, shared with its worker processes (set there by the
 #: pool's initializer); a job polls its own every few ticks.
 _CANCEL_FLAGS: Any = None
+#: True in a pool's worker process (one job at a time: a memory cap there holds one pre-flight).
+_IN_WORKER = False
 CANCEL_SLOTS = 256
 
 
@@ -208,6 +230,19 @@ def preflight_budget_s(plan: FloorPlan, parked: int, base_s: float) -> float:
 
 #: Extra pre-flight budget per obstacle, wall or parked chair, s: ~10k elements double a 20 s base.
 BUDGET_PER_ELEMENT_S = 0.002
+
+
+def preflight_memory_bytes(plan: FloorPlan, parked: int, base_mb: float) -> int:
+    """Memory a pre-flight on ``plan`` may take in its worker, bytes: ``base_mb`` for a care home's floor (its
+    route grids, at most ``planner.routing.MAX_CELLS`` cells each, and the recorded trace), plus some for each
+    obstacle, wall and standing chair (their arrays and the kernels' copies); 0 when ``base_mb`` is 0."""
+    if base_mb <= 0:
+        return 0
+    return int(base_mb * MB + MEMORY_PER_ELEMENT_BYTES * (len(plan.obstacles) + len(plan.walls) + parked))
+
+
+#: Extra pre-flight memory per obstacle, wall or parked chair, bytes: 10k elements add 200 MB.
+MEMORY_PER_ELEMENT_BYTES = 20_000
 
 
 def _without_trace(run: FleetChairResult) -> FleetChairResult:
@@ -246,8 +281,9 @@ def _warm_worker(flags: Any = None, parent: int | None = None) -> None:
     compiled kernels so its first pre-flight does not wait."""
     from service.trips.runner import _warm_up_planner
 
-    global _CANCEL_FLAGS
+    global _CANCEL_FLAGS, _IN_WORKER
     _CANCEL_FLAGS = flags
+    _IN_WORKER = True
     if parent is not None:
         _exit_with(parent)
 
@@ -262,17 +298,47 @@ class PreflightPool:
     """Pre-flights on ``processes`` worker processes (0: on threads of this process, for small set-ups and
     tests). Started on first use; ``close`` cancels what has not started."""
 
-    def __init__(self, processes: int, routers: RouterCache, budget_s: float = 20.0) -> None:
+    def __init__(self, processes: int, routers: RouterCache, budget_s: float = 20.0,
+                 slots: int = CANCEL_SLOTS, memory_mb: float = 0.0) -> None:
         self.processes = processes
         self._routers = routers
         self.budget_s = budget_s
+        self.memory_mb = memory_mb
         self._executor: Executor | None = None
         self._context = multiprocessing.get_context("spawn")
-        # Slots of the cancel flags: a byte per running job, shared with the workers without a lock (one writer
-        # per slot at a time: the pool sets it, the job reads it).
-        self._flags: Any = self._context.Array("b", CANCEL_SLOTS, lock=False) if processes > 0 \
-            else bytearray(CANCEL_SLOTS)
-        self._free_slots = list(range(CANCEL_SLOTS))
+        # Slots of the cancel flags: a byte per submitted job, shared with the workers without a lock (one
+        # writer per slot at a time: the pool sets it, the job reads it). A job waits for a slot rather than
+        # run without one: a pre-flight nobody can abandon would keep a core busy after its trip was cancelled.
+        self.slots = slots
+        self._flags: Any = self._context.Array("b", slots, lock=False) if processes > 0 else bytearray(slots)
+        self._free_slots = list(range(slots))
+        self._slot_waiters: collections.deque[asyncio.Future[int]] = collections.deque()
+
+    @property
+    def free_slots(self) -> int:
+        """Cancel slots not held by a job (all of them when nothing runs or waits in the workers)."""
+        return len(self._free_slots)
+
+    async def _take_slot(self) -> int:
+        if self._free_slots:
+            return self._free_slots.pop()
+        waiter: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        self._slot_waiters.append(waiter)
+        try:
+            return await waiter
+        except asyncio.CancelledError:
+            if waiter.done() and not waiter.cancelled():
+                self._give_slot(waiter.result())  # handed over just as the wait was cancelled
+            raise
+
+    def _give_slot(self, slot: int) -> None:
+        """On the event loop: the slot goes to the oldest job still waiting for one, or back to the free list."""
+        while self._slot_waiters:
+            waiter = self._slot_waiters.popleft()
+            if not waiter.done():
+                waiter.set_result(slot)
+                return
+        self._free_slots.append(slot)
 
     def _pool(self) -> Executor:
         if self._executor is None:
@@ -299,11 +365,11 @@ class PreflightPool:
         """The pre-flight of ``job`` within its budget; cancelling the awaiting task abandons it in the worker
         too (within a few ticks), so a cancelled trip or a stopped chair does not keep a core busy."""
         loop = asyncio.get_running_loop()
-        slot = self._free_slots.pop() if self._free_slots else -1
-        if slot >= 0:
-            self._flags[slot] = 0
+        slot = await self._take_slot()
+        self._flags[slot] = 0
         job = dataclasses.replace(job, slot=slot, budget_s=preflight_budget_s(job.plan, len(job.parked),
-                                                                              self.budget_s))
+                                                                              self.budget_s),
+                                  memory_bytes=preflight_memory_bytes(job.plan, len(job.parked), self.memory_mb))
         if self.processes > 0:
             future = self._pool().submit(run_preflight, job)
         else:
@@ -315,16 +381,14 @@ class PreflightPool:
             future = self._pool().submit(run_preflight, job, routers)
 
         def release(_: object) -> None:  # the slot is free again once the job has really ended
-            if slot >= 0:
-                with contextlib.suppress(RuntimeError):  # the loop closed first (shutdown): nothing to free
-                    loop.call_soon_threadsafe(self._free_slots.append, slot)
+            with contextlib.suppress(RuntimeError):  # the loop closed first (shutdown): nothing to free
+                loop.call_soon_threadsafe(self._give_slot, slot)
 
         future.add_done_callback(release)
         try:
             return await asyncio.wrap_future(future)
         except asyncio.CancelledError:
-            if slot >= 0:
-                self._flags[slot] = 1
+            self._flags[slot] = 1
             raise
 
     def close(self) -> None:

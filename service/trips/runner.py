@@ -31,9 +31,6 @@ import datetime as dt
 import gc
 import logging
 import math
-import os
-import secrets
-import socket
 import sys
 import threading
 import time
@@ -58,6 +55,7 @@ from planner import (
     simulate_fleet,
 )
 from service.chairs.models import ChairStatus
+from service.cluster.leases import process_identity
 from service.db import utcnow
 from service.drivers.base import ChairDriver, DriverHealth, LinkLost, LinkState, Pose3, link_limits
 from service.drivers.registry import DriverRegistry
@@ -117,6 +115,7 @@ class ActiveTrip:
     outcome: asyncio.Future[Ending] | None = None  # set by the floor when the fleet ends the trip
     goal: tuple[float, float] | None = None
     heading: float | None = None
+    routine: bool = False  # a routine's trip: it goes before ad-hoc ones where chairs meet
     pose: Pose3 | None = None
     samples: list[SampleRow] = field(default_factory=list)
     seq: int = 0
@@ -215,11 +214,12 @@ class TripRunner:
         self.metrics = RunnerMetrics()
         # Who drives a trip: written on the trip when this process takes it, so no other process's
         # supervisor takes it for stranded, and every write for it is fenced on it.
-        self.owner = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
+        self.owner = process_identity()
         self.store = TripStore(session_factory, self.metrics, self.owner)
         self.drivers = DriverRegistry(settings.time_scale, settings.link_timeout_s, settings.control_period_s)
         self.routers = RouterCache()
-        self.preflights = PreflightPool(settings.preflight_processes, self.routers, settings.preflight_budget_s)
+        self.preflights = PreflightPool(settings.preflight_processes, self.routers, settings.preflight_budget_s,
+                                        memory_mb=settings.preflight_memory_mb)
         self._control: ControlPlane | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._by_trip: dict[int, ActiveTrip] = {}
@@ -708,13 +708,14 @@ class TripRunner:
             active.waiting_for = None
         active.goal = job.goal
         active.heading = job.goal_theta
+        active.routine = job.source == TripSource.ROUTINE.value
 
         control_dt = self.control_dt
         self.metrics.preflights_total += 1
         snapshot = floor.snapshot(job.chair_id)
         preflight = await self.preflights.run(PreflightInput(
             job.plan, geometry, start, job.goal, job.goal_theta, snapshot.parked, snapshot.movers, control_dt,
-            self.fleet_settings, self.settings.routing))
+            self.fleet_settings, self.settings.routing, routine=active.routine))
         run = preflight.run
         if not run.arrived:
             return Ending(TripStatus.FAILED, f"pre-flight {run.status.value}: {run.reason}", ChairStatus.IDLE,
@@ -751,7 +752,7 @@ class TripRunner:
             return None
         # The live trip drives the very route the pre-flight arrived on, with the same period.
         time_limit = run.time_s * self.settings.trip_time_limit_factor + TRIP_TIME_SLACK_S
-        priority = 0.0 if job.source == TripSource.ROUTINE.value else 1.0
+        priority = 0.0 if active.routine else 1.0
         loop = asyncio.get_running_loop()
         active.outcome = loop.create_future()
         active.chair_started = floor.now()

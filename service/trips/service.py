@@ -82,13 +82,27 @@ def place_taken(session: Session, chair: ChairRecord, x: float, y: float,
     for other_id, px, py, r in parked:
         if math.hypot(px - x, py - y) <= r + radius + SPOT_MARGIN_M:
             return f"chair {other_id} stands at ({px:.3g}, {py:.3g}), within reach of ({x:.3g}, {y:.3g})"
-    for trip in active_trips_on(session, chair.floorplan_id, chair.id):
-        if trip.goal_pending:
-            continue
-        if math.hypot(trip.goal_x - x, trip.goal_y - y) <= 2 * radius + SPOT_MARGIN_M:
+    for trip, r in bound_for(session, chair.floorplan_id, chair.id):
+        if math.hypot(trip.goal_x - x, trip.goal_y - y) <= r + radius + SPOT_MARGIN_M:
             return (f"chair {trip.chair_id} is on its way to ({trip.goal_x:.3g}, {trip.goal_y:.3g}) (trip {trip.id}), "
                     f"within reach of ({x:.3g}, {y:.3g})")
     return None
+
+
+def bound_for(session: Session, floorplan_id: int, except_chair: int) -> list[tuple[TripRecord, float]]:
+    """The other active trips on a floor that have a goal, each with its chair's r_w (m): where those
+    chairs will stand, each as big as it is (a plan's spots are spaced for its default chair only)."""
+    rows = session.execute(
+        select(TripRecord, ChairRecord)
+        .join(ChairRecord, ChairRecord.id == TripRecord.chair_id)
+        .where(
+            TripRecord.floorplan_id == floorplan_id,
+            TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
+            TripRecord.chair_id != except_chair,
+            TripRecord.goal_pending.is_(False),
+        )
+    )
+    return [(trip, other.size.protective_radius) for trip, other in rows]
 
 
 def free_spot(session: Session, chair: ChairRecord, destination: Destination,
@@ -102,7 +116,11 @@ def free_spot(session: Session, chair: ChairRecord, destination: Destination,
     if here and here[0] not in claimed:
         return here[0]
     parked = parked_on(session, chair.floorplan_id, chair.id) if parked is None else parked
-    disks = np.array([(x, y, r) for _, x, y, r in parked]).reshape(-1, 3)
+    # Where other chairs stand and where those on trips will stand: a spot beside one is taken too when
+    # the two chairs would not fit side by side (bigger chairs than the plan's spacing was checked for).
+    disks = np.array([(x, y, r) for _, x, y, r in parked]
+                     + [(t.goal_x, t.goal_y, r) for t, r in bound_for(session, chair.floorplan_id, chair.id)]
+                     ).reshape(-1, 3)
     return choose_spot(poses, chair.size.protective_radius, disks, claimed, margin=SPOT_MARGIN_M)
 
 

@@ -168,10 +168,8 @@ def test_random_floors_keep_chairs_apart_and_every_chair_ends(floor, dt: float) 
     for run, heading in zip(result.chairs, headings, strict=True):
         if run.status is Status.ARRIVED and heading is not None:
             assert abs(math.remainder(run.final_pose[2] - heading, 2 * math.pi)) <= math.radians(5.0) + 1e-9
-    # Not asserted here yet: that no traffic timeout ends a ring of chairs waiting for each other
-    # (``waiting_cycle_at_timeouts``). About 1 example in 700 still finds one — the open bug pinned by
-    # test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the_wait_limit — and a
-    # randomly failing suite blocks every change; the check joins this test when that bug is fixed.
+    # No traffic timeout only ended a ring of chairs waiting for each other.
+    assert waiting_cycle_at_timeouts(result) == []
 
 
 # ----- named cases ----------------------------------------------------------------------------------------
@@ -243,14 +241,12 @@ def test_two_chairs_swap_places_through_a_doorway_whoever_has_priority(leaver_pr
         [run.reason for run in result.chairs]
 
 
-@pytest.mark.xfail(strict=True, reason="open bug (found by the property test above): a chair asked to make way "
-                   "that has no way out is asked again every retry, and the chair it makes way for waits for it until "
-                   "the traffic wait limit; _break_cycles leaves make-way waits out of its rings")
 def test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the_wait_limit() -> None:
     # Hypothesis's example, four of its six chairs: chair 2 parks at its goal by the west wall; chair 3 (bound
     # north past it) and chair 1 (bound for a point beside it) meet there. Chair 1 has the right of way and asks
     # chair 3 to make way; hemmed in by the wall, chair 2 and chair 1 itself, chair 3 cannot, and each waits for
-    # the other until chair 1 gives up at the wait limit (60 s).
+    # the other until chair 1 gave up at the wait limit (60 s). Now chair 1, seeing chair 3 get nowhere, gives up
+    # its right of way and makes way for it instead, room for chair 3 to turn about its axle included.
     walls = room(10.0, 8.0, [[5.0, 0.0, 5.0, 1.5, 0.12, 0.01], [5.0, 2.9, 5.0, 8.0, 0.12, 0.01]])
     scene = Scene.from_arrays([4.5786, 2.2575, 8.0], [1.2151, 2.1611, 5.1527], [0.2, 0.1855, 0.2231], [0.01],
                               walls=walls)
@@ -260,6 +256,8 @@ def test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the
     result = run_named(scene, rows, headings=[None, 1.6059, None, -1.4341], dt=0.25,
                        settings=FleetSettings(traffic_wait_s=60.0), max_time=400.0)
     assert waiting_cycle_at_timeouts(result) == []
+    assert [run.status for run in result.chairs] == [Status.ARRIVED] * 4, [run.reason for run in result.chairs]
+    assert "making way for chair 3" in [w.reason for w in result.chairs[1].waits]
 
 
 def test_head_on_in_the_open_the_chairs_pass_each_other() -> None:

@@ -238,6 +238,25 @@ def test_router_cache_builds_each_grid_once_and_routes_are_remembered() -> None:
     assert cache.get(("cup", 1, CHAIR.protective_radius), scene, CHAIR.protective_radius) is not first
 
 
+def test_router_cache_is_bounded_by_the_cells_it_holds_not_only_by_count() -> None:
+    from planner import RouterCache
+
+    scene = cup()
+    one = RouterCache().get("probe", scene, CHAIR.protective_radius)
+    cells = one.grid.nx * one.grid.ny
+    cache = RouterCache(size=16, max_cells=int(2.5 * cells))  # room for two such grids, not three
+    routers = [cache.get(("cup", k), scene, CHAIR.protective_radius) for k in range(3)]
+    assert cache.cells() == 2 * cells
+    assert cache.get(("cup", 2), scene, CHAIR.protective_radius) is routers[2]
+    assert cache.get(("cup", 0), scene, CHAIR.protective_radius) is not routers[0]  # the oldest went
+    # One grid past the bound on its own is still kept (the search needs it), alone.
+    tiny = RouterCache(max_cells=1)
+    first = tiny.get("a", scene, CHAIR.protective_radius)
+    assert tiny.get("a", scene, CHAIR.protective_radius) is first
+    tiny.get("b", scene, CHAIR.protective_radius)
+    assert tiny.cells() == cells
+
+
 def test_long_legs_are_split_so_far_targets_do_not_trap_the_chair_in_doorways() -> None:
     router = Router(doorway(1.4), CHAIR.protective_radius)
     route = router.route((0.0, -2.0), (9.0, -1.5))

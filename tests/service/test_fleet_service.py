@@ -156,3 +156,34 @@ def test_many_chairs_through_the_api_each_get_their_own_place(client: TestClient
     results = [wait_for_trip(client, trip_id, FINAL, timeout_s=90) for trip_id in sent]
     assert [r["status"] for r in results[:2]] == ["succeeded", "succeeded"], results
     assert results[2]["status"] == "failed" and results[2]["preflight"]["status"] == "rejected"
+
+
+def test_spots_spaced_for_the_plans_chair_are_not_both_given_to_bigger_chairs(client: TestClient) -> None:
+    # The plan's spots are 1.2 m apart: room for two of its own chairs (2 r_w = 1.09 m), not for a chair of
+    # r_w 0.74 m beside another. The second chair is refused the spot next to the first one's — or queued.
+    spots = [{"x": 10.4, "y": 3.0, "theta": 0.0}, {"x": 11.6, "y": 3.0, "theta": 0.0}]
+    plan = two_rooms(destinations=[{"name": "West room", "x": 2.5, "y": 4.0},
+                                   {"name": "East room", "x": 11.0, "y": 3.0, "spots": spots}])
+    created = client.post("/floorplans", json=plan, headers=CAREGIVER)
+    assert created.status_code == 201, created.text
+    big = {"wheelbase": 0.7, "wheel_radius": 0.2, "eta": 0.45, "max_wheel_speed": 5.0}
+    chairs = []
+    for k, (x, y, profile) in enumerate([(9.0, 6.0, big), (12.5, 6.0, None)]):
+        body: dict[str, Any] = {"name": f"chair-{k + 1}", "floorplan_id": created.json()["id"],
+                                "pose": {"x": x, "y": y, "theta": -math.pi / 2}}
+        if profile is not None:
+            body["profile"] = profile
+        response = client.post("/chairs", json=body, headers=CAREGIVER)
+        assert response.status_code == 201, response.text
+        chairs.append(response.json())
+    first = navigate(client, chairs[0]["id"], destination="East room")
+    assert client.get(f"/trips/{first['trip_id']}", headers=VIEWER).json()["spot"]["index"] == 0
+    second = client.post("/navigate", json={"chair_id": chairs[1]["id"], "destination": "East room"},
+                         headers=CAREGIVER)
+    assert second.status_code == 409, second.text
+    assert second.json()["detail"].startswith("all 2 spots at East room are taken")
+    # Neither may a point beside the big chair's spot be asked for by coordinates.
+    beside = client.post("/navigate", json={"chair_id": chairs[1]["id"], "x": 11.6, "y": 3.0}, headers=CAREGIVER)
+    assert beside.status_code == 409 and "is on its way to" in beside.json()["detail"]
+    client.post(f"/trips/{first['trip_id']}/cancel", headers=CAREGIVER)
+    wait_for_trip(client, first["trip_id"], FINAL)

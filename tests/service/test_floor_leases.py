@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
@@ -75,6 +76,26 @@ def test_a_dead_process_on_this_host_is_not_waited_out(tmp_path: Path) -> None:
     with unit_of_work(sessions) as session:
         taken, _, how = leases.try_take_floor(session, plan_id, "b:2:y", T0 + dt.timedelta(seconds=1), LEASE_S)
         assert taken and how == "its process no longer exists on this host"
+
+
+def test_a_long_host_name_gives_an_identity_that_fits_the_owner_column(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    # Host names of up to 255 characters exist (not on Linux, elsewhere); the trip's owner column holds 100.
+    monkeypatch.setattr(socket, "gethostname", lambda: "care-home-node-" + "x" * 240)
+    identity = leases.process_identity()
+    assert len(identity) <= 100, identity
+    assert identity != leases.process_identity()  # a new token for every process life
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    dead = f"{leases.host_part()}:{gone.pid}:dead"
+    assert leases.holder_is_dead_here(dead)  # recognised as this host's by the same shortening
+    monkeypatch.setattr(socket, "gethostname", lambda: "care-home-node-" + "y" * 240)
+    assert not leases.holder_is_dead_here(dead)  # another long name with the same start is another host
+    settings, plan_id, chairs = _floor_with_chairs(tmp_path)
+    insert_trip(settings, chairs[0], plan_id, "running", identity, T0)  # stored whole, not cut
+    sessions = make_session_factory(make_engine(settings))
+    with unit_of_work(sessions) as session:
+        assert session.scalars(select(TripRecord.owner)).one() == identity
 
 
 def test_taking_a_floor_interrupts_the_old_owners_running_trips_and_takes_its_queued_ones(tmp_path: Path) -> None:

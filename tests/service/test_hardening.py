@@ -323,6 +323,19 @@ def test_a_drawing_past_its_budget_is_422_and_the_renderer_goes_on(client: TestC
     assert client.get(f"/trips/{ended_trip}/report.svg", headers=CAREGIVER).status_code == 200
 
 
+def test_a_drawing_past_its_memory_budget_is_422_and_the_renderer_goes_on(client: TestClient, ended_trip: int,
+                                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    from service.reports import views
+
+    with monkeypatch.context() as patch:
+        patch.setattr(views, "report_memory_bytes", lambda inputs: 1024 * 1024)  # a PNG's pixels alone are more
+        response = client.get(f"/trips/{ended_trip}/report.png", headers=CAREGIVER)
+    assert response.status_code == 422, response.text[:300]
+    assert "drawing it ran past its memory budget of 1 MB for 12 obstacles" in response.json()["detail"]
+    # The cap was the drawing's, not the renderer's: with the usual budget the same report is drawn.
+    assert client.get(f"/trips/{ended_trip}/report.png", headers=CAREGIVER).status_code == 200
+
+
 def test_a_busy_renderer_is_503_with_retry_after(client: TestClient, ended_trip: int,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     from service.reports import views
@@ -339,7 +352,7 @@ def test_the_report_budget_grows_with_what_is_drawn() -> None:
     from floorplans.planning import plan_gains, plan_scene
     from planner import ChairGeometry, Trace
     from service.reports.render import ReportInputs
-    from service.reports.views import REPORT_BUDGET_S, report_budget_s
+    from service.reports.views import REPORT_BUDGET_S, REPORT_MEMORY_MB, report_budget_s, report_memory_bytes
 
     def inputs(plan: Any, samples: int) -> ReportInputs:
         trace = Trace(*(np.zeros(samples) for _ in range(8)), waypoint=np.zeros(samples, dtype=np.int64))
@@ -350,6 +363,8 @@ def test_the_report_budget_grows_with_what_is_drawn() -> None:
     care_home = load_plan("care_home")
     small, large = report_budget_s(inputs(care_home, 0)), report_budget_s(inputs(care_home, 5_000))
     assert REPORT_BUDGET_S < small < large < 2 * REPORT_BUDGET_S
+    small, large = report_memory_bytes(inputs(care_home, 0)), report_memory_bytes(inputs(care_home, 5_000))
+    assert REPORT_MEMORY_MB * 2**20 < small < large < 2 * REPORT_MEMORY_MB * 2**20
 
 
 # ----- GET /floorplans: paginated, and listed without parsing every plan ----------------------------------------

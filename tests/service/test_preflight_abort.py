@@ -89,8 +89,8 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[TestClie
         # The yardstick: the same pre-flight left alone keeps a worker busy this long (to the end, or to its
         # budget); its trip, once running, is cancelled at once.
         trip_id = _navigate(client, chair)
-        _wait(lambda: len(pool._free_slots) < CANCEL_SLOTS, 10.0, "the pre-flight was submitted")
-        full_s = _wait(lambda: len(pool._free_slots) == CANCEL_SLOTS, 120.0, "the pre-flight ended")
+        _wait(lambda: pool.free_slots < CANCEL_SLOTS, 10.0, "the pre-flight was submitted")
+        full_s = _wait(lambda: pool.free_slots == CANCEL_SLOTS, 120.0, "the pre-flight ended")
         client.post(f"/trips/{trip_id}/cancel", headers=CAREGIVER)
         wait_for_trip(client, trip_id, {"cancelled", "failed", "succeeded"}, timeout_s=10.0)
         yield client, pool, {**chair, "full_s": full_s}
@@ -112,7 +112,7 @@ def test_cancel_or_stop_abandons_a_running_preflight_in_its_worker(
     before = _workers_cpu(pool)
     trip_id = _navigate(client, chair)
     # The pre-flight is running in a worker: a slot is taken and the workers burn CPU for it.
-    _wait(lambda: len(pool._free_slots) < CANCEL_SLOTS, 10.0, "the pre-flight was submitted")
+    _wait(lambda: pool.free_slots < CANCEL_SLOTS, 10.0, "the pre-flight was submitted")
     _wait(lambda: _workers_cpu(pool) - before >= min(1.0, full_s / 5), 60.0, "the pre-flight ran a while")
     assert client.get(f"/trips/{trip_id}", headers=CAREGIVER).json()["status"] == "queued"
 
@@ -129,7 +129,7 @@ def test_cancel_or_stop_abandons_a_running_preflight_in_its_worker(
     assert answered_s < 2.0, answered_s
 
     # The worker abandons it within a few ticks: the slot comes back and the workers go idle.
-    _wait(lambda: len(pool._free_slots) == CANCEL_SLOTS, ABANDON_WITHIN_S, "the cancel slot came back")
+    _wait(lambda: pool.free_slots == CANCEL_SLOTS, ABANDON_WITHIN_S, "the cancel slot came back")
     abandoned_s = time.monotonic() - began
     assert _idle(pool), "a worker still computes the abandoned pre-flight"
     assert abandoned_s < full_s / 3, (abandoned_s, full_s)

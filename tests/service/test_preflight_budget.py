@@ -50,7 +50,7 @@ def test_a_cancelled_preflight_stops_in_its_worker() -> None:
         with pytest.raises(asyncio.CancelledError):
             await task
         cancelled_at = time.monotonic()
-        while len(pool._free_slots) < CANCEL_SLOTS:  # the slot comes back once the job really ended
+        while pool.free_slots < CANCEL_SLOTS:  # the slot comes back once the job really ended
             await asyncio.sleep(0.01)
         return cancelled_at - began, time.monotonic() - cancelled_at
 
@@ -63,6 +63,61 @@ def test_a_cancelled_preflight_stops_in_its_worker() -> None:
     full = time.monotonic() - full
     # The whole pre-flight takes `full` seconds; the abandoned one ended long before it would have.
     assert ended_after < full / 2, (ended_after, full)
+
+
+def test_a_preflight_past_its_memory_budget_is_rejected_with_the_reason_and_the_worker_lives_on() -> None:
+    # A worker process caps a job's memory (RLIMIT_DATA) at what it holds plus the job's budget; a 1 kB budget
+    # (plus 20 kB per element of the plan: 3 MB) cannot hold the recorded run of a long trip at 1 kHz.
+    pool = PreflightPool(1, RouterCache(), budget_s=600.0, memory_mb=0.001)
+
+    async def scenario() -> None:
+        refused = await pool.run(_job(dt=0.001))
+        assert refused.run.status is Status.REJECTED, refused.run
+        assert "the pre-flight (a plan of 104 obstacles" in refused.run.reason
+        assert "ran past its memory budget of 3 MB" in refused.run.reason, refused.run.reason  # 1 kB + 141 × 20 kB
+        assert not math.isfinite(refused.eta_s)
+        # The same worker process, its cap lifted, runs the same job within a roomy budget.
+        workers = set(pool._executor._processes)  # type: ignore[union-attr]
+        pool.memory_mb = 512.0
+        assert (await pool.run(_job(dt=0.001))).run.arrived
+        assert set(pool._executor._processes) == workers  # type: ignore[union-attr]
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        pool.close()
+
+
+def test_past_its_cancel_slots_a_preflight_waits_for_one_and_can_still_be_abandoned() -> None:
+    # Once a job beyond the slots ran without a cancel flag: cancelling its trip left it busy to the end.
+    pool = PreflightPool(0, RouterCache(), budget_s=600.0, slots=1)
+    run_preflight(_job(dt=0.05))
+
+    async def scenario() -> None:
+        short = await asyncio.gather(*(pool.run(_job(dt=0.05)) for _ in range(3)))
+        assert all(verdict.run.arrived for verdict in short)  # each waited for the slot in turn
+        assert pool.free_slots == 1
+        first = asyncio.ensure_future(pool.run(_job()))
+        second = asyncio.ensure_future(pool.run(_job()))
+        await asyncio.sleep(0.3)
+        assert pool.free_slots == 0 and len(pool._slot_waiters) == 1  # the second waits; it has not started
+        began = time.monotonic()
+        for task in (second, first):
+            task.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await task
+        while pool.free_slots < 1:  # the first job stops in its worker; the second never ran
+            await asyncio.sleep(0.01)
+        stopped_after = time.monotonic() - began
+        full = time.monotonic()
+        await pool.run(_job())
+        assert stopped_after < (time.monotonic() - full) / 2, stopped_after
+        assert pool.free_slots == 1 and not any(not w.done() for w in pool._slot_waiters)
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        pool.close()
 
 
 def test_a_trip_whose_preflight_runs_out_of_budget_fails_and_says_why(tmp_path: Any,

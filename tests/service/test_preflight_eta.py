@@ -58,12 +58,23 @@ def test_the_eta_waits_for_a_moving_chair_that_has_the_door_first() -> None:
     assert solo.eta_s == solo.run.time_s  # alone, the ETA is the solo run
     # A chair already on its way west, 3 m east of the same door: both reach the door together, and the moving
     # chair, which set off first, goes through first. The new chair waits before the door for it.
-    mover = (CHAIR, (10.0, 4.2, math.pi), (2.0, 4.0), None)
+    mover = (CHAIR, (10.0, 4.2, math.pi), (2.0, 4.0), None, False)
     crowded = run_preflight(_job(movers=(mover,)))
     assert crowded.run.arrived and crowded.run.time_s == solo.run.time_s  # the solo verdict is the same
     # The mover needs about 10 s to clear the door and its buffer; an ETA that ranked the new chair first
     # would be the solo time (the mover waiting instead).
     assert crowded.eta_s > solo.eta_s + 8.0, (solo.eta_s, crowded.eta_s)
     # A moving chair whose way stays in the far corner of the west room, behind the new chair, changes nothing.
-    elsewhere = (CHAIR, (1.0, 7.0, -math.pi / 2), (1.0, 1.0), None)
+    elsewhere = (CHAIR, (1.0, 7.0, -math.pi / 2), (1.0, 1.0), None, False)
     assert run_preflight(_job(movers=(elsewhere,))).eta_s == solo.eta_s
+
+
+def test_a_routine_trip_goes_before_a_moving_ad_hoc_chair_and_after_a_moving_routine() -> None:
+    # Live, routines have the right of way over ad-hoc trips whenever they set off: the ETA run ranks so too.
+    solo = run_preflight(_job(routine=True))
+    ad_hoc = (CHAIR, (10.0, 4.2, math.pi), (2.0, 4.0), None, False)
+    first = run_preflight(_job(routine=True, movers=(ad_hoc,)))
+    assert first.eta_s < solo.eta_s + 3.0, (solo.eta_s, first.eta_s)  # the ad-hoc chair waits for it
+    routine = (CHAIR, (10.0, 4.2, math.pi), (2.0, 4.0), None, True)
+    after = run_preflight(_job(routine=True, movers=(routine,)))
+    assert after.eta_s > solo.eta_s + 8.0, (solo.eta_s, after.eta_s)  # the routine that set off first goes first

@@ -17,11 +17,13 @@ from zoneinfo import ZoneInfo
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy.exc import IntegrityError
 
 from service.db import unit_of_work
+from service.errors import _database_refused_response
 from service.routines import service as routines
 from service.routines.schedule import Occurrences, Schedule, dst_note, local_day_bounds
-from service.routines.schemas import RoutineCreate
+from service.routines.schemas import DuplicateRoutine, RoutineCreate
 
 from .conftest import CAREGIVER, VIEWER, corridor_plan
 from .test_routines_scheduler import Home, home  # noqa: F401  (the fixture)
@@ -271,7 +273,12 @@ def test_openapi_documents_the_409_and_the_new_fields(client: TestClient) -> Non
         conflict = spec["paths"][path][method]["responses"]["409"]
         assert conflict["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/DuplicateRoutine"}
     schemas = spec["components"]["schemas"]
-    assert set(schemas["DuplicateRoutine"]["required"]) == {"detail", "routine_id"}
+    # routine_id names the duplicate; a conflict with a change made at the same moment (the database's own
+    # 409, from any route) has none, and must still be what the description promises.
+    assert set(schemas["DuplicateRoutine"]["required"]) == {"detail"}
+    raced = _database_refused_response(None, IntegrityError("INSERT", {}, Exception("UNIQUE constraint failed")))
+    assert raced.status_code == 409
+    assert DuplicateRoutine.model_validate_json(raced.body).routine_id is None
     assert schemas["RoutineCreate"]["properties"]["force"]["description"]
     assert schemas["RoutineRead"]["properties"]["note"]["description"]
 
