@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import datetime as dt
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 from sqlalchemy import select
@@ -13,7 +15,9 @@ from floorplans import Chair as ChairProfile
 from planner import InvalidParameter
 from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import ChairCreate, ChairUpdate
-from service.db import after_commit
+from service.cluster import leases
+from service.db import after_commit, utcnow
+from service.drivers.base import LinkState
 from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.floorplans.models import FloorPlanRecord
 from service.planning import ChairSize, outside_floor_problem, position_clearance_problem
@@ -146,14 +150,61 @@ def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: Tr
 
 
 def release(session: Session, chair_id: int, runner: TripRunner) -> ChairRecord:
-    """``stopped``/``offline`` → ``idle``; an offline chair only once its driver reports healthy again."""
+    """``stopped``/``offline`` → ``idle``; an offline chair only once its driver reports healthy again — as
+    the process driving its floor sees it, when that is another one (its last published link)."""
     chair = get_chair(session, chair_id)
     if chair.status not in (ChairStatus.STOPPED, ChairStatus.OFFLINE):
         raise ConflictError(f"chair {chair_id} is {chair.status}, not stopped; nothing to release")
-    health = runner.driver_health(chair_id)
-    if not health.ok:
-        raise ConflictError(f"chair {chair_id} is still not healthy: {health.detail}")
+    seen = link_states(session, runner, [chair])[chair.id] if chair.driver == "rosbridge" else None
+    if seen is not None and seen.detail is not None and PUBLISHED_MARK in seen.detail:
+        if seen.state not in ("connected", "idle"):
+            raise ConflictError(f"chair {chair_id} is still not healthy: its link is {seen.state} ({seen.detail})")
+    else:
+        health = runner.driver_health(chair_id)
+        if not health.ok:
+            raise ConflictError(f"chair {chair_id} is still not healthy: {health.detail}")
     chair.status = ChairStatus.IDLE.value
     chair.status_reason = None
     session.flush()
     return chair
+
+
+#: In a link's ``detail``: the state is the one another process (the floor's owner) published.
+PUBLISHED_MARK = "by the process driving the floor"
+
+
+def holder_lapsed(renewed_at: dt.datetime | None, now: dt.datetime, runner: TripRunner) -> bool:
+    """Whether a floor's holder has not renewed for longer than a lease: what it published is stale (it is
+    dead or cut off; the next owner will publish its own)."""
+    return renewed_at is None or (now - renewed_at).total_seconds() > runner.settings.floor_lease
+
+
+def link_states(session: Session, runner: TripRunner, chairs: list[ChairRecord]) -> dict[int, LinkState | None]:
+    """Each bridged chair's link: this process's own view where it drives the chair's floor (or nobody does),
+    else what the floor's owner wrote with its last lease renewal — the pose's age grown by the time since,
+    and ``detail`` saying whose view it is and how old."""
+    links: dict[int, LinkState | None] = {}
+    floors: dict[int, tuple[str | None, dt.datetime | None, dict[str, Any]]] = {}
+    now = utcnow()
+    for chair in chairs:
+        local = runner.link_state(chair.id)
+        if chair.driver != "rosbridge" or runner.owns(chair.floorplan_id):
+            links[chair.id] = local
+            continue
+        if chair.floorplan_id not in floors:
+            floors[chair.floorplan_id] = leases.floor_links(session, chair.floorplan_id)
+        holder, renewed_at, states = floors[chair.floorplan_id]
+        if holder is None or holder == runner.owner or holder_lapsed(renewed_at, now, runner):
+            links[chair.id] = local  # nobody else drives the floor: this process's view is the only one
+            continue
+        seen = states.get(str(chair.id))
+        if seen is None or renewed_at is None:
+            links[chair.id] = None
+            continue
+        age = max(0.0, (now - renewed_at).total_seconds())
+        state = LinkState(**seen)  # type: ignore[arg-type]
+        whose = f"as seen {age:.1f} s ago {PUBLISHED_MARK} ({holder})"
+        links[chair.id] = dataclasses.replace(
+            state, pose_age_s=None if state.pose_age_s is None else state.pose_age_s + age,
+            detail=f"{state.detail}; {whose}" if state.detail else whose)
+    return links

@@ -59,7 +59,8 @@ def to_read(chair: ChairRecord, current_trip_id: int | None, link: LinkState | N
 
 
 def _read_one(session: Session, chair: ChairRecord, runner: RunnerDep) -> ChairRead:
-    return to_read(chair, service.current_trip_ids(session, [chair.id]).get(chair.id), runner.link_state(chair.id))
+    return to_read(chair, service.current_trip_ids(session, [chair.id]).get(chair.id),
+                   service.link_states(session, runner, [chair])[chair.id])
 
 
 @router.post(
@@ -81,8 +82,8 @@ _CHAIR_LIST = TypeAdapter(list[ChairRead])
 def list_chairs(session: ReadSessionDep, runner: RunnerDep) -> Response:
     chairs = service.list_chairs(session)
     trips = service.current_trip_ids(session, [chair.id for chair in chairs])
-    return models_json([to_read(chair, trips.get(chair.id), runner.link_state(chair.id)) for chair in chairs],
-                       _CHAIR_LIST)
+    links = service.link_states(session, runner, chairs)
+    return models_json([to_read(chair, trips.get(chair.id), links[chair.id]) for chair in chairs], _CHAIR_LIST)
 
 
 @router.get("/{chair_id}", response_model=ChairRead, responses=_CHAIR_ID_DOC)

@@ -147,6 +147,23 @@ def renew_floors(session: Session, holder: str, now: dt.datetime, lease_s: float
     return set(session.scalars(select(table.floorplan_id).where(table.holder == holder, table.expires_at > now)))
 
 
+def publish_links(session: Session, holder: str, links: dict[int, dict[str, dict[str, object]] | None]) -> None:
+    """Write the links of the bridged chairs on ``holder``'s floors (None clears a floor's), for any process
+    to show; only on rows ``holder`` still holds."""
+    table = FloorLeaseRecord
+    for floorplan_id, states in links.items():
+        session.execute(update(table).where(table.floorplan_id == floorplan_id, table.holder == holder)
+                        .values(links=states).execution_options(synchronize_session=False))
+
+
+def floor_links(session: Session, floorplan_id: int) -> tuple[str | None, dt.datetime | None, dict[str, object]]:
+    """The floor's holder, when it last renewed (and wrote the links), and its chairs' links by chair id."""
+    row = session.get(FloorLeaseRecord, floorplan_id)
+    if row is None:
+        return None, None, {}
+    return row.holder, row.renewed_at, dict(row.links or {})
+
+
 def release_floors(session: Session, holder: str, floors: Iterable[int] | None = None) -> list[int]:
     """Give up ``holder``'s leases (all, or those of ``floors``) so another process takes them at once."""
     table = FloorLeaseRecord

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import datetime as dt
+from typing import Any
 
-from sqlalchemy import ForeignKey, Index, Integer, String
+from sqlalchemy import JSON, ForeignKey, Index, Integer, String
 from sqlalchemy.orm import Mapped, mapped_column
 
 from service.db import Base, ClippedString, UTCDateTime, utcnow
@@ -26,6 +27,9 @@ class FloorLeaseRecord(Base):
         UTCDateTime, default=None, comment="the holder's lease lapses then (UTC) unless renewed"
     )
     handovers: Mapped[int] = mapped_column(Integer, default=0, comment="times the floor changed hands")
+    links: Mapped[dict[str, Any] | None] = mapped_column(
+        JSON, default=None, comment="bridged chairs' links as the holder last saw them, by chair id"
+    )
 
 
 class ControlRequestRecord(Base):

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from floorplans.limits import excerpt
 from service.cluster import leases
 from service.db import unit_of_work, utcnow
 from service.settings import Settings
@@ -79,6 +80,7 @@ class FloorOwnership:
         # on it or died (then taking the floor stopped its chairs) — replaying it could stop a chair since
         # released.
         self._taken_at: dict[int, dt.datetime] = {}
+        self._with_links: set[int] = set()  # floors whose row holds links written by this process
         self._last_prune = 0.0
         self._listener: Any = None
 
@@ -123,8 +125,10 @@ class FloorOwnership:
                 break
             try:
                 self.step()
-            except Exception:
+            except Exception as error:
                 self.runner.metrics.ownership_failures_total += 1
+                self.runner.lease_problem = (f"the database refused or did not answer the renewal "
+                                             f"({excerpt(f'{type(error).__name__}: {error}'.splitlines()[0], 120)})")
                 log.exception("floor ownership: a look at the database failed; trying again")
 
     def step(self) -> None:
@@ -135,6 +139,13 @@ class FloorOwnership:
         with unit_of_work(self._session_factory) as session:
             if monotonic >= self._next_renew:
                 renewed = leases.renew_floors(session, self.holder, now, self.lease_s)
+                # The bridged chairs' links, for the other processes to show (only this one has them open).
+                links: dict[int, dict[str, dict[str, Any]] | None] = dict(self.runner.link_snapshot(renewed))
+                for floorplan_id in self._with_links - set(links):
+                    if floorplan_id in renewed:
+                        links[floorplan_id] = None
+                leases.publish_links(session, self.holder, links)
+                self._with_links = {f for f, states in links.items() if states}
             held = set(self._deadlines) if renewed is None else renewed
             for floorplan_id in sorted(leases.floors_with_work(session) - held):
                 got, previous, how = leases.try_take_floor(session, floorplan_id, self.holder, now, self.lease_s)
@@ -143,9 +154,12 @@ class FloorOwnership:
         # Committed: only now are the leases written ours (a failed commit leaves the old deadline to run out).
         deadline = monotonic + SELF_FENCE_SHARE * self.lease_s
         if renewed is not None:
+            self.runner.lease_problem = None
             for floorplan_id in set(self._deadlines) - renewed:
+                # Renewed, but not this one: its lease had lapsed and another process may hold it now.
                 self._taken_at.pop(floorplan_id, None)
-                self.runner.drop_floor(floorplan_id)
+                self.runner.drop_floor(floorplan_id, "another process may hold the floor's lease now: this "
+                                       "process renewed it too late (its lease had run out)")
             self._deadlines = dict.fromkeys(renewed, deadline)
             self._next_renew = monotonic + RENEW_SHARE * self.lease_s
         for takeover in taken:

@@ -185,7 +185,7 @@ class FloorLoop:
                     # The lease lapsed (this process stalled, or the database is unreachable): another
                     # process may own the floor now. Not one more command: every chair stops here.
                     for _, active in list(self.trips.items()):
-                        await self._conclude(active, lease_lost_ending())
+                        await self._conclude(active, lease_lost_ending(runner.lease_lapsed_reason()))
                     break
                 trips = list(self.trips.items())
                 poses: dict[int, Pose3] = {}
@@ -268,8 +268,8 @@ class FloorLoop:
             active.outcome.set_result(ending)
 
 
-def lease_lost_ending() -> Ending:
-    why = "this process no longer holds the floor's lease (it stalled, or the database could not be reached)"
+def lease_lost_ending(why: str = "this process no longer holds the floor's lease") -> Ending:
+    """The trips of a floor this process gave up: interrupted, the chairs stopped, ``why`` said on both."""
     return Ending(TripStatus.INTERRUPTED, f"stopped: {why}", ChairStatus.STOPPED,
                   f"{why}; check the rider, then release the chair")
 

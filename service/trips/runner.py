@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import datetime as dt
 import gc
 import logging
@@ -215,6 +216,9 @@ class TripRunner:
         # Who drives a trip: written on the trip when this process takes it, so no other process's
         # supervisor takes it for stranded, and every write for it is fenced on it.
         self.owner = process_identity()
+        # Why the last renewal of the floor leases failed (None after one that succeeded): said on the trips of
+        # a floor given up when its lease ran out unrenewed — a locked or unreachable database, not a takeover.
+        self.lease_problem: str | None = None
         self.store = TripStore(session_factory, self.metrics, self.owner)
         self.drivers = DriverRegistry(settings.time_scale, settings.link_timeout_s, settings.control_period_s)
         self.routers = RouterCache()
@@ -328,19 +332,28 @@ class TripRunner:
         any other floor is no longer ours."""
         self._floor_deadlines = deadlines
 
-    def drop_floor(self, floorplan_id: int) -> None:
+    def lease_lapsed_reason(self) -> str:
+        """Why a floor whose lease ran out unrenewed was given up: the database refused or did not answer the
+        renewals (``lease_problem``, set by the ownership thread), or nothing tried (this process stalled)."""
+        problem = self.lease_problem
+        if problem:
+            return f"this process could not renew the floor's lease in time: {problem}"
+        return "this process could not renew the floor's lease in time (it stalled)"
+
+    def drop_floor(self, floorplan_id: int, why: str | None = None) -> None:
         """This process no longer holds the floor's lease (any thread): its moving chairs stop and their trips
-        end ``interrupted``; its unstarted trips are handed back untouched (the floor's new owner starts them)."""
+        end ``interrupted`` saying ``why``; its unstarted trips are handed back untouched (the floor's new
+        owner starts them)."""
         self._floor_deadlines.pop(floorplan_id, None)
         loop = self._require_loop()
-        loop.call_soon_threadsafe(lambda: loop.create_task(self._drop_floor(floorplan_id)))
+        loop.call_soon_threadsafe(lambda: loop.create_task(self._drop_floor(floorplan_id, why)))
 
-    async def _drop_floor(self, floorplan_id: int) -> None:
+    async def _drop_floor(self, floorplan_id: int, why: str | None = None) -> None:
         trips = [active for active in self._by_trip.values() if active.floorplan_id == floorplan_id]
         if not trips:
             return
         # The same ending as the floor's own tick gives when it finds the lease gone first.
-        ending = lease_lost_ending()
+        ending = lease_lost_ending(why or self.lease_lapsed_reason())
         log.error("floor %s given up with %d trip(s) on it: %s", floorplan_id, len(trips), ending.reason)
         await asyncio.gather(*(self._hand_back(active) for active in trips if not active.running))
         await asyncio.gather(*(self._halt(active, ending) for active in trips if active.running))
@@ -474,6 +487,19 @@ class TripRunner:
         """The chair's link as its driver last saw it (any thread; reads a snapshot, never waits)."""
         driver = self.drivers.get(chair_id)
         return None if driver is None else driver.link_state()
+
+    def link_snapshot(self, floors: set[int]) -> dict[int, dict[str, dict[str, Any]]]:
+        """The links of the bridged chairs on ``floors`` (those this process drives), by floor and chair id,
+        for the other processes to show (any thread; written with the lease renewal)."""
+        snapshot: dict[int, dict[str, dict[str, Any]]] = {}
+        for floorplan_id, floor in list(self._floors.items()):
+            if floorplan_id not in floors:
+                continue
+            for chair_id in list(floor.geometries):
+                state = self.link_state(chair_id)
+                if state is not None:
+                    snapshot.setdefault(floorplan_id, {})[str(chair_id)] = dataclasses.asdict(state)
+        return snapshot
 
     def bridge_changed(self, chair_id: int, floorplan_id: int | None = None) -> None:
         """The chair's link settings changed: its old link is closed; the next trip opens the new one (in

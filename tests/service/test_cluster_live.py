@@ -272,3 +272,51 @@ def test_routine_occurrences_fire_exactly_once_across_a_fail_over(cluster: Clust
         assert all(n == 1 for _, n in trips_per_routine)
         holder = cluster.sql("SELECT holder FROM scheduler_lease WHERE name = 'routines'")[0][0]
         assert int(holder.split(":")[1]) != leader_pid  # the survivor fired the rest
+
+
+def test_a_bridged_chairs_link_is_shown_by_the_process_that_does_not_drive_it(cluster: Cluster) -> None:
+    # Only the floor's owner has the chair's link open; the other process shows what the owner wrote with its
+    # last lease renewal, saying whose view it is and how old (it once showed nothing, or a link it had closed).
+    from .chair_sim_process import ChairSimProcess
+    from .test_bridge_live import ETA, ROOM, START
+
+    sim = ChairSimProcess.for_centre_point(cluster.tmp_path / "sim.jsonl", START, ETA).start()
+    try:
+        real_time = {"WHEELCHAIR_NAV_TIME_SCALE": "1", "WHEELCHAIR_NAV_CONTROL_HZ": "20"}  # a bridged chair
+        first, second = cluster.start("a", **real_time), cluster.start("b", **real_time)
+        with httpx.Client(base_url=first.url, timeout=10.0) as a, httpx.Client(base_url=second.url, timeout=10.0) as b:
+            plan = a.post("/floorplans", json=ROOM, headers=CAREGIVER)
+            assert plan.status_code == 201, plan.text
+            body = {"name": "bridged", "floorplan_id": plan.json()["id"], "driver": "rosbridge",
+                    "bridge": {"url": sim.url}, "pose": dict(zip(("x", "y", "theta"), START, strict=True))}
+            created = a.post("/chairs", json=body, headers=CAREGIVER)
+            assert created.status_code == 201, created.text
+            chair = created.json()["id"]
+            trip = _send(a, chair, "window")
+            _until(a, trip, {"running"})
+            pid = cluster.floor_holder_pid(plan.json()["id"])
+            owner, other = (a, b) if first.process is not None and first.process.pid == pid else (b, a)
+
+            def link(http: httpx.Client) -> dict[str, Any] | None:
+                return http.get(f"/chairs/{chair}", headers=VIEWER).json()["link"]
+
+            mine = wait_for("the owner's view of the link", lambda: (x := link(owner)) and x["state"] == "connected"
+                            and x, 10.0)
+            assert "as seen" not in (mine["detail"] or "")
+            theirs = wait_for("the other process's view", lambda: (x := link(other)) and x["state"] == "connected"
+                              and x["latency_ms"] is not None and x, 10.0)  # the round trip measured too
+            assert theirs["url"] == sim.url
+            assert "by the process driving the floor" in theirs["detail"], theirs
+            listed = {c["id"]: c for c in other.get("/chairs", headers=VIEWER).json()}
+            assert listed[chair]["link"]["state"] == "connected"
+            # The link goes down mid-trip: the owner stops the chair and fails the trip; the other process will
+            # not release the chair while the owner still sees the link down.
+            sim.kill()
+            ended = _until(a, trip, FINAL, timeout_s=20.0)
+            assert ended["status"] == "failed", ended
+            wait_for("the lost link published", lambda: (x := link(other)) and x["state"] != "connected", 10.0)
+            refused = other.post(f"/chairs/{chair}/release", headers=CAREGIVER)
+            assert refused.status_code == 409, refused.text
+            assert "still not healthy: its link is" in refused.json()["detail"], refused.text
+    finally:
+        sim.kill()

@@ -20,7 +20,7 @@ from service.db import make_engine, make_session_factory, unit_of_work
 from service.settings import Settings
 from service.trips.models import TripRecord
 
-from .conftest import CAREGIVER, corridor_plan, insert_trip, make_settings
+from .conftest import CAREGIVER, corridor_plan, insert_trip, make_settings, wait_for_trip
 
 T0 = dt.datetime(2026, 12, 15, 12, 0, tzinfo=dt.UTC)
 LEASE_S = 3.0
@@ -147,3 +147,32 @@ def test_a_request_posted_before_the_floor_was_taken_is_not_carried_out_by_the_n
         assert stops(before, "a:1:x") == []  # not its own
         assert stops(posted + dt.timedelta(seconds=1), "b:2:y") == []
         assert leases.requests_since(session, {}, "b:2:y") == []
+
+
+@pytest.mark.parametrize("renewal", ["refused", "lost"])
+def test_a_floor_given_up_says_whether_the_database_refused_the_renewal_or_the_lease_was_lost(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, renewal: str) -> None:
+    # Both stop every chair on the floor (another process may drive it now); the caregiver reading the trip
+    # learns which: a locked or unreachable database (the lease ran out unrenewed), or a lease already gone.
+    from sqlalchemy.exc import OperationalError
+
+    settings = make_settings(tmp_path / "renewal.db", floor_lease_s=1.0, time_scale=1.0)
+    with TestClient(create_app(settings)) as client:
+        plan_id = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
+        chair = client.post("/chairs", json={"name": "c", "floorplan_id": plan_id, "pose": {"x": 0.0, "y": 0.0}},
+                            headers=CAREGIVER).json()["id"]
+        trip = client.post("/navigate", json={"chair_id": chair, "destination": "Dining room"}, headers=CAREGIVER)
+        trip_id = trip.json()["trip_id"]
+        wait_for_trip(client, trip_id, {"running"})
+
+        def refused(*_: object) -> set[int]:
+            raise OperationalError("UPDATE floor_leases", {}, Exception("database is locked"))
+
+        monkeypatch.setattr(leases, "renew_floors", refused if renewal == "refused" else lambda *_: set())
+        ended = wait_for_trip(client, trip_id, {"interrupted"}, timeout_s=10.0)
+        if renewal == "refused":
+            assert "could not renew the floor's lease in time: the database refused or did not answer the renewal " \
+                   "('OperationalError: (builtins.Exception) database is locked" in ended["reason"], ended["reason"]
+        else:
+            assert "another process may hold the floor's lease now" in ended["reason"], ended["reason"]
+        assert client.get(f"/chairs/{chair}", headers=CAREGIVER).json()["status"] == "stopped"

@@ -1,0 +1,535 @@
+"""Several service processes on one PostgreSQL database, against one process on SQLite (issue 14). A benchmark,
+not a test.
+
+    .venv/bin/python benchmarks/load_cluster.py            # 10 floors × 10 chairs, 60 s of load, 20 fail-overs
+    .venv/bin/python benchmarks/load_cluster.py --quick    # 20 s of load, 6 fail-overs, 40 routines
+
+Two processes (``wheelchair-nav serve``, TIME_SCALE 1, CONTROL_HZ 20, default leases) on a PostgreSQL database of
+their own (created on 127.0.0.1:5432 and dropped afterwards), ten lanes floors of ten chairs each; a keeper sends
+every idle chair down its lane again (so all 100 keep driving), alternating the process it asks. For the
+measurement window a client process sends 100 requests/s spread evenly over both processes, what dashboards do:
+a floor's live view, a trip, a chair, a trip's telemetry one request in ten. Reported:
+
+- API latency (p50 / p99) over every request of the window, and errors (5xx but a 503 with Retry-After);
+- late ticks (both processes' ``/metrics``) against the machine floor (a bare 20 Hz asyncio loop meanwhile);
+- pick-up: a trip asked of the process that does not drive its floor, from the request to its floor's owner
+  taking it (the trip row's ``owner`` set; read off the database every 5 ms), and the same asked of the owner;
+- fail-over, repeated: kill -9 of a floor's owner, at once a new trip on that floor asked of the survivor, and
+  the time from the kill to that trip running (its chair's first tick); the killed process is started again
+  (as a standby) before the next round;
+- routines: one-shot routines due while the fail-overs happen; each must have exactly one occurrence,
+  started or missed with a reason (none doubled, none lost), and at most one trip.
+
+The same load then runs on one process with SQLite; its "fail-over" is a restart after kill -9 (what systemd does),
+with the restart's own time counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime as dt
+import json
+import os
+import random
+import secrets
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import _report
+import httpx
+from load_realtime import RawClient, _endpoint, setup_floor
+from load_service import free_port, parse_metrics, percentile, start_jitter_probe
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import Engine
+
+PG_ADMIN_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
+FLOORS = 10
+CHAIRS_PER_FLOOR = 10
+#: Extra chairs per floor for the pick-up and fail-over probes (on their own short lanes).
+PROBES_PER_FLOOR = 3
+LANE_M = 12.0
+RATE_PER_S = 100.0
+#: Floors of chairs that only run the routines (one routine each, on 1 m lanes).
+ROUTINE_FLOORS = 2
+
+
+class Process:
+    """One service process on ``database_url``."""
+
+    def __init__(self, workdir: Path, name: str, database_url: str, keys: str) -> None:
+        self.workdir, self.name, self.database_url, self.keys = workdir, name, database_url, keys
+        self.process: subprocess.Popen[bytes] | None = None
+        self.lives = 0
+
+    def start(self) -> float:
+        """Start it and wait until /healthz answers; seconds that took."""
+        began = time.monotonic()
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        env = {**os.environ, "WHEELCHAIR_NAV_DATABASE_URL": self.database_url, "WHEELCHAIR_NAV_API_KEYS": self.keys,
+               "WHEELCHAIR_NAV_TIME_SCALE": "1", "WHEELCHAIR_NAV_CONTROL_HZ": "20",
+               "WHEELCHAIR_NAV_ACCESS_LOG": "false", "WHEELCHAIR_NAV_LOG_LEVEL": "warning"}
+        self.lives += 1
+        log = (self.workdir / f"{self.name}-{self.lives}.log").open("wb")
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1", "--port", str(self.port)],
+            env=env, stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        while True:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"{self.name} exited with {self.process.returncode}; see {log.name}")
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
+                    return time.monotonic() - began
+            if time.monotonic() - began > 90:
+                raise RuntimeError(f"{self.name} did not start within 90 s")
+            time.sleep(0.05)
+
+    @property
+    def pid(self) -> int:
+        assert self.process is not None
+        return self.process.pid
+
+    def kill(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+@contextlib.contextmanager
+def postgres_database() -> Iterator[str]:
+    """A database of its own on the local server, dropped afterwards."""
+    name = f"wcn_bench_{secrets.token_hex(4)}"
+    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(text(f'CREATE DATABASE "{name}"'))
+    try:
+        yield PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
+    finally:
+        with admin.connect() as connection:
+            connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+class Keeper(threading.Thread):
+    """Sends every idle driving chair down its lane again (the other end each time), asking the processes in
+    turn, and releases chairs a fail-over left stopped; records each request's latency."""
+
+    def __init__(self, engine: Engine, processes: list[Process], headers: dict[str, str],
+                 lanes: dict[int, tuple[int, int]], release_only: list[int]) -> None:
+        super().__init__(name="keeper", daemon=True)
+        self.engine, self.processes, self.headers, self.lanes = engine, processes, headers, lanes
+        self.release_only = set(release_only)  # the probes: released after a fail-over, never sent
+        self.done = threading.Event()
+        self.latencies: list[float] = []
+        self.errors: list[str] = []
+        self.turn = 0
+
+    def _client(self) -> httpx.Client:
+        alive = [p for p in self.processes if p.process is not None and p.process.poll() is None]
+        self.turn += 1
+        return httpx.Client(base_url=alive[self.turn % len(alive)].url, headers=self.headers, timeout=10.0)
+
+    def run(self) -> None:
+        ends: dict[int, int] = {}
+        while not self.done.is_set():
+            with self.engine.connect() as connection:
+                rows = connection.execute(text(
+                    "SELECT id, status FROM chairs WHERE status IN ('idle', 'stopped') AND id IN :ids"
+                ).bindparams(_expanding()), {"ids": [*self.lanes, *self.release_only]}).all()
+            for chair_id, chair_status in rows:
+                if self.done.is_set():
+                    break
+                if chair_id in self.release_only and chair_status != "stopped":
+                    continue
+                try:
+                    with self._client() as http:
+                        began = time.perf_counter()
+                        if chair_status == "stopped":
+                            response = http.post(f"/chairs/{chair_id}/release")
+                        else:
+                            lane, _ = self.lanes[chair_id]
+                            ends[chair_id] = 1 - ends.get(chair_id, 0)
+                            where = "end" if ends[chair_id] else "start"
+                            response = http.post("/navigate", json={"chair_id": chair_id,
+                                                                    "destination": f"{where}-{lane}"})
+                        self.latencies.append(time.perf_counter() - began)
+                        if response.status_code >= 500 and "retry-after" not in response.headers:
+                            self.errors.append(f"keeper {response.status_code}")
+                except httpx.HTTPError as error:
+                    self.errors.append(f"keeper {type(error).__name__}")
+            self.done.wait(0.5)
+
+
+def _expanding() -> Any:
+    from sqlalchemy import bindparam
+
+    return bindparam("ids", expanding=True)
+
+
+async def _client_task(urls: list[str], headers: dict[str, str], rate: float, stop_at: float, seed: int,
+                       plan_ids: list[int], chair_ids: list[int], trip_ids: list[int], out: dict[str, list[float]],
+                       errors: list[str]) -> None:
+    rng = random.Random(seed)
+    connections = [RawClient(*_endpoint(url), headers) for url in urls]
+    period = 1.0 / rate
+    due = time.perf_counter() + rng.uniform(0, period)
+    k = seed
+    try:
+        while True:
+            await asyncio_sleep_until(due)
+            if time.perf_counter() >= stop_at:
+                break
+            connection = connections[k % len(connections)]  # every other request to the other process
+            choice = k % 10
+            if choice == 0:
+                kind, path = "GET telemetry", f"/trips/{rng.choice(trip_ids)}/telemetry?every=20"
+            elif choice in (1, 2, 3):
+                kind, path = "GET trip", f"/trips/{rng.choice(trip_ids)}"
+            elif choice in (4, 5):
+                kind, path = "GET chair", f"/chairs/{rng.choice(chair_ids)}"
+            else:
+                kind, path = "GET live", f"/floorplans/{rng.choice(plan_ids)}/live"
+            began = time.perf_counter()
+            try:
+                status, response_headers = await connection.request("GET", path)
+                if status >= 500 and not (status == 503 and "retry-after" in response_headers):
+                    errors.append(f"{kind} {status}")
+            except (OSError, ConnectionError) as error:
+                errors.append(f"{kind} {type(error).__name__}")
+            out.setdefault(kind, []).append(time.perf_counter() - began)
+            k += 1
+            due += period
+    finally:
+        for connection in connections:
+            await connection.close()
+
+
+async def asyncio_sleep_until(when: float) -> None:
+    import asyncio
+
+    delay = when - time.perf_counter()
+    if delay > 0:
+        await asyncio.sleep(delay)
+
+
+def run_clients(payload: dict[str, Any]) -> dict[str, Any]:
+    """In a separate process: ``payload["tasks"]`` tasks sharing ``payload["rate"]`` requests/s."""
+    import asyncio
+
+    out: dict[str, list[float]] = {}
+    errors: list[str] = []
+    stop_at = time.perf_counter() + payload["duration"]
+    tasks = payload["tasks"]
+
+    async def main() -> None:
+        await asyncio.gather(*(
+            _client_task(payload["urls"], payload["headers"], payload["rate"] / tasks, stop_at, seed,
+                         payload["plan_ids"], payload["chair_ids"], payload["trip_ids"], out, errors)
+            for seed in range(tasks)))
+
+    asyncio.run(main())
+    return {"latencies": out, "errors": errors}
+
+
+_CLIENT_MAIN = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from load_cluster import run_clients
+print(json.dumps(run_clients(json.loads(sys.stdin.read()))))
+"""
+
+
+def _metrics(processes: list[Process]) -> list[dict[str, float]]:
+    return [parse_metrics(httpx.get(f"{p.url}/metrics", timeout=10).text) for p in processes]
+
+
+def _owner_of(engine: Engine, processes: list[Process], floorplan_id: int) -> Process | None:
+    with engine.connect() as connection:
+        holder = connection.execute(text("SELECT holder FROM floor_leases WHERE floorplan_id = :id"),
+                                    {"id": floorplan_id}).scalar()
+    if not holder:
+        return None
+    pid = int(holder.split(":")[1])
+    return next((p for p in processes if p.process is not None and p.pid == pid and p.process.poll() is None), None)
+
+
+def _idle_probe(engine: Engine, probes: list[int]) -> int | None:
+    with engine.connect() as connection:
+        rows = connection.execute(text("SELECT id FROM chairs WHERE status = 'idle' AND id IN :ids")
+                                  .bindparams(_expanding()), {"ids": probes}).scalars().all()
+    return random.choice(rows) if rows else None
+
+
+def _probe_trip(engine: Engine, process: Process, headers: dict[str, str], chair_id: int, lane: int,
+                until: str, timeout_s: float = 60.0) -> tuple[float, int] | None:
+    """Ask ``process`` for a trip of probe ``chair_id`` and time, from just before the request, until the trip
+    row shows ``until``: "owner" (its floor's owner took it) or "running" (its chair's first tick)."""
+    with engine.connect() as connection:
+        x = connection.execute(text("SELECT pose_x FROM chairs WHERE id = :id"), {"id": chair_id}).scalar()
+    where = "start" if x and x > 0.5 else "end"
+    began = time.perf_counter()
+    try:
+        response = httpx.post(f"{process.url}/navigate", json={"chair_id": chair_id, "destination": f"{where}-{lane}"},
+                              headers=headers, timeout=30.0)
+    except httpx.HTTPError:
+        return None
+    if response.status_code != 202:
+        return None
+    trip_id = response.json()["trip_id"]
+    condition = "owner IS NOT NULL" if until == "owner" else "status IN ('running', 'succeeded')"
+    while time.perf_counter() - began < timeout_s:
+        with engine.connect() as connection:
+            if connection.execute(text(f"SELECT 1 FROM trips WHERE id = :id AND {condition}"), {"id": trip_id}).first():
+                return time.perf_counter(), trip_id
+        time.sleep(0.005)
+    return None
+
+
+def _free_probe(process: Process, headers: dict[str, str], trip_id: int, chair_id: int) -> None:
+    """Cancel a pick-up probe's trip and release its chair, so it is idle for the next probe."""
+    with contextlib.suppress(httpx.HTTPError), httpx.Client(base_url=process.url, headers=headers,
+                                                            timeout=10.0) as http:
+        http.post(f"/trips/{trip_id}/cancel")
+        for _ in range(50):
+            state = http.get(f"/chairs/{chair_id}").json().get("status")
+            if state == "stopped":
+                http.post(f"/chairs/{chair_id}/release")
+            if state in ("idle", "stopped"):
+                return
+            time.sleep(0.1)
+
+
+def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Namespace) -> dict[str, Any]:
+    key = secrets.token_urlsafe(16)
+    headers = {"Authorization": f"Bearer {key}"}
+    keys = f"caregiver:{key}"
+    count = 2 if backend == "postgresql" else 1
+    processes = [Process(workdir, f"{backend}-{k}", database_url, keys) for k in range(count)]
+    engine = create_engine(database_url)
+    result: dict[str, Any] = {"backend": backend, "processes": count}
+    try:
+        processes[0].start()
+        for process in processes[1:]:
+            process.start()
+        with httpx.Client(base_url=processes[0].url, headers=headers, timeout=60.0) as http:
+            plan_ids, lanes, probes, probe_lanes = [], {}, {}, {}
+            for floor in range(FLOORS):
+                plan_id, chairs, extra = setup_floor(http, CHAIRS_PER_FLOOR, f"floor-{floor}", floor * 100,
+                                                     length=LANE_M, probes=PROBES_PER_FLOOR)
+                plan_ids.append(plan_id)
+                lanes.update({c: (lane, plan_id) for lane, c in enumerate(chairs)})
+                probes[plan_id] = extra
+                probe_lanes.update({c: CHAIRS_PER_FLOOR + k for k, c in enumerate(extra)})
+            routine_chairs: list[tuple[int, int]] = []
+            for floor in range(ROUTINE_FLOORS):
+                per_floor = args.routines // ROUTINE_FLOORS
+                _, chairs, _ = setup_floor(http, per_floor, f"routines-{floor}", 10_000 + floor * 1000, length=1.0)
+                routine_chairs += [(c, lane) for lane, c in enumerate(chairs)]
+        keeper = Keeper(engine, processes, headers, lanes, list(probe_lanes))
+        keeper.start()
+        time.sleep(20.0)  # every chair driving, every floor taken, the pre-flight workers warm
+        with engine.connect() as connection:
+            trip_ids = list(connection.execute(text("SELECT id FROM trips ORDER BY id DESC LIMIT 200")).scalars())
+            owners = connection.execute(text("SELECT holder, count(*) FROM floor_leases GROUP BY holder")).all()
+        result["floors_per_process"] = sorted(n for _, n in owners)
+
+        # --- the load window ---
+        before = _metrics(processes)
+        probe = start_jitter_probe(args.duration, 0)
+        payload = {"urls": [p.url for p in processes], "headers": headers, "rate": RATE_PER_S, "tasks": 10,
+                   "duration": args.duration, "plan_ids": plan_ids, "chair_ids": list(lanes), "trip_ids": trip_ids}
+        clients = subprocess.Popen([sys.executable, "-c", _CLIENT_MAIN, str(Path(__file__).resolve().parent)],
+                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert clients.stdin is not None
+        clients.stdin.write(json.dumps(payload))
+        clients.stdin.close()
+        # Meanwhile, pick-ups: a probe trip asked of a process that does not drive its floor (or of the owner).
+        pickups: dict[str, list[float]] = {"other": [], "owner": []}
+        window_end = time.monotonic() + args.duration
+        k = 0
+        while time.monotonic() < window_end - 3.0:
+            plan_id = plan_ids[k % len(plan_ids)]
+            owner = _owner_of(engine, processes, plan_id)
+            chair = _idle_probe(engine, probes[plan_id])
+            if owner is not None and chair is not None:
+                kind = "other" if count > 1 and k % 2 == 0 else "owner"
+                asked = owner if kind == "owner" else next(p for p in processes if p is not owner)
+                began = time.perf_counter()
+                timed = _probe_trip(engine, asked, headers, chair, probe_lanes[chair], "owner", timeout_s=10.0)
+                if timed is not None:
+                    pickups[kind].append(timed[0] - began)
+                    _free_probe(owner, headers, timed[1], chair)
+            k += 1
+            time.sleep(0.5)
+        out, err = clients.communicate(timeout=args.duration + 120)
+        if clients.returncode != 0:
+            raise RuntimeError(err[-2000:])
+        load = json.loads(out.strip().splitlines()[-1])
+        after = _metrics(processes)
+        jitter = json.loads(probe.communicate(timeout=60)[0])
+        ticks = sum(a["wheelchair_nav_ticks_total"] - b["wheelchair_nav_ticks_total"]
+                    for a, b in zip(after, before, strict=True))
+        late = sum(a["wheelchair_nav_ticks_late_total"] - b["wheelchair_nav_ticks_late_total"]
+                   for a, b in zip(after, before, strict=True))
+        result.update(latencies=load["latencies"], errors=load["errors"] + keeper.errors, ticks=ticks, late=late,
+                      jitter=jitter, pickups=pickups, keeper_latencies=list(keeper.latencies))
+
+        # --- fail-overs, with routines due meanwhile ---
+        first = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=70)  # routines are made 30 s ahead (ROUTINE_LEAD_S)
+        spread = args.failovers * (12.0 if count > 1 else 8.0)
+        routine_ids = []
+        with httpx.Client(base_url=processes[0].url, headers=headers, timeout=60.0) as http:
+            for n, (chair, lane) in enumerate(routine_chairs):
+                due = first + dt.timedelta(seconds=spread * n / max(1, len(routine_chairs) - 1))
+                created = http.post("/routines", json={"chair_id": chair, "destination": f"end-{lane}",
+                                                       "mode": "depart_at", "schedule": {"at": due.isoformat()}})
+                created.raise_for_status()
+                routine_ids.append(created.json()["id"])
+        while dt.datetime.now(dt.UTC) < first - dt.timedelta(seconds=5):
+            time.sleep(0.5)
+        failovers: list[float] = []
+        restarts: list[float] = []
+        for rep in range(args.failovers):
+            plan_id = plan_ids[rep % len(plan_ids)]
+            owner = _owner_of(engine, processes, plan_id)
+            chair = _idle_probe(engine, probes[plan_id])
+            if owner is None or chair is None:
+                time.sleep(1.0)
+                continue
+            killed_at = time.perf_counter()
+            owner.kill()
+            if count > 1:
+                survivor = next(p for p in processes if p is not owner)
+                timed = _probe_trip(engine, survivor, headers, chair, probe_lanes[chair], "running")
+                restarts.append(owner.start())
+            else:
+                restarts.append(owner.start())  # the supervisor starts it again at once
+                timed = _probe_trip(engine, owner, headers, chair, probe_lanes[chair], "running")
+            if timed is not None:
+                failovers.append(timed[0] - killed_at)
+            time.sleep(2.0)
+        keeper.done.set()
+        keeper.join(timeout=30)
+        last_due = first + dt.timedelta(seconds=spread)
+        while dt.datetime.now(dt.UTC) < last_due + dt.timedelta(seconds=40):
+            time.sleep(1.0)
+        with engine.connect() as connection:
+            occurrences = connection.execute(text(
+                "SELECT routine_id, status, reason FROM routine_occurrences WHERE routine_id IN :ids")
+                .bindparams(_expanding()), {"ids": routine_ids}).all()
+            trips = connection.execute(text(
+                "SELECT routine_id, count(*) FROM trips WHERE routine_id IN :ids GROUP BY routine_id")
+                .bindparams(_expanding()), {"ids": routine_ids}).all()
+        per_routine: dict[int, list[tuple[str, str | None]]] = {}
+        for routine_id, status, reason in occurrences:
+            per_routine.setdefault(routine_id, []).append((status, reason))
+        result.update(
+            failovers=failovers, restarts=restarts, routines=len(routine_ids),
+            doubled=sum(1 for v in per_routine.values() if len(v) > 1) + sum(1 for _, n in trips if n > 1),
+            lost=sum(1 for r in routine_ids if r not in per_routine)
+            + sum(1 for v in per_routine.values() if v[0][0] in ("pending", "waiting")),
+            missed=sum(1 for v in per_routine.values() if v[0][0] == "missed"),
+            missed_without_reason=sum(1 for v in per_routine.values() if v[0][0] == "missed" and not v[0][1]),
+            started=sum(1 for v in per_routine.values() if v[0][0] == "started"))
+    finally:
+        for process in processes:
+            process.stop()
+        engine.dispose()
+    return result
+
+
+def _ms(values: list[float], q: float) -> str:
+    return f"{1000 * percentile(values, q):.0f}" if values else "–"
+
+
+def summarise(results: list[dict[str, Any]], args: argparse.Namespace) -> str:
+    rows = []
+    for r in results:
+        every = [v for values in r["latencies"].values() for v in values]
+        rows.append([
+            f"{r['processes']} × {r['backend']}", " + ".join(map(str, r["floors_per_process"])),
+            f"{len(every) / args.duration:.0f}/s", str(len(r["errors"])),
+            f"{1000 * statistics.median(every):.1f} / {1000 * percentile(every, 0.99):.1f} ms",
+            f"{100 * r['late'] / max(1, r['ticks']):.2f} % (floor {r['jitter']['late_share_pct']:.2f} %)",
+            f"{_ms(r['pickups']['other'], 0.5)} / {_ms(r['pickups']['other'], 0.99)} ms "
+            f"({len(r['pickups']['other'])})" if r["processes"] > 1 else "–",
+            f"{_ms(r['pickups']['owner'], 0.5)} / {_ms(r['pickups']['owner'], 0.99)} ms ({len(r['pickups']['owner'])})",
+            f"{percentile(r['failovers'], 0.5):.2f} / {percentile(r['failovers'], 0.99):.2f} / "
+            f"{max(r['failovers']):.2f} s ({len(r['failovers'])})" if r["failovers"] else "–",
+            f"{r['routines']}: {r['started']} started, {r['missed']} missed ({r['missed_without_reason']} without a "
+            f"reason), {r['doubled']} doubled, {r['lost']} lost",
+        ])
+    header = ["processes", "floors held", "API load", "errors", "API p50 / p99", "late ticks",
+              "pick-up, other process p50 / p99", "pick-up, owner p50 / p99", "fail-over p50 / p99 / max",
+              "routines"]
+    return _report.table(header, rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=60.0, help="load window, s")
+    parser.add_argument("--failovers", type=int, default=20)
+    parser.add_argument("--routines", type=int, default=100)
+    parser.add_argument("--quick", action="store_true", help="20 s of load, 6 fail-overs, 40 routines")
+    parser.add_argument("--only", choices=["postgresql", "sqlite"])
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.duration, args.failovers, args.routines = 20.0, 6, 40
+    watch = _report.CpuWatch()
+    results = []
+    with tempfile.TemporaryDirectory(prefix="wcn-cluster-") as tmp:
+        if args.only in (None, "postgresql"):
+            print("two processes on PostgreSQL ...", file=sys.stderr, flush=True)
+            with postgres_database() as url:
+                results.append(run_setup("postgresql", url, Path(tmp), args))
+            print(json.dumps({k: v for k, v in results[-1].items() if k != "latencies"})[:1500], file=sys.stderr)
+        if args.only in (None, "sqlite"):
+            print("one process on SQLite ...", file=sys.stderr, flush=True)
+            results.append(run_setup("sqlite", f"sqlite:///{Path(tmp) / 'single.db'}", Path(tmp), args))
+            print(json.dumps({k: v for k, v in results[-1].items() if k != "latencies"})[:1500], file=sys.stderr)
+    section = "\n".join([
+        "## Several processes on one database (`benchmarks/load_cluster.py`)",
+        "",
+        _report.machine_markdown([
+            f"- TIME_SCALE 1, CONTROL_HZ 20, default leases (3 s PostgreSQL, 10 s SQLite); {FLOORS} floors × "
+            f"{CHAIRS_PER_FLOOR} chairs driving, {RATE_PER_S:.0f} requests/s for {args.duration:g} s; "
+            f"{watch.summary()}"]),
+        "",
+        "Goals (issue 14): API p99 ≤ 50 ms; late ticks ≤ floor + 0.5 pp; a trip asked of any process taken by its "
+        "floor's owner within 100 ms; fail-over p99 ≤ lease + 1 s; 0 routine occurrences doubled or lost.",
+        "",
+        summarise(results, args),
+        "",
+        "Pick-up: from the request to the floor's owner taking the trip (the row's `owner`, read every 5 ms); the "
+        "pre-flight follows. Fail-over: from kill -9 of a floor's owner to a new trip on that floor running (its "
+        "first tick), the trip asked of the survivor just after the kill; on SQLite (one process) from kill -9 to "
+        "the same trip running on the process started again at once. Late ticks: both processes' ticks, against a "
+        "bare 20 Hz loop in another process meanwhile (the machine floor).",
+    ])
+    print(section)
+    if not args.no_write:
+        _report.write_section("cluster", section)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
