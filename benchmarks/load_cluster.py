@@ -47,7 +47,7 @@ from typing import Any
 import _report
 import httpx
 from load_realtime import RawClient, _endpoint, setup_floor
-from load_service import free_port, parse_metrics, percentile, start_jitter_probe
+from load_service import CHAIR, LANE_SPACING_M, free_port, parse_metrics, percentile, start_jitter_probe
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import Engine
 
@@ -56,7 +56,14 @@ FLOORS = 10
 CHAIRS_PER_FLOOR = 10
 #: Extra chairs per floor for the pick-up and fail-over probes (on their own short lanes).
 PROBES_PER_FLOOR = 3
-LANE_M = 12.0
+#: Lanes long enough that every chair drives through the whole load window on its first trip (about 100 s),
+#: with a mark every MARK_M: after a fail-over a released chair goes on to the next mark only (a short trip,
+#: a cheap pre-flight), so fifty chairs sent again do not keep the pre-flight workers busy for a minute.
+LANE_M = 80.0
+MARK_M = 10.0
+#: A chair a fail-over left stopped is released this long after (a caregiver checks the rider first): released
+#: at once, fifty chairs' pre-flights would queue ahead of the trip the fail-over is timed by.
+RELEASE_AFTER_S = 5.0
 RATE_PER_S = 100.0
 #: Floors of chairs that only run the routines (one routine each, on 1 m lanes).
 ROUTINE_FLOORS = 2
@@ -77,7 +84,10 @@ class Process:
         self.url = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "WHEELCHAIR_NAV_DATABASE_URL": self.database_url, "WHEELCHAIR_NAV_API_KEYS": self.keys,
                "WHEELCHAIR_NAV_TIME_SCALE": "1", "WHEELCHAIR_NAV_CONTROL_HZ": "20",
-               "WHEELCHAIR_NAV_ACCESS_LOG": "false", "WHEELCHAIR_NAV_LOG_LEVEL": "warning"}
+               "WHEELCHAIR_NAV_ACCESS_LOG": "false", "WHEELCHAIR_NAV_LOG_LEVEL": "warning",
+               # Each process a node of its own, as on two machines: a survivor must wait the dead one's lease
+               # out (on one node it would see the pid gone and take the floor at once).
+               "WHEELCHAIR_NAV_NODE_NAME": self.name}
         self.lives += 1
         log = (self.workdir / f"{self.name}-{self.lives}.log").open("wb")
         self.process = subprocess.Popen(
@@ -138,38 +148,49 @@ class Keeper(threading.Thread):
         self.engine, self.processes, self.headers, self.lanes = engine, processes, headers, lanes
         self.release_only = set(release_only)  # the probes: released after a fail-over, never sent
         self.done = threading.Event()
+        self.short_trips = threading.Event()  # set: each chair only to the next mark (after fail-overs)
         self.latencies: list[float] = []
         self.errors: list[str] = []
         self.turn = 0
 
-    def _client(self) -> httpx.Client:
+    def _client(self) -> httpx.Client | None:
         alive = [p for p in self.processes if p.process is not None and p.process.poll() is None]
+        if not alive:
+            return None  # the one process is being restarted
         self.turn += 1
         return httpx.Client(base_url=alive[self.turn % len(alive)].url, headers=self.headers, timeout=10.0)
 
     def run(self) -> None:
-        ends: dict[int, int] = {}
+        stopped_since: dict[int, float] = {}
         while not self.done.is_set():
             with self.engine.connect() as connection:
                 rows = connection.execute(text(
-                    "SELECT id, status FROM chairs WHERE status IN ('idle', 'stopped') AND id IN :ids"
+                    "SELECT id, status, pose_x FROM chairs WHERE status IN ('idle', 'stopped') AND id IN :ids"
                 ).bindparams(_expanding()), {"ids": [*self.lanes, *self.release_only]}).all()
-            for chair_id, chair_status in rows:
+            poses = {chair_id: x for chair_id, _, x in rows}
+            for chair_id, chair_status, _ in rows:
                 if self.done.is_set():
                     break
                 if chair_id in self.release_only and chair_status != "stopped":
                     continue
+                if chair_status == "stopped":
+                    since = stopped_since.setdefault(chair_id, time.monotonic())
+                    if time.monotonic() - since < RELEASE_AFTER_S:
+                        continue
+                    del stopped_since[chair_id]
+                client = self._client()
+                if client is None:
+                    break
                 try:
-                    with self._client() as http:
+                    with client as http:
                         began = time.perf_counter()
                         if chair_status == "stopped":
                             response = http.post(f"/chairs/{chair_id}/release")
                         else:
                             lane, _ = self.lanes[chair_id]
-                            ends[chair_id] = 1 - ends.get(chair_id, 0)
-                            where = "end" if ends[chair_id] else "start"
+                            mark = _mark(poses[chair_id], self.short_trips.is_set())
                             response = http.post("/navigate", json={"chair_id": chair_id,
-                                                                    "destination": f"{where}-{lane}"})
+                                                                    "destination": f"at-{lane}-{mark}"})
                         self.latencies.append(time.perf_counter() - began)
                         if response.status_code >= 500 and "retry-after" not in response.headers:
                             self.errors.append(f"keeper {response.status_code}")
@@ -257,8 +278,8 @@ print(json.dumps(run_clients(json.loads(sys.stdin.read()))))
 """
 
 
-def _metrics(processes: list[Process]) -> list[dict[str, float]]:
-    return [parse_metrics(httpx.get(f"{p.url}/metrics", timeout=10).text) for p in processes]
+def _metrics(processes: list[Process], headers: dict[str, str]) -> list[dict[str, float]]:
+    return [parse_metrics(httpx.get(f"{p.url}/metrics", headers=headers, timeout=10).text) for p in processes]
 
 
 def _owner_of(engine: Engine, processes: list[Process], floorplan_id: int) -> Process | None:
@@ -284,23 +305,45 @@ def _probe_trip(engine: Engine, process: Process, headers: dict[str, str], chair
     row shows ``until``: "owner" (its floor's owner took it) or "running" (its chair's first tick)."""
     with engine.connect() as connection:
         x = connection.execute(text("SELECT pose_x FROM chairs WHERE id = :id"), {"id": chair_id}).scalar()
-    where = "start" if x and x > 0.5 else "end"
+    mark = _mark(float(x or 0.0), ahead=True)  # a short trip: its pre-flight is quick
     began = time.perf_counter()
     try:
-        response = httpx.post(f"{process.url}/navigate", json={"chair_id": chair_id, "destination": f"{where}-{lane}"},
+        response = httpx.post(f"{process.url}/navigate", json={"chair_id": chair_id,
+                                                                "destination": f"at-{lane}-{mark}"},
                               headers=headers, timeout=30.0)
     except httpx.HTTPError:
         return None
     if response.status_code != 202:
         return None
+    global _answered_at
+    _answered_at = time.perf_counter()
     trip_id = response.json()["trip_id"]
-    condition = "owner IS NOT NULL" if until == "owner" else "status IN ('running', 'succeeded')"
+    global _milestones
+    _milestones = {"answered": _answered_at}
     while time.perf_counter() - began < timeout_s:
         with engine.connect() as connection:
-            if connection.execute(text(f"SELECT 1 FROM trips WHERE id = :id AND {condition}"), {"id": trip_id}).first():
-                return time.perf_counter(), trip_id
+            owner, status, floor_holder = connection.execute(text(
+                "SELECT t.owner, t.status, l.holder FROM trips t LEFT JOIN floor_leases l "
+                "ON l.floorplan_id = t.floorplan_id WHERE t.id = :id"), {"id": trip_id}).one()
+        now = time.perf_counter()
+        if _holder_before is not None and floor_holder != _holder_before:
+            _milestones.setdefault("floor", now)
+        if owner is not None:
+            _milestones.setdefault("owner", now)
+        if status in ("running", "succeeded"):
+            _milestones.setdefault("running", now)
+        if (until == "owner" and owner is not None) or (until == "running" and "running" in _milestones):
+            return now, trip_id
         time.sleep(0.005)
     return None
+
+
+#: When the last probe's request was answered (202): the trip is queued in the database from then on.
+_answered_at = 0.0
+#: The last probe's milestones (perf_counter s): answered, floor (its lease changed hands), owner, running.
+_milestones: dict[str, float] = {}
+#: The floor's lease holder before a fail-over (None: pick-up probes, where it does not change).
+_holder_before: str | None = None
 
 
 def _free_probe(process: Process, headers: dict[str, str], trip_id: int, chair_id: int) -> None:
@@ -315,6 +358,53 @@ def _free_probe(process: Process, headers: dict[str, str], trip_id: int, chair_i
             if state in ("idle", "stopped"):
                 return
             time.sleep(0.1)
+
+
+def lanes_plan(count: int, name: str) -> dict[str, Any]:
+    """``count`` parallel lanes of LANE_M, each with a destination every MARK_M: ``at-{lane}-{k}``."""
+    destinations = []
+    marks = int(LANE_M // MARK_M)
+    for lane in range(count):
+        y = lane * LANE_SPACING_M
+        destinations += [{"name": f"at-{lane}-{k}", "x": k * MARK_M, "y": y} for k in range(marks + 1)]
+    return {"name": name, "units": "m", "obstacles": [], "destinations": destinations, "chair": CHAIR,
+            "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0}}
+
+
+def setup_lanes(http: httpx.Client, count: int, probes: int, name: str) -> tuple[int, list[int], list[int]]:
+    plan = http.post("/floorplans", json=lanes_plan(count + probes, name))
+    plan.raise_for_status()
+    plan_id = plan.json()["id"]
+    chairs = []
+    for lane in range(count + probes):
+        body = {"name": f"{name}-chair-{lane}", "floorplan_id": plan_id,
+                "pose": {"x": 0.0, "y": lane * LANE_SPACING_M, "theta": 0.0}}
+        created = http.post("/chairs", json=body)
+        created.raise_for_status()
+        chairs.append(created.json()["id"])
+    return plan_id, chairs[:count], chairs[count:]
+
+
+def _mark(x: float, ahead: bool) -> int:
+    """The lane mark a chair at ``x`` goes to: the far end (a long trip), or the next mark on its way."""
+    marks = int(LANE_M // MARK_M)
+    if not ahead:
+        return marks if x < LANE_M / 2 else 0
+    k = round(x / MARK_M)
+    return k + 1 if k < marks else k - 1
+
+
+def _settle(engine: Engine, chairs: list[int], timeout_s: float) -> None:
+    """Until no driving chair is stopped (the keeper released them) and no trip waits for its pre-flight."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with engine.connect() as connection:
+            stopped = connection.execute(text("SELECT count(*) FROM chairs WHERE status = 'stopped' AND id IN :ids")
+                                         .bindparams(_expanding()), {"ids": chairs}).scalar()
+            queued = connection.execute(text("SELECT count(*) FROM trips WHERE status = 'queued'")).scalar()
+        if not stopped and not queued:
+            return
+        time.sleep(0.5)
 
 
 def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Namespace) -> dict[str, Any]:
@@ -332,8 +422,7 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
         with httpx.Client(base_url=processes[0].url, headers=headers, timeout=60.0) as http:
             plan_ids, lanes, probes, probe_lanes = [], {}, {}, {}
             for floor in range(FLOORS):
-                plan_id, chairs, extra = setup_floor(http, CHAIRS_PER_FLOOR, f"floor-{floor}", floor * 100,
-                                                     length=LANE_M, probes=PROBES_PER_FLOOR)
+                plan_id, chairs, extra = setup_lanes(http, CHAIRS_PER_FLOOR, PROBES_PER_FLOOR, f"floor-{floor}")
                 plan_ids.append(plan_id)
                 lanes.update({c: (lane, plan_id) for lane, c in enumerate(chairs)})
                 probes[plan_id] = extra
@@ -345,24 +434,26 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
                 routine_chairs += [(c, lane) for lane, c in enumerate(chairs)]
         keeper = Keeper(engine, processes, headers, lanes, list(probe_lanes))
         keeper.start()
-        time.sleep(20.0)  # every chair driving, every floor taken, the pre-flight workers warm
+        time.sleep(5.0)
+        _settle(engine, list(lanes), 300.0)  # every chair driving (the first pre-flights done), every floor taken
+        time.sleep(2.0)
         with engine.connect() as connection:
             trip_ids = list(connection.execute(text("SELECT id FROM trips ORDER BY id DESC LIMIT 200")).scalars())
             owners = connection.execute(text("SELECT holder, count(*) FROM floor_leases GROUP BY holder")).all()
         result["floors_per_process"] = sorted(n for _, n in owners)
 
         # --- the load window ---
-        before = _metrics(processes)
+        before = _metrics(processes, headers)
         probe = start_jitter_probe(args.duration, 0)
         payload = {"urls": [p.url for p in processes], "headers": headers, "rate": RATE_PER_S, "tasks": 10,
                    "duration": args.duration, "plan_ids": plan_ids, "chair_ids": list(lanes), "trip_ids": trip_ids}
+        payload_file = workdir / f"clients-{backend}.json"
+        payload_file.write_text(json.dumps(payload))
         clients = subprocess.Popen([sys.executable, "-c", _CLIENT_MAIN, str(Path(__file__).resolve().parent)],
-                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        assert clients.stdin is not None
-        clients.stdin.write(json.dumps(payload))
-        clients.stdin.close()
+                                   stdin=payload_file.open(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
         # Meanwhile, pick-ups: a probe trip asked of a process that does not drive its floor (or of the owner).
-        pickups: dict[str, list[float]] = {"other": [], "owner": []}
+        pickups: dict[str, list[float]] = {"other": [], "owner": [], "other queued": [], "owner queued": []}
         window_end = time.monotonic() + args.duration
         k = 0
         while time.monotonic() < window_end - 3.0:
@@ -376,6 +467,7 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
                 timed = _probe_trip(engine, asked, headers, chair, probe_lanes[chair], "owner", timeout_s=10.0)
                 if timed is not None:
                     pickups[kind].append(timed[0] - began)
+                    pickups[f"{kind} queued"].append(timed[0] - _answered_at)
                     _free_probe(owner, headers, timed[1], chair)
             k += 1
             time.sleep(0.5)
@@ -383,7 +475,7 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
         if clients.returncode != 0:
             raise RuntimeError(err[-2000:])
         load = json.loads(out.strip().splitlines()[-1])
-        after = _metrics(processes)
+        after = _metrics(processes, headers)
         jitter = json.loads(probe.communicate(timeout=60)[0])
         ticks = sum(a["wheelchair_nav_ticks_total"] - b["wheelchair_nav_ticks_total"]
                     for a, b in zip(after, before, strict=True))
@@ -393,8 +485,9 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
                       jitter=jitter, pickups=pickups, keeper_latencies=list(keeper.latencies))
 
         # --- fail-overs, with routines due meanwhile ---
+        keeper.short_trips.set()
         first = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=70)  # routines are made 30 s ahead (ROUTINE_LEAD_S)
-        spread = args.failovers * (12.0 if count > 1 else 8.0)
+        spread = args.failovers * 12.0  # about one fail-over round each (kill, restart, settle)
         routine_ids = []
         with httpx.Client(base_url=processes[0].url, headers=headers, timeout=60.0) as http:
             for n, (chair, lane) in enumerate(routine_chairs):
@@ -407,6 +500,7 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
             time.sleep(0.5)
         failovers: list[float] = []
         restarts: list[float] = []
+        steps: list[dict[str, float]] = []
         for rep in range(args.failovers):
             plan_id = plan_ids[rep % len(plan_ids)]
             owner = _owner_of(engine, processes, plan_id)
@@ -414,6 +508,10 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
             if owner is None or chair is None:
                 time.sleep(1.0)
                 continue
+            global _holder_before
+            with engine.connect() as connection:
+                _holder_before = connection.execute(text("SELECT holder FROM floor_leases WHERE floorplan_id = :id"),
+                                                    {"id": plan_id}).scalar()
             killed_at = time.perf_counter()
             owner.kill()
             if count > 1:
@@ -425,7 +523,9 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
                 timed = _probe_trip(engine, owner, headers, chair, probe_lanes[chair], "running")
             if timed is not None:
                 failovers.append(timed[0] - killed_at)
-            time.sleep(2.0)
+                steps.append({k: v - killed_at for k, v in _milestones.items()})
+            _holder_before = None
+            _settle(engine, list(lanes), 60.0)  # the next kill from a steady state: every chair driving again
         keeper.done.set()
         keeper.join(timeout=30)
         last_due = first + dt.timedelta(seconds=spread)
@@ -442,7 +542,7 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
         for routine_id, status, reason in occurrences:
             per_routine.setdefault(routine_id, []).append((status, reason))
         result.update(
-            failovers=failovers, restarts=restarts, routines=len(routine_ids),
+            failovers=failovers, restarts=restarts, steps=steps, routines=len(routine_ids),
             doubled=sum(1 for v in per_routine.values() if len(v) > 1) + sum(1 for _, n in trips if n > 1),
             lost=sum(1 for r in routine_ids if r not in per_routine)
             + sum(1 for v in per_routine.values() if v[0][0] in ("pending", "waiting")),
@@ -460,6 +560,17 @@ def _ms(values: list[float], q: float) -> str:
     return f"{1000 * percentile(values, q):.0f}" if values else "–"
 
 
+def _pickup(pickups: dict[str, list[float]], kind: str) -> str:
+    whole, queued = pickups[kind], pickups[f"{kind} queued"]
+    return (f"{_ms(queued, 0.5)} / {_ms(queued, 0.99)} ms after the 202 ({_ms(whole, 0.5)} / {_ms(whole, 0.99)} "
+            f"from the request; {len(whole)})")
+
+
+def _slowest(latencies: dict[str, list[float]]) -> str:
+    kind = max(latencies, key=lambda k: percentile(latencies[k], 0.99))
+    return f"{kind} {1000 * percentile(latencies[kind], 0.99):.0f} ms"
+
+
 def summarise(results: list[dict[str, Any]], args: argparse.Namespace) -> str:
     rows = []
     for r in results:
@@ -468,19 +579,34 @@ def summarise(results: list[dict[str, Any]], args: argparse.Namespace) -> str:
             f"{r['processes']} × {r['backend']}", " + ".join(map(str, r["floors_per_process"])),
             f"{len(every) / args.duration:.0f}/s", str(len(r["errors"])),
             f"{1000 * statistics.median(every):.1f} / {1000 * percentile(every, 0.99):.1f} ms",
+            _slowest(r["latencies"]),
             f"{100 * r['late'] / max(1, r['ticks']):.2f} % (floor {r['jitter']['late_share_pct']:.2f} %)",
-            f"{_ms(r['pickups']['other'], 0.5)} / {_ms(r['pickups']['other'], 0.99)} ms "
-            f"({len(r['pickups']['other'])})" if r["processes"] > 1 else "–",
-            f"{_ms(r['pickups']['owner'], 0.5)} / {_ms(r['pickups']['owner'], 0.99)} ms ({len(r['pickups']['owner'])})",
+            _pickup(r["pickups"], "other") if r["processes"] > 1 else "–",
+            _pickup(r["pickups"], "owner"),
             f"{percentile(r['failovers'], 0.5):.2f} / {percentile(r['failovers'], 0.99):.2f} / "
             f"{max(r['failovers']):.2f} s ({len(r['failovers'])})" if r["failovers"] else "–",
             f"{r['routines']}: {r['started']} started, {r['missed']} missed ({r['missed_without_reason']} without a "
             f"reason), {r['doubled']} doubled, {r['lost']} lost",
         ])
-    header = ["processes", "floors held", "API load", "errors", "API p50 / p99", "late ticks",
+    notes = []
+    for r in results:
+        steps = r.get("steps") or []
+        if not steps:
+            continue
+        def part(name: str, steps: list[dict[str, float]] = steps) -> str:
+            values = [step[name] for step in steps if name in step]
+            return (f"p50 {percentile(values, 0.5):.2f} s, p99 {percentile(values, 0.99):.2f} s"
+                    if values else "–")
+        what = ("the floor's lease taken by the survivor" if r["processes"] > 1
+                else "the floor taken by the restarted process")
+        notes.append(f"- {r['processes']} × {r['backend']}, fail-over in steps after the kill: {what} {part('floor')}; "
+                     f"the new trip taken by it {part('owner')}; running {part('running')} (its pre-flight "
+                     f"queued behind those of the trips the dead owner had queued); the killed process back "
+                     f"(restart) p50 {percentile(r['restarts'], 0.5):.1f} s.")
+    header = ["processes", "floors held", "API load", "errors", "API p50 / p99", "slowest kind (p99)", "late ticks",
               "pick-up, other process p50 / p99", "pick-up, owner p50 / p99", "fail-over p50 / p99 / max",
               "routines"]
-    return _report.table(header, rows)
+    return _report.table(header, rows) + ("\n\n" + "\n".join(notes) if notes else "")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -502,6 +628,7 @@ def main(argv: list[str] | None = None) -> int:
             with postgres_database() as url:
                 results.append(run_setup("postgresql", url, Path(tmp), args))
             print(json.dumps({k: v for k, v in results[-1].items() if k != "latencies"})[:1500], file=sys.stderr)
+            print("fail-over steps", json.dumps(results[-1]["steps"]), file=sys.stderr)
         if args.only in (None, "sqlite"):
             print("one process on SQLite ...", file=sys.stderr, flush=True)
             results.append(run_setup("sqlite", f"sqlite:///{Path(tmp) / 'single.db'}", Path(tmp), args))

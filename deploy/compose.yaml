@@ -26,6 +26,8 @@ services:
     restart: unless-stopped
 
   service-a: &service
+    # The node name in lease holders and trip owners (NODE_NAME defaults to the host name): one per replica.
+    hostname: service-a
     build:
       context: ..
       dockerfile: deploy/Dockerfile
@@ -54,6 +56,7 @@ services:
 
   service-b:
     <<: *service
+    hostname: service-b
     ports:
       - "8002:8000"
 

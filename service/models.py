@@ -1,7 +1,7 @@
 """Imports every ORM model so ``Base.metadata`` is complete (Alembic's env.py and tests use it)."""
 
 from service.chairs.models import ChairRecord, ChairStatus
-from service.cluster.models import ControlRequestRecord, FloorLeaseRecord
+from service.cluster.models import ClusterMemberRecord, ControlRequestRecord, FloorLeaseRecord
 from service.db import Base
 from service.floorplans.models import FloorPlanRecord
 from service.routines.models import OccurrenceRecord, RoutineRecord, RoutineSkipRecord, SchedulerLeaseRecord
@@ -11,6 +11,7 @@ __all__ = [
     "Base",
     "ChairRecord",
     "ChairStatus",
+    "ClusterMemberRecord",
     "ControlRequestRecord",
     "FloorLeaseRecord",
     "FloorPlanRecord",

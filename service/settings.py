@@ -175,6 +175,12 @@ class Settings(BaseSettings):
         description="wall-clock seconds a pre-flight may take on a small plan (more on a large one: 2 ms per "
         "obstacle, wall and parked chair); past it the trip fails with that reason",
     )
+    node_name: str | None = Field(
+        default=None, min_length=1, max_length=64, pattern=r"^[^:\s]+$",
+        description="this machine's name in trip owners and floor-lease holders (default: the host name); a "
+        "process that finds a lease held by a dead process of its own node takes the floor at once, without "
+        "waiting the lease out — give every machine or container its own name",
+    )
     preflight_memory_mb: float = Field(
         default=512.0,
         ge=0,

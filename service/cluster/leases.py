@@ -22,7 +22,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from service.chairs.models import ChairRecord, ChairStatus
-from service.cluster.models import ControlRequestRecord, FloorLeaseRecord
+from service.cluster.models import ClusterMemberRecord, ControlRequestRecord, FloorLeaseRecord
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord, TripStatus
 
 #: The PostgreSQL channel every process listens on: "trip <floor>", "request <floor>", "released <floor>".
@@ -47,28 +47,30 @@ class Takeover:
 HOST_PART_MAX = 64
 
 
-def host_part() -> str:
-    """This host, as process identities name it: the host name, shortened with a hash of it past
-    HOST_PART_MAX characters (some platforms allow 255), without ':' (the identity's separator)."""
-    host = socket.gethostname().replace(":", "_")
+def host_part(node_name: str | None = None) -> str:
+    """This host, as process identities name it: ``node_name`` (the NODE_NAME setting) or the host name,
+    shortened with a hash of it past HOST_PART_MAX characters (some platforms allow 255), without ':' (the
+    identity's separator)."""
+    host = (node_name or socket.gethostname()).replace(":", "_")
     if len(host) > HOST_PART_MAX:
         host = host[:HOST_PART_MAX - 9] + "~" + hashlib.sha256(host.encode()).hexdigest()[:8]
     return host
 
 
-def process_identity() -> str:
-    """Who this process is, for trip owners and lease holders: host, pid and a random token (a pid comes
-    back after a restart; the token tells the two lives apart). At most HOST_PART_MAX + 30 characters."""
-    return f"{host_part()}:{os.getpid()}:{secrets.token_hex(4)}"
+def process_identity(node_name: str | None = None) -> str:
+    """Who this process is, for trip owners and lease holders: node (host), pid and a random token (a pid
+    comes back after a restart; the token tells the two lives apart). At most HOST_PART_MAX + 30 characters."""
+    return f"{host_part(node_name)}:{os.getpid()}:{secrets.token_hex(4)}"
 
 
-def holder_is_dead_here(holder: str | None) -> bool:
-    """True when ``holder`` names a process on this host that no longer exists (kill -9, then a restart):
-    its lease need not be waited out. A process on another host is judged by its lease only."""
+def holder_is_dead_here(holder: str | None, here: str | None = None) -> bool:
+    """True when ``holder`` names a process on this node (``here``, as process identities name it; default
+    this host) that no longer exists (kill -9, then a restart): its lease need not be waited out. A process
+    on another node is judged by its lease only."""
     if not holder:
         return False
     parts = holder.split(":")
-    if len(parts) < 3 or parts[0] != host_part():
+    if len(parts) < 3 or parts[0] != (here if here is not None else host_part()):
         return False
     try:
         pid = int(parts[1])
@@ -97,6 +99,34 @@ def lease_of(session: Session, floorplan_id: int) -> tuple[str | None, dt.dateti
     return (None, None) if row is None else (row.holder, row.expires_at)
 
 
+def floors_held(session: Session, now: dt.datetime, lease_s: float) -> dict[str, int]:
+    """The live processes — members seen within a lease, and holders of unexpired leases — and how many
+    floors each drives (0 for a member that drives none yet)."""
+    table = FloorLeaseRecord
+    rows = session.execute(select(table.holder, func.count()).where(table.holder.is_not(None), table.expires_at > now)
+                           .group_by(table.holder))
+    counts = {holder: count for holder, count in rows}
+    recent = now - dt.timedelta(seconds=lease_s)
+    for holder in session.scalars(select(ClusterMemberRecord.holder).where(ClusterMemberRecord.seen_at > recent)):
+        counts.setdefault(holder, 0)
+    return counts
+
+
+def heartbeat(session: Session, holder: str, now: dt.datetime) -> None:
+    """``holder`` is alive (with every renewal): a member for the spreading of floors."""
+    updated = session.execute(update(ClusterMemberRecord).where(ClusterMemberRecord.holder == holder)
+                              .values(seen_at=now).execution_options(synchronize_session=False))
+    if not updated.rowcount:  # type: ignore[attr-defined]
+        session.add(ClusterMemberRecord(holder=holder, started_at=now, seen_at=now))
+
+
+def leave(session: Session, holder: str, now: dt.datetime, lease_s: float) -> None:
+    """``holder`` stops (SIGTERM): no longer a member; members unseen for long are cleared away too."""
+    stale = now - dt.timedelta(seconds=max(60.0, 10 * lease_s))
+    session.execute(delete(ClusterMemberRecord).where(
+        or_(ClusterMemberRecord.holder == holder, ClusterMemberRecord.seen_at < stale)))
+
+
 def try_take_floor(session: Session, floorplan_id: int, holder: str, now: dt.datetime, lease_s: float
                    ) -> tuple[bool, str | None, str]:
     """Take the floor's lease if it is free, lapsed, ours or held by a process known dead; returns
@@ -108,7 +138,7 @@ def try_take_floor(session: Session, floorplan_id: int, holder: str, now: dt.dat
     # A holder known dead is said so even when its lease has lapsed too (a restart slower than the lease).
     if current is None:
         how = "nobody held the floor"
-    elif holder_is_dead_here(current):
+    elif holder_is_dead_here(current, holder.split(":")[0]):
         how = "its process no longer exists on this host"
     elif expires_at is None or expires_at <= now:
         how = "its lease on the floor lapsed"

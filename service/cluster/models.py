@@ -50,3 +50,14 @@ class ControlRequestRecord(Base):
     reason: Mapped[str | None] = mapped_column(ClippedString(500), default=None)
     sender: Mapped[str] = mapped_column(String(200), comment="host:pid:token of the process that asked")
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class ClusterMemberRecord(Base):
+    """A live service process, seen with every lease renewal (also one that drives no floor yet): floors
+    nobody holds are spread over the members."""
+
+    __tablename__ = "cluster_members"
+
+    holder: Mapped[str] = mapped_column(String(200), primary_key=True, comment="host:pid:token of the process")
+    started_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+    seen_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow, comment="its last renewal (UTC)")

@@ -58,6 +58,9 @@ RENEW_SHARE = 0.25
 SELF_FENCE_SHARE = 0.75
 #: Seconds of control requests re-read on every look (ids are not committed in order).
 REQUEST_WINDOW_S = 30.0
+#: A process that drives more floors than another live one leaves a floor nobody holds to it this long
+#: (s) before taking it itself: floors spread over the processes, and none waits longer than this for a driver.
+BALANCE_GRACE_S = 0.5
 
 
 class FloorOwnership:
@@ -81,6 +84,7 @@ class FloorOwnership:
         # released.
         self._taken_at: dict[int, dt.datetime] = {}
         self._with_links: set[int] = set()  # floors whose row holds links written by this process
+        self._deferred: dict[int, float] = {}  # free floors left to a process with fewer, since (monotonic)
         self._last_prune = 0.0
         self._listener: Any = None
 
@@ -107,6 +111,7 @@ class FloorOwnership:
         try:
             with unit_of_work(self._session_factory) as session:
                 released = leases.release_floors(session, self.holder)
+                leases.leave(session, self.holder, utcnow(), self.lease_s)
             if released:
                 log.info("released floors %s", sorted(released))
         except Exception:
@@ -138,6 +143,7 @@ class FloorOwnership:
         renewed: set[int] | None = None
         with unit_of_work(self._session_factory) as session:
             if monotonic >= self._next_renew:
+                leases.heartbeat(session, self.holder, now)
                 renewed = leases.renew_floors(session, self.holder, now, self.lease_s)
                 # The bridged chairs' links, for the other processes to show (only this one has them open).
                 links: dict[int, dict[str, dict[str, Any]] | None] = dict(self.runner.link_snapshot(renewed))
@@ -147,7 +153,20 @@ class FloorOwnership:
                 leases.publish_links(session, self.holder, links)
                 self._with_links = {f for f, states in links.items() if states}
             held = set(self._deadlines) if renewed is None else renewed
-            for floorplan_id in sorted(leases.floors_with_work(session) - held):
+            wanted = sorted(leases.floors_with_work(session) - held)
+            counts = leases.floors_held(session, now, self.lease_s) if wanted else {}
+            others = [n for holder, n in counts.items() if holder != self.holder]
+            fewest = min(others) if others else None
+            for floorplan_id in set(self._deferred) - set(wanted):
+                del self._deferred[floorplan_id]  # taken by another, or its work is done
+            for floorplan_id in wanted:
+                busier = fewest is not None and len(held) + len(taken) > fewest
+                if busier and leases.lease_of(session, floorplan_id)[0] is None:
+                    # Nobody holds it: a process with fewer floors may take it; take it only if none has soon.
+                    first = self._deferred.setdefault(floorplan_id, monotonic)
+                    if monotonic - first < BALANCE_GRACE_S:
+                        continue  # looked at again within the poll interval
+                self._deferred.pop(floorplan_id, None)
                 got, previous, how = leases.try_take_floor(session, floorplan_id, self.holder, now, self.lease_s)
                 if got:
                     taken.append(leases.take_over(session, floorplan_id, self.holder, previous, now, how))

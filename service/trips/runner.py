@@ -215,7 +215,7 @@ class TripRunner:
         self.metrics = RunnerMetrics()
         # Who drives a trip: written on the trip when this process takes it, so no other process's
         # supervisor takes it for stranded, and every write for it is fenced on it.
-        self.owner = process_identity()
+        self.owner = process_identity(settings.node_name)
         # Why the last renewal of the floor leases failed (None after one that succeeded): said on the trips of
         # a floor given up when its lease ran out unrenewed — a locked or unreachable database, not a takeover.
         self.lease_problem: str | None = None

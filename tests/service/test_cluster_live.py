@@ -72,15 +72,16 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
         server.kill()
 
 
-def _setup(http: httpx.Client, chairs: int = 3) -> tuple[int, list[int]]:
-    body = corridor_plan()
+def _setup(http: httpx.Client, chairs: int = 3, name: str = "Test corridor") -> tuple[int, list[int]]:
+    body = corridor_plan(name)
     body["destinations"].append({"name": "Porch", "x": 3.0, "y": 1.8})
     plan = http.post("/floorplans", json=body, headers=CAREGIVER)
     assert plan.status_code == 201, plan.text
     plan_id = plan.json()["id"]
     ids = []
     for index in range(chairs):
-        body = {"name": f"chair-{index + 1}", "floorplan_id": plan_id, "pose": {"x": 0.0, "y": 1.5 * index - 1.5}}
+        body = {"name": f"{name} chair-{index + 1}", "floorplan_id": plan_id,
+                "pose": {"x": 0.0, "y": 1.5 * index - 1.5}}
         response = http.post("/chairs", json=body, headers=CAREGIVER)
         assert response.status_code == 201, response.text
         ids.append(response.json()["id"])
@@ -320,3 +321,25 @@ def test_a_bridged_chairs_link_is_shown_by_the_process_that_does_not_drive_it(cl
             assert "still not healthy: its link is" in refused.json()["detail"], refused.text
     finally:
         sim.kill()
+
+
+def test_floors_nobody_holds_are_spread_over_the_processes(cluster: Cluster) -> None:
+    # Floors are taken when work appears on them. Once, the process asked first took all of them (one process
+    # drove 80 of 100 chairs in the benchmark); a process that drives more floors than another live one now
+    # leaves a free floor to it (for up to BALANCE_GRACE_S).
+    first = cluster.start("first")
+    second = cluster.start("second")
+    with httpx.Client(base_url=first.url, timeout=10.0) as one:
+        floors = [_setup(one, chairs=1, name=f"Floor {k}") for k in range(4)]
+        trips = [_send(one, chairs[0]) for _, chairs in floors]  # every trip asked of the first process
+        for trip_id in trips:
+            _until(one, trip_id, {"running"} | FINAL)
+        holders = [cluster.floor_holder_pid(plan_id) for plan_id, _ in floors]
+        pids = [first.process.pid, second.process.pid]  # type: ignore[union-attr]
+        assert sorted(holders.count(pid) for pid in pids) == [2, 2], holders
+        for trip_id in trips:
+            assert _until(one, trip_id, FINAL)["status"] == "succeeded"
+        members = {row[0].split(":")[1] for row in cluster.sql("SELECT holder FROM cluster_members")}
+        assert members == {str(pid) for pid in pids}
+    assert first.terminate() and second.terminate()
+    assert cluster.sql("SELECT holder FROM cluster_members") == []  # each left on SIGTERM

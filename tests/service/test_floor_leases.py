@@ -74,7 +74,8 @@ def test_a_dead_process_on_this_host_is_not_waited_out(tmp_path: Path) -> None:
     with unit_of_work(sessions) as session:
         assert leases.try_take_floor(session, plan_id, dead, T0, LEASE_S)[0]
     with unit_of_work(sessions) as session:
-        taken, _, how = leases.try_take_floor(session, plan_id, "b:2:y", T0 + dt.timedelta(seconds=1), LEASE_S)
+        here = leases.process_identity()  # a process of this host (the dead one's node)
+        taken, _, how = leases.try_take_floor(session, plan_id, here, T0 + dt.timedelta(seconds=1), LEASE_S)
         assert taken and how == "its process no longer exists on this host"
 
 
@@ -176,3 +177,24 @@ def test_a_floor_given_up_says_whether_the_database_refused_the_renewal_or_the_l
         else:
             assert "another process may hold the floor's lease now" in ended["reason"], ended["reason"]
         assert client.get(f"/chairs/{chair}", headers=CAREGIVER).json()["status"] == "stopped"
+
+
+def test_a_dead_holder_is_taken_over_at_once_only_by_a_process_of_its_own_node(tmp_path: Path) -> None:
+    # NODE_NAME names the machine in identities: two containers on one host are two nodes, and neither can see
+    # the other's processes — so only the dead process's own node may skip the lease.
+    settings, plan_id, _ = _floor_with_chairs(tmp_path)
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    sessions = make_session_factory(make_engine(settings))
+    with unit_of_work(sessions) as session:
+        assert leases.try_take_floor(session, plan_id, f"node-a:{gone.pid}:dead", T0, LEASE_S)[0]
+    soon = T0 + dt.timedelta(seconds=1)
+    with unit_of_work(sessions) as session:
+        assert not leases.try_take_floor(session, plan_id, "node-b:2:y", soon, LEASE_S)[0]  # waits the lease out
+    with unit_of_work(sessions) as session:
+        taken, _, how = leases.try_take_floor(session, plan_id, leases.process_identity("node-a"), soon, LEASE_S)
+        assert taken and how == "its process no longer exists on this host"
+    assert leases.process_identity("node-a").startswith("node-a:")
+    assert Settings(node_name="node-b").node_name == "node-b"
+    with pytest.raises(ValueError, match="node_name"):
+        Settings(node_name="bad:name")
