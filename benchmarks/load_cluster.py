@@ -149,6 +149,8 @@ class Keeper(threading.Thread):
         self.release_only = set(release_only)  # the probes: released after a fail-over, never sent
         self.done = threading.Event()
         self.short_trips = threading.Event()  # set: each chair only to the next mark (after fail-overs)
+        self.resend = threading.Event()  # set: idle chairs are sent down their lanes again
+        self.resend.set()
         self.latencies: list[float] = []
         self.errors: list[str] = []
         self.turn = 0
@@ -171,7 +173,7 @@ class Keeper(threading.Thread):
             for chair_id, chair_status, _ in rows:
                 if self.done.is_set():
                     break
-                if chair_id in self.release_only and chair_status != "stopped":
+                if chair_status != "stopped" and (chair_id in self.release_only or not self.resend.is_set()):
                     continue
                 if chair_status == "stopped":
                     since = stopped_since.setdefault(chair_id, time.monotonic())
@@ -371,20 +373,6 @@ def lanes_plan(count: int, name: str) -> dict[str, Any]:
             "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0}}
 
 
-def setup_lanes(http: httpx.Client, count: int, probes: int, name: str) -> tuple[int, list[int], list[int]]:
-    plan = http.post("/floorplans", json=lanes_plan(count + probes, name))
-    plan.raise_for_status()
-    plan_id = plan.json()["id"]
-    chairs = []
-    for lane in range(count + probes):
-        body = {"name": f"{name}-chair-{lane}", "floorplan_id": plan_id,
-                "pose": {"x": 0.0, "y": lane * LANE_SPACING_M, "theta": 0.0}}
-        created = http.post("/chairs", json=body)
-        created.raise_for_status()
-        chairs.append(created.json()["id"])
-    return plan_id, chairs[:count], chairs[count:]
-
-
 def _mark(x: float, ahead: bool) -> int:
     """The lane mark a chair at ``x`` goes to: the far end (a long trip), or the next mark on its way."""
     marks = int(LANE_M // MARK_M)
@@ -422,7 +410,9 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
         with httpx.Client(base_url=processes[0].url, headers=headers, timeout=60.0) as http:
             plan_ids, lanes, probes, probe_lanes = [], {}, {}, {}
             for floor in range(FLOORS):
-                plan_id, chairs, extra = setup_lanes(http, CHAIRS_PER_FLOOR, PROBES_PER_FLOOR, f"floor-{floor}")
+                name = f"floor-{floor}"
+                plan_id, chairs, extra = setup_floor(http, CHAIRS_PER_FLOOR, name, probes=PROBES_PER_FLOOR,
+                                                     plan_body=lanes_plan(CHAIRS_PER_FLOOR + PROBES_PER_FLOOR, name))
                 plan_ids.append(plan_id)
                 lanes.update({c: (lane, plan_id) for lane, c in enumerate(chairs)})
                 probes[plan_id] = extra
@@ -485,7 +475,10 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
                       jitter=jitter, pickups=pickups, keeper_latencies=list(keeper.latencies))
 
         # --- fail-overs, with routines due meanwhile ---
+        # The chairs a fail-over stops are released (a caregiver checks the riders) but not sent again: sent
+        # again at once, a hundred pre-flights queued ahead of the trip each fail-over is timed by.
         keeper.short_trips.set()
+        keeper.resend.clear()
         first = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=70)  # routines are made 30 s ahead (ROUTINE_LEAD_S)
         spread = args.failovers * 12.0  # about one fail-over round each (kill, restart, settle)
         routine_ids = []
@@ -501,13 +494,18 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
         failovers: list[float] = []
         restarts: list[float] = []
         steps: list[dict[str, float]] = []
-        for rep in range(args.failovers):
-            plan_id = plan_ids[rep % len(plan_ids)]
+        rep = attempts = 0
+        while rep < args.failovers and attempts < 10 * args.failovers:
+            attempts += 1
+            # A floor a live process drives (a floor whose dead owner had no work left stays in its name until
+            # work comes), with an idle probe chair.
+            plan_id = plan_ids[attempts % len(plan_ids)]
             owner = _owner_of(engine, processes, plan_id)
             chair = _idle_probe(engine, probes[plan_id])
             if owner is None or chair is None:
-                time.sleep(1.0)
+                time.sleep(0.2)
                 continue
+            rep += 1
             global _holder_before
             with engine.connect() as connection:
                 _holder_before = connection.execute(text("SELECT holder FROM floor_leases WHERE floorplan_id = :id"),
@@ -525,7 +523,7 @@ def run_setup(backend: str, database_url: str, workdir: Path, args: argparse.Nam
                 failovers.append(timed[0] - killed_at)
                 steps.append({k: v - killed_at for k, v in _milestones.items()})
             _holder_before = None
-            _settle(engine, list(lanes), 60.0)  # the next kill from a steady state: every chair driving again
+            _settle(engine, list(lanes), 60.0)  # the next kill from a steady state: the chairs released
         keeper.done.set()
         keeper.join(timeout=30)
         last_due = first + dt.timedelta(seconds=spread)
@@ -600,9 +598,8 @@ def summarise(results: list[dict[str, Any]], args: argparse.Namespace) -> str:
         what = ("the floor's lease taken by the survivor" if r["processes"] > 1
                 else "the floor taken by the restarted process")
         notes.append(f"- {r['processes']} × {r['backend']}, fail-over in steps after the kill: {what} {part('floor')}; "
-                     f"the new trip taken by it {part('owner')}; running {part('running')} (its pre-flight "
-                     f"queued behind those of the trips the dead owner had queued); the killed process back "
-                     f"(restart) p50 {percentile(r['restarts'], 0.5):.1f} s.")
+                     f"the new trip taken by it {part('owner')}; running {part('running')} (the rest is its "
+                     f"pre-flight); the killed process back (restart) p50 {percentile(r['restarts'], 0.5):.1f} s.")
     header = ["processes", "floors held", "API load", "errors", "API p50 / p99", "slowest kind (p99)", "late ticks",
               "pick-up, other process p50 / p99", "pick-up, owner p50 / p99", "fail-over p50 / p99 / max",
               "routines"]

@@ -68,9 +68,10 @@ def lanes(count: int, name: str, length: float = LANE_M) -> dict[str, Any]:
 
 
 def setup_floor(http: httpx.Client, count: int, name: str, offset: int = 0, length: float = LANE_M,
-                probes: int = 0) -> tuple[int, list[int], list[int]]:
-    """A lanes floor with `count` chairs at the lanes' starts and `probes` more (for emergency stops)."""
-    plan = http.post("/floorplans", json=lanes(count + probes, name, length))
+                probes: int = 0, plan_body: dict[str, Any] | None = None) -> tuple[int, list[int], list[int]]:
+    """A lanes floor (``plan_body``, default ``lanes``) with `count` chairs at the lanes' starts and `probes`
+    more (for emergency stops)."""
+    plan = http.post("/floorplans", json=plan_body or lanes(count + probes, name, length))
     plan.raise_for_status()
     plan_id = plan.json()["id"]
     chairs = []
