@@ -155,8 +155,8 @@ def release(session: Session, chair_id: int, runner: TripRunner) -> ChairRecord:
     chair = get_chair(session, chair_id)
     if chair.status not in (ChairStatus.STOPPED, ChairStatus.OFFLINE):
         raise ConflictError(f"chair {chair_id} is {chair.status}, not stopped; nothing to release")
-    seen = link_states(session, runner, [chair])[chair.id] if chair.driver == "rosbridge" else None
-    if seen is not None and seen.detail is not None and PUBLISHED_MARK in seen.detail:
+    seen, published = _link_view(session, runner, chair, {}, utcnow())
+    if published and seen is not None:
         if seen.state not in ("connected", "idle"):
             raise ConflictError(f"chair {chair_id} is still not healthy: its link is {seen.state} ({seen.detail})")
     else:
@@ -169,42 +169,42 @@ def release(session: Session, chair_id: int, runner: TripRunner) -> ChairRecord:
     return chair
 
 
-#: In a link's ``detail``: the state is the one another process (the floor's owner) published.
-PUBLISHED_MARK = "by the process driving the floor"
-
-
 def holder_lapsed(renewed_at: dt.datetime | None, now: dt.datetime, runner: TripRunner) -> bool:
     """Whether a floor's holder has not renewed for longer than a lease: what it published is stale (it is
     dead or cut off; the next owner will publish its own)."""
     return renewed_at is None or (now - renewed_at).total_seconds() > runner.settings.floor_lease
 
 
+FloorLinks = tuple[str | None, dt.datetime | None, dict[str, Any]]
+
+
 def link_states(session: Session, runner: TripRunner, chairs: list[ChairRecord]) -> dict[int, LinkState | None]:
     """Each bridged chair's link: this process's own view where it drives the chair's floor (or nobody does),
     else what the floor's owner wrote with its last lease renewal — the pose's age grown by the time since,
     and ``detail`` saying whose view it is and how old."""
-    links: dict[int, LinkState | None] = {}
-    floors: dict[int, tuple[str | None, dt.datetime | None, dict[str, Any]]] = {}
+    floors: dict[int, FloorLinks] = {}
     now = utcnow()
-    for chair in chairs:
-        local = runner.link_state(chair.id)
-        if chair.driver != "rosbridge" or runner.owns(chair.floorplan_id):
-            links[chair.id] = local
-            continue
-        if chair.floorplan_id not in floors:
-            floors[chair.floorplan_id] = leases.floor_links(session, chair.floorplan_id)
-        holder, renewed_at, states = floors[chair.floorplan_id]
-        if holder is None or holder == runner.owner or holder_lapsed(renewed_at, now, runner):
-            links[chair.id] = local  # nobody else drives the floor: this process's view is the only one
-            continue
-        seen = states.get(str(chair.id))
-        if seen is None or renewed_at is None:
-            links[chair.id] = None
-            continue
-        age = max(0.0, (now - renewed_at).total_seconds())
-        state = LinkState(**seen)  # type: ignore[arg-type]
-        whose = f"as seen {age:.1f} s ago {PUBLISHED_MARK} ({holder})"
-        links[chair.id] = dataclasses.replace(
-            state, pose_age_s=None if state.pose_age_s is None else state.pose_age_s + age,
-            detail=f"{state.detail}; {whose}" if state.detail else whose)
-    return links
+    return {chair.id: _link_view(session, runner, chair, floors, now)[0] for chair in chairs}
+
+
+def _link_view(session: Session, runner: TripRunner, chair: ChairRecord, floors: dict[int, FloorLinks],
+               now: dt.datetime) -> tuple[LinkState | None, bool]:
+    """The chair's link (see ``link_states``), and whether it is the one another process published (its
+    floor's live owner) rather than this process's own. ``floors`` caches the floors' rows across chairs."""
+    local = runner.link_state(chair.id)
+    if chair.driver != "rosbridge" or runner.owns(chair.floorplan_id):
+        return local, False
+    if chair.floorplan_id not in floors:
+        floors[chair.floorplan_id] = leases.floor_links(session, chair.floorplan_id)
+    holder, renewed_at, states = floors[chair.floorplan_id]
+    if holder is None or holder == runner.owner or holder_lapsed(renewed_at, now, runner):
+        return local, False  # nobody else drives the floor: this process's view is the only one
+    seen = states.get(str(chair.id))
+    if seen is None or renewed_at is None:
+        return None, True
+    age = max(0.0, (now - renewed_at).total_seconds())
+    state = LinkState(**seen)  # type: ignore[arg-type]
+    whose = f"as seen {age:.1f} s ago by the process driving the floor ({holder})"
+    return dataclasses.replace(
+        state, pose_age_s=None if state.pose_age_s is None else state.pose_age_s + age,
+        detail=f"{state.detail}; {whose}" if state.detail else whose), True

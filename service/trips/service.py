@@ -110,17 +110,16 @@ def free_spot(session: Session, chair: ChairRecord, destination: Destination,
     """The first spot of ``destination`` (in the plan's order) no parked chair stands on and no other
     trip has claimed; the spot the chair stands on already counts as free for it."""
     poses = destination.spot_poses()
-    claimed = [t.spot_index for t in active_trips_on(session, chair.floorplan_id, chair.id)
-               if t.destination_name == destination.name and t.spot_index is not None]
+    # The other trips bound somewhere on the floor (a trip still waiting for its spot has none yet).
+    bound = bound_for(session, chair.floorplan_id, chair.id)
+    claimed = [t.spot_index for t, _ in bound if t.destination_name == destination.name and t.spot_index is not None]
     here = [k for k, (x, y, _) in enumerate(poses) if math.hypot(x - chair.pose_x, y - chair.pose_y) <= 1e-6]
     if here and here[0] not in claimed:
         return here[0]
     parked = parked_on(session, chair.floorplan_id, chair.id) if parked is None else parked
     # Where other chairs stand and where those on trips will stand: a spot beside one is taken too when
     # the two chairs would not fit side by side (bigger chairs than the plan's spacing was checked for).
-    disks = np.array([(x, y, r) for _, x, y, r in parked]
-                     + [(t.goal_x, t.goal_y, r) for t, r in bound_for(session, chair.floorplan_id, chair.id)]
-                     ).reshape(-1, 3)
+    disks = np.array([(x, y, r) for _, x, y, r in parked] + [(t.goal_x, t.goal_y, r) for t, r in bound]).reshape(-1, 3)
     return choose_spot(poses, chair.size.protective_radius, disks, claimed, margin=SPOT_MARGIN_M)
 
 
