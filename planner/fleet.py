@@ -216,6 +216,12 @@ class _Trip:
     align_checked: bool = False  # whether this leg's first move was checked for a turn in place
     align: tuple[float, int] | None = None  # that turn: the heading (rad) and the way round (±1)
 
+    def count_as_traffic(self, dt: float) -> None:
+        """A tick another chair held up: its time counts against the traffic wait limit, not the driving
+        budget."""
+        self.moved_s -= dt
+        self.waited_s += dt
+
 
 # Speed shaping's zones for a leg without a route: the stop at its end (s is minus the distance left).
 _STOP_ZONE = np.array([[0.0, math.inf, 0.0]])
@@ -704,10 +710,9 @@ class Fleet:
         blocker = self._member_of_cap(member, int(limiter))
         if scale == 0.0:
             if blocker is not None and trip.phase is not Phase.WAITING:
-                # Held by another chair's committed motion: traffic, so its time counts against the traffic
-                # wait limit, not the driving budget (a face-off must not use up the trip's time limit).
-                trip.moved_s -= self.dt
-                trip.waited_s += self.dt
+                # Held by another chair's committed motion: traffic (a face-off must not use up the trip's
+                # time limit).
+                trip.count_as_traffic(self.dt)
             self._watch_impediment(member, moved=False, limiter=blocker)
             if blocker is None:
                 # No chair in the way, yet no command keeps clearance and lowers L: a local minimum (or an
@@ -720,9 +725,8 @@ class Fleet:
         trip.max_wheel_speed = max(trip.max_wheel_speed, abs(vr), abs(vl))
         if blocker is not None and scale < 0.5 and trip.phase is not Phase.WAITING:
             # Slowed to under half by another chair's committed motion (following it, passing it): traffic,
-            # like a hold for it, so it counts against the traffic wait limit, not the driving budget.
-            trip.moved_s -= self.dt
-            trip.waited_s += self.dt
+            # like a hold for it.
+            trip.count_as_traffic(self.dt)
         self._watch_impediment(member, moved=True, limiter=blocker if scale < 0.5 else None)
         self._watch_stall(member)
         if trip.phase is Phase.DONE:

@@ -63,7 +63,7 @@ def route_zones(points: np.ndarray, cum: np.ndarray, comfort: ComfortLimits, ox:
         s = np.linspace(0.0, total, max(2, math.ceil(total / SAMPLE_SPACING) + 1))
         xs = np.interp(s, cum, points[:, 0])
         ys = np.interp(s, cum, points[:, 1])
-        gaps = np.array([kernels.clearance(float(x), float(y), ox, oy, R, walls) for x, y in zip(xs, ys, strict=True)])
+        gaps = kernels.clearances(xs, ys, ox, oy, R, walls)
         narrow = gaps < comfort.slow_clearance
         # Runs of narrow samples become zones, widened by a sample each way.
         edges = np.flatnonzero(np.diff(np.concatenate([[0], narrow.astype(np.int8), [0]])))

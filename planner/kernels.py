@@ -170,6 +170,15 @@ def clearance(x, y, ox, oy, R, walls):
 
 
 @njit(**_JIT)
+def clearances(xs, ys, ox, oy, R, walls):
+    """``clearance`` at each point (xs[i], ys[i])."""
+    out = np.empty(xs.shape[0])
+    for i in range(xs.shape[0]):
+        out[i] = clearance(xs[i], ys[i], ox, oy, R, walls)
+    return out
+
+
+@njit(**_JIT)
 def wheel_speeds(f, g, theta, P):
     """v_R, v_L (eq. 20) with κ1, κ2 (eqs 22–23), and dL/dt = −(v_R²/κ1 + v_L²/κ2)."""
     s = P[P_S]

@@ -36,8 +36,9 @@ from service.routines.eta import EtaEstimator
 from service.routines.views import agenda_router
 from service.routines.views import router as routines_router
 from service.scheduler import RoutineScheduler
-from service.settings import Settings
-from service.trips.runner import TripRunner
+from service.settings import ControlPlaneMode, Settings
+from service.trips.control_process import ControlPlaneProcess
+from service.trips.runner import Runner, TripRunner
 from service.trips.views import navigate_router
 from service.trips.views import router as trips_router
 
@@ -73,14 +74,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.warning("no API keys configured (WHEELCHAIR_NAV_API_KEYS): every request will get 401")
         # As many request threads as pooled connections: a handler never waits on its own pool's neighbours.
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.db_pool_size
-        runner = TripRunner(settings, make_session_factory(control_engine))
-        app.state.runner = runner
-        await runner.start()
-        # Floors this process drives (several processes may share the database). Its first look runs now:
-        # the floors of a dead process (kill -9 before this start, say) are taken, their trips interrupted.
-        ownership = FloorOwnership(settings, make_session_factory(ownership_engine), runner)
-        runner.ownership = ownership
-        await asyncio.to_thread(ownership.start)
+        runner: Runner
+        ownership: FloorOwnership | None = None
+        if settings.control_plane == ControlPlaneMode.PROCESS:
+            # The chairs are driven in a process of their own, floor leases included (service.trips.control_process).
+            runner = ControlPlaneProcess(settings)
+            app.state.runner = runner
+            await runner.start()
+        else:
+            runner = TripRunner(settings, make_session_factory(control_engine))
+            app.state.runner = runner
+            await runner.start()
+            # Floors this process drives (several processes may share the database). Its first look runs now:
+            # the floors of a dead process (kill -9 before this start, say) are taken, their trips interrupted.
+            ownership = FloorOwnership(settings, make_session_factory(ownership_engine), runner)
+            runner.ownership = ownership
+            await asyncio.to_thread(ownership.start)
         # ----- routines scheduler (issue 4): fires routines while this process holds the lease -----
         app.state.eta_estimator = EtaEstimator(settings, runner.routers)
         scheduler = None
@@ -96,7 +105,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if scheduler is not None:  # routines scheduler (issue 4): stop firing before the chairs stop
                 await asyncio.to_thread(scheduler.shutdown)
             await runner.shutdown()  # hands back the trips whose chairs have not moved
-            await asyncio.to_thread(ownership.stop)  # then the floors, so another process takes them at once
+            if ownership is not None:  # then the floors, so another process takes them at once
+                await asyncio.to_thread(ownership.stop)
             for each in (engine, control_engine, scheduler_engine, ownership_engine):
                 each.dispose()
 

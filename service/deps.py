@@ -10,7 +10,7 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
 from service.db import unit_of_work
-from service.trips.runner import TripRunner
+from service.trips.runner import Runner
 
 
 async def get_session(request: Request) -> AsyncIterator[Session]:
@@ -40,7 +40,7 @@ def get_read_session(request: Request) -> Iterator[Session]:
         session.close()
 
 
-async def get_runner(request: Request) -> TripRunner:
+async def get_runner(request: Request) -> Runner:
     return request.app.state.runner
 
 
@@ -48,4 +48,4 @@ async def get_runner(request: Request) -> TripRunner:
 # failed commit becomes a 500 instead of a success the client already saw.
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 ReadSessionDep = Annotated[Session, Depends(get_read_session, scope="function")]
-RunnerDep = Annotated[TripRunner, Depends(get_runner)]
+RunnerDep = Annotated[Runner, Depends(get_runner)]

@@ -37,23 +37,23 @@ async def healthz() -> Health:
 def readyz(request: Request) -> JSONResponse:
     """The database is reachable and the control plane can write to it (telemetry, trips' final status)."""
     reachable = database_is_reachable(request.app.state.engine)
-    writer = request.app.state.runner.store.writer
-    ready = reachable and writer.healthy
+    writes, error = request.app.state.runner.writer_health()
+    ready = reachable and writes
     detail = None
     if not reachable:
         detail = "the database does not answer"
-    elif not writer.healthy:
-        detail = f"database writes fail and are being retried: {writer.last_error}"
-    body = Readiness(status="ready" if ready else "unavailable", database=reachable, writes=writer.healthy,
+    elif not writes:
+        detail = error
+    body = Readiness(status="ready" if ready else "unavailable", database=reachable, writes=writes,
                      detail=detail)
     return JSONResponse(body.model_dump(), status_code=200 if ready else 503,
                         headers=None if ready else {"Retry-After": "5"})
 
 
 @router.get("/metrics", response_class=PlainTextResponse)
-async def metrics(runner: RunnerDep) -> PlainTextResponse:
+def metrics(runner: RunnerDep) -> PlainTextResponse:
     """Control-loop and telemetry metrics in the Prometheus text format (tick lateness, batches, CPU)."""
-    return PlainTextResponse(runner.metrics.prometheus_text(), media_type="text/plain; version=0.0.4")
+    return PlainTextResponse(runner.metrics_text(), media_type="text/plain; version=0.0.4")
 
 
 class WhoAmI(BaseModel):

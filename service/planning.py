@@ -30,9 +30,10 @@ class ChairSize:
     def of(cls, wheelbase: float, wheel_radius: float, eta: float, max_wheel_speed: float,
            comfort: Comfort | dict[str, object] | None) -> ChairSize:
         """From stored or posted values; `comfort` a floor-plan Comfort block or its dict (None: the defaults)."""
-        block = comfort if isinstance(comfort, Comfort) else Comfort.model_validate(comfort or {})
-        limits = comfort_limits(block)
-        values = None if limits is None else tuple(limits.as_dict().values())
+        if isinstance(comfort, Comfort):
+            values = _comfort_values(comfort)
+        else:  # a stored chair's dict: validated once per distinct block (chair lists ask every second)
+            values = _stored_comfort_values(tuple(sorted((comfort or {}).items())))
         return cls(wheelbase, wheel_radius, eta, max_wheel_speed, values)
 
     @property
@@ -42,6 +43,16 @@ class ChairSize:
 
     def geometry(self) -> ChairGeometry:
         return _geometry(self)
+
+
+def _comfort_values(block: Comfort) -> tuple[float, ...] | None:
+    limits = comfort_limits(block)
+    return None if limits is None else tuple(limits.as_dict().values())
+
+
+@lru_cache(maxsize=256)
+def _stored_comfort_values(items: tuple[tuple[str, object], ...]) -> tuple[float, ...] | None:
+    return _comfort_values(Comfort.model_validate(dict(items)))
 
 
 @lru_cache(maxsize=256)

@@ -52,7 +52,7 @@ from service.routines.schedule import zone
 from service.settings import Settings
 
 if TYPE_CHECKING:
-    from service.trips.runner import TripRunner
+    from service.trips.runner import Runner
 
 log = logging.getLogger(__name__)
 
@@ -150,7 +150,7 @@ class RoutineScheduler:
         self,
         settings: Settings,
         session_factory: sessionmaker[Session],
-        runner: TripRunner,
+        runner: Runner,
         estimator: Estimator,
         *,
         clock: Callable[[], dt.datetime] = utcnow,

@@ -14,6 +14,11 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 DEFAULT_DATABASE_URL = "sqlite:///./var/wheelchair_nav.db"
 
 
+
+class ControlPlaneMode(StrEnum):
+    PROCESS = "process"
+    THREAD = "thread"
+
 class Role(StrEnum):
     """What a key may do: caregivers change state, viewers only read."""
 
@@ -155,6 +160,13 @@ class Settings(BaseSettings):
         default=True,
         description="plan a route of waypoints through free space before each trip (beyond the paper: plain "
         "LbCS is trapped behind walls); off drives straight at the destination with the paper's controller",
+    )
+    control_plane: ControlPlaneMode = Field(
+        default=ControlPlaneMode.PROCESS,
+        description="where the chairs are driven: 'process' (default) runs the trip runner — control ticks, "
+        "drivers, safety checks, emergency stops, floor leases — in a child process of its own, so no request, "
+        "query or report can take its CPU or interpreter lock; 'thread' runs it on a thread of the service "
+        "process (the tests, and hosts that cannot start processes)",
     )
     preflight_processes: int = Field(
         default_factory=lambda: min(2, os.cpu_count() or 1), ge=0, le=64,

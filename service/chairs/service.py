@@ -25,7 +25,7 @@ from service.planning import ChairSize, outside_floor_problem, position_clearanc
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 
 if TYPE_CHECKING:
-    from service.trips.runner import TripRunner
+    from service.trips.runner import Runner
 
 
 def list_chairs(session: Session) -> list[ChairRecord]:
@@ -61,7 +61,7 @@ def profile_of(chair: ChairRecord) -> ChairProfile:
     )
 
 
-def create_chair(session: Session, data: ChairCreate, runner: TripRunner | None = None) -> ChairRecord:
+def create_chair(session: Session, data: ChairCreate, runner: Runner | None = None) -> ChairRecord:
     """Register a chair; once committed, ``runner`` (if given) adds it to its floor's other chairs."""
     plan_record = session.get(FloorPlanRecord, data.floorplan_id)
     if plan_record is None:
@@ -136,7 +136,7 @@ def _check_bridge_host(url: str, allowed: str) -> None:
                                    f"connect to (WHEELCHAIR_NAV_BRIDGE_HOSTS: {', '.join(sorted(hosts))})")
 
 
-def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: TripRunner) -> ChairRecord:
+def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: Runner) -> ChairRecord:
     """New link settings of a bridged chair; refused while it is on a trip (its link is in use)."""
     chair = get_chair(session, chair_id)
     if chair.driver != "rosbridge":
@@ -152,7 +152,7 @@ def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: Tr
     return chair
 
 
-def release(session: Session, chair_id: int, runner: TripRunner) -> ChairRecord:
+def release(session: Session, chair_id: int, runner: Runner) -> ChairRecord:
     """``stopped``/``offline`` → ``idle``; an offline chair only once its driver reports healthy again — as
     the process driving its floor sees it, when that is another one (its last published link)."""
     chair = get_chair(session, chair_id)
@@ -172,7 +172,7 @@ def release(session: Session, chair_id: int, runner: TripRunner) -> ChairRecord:
     return chair
 
 
-def holder_lapsed(renewed_at: dt.datetime | None, now: dt.datetime, runner: TripRunner) -> bool:
+def holder_lapsed(renewed_at: dt.datetime | None, now: dt.datetime, runner: Runner) -> bool:
     """Whether a floor's holder has not renewed for longer than a lease: what it published is stale (it is
     dead or cut off; the next owner will publish its own)."""
     return renewed_at is None or (now - renewed_at).total_seconds() > runner.settings.floor_lease
@@ -181,7 +181,7 @@ def holder_lapsed(renewed_at: dt.datetime | None, now: dt.datetime, runner: Trip
 FloorLinks = tuple[str | None, dt.datetime | None, dict[str, Any]]
 
 
-def link_states(session: Session, runner: TripRunner, chairs: list[ChairRecord]) -> dict[int, LinkState | None]:
+def link_states(session: Session, runner: Runner, chairs: list[ChairRecord]) -> dict[int, LinkState | None]:
     """Each bridged chair's link: this process's own view where it drives the chair's floor (or nobody does),
     else what the floor's owner wrote with its last lease renewal — the pose's age grown by the time since,
     and ``detail`` saying whose view it is and how old."""
@@ -190,7 +190,7 @@ def link_states(session: Session, runner: TripRunner, chairs: list[ChairRecord])
     return {chair.id: _link_view(session, runner, chair, floors, now)[0] for chair in chairs}
 
 
-def _link_view(session: Session, runner: TripRunner, chair: ChairRecord, floors: dict[int, FloorLinks],
+def _link_view(session: Session, runner: Runner, chair: ChairRecord, floors: dict[int, FloorLinks],
                now: dt.datetime) -> tuple[LinkState | None, bool]:
     """The chair's link (see ``link_states``), and whether it is the one another process published (its
     floor's live owner) rather than this process's own. ``floors`` caches the floors' rows across chairs."""

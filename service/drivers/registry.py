@@ -27,6 +27,10 @@ class DriverRegistry:
     def get(self, chair_id: int) -> ChairDriver | None:
         return self._drivers.get(chair_id)
 
+    def chair_ids(self) -> list[int]:
+        """The chairs with a driver (a copy: safe to iterate from any thread)."""
+        return list(self._drivers)
+
     def forget(self, chair_id: int) -> ChairDriver | None:
         """Drop the chair's driver (its settings changed); the caller closes it."""
         self._bridges.pop(chair_id, None)

@@ -76,7 +76,7 @@ from service.trips.schemas import NavigateRequest
 from service.trips.service import navigate
 
 if TYPE_CHECKING:
-    from service.trips.runner import TripRunner
+    from service.trips.runner import Runner
 
 log = logging.getLogger(__name__)
 
@@ -619,7 +619,7 @@ def unskip(session: Session, routine_id: int, date: dt.date, time: str | None) -
 
 
 def run_now(
-    session: Session, routine_id: int, runner: TripRunner, *, settings: Settings, now: dt.datetime
+    session: Session, routine_id: int, runner: Runner, *, settings: Settings, now: dt.datetime
 ) -> tuple[OccurrenceRecord, TripRecord]:
     """Start the routine's trip at once (also when disabled); 409 when the chair is not idle."""
     routine = get_routine(session, routine_id)
@@ -709,7 +709,7 @@ def wake_times(session: Session, settings: Settings) -> dict[int, dt.datetime]:
 
 
 def process_routine(
-    session: Session, routine_id: int, runner: TripRunner, *, settings: Settings, now: dt.datetime
+    session: Session, routine_id: int, runner: Runner, *, settings: Settings, now: dt.datetime
 ) -> list[OccurrenceRecord]:
     """Record the routine's occurrences that are due at ``now`` and try the open ones; returns those touched.
 
@@ -789,7 +789,7 @@ def _attempt(
     session: Session,
     routine: RoutineRecord,
     occurrence: OccurrenceRecord,
-    runner: TripRunner,
+    runner: Runner,
     *,
     settings: Settings,
     now: dt.datetime,

@@ -64,6 +64,7 @@ from service.drivers.registry import DriverRegistry
 from service.metrics import RunnerMetrics
 from service.planning import ChairSize, RouterCache, plan_key
 from service.settings import Settings
+from service.trips.control_process import ControlPlaneProcess
 from service.trips.floor import FloorLoop, lease_lost_ending, link_lost_ending
 from service.trips.models import TripSource, TripStatus
 from service.trips.preflight import PreflightInput, PreflightPool
@@ -521,6 +522,34 @@ class TripRunner:
 
         loop.call_soon_threadsafe(drop)
 
+    def emergency_stop_and_read(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
+        """``emergency_stop_async`` from a thread (the control-plane process's call handlers)."""
+        return self._call_from_thread(self._emergency_stop(chair_id, reason))
+
+    def writer_health(self) -> tuple[bool, str | None]:
+        """Whether the control plane's last database write succeeded, and what is wrong if not (any thread)."""
+        writer = self.store.writer
+        if writer.healthy:
+            return True, None
+        return False, f"database writes fail and are being retried: {writer.last_error}"
+
+    def metrics_text(self) -> str:
+        """The control plane's metrics in the Prometheus text format (any thread)."""
+        return self.metrics.prometheus_text()
+
+    def floor_deadlines(self) -> dict[int, float]:
+        """The floors this process drives and until when (monotonic s, as of the last lease renewal)."""
+        return dict(self._floor_deadlines)
+
+    def link_states(self) -> dict[int, LinkState]:
+        """Every bridged chair's link as its driver last saw it (any thread; never waits)."""
+        states = {}
+        for chair_id in self.drivers.chair_ids():
+            state = self.link_state(chair_id)
+            if state is not None:
+                states[chair_id] = state
+        return states
+
     def chairs_on_trips(self) -> set[int]:
         """Chairs with a queued or running trip in this process (control loop)."""
         return set(self._by_chair)
@@ -893,3 +922,7 @@ def _warm_up_planner(dt_s: float) -> None:
     Controller(scene, geometry, Gains(), goal=(4.0, 0.0), dt=dt_s, waypoints=waypoints).command(0.0, 0.0, 0.0)
     simulate_fleet(scene, [(geometry, (0.0, 0.0, 0.0), (4.0, 0.0)), (geometry, (4.0, 1.5, 3.1), (0.0, 1.5))],
                    Gains(), headings=[1.0, None], dt=dt_s, record=False)
+
+
+#: What request handlers and the scheduler are given: the runner on a thread here, or the control plane process.
+Runner = TripRunner | ControlPlaneProcess

@@ -31,7 +31,7 @@ from service.trips.models import (
 from service.trips.schemas import NavigateRequest
 
 if TYPE_CHECKING:
-    from service.trips.runner import TripRunner
+    from service.trips.runner import Runner
 
 log = logging.getLogger(__name__)
 
@@ -176,7 +176,7 @@ def _why_not_idle(session: Session, chair: ChairRecord) -> str:
 def navigate(
     session: Session,
     request: NavigateRequest,
-    runner: TripRunner,
+    runner: Runner,
     source: TripSource = TripSource.ADHOC,
     routine_id: int | None = None,
     spot_deadline: dt.datetime | None = None,
@@ -275,7 +275,7 @@ def list_trips(
     return list(trips), total
 
 
-def cancel_trip(session: Session, trip_id: int, runner: TripRunner) -> TripRecord:
+def cancel_trip(session: Session, trip_id: int, runner: Runner) -> TripRecord:
     """Stop the chair and end the trip ``cancelled``; 409 once the trip has ended."""
     trip = get_trip(session, trip_id)
     if not trip.is_active:

@@ -137,6 +137,9 @@ def make_settings(database: Path, **overrides: Any) -> Settings:
         # tests run the real process pool), and routines fired at their departure, not ahead of it.
         "preflight_processes": 0,
         "routine_lead_s": 0.0,
+        # The runner on a thread of the test's own process (tests look into it; a control plane process per
+        # app would add seconds to each). The live-server tests run the default, a process of its own.
+        "control_plane": "thread",
     }
     values.update(overrides)
     return Settings(**values)

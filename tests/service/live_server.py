@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -56,6 +57,14 @@ class LiveServer:
             time.sleep(0.1)
         self.kill()
         raise RuntimeError(f"server did not answer within {timeout_s} s: {self.log_path.read_text()}")
+
+    @property
+    def control_pid(self) -> int:
+        """The process that drives the chairs and holds the floor leases: the newest control plane process the
+        log names (the default), else the service process itself (``CONTROL_PLANE=thread``)."""
+        started = re.findall(r"control plane process \S+ started \(pid (\d+)\)", self.log_path.read_text())
+        assert self.process is not None
+        return int(started[-1]) if started else self.process.pid
 
     def kill(self) -> None:
         """SIGKILL: the process gets no chance to clean up, like a power cut of the service host."""

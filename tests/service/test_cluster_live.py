@@ -7,6 +7,7 @@ every wait has a deadline.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import os
 import signal
@@ -68,7 +69,9 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
     yield made
     for server in made.servers:
         if server.process is not None and server.process.poll() is None:
-            os.kill(server.process.pid, signal.SIGCONT)  # in case a test left it frozen
+            for pid in {server.process.pid, server.control_pid}:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGCONT)  # in case a test left it frozen
         server.kill()
 
 
@@ -128,12 +131,12 @@ def test_trips_asked_of_either_process_are_driven_once_by_the_floors_owner(clust
         owners = {row[0] for row in cluster.sql("SELECT owner FROM trips")}
         assert len(owners) == 1, owners  # one process drove the floor
         holder = cluster.floor_holder_pid(plan_id)
-        assert holder in (first.process.pid, second.process.pid)  # type: ignore[union-attr]
+        assert holder in (first.control_pid, second.control_pid)
         assert owners.pop().split(":")[1] == str(holder)
         for trip_id in trips:
             assert _assert_telemetry_whole(cluster, trip_id) > 0
         # A stop and a cancel asked of the process that does not drive the floor reach the one that does.
-        other = two if holder == first.process.pid else one  # type: ignore[union-attr]
+        other = two if holder == first.control_pid else one
         cancelled = _send(other, chairs[1], (4.5, -1.2))
         _until(other, cancelled, {"running"})
         answer = other.post(f"/trips/{cancelled}/cancel", headers=CAREGIVER)
@@ -160,11 +163,11 @@ def test_kill_9_of_the_floors_owner_the_other_takes_the_floor_within_the_lease(c
         trip_id = _send(one, chairs[0])
         _until(one, trip_id, {"running"})
         owner_pid = cluster.floor_holder_pid(plan_id)
-        owner, survivor, survivor_http = ((first, second, two) if owner_pid == first.process.pid  # type: ignore[union-attr]
+        owner, survivor, survivor_http = ((first, second, two) if owner_pid == first.control_pid
                                           else (second, first, one))
         time.sleep(0.6)  # a few telemetry batches
         # Frozen, not dead (a stalled host): nobody on this host can tell, so the lease is waited out.
-        os.kill(owner.process.pid, signal.SIGSTOP)  # type: ignore[union-attr]
+        os.kill(owner.control_pid, signal.SIGSTOP)  # the process that drives the chairs
         frozen_at = time.monotonic()
         samples_at_freeze = _assert_telemetry_whole(cluster, trip_id)
         ended = _until(survivor_http, trip_id, FINAL, timeout_s=LEASE_S + 5.0)
@@ -173,13 +176,13 @@ def test_kill_9_of_the_floors_owner_the_other_takes_the_floor_within_the_lease(c
         assert "stopped while the trip was running" in ended["reason"]
         assert "lease on the floor lapsed" in ended["reason"]
         assert took_s <= LEASE_S + 1.0 + 0.5, f"took {took_s:.2f} s"  # lease + 1 s (+ this test's polling)
-        assert cluster.floor_holder_pid(plan_id) == survivor.process.pid  # type: ignore[union-attr]
+        assert cluster.floor_holder_pid(plan_id) == survivor.control_pid
         chair = survivor_http.get(f"/chairs/{chairs[0]}", headers=VIEWER).json()
         assert chair["status"] == "stopped"  # a caregiver checks the rider; never driven on silently
         assert _assert_telemetry_whole(cluster, trip_id) == samples_at_freeze  # all there, nothing after
 
         # The frozen process wakes: it has lost the floor and must not drive or write for it any more.
-        os.kill(owner.process.pid, signal.SIGCONT)  # type: ignore[union-attr]
+        os.kill(owner.control_pid, signal.SIGCONT)
         new_trip = _send(survivor_http, chairs[2], "Porch")
         assert _until(survivor_http, new_trip, FINAL)["status"] == "succeeded"
         time.sleep(1.0)
@@ -215,7 +218,7 @@ def test_sigterm_hands_the_floor_over_without_interrupting_queued_trips(cluster:
         running = _until(two, waiting, {"running"} | FINAL, timeout_s=15.0)
         assert running["status"] == "running", running  # handed over, not interrupted
         assert time.monotonic() - handed_at < LEASE_S + 10.0
-        assert cluster.floor_holder_pid(plan_id) == second.process.pid  # type: ignore[union-attr]
+        assert cluster.floor_holder_pid(plan_id) == second.control_pid
         assert _until(two, waiting, FINAL)["status"] == "succeeded"
         assert _assert_telemetry_whole(cluster, waiting) > 0
 
@@ -299,7 +302,7 @@ def test_a_bridged_chairs_link_is_shown_by_the_process_that_does_not_drive_it(cl
             trip = _send(a, chair, "window")
             _until(a, trip, {"running"})
             pid = cluster.floor_holder_pid(plan.json()["id"])
-            owner, other = (a, b) if first.process is not None and first.process.pid == pid else (b, a)
+            owner, other = (a, b) if first.control_pid == pid else (b, a)
 
             def link(http: httpx.Client) -> dict[str, Any] | None:
                 return http.get(f"/chairs/{chair}", headers=VIEWER).json()["link"]
@@ -338,7 +341,7 @@ def test_floors_nobody_holds_are_spread_over_the_processes(cluster: Cluster) -> 
         for trip_id in trips:
             _until(one, trip_id, {"running"} | FINAL)
         holders = [cluster.floor_holder_pid(plan_id) for plan_id, _ in floors]
-        pids = [first.process.pid, second.process.pid]  # type: ignore[union-attr]
+        pids = [first.control_pid, second.control_pid]
         assert sorted(holders.count(pid) for pid in pids) == [2, 2], holders
         for trip_id in trips:
             assert _until(one, trip_id, FINAL)["status"] == "succeeded"
