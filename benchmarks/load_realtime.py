@@ -4,6 +4,7 @@ the API, and 1,000 routines due in one minute. A benchmark, not a test.
     .venv/bin/python benchmarks/load_realtime.py                 # clients 10, 20, 50, 100 × chairs 20, 100
     .venv/bin/python benchmarks/load_realtime.py --quick         # clients 10, 50 × chairs 20, 20 s each
     .venv/bin/python benchmarks/load_realtime.py --routines 1000 # only the routines case
+    .venv/bin/python benchmarks/load_realtime.py --database-url postgresql+psycopg://postgres@127.0.0.1/wn_load
 
 Each run starts the real server (``wheelchair-nav serve``, TIME_SCALE 1, CONTROL_HZ 20) on a fresh SQLite
 file, registers the chairs on a floor of parallel lanes and sends each down its lane, then for
@@ -27,6 +28,7 @@ import asyncio
 import datetime as dt
 import json
 import math
+import os
 import random
 import resource
 import secrets
@@ -42,6 +44,7 @@ import _report
 import httpx
 from load_service import (
     CHAIR,
+    DATABASE_URL_ENV,
     LANE_SPACING_M,
     Server,
     cpu_seconds,
@@ -508,7 +511,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--worst-rounds", type=int, default=3, help="rounds of the worst requests (0: skip)")
     parser.add_argument("--quick", action="store_true", help="clients 10 and 50, 20 chairs, 20 s; 200 routines")
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--database-url", help="a PostgreSQL database (postgresql+psycopg://...) instead of SQLite; "
+                        "it is dropped and created again before every run")
     args = parser.parse_args(argv)
+    if args.database_url:
+        os.environ[DATABASE_URL_ENV] = args.database_url
     if args.quick:
         args.clients, args.chairs, args.duration, args.routines = [10, 50], [20], 20.0, 200
     watch = _report.CpuWatch()
@@ -527,10 +534,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.routines:
         print(f"{args.routines} routines ...", file=sys.stderr, flush=True)
         routines = run_routines(args.routines, args.routine_floors, 60.0)
+    database = "PostgreSQL" if args.database_url else "SQLite"
     section = "\n".join([
-        "## Real-time isolation under load (`benchmarks/load_realtime.py`)",
+        "## Real-time isolation under load (`benchmarks/load_realtime.py`)" + (
+            ", on PostgreSQL (`--database-url`)" if args.database_url else ""),
         "",
-        _report.machine_markdown([f"- TIME_SCALE 1, CONTROL_HZ 20, SQLite, {args.duration:g} s per run; "
+        _report.machine_markdown([f"- TIME_SCALE 1, CONTROL_HZ 20, {database}, {args.duration:g} s per run; "
                                   f"{watch.summary()}"]),
         "",
         "Goals (issue 10): 100 clients with 100 chairs at 20 Hz: no errors but 409 and 503 with Retry-After, API "
@@ -545,7 +554,7 @@ def main(argv: list[str] | None = None) -> int:
     ])
     print(section)
     if not args.no_write:
-        _report.write_section("realtime", section)
+        _report.write_section("realtime-postgresql" if args.database_url else "realtime", section)
     return 0
 
 

@@ -198,13 +198,36 @@ def _nice_prefix(nice: int) -> list[str]:
     return ["nice", "-n", str(nice)] if nice else []
 
 
+#: A PostgreSQL database for the load scripts instead of a fresh SQLite file (``--database-url``); it is
+#: emptied (dropped and created again) before each server start.
+DATABASE_URL_ENV = "LOAD_DATABASE_URL"
+
+
+def fresh_database(workdir: Path) -> str:
+    """The URL the next server uses: a new SQLite file in ``workdir``, or the PostgreSQL database named by
+    LOAD_DATABASE_URL, dropped and created again."""
+    url = os.environ.get(DATABASE_URL_ENV)
+    if not url:
+        return f"sqlite:///{workdir / 'load.db'}"
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    target = make_url(url)
+    maintenance = target.set(drivername="postgresql", database="postgres").render_as_string(hide_password=False)
+    with psycopg.connect(maintenance, autocommit=True) as connection:
+        name = psycopg.sql.Identifier(target.database)
+        connection.execute(psycopg.sql.SQL("DROP DATABASE IF EXISTS {} WITH (FORCE)").format(name))
+        connection.execute(psycopg.sql.SQL("CREATE DATABASE {}").format(name))
+    return url
+
+
 class Server:
     def __init__(self, workdir: Path, keys: str, log_level: str, nice: int = 0) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         env = {
             **os.environ,
-            "WHEELCHAIR_NAV_DATABASE_URL": f"sqlite:///{workdir / 'load.db'}",
+            "WHEELCHAIR_NAV_DATABASE_URL": fresh_database(workdir),
             "WHEELCHAIR_NAV_API_KEYS": keys,
             "WHEELCHAIR_NAV_TIME_SCALE": "1",
             "WHEELCHAIR_NAV_CONTROL_HZ": "20",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -38,7 +39,7 @@ from service.routines.views import router as routines_router
 from service.scheduler import RoutineScheduler
 from service.settings import ControlPlaneMode, Settings
 from service.trips.control_process import ControlPlaneProcess
-from service.trips.runner import Runner, TripRunner
+from service.trips.runner import GIL_SWITCH_INTERVAL_S, Runner, TripRunner
 from service.trips.views import navigate_router
 from service.trips.views import router as trips_router
 
@@ -81,6 +82,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             runner = ControlPlaneProcess(settings)
             app.state.runner = runner
             await runner.start()
+            # A thread holding the GIL keeps it for up to the switch interval (5 ms by default): a request
+            # waiting behind a /live rebuild (pure Python, ~20 ms at 100 chairs) then waits at every step.
+            sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
         else:
             runner = TripRunner(settings, make_session_factory(control_engine))
             app.state.runner = runner
