@@ -24,7 +24,7 @@ from service.auth import KeyRing
 from service.chairs.views import router as chairs_router
 from service.cluster.ownership import FloorOwnership
 from service.dashboard import mount_dashboard
-from service.db import make_engine, make_session_factory, upgrade_database
+from service.db import control_plane_engines, make_engine, make_session_factory, upgrade_database
 from service.errors import install_error_handlers
 from service.floorplans.service import location_of
 from service.floorplans.views import router as floorplans_router
@@ -62,11 +62,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # ones, so no burst of requests can make a trip's final status or a routine wait for a connection.
     engine = make_engine(settings, busy_timeout_ms=REQUEST_BUSY_TIMEOUT_MS)
     session_factory = make_session_factory(engine)
-    control_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
     scheduler_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
-    # Short busy timeout: a lease renewal stuck behind a write lock must not outlast the lease.
-    ownership_engine = make_engine(settings, pool_size=2, pool_timeout_s=5.0,
-                                   busy_timeout_ms=int(settings.floor_lease * 1000 / 4))
+    engines = [engine, scheduler_engine]
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -86,6 +83,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             # waiting behind a /live rebuild (pure Python, ~20 ms at 100 chairs) then waits at every step.
             sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
         else:
+            control_engine, ownership_engine = control_plane_engines(settings)
+            engines.extend((control_engine, ownership_engine))
             runner = TripRunner(settings, make_session_factory(control_engine))
             app.state.runner = runner
             await runner.start()
@@ -111,7 +110,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await runner.shutdown()  # hands back the trips whose chairs have not moved
             if ownership is not None:  # then the floors, so another process takes them at once
                 await asyncio.to_thread(ownership.stop)
-            for each in (engine, control_engine, scheduler_engine, ownership_engine):
+            for each in engines:
                 each.dispose()
 
     app = FastAPI(

@@ -113,6 +113,16 @@ def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeou
     return engine
 
 
+def control_plane_engines(settings: Settings) -> tuple[Engine, Engine]:
+    """The control plane's own small pools, so that no burst of requests can make a trip's final status or a
+    lease renewal wait for a connection: the runner's writer's, and the floor leases' (short busy timeout: a
+    renewal stuck behind a write lock must not outlast the lease)."""
+    control = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
+    ownership = make_engine(settings, pool_size=2, pool_timeout_s=5.0,
+                            busy_timeout_ms=int(settings.floor_lease * 1000 / 4))
+    return control, ownership
+
+
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
     # expire_on_commit=False: views serialise objects after the unit of work has committed.
     return sessionmaker(bind=engine, expire_on_commit=False, autoflush=True)

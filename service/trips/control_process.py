@@ -292,13 +292,10 @@ def control_plane_main(settings: Settings, conn: Connection) -> None:
                         format="%(asctime)s %(levelname)s control-plane %(name)s: %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)  # its plugins announce themselves on import
     from service.cluster.ownership import FloorOwnership
-    from service.db import make_engine, make_session_factory
+    from service.db import control_plane_engines, make_session_factory
     from service.trips.runner import TripRunner
 
-    control_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
-    # Short busy timeout: a lease renewal stuck behind a write lock must not outlast the lease.
-    ownership_engine = make_engine(settings, pool_size=2, pool_timeout_s=5.0,
-                                   busy_timeout_ms=int(settings.floor_lease * 1000 / 4))
+    control_engine, ownership_engine = control_plane_engines(settings)
     runner = TripRunner(settings, make_session_factory(control_engine))
     asyncio.run(runner.start())
     ownership = FloorOwnership(settings, make_session_factory(ownership_engine), runner)
