@@ -279,6 +279,12 @@ def run_load(chairs: int, clients: int, duration: float) -> dict[str, Any]:
     return result
 
 
+#: How long before the burst's first departure the routines are stored: a fixed part, and per routine (about
+#: what storing one takes, plus what the scheduler's spreading of a burst fires ahead of it).
+ROUTINES_AHEAD_S = 45.0
+ROUTINE_SETUP_S = 0.3
+
+
 def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
     """`count` chairs on `floors` lanes floors, one one-shot routine each, departures spread over `spread_s`."""
     key = secrets.token_urlsafe(16)
@@ -293,7 +299,10 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
                     _, ids, _ = setup_floor(http, per_floor, f"floor-{floor}", floor * per_floor, length=ROUTINE_LANE_M)
                     chairs += [(chair, lane) for lane, chair in enumerate(ids)]
                 chairs = chairs[:count]
-                first = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=45)
+                # The minute starts well after the routines are stored, as in a care home where they are
+                # set days ahead: the scheduler may fire a burst early (ROUTINE_PREFLIGHT_S) so that the
+                # pre-flights keep up, and needs the time to do so.
+                first = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=ROUTINES_AHEAD_S + count * ROUTINE_SETUP_S)
                 routines = []
                 for k, (chair, lane) in enumerate(chairs):
                     due = first + dt.timedelta(seconds=spread_s * k / max(1, count - 1))
@@ -308,6 +317,7 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
                 while dt.datetime.now(dt.UTC) < end:
                     time.sleep(2.0)
                 lateness, failed, queued, missing = [], 0, 0, 0
+                fired_ahead: list[float] = []  # departure − when the trip was made, s
                 events: list[tuple[float, int]] = []  # (time, +1 start / -1 end): how many chairs moved at once
                 for routine_id, due in routines:
                     items = http.get("/trips", params={"routine_id": routine_id}).json()["items"]
@@ -315,6 +325,8 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
                         missing += 1
                         continue
                     trip = items[0]
+                    made = dt.datetime.fromisoformat(trip["created_at"].replace("Z", "+00:00"))
+                    fired_ahead.append((due - made).total_seconds())
                     if trip["status"] == "queued":
                         queued += 1
                     if trip["status"] == "failed":
@@ -339,7 +351,37 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
     return {"count": count, "floors": floors, "spread_s": spread_s, "started": len(lateness), "failed": failed,
             "peak_moving": peak,
             "queued": queued, "missing": missing, "start_lateness": lateness, "late_share": late / max(1, ticks),
-            "jitter": jitter}
+            "jitter": jitter, "stages": stage_quantiles(before, after),
+            "fired_ahead_s": {"min": min(fired_ahead, default=math.nan), "max": max(fired_ahead, default=math.nan),
+                              "p50": percentile(fired_ahead, 0.5)}}
+
+
+#: Where a trip's time goes before its chair moves, from the control plane's histograms.
+STAGES = {
+    "writer wait": "wheelchair_nav_writer_call_wait_seconds",
+    "writer call": "wheelchair_nav_writer_call_seconds",
+    "pre-flight": "wheelchair_nav_preflight_seconds",
+    "pre-flight run": "wheelchair_nav_preflight_compute_seconds",
+}
+
+
+def stages_text(stages: dict[str, dict[str, float]]) -> str:
+    """The stages' p50 / p99 as a clause (histogram bucket bounds: "≤")."""
+    def bound(seconds: float, top: float) -> str:
+        return f"> {top:g} s" if math.isinf(seconds) else f"≤{seconds:g} s"
+    return "; ".join(f"{stage} p50 {bound(q['p50'], q['top'])}, p99 {bound(q['p99'], q['top'])}"
+                     for stage, q in stages.items())
+
+
+def stage_quantiles(before: dict[str, float], after: dict[str, float]) -> dict[str, dict[str, float]]:
+    """p50 / p99 (seconds) of each stage in ``STAGES`` between two looks at /metrics."""
+    out = {}
+    for stage, name in STAGES.items():
+        buckets = histogram_delta(before, after, name)
+        out[stage] = {"p50": histogram_quantile(buckets, 0.5), "p99": histogram_quantile(buckets, 0.99),
+                      "top": max((b for b, _ in buckets if math.isfinite(b)), default=math.nan),
+                      "count": after.get(f"{name}_count", 0.0) - before.get(f"{name}_count", 0.0)}
+    return out
 
 
 def largest_plan(body_bytes: int = 5_000_000) -> dict[str, Any]:
@@ -493,7 +535,9 @@ def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) ->
             f"{routines['queued']} left queued, {routines['missing']} made no trip; start after the scheduled "
             f"departure p50 {statistics.median(lateness):.2f} s, p99 {percentile(lateness, 0.99):.2f} s, max "
             f"{max(lateness):.2f} s; late ticks {100 * routines['late_share']:.2f} % (machine floor "
-            f"{routines['jitter']['late_share_pct']:.2f} %)." if lateness else
+            f"{routines['jitter']['late_share_pct']:.2f} %). Trips made {routines['fired_ahead_s']['min']:.0f}–"
+            f"{routines['fired_ahead_s']['max']:.0f} s before their departure; {stages_text(routines['stages'])}."
+            if lateness else
             f"Routines: none of {routines['count']} started.",
             "",
         ]
@@ -534,6 +578,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.routines:
         print(f"{args.routines} routines ...", file=sys.stderr, flush=True)
         routines = run_routines(args.routines, args.routine_floors, 60.0)
+        print(json.dumps({k: v for k, v in routines.items() if k != "start_lateness"}), file=sys.stderr)
     database = "PostgreSQL" if args.database_url else "SQLite"
     section = "\n".join([
         "## Real-time isolation under load (`benchmarks/load_realtime.py`)" + (

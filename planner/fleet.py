@@ -349,7 +349,9 @@ class Fleet:
         key = round(float(radius), 9)
         found = self._passages.get(key)
         if found is None or found.router is not router or found.version != router.grid.version:
-            found = self._passages[key] = PassageMap(router, self.settings.pair_margin)
+            margin = self.settings.pair_margin
+            found = self._passages[key] = router.derived(("passages", margin),
+                                                         lambda r: PassageMap(r, margin))
         return found
 
     def _inflated_for(self, radius: float) -> _Inflated:

@@ -14,14 +14,17 @@ import itertools
 import math
 import threading
 from collections import OrderedDict
-from collections.abc import Hashable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 from numba import njit
 
 from planner import kernels
 from planner.model import Scene
+
+T = TypeVar("T")
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
@@ -280,6 +283,7 @@ class Router:
         self._walls = np.ascontiguousarray(scene.walls)
         self._routes: OrderedDict[tuple[float, float, float, float], Route] = OrderedDict()
         self._lock = threading.Lock()  # the memo and a growing grid are shared by concurrent pre-flights
+        self._derived: dict[Hashable, tuple[int, Any]] = {}
         self._build(scene.bounds() if extent is None else tuple(float(v) for v in extent))
 
     def _build(self, extent: Sequence[float]) -> None:
@@ -297,6 +301,19 @@ class Router:
         previous = getattr(self, "grid", None)
         # One assignment: readers on other threads see the old grid or the new one, never a mixture.
         self.grid = Grid(xmin, ymin, cell, nx, ny, field, 1 if previous is None else previous.version + 1)
+
+    def derived(self, key: Hashable, build: Callable[[Router], T]) -> T:
+        """What ``build(self)`` makes of this router's grid (the fleet's passage map), made once per grid
+        version and ``key``: the many short fleet simulations of one floor (pre-flights) share it instead of
+        each paying for its distance transform."""
+        version = self.grid.version
+        found = self._derived.get(key)
+        if found is not None and found[0] == version:
+            return found[1]
+        made = build(self)
+        with self._lock:
+            self._derived[key] = (version, made)
+        return made
 
     # The grid's parts, for readers that need only one of them (take `grid` once to read several).
     @property

@@ -38,6 +38,11 @@ LATENESS_BUCKETS_S: tuple[float, ...] = (
 )
 
 
+#: Buckets of the writer's per-call histograms and the pre-flights' (seconds).
+WRITER_BUCKETS_S = (0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+PREFLIGHT_BUCKETS_S = (0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
+
+
 class Histogram:
     def __init__(self, buckets: tuple[float, ...]) -> None:
         self.buckets = buckets
@@ -70,6 +75,12 @@ class RunnerMetrics:
         self.telemetry_samples_shed_total = 0
         self.db_write_failures_total = 0
         self.writer_pending_samples = 0
+        #: The writer's urgent calls (load, mark running, finish, claims): time queued, then time to run.
+        self.writer_call_wait_seconds = Histogram(WRITER_BUCKETS_S)
+        self.writer_call_seconds = Histogram(WRITER_BUCKETS_S)
+        #: Pre-flights: time waiting for a worker, then the whole run (as the trip sees it).
+        self.preflight_seconds = Histogram(PREFLIGHT_BUCKETS_S)
+        self.preflight_compute_seconds = Histogram(PREFLIGHT_BUCKETS_S)  # its run in the worker alone
         self.stranded_trips_total = 0
         self.emergency_stops_total = 0
         self.link_losses_total = 0  # bridged chairs' trips ended by the link watchdog
@@ -110,6 +121,11 @@ class RunnerMetrics:
             self.telemetry_batches_total += 1
             self.telemetry_samples_total += samples
             self.telemetry_batch_seconds.observe(seconds)
+
+    def observe_writer_call(self, waited_s: float, ran_s: float) -> None:
+        with self._lock:
+            self.writer_call_wait_seconds.observe(waited_s)
+            self.writer_call_seconds.observe(ran_s)
 
     def trip_finished(self, status: str) -> None:
         self.trips_finished_total[status] = self.trips_finished_total.get(status, 0) + 1
@@ -251,6 +267,15 @@ class RunnerMetrics:
             "time to write one telemetry batch",
             self.telemetry_batch_seconds,
         )
+        histogram("wheelchair_nav_writer_call_wait_seconds",
+                  "time an urgent database call of the control plane waited behind others on the writer",
+                  self.writer_call_wait_seconds)
+        histogram("wheelchair_nav_writer_call_seconds", "time an urgent database call of the control plane ran",
+                  self.writer_call_seconds)
+        histogram("wheelchair_nav_preflight_seconds", "a trip's pre-flight, from asking to answer (queue included)",
+                  self.preflight_seconds)
+        histogram("wheelchair_nav_preflight_compute_seconds", "a trip's pre-flight's run in its worker (no queue)",
+                  self.preflight_compute_seconds)
         histogram("wheelchair_nav_gc_pause_seconds", "duration of Python garbage collections", self.gc_pause_seconds)
         times = os.times()
         metric(

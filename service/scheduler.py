@@ -231,25 +231,26 @@ class RoutineScheduler:
                 if not self._hold_lease(now):
                     return
                 self._refresh_etas(now)
-                wakes = self._wakes()
+                fires, wakes = self._wakes()
                 due = sorted(routine_id for routine_id, wake in wakes.items() if wake <= now)
                 for routine_id in due:
-                    self.process(routine_id, now)
+                    self.process(routine_id, now, fires.get(routine_id))
                 if due:
-                    wakes = self._wakes()
+                    _, wakes = self._wakes()
                 self._set_alarms({routine_id: wake for routine_id, wake in wakes.items() if wake > now})
             except NotLeaderError:
                 self._lose_lease("the lease was taken over")
             except Exception:
                 log.exception("routine scheduler poll failed; retrying in %g s", self.settings.scheduler_poll_s)
 
-    def process(self, routine_id: int, now: dt.datetime) -> None:
-        """Handle what is due for one routine, in one fenced transaction."""
+    def process(self, routine_id: int, now: dt.datetime, fire_at: dt.datetime | None = None) -> None:
+        """Handle what is due for one routine (made due at ``fire_at``), in one fenced transaction."""
         try:
             with unit_of_work(self.session_factory) as session:
                 if not fence(session, self.holder, now, self._lease_s):
                     raise NotLeaderError
-                routines.process_routine(session, routine_id, self.runner, settings=self.settings, now=now)
+                routines.process_routine(session, routine_id, self.runner, settings=self.settings, now=now,
+                                         fire_at=fire_at)
         except NotLeaderError:
             raise
         except Exception:
@@ -286,9 +287,11 @@ class RoutineScheduler:
         except Exception:
             log.exception("could not refresh routine ETAs; the last estimates stay in use")
 
-    def _wakes(self) -> dict[int, dt.datetime]:
+    def _wakes(self) -> tuple[dict[int, dt.datetime], dict[int, dt.datetime]]:
+        """The routines' next fire times, and when to look at each (those, or an open occurrence's retry)."""
         with self.session_factory() as session:
-            return routines.wake_times(session, self.settings)
+            fires = routines.next_fire_times(session, self.settings)
+            return fires, routines.wake_times(session, self.settings, fires)
 
     def _set_alarms(self, wakes: dict[int, dt.datetime]) -> None:
         """One DateTrigger job per routine at its (future) wake-up time; what is due now the poll handles."""

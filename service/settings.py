@@ -206,6 +206,18 @@ class Settings(BaseSettings):
         description="seconds before a routine's departure its trip is made and pre-flighted; the chair "
         "still leaves at the departure time",
     )
+    routine_preflight_s: float = Field(
+        default=0.4, ge=0, le=60,
+        description="seconds of a pre-flight worker one routine's trip takes, about (BENCHMARKS.md); when "
+        "routines depart closer together than the PREFLIGHT_PROCESSES workers can pre-flight them, the earlier "
+        "ones are fired earlier, one every ROUTINE_PREFLIGHT_S / PREFLIGHT_PROCESSES seconds, so that every "
+        "chair is ready by its departure (0: no spreading)",
+    )
+    routine_max_lead_s: float = Field(
+        default=600.0, ge=0, le=86_400,
+        description="seconds before its departure a routine's trip is made at the earliest when a burst of "
+        "routines is spread (ROUTINE_PREFLIGHT_S); meanwhile its chair is reserved for it",
+    )
     supervisor_s: float = Field(
         default=2.0, gt=0, le=600,
         description="seconds between the supervisor's looks for queued or running trips no task drives",

@@ -16,6 +16,7 @@ import secrets
 import socket
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 from sqlalchemy import delete, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
@@ -279,18 +280,18 @@ def post_request(session: Session, floorplan_id: int, kind: str, sender: str, *,
     notify(session, f"request {floorplan_id}")
 
 
-def requests_since(session: Session, since: dict[int, dt.datetime], sender: str) -> list[ControlRequestRecord]:
+def requests_since(session: Session, since: dict[int, dt.datetime], sender: str) -> list[Any]:
     """Requests by other processes for each floor of ``since`` created since its time, oldest first (the
     caller keeps the ids it has handled: ids are not committed in order, so a window of time is read, not an
     id cursor)."""
     if not since:
         return []
     table = ControlRequestRecord
-    rows = list(session.scalars(select(table).where(
+    # Plain rows (the record's columns by name), not ORM objects: read ten times a second on the control
+    # plane's process, whose interpreter lock is the ticks' too.
+    rows = session.execute(select(*table.__table__.columns).where(
         table.created_at >= min(since.values()), table.floorplan_id.in_(list(since)), table.sender != sender)
-        .order_by(table.id)))
-    for row in rows:
-        session.expunge(row)
+        .order_by(table.id))
     return [row for row in rows if row.created_at >= since[row.floorplan_id]]
 
 

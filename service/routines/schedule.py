@@ -26,7 +26,7 @@ import datetime as dt
 import functools
 import json
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
@@ -296,6 +296,23 @@ def departure(planned: dt.datetime, arrive_by: bool, eta_s: float | None, margin
     if not arrive_by:
         return planned
     return planned - dt.timedelta(seconds=(eta_s or 0.0) + margin_s)
+
+
+def spread_fire_times(departures: Mapping[int, dt.datetime], lead: dt.timedelta, spacing: dt.timedelta,
+                      max_lead: dt.timedelta) -> dict[int, dt.datetime]:
+    """When to make each routine's trip (id → departure given): ``lead`` before its departure, or earlier
+    where departures crowd, so that no two are made less than ``spacing`` apart (the pre-flight workers'
+    pace) — from the last departure backwards, as a dispatcher books a burst of jobs, each at most
+    ``max_lead`` before its departure. Ties go in id order."""
+    fires: dict[int, dt.datetime] = {}
+    following: dt.datetime | None = None
+    for routine_id, departs in sorted(departures.items(), key=lambda item: (item[1], item[0]), reverse=True):
+        fire = departs - lead
+        if following is not None and spacing > dt.timedelta(0):
+            fire = max(min(fire, following - spacing), departs - max(lead, max_lead))
+        fires[routine_id] = fire
+        following = fire
+    return fires
 
 
 def local_day_bounds(day: dt.date, tz: ZoneInfo) -> tuple[dt.datetime, dt.datetime]:

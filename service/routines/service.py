@@ -56,6 +56,7 @@ from service.routines.schedule import (
     first_clash,
     local_day_bounds,
     localize,
+    spread_fire_times,
     zone,
 )
 from service.routines.schemas import (
@@ -681,9 +682,17 @@ def refresh_etas(session: Session, estimator: Estimator, now: dt.datetime) -> bo
     return changed
 
 
-def wake_times(session: Session, settings: Settings) -> dict[int, dt.datetime]:
-    """routine id → when the scheduler must next look at it (departure of its cursor, next retry)."""
-    wakes: dict[int, dt.datetime] = {}
+def fire_times(departures: dict[int, dt.datetime], settings: Settings) -> dict[int, dt.datetime]:
+    """When each routine's next trip is made (routine id → its departure given), by the settings."""
+    workers = max(1, settings.preflight_processes)
+    return spread_fire_times(departures, dt.timedelta(seconds=settings.routine_lead_s),
+                             dt.timedelta(seconds=settings.routine_preflight_s / workers),
+                             dt.timedelta(seconds=settings.routine_max_lead_s))
+
+
+def next_fire_times(session: Session, settings: Settings) -> dict[int, dt.datetime]:
+    """routine id → when its next occurrence is made due: ``ROUTINE_LEAD_S`` before its departure, further
+    ahead in a burst (``fire_times``), so that the trip is pre-flighted by then and the chair leaves on time."""
     routines = session.scalars(
         select(RoutineRecord).where(
             RoutineRecord.deleted_at.is_(None),
@@ -691,11 +700,17 @@ def wake_times(session: Session, settings: Settings) -> dict[int, dt.datetime]:
             RoutineRecord.next_planned_at.is_not(None),
         )
     )
-    lead = dt.timedelta(seconds=settings.routine_lead_s)
+    departures = {}
     for routine in routines:
         assert routine.next_planned_at is not None
-        # Woken ahead of the departure: the trip is pre-flighted by then, and the chair leaves on time.
-        wakes[routine.id] = departure_of(routine, routine.next_planned_at, settings) - lead
+        departures[routine.id] = departure_of(routine, routine.next_planned_at, settings)
+    return fire_times(departures, settings)
+
+
+def wake_times(session: Session, settings: Settings, fires: dict[int, dt.datetime]) -> dict[int, dt.datetime]:
+    """routine id → when the scheduler must next look at it: its next occurrence's fire time (``fires``,
+    from ``next_fire_times``), or an open occurrence's next retry or departure if earlier."""
+    wakes = dict(fires)
     rows = session.execute(
         select(OccurrenceRecord.routine_id, OccurrenceRecord.next_attempt_at, OccurrenceRecord.due_at).where(
             OccurrenceRecord.status.in_(OPEN_OCCURRENCE_STATUSES)
@@ -709,7 +724,8 @@ def wake_times(session: Session, settings: Settings) -> dict[int, dt.datetime]:
 
 
 def process_routine(
-    session: Session, routine_id: int, runner: Runner, *, settings: Settings, now: dt.datetime
+    session: Session, routine_id: int, runner: Runner, *, settings: Settings, now: dt.datetime,
+    fire_at: dt.datetime | None = None,
 ) -> list[OccurrenceRecord]:
     """Record the routine's occurrences that are due at ``now`` and try the open ones; returns those touched.
 
@@ -720,7 +736,7 @@ def process_routine(
         return []
     touched: list[OccurrenceRecord] = []
     if is_active(routine) and routine.next_planned_at is not None:
-        touched.extend(_record_due(session, routine, settings=settings, now=now))
+        touched.extend(_record_due(session, routine, settings=settings, now=now, fire_at=fire_at))
     for occurrence in _open_occurrences(session, routine.id):
         if _attempt(session, routine, occurrence, runner, settings=settings, now=now):
             touched.append(occurrence)
@@ -729,8 +745,11 @@ def process_routine(
 
 
 def _record_due(
-    session: Session, routine: RoutineRecord, *, settings: Settings, now: dt.datetime
+    session: Session, routine: RoutineRecord, *, settings: Settings, now: dt.datetime,
+    fire_at: dt.datetime | None = None,
 ) -> list[OccurrenceRecord]:
+    """``fire_at``: when the scheduler made the routine's next occurrence due (``next_fire_times``; earlier than
+    ``ROUTINE_LEAD_S`` before its departure in a burst)."""
     walk = occurrences_of(routine)
     skips = _skips_by_routine(session, [routine.id]).get(routine.id, [])
     grace = dt.timedelta(seconds=settings.routine_grace_s)
@@ -739,7 +758,8 @@ def _record_due(
     lead = dt.timedelta(seconds=settings.routine_lead_s)
     while cursor is not None and len(recorded) < MAX_OCCURRENCES:
         due = departure_of(routine, cursor, settings)
-        if due - lead > now:
+        fired_early = cursor == routine.next_planned_at and fire_at is not None and fire_at <= now
+        if due - lead > now and not fired_early:
             break
         exists = session.scalar(
             select(OccurrenceRecord.id).where(

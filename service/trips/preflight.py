@@ -65,6 +65,7 @@ class Preflight:
 
     run: FleetChairResult
     eta_s: float  # chair-clock s, the waits for other chairs included
+    compute_s: float = 0.0  # wall-clock s the pre-flight took where it ran (its queue not included)
 
 
 _ROUTERS = RouterCache()
@@ -142,11 +143,13 @@ def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None
     (up to ``max_crowd`` of those whose way comes near this chair's path), for the ETA with their waits.
     ``simulate_fleet`` is the very coordinator the live trip is driven by. In a worker process the run is
     held to ``job.memory_bytes``: past it the verdict is ``rejected`` with that reason."""
+    began = time.perf_counter()
     try:
         with memory_budget(job.memory_bytes if _IN_WORKER else 0,
                            f"the pre-flight (a plan of {len(job.plan.obstacles)} obstacles and "
                            f"{len(job.plan.walls)} walls)"):
-            return _run_preflight(job, routers)
+            verdict = _run_preflight(job, routers)
+            return dataclasses.replace(verdict, compute_s=time.perf_counter() - began)
     except MemoryBudgetExceeded as error:
         refused = FleetChairResult(Status.REJECTED, str(error), 0.0, 0.0, math.inf, 0.0, (), job.start, job.goal,
                                    job.heading)
@@ -164,6 +167,7 @@ def _run_preflight(job: PreflightInput, routers: Callable[[float], Router] | Non
     run = _solo(job, scene, gains, routers, stop)
     eta = run.time_s
     if run.arrived and job.movers:
+        radius = job.geometry.protective_radius
         # A moving chair can delay this one only if its way (from where it is to its goal) comes near this
         # chair's path: the others are left out of the ETA run. Its real route may bend, hence the slack.
         path = run.trace[:, 1:3] if len(run.trace) else np.array([job.start[:2], job.goal])
@@ -173,6 +177,15 @@ def _run_preflight(job: PreflightInput, routers: Callable[[float], Router] | Non
                                    m[0].protective_radius).min() < RELEVANT_GAP_M + MOVER_SLACK_M]
         if movers and len(movers) <= job.max_crowd:
             standing = [p for p in job.parked if all(p[1][:2] != m[2] for m in movers)]
+            # Only the standing chairs near this chair's path or a mover's way: a chair far from every
+            # one of them cannot change the ETA, and each one costs every tick of the run.
+            if standing:
+                near = _gaps_to_path(path, _disks(standing), radius) < RELEVANT_GAP_M
+                for mover in movers:
+                    way = np.array([mover[1][:2], mover[2]], dtype=np.float64)
+                    near |= _gaps_to_path(way, _disks(standing), mover[0].protective_radius) < (
+                        RELEVANT_GAP_M + MOVER_SLACK_M)
+                standing = [entry for entry, kept in zip(standing, near, strict=True) if kept]
             # Ranked as live: every moving chair set off before this trip, so it goes first where they meet.
             crowd = simulate_fleet(
                 scene, [(job.geometry, job.start, job.goal)] + [(g, pose, goal) for g, pose, goal, *_ in movers],

@@ -403,7 +403,7 @@ class TripRunner:
     async def _emergency_stop(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
         ending = Ending(TripStatus.CANCELLED, reason, ChairStatus.STOPPED, reason)
         here = await self._halt_chair(chair_id, ending)
-        await self.store.call(self.store.stop_chair, chair_id, reason)
+        await self.store.call_first(self.store.stop_chair, chair_id, reason)
         stored = await self.store.call(self.store.read_chair, chair_id)
         if here or stored is None or stored[1] is None:
             return stored
@@ -772,9 +772,12 @@ class TripRunner:
         control_dt = self.control_dt
         self.metrics.preflights_total += 1
         snapshot = floor.snapshot(job.chair_id)
+        asked = time.monotonic()
         preflight = await self.preflights.run(PreflightInput(
             job.plan, geometry, start, job.goal, job.goal_theta, snapshot.parked, snapshot.movers, control_dt,
             self.fleet_settings, self.settings.routing, routine=active.routine))
+        self.metrics.preflight_seconds.observe(time.monotonic() - asked)
+        self.metrics.preflight_compute_seconds.observe(preflight.compute_s)
         run = preflight.run
         if not run.arrived:
             return Ending(TripStatus.FAILED, f"pre-flight {run.status.value}: {run.reason}", ChairStatus.IDLE,
@@ -795,7 +798,7 @@ class TripRunner:
         route_length = float(np.sum(np.hypot(*np.diff(route, axis=0).T))) if route.shape[0] > 1 else 0.0
         active.time_scale = driver.time_scale
         active.chair_seconds_per_metre = run.time_s / route_length if route_length > 0 else 0.0
-        marked = await self.store.call(
+        marked = await self.store.call_first(  # the chair leaves when this is written: ahead of the queue
             self.store.mark_running,
             job.trip_id,
             start,

@@ -107,6 +107,11 @@ class TripStore:
         """Run one of the operations below on the writer thread, ahead of telemetry; await the result."""
         return await self.writer.call(function, *args)
 
+    async def call_first(self, function: Callable[..., T], *args: object) -> T:
+        """As ``call``, ahead of the other urgent work too: for what a chair waits on (its departure, an
+        emergency stop's record)."""
+        return await self.writer.call(function, *args, first=True)
+
     def close(self, timeout_s: float = 8.0) -> None:
         self.writer.close(timeout_s)
 
@@ -168,8 +173,13 @@ class TripStore:
 
     @staticmethod
     def _job(session: Session, trip: TripRecord, chair: ChairRecord, plan_record: FloorPlanRecord) -> TripJob:
-        others = session.scalars(
-            select(ChairRecord).where(ChairRecord.floorplan_id == plan_record.id, ChairRecord.id != chair.id)
+        # Plain rows, not ORM objects: a floor of a hundred chairs is read for every trip that starts there, on
+        # the control plane's process (its interpreter lock is the ticks' too).
+        others = session.execute(
+            select(ChairRecord.id, ChairRecord.driver, ChairRecord.wheelbase, ChairRecord.wheel_radius, ChairRecord.eta,
+                   ChairRecord.max_wheel_speed, ChairRecord.comfort, ChairRecord.pose_x, ChairRecord.pose_y,
+                   ChairRecord.pose_theta, ChairRecord.status)
+            .where(ChairRecord.floorplan_id == plan_record.id, ChairRecord.id != chair.id)
         )
         return TripJob(
             trip_id=trip.id,
@@ -187,7 +197,11 @@ class TripStore:
             wait_for_spot=trip.wait_for_spot,
             spot_deadline=trip.spot_deadline,
             source=trip.source,
-            floor_chairs=tuple(FloorChair(c.id, c.driver, c.size, c.pose, c.status) for c in others),
+            floor_chairs=tuple(
+                FloorChair(c.id, c.driver,
+                           ChairSize.of(c.wheelbase, c.wheel_radius, c.eta, c.max_wheel_speed, c.comfort),
+                           (c.pose_x, c.pose_y, c.pose_theta), c.status)
+                for c in others),
             goal_pending=trip.goal_pending,
             depart_at=trip.depart_at,
         )

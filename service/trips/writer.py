@@ -3,7 +3,9 @@
 The control loop never waits for the database. It hands work over and goes on ticking:
 
 * **Urgent work** (load a trip, mark it running, its final status, a spot claim, the supervisor's
-  look at the trips) goes first, in the order asked, and the caller awaits its result.
+  look at the trips) goes first, in the order asked, and the caller awaits its result. Work a chair
+  waits on to move or to be recorded stopped (``first=True``: a departure, an emergency stop) goes
+  ahead of the other urgent work, so a burst of trips being loaded does not make a chair leave late.
 * **Telemetry and progress** are handed over without waiting (``submit_telemetry``) and written in
   batches when no urgent work is pending. If the database falls behind, samples beyond
   ``max_pending_samples`` are shed, oldest first, with a counter per trip and in ``/metrics``: the
@@ -68,6 +70,7 @@ class _Urgent:
     function: Callable[..., Any]
     args: tuple[Any, ...]
     future: Future[Any] = field(default_factory=Future)
+    queued_at: float = field(default_factory=time.monotonic)
 
 
 class DatabaseWriter:
@@ -77,6 +80,7 @@ class DatabaseWriter:
         self._write_batch = write_batch
         self._max_pending = max_pending_samples
         self._urgent: deque[_Urgent] = deque()
+        self._first: deque[_Urgent] = deque()  # urgent work a chair waits on: ahead of the rest
         self._samples: dict[int, list] = {}  # trip id → samples not yet written, oldest first
         self._progress: dict[int, Any] = {}  # trip id → its latest progress
         self._pending = 0
@@ -92,13 +96,14 @@ class DatabaseWriter:
 
     # ----- from the control loop (never blocks on the database) ----------------------------------
 
-    async def call(self, function: Callable[..., T], *args: object) -> T:
-        """Run ``function(*args)`` on the writer thread ahead of any telemetry; await its result."""
+    async def call(self, function: Callable[..., T], *args: object, first: bool = False) -> T:
+        """Run ``function(*args)`` on the writer thread ahead of any telemetry (and, ``first``, ahead of the
+        other urgent work too); await its result."""
         job = _Urgent(function, args)
         with self._wake:
             if self._closing:
                 raise RuntimeError("the database writer is closed")
-            self._urgent.append(job)
+            (self._first if first else self._urgent).append(job)
             self._wake.notify()
         return await asyncio.wrap_future(job.future)
 
@@ -153,11 +158,11 @@ class DatabaseWriter:
     def _step(self) -> bool:
         """One job or one batch; False when closed and drained."""
         with self._wake:
-            while not self._urgent and not self._pending and not self._progress and not self._closing:
+            while not self.pending_urgent and not self._pending and not self._progress and not self._closing:
                 self._wake.wait()
-            if self._closing and not self._urgent and not self._pending and not self._progress:
+            if self._closing and not self.pending_urgent and not self._pending and not self._progress:
                 return False
-            job = self._urgent.popleft() if self._urgent else None
+            job = self._first.popleft() if self._first else self._urgent.popleft() if self._urgent else None
             if job is None:
                 samples = self._take_samples(BATCH_SAMPLES)
                 progress, self._progress = list(self._progress.values()), {}
@@ -201,12 +206,15 @@ class DatabaseWriter:
         # From here on the caller can no longer cancel it (a cancelled caller just ignores the result).
         if not job.future.set_running_or_notify_cancel():
             return
+        began = time.monotonic()
         try:
             result = self._retrying(lambda: job.function(*job.args), getattr(job.function, "__name__", "write"))
         except BaseException as error:  # handed to the awaiting caller
             job.future.set_exception(error)
         else:
             job.future.set_result(result)
+        finally:
+            self._metrics.observe_writer_call(began - job.queued_at, time.monotonic() - began)
 
     def _run_batch(self, samples: dict[int, list], progress: list[Any]) -> None:
         try:
@@ -251,4 +259,4 @@ class DatabaseWriter:
 
     @property
     def pending_urgent(self) -> int:
-        return len(self._urgent)
+        return len(self._first) + len(self._urgent)

@@ -457,3 +457,22 @@ def test_a_chair_whose_commands_come_late_arrives_clear_and_within_its_link_cap(
     assert command.status is Status.ARRIVED, command.reason
     assert least > 0.0
     assert checked > 50
+
+
+def test_fleets_sharing_a_router_share_its_passage_map_until_the_grid_grows() -> None:
+    # Pre-flights are many short fleet simulations of one floor: the passage map (a distance transform of
+    # the whole floor) is made once per router grid, not once per simulation; a grown grid gets a new one.
+    from planner.routing import Router
+
+    router = Router(CARE_SCENE, CARE_CHAIR.protective_radius)
+    first = Fleet(CARE_SCENE, CARE_GAINS, routers=lambda radius: router).passages(CARE_CHAIR.protective_radius)
+    second = Fleet(CARE_SCENE, CARE_GAINS, routers=lambda radius: router).passages(CARE_CHAIR.protective_radius)
+    assert second is first and first.version == router.version
+    other_margin = Fleet(CARE_SCENE, CARE_GAINS, settings=FleetSettings(pair_margin=0.3),
+                         routers=lambda radius: router).passages(CARE_CHAIR.protective_radius)
+    assert other_margin is not first  # the map depends on the pair margin
+    _, _, xmax, ymax = CARE_SCENE.bounds()
+    router._extend((xmax + 20.0, ymax + 20.0))  # a route that ends outside the grid grows it
+    grown = Fleet(CARE_SCENE, CARE_GAINS, routers=lambda radius: router).passages(CARE_CHAIR.protective_radius)
+    assert grown is not first and grown.version == router.version > first.version
+    assert grown.narrow.shape == router.grid.field.shape

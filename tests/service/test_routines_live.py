@@ -190,7 +190,9 @@ def test_a_routine_created_before_kill_9_fires_after_the_restart(start: Callable
         chair_one, chair_two = _setup(http)
         killed_at = _in(0.0)
         lost = _routine(http, chair_two, _in(0.8), mode="depart_at", destination="Lounge")  # falls in the downtime
-        kept = _routine(http, chair_one, _in(8.0), mode="depart_at")
+        # Due well after the restart begins (6.5 s): a restart takes 5-7 s on a loaded 2-core machine, and the
+        # occurrence must still be within its grace (5 s) when the new scheduler first looks.
+        kept = _routine(http, chair_one, _in(12.0), mode="depart_at")
         server.kill()  # kill -9 before either is due
     assert server.process is not None and server.process.returncode == -signal.SIGKILL
 

@@ -186,6 +186,46 @@ def test_arrive_by_departs_early_by_eta_and_margin(home: Home) -> None:
     assert len(home.trips()) == 1
 
 
+def test_routines_departing_together_are_fired_apart_and_still_leave_at_their_departure(home: Home) -> None:
+    # Issue 10: a burst of routines is made ahead, one per ROUTINE_PREFLIGHT_S / PREFLIGHT_PROCESSES, from
+    # the last departure backwards, so the pre-flights keep up; each chair still leaves at its departure.
+    home.settings = home.settings.model_copy(update={"routine_lead_s": 5.0, "routine_preflight_s": 20.0,
+                                                     "preflight_processes": 2})
+    due = T0 + dt.timedelta(minutes=5)
+    first = home.routine(T0, **at(due))
+    second = home.routine(T0, chair_id=home.chair_ids[1], **at(due))
+    scheduler = home.scheduler("A")
+    spacing = seconds(20.0 / 2)
+    scheduler.poll(due - seconds(5) - spacing - seconds(1))
+    assert home.trips() == []
+    scheduler.poll(due - seconds(5) - spacing)  # the lower id first
+    [made] = home.trips()
+    assert made.routine_id == first and made.depart_at == due
+    [occurrence] = home.occurrences()
+    assert (occurrence.routine_id, occurrence.due_at, occurrence.status) == (first, due, "started")
+    scheduler.poll(due - seconds(5) - seconds(1))
+    assert len(home.trips()) == 1
+    scheduler.poll(due - seconds(5))
+    assert [(trip.routine_id, trip.depart_at) for trip in home.trips()] == [(first, due), (second, due)]
+    scheduler.poll(due + seconds(60))
+    assert len(home.trips()) == 2 and len(home.occurrences()) == 2  # each fired once
+
+
+def test_a_retry_of_an_open_occurrence_does_not_fire_the_next_one_early(home: Home) -> None:
+    # The scheduler wakes a routine for an open occurrence's retry too; that wake is not its next fire time.
+    home.settings = home.settings.model_copy(update={"routine_lead_s": 0.0, "routine_retry_s": 15.0})
+    routine_id = home.routine(T0, schedule={"times": ["10:10"]})  # 09:10 UTC daily
+    scheduler = home.scheduler("A")
+    home.set_chair(home.chair_ids[0], ChairStatus.BUSY)
+    first_due = T0 + dt.timedelta(minutes=10)
+    scheduler.poll(first_due)
+    [waiting] = home.occurrences(routine_id)
+    assert waiting.status == "waiting"
+    scheduler.poll(first_due + seconds(15))  # the retry: the chair is still busy
+    assert [o.planned_at for o in home.occurrences(routine_id)] == [first_due]
+    assert home.trips() == []
+
+
 def test_daily_routine_fires_at_noon_local_on_both_sides_of_dst(home: Home) -> None:
     start = dt.datetime(2026, 10, 23, 12, 0, tzinfo=UTC)
     home.routine(start, schedule={"times": ["12:00"]}, timezone="Europe/London")

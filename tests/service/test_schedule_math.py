@@ -7,9 +7,12 @@ Sunday 25 October (02:00 BST → 01:00 GMT).
 from __future__ import annotations
 
 import datetime as dt
+import itertools
 from zoneinfo import ZoneInfo
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from service.routines.schedule import (
     Occurrences,
@@ -21,6 +24,7 @@ from service.routines.schedule import (
     localize,
     normalize_day,
     normalize_time,
+    spread_fire_times,
     zone,
 )
 
@@ -270,3 +274,53 @@ def test_unknown_time_zones_are_rejected() -> None:
     for name in ("Mars/Olympus", "", "../etc/passwd"):
         with pytest.raises(ValueError, match="unknown time zone"):
             zone(name)
+
+
+# ----- spreading a burst of routines (issue 10) ---------------------------------------------------------
+
+SPREAD_T0 = dt.datetime(2026, 6, 1, 11, 0, tzinfo=dt.UTC)
+
+
+def test_routines_apart_are_fired_their_lead_ahead() -> None:
+    departures = {1: SPREAD_T0, 2: SPREAD_T0 + dt.timedelta(seconds=10)}
+    fires = spread_fire_times(departures, dt.timedelta(seconds=30), dt.timedelta(seconds=1), dt.timedelta(minutes=10))
+    assert fires == {routine: departs - dt.timedelta(seconds=30) for routine, departs in departures.items()}
+
+
+def test_a_burst_is_fired_earlier_from_the_last_departure_backwards_in_id_order() -> None:
+    departures = {7: SPREAD_T0, 3: SPREAD_T0, 5: SPREAD_T0}
+    fires = spread_fire_times(departures, dt.timedelta(seconds=30), dt.timedelta(seconds=2), dt.timedelta(minutes=10))
+    lead = SPREAD_T0 - dt.timedelta(seconds=30)
+    assert fires == {7: lead, 5: lead - dt.timedelta(seconds=2), 3: lead - dt.timedelta(seconds=4)}
+
+
+def test_no_routine_is_fired_more_than_the_longest_lead_ahead() -> None:
+    departures = dict.fromkeys(range(100), SPREAD_T0)
+    fires = spread_fire_times(departures, dt.timedelta(seconds=30), dt.timedelta(seconds=10), dt.timedelta(minutes=5))
+    assert min(fires.values()) == SPREAD_T0 - dt.timedelta(minutes=5)
+    assert max(fires.values()) == SPREAD_T0 - dt.timedelta(seconds=30)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    offsets=st.lists(st.floats(min_value=0, max_value=3600, allow_nan=False), min_size=0, max_size=60),
+    lead_s=st.floats(min_value=0, max_value=120),
+    spacing_s=st.floats(min_value=0, max_value=30),
+    max_lead_s=st.floats(min_value=0, max_value=900),
+)
+def test_spread_fire_times_invariants(offsets: list[float], lead_s: float, spacing_s: float,
+                                      max_lead_s: float) -> None:
+    departures = {k: SPREAD_T0 + dt.timedelta(seconds=s) for k, s in enumerate(offsets)}
+    lead, spacing, max_lead = (dt.timedelta(seconds=v) for v in (lead_s, spacing_s, max_lead_s))
+    fires = spread_fire_times(departures, lead, spacing, max_lead)
+    assert fires.keys() == departures.keys()
+    tolerance = dt.timedelta(microseconds=1)
+    for routine, departs in departures.items():
+        # Never later than its own lead, never earlier than the longest lead allows.
+        assert departs - max(lead, max_lead) - tolerance <= fires[routine] <= departs - lead + tolerance
+    ordered = sorted(departures, key=lambda k: (departures[k], k))
+    for earlier, later in itertools.pairwise(ordered):
+        # Fired in departure order, and spaced unless a routine was held back by the longest lead.
+        assert fires[earlier] <= fires[later] + tolerance
+        held_back = fires[earlier] == departures[earlier] - max(lead, max_lead)
+        assert held_back or fires[later] - fires[earlier] >= spacing - tolerance

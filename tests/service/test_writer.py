@@ -80,3 +80,35 @@ def test_telemetry_beyond_the_limit_is_shed_oldest_first_and_counted() -> None:
     finally:
         gate.set()
         writer.close(2)
+
+
+def test_work_a_chair_waits_on_goes_ahead_of_the_other_urgent_work_and_is_timed() -> None:
+    # Issue 10: in a burst of routines, a departure's write (mark running) must not wait behind the trips being
+    # loaded; among themselves, both kinds keep the order they were asked in.
+    started, release = threading.Event(), threading.Event()
+    order: list[str] = []
+
+    def blocker() -> None:
+        started.set()
+        release.wait(5)
+
+    metrics = RunnerMetrics()
+    writer = DatabaseWriter(metrics, lambda samples, progress: None)
+
+    async def scenario() -> None:
+        first = asyncio.create_task(writer.call(blocker))
+        await asyncio.to_thread(started.wait, 5)
+        calls = [writer.call(order.append, "load 1"), writer.call(order.append, "load 2"),
+                 writer.call(order.append, "depart 1", first=True), writer.call(order.append, "depart 2", first=True)]
+        tasks = [asyncio.create_task(call) for call in calls]
+        await asyncio.sleep(0.05)  # all four queued behind the blocker
+        release.set()
+        await asyncio.wait_for(asyncio.gather(first, *tasks), 5)
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        writer.close(2)
+    assert order == ["depart 1", "depart 2", "load 1", "load 2"]
+    assert metrics.writer_call_wait_seconds.count == 5 and metrics.writer_call_seconds.count == 5
+    assert metrics.writer_call_wait_seconds.total >= 4 * 0.04  # the four waited behind the blocker
