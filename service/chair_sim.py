@@ -61,6 +61,7 @@ class Faults:
     disconnect_after_s: float | None = None  # every connection is closed, new ones refused for `down_for_s`
     down_for_s: float = math.inf
     crash_after_s: float | None = None  # the process exits (code 3)
+    from_motion: bool = False  # the fault times count from the first command that moves the wheels, not the start
 
 
 @dataclass
@@ -131,6 +132,7 @@ class ChairSim:
         self.rng = rng or random.Random()
         self.clock = clock
         self.started = clock()
+        self.moving_since: float | None = None  # when the first command that moves the wheels came
         self.clients: set[Client] = set()
         self.down_until = -math.inf
         self._inbox_free_at = -math.inf  # FIFO delivery time of the last delayed incoming message
@@ -156,6 +158,10 @@ class ChairSim:
         return self.faults.drop > 0.0 and self.rng.random() < self.faults.drop
 
     def _elapsed(self) -> float:
+        """Seconds on the faults' clock: since the start, or (``from_motion``) since the first moving command;
+        0 before it."""
+        if self.faults.from_motion:
+            return 0.0 if self.moving_since is None else self.clock() - self.moving_since
         return self.clock() - self.started
 
     # ----- protocol ---------------------------------------------------------------------------------
@@ -221,6 +227,9 @@ class ChairSim:
         self.state.set_twist(v, omega)
         self.state.last_command_at = self.clock()
         self.event("command", v=v, omega=omega, v_right=self.state.v_right, v_left=self.state.v_left)
+        if self.moving_since is None and (v or omega):
+            self.moving_since = self.clock()
+            self.event("moving")
 
     def _odometry(self) -> dict[str, Any]:
         s, f = self.state, self.faults
@@ -341,6 +350,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--down-for", type=float, default=math.inf, help="after a disconnect, refuse connections "
                         "for S s (default: for good)")
     parser.add_argument("--crash-after", type=float, help="exit (code 3) after S s")
+    parser.add_argument("--faults-from-motion", action="store_true", help="count the --*-after times from the first "
+                        "command that moves the wheels (a fault in mid-trip, however long the set-up took)")
     parser.add_argument("--seed", type=int, help="seed of the fault injection's random numbers")
     parser.add_argument("--log", help="append one JSON line per command, stop and link event to this file "
                         "('-' for standard output)")
@@ -372,7 +383,8 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
         latency_s=arguments.latency_ms / 1000.0, jitter_s=arguments.jitter_ms / 1000.0, drop=arguments.drop,
         odom_noise_m=arguments.odom_noise[0], odom_noise_rad=arguments.odom_noise[1], slip=arguments.slip,
         freeze_after_s=arguments.freeze_after, disconnect_after_s=arguments.disconnect_after,
-        down_for_s=arguments.down_for, crash_after_s=arguments.crash_after)
+        down_for_s=arguments.down_for, crash_after_s=arguments.crash_after,
+        from_motion=arguments.faults_from_motion)
     log_file: TextIO | None = None
     if arguments.log == "-":
         log_file = sys.stdout

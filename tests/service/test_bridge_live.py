@@ -150,8 +150,12 @@ def test_bridged_trips_arrive_through_latency_drop_noise_and_slip(
 
 def test_a_lost_link_stops_the_chair_and_fails_its_trip_with_the_reason(
         server: LiveServer, sims: list[ChairSimProcess], tmp_path: Path) -> None:
-    cases = {"cut": ("--disconnect-after", "5", "--down-for", "2"), "frozen": ("--freeze-after", "5"),
-             "crash": ("--crash-after", "5")}
+    # Each fault 2 s into the chair's motion, however long the set-up took (on a loaded machine the three
+    # chairs' registration alone outlasted a fault counted from the simulator's start, and the trip
+    # then ran after it).
+    cases = {"cut": ("--disconnect-after", "2", "--down-for", "2", "--faults-from-motion"),
+             "frozen": ("--freeze-after", "2", "--faults-from-motion"),
+             "crash": ("--crash-after", "2", "--faults-from-motion")}
     with httpx.Client(base_url=server.url, timeout=10.0) as http:
         started = {name: _start(sims, tmp_path, name, *flags) for name, flags in cases.items()}
         chairs = {name: _bridged_chair(http, sim, name) for name, sim in started.items()}
@@ -196,7 +200,7 @@ def test_a_lost_link_stops_the_chair_and_fails_its_trip_with_the_reason(
     assert stopped is not None and stopped - last <= CHAIR_TIMEOUT_S + 0.01  # by the chair's own timeout
 
     frozen = started["frozen"]
-    freeze = frozen.events("listening")[0]["t"] + 5.0
+    freeze = frozen.events("moving")[0]["t"] + 2.0
     halted = frozen.wheels_stopped_at(freeze)
     # The watchdog's zero command: within the link timeout of the last pose (judged a tick early, so that the
     # next tick would not be too late), plus the loopback.
