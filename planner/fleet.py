@@ -314,7 +314,6 @@ class Fleet:
         self._members: dict[Hashable, _Member] = {}
         self._own_routers: dict[float, Router] = {}
         self._routers = routers
-        self._passages: dict[float, PassageMap] = {}
         self._inflated: dict[float, _Inflated] = {}
         self._starts = 0
         self.now = 0.0
@@ -345,14 +344,9 @@ class Fleet:
         return self._own_routers[key]
 
     def passages(self, radius: float) -> PassageMap:
-        router = self.router(radius)
-        key = round(float(radius), 9)
-        found = self._passages.get(key)
-        if found is None or found.router is not router or found.version != router.grid.version:
-            margin = self.settings.pair_margin
-            found = self._passages[key] = router.derived(("passages", margin),
-                                                         lambda r: PassageMap(r, margin))
-        return found
+        """The passage map of the router for `radius`, made once per its grid (and shared by every fleet on it)."""
+        margin = self.settings.pair_margin
+        return self.router(radius).derived(("passages", margin), lambda r: PassageMap(r, margin))
 
     def _inflated_for(self, radius: float) -> _Inflated:
         key = round(float(radius), 9)

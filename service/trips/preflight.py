@@ -180,11 +180,11 @@ def _run_preflight(job: PreflightInput, routers: Callable[[float], Router] | Non
             # Only the standing chairs near this chair's path or a mover's way: a chair far from every
             # one of them cannot change the ETA, and each one costs every tick of the run.
             if standing:
-                near = _gaps_to_path(path, _disks(standing), radius) < RELEVANT_GAP_M
+                disks = _disks(standing)
+                near = _gaps_to_path(path, disks, radius) < RELEVANT_GAP_M
                 for mover in movers:
                     way = np.array([mover[1][:2], mover[2]], dtype=np.float64)
-                    near |= _gaps_to_path(way, _disks(standing), mover[0].protective_radius) < (
-                        RELEVANT_GAP_M + MOVER_SLACK_M)
+                    near |= _gaps_to_path(way, disks, mover[0].protective_radius) < RELEVANT_GAP_M + MOVER_SLACK_M
                 standing = [entry for entry, kept in zip(standing, near, strict=True) if kept]
             # Ranked as live: every moving chair set off before this trip, so it goes first where they meet.
             crowd = simulate_fleet(
