@@ -1009,6 +1009,10 @@ class Fleet:
             nxt = next((s for s in trip.stretches if s.end_s > trip.progress
                         and all(c.stretch is not s for c in trip.held)), None)
             if nxt is None or trip.progress < nxt.start_s - self.settings.claim_ahead:
+                if trip.phase is Phase.WAITING and trip.resume == "claim":
+                    # The stretch waited for is behind the chair now (it was pushed through it, or its
+                    # route changed): nothing is left to wait for — a wait kept up would never end.
+                    self._resume_route(member, trip.progress)
                 return
             trip.claim = self.claims.make(member.id, member.radius, trip.route, nxt, self.now)
             trip.claim.progress = trip.progress
@@ -1026,9 +1030,11 @@ class Fleet:
             return
         blocker = self.claims.blocker(claim)
         if trip.resume == "claim":
-            # Still waiting: say who for now (the first chair waited for may long be gone).
+            # Still waiting: say, and know, who for now (the first chair waited for may long be gone; a stale
+            # id would hide a ring of waits from `_break_cycles` and from a chair making way for this one).
             now_for = f"chair {blocker.chair}" if blocker is not None else "another chair"
             trip.waiting_for = f"waiting for {now_for} to clear {claim.stretch.label}"
+            trip.waiting_chair = None if blocker is None else blocker.chair
             return
         other = None if blocker is None else self._members.get(blocker.chair)
         who = f"chair {blocker.chair}" if blocker is not None else "another chair"
@@ -1116,6 +1122,12 @@ class Fleet:
             if other is None or other.trip is None or other.trip.phase is Phase.DONE:
                 self._replan(member, note=None)
                 return
+            if self._holds_up_claim_of(member, other):
+                # Stepped aside yet still holding a passage the chair it makes way for now waits to enter:
+                # each would wait for the other for good. It lets go (and claims again when it drives on).
+                self.claims.release_chair(member.id)
+                trip.claim = None
+                trip.held = []
             if other.trip.phase is Phase.WAITING and other.trip.waiting_chair == member.id:
                 return  # it still waits for this chair to be out of its way
             waited = self.now - (trip.waiting_since if trip.waiting_since is not None else self.now)
@@ -1129,6 +1141,15 @@ class Fleet:
                 self._replan(member, note=None)
                 return
             self._route_round(member, other)
+
+    def _holds_up_claim_of(self, member: _Member, other: _Member) -> bool:
+        """Whether `other` waits for a stretch that a claim of `member`'s keeps it out of."""
+        other_trip = other.trip
+        if other_trip is None or other_trip.resume != "claim" or other_trip.claim is None \
+                or other_trip.claim.granted:
+            return False
+        blocker = self.claims.blocker(other_trip.claim)
+        return blocker is not None and blocker.chair == member.id
 
     def _in_way_of(self, member: _Member, other: _Member) -> bool:
         """Whether `member` stands within reach of what remains of `other`'s route."""
@@ -1292,7 +1313,7 @@ class Fleet:
         # If the other waits for a passage this chair holds, this chair gives it up: it will not drive it until
         # the other has passed (and claims it again then); held by a chair waiting in a refuge, it would keep
         # the other out for good — each waiting for the other.
-        if other.trip.resume == "claim" and other.trip.waiting_chair == member.id:
+        if self._holds_up_claim_of(member, other):
             self.claims.release_chair(member.id)
             trip.claim = None
             trip.held = []
@@ -1318,8 +1339,20 @@ class Fleet:
                 or other_trip.making_way_for != member.id:
             return False
         patience = 2.0 * self.settings.retry_s + self.settings.impeded_after_s
-        return (self.now - other_trip.making_way_since >= patience
-                and math.dist(other_trip.making_way_xy, other.pose[:2]) <= other.radius)
+        if self.now - other_trip.making_way_since < patience:
+            return False
+        # Hemmed in (it has hardly moved), or it stands where it went to make way and the way is still
+        # not wide enough for `member`: either way, waiting longer changes nothing.
+        return math.dist(other_trip.making_way_xy, other.pose[:2]) <= other.radius
+
+    def _give_way_to(self, member: _Member, other: _Member) -> None:
+        """`other` cannot get out of `member`'s way: `member` gives up its right of way and makes way for it
+        instead (room to turn included), and `other` drives on."""
+        assert member.trip is not None and other.trip is not None
+        member.trip.defers_to.add(other.id)
+        other.trip.making_way_for = None
+        self._replan(other, note=None)
+        self._make_way(member, other.id)
 
     def _route_round(self, member: _Member, other: _Member) -> None:
         """A new route round `other` and every chair standing still. If there is none, wait and retry; if
@@ -1349,12 +1382,7 @@ class Fleet:
             where = f"({blamed.pose[0]:.1f}, {blamed.pose[1]:.1f})"
             if blamed.trip is not None and blamed.trip.phase is not Phase.DONE:
                 if self._goes_first(member, blamed) and self._cannot_make_way(member, blamed):
-                    # It cannot get out of this chair's way: this chair gives up its right of way and makes
-                    # way for it instead (room to turn included), and it drives on.
-                    trip.defers_to.add(blamed.id)
-                    blamed.trip.making_way_for = None
-                    self._replan(blamed, note=None)
-                    self._make_way(member, blamed.id)
+                    self._give_way_to(member, blamed)
                     return
                 if self._goes_first(member, blamed):
                     blamed.trip.make_way_for = member.id

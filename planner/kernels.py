@@ -847,19 +847,20 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
             n += 1
     # The last row carries the command the controller gives in the final state (none once arrived or
     # blocked, or at the end of any shaped run: the chair is held still).
-    motion_yaw_before_stop = motion[M_YAW]
+    # The stop itself counts: from the last speed to rest in one tick. Only an arrival's is planned (the
+    # profile brakes for it, and no turn is left) — unless the chair arrived where no move lowers L any
+    # more, still moving: that stop, like one ended by a time limit, a stall or a block, is as it is.
+    stop_planned = (outcome == ARRIVED and abs(motion[M_YAW]) <= P[P_YAW_ACC] * dt * (1.0 + 1e-9)
+                    and (not shaping or can_stop(motion, dt, P)))
     if outcome in (ARRIVED, BLOCKED) or shaping:
         v_right, v_left, l_dot = 0.0, 0.0, 0.0
         if shaping:
-            # The stop itself counts: from the last speed to rest in one tick. Only an arrival's is planned
-            # (the profile brakes for it); a run ended by its time limit, a stall or a block stops as it is.
             before_accel = motion[M_ACCEL]
             before_yaw = motion[M_YAW]
             record_motion(motion, 0.0, 0.0, 0.0, dt, P)
-            stopped_turning = abs(before_yaw) <= P[P_YAW_ACC] * dt * (1.0 + 1e-9)
-            if outcome == ARRIVED:
+            if stop_planned:
                 _note_motion(stats, motion, before_accel, before_yaw, dt)
-            if outcome != ARRIVED or not stopped_turning:
+            else:
                 stats[S_UNMET] += 1
     else:
         v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
@@ -870,8 +871,7 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
         trace[n - 1, C_L] = L
         trace[n - 1, C_LN] = L
         trace[n - 1, C_WP] = wp
-        stop_kept = outcome == ARRIVED and abs(motion_yaw_before_stop) <= P[P_YAW_ACC] * dt * (1.0 + 1e-9)
-        trace[n - 1, C_OVR] = 0.0 if stop_kept or not shaping else 1.0
+        trace[n - 1, C_OVR] = 0.0 if stop_planned or not shaping else 1.0
     return (outcome, t, steps, adjusted, path_length, min_clear, max_speed, max_accel, L_start, L,
             x, y, theta, wp, stats, trace[:n].copy())
 

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from floorplans import load_plan
 from floorplans.planning import plan_chair, plan_gains, plan_scene
 from planner import ChairGeometry, Gains, Status, advance_pose, simulate, simulate_fleet
-from planner.model import ComfortLimits, InvalidParameter
+from planner.model import ComfortLimits, InvalidParameter, Scene
 from planner.shaping import braking_distance, next_speed
 
 from .conftest import chairs, gains, point_clearances, scenes
@@ -106,6 +106,29 @@ def test_shaped_runs_keep_the_paper_invariants_and_the_comfort_limits(chair: Cha
     assert result.comfort.overridden_ticks == int(trace.overridden.sum())
     speed = np.concatenate([[0.0], trace.speed(chair)])  # from rest
     assert result.comfort.max_accel == pytest.approx(max(0.0, float(np.max(np.diff(speed)) / dt)), abs=1e-6)
+
+
+def test_an_arrival_still_turning_where_no_move_lowers_l_counts_its_stop_as_overridden() -> None:
+    # Hypothesis's example (2026-12-20): at the goal, turning under a safety override (0.1 m/s at the centre),
+    # no command lowered L any more, so the run ended "arrived" and stopped in one tick (-5 m/s²) — and
+    # counted that stop as planned. An unplanned stop is the safety's: it must be marked and counted.
+    limits = ComfortLimits(cruise_speed=1.119096806686554, max_accel=0.6536558236775314,
+                           max_decel=0.54951425973185, max_jerk=2.215111557066173, max_yaw_rate=1.0,
+                           max_yaw_accel=1.399553679968085, max_lateral_accel=0.5, slow_speed=1.0,
+                           slow_clearance=0.25, lookahead=1.0)
+    chair = ChairGeometry(wheelbase=0.9149617807961592, wheel_radius=0.28477229313592717, eta=0.19873139477500606,
+                          max_wheel_speed=4.402105700408028, comfort=limits)
+    scene = Scene(x=np.array([0.0, 8.260134655564638, 1.2]), y=np.array([7.640625, 0.3633834477143073,
+                                                                        1.6564972302354382]),
+                  radius=np.array([0.125, 0.16224125738451028, 0.99999]),
+                  beta=np.array([0.2, 0.203125, 0.42691770612833996]))
+    dt = 0.02
+    result = simulate(scene, chair, Gains(alpha=4.402105700408028), (2.5072669219291415, 0.0, -0.6945202905716434),
+                      (11.87658887131887, 0.5274512889007004), mode="sampled", dt=dt, max_time=120.0)
+    assert result.status is Status.ARRIVED
+    assert _comfort_violations(result.trace, chair, limits, dt) == []
+    assert result.trace.overridden[-1]  # the stop was not the profile's
+    assert result.comfort is not None and result.comfort.overridden_ticks == int(result.trace.overridden.sum())
 
 
 @COMMON

@@ -1,0 +1,93 @@
+"""Fleet traffic under a live service's timing: trips that start some seconds apart (one request after
+another, each behind its pre-flight) and ticks that now and then come late (a loaded machine; the chair
+holds each command for one period, then stands).
+
+The clean-clone CI run of 2026-12-20 failed `test_fleet_live::test_eight_chairs_from_the_park_to_the_
+dining_room_at_once`: two of the eight chairs waited for each other at the dining room's door until the
+traffic wait limit. The same jam comes back here, deterministically, with the seeds below; each one ended
+in a different ring of waits before it was mended (see each case)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from floorplans import load_plan
+from floorplans.planning import plan_chair, plan_gains, plan_scene
+from planner import kernels
+from planner.fleet import Fleet, FleetSettings, Phase, choose_spot
+from planner.simulation import normalize_angle, parameter_vector
+
+CARE_HOME = load_plan("care_home")
+CARE_GAINS = plan_gains(CARE_HOME)
+CARE_SCENE = plan_scene(CARE_HOME, CARE_GAINS)
+CARE_CHAIR = plan_chair(CARE_HOME)
+assert CARE_CHAIR is not None
+DT = 0.25  # chair seconds per tick: the live tests' 40 Hz at time scale 10
+LIMIT_S = 420.0  # chair seconds: every trip must have ended by then (300 s traffic limit plus the drive)
+
+
+def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: float) -> tuple[list, float]:
+    """Eight chairs from the chair park to their own dining room spots, trip k starting at a random time
+    within `stagger_s`; one tick in five is late by up to `late_factor` periods. Returns the trips'
+    summaries and the least gap between two chairs' protective disks seen at any tick."""
+    rng = random.Random(seed)
+    park = CARE_HOME.destination("chair park").spot_poses()
+    dining = CARE_HOME.destination("dining room").spot_poses()
+    fleet = Fleet(CARE_SCENE, CARE_GAINS, dt=DT, settings=FleetSettings())
+    poses: dict[int, tuple[float, float, float]] = {}
+    for k in range(8):
+        x, y, theta = park[k]
+        poses[k] = (float(x), float(y), float(theta or 0.0))
+        fleet.place(k, CARE_CHAIR, poses[k])
+    spots: list[int] = []
+    for _ in range(8):
+        spot = choose_spot(dining, CARE_CHAIR.protective_radius, np.empty((0, 3)), spots)
+        assert spot is not None
+        spots.append(spot)
+    starts = sorted(rng.uniform(0.0, stagger_s) for _ in range(8))
+    params = parameter_vector(CARE_CHAIR, CARE_GAINS)
+    radius = CARE_CHAIR.protective_radius
+    started: set[int] = set()
+    least_gap = math.inf
+    t = 0.0
+    while t < LIMIT_S:
+        for k in range(8):
+            if k not in started and t >= starts[k]:
+                gx, gy, heading = dining[spots[k]]
+                assert fleet.start_trip(k, (gx, gy), heading=heading, priority=1.0, now=t, check_goal=False) is None
+                started.add(k)
+        commands = fleet.tick(t, poses, include_idle=False)
+        period = DT * (1.0 + (rng.random() * late_factor if rng.random() < 0.2 else 0.0))
+        for k, command in commands.items():
+            if command.v_right or command.v_left:
+                x1, y1, th1, _, _ = kernels.arc(*poses[k], command.v_right, command.v_left, min(period, DT), params)
+                poses[k] = (float(x1), float(y1), float(normalize_angle(th1)))
+        xy = np.array([poses[k][:2] for k in range(8)])
+        d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) + np.diag([math.inf] * 8)
+        least_gap = min(least_gap, float(d.min()) - 2.0 * radius)
+        t += period
+        if len(started) == 8 and all(fleet.phase(k) in (Phase.DONE, Phase.PARKED) for k in range(8)):
+            break
+    return [fleet.trip_summary(k) for k in range(8)], least_gap
+
+
+@pytest.mark.parametrize(("seed", "stagger_s", "late_factor"), [
+    # A chair making way for another kept its claim on the door's passage while the other waited to enter
+    # it; the waiting chair's record of whom it waited for was stale, so neither saw the ring.
+    (20, 6.0, 1.0),
+    (115, 2.0, 2.0),
+    # A chair pushed past the passage it waited for kept waiting for it: its claim had been let go as done,
+    # and nothing ended the wait.
+    (68, 6.0, 1.0),
+    (97, 6.0, 1.0),
+])
+def test_eight_chairs_sent_apart_on_a_late_control_loop_all_reach_their_dining_spots(
+        seed: int, stagger_s: float, late_factor: float) -> None:
+    summaries, least_gap = _eight_to_dining_with_live_timing(seed, stagger_s, late_factor)
+    assert all(s is not None and s["status"] is not None and s["reason"] for s in summaries), summaries
+    assert [s["status"] for s in summaries] == ["arrived"] * 8, [s["reason"] for s in summaries]
+    assert least_gap > 0.0
