@@ -67,6 +67,9 @@ class FloorLoop:
         # Chairs the database had claimed for a trip (``busy``) when a trip last started here: trips queued
         # before it — by another process, or not yet handed to this one — whose chairs are leaving too.
         self._claimed: set[int] = set()
+        # Chairs whose trips passed their pre-flight and wait to leave at their departure (fired ahead): the
+        # trip and that departure (epoch s). Until then they stand where they are.
+        self.departing: dict[int, tuple[ActiveTrip, float]] = {}
         self.task: asyncio.Task[None] | None = None
         self._clock: Callable[[], float] = lambda: time.monotonic() * runner.settings.time_scale
 
@@ -95,15 +98,25 @@ class FloorLoop:
         """Where the floor sees each of its chairs now."""
         return {c: self.fleet.pose(c) for c in self.fleet.chair_ids()}
 
-    def snapshot(self, chair_id: int) -> FloorSnapshot:
+    def snapshot(self, chair_id: int, departs_at: float | None = None) -> FloorSnapshot:
+        """The other chairs as `chair_id`'s pre-flight sees them, for a chair leaving at `departs_at` (epoch s;
+        None: now). A chair waiting to leave at its own departure is a mover if it leaves first (or at the
+        same time), else parked where it stands: it is still there when this one passes."""
         parked: list[tuple[ChairGeometry, Pose3]] = []
         movers = []
         leaving = self.runner.chairs_on_trips() | self._claimed
+        leaves = time.time() if departs_at is None else departs_at
         for other in self.fleet.chair_ids():
             if other == chair_id or other not in self.geometries:
                 continue
             geometry = self.geometries[other]
             active = self.trips.get(other)
+            if active is None and other in self.departing:
+                waiting, at = self.departing[other]
+                if at > leaves:
+                    parked.append((geometry, self.fleet.pose(other)))
+                    continue
+                active = waiting
             if active is None or active.goal is None:
                 # A chair whose trip has not started moving yet is leaving too: the fleet waits for it.
                 if other not in leaving:

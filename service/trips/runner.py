@@ -771,7 +771,8 @@ class TripRunner:
 
         control_dt = self.control_dt
         self.metrics.preflights_total += 1
-        snapshot = floor.snapshot(job.chair_id)
+        departs_at = None if job.depart_at is None else time.time() + (job.depart_at - utcnow()).total_seconds()
+        snapshot = floor.snapshot(job.chair_id, departs_at)
         asked = time.monotonic()
         preflight = await self.preflights.run(PreflightInput(
             job.plan, geometry, start, job.goal, job.goal_theta, snapshot.parked, snapshot.movers, control_dt,
@@ -786,8 +787,12 @@ class TripRunner:
             # Fired ahead so that the pre-flight is done in time: the chair leaves at its departure.
             leave = job.depart_at
             active.waiting_for = f"ready; leaves at {leave:%H:%M:%S} UTC (its scheduled departure)"
-            await self.store.call(self.store.set_waiting, job.trip_id, active.waiting_for, run.status.value)
-            await asyncio.sleep(max(0.0, (leave - utcnow()).total_seconds()))
+            floor.departing[job.chair_id] = (active, time.time() + (leave - utcnow()).total_seconds())
+            try:
+                await self.store.call(self.store.set_waiting, job.trip_id, active.waiting_for, run.status.value)
+                await asyncio.sleep(max(0.0, (leave - utcnow()).total_seconds()))
+            finally:
+                floor.departing.pop(job.chair_id, None)
             active.waiting_for = None
             moved = await driver.pose()
             if math.hypot(moved[0] - start[0], moved[1] - start[1]) > 0.05:
