@@ -1524,6 +1524,10 @@ class Fleet:
         extra = np.array(standing, dtype=float).reshape(-1, 3)
         if also is not None and also.shape[0]:
             extra = np.vstack([extra, also])
+        # Up to the pair margin: where it must, the router keeps only MARGINS[-1] r_w from a disk, and a route
+        # passing another chair nearer than r_i + r_j + pair_margin is one the safety check will not let it drive
+        # (it is held there for good, "driving", its time counted as traffic).
+        extra[:, 2] += max(0.0, self.settings.pair_margin - MARGINS[-1] * member.radius)
         # A chair the route starts next to would make the start look enclosed: keep what it stands in free.
         if extra.shape[0]:
             gaps = np.hypot(extra[:, 0] - start[0], extra[:, 1] - start[1]) - extra[:, 2] - member.radius

@@ -257,7 +257,10 @@ def test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the
                        settings=FleetSettings(traffic_wait_s=60.0), max_time=400.0)
     assert waiting_cycle_at_timeouts(result) == []
     assert [run.status for run in result.chairs] == [Status.ARRIVED] * 4, [run.reason for run in result.chairs]
-    assert "making way for chair 3" in [w.reason for w in result.chairs[1].waits]
+    # They met, and it was resolved: since routes round standing chairs keep the pair margin (2026-12-20), chair
+    # 3 finds its way out when asked, and chair 1 need not give up its right of way as it had to before.
+    reasons = [w.reason for w in result.chairs[1].waits]
+    assert any("making way for chair 3" in r or "waiting for chair 3" in r for r in reasons), reasons
 
 
 def test_head_on_in_the_open_the_chairs_pass_each_other() -> None:

@@ -84,6 +84,11 @@ def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: 
     # and nothing ended the wait.
     (68, 6.0, 1.0),
     (97, 6.0, 1.0),
+    # Routes round standing chairs kept only the router's tightest margin (5 % of r_w) from them, less than the
+    # pair margin the safety check keeps between chairs: a chair sent along such a route was held there for
+    # good ("driving", its time counted as traffic), and the chair waiting for it with it.
+    (172, 2.0, 2.0),
+    (541, 50.0, 1.0),
 ])
 def test_eight_chairs_sent_apart_on_a_late_control_loop_all_reach_their_dining_spots(
         seed: int, stagger_s: float, late_factor: float) -> None:
