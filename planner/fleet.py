@@ -943,9 +943,7 @@ class Fleet:
         trip = member.trip
         assert trip is not None
         self._stop_waiting(member)
-        self.claims.release_chair(member.id)
-        trip.claim = None
-        trip.held = []
+        self._release_claims(member)
         trip.phase = Phase.DONE
         trip.status = status
         trip.finished_at = self.now
@@ -1125,9 +1123,7 @@ class Fleet:
             if self._holds_up_claim_of(member, other):
                 # Stepped aside yet still holding a passage the chair it makes way for now waits to enter:
                 # each would wait for the other for good. It lets go (and claims again when it drives on).
-                self.claims.release_chair(member.id)
-                trip.claim = None
-                trip.held = []
+                self._release_claims(member)
             if other.trip.phase is Phase.WAITING and other.trip.waiting_chair == member.id:
                 return  # it still waits for this chair to be out of its way
             waited = self.now - (trip.waiting_since if trip.waiting_since is not None else self.now)
@@ -1141,6 +1137,14 @@ class Fleet:
                 self._replan(member, note=None)
                 return
             self._route_round(member, other)
+
+    def _release_claims(self, member: _Member) -> None:
+        """Let go of every passage `member` holds or has asked for (it claims them again when it drives on)."""
+        trip = member.trip
+        assert trip is not None
+        self.claims.release_chair(member.id)
+        trip.claim = None
+        trip.held = []
 
     def _holds_up_claim_of(self, member: _Member, other: _Member) -> bool:
         """Whether `other` waits for a stretch that a claim of `member`'s keeps it out of."""
@@ -1314,9 +1318,7 @@ class Fleet:
         # the other has passed (and claims it again then); held by a chair waiting in a refuge, it would keep
         # the other out for good — each waiting for the other.
         if self._holds_up_claim_of(member, other):
-            self.claims.release_chair(member.id)
-            trip.claim = None
-            trip.held = []
+            self._release_claims(member)
         if trip.making_way_for != other.id or math.dist(trip.making_way_xy, member.pose[:2]) > member.radius:
             trip.making_way_for, trip.making_way_since = other.id, self.now
             trip.making_way_xy = (member.pose[0], member.pose[1])
@@ -1339,20 +1341,8 @@ class Fleet:
                 or other_trip.making_way_for != member.id:
             return False
         patience = 2.0 * self.settings.retry_s + self.settings.impeded_after_s
-        if self.now - other_trip.making_way_since < patience:
-            return False
-        # Hemmed in (it has hardly moved), or it stands where it went to make way and the way is still
-        # not wide enough for `member`: either way, waiting longer changes nothing.
-        return math.dist(other_trip.making_way_xy, other.pose[:2]) <= other.radius
-
-    def _give_way_to(self, member: _Member, other: _Member) -> None:
-        """`other` cannot get out of `member`'s way: `member` gives up its right of way and makes way for it
-        instead (room to turn included), and `other` drives on."""
-        assert member.trip is not None and other.trip is not None
-        member.trip.defers_to.add(other.id)
-        other.trip.making_way_for = None
-        self._replan(other, note=None)
-        self._make_way(member, other.id)
+        return (self.now - other_trip.making_way_since >= patience
+                and math.dist(other_trip.making_way_xy, other.pose[:2]) <= other.radius)
 
     def _route_round(self, member: _Member, other: _Member) -> None:
         """A new route round `other` and every chair standing still. If there is none, wait and retry; if
@@ -1382,7 +1372,12 @@ class Fleet:
             where = f"({blamed.pose[0]:.1f}, {blamed.pose[1]:.1f})"
             if blamed.trip is not None and blamed.trip.phase is not Phase.DONE:
                 if self._goes_first(member, blamed) and self._cannot_make_way(member, blamed):
-                    self._give_way_to(member, blamed)
+                    # It cannot get out of this chair's way: this chair gives up its right of way and makes
+                    # way for it instead (room to turn included), and it drives on.
+                    trip.defers_to.add(blamed.id)
+                    blamed.trip.making_way_for = None
+                    self._replan(blamed, note=None)
+                    self._make_way(member, blamed.id)
                     return
                 if self._goes_first(member, blamed):
                     blamed.trip.make_way_for = member.id
@@ -1489,9 +1484,7 @@ class Fleet:
         assert trip is not None
         points = self._with_approach(member, points)
         x, y, _ = member.pose
-        self.claims.release_chair(member.id)
-        trip.claim = None
-        trip.held = []
+        self._release_claims(member)
         trip.route = np.vstack([[[x, y]], points])
         if trip.first_route is None:
             trip.first_route = trip.route.copy()

@@ -787,7 +787,8 @@ class TripRunner:
             # Fired ahead so that the pre-flight is done in time: the chair leaves at its departure.
             leave = job.depart_at
             active.waiting_for = f"ready; leaves at {leave:%H:%M:%S} UTC (its scheduled departure)"
-            floor.departing[job.chair_id] = (active, time.time() + (leave - utcnow()).total_seconds())
+            assert departs_at is not None
+            floor.departing[job.chair_id] = (active, departs_at)
             try:
                 await self.store.call(self.store.set_waiting, job.trip_id, active.waiting_for, run.status.value)
                 await asyncio.sleep(max(0.0, (leave - utcnow()).total_seconds()))
