@@ -25,12 +25,15 @@ import numpy as np  # noqa: E402
 
 from floorplans import load_plan  # noqa: E402
 from floorplans.planning import plan_chair, plan_gains, plan_scene  # noqa: E402
-from planner import ComfortLimits, Router, SimulationResult, Status, simulate  # noqa: E402
+from planner import ComfortLimits, Router, SimulationResult, Status, kernels, simulate  # noqa: E402
 from planner.following import polyline, route_zones  # noqa: E402
 from planner.shaping import next_speed  # noqa: E402
 from planner.simulation import _Inflated  # noqa: E402
 
 DT = 0.05
+#: The clearance the comparison routes keep where there is room (Router keep_clear), m over the slow-zone
+#: clearance: the chair tracks its route within about 0.05–0.15 m.
+KEEP_CLEAR_OVER_SLOW = 0.15
 
 
 def lower_bound(length: float, limits: ComfortLimits) -> float:
@@ -67,6 +70,15 @@ def quantile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))] if ordered else math.nan
 
 
+def slow_share(points: np.ndarray, limits: ComfortLimits, inflated: _Inflated) -> float:
+    """Share of the route's length (the polyline `points`) within the slow-zone clearance of an obstacle."""
+    path, cum = polyline(points[0], points[1:])
+    s = np.linspace(0.0, float(cum[-1]), max(2, math.ceil(float(cum[-1]) / 0.02) + 1))
+    gaps = kernels.clearances(np.interp(s, cum, path[:, 0]), np.interp(s, cum, path[:, 1]), inflated.ox,
+                              inflated.oy, inflated.R, inflated.walls)
+    return float(np.mean(gaps < limits.slow_clearance))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="the first 40 pairs only")
@@ -88,13 +100,24 @@ def main(argv: list[str] | None = None) -> int:
 
     inflated = _Inflated.of(scene, chair)
 
-    def run(pair: tuple[str, str]) -> tuple[tuple[str, str], float, SimulationResult, SimulationResult, float]:
+    keep_clear = limits.slow_clearance + KEEP_CLEAR_OVER_SLOW
+
+    def run(pair: tuple[str, str]) -> tuple[tuple[str, str], float, SimulationResult, SimulationResult, float,
+                                            dict[str, float | SimulationResult]]:
         start, goal = places[pair[0]], places[pair[1]][:2]
         route = router.route(start[:2], goal)
         shaped = simulate(scene, chair, gains, start, goal, waypoints=route.waypoints, dt=DT, record=False)
         unshaped = simulate(scene, plain, gains, start, goal, waypoints=route.waypoints, dt=DT, record=False)
-        bound = zone_bound(np.vstack([[start[:2]], route.waypoints]), limits, inflated)
-        return pair, route.length, shaped, unshaped, bound
+        points = np.vstack([[start[:2]], route.waypoints])
+        bound = zone_bound(points, limits, inflated)
+        # The same trip on a route that keeps clear where there is room (not what the service drives yet).
+        roomy = router.route(start[:2], goal, keep_clear=keep_clear)
+        roomy_points = np.vstack([[start[:2]], roomy.waypoints])
+        other = {"slow": slow_share(points, limits, inflated), "roomy_slow": slow_share(roomy_points, limits, inflated),
+                 "roomy_bound": zone_bound(roomy_points, limits, inflated),
+                 "roomy_run": simulate(scene, chair, gains, start, goal, waypoints=roomy.waypoints, dt=DT,
+                                       record=False)}
+        return pair, route.length, shaped, unshaped, bound, other
 
     with ThreadPoolExecutor(max_workers=2) as pool:  # the kernels release the GIL
         results = list(pool.map(run, pairs))
@@ -116,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     overridden = sum(c.overridden_ticks for c in comforts)
     backwards = sum(c.backwards_ticks for c in comforts)
     entrance = next((r for r in results if r[0] == ("entrance", "lounge")), None)
-    failures = [f"{a} → {b}: {s.status.value}: {s.reason[:140]}" for (a, b), _, s, _, _ in results
+    failures = [f"{a} → {b}: {s.status.value}: {s.reason[:140]}" for (a, b), _, s, _, _, _ in results
                 if s.status is not Status.ARRIVED][:10]
     unkept = sorted(((c.overridden_ticks, r[0]) for r in results if (c := r[2].comfort) and not c.within(limits)),
                     reverse=True)[:8]
@@ -137,8 +160,33 @@ def main(argv: list[str] | None = None) -> int:
             and runs[0].final_pose == runs[1].final_pose
         paper_rows.append([name, runs[0].status.value, f"{runs[0].time_s:.2f}", "yes" if same else "NO"])
 
-    elapsed = time.perf_counter() - began
     median_ratio = statistics.median(ratios) if ratios else math.nan
+    # Clearance-keeping routes, against the same lower bound (the shortest route's length).
+    profile_ratios = [r[4] / lower_bound(r[1], limits) for r in results]
+    roomy_profile_ratios = [r[5]["roomy_bound"] / lower_bound(r[1], limits) for r in results]
+    roomy_runs = [r[5]["roomy_run"] for r in results]
+    roomy_arrived = [(r[5]["roomy_run"], r[1]) for r in results if r[5]["roomy_run"].status is Status.ARRIVED]
+    roomy_ratios = [run.time_s / lower_bound(length, limits) for run, length in roomy_arrived]
+    roomy_overridden = sum(run.comfort.overridden_ticks for run in roomy_runs if run.comfort is not None)
+    roomy_entrance = next((r[5]["roomy_run"] for r in results if r[0] == ("entrance", "lounge")), None)
+    roomy_rows = [
+        ["share of the route within the slow-zone clearance (median)",
+         f"{statistics.median(r[5]['slow'] for r in results):.2f}",
+         f"{statistics.median(r[5]['roomy_slow'] for r in results):.2f}"],
+        ["the route's own speed profile / lower bound (median; p90)",
+         f"{statistics.median(profile_ratios):.2f}; {quantile(profile_ratios, 0.9):.2f}",
+         f"{statistics.median(roomy_profile_ratios):.2f}; {quantile(roomy_profile_ratios, 0.9):.2f}"],
+        ["driven with today's shaping: arrived", f"{len(arrived)} / {len(results)}",
+         f"{len(roomy_arrived)} / {len(results)}"],
+        ["driven: median time / lower bound", f"{median_ratio:.2f}" if ratios else "n/a",
+         f"{statistics.median(roomy_ratios):.2f}" if roomy_ratios else "n/a"],
+        ["driven: ticks where a safety check overrode the limits", str(overridden), str(roomy_overridden)],
+        ["driven: closest approach (m)", f"{min(r[2].min_clearance for r in results):.3f}",
+         f"{min(run.min_clearance for run in roomy_runs):.3f}"],
+        ["driven: entrance → lounge (s)", "n/a" if entrance is None else f"{entrance[2].time_s:.1f}",
+         "n/a" if roomy_entrance is None else f"{roomy_entrance.time_s:.1f}"],
+    ]
+    elapsed = time.perf_counter() - began
     rows = [
         ["trips (ordered pairs of destinations)", str(len(results)), ""],
         ["arrived with shaping / without", f"{len(arrived)} / {arrived_before}", "all of today's"],
@@ -184,6 +232,26 @@ def main(argv: list[str] | None = None) -> int:
         "(clearance, L) or a hard cap (yaw rate, its growth, lateral acceleration) cut a command the profile "
         "had not foreseen — mostly the LbCS direction bending near an obstacle faster than the yaw limits "
         "let the chair follow at its speed; those ticks carry the largest deceleration and jerk above.",
+        "",
+        f"Routes that keep clear where there is room (`Router.route(..., keep_clear=)` = the slow-zone clearance + "
+        f"{KEEP_CLEAR_OVER_SLOW:g} m: A* with an inflation cost, string pulling that keeps the path's own "
+        "clearance), against today's shortest routes; the same lower bound (the shortest route's length):",
+        "",
+        table(["", "shortest routes (today)", "clearance-keeping routes"], roomy_rows),
+        "",
+        f"About {statistics.median(r[5]['slow'] for r in results):.0%} of today's route length lies within the "
+        "slow-zone clearance, so even the route's own speed profile takes about twice the lower bound. Routes that "
+        "keep clear cut that share (table); what is left of the profile's excess is doors (unavoidable: 0.17 m each "
+        "side in a bedroom door) and corners (the look-ahead sets the turning radius, and the yaw-rate limit the "
+        "corner speed). Driven with today's shaping they are faster, but the ticks where the limits were "
+        f"overridden grow from {overridden} to {roomy_overridden}: the chair tracks its route 0.05–0.15 m off the "
+        "polyline, and where a route passes just outside the slow-zone clearance the chair dips inside it "
+        "unforeseen and must brake harder than the profile allows (its speed is over the slow-zone speed inside "
+        "the zone). Counting a route as narrow 0.08 m beyond the slow-zone clearance removes most of those but also "
+        "most of the gain (keep_clear 0.4 m: median 2.05 against 2.19 with the same margin on today's routes; "
+        "measured in a session, not by this script). So the service keeps the shortest routes. The way to the "
+        "goal: a smooth path with corner radii the chair can follow within a few centimetres (corner rounding, "
+        "a look-ahead that follows it), on clearance-keeping routes.",
         "",
         *(["Trips that did not arrive:", "", *[f"- {line}" for line in failures], ""] if failures else []),
         *(["Trips that broke a limit somewhere (most overridden ticks first):", "",

@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from planner import kernels
-from planner.model import Scene
+from planner.model import InvalidParameter, Scene
 
 T = TypeVar("T")
 
@@ -32,6 +32,10 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 MARGINS = (0.5, 0.3, 0.15, 0.05)
 #: A wider margin is taken only if its route is at most this much longer than the tightest one.
 MARGIN_DETOUR = 1.05
+#: Routes that keep clear (keep_clear > 0): the A* step cost at contact, over 1, and how far below the
+#: path's own clearance a shortcut may pass, m.
+CLEARANCE_WEIGHT = 3.0
+SHORTCUT_SLACK = 0.05
 #: Routes remembered per Router, and Routers per RouterCache.
 ROUTE_MEMO = 256
 ROUTER_CACHE = 16
@@ -113,9 +117,10 @@ def _clearance_field(x0, y0, cell, nx, ny, ox, oy, r, walls_raw, cap):
 
 
 @njit(**_JIT)
-def _astar(free, start_j, start_i, goal_j, goal_i, neighbours):
-    """8-connected A* on `free` cells (start and goal count as free). Returns the cell path, goal first;
-    empty when there is none."""
+def _astar(free, cost, start_j, start_i, goal_j, goal_i, neighbours):
+    """8-connected A* on `free` cells (start and goal count as free), each step costing its length times
+    the mean of its two cells' `cost` (≥ 1, so the straight-line heuristic stays admissible). Returns the
+    cell path, goal first; empty when there is none."""
     ny, nx = free.shape
     best = np.full((ny, nx), np.inf)
     parent = np.full((ny, nx), -1, dtype=np.int64)
@@ -124,7 +129,7 @@ def _astar(free, start_j, start_i, goal_j, goal_i, neighbours):
     heap = [(math.hypot(goal_j - start_j, goal_i - start_i), 0.0, start_j * nx + start_i)]
     found = False
     while heap:
-        _, cost, node = heapq.heappop(heap)
+        _, spent, node = heapq.heappop(heap)
         j = node // nx
         i = node % nx
         if closed[j, i]:
@@ -145,7 +150,7 @@ def _astar(free, start_j, start_i, goal_j, goal_i, neighbours):
             if di != 0 and dj != 0 and not (free[j, ii] and free[jj, i]):
                 continue  # no corner cutting between two blocked cells
             step = 1.4142135623730951 if di != 0 and dj != 0 else 1.0
-            new_cost = cost + step
+            new_cost = spent + step * 0.5 * (cost[j, i] + cost[jj, ii])
             if new_cost < best[jj, ii]:
                 best[jj, ii] = new_cost
                 parent[jj, ii] = node
@@ -165,6 +170,15 @@ def _astar(free, start_j, start_i, goal_j, goal_i, neighbours):
         path[k, 1] = node % nx
         node = parent[node // nx, node % nx]
     return path
+
+
+def _clearance_cost(field: np.ndarray, radius: float, keep_clear: float) -> np.ndarray:
+    """Per-cell step cost for A*: 1 where the chair would keep `keep_clear` m from every obstacle surface,
+    rising linearly to 1 + CLEARANCE_WEIGHT at contact (an inflation layer, as Nav2's costmaps have)."""
+    if keep_clear <= 0.0:
+        return np.ones_like(field)
+    shortfall = np.clip((keep_clear - (field - radius)) / keep_clear, 0.0, 1.0)
+    return 1.0 + CLEARANCE_WEIGHT * shortfall
 
 
 @njit(**_JIT)
@@ -394,55 +408,87 @@ class Router:
             i = j
         return kept
 
+    def _shortcut_clear(self, points: list[tuple[float, float]], gaps: np.ndarray, needed: float,
+                        keep_clear: float, extra: np.ndarray | None = None) -> list[tuple[float, float]]:
+        """String pulling that keeps the path's own clearance up to `keep_clear`: a chord from point i to
+        j must pass at least min(keep_clear, the least clearance of points i..j) − SHORTCUT_SLACK from
+        every obstacle surface (and never nearer than `needed` − r_w)."""
+        kept = [points[0]]
+        i = 0
+        while i < len(points) - 1:
+            own = np.minimum.accumulate(gaps[i:])  # own[k]: the path's least clearance from point i to i + k
+            j = len(points) - 1
+            while j > i + 1:
+                floor = max(needed, self.radius + min(keep_clear, float(own[j - i])) - SHORTCUT_SLACK)
+                if self._sight(points[i], points[j], extra) >= floor:
+                    break
+                j -= 1
+            kept.append(points[j])
+            i = j
+        return kept
+
     def route(self, start: Sequence[float], goal: Sequence[float],
-              extra: np.ndarray | Sequence[Sequence[float]] | None = None) -> Route:
+              extra: np.ndarray | Sequence[Sequence[float]] | None = None, keep_clear: float = 0.0) -> Route:
         """Waypoints from `start` (x, y) to `goal` (x, y); raises NoRoute with the reason.
 
         `extra`: more disk obstacles for this route only, rows (x, y, radius) — other chairs standing on
         the floor (their protective radius); the chair keeps its own radius plus a margin from them too.
+        `keep_clear` (m, default 0): the clearance the route keeps from obstacles wherever the floor leaves
+        room for it — through a door narrower than that, along its middle — at the price of a longer way
+        (A* with an inflation cost, as Nav2's costmaps have); 0 gives the shortest route.
         """
+        if not (math.isfinite(keep_clear) and keep_clear >= 0.0):
+            raise InvalidParameter("keep_clear", f"must be a finite number ≥ 0 (m), got {keep_clear}")
+        keep_clear = float(keep_clear)
         start_xy = (float(start[0]), float(start[1]))
         goal_xy = (float(goal[0]), float(goal[1]))
         disks = _as_disks(extra)
         if disks.shape[0]:
             with self._lock:  # not remembered: the other chairs will have moved on
-                return self._plan(start_xy, goal_xy, disks)
-        key = (*start_xy, *goal_xy)
+                return self._plan(start_xy, goal_xy, disks, keep_clear)
+        key = (*start_xy, *goal_xy, keep_clear)
         with self._lock:
             if key in self._routes:  # the same trip again (a routine from where the chair parks)
                 self._routes.move_to_end(key)
                 return self._routes[key]
-            found = self._plan(start_xy, goal_xy)
+            found = self._plan(start_xy, goal_xy, None, keep_clear)
             self._routes[key] = found
             if len(self._routes) > ROUTE_MEMO:
                 self._routes.popitem(last=False)
             return found
 
     def _plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
-              extra: np.ndarray | None = None) -> Route:
+              extra: np.ndarray | None = None, keep_clear: float = 0.0) -> Route:
         extra = None if extra is None or not extra.shape[0] else extra
         self._extend(start_xy, goal_xy)
         grid = self.grid
         sj, si = grid.cell_of(*start_xy)
         gj, gi = grid.cell_of(*goal_xy)
-        if self._sight(start_xy, goal_xy, extra) >= self.radius * (1.0 + MARGINS[0]):
+        if self._sight(start_xy, goal_xy, extra) >= self.radius + max(self.radius * MARGINS[0], keep_clear):
             return self._made([goal_xy], start_xy, self.radius * MARGINS[0], extra)
         field = grid.field
         if extra is not None:
             field = _stamp_disks(grid.field.copy(), grid.x0, grid.y0, grid.cell, extra[:, 0], extra[:, 1],
                                  extra[:, 2], CLEARANCE_CAP_RADII * self.radius)
+        cost = _clearance_cost(field, self.radius, keep_clear)
         found: list[tuple[float, list[tuple[float, float]], float]] = []
         for fraction in reversed(MARGINS):  # tightest first: it is the shortest
             margin = fraction * self.radius
             # Between two neighbouring free centres the clearance dips by at most 0.71 cell (the field is
             # 1-Lipschitz); the margin, at least a cell, absorbs that, so the chair's disk stays clear.
             free = field > self.radius + margin
-            cells = _astar(free, sj, si, gj, gi, _NEIGHBOURS)
+            cells = _astar(free, cost, sj, si, gj, gi, _NEIGHBOURS)
             if cells.shape[0] == 0:
                 break
-            points = [start_xy] + [grid.centre(j, i) for j, i in cells[::-1][1:-1]] + [goal_xy]
+            inner = cells[::-1][1:-1]
+            points = [start_xy] + [grid.centre(j, i) for j, i in inner] + [goal_xy]
             # Start and goal may sit nearer obstacles than the margin; they are checked in full elsewhere.
-            kept = self._shortcut(points, self.radius + 0.5 * margin, extra)
+            if keep_clear > 0.0:
+                gaps = np.concatenate([[np.inf], field[inner[:, 0], inner[:, 1]] - self.radius, [np.inf]]) \
+                    if inner.shape[0] else np.full(2, np.inf)
+                kept = self._shortcut_clear(points, gaps, self.radius + 0.5 * margin, keep_clear, extra)
+            else:
+                kept = self._shortcut(points, self.radius + 0.5 * margin, extra)
             length = sum(math.dist(p, q) for p, q in itertools.pairwise(kept))
             if found and length > MARGIN_DETOUR * found[0][0]:
                 break

@@ -13,6 +13,7 @@ from planner import (
     ChairGeometry,
     Controller,
     Gains,
+    InvalidParameter,
     NoRoute,
     Route,
     Router,
@@ -20,6 +21,7 @@ from planner import (
     Status,
     advance_pose,
     kernels,
+    routing,
     simulate,
 )
 from planner.simulation import _Inflated
@@ -118,6 +120,30 @@ def test_doorway_wide_enough_is_used_and_too_narrow_is_refused_with_the_widths()
     needed = float(narrow.reason.split("chair needs ")[1].split(" m")[0])
     assert narrowest == pytest.approx(0.8, abs=0.25)
     assert needed > 2 * CHAIR.protective_radius
+
+
+def test_a_route_asked_to_keep_clear_keeps_clear_where_there_is_room_and_a_door_s_middle_where_not() -> None:
+    r = CHAIR.protective_radius
+    keep = 0.45
+    # In the open: a table (a 1 m disk) on the straight line; the shortest route grazes it.
+    table = Scene.from_arrays([5.0], [0.2], [1.0], [0.01])
+    router = Router(table, r)
+    shortest = router.route((0.0, 0.0), (10.0, 0.0))
+    roomy = router.route((0.0, 0.0), (10.0, 0.0), keep_clear=keep)
+    assert shortest.narrowest_gap - r < keep - 0.1
+    assert roomy.narrowest_gap - r >= keep - routing.SHORTCUT_SLACK - router.cell
+    assert roomy.length <= 1.1 * shortest.length
+    # Through a door 0.3 m wider than the chair: 0.15 m each side at most, so along its middle.
+    door = doorway(2 * r + 0.3)
+    router = Router(door, r)
+    start, goal = (2.0, -2.0), (8.0, -2.0)
+    hugging = router.route(start, goal)
+    middle = router.route(start, goal, keep_clear=keep)
+    assert middle.narrowest_gap - r >= 0.15 - routing.SHORTCUT_SLACK - router.cell
+    assert middle.narrowest_gap > hugging.narrowest_gap + 0.04
+    for bad in (-0.1, math.nan, math.inf):
+        with pytest.raises(InvalidParameter, match="keep_clear"):
+            router.route(start, goal, keep_clear=bad)
 
 
 def test_enclosed_destination_is_refused_at_once() -> None:
