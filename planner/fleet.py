@@ -63,6 +63,7 @@ from planner.traffic import (
     Claims,
     PassageMap,
     Stretch,
+    meeting,
     point_at,
     polyline_lengths,
     project,
@@ -172,7 +173,7 @@ class _Trip:
     waiting_since: float | None = None
     waited_s: float = 0.0
     waits: list[Wait] = field(default_factory=list)
-    resume: str | None = None  # what ends the wait: "claim", "passed", "retry"
+    resume: str | None = None  # what ends the wait: "claim", "passed", "retry", "turn", "follow"
     impeded_by: Hashable | None = None
     impeded_since: float | None = None
     make_way_for: Hashable | None = None
@@ -182,6 +183,10 @@ class _Trip:
     making_way_xy: tuple[float, float] = (0.0, 0.0)
     # Chairs this trip gave up its right of way to, after they could not make way for it.
     defers_to: set[Hashable] = field(default_factory=set)
+    # Single file through a narrow stretch: where the chair followed stood when following began, and the
+    # chairs not to be followed any more (they stood still ahead, held by something this wait cannot end).
+    followed_xy: tuple[float, float] = (0.0, 0.0)
+    unfollowed: set[Hashable] = field(default_factory=set)
     next_retry: float = 0.0
     next_recheck: float = 0.0
     check_t: float = 0.0
@@ -232,6 +237,10 @@ _ROW = 8
 #: Other chairs farther than this (gap between disks, m) are left out of a chair's L and of its safety
 #: check for the tick — unless they could come that close within it (then they are in).
 INFLUENCE_M = 1.5
+#: Chairs that have moved less than this many r_w are where they were.
+_SAME_PLACE_RADII = 0.1
+#: Two chairs this close (m) in their distances to a narrow stretch they share are level with each other.
+_LEVEL_M = 0.1
 
 
 class _Member:
@@ -990,7 +999,8 @@ class Fleet:
         trip.check_xy = (member.pose[0], member.pose[1])
 
     def _update_claims(self, member: _Member) -> None:
-        """Let go of stretches behind the chair; ask for the next one when near it."""
+        """Let go of stretches behind the chair; ask for the next one when near it; go through a narrow
+        stretch shared the same way in single file."""
         trip = member.trip
         assert trip is not None
         for claim in list(trip.held):
@@ -998,6 +1008,7 @@ class Fleet:
             if claim.done:
                 self.claims.release(claim)
                 trip.held.remove(claim)
+        self._keep_single_file(member)
         if trip.claim is not None:
             trip.claim.progress = trip.progress
             if trip.claim.done:
@@ -1048,6 +1059,69 @@ class Fleet:
             avoid.append(self._remaining_line(other))
         place = self._waiting_place(member, start, avoid, other)
         self._drive_to_hold(member, place)
+
+    def _chair_to_follow(self, member: _Member) -> tuple[Claim, Claim] | None:
+        """(this chair's claim, the other's) when a chair sharing a narrow stretch the same way is to go
+        through it first and is not yet a chair's length ahead: two abreast do not fit a narrow place (the
+        one beside is pushed against the jamb and wedged there). Only before the stretch: a chair in it goes
+        on. Who goes first is one order for both chairs — the nearer to its stretch, then the earlier claim —
+        so two chairs never both wait for the other."""
+        trip = member.trip
+        assert trip is not None
+        for claim in trip.held:
+            ahead_of_it = claim.stretch.start_s - trip.progress
+            if ahead_of_it <= 0.0:
+                continue
+            for other in self.claims.all():
+                if other.chair == member.id or not other.granted or other.done or other.chair in trip.unfollowed:
+                    continue
+                spacing = member.radius + other.radius + self.settings.claim_margin
+                ahead_of_other = other.stretch.start_s - other.progress
+                if ahead_of_other - ahead_of_it >= _LEVEL_M or ahead_of_it - ahead_of_other >= spacing:
+                    continue  # behind this chair (it follows), or far enough ahead
+                if abs(ahead_of_other - ahead_of_it) < _LEVEL_M and other.sequence > claim.sequence:
+                    continue  # level with it, and this chair claimed first
+                leader = self._members.get(other.chair)
+                if leader is None or leader.trip is None or (leader.trip.phase is Phase.WAITING and (
+                        leader.trip.resume == "passed" or leader.trip.waiting_chair == member.id)):
+                    continue  # stepping aside, or waiting for this chair: it is not going through first
+                share, oppose = meeting(claim, other, self.settings.claim_margin)
+                if share and not oppose:
+                    return claim, other
+        return None
+
+    def _keep_single_file(self, member: _Member) -> None:
+        trip = member.trip
+        assert trip is not None
+        if trip.phase is Phase.WAITING and trip.resume != "follow":
+            return
+        found = self._chair_to_follow(member)
+        if found is None:
+            if trip.phase is Phase.WAITING and trip.resume == "follow":
+                self._resume_route(member, trip.progress)
+            return
+        claim, other = found
+        leader = self._members[other.chair]
+        reason = f"following chair {other.chair} through {claim.stretch.label}"
+        if trip.phase is Phase.WAITING:
+            if trip.waiting_chair != other.chair:
+                trip.followed_xy = (leader.pose[0], leader.pose[1])
+            elif (self.now - (trip.waiting_since or self.now) > 2.0 * self.settings.impeded_after_s
+                  and math.dist(trip.followed_xy, leader.pose[:2]) < _SAME_PLACE_RADII * leader.radius
+                  and leader.trip is not None and leader.trip.phase is not Phase.WAITING):
+                # It has not moved since this chair began to follow it, and waits for nothing: it is held
+                # (by this chair, perhaps); following it would hold both for good.
+                trip.unfollowed.add(other.chair)
+                self._resume_route(member, trip.progress)
+                return
+            trip.waiting_for, trip.waiting_chair = reason, other.chair
+            return
+        trip.followed_xy = (leader.pose[0], leader.pose[1])
+        self._start_waiting(member, reason, other.chair, "follow")
+        x, y, _ = member.pose
+        trip.targets = np.array([[x, y]])
+        trip.wp = 0
+        trip.leg = "hold"
 
     def _waiting_place(self, member: _Member, near: np.ndarray, avoid: list[np.ndarray],
                        other: _Member | None) -> tuple[float, float]:
@@ -1113,8 +1187,10 @@ class Fleet:
     def _check_wait_over(self, member: _Member) -> None:
         trip = member.trip
         assert trip is not None
-        if trip.resume in ("claim", "turn"):
-            return  # _update_claims resumes a claim when granted; _turn a turn once it is clear
+        if trip.resume in ("claim", "turn", "follow"):
+            # _update_claims resumes a claim when granted, and a chair following another through a narrow
+            # stretch once that one is ahead; _turn a turn once it is clear.
+            return
         if trip.resume == "passed":
             other = self._members.get(trip.waiting_chair)
             if other is None or other.trip is None or other.trip.phase is Phase.DONE:
@@ -1210,7 +1286,7 @@ class Fleet:
     def _watch_impediment(self, member: _Member, moved: bool, limiter: _Member | None) -> None:
         trip = member.trip
         assert trip is not None
-        if trip.phase is Phase.WAITING and trip.resume in ("claim", "passed"):
+        if trip.phase is Phase.WAITING and trip.resume in ("claim", "passed", "follow"):
             return
         culprit = limiter
         if culprit is None and not moved:
@@ -1408,7 +1484,7 @@ class Fleet:
         otherwise the one with the lowest priority in the ring makes way for the chair that waits for it."""
         waits = {m.id: m.trip.waiting_chair for m in self._members.values()
                  if m.trip is not None and m.trip.phase is Phase.WAITING
-                 and m.trip.resume in ("retry", "turn", "claim") and m.trip.waiting_chair is not None}
+                 and m.trip.resume in ("retry", "turn", "claim", "follow") and m.trip.waiting_chair is not None}
         for start in list(waits):
             ring = [start]
             while ring[-1] in waits and len(ring) <= len(waits):

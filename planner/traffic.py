@@ -274,24 +274,31 @@ class Claim:
         return self.progress >= self.stretch.end_s
 
 
-def conflict(first: Claim, second: Claim, margin: float) -> bool:
-    """Whether two chairs' claims cannot be driven at the same time: their remaining parts come within
-    r_1 + r_2 + margin of each other somewhere they do not head the same way."""
+def meeting(first: Claim, second: Claim, margin: float) -> tuple[bool, bool]:
+    """(share, oppose): whether two chairs' claims' remaining parts come within r_1 + r_2 + margin of each
+    other at all, and whether they do so somewhere they do not head the same way."""
     p, dp = first.remaining()
     q, dq = second.remaining()
     if p.shape[0] == 0 or q.shape[0] == 0:
-        return False
+        return False, False
     reach = first.radius + second.radius + margin
     # Cheap reject on the bounding boxes first: most pairs of claims are nowhere near each other.
     if (p[:, 0].min() - q[:, 0].max() > reach or q[:, 0].min() - p[:, 0].max() > reach
             or p[:, 1].min() - q[:, 1].max() > reach or q[:, 1].min() - p[:, 1].max() > reach):
-        return False
+        return False, False
     d2 = (p[:, None, 0] - q[None, :, 0]) ** 2 + (p[:, None, 1] - q[None, :, 1]) ** 2
     close = d2 < reach * reach
     if not close.any():
-        return False
+        return False, False
     same_way = (dp[:, None, 0] * dq[None, :, 0] + dp[:, None, 1] * dq[None, :, 1]) >= SAME_WAY_COS
-    return bool(np.any(close & ~same_way))
+    return True, bool(np.any(close & ~same_way))
+
+
+def conflict(first: Claim, second: Claim, margin: float) -> bool:
+    """Whether two chairs' claims cannot be driven at the same time: their remaining parts come within
+    r_1 + r_2 + margin of each other somewhere they do not head the same way (the same way, they may follow
+    each other through: `Fleet` keeps them in single file)."""
+    return meeting(first, second, margin)[1]
 
 
 class Claims:

@@ -347,6 +347,19 @@ def test_a_final_heading_is_reached_by_turning_in_place() -> None:
             assert np.allclose(turning[:, 4], -turning[:, 5])
 
 
+def test_two_chairs_side_by_side_go_through_a_door_in_single_file() -> None:
+    # Side by side in the hall, both bound through the dining room door (1.9 m, too narrow for two): the same
+    # way, both may hold its passage, but abreast at the door the LbCS push between them would shove one against
+    # the jamb and wedge it there. The one behind (here level: the later claim) follows the other through.
+    dining = CARE_HOME.destination("dining room").spot_poses()
+    rows = [(CARE_CHAIR, (16.0, 5.2, math.pi), dining[0][:2]), (CARE_CHAIR, (16.0, 6.6, math.pi), dining[1][:2])]
+    result = simulate_fleet(CARE_SCENE, rows, CARE_GAINS, headings=[dining[0][2], dining[1][2]], record=True)
+    assert_fleet_invariants(result, [r[0] for r in rows], CARE_SCENE, 0.05, FleetSettings())
+    assert all(run.arrived for run in result.chairs), [run.reason for run in result.chairs]
+    follows = [w.reason for run in result.chairs for w in run.waits if w.reason.startswith("following chair")]
+    assert len(follows) == 1 and "the dining room wall" in follows[0], follows
+
+
 def test_chairs_wait_for_each_other_with_a_reason_on_the_fleet() -> None:
     door = [[6, 0, 6, 3.2, 0.12, 0.01], [6, 4.8, 6, 8, 0.12, 0.01]]
     scene = Scene.from_arrays([], [], [], [], walls=room(12, 8, door), wall_labels=("outer",) * 4 + ("door wall",) * 2)

@@ -89,6 +89,10 @@ def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: 
     # good ("driving", its time counted as traffic), and the chair waiting for it with it.
     (172, 2.0, 2.0),
     (541, 50.0, 1.0),
+    # Two chairs reached the hall door side by side, both holding its passage the same way: the one beside was
+    # pushed against the jamb, wedged between it and the other chair with no command the safety checks would
+    # let it drive — "driving" for good. They go through in single file now.
+    (558, 50.0, 1.0),
 ])
 def test_eight_chairs_sent_apart_on_a_late_control_loop_all_reach_their_dining_spots(
         seed: int, stagger_s: float, late_factor: float) -> None:
