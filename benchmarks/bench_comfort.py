@@ -244,14 +244,14 @@ def main(argv: list[str] | None = None) -> int:
         "keep clear cut that share (table); what is left of the profile's excess is doors (unavoidable: 0.17 m each "
         "side in a bedroom door) and corners (the look-ahead sets the turning radius, and the yaw-rate limit the "
         "corner speed). Driven with today's shaping they are faster, but the ticks where the limits were "
-        f"overridden grow from {overridden} to {roomy_overridden}: the chair tracks its route 0.05–0.15 m off the "
-        "polyline, and where a route passes just outside the slow-zone clearance the chair dips inside it "
-        "unforeseen and must brake harder than the profile allows (its speed is over the slow-zone speed inside "
-        "the zone). Counting a route as narrow 0.08 m beyond the slow-zone clearance removes most of those but also "
-        "most of the gain (keep_clear 0.4 m: median 2.05 against 2.19 with the same margin on today's routes; "
-        "measured in a session, not by this script). So the service keeps the shortest routes. The way to the "
-        "goal: a smooth path with corner radii the chair can follow within a few centimetres (corner rounding, "
-        "a look-ahead that follows it), on clearance-keeping routes.",
+        f"overridden grow from {overridden} to {roomy_overridden}, a few on most trips: passing obstacles just "
+        "outside the slow-zone clearance at speed, the LbCS direction bends round them (the obstacle terms of L) "
+        "faster than the yaw-rate and yaw-acceleration caps let the chair follow, and the caps cut the speed "
+        "harder than the profile's jerk limit. (The profile foresees the slow zones the chair meets where it cuts "
+        "a corner: it predicts the chair's path as a point chasing the look-ahead target. A corner-speed bound "
+        "from that path's curvature, tried, cost most of the gain and left the overrides.) So the service keeps "
+        "the shortest routes. Next: predict the path with the LbCS direction field itself (the kernels' f, g "
+        "towards the moving target) and take the corner speeds from its curvature, on clearance-keeping routes.",
         "",
         *(["Trips that did not arrive:", "", *[f"- {line}" for line in failures], ""] if failures else []),
         *(["Trips that broke a limit somewhere (most overridden ticks first):", "",

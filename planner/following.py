@@ -5,8 +5,9 @@ profile brakes for them in time:
 - **corners**: following a target `lookahead` m ahead, the chair turns through a corner of angle Δ on a
   curve of curvature about 2·sin(Δ/2)/lookahead (pure pursuit), so its yaw rate v·κ and lateral
   acceleration v²·κ stay within the limits only below v = min(ω_max/κ, √(a_lat/κ));
-- **narrow stretches**: where the route passes within the slow-zone clearance of an obstacle (doorways,
-  a gap between furniture), the slow-zone speed.
+- **narrow stretches**: where the route, or the corner-cutting path the chair will take along it (a point
+  chasing the look-ahead target), passes within the slow-zone clearance of an obstacle (doorways, a gap
+  between furniture), the slow-zone speed.
 The goal's stop is not a zone here: the kernels add it.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from planner import kernels
 from planner.model import ComfortLimits
@@ -25,6 +27,8 @@ SAMPLE_SPACING = 0.05
 #: The turn's curvature is taken this much above the pure-pursuit estimate: the chair's heading lags its
 #: centre point, which tightens the turn.
 CURVATURE_MARGIN = 1.3
+#: Step of the pursuit path's prediction, m.
+PURSUIT_STEP = 0.02
 
 
 def polyline(start: tuple[float, float], targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -41,6 +45,44 @@ def corner_speed(turn: float, comfort: ComfortLimits) -> float:
         return comfort.cruise_speed
     return min(comfort.cruise_speed, comfort.max_yaw_rate / curvature,
                math.sqrt(comfort.max_lateral_accel / curvature))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pursuit(points, cum, lookahead, step):
+    total = cum[cum.size - 1]
+    n = int(4.0 * total / step) + 10
+    progress = np.empty(n + 1)
+    xy = np.empty((n + 1, 2))
+    x, y, s = points[0, 0], points[0, 1], 0.0
+    progress[0], xy[0, 0], xy[0, 1] = 0.0, x, y
+    count = 1
+    for _ in range(n):
+        s = kernels.progress_on_path(x, y, points, cum, s, 2.0 + lookahead)
+        a, b, _ = kernels.point_on_path(points, cum, min(total, s + lookahead))
+        d = math.hypot(a - x, b - y)
+        if d <= step:
+            break
+        x += step * (a - x) / d
+        y += step * (b - y) / d
+        progress[count], xy[count, 0], xy[count, 1] = s, x, y
+        count += 1
+    return progress[:count], xy[:count]
+
+
+def pursuit_path(points: np.ndarray, cum: np.ndarray, lookahead: float,
+                 step: float = PURSUIT_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """Where a point chasing a target `lookahead` m ahead along the polyline goes (the LbCS centre point
+    driving at the carrot, obstacles aside): (route arc length of each point's progress, the points).
+    It cuts every corner, towards the obstacle the route turns round."""
+    return _pursuit(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(cum, dtype=float),
+                    float(lookahead), float(step))
+
+
+def _narrow_rows(s: np.ndarray, narrow: np.ndarray, speed: float) -> list[tuple[float, float, float]]:
+    """Runs of narrow samples (arc lengths `s`) as zones, widened by a sample each way."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], narrow.astype(np.int8), [0]])))
+    return [(float(s[max(0, first - 1)]), float(s[min(s.size - 1, end)]), speed)
+            for first, end in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def route_zones(points: np.ndarray, cum: np.ndarray, comfort: ComfortLimits, ox: np.ndarray, oy: np.ndarray,
@@ -64,11 +106,13 @@ def route_zones(points: np.ndarray, cum: np.ndarray, comfort: ComfortLimits, ox:
         xs = np.interp(s, cum, points[:, 0])
         ys = np.interp(s, cum, points[:, 1])
         gaps = kernels.clearances(xs, ys, ox, oy, R, walls)
-        narrow = gaps < comfort.slow_clearance
-        # Runs of narrow samples become zones, widened by a sample each way.
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], narrow.astype(np.int8), [0]])))
-        for first, end in zip(edges[::2], edges[1::2], strict=True):
-            rows.append((float(s[max(0, first - 1)]), float(s[min(s.size - 1, end)]), comfort.slow_speed))
+        rows += _narrow_rows(s, gaps < comfort.slow_clearance, comfort.slow_speed)
+        # And where the chair will be: aiming `lookahead` ahead, it cuts the route's corners, nearer what they
+        # turn round — a slow zone met there unforeseen would be braked for beyond the limits.
+        progress, cut = pursuit_path(points, cum, lookahead)
+        cut_gaps = kernels.clearances(np.ascontiguousarray(cut[:, 0]), np.ascontiguousarray(cut[:, 1]), ox, oy, R,
+                                      walls)
+        rows += _narrow_rows(progress, cut_gaps < comfort.slow_clearance, comfort.slow_speed)
     if not rows:
         return NO_ZONES
     return np.ascontiguousarray(np.array(rows, dtype=float).reshape(-1, N_ZONE_COLS))

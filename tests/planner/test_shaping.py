@@ -290,3 +290,31 @@ def test_shaped_chairs_in_a_fleet_arrive_without_touching_and_without_jolts() ->
         assert speed.max() <= chair.comfort.cruise_speed + SLACK
         # The fleet's safety checks may cut a command for the other chair; apart from those, smooth.
         assert np.percentile(np.abs(np.diff(speed)) / 0.05, 99) <= chair.comfort.max_decel + SLACK
+
+
+def test_a_slow_zone_where_the_chair_cuts_a_corner_is_foreseen_though_the_route_keeps_clear_of_it() -> None:
+    from planner.following import polyline, pursuit_path, route_zones
+    from planner.simulation import _Inflated
+
+    comfort = ComfortLimits()
+    chair = dataclasses.replace(ChairGeometry(wheelbase=0.56, wheel_radius=0.17, eta=0.28, max_wheel_speed=5.9),
+                                comfort=comfort)
+    # A right-angle corner round a post at the inside: the route passes 0.4 m from it (outside the 0.3 m slow
+    # zone); aiming `lookahead` ahead, the chair cuts the corner towards the post.
+    corner = np.array([5.0, 0.0])
+    offset = chair.protective_radius + 0.4 + 0.2  # the post's radius is 0.2 m
+    post = corner + np.array([offset, offset]) / math.sqrt(2.0)
+    scene = Scene.from_arrays([post[0]], [post[1]], [0.2], [0.01])
+    ob = _Inflated.of(scene, chair)
+    points, cum = polyline((0.0, 0.0), np.array([corner, [5.0, 5.0]]))
+    progress, cut = pursuit_path(points, cum, comfort.lookahead)
+    assert np.all(np.diff(progress) >= 0.0) and math.dist(cut[-1], (5.0, 5.0)) < comfort.lookahead
+    route_gaps = np.hypot(*(points[1] - post)) - 0.2 - chair.protective_radius
+    assert route_gaps > comfort.slow_clearance  # the route itself is clear of the slow zone
+    cut_gaps = np.hypot(cut[:, 0] - post[0], cut[:, 1] - post[1]) - 0.2 - chair.protective_radius
+    assert cut_gaps.min() < comfort.slow_clearance  # but the chair's path is not
+    zones = route_zones(points, cum, comfort, ob.ox, ob.oy, ob.R, ob.walls)
+    slow = zones[zones[:, 2] == comfort.slow_speed]
+    assert slow.shape[0] >= 1
+    inside = progress[cut_gaps < comfort.slow_clearance]
+    assert slow[:, 0].min() <= inside.min() and slow[:, 1].max() >= inside.max()
