@@ -1060,10 +1060,10 @@ class Fleet:
         place = self._waiting_place(member, start, avoid, other)
         self._drive_to_hold(member, place)
 
-    def _chair_to_follow(self, member: _Member) -> tuple[Claim, Claim] | None:
-        """(this chair's claim, the other's) when a chair sharing a narrow stretch the same way is to go
-        through it first and is not yet a chair's length ahead: two abreast do not fit a narrow place (the
-        one beside is pushed against the jamb and wedged there). Only before the stretch: a chair in it goes
+    def _chair_to_follow(self, member: _Member) -> tuple[Claim, Claim, _Member] | None:
+        """(this chair's claim, the other's, the other chair) when a chair sharing a narrow stretch the same
+        way is to go through it first and is not yet a chair's length ahead: two abreast do not fit a narrow
+        place (the one beside is pushed against the jamb and wedged there). Only before the stretch: a chair in it goes
         on. Who goes first is one order for both chairs — the nearer to its stretch, then the earlier claim —
         so two chairs never both wait for the other."""
         trip = member.trip
@@ -1087,7 +1087,7 @@ class Fleet:
                     continue  # stepping aside, or waiting for this chair: it is not going through first
                 share, oppose = meeting(claim, other, self.settings.claim_margin)
                 if share and not oppose:
-                    return claim, other
+                    return claim, other, leader
         return None
 
     def _keep_single_file(self, member: _Member) -> None:
@@ -1100,8 +1100,7 @@ class Fleet:
             if trip.phase is Phase.WAITING and trip.resume == "follow":
                 self._resume_route(member, trip.progress)
             return
-        claim, other = found
-        leader = self._members[other.chair]
+        claim, other, leader = found
         reason = f"following chair {other.chair} through {claim.stretch.label}"
         if trip.phase is Phase.WAITING:
             if trip.waiting_chair != other.chair:
@@ -1118,10 +1117,7 @@ class Fleet:
             return
         trip.followed_xy = (leader.pose[0], leader.pose[1])
         self._start_waiting(member, reason, other.chair, "follow")
-        x, y, _ = member.pose
-        trip.targets = np.array([[x, y]])
-        trip.wp = 0
-        trip.leg = "hold"
+        self._drive_to_hold(member, (member.pose[0], member.pose[1]))  # hold where it is
 
     def _waiting_place(self, member: _Member, near: np.ndarray, avoid: list[np.ndarray],
                        other: _Member | None) -> tuple[float, float]:

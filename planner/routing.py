@@ -119,9 +119,10 @@ def _clearance_field(x0, y0, cell, nx, ny, ox, oy, r, walls_raw, cap):
 @njit(**_JIT)
 def _astar(free, cost, start_j, start_i, goal_j, goal_i, neighbours):
     """8-connected A* on `free` cells (start and goal count as free), each step costing its length times
-    the mean of its two cells' `cost` (≥ 1, so the straight-line heuristic stays admissible). Returns the
-    cell path, goal first; empty when there is none."""
+    the mean of its two cells' `cost` (≥ 1, so the straight-line heuristic stays admissible; an empty
+    `cost` is 1 everywhere). Returns the cell path, goal first; empty when there is none."""
     ny, nx = free.shape
+    uniform = cost.shape[0] == 0
     best = np.full((ny, nx), np.inf)
     parent = np.full((ny, nx), -1, dtype=np.int64)
     closed = np.zeros((ny, nx), dtype=np.bool_)
@@ -150,7 +151,7 @@ def _astar(free, cost, start_j, start_i, goal_j, goal_i, neighbours):
             if di != 0 and dj != 0 and not (free[j, ii] and free[jj, i]):
                 continue  # no corner cutting between two blocked cells
             step = 1.4142135623730951 if di != 0 and dj != 0 else 1.0
-            new_cost = spent + step * 0.5 * (cost[j, i] + cost[jj, ii])
+            new_cost = spent + (step if uniform else step * 0.5 * (cost[j, i] + cost[jj, ii]))
             if new_cost < best[jj, ii]:
                 best[jj, ii] = new_cost
                 parent[jj, ii] = node
@@ -172,11 +173,15 @@ def _astar(free, cost, start_j, start_i, goal_j, goal_i, neighbours):
     return path
 
 
+_UNIFORM_COST = np.empty((0, 0))
+
+
 def _clearance_cost(field: np.ndarray, radius: float, keep_clear: float) -> np.ndarray:
     """Per-cell step cost for A*: 1 where the chair would keep `keep_clear` m from every obstacle surface,
-    rising linearly to 1 + CLEARANCE_WEIGHT at contact (an inflation layer, as Nav2's costmaps have)."""
+    rising linearly to 1 + CLEARANCE_WEIGHT at contact (an inflation layer, as Nav2's costmaps have); empty
+    (1 everywhere, no grid-sized array made) when `keep_clear` is 0."""
     if keep_clear <= 0.0:
-        return np.ones_like(field)
+        return _UNIFORM_COST
     shortfall = np.clip((keep_clear - (field - radius)) / keep_clear, 0.0, 1.0)
     return 1.0 + CLEARANCE_WEIGHT * shortfall
 
@@ -395,31 +400,22 @@ class Router:
         j, i = grid.cell_of(x, y)
         return float(grid.field[j, i])
 
-    def _shortcut(self, points: list[tuple[float, float]], needed: float,
-                  extra: np.ndarray | None = None) -> list[tuple[float, float]]:
-        """Greedy string pulling: from each kept point, jump to the farthest later point in sight."""
+    def _shortcut(self, points: list[tuple[float, float]], needed: float, extra: np.ndarray | None = None,
+                  gaps: np.ndarray | None = None, keep_clear: float = 0.0) -> list[tuple[float, float]]:
+        """Greedy string pulling: from each kept point, jump to the farthest later point in sight — a chord
+        whose distance to every obstacle surface is at least `needed` (r_w plus a margin). With `keep_clear`
+        > 0 it also keeps the path's own clearance up to that: a chord from point i to j passes at least
+        min(keep_clear, the least of `gaps` (each point's clearance) from i to j) − SHORTCUT_SLACK from every
+        obstacle surface."""
         kept = [points[0]]
         i = 0
         while i < len(points) - 1:
-            j = len(points) - 1
-            while j > i + 1 and self._sight(points[i], points[j], extra) < needed:
-                j -= 1
-            kept.append(points[j])
-            i = j
-        return kept
-
-    def _shortcut_clear(self, points: list[tuple[float, float]], gaps: np.ndarray, needed: float,
-                        keep_clear: float, extra: np.ndarray | None = None) -> list[tuple[float, float]]:
-        """String pulling that keeps the path's own clearance up to `keep_clear`: a chord from point i to
-        j must pass at least min(keep_clear, the least clearance of points i..j) − SHORTCUT_SLACK from
-        every obstacle surface (and never nearer than `needed` − r_w)."""
-        kept = [points[0]]
-        i = 0
-        while i < len(points) - 1:
-            own = np.minimum.accumulate(gaps[i:])  # own[k]: the path's least clearance from point i to i + k
+            # own[k]: the path's least clearance from point i to i + k
+            own = np.minimum.accumulate(gaps[i:]) if keep_clear > 0.0 and gaps is not None else None
             j = len(points) - 1
             while j > i + 1:
-                floor = max(needed, self.radius + min(keep_clear, float(own[j - i])) - SHORTCUT_SLACK)
+                floor = needed if own is None else max(
+                    needed, self.radius + min(keep_clear, float(own[j - i])) - SHORTCUT_SLACK)
                 if self._sight(points[i], points[j], extra) >= floor:
                     break
                 j -= 1
@@ -483,12 +479,10 @@ class Router:
             inner = cells[::-1][1:-1]
             points = [start_xy] + [grid.centre(j, i) for j, i in inner] + [goal_xy]
             # Start and goal may sit nearer obstacles than the margin; they are checked in full elsewhere.
+            gaps = None
             if keep_clear > 0.0:
-                gaps = np.concatenate([[np.inf], field[inner[:, 0], inner[:, 1]] - self.radius, [np.inf]]) \
-                    if inner.shape[0] else np.full(2, np.inf)
-                kept = self._shortcut_clear(points, gaps, self.radius + 0.5 * margin, keep_clear, extra)
-            else:
-                kept = self._shortcut(points, self.radius + 0.5 * margin, extra)
+                gaps = np.concatenate([[np.inf], field[inner[:, 0], inner[:, 1]] - self.radius, [np.inf]])
+            kept = self._shortcut(points, self.radius + 0.5 * margin, extra, gaps, keep_clear)
             length = sum(math.dist(p, q) for p, q in itertools.pairwise(kept))
             if found and length > MARGIN_DETOUR * found[0][0]:
                 break
