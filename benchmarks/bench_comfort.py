@@ -26,14 +26,11 @@ import numpy as np  # noqa: E402
 from floorplans import load_plan  # noqa: E402
 from floorplans.planning import plan_chair, plan_gains, plan_scene  # noqa: E402
 from planner import ComfortLimits, Router, SimulationResult, Status, kernels, simulate  # noqa: E402
-from planner.following import polyline, route_zones  # noqa: E402
+from planner.following import ROUTE_CLEARANCE_OVER_SLOW, polyline, route_keep_clear, route_zones  # noqa: E402
 from planner.shaping import next_speed  # noqa: E402
 from planner.simulation import _Inflated  # noqa: E402
 
 DT = 0.05
-#: The clearance the comparison routes keep where there is room (Router keep_clear), m over the slow-zone
-#: clearance: the chair tracks its route within about 0.05–0.15 m.
-KEEP_CLEAR_OVER_SLOW = 0.15
 
 
 def lower_bound(length: float, limits: ComfortLimits) -> float:
@@ -100,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
 
     inflated = _Inflated.of(scene, chair)
 
-    keep_clear = limits.slow_clearance + KEEP_CLEAR_OVER_SLOW
+    keep_clear = route_keep_clear(limits)
 
     def run(pair: tuple[str, str]) -> tuple[tuple[str, str], float, SimulationResult, SimulationResult, float,
                                             dict[str, float | SimulationResult]]:
@@ -110,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         unshaped = simulate(scene, plain, gains, start, goal, waypoints=route.waypoints, dt=DT, record=False)
         points = np.vstack([[start[:2]], route.waypoints])
         bound = zone_bound(points, limits, inflated)
-        # The same trip on a route that keeps clear where there is room (not what the service drives yet).
+        # The same trip on a route that keeps clear of the slow zone where there is room (not driven yet).
         roomy = router.route(start[:2], goal, keep_clear=keep_clear)
         roomy_points = np.vstack([[start[:2]], roomy.waypoints])
         other = {"slow": slow_share(points, limits, inflated), "roomy_slow": slow_share(roomy_points, limits, inflated),
@@ -168,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     roomy_arrived = [(r[5]["roomy_run"], r[1]) for r in results if r[5]["roomy_run"].status is Status.ARRIVED]
     roomy_ratios = [run.time_s / lower_bound(length, limits) for run, length in roomy_arrived]
     roomy_overridden = sum(run.comfort.overridden_ticks for run in roomy_runs if run.comfort is not None)
+    roomy_kept = sum(run.comfort is not None and run.comfort.within(limits) for run in roomy_runs)
     roomy_entrance = next((r[5]["roomy_run"] for r in results if r[0] == ("entrance", "lounge")), None)
     roomy_rows = [
         ["share of the route within the slow-zone clearance (median)",
@@ -180,7 +178,9 @@ def main(argv: list[str] | None = None) -> int:
          f"{len(roomy_arrived)} / {len(results)}"],
         ["driven: median time / lower bound", f"{median_ratio:.2f}" if ratios else "n/a",
          f"{statistics.median(roomy_ratios):.2f}" if roomy_ratios else "n/a"],
-        ["driven: ticks where a safety check overrode the limits", str(overridden), str(roomy_overridden)],
+        ["driven: trips keeping every limit on every tick", f"{kept} / {len(comforts)}",
+         f"{roomy_kept} / {len(roomy_runs)}"],
+        ["driven: ticks where a safety check or hard cap overrode the limits", str(overridden), str(roomy_overridden)],
         ["driven: closest approach (m)", f"{min(r[2].min_clearance for r in results):.3f}",
          f"{min(run.min_clearance for run in roomy_runs):.3f}"],
         ["driven: entrance → lounge (s)", "n/a" if entrance is None else f"{entrance[2].time_s:.1f}",
@@ -197,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
          f"{statistics.median(zone_ratios):.2f}" if zone_ratios else "n/a", ""],
         ["median speed-up over unshaped", f"{statistics.median(speedups):.2f}×" if speedups else "n/a", ""],
         ["trips keeping every limit on every tick", f"{kept} / {len(comforts)}", "all"],
-        ["ticks where a safety check overrode the limits", str(overridden), "0"],
+        ["ticks where a safety check or hard cap overrode the limits", str(overridden), "0"],
         ["driving ticks with a wheel backwards", str(backwards), "0"],
         *[[f"largest {what}", f"{value:.3g} (limit {limit:g})", "≤ limit"] for what, (value, limit) in worst.items()],
         ["entrance → lounge", "n/a" if entrance is None else
@@ -224,34 +224,35 @@ def main(argv: list[str] | None = None) -> int:
         "round), where the chair keeps to 0.3 m/s, and corners cap the speed by the yaw-rate and lateral "
         "limits. Against the route's own speed profile (the same limits, zones and corners, the route "
         "followed exactly) the trips take the median ratio above: the shaping itself loses little; routes "
-        "that keep more clearance where there is room would gain most. (2) Entrance → lounge starts from "
-        "the entrance spot, which faces out of the front door: the chair first turns half a circle in place "
-        "(≈ 4 s), and its route runs along the hall wall and through the lounge door within the slow zone "
-        "(to the lounge's first spot; the named test goes to the lounge's centre: facing in 23 s, facing out "
-        "27 s). (3) Limits: the overridden ticks are where a safety check "
-        "(clearance, L) or a hard cap (yaw rate, its growth, lateral acceleration) cut a command the profile "
-        "had not foreseen — mostly the LbCS direction bending near an obstacle faster than the yaw limits "
-        "let the chair follow at its speed; those ticks carry the largest deceleration and jerk above.",
+        "that keep more clearance where there is room gain most (the second table). (2) Entrance → lounge starts "
+        "from the entrance spot, which faces out of the front door: the chair first turns half a circle in place "
+        "(≈ 4 s), and its route runs along the hall wall and through the lounge door within the slow zone. "
+        "(3) Limits: the overridden ticks are where a safety check (clearance, L) or a hard cap (yaw rate, its "
+        "growth, lateral acceleration) cut a command the profile had not foreseen — the LbCS direction turning "
+        "faster than the yaw limits let the chair follow at its speed, where the obstacle terms of L bend it or "
+        "where the moving target rounds a route vertex (the target's direction turns at once there: a kink in the "
+        "route is a step in the yaw rate the chair is asked for); those ticks carry the largest deceleration and "
+        "jerk above.",
         "",
-        f"Routes that keep clear where there is room (`Router.route(..., keep_clear=)` = the slow-zone clearance + "
-        f"{KEEP_CLEAR_OVER_SLOW:g} m: A* with an inflation cost, string pulling that keeps the path's own "
-        "clearance), against today's shortest routes; the same lower bound (the shortest route's length):",
+        f"Routes that keep clear of the slow zone where there is room (`Router.route(..., keep_clear=)` = "
+        f"`planner.route_keep_clear`, the slow-zone clearance + {ROUTE_CLEARANCE_OVER_SLOW:g} m: A* with an "
+        "inflation cost, string pulling that keeps the path's own clearance), against the shortest routes the "
+        "service drives; the same chair and shaping, the same lower bound (the shortest route's length):",
         "",
-        table(["", "shortest routes (today)", "clearance-keeping routes"], roomy_rows),
+        table(["", "shortest routes (driven)", "clearance-keeping routes"], roomy_rows),
         "",
-        f"About {statistics.median(r[5]['slow'] for r in results):.0%} of today's route length lies within the "
-        "slow-zone clearance, so even the route's own speed profile takes about twice the lower bound. Routes that "
-        "keep clear cut that share (table); what is left of the profile's excess is doors (unavoidable: 0.17 m each "
-        "side in a bedroom door) and corners (the look-ahead sets the turning radius, and the yaw-rate limit the "
-        "corner speed). Driven with today's shaping they are faster, but the ticks where the limits were "
-        f"overridden grow from {overridden} to {roomy_overridden}, a few on most trips: passing obstacles just "
-        "outside the slow-zone clearance at speed, the LbCS direction bends round them (the obstacle terms of L) "
-        "faster than the yaw-rate and yaw-acceleration caps let the chair follow, and the caps cut the speed "
-        "harder than the profile's jerk limit. (The profile foresees the slow zones the chair meets where it cuts "
-        "a corner: it predicts the chair's path as a point chasing the look-ahead target. A corner-speed bound "
-        "from that path's curvature, tried, cost most of the gain and left the overrides.) So the service keeps "
-        "the shortest routes. Next: predict the path with the LbCS direction field itself (the kernels' f, g "
-        "towards the moving target) and take the corner speeds from its curvature, on clearance-keeping routes.",
+        f"About {statistics.median(r[5]['slow'] for r in results):.0%} of a shortest route's length lies within "
+        "the slow-zone clearance, so even its own speed profile takes about twice the lower bound; routes that "
+        "keep clear cut that share. Their overridden ticks were many more (2,676 on 2026-12-20) until (a) the "
+        "profile foresaw the slow zones the chair meets where it cuts corners (it predicts the chair's path as a "
+        "point chasing the look-ahead target) and (b) the target stopped jumping: a chair cutting a corner crosses "
+        "its bisector, where the route's nearest point jumps to the next leg, and the target a look-ahead further "
+        "on jumped with it (up to 18 chair steps in one tick); progress along a route now grows by at most "
+        "`kernels.PROGRESS_RATE` (2) times the distance the chair moved. What is left is mostly the vertex kinks, "
+        "where the chair turns onto the next leg at speed (the named entrance → lounge test breaks its "
+        "deceleration limit once there on a clearance-keeping route): so the service still drives the shortest "
+        "routes. Next: round the route's corners with arcs within its clearance, so that the target's direction "
+        "turns smoothly, then drive clearance-keeping routes.",
         "",
         *(["Trips that did not arrive:", "", *[f"- {line}" for line in failures], ""] if failures else []),
         *(["Trips that broke a limit somewhere (most overridden ticks first):", "",

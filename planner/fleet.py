@@ -216,6 +216,7 @@ class _Trip:
     follow_cum: np.ndarray = field(default_factory=lambda: np.zeros(1))
     follow_zones: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     follow_s: float = 0.0
+    follow_xy: tuple[float, float] = (0.0, 0.0)  # where the chair was when follow_s was last updated
     follow_target: float = 0.0
     follow_base: int = 0  # index in `targets` of the polyline's first target
     align_checked: bool = False  # whether this leg's first move was checked for a turn in place
@@ -775,11 +776,15 @@ class Fleet:
                 np.column_stack([zones[:, 0] - total, zones[:, 1] - total, zones[:, 2]]).reshape(-1, 3),
                 [[0.0, math.inf, 0.0]]]))
             trip.follow_s = 0.0
+            trip.follow_xy = (x, y)
             trip.follow_target = 0.0
             trip.align_checked = False  # a new leg: its first move may need a turn in place
         path, cum = trip.follow_path, trip.follow_cum
         lookahead = member.params[kernels.P_LOOKAHEAD]
-        trip.follow_s = float(kernels.progress_on_path(x, y, path, cum, trip.follow_s, 2.0 + lookahead))
+        moved = math.hypot(x - trip.follow_xy[0], y - trip.follow_xy[1])
+        trip.follow_xy = (x, y)
+        trip.follow_s = float(kernels.progress_on_path(x, y, path, cum, trip.follow_s, 2.0 + lookahead,
+                                                       kernels.PROGRESS_RATE * moved))
         a, b, s_target, segment = kernels.carrot(x, y, path, cum, trip.follow_s, lookahead, *ob.args(),
                                                  trip.follow_target)
         trip.follow_target = float(s_target)

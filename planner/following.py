@@ -29,6 +29,18 @@ SAMPLE_SPACING = 0.05
 CURVATURE_MARGIN = 1.3
 #: Step of the pursuit path's prediction, m.
 PURSUIT_STEP = 0.02
+#: The clearance routes for speed-shaped chairs would keep from obstacles where the floor has room, over the
+#: slow-zone clearance, m: the chair tracks its route within about 0.05–0.15 m of it.
+ROUTE_CLEARANCE_OVER_SLOW = 0.15
+
+
+def route_keep_clear(comfort: ComfortLimits) -> float:
+    """The `keep_clear` (m, planner.routing.Router.route) that keeps a chair with these comfort limits out of
+    the slow zone wherever the floor has room: half of a shortest route through the care home runs within it
+    (BENCHMARKS.md, comfort). Measured by benchmarks/bench_comfort.py; not driven yet: a route's vertices are
+    kinks, where the target's direction turns at once and a hard yaw cap cuts the speed (the next step rounds
+    them)."""
+    return comfort.slow_clearance + ROUTE_CLEARANCE_OVER_SLOW
 
 
 def polyline(start: tuple[float, float], targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -57,7 +69,7 @@ def _pursuit(points, cum, lookahead, step):
     progress[0], xy[0, 0], xy[0, 1] = 0.0, x, y
     count = 1
     for _ in range(n):
-        s = kernels.progress_on_path(x, y, points, cum, s, 2.0 + lookahead)
+        s = kernels.progress_on_path(x, y, points, cum, s, 2.0 + lookahead, kernels.PROGRESS_RATE * step)
         a, b, _ = kernels.point_on_path(points, cum, min(total, s + lookahead))
         d = math.hypot(a - x, b - y)
         if d <= step:

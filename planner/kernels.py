@@ -32,8 +32,11 @@ N_PARAMS = 20
 
 # The motion state speed shaping carries from tick to tick (a float64 array of N_MOTION, updated in place):
 # the centre point's speed m/s and acceleration m/s², and the yaw rate rad/s.
-# M_RESUME is 1 after a tick whose command a safety check or hard cap cut: the profile resumes from the
-# speed that left, not from the braking (carried on under the jerk limit, it would stop the chair).
+# M_RESUME is 1 after a tick whose command a safety check or hard cap cut below the profile's speed: the
+# profile resumes from the speed that left, not from the cut's braking (carried on under the jerk limit, it
+# would stop the chair). A tick that ran the profile's own speed, even one that could not meet every limit
+# ahead, is carried on as it is: resuming from no acceleration would let the braking grow by only jerk·dt a
+# tick, over a limit for seconds.
 M_SPEED, M_ACCEL, M_YAW, M_YAW_ACC, M_RESUME = 0, 1, 2, 3, 4
 N_MOTION = 5
 # A turn in place brakes to a stop at its heading: the one speed zone of its yaw profile.
@@ -292,12 +295,13 @@ def shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap):
     route position `s` m, `zones` ahead) under the caps: cruise; the slow-zone speed while the clearance
     `gap` is under P_SLOW_GAP; the yaw rate, its growth by the yaw acceleration, and the lateral
     acceleration; the wheel-speed limits. The last three are hard: σ never exceeds them, even where the
-    profile cannot brake in time (then `met` is False).
+    profile cannot brake in time (then `met` is False). The third value says whether σ gives the profile's own
+    speed (False: a hard cap cut it).
     """
     xd, yd, omega = velocity(theta, v_right, v_left, P)
     u0 = math.sqrt(xd * xd + yd * yd)
     if u0 <= 0.0:
-        return 1.0, True
+        return 1.0, True, True
     wheel = max(abs(v_right) / P[P_VRMAX], abs(v_left) / P[P_VLMAX])
     hard = u0 / wheel * (1.0 - 1e-12) if wheel > 0.0 else np.inf  # rounding must not cross the limit
     turn = abs(omega)
@@ -309,16 +313,18 @@ def shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap):
         cap = min(cap, P[P_SLOW])
     v1, _, met = next_speed(motion[M_SPEED], 0.0 if motion[M_RESUME] > 0.0 else motion[M_ACCEL], dt, s, cap,
                             zones, P[P_ACCEL], P[P_DECEL], P[P_JERK])
+    profiled = True
     if v1 > hard:
         v1 = hard
         met = False
+        profiled = False
     v1 = min(v1, P[P_CRUISE])  # the profile's slack of a µm/s stops here
     sigma = v1 / u0
     # Scaling cannot slow a turn the LbCS direction reverses or eases faster than the yaw acceleration allows
     # (the direction is the law's): such a tick is counted as one the limits gave way on.
     if abs(sigma * omega - motion[M_YAW]) > P[P_YAW_ACC] * dt * (1.0 + 1e-9) + 1e-12:
         met = False
-    return sigma, met
+    return sigma, met, profiled
 
 
 @njit(**_JIT)
@@ -365,8 +371,9 @@ def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, 
     """
     v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
     met = True
+    profiled = True
     if P[P_SHAPE] > 0.0:
-        sigma, met = shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap)
+        sigma, met, profiled = shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap)
         v_right *= sigma
         v_left *= sigma
         l_dot *= sigma  # dL/dt is linear in the wheel speeds' common factor
@@ -384,7 +391,7 @@ def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, 
             cap = _caps_clear(x, y, x1, y1, bulge, caps)
             if cap < 0:
                 record_motion(motion, length, scale * v_right, scale * v_left, dt, P)
-                motion[M_RESUME] = 0.0 if met and scale == ramp else 1.0
+                motion[M_RESUME] = 0.0 if profiled and scale == ramp else 1.0
                 return (scale, ramp, scale * v_right, scale * v_left, scale * l_dot,  # dL/dt is linear in scale
                         x1, y1, th1, L1, f1, g1, w1, length, bulge, limiter, met and scale == ramp)
             if limiter < 0:
@@ -503,9 +510,13 @@ def point_on_path(path, cum, s):
 
 
 @njit(**_JIT)
-def progress_on_path(x, y, path, cum, s_previous, window):
+def progress_on_path(x, y, path, cum, s_previous, window, max_advance):
     """Arc length of the point of `path` nearest (x, y), searched from `s_previous` up to `window` m on,
-    never less than `s_previous` (progress along a route only grows)."""
+    never less than `s_previous` (progress along a route only grows) nor more than `max_advance` m past it.
+
+    The nearest point jumps where a chair cutting a corner crosses the corner's bisector; the target
+    `lookahead` m on would jump with it, turning the LbCS direction faster than the yaw limits allow. The
+    callers let progress grow by at most PROGRESS_RATE × the distance the chair moved."""
     best = np.inf
     best_s = s_previous
     for i in range(path.shape[0] - 1):
@@ -526,7 +537,11 @@ def progress_on_path(x, y, path, cum, s_previous, window):
         if d2 < best:
             best = d2
             best_s = here
-    return best_s
+    return min(best_s, s_previous + max_advance)
+
+
+# How much faster than the chair moves its progress along a route may grow (catching up after a corner).
+PROGRESS_RATE = 2.0
 
 
 @njit(**_JIT)
@@ -666,6 +681,7 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
     motion = np.zeros(N_MOTION)
     saved = np.zeros(N_MOTION)
     stats = np.zeros(N_STATS)
+    last_step = 0.0  # the last step's length, m
     aligning = False
     align_heading = theta
     align_direction = 1
@@ -682,7 +698,7 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
         align_direction = 1 if math.cos(theta) * (-g) - math.sin(theta) * (-f) >= 0.0 else -1
     while True:
         if follow:
-            progress = progress_on_path(x, y, path, cum, progress, 2.0 + lookahead)
+            progress = progress_on_path(x, y, path, cum, progress, 2.0 + lookahead, PROGRESS_RATE * last_step)
             a1, b1, s_target, seg = carrot(x, y, path, cum, progress, lookahead, ox, oy, R, R2, beta, walls,
                                            s_target)
             if a1 != a or b1 != b:
@@ -833,6 +849,7 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
         t += step
         steps += 1
         path_length += length
+        last_step = length
         x, y, theta = x1, y1, th1
         L, f, g = L1, f1, g1
         gap = clearance(x, y, ox, oy, R, walls)

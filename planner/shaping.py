@@ -70,26 +70,40 @@ def braking_distance(v, a, v_end, decel, jerk):
 
 
 @njit(**_JIT)
-def _feasible(v0, a1, dt, s, cap, zones, decel, jerk, lag):
+def _feasible(v0, a1, dt, s, cap, zones, decel, jerk, lag, slack):
     """Whether acceleration a1 held for dt from speed v0 at route position s keeps the chair able to
-    meet the speed cap now and every zone ahead, with `lag` ticks of travel in hand."""
+    meet the speed cap now and every zone ahead, each raised by `slack` m/s, with `lag` ticks of travel in
+    hand."""
     v1 = v0 + a1 * dt
     if v1 <= 0.0:
         return True  # standing still meets every limit
     travel = 0.5 * (v0 + v1) * dt
     peak = v1 + (0.5 * a1 * a1 / jerk if a1 > 0.0 else 0.0) - _SLACK  # where speeding up levels off
-    if peak > cap:
+    if peak > cap + slack:
         return False
     for k in range(zones.shape[0]):
         if zones[k, Z_TO] <= s:
             continue  # passed
         ahead = zones[k, Z_FROM] - s - travel
         if ahead <= 0.0:
-            if peak > zones[k, Z_SPEED]:
+            if peak > zones[k, Z_SPEED] + slack:
                 return False
-        elif braking_distance(v1, a1, zones[k, Z_SPEED], decel, jerk) > ahead - lag * v1 * dt:
+        elif braking_distance(v1, a1, zones[k, Z_SPEED] + slack, decel, jerk) > ahead - lag * v1 * dt:
             return False
     return True
+
+
+@njit(**_JIT)
+def _largest_feasible(v0, lo, hi, dt, s, cap, zones, decel, jerk, lag, slack):
+    """The largest acceleration in [lo, hi] that is `_feasible`, lo being so (bisection)."""
+    low, high = lo, hi
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (low + high)
+        if _feasible(v0, mid, dt, s, cap, zones, decel, jerk, lag, slack):
+            low = mid
+        else:
+            high = mid
+    return low
 
 
 @njit(**_JIT)
@@ -98,8 +112,9 @@ def next_speed(v0, a0, dt, s, cap, zones, accel, decel, jerk):
     acceleration a0 at route position s (m), under an instantaneous cap (m/s).
 
     The acceleration is the largest in [a0 − jerk·dt, a0 + jerk·dt] ∩ [−decel, accel] from which every
-    limit can still be met; when none is (a limit came too suddenly, e.g. the route changed), the
-    hardest braking the comfort limits allow, and `met` is False.
+    limit can still be met; when none is (a limit came too suddenly, e.g. the route changed), the largest
+    from which the limits raised by the least slack can (braking no harder than the comfort limits
+    allow), and `met` is False if even the hardest braking misses one.
     """
     if v0 <= 0.0:
         a0 = max(a0, 0.0)  # at rest nothing decelerates
@@ -107,23 +122,32 @@ def next_speed(v0, a0, dt, s, cap, zones, accel, decel, jerk):
     hi = min(accel, a0 + jerk * dt)
     if hi < lo:  # a0 outside the limits (a stop from outside): come back towards them
         hi = lo
+    # No harder than the chair can ease off from before it comes to rest — easing off from a in steps of
+    # jerk·dt loses a²/2·jerk + |a|·dt/2 of speed, and a tick more is kept in hand: braking beyond that ends
+    # in a jolt at the stop.
+    lo = max(lo, min(hi, -jerk * (math.sqrt(dt * dt + 2.0 * max(v0, 0.0) / jerk) - dt)))
     met = True
-    if _feasible(v0, hi, dt, s, cap, zones, decel, jerk, LAG_TICKS):
+    if _feasible(v0, hi, dt, s, cap, zones, decel, jerk, LAG_TICKS, 0.0):
         a1 = hi
-    elif not _feasible(v0, lo, dt, s, cap, zones, decel, jerk, LAG_TICKS):
-        # Braking as hard as the limits allow; a limit is missed only if even that breaks one without the
-        # ticks in hand.
-        a1 = lo
-        met = _feasible(v0, lo, dt, s, cap, zones, decel, jerk, 0.0)
+    elif _feasible(v0, lo, dt, s, cap, zones, decel, jerk, LAG_TICKS, 0.0):
+        a1 = _largest_feasible(v0, lo, hi, dt, s, cap, zones, decel, jerk, LAG_TICKS, 0.0)
     else:
-        low, high = lo, hi
-        for _ in range(_BISECTIONS):
-            mid = 0.5 * (low + high)
-            if _feasible(v0, mid, dt, s, cap, zones, decel, jerk, LAG_TICKS):
-                low = mid
-            else:
-                high = mid
-        a1 = low
+        # No acceleration within the limits meets every speed limit (one came too suddenly): a limit is missed
+        # only if even the hardest braking breaks one without the ticks in hand. The profile then follows the
+        # limits raised by the least slack that the hardest braking meets — braking as hard as that needs and
+        # easing off in time, where braking at the hardest carried on would overshoot to a stop with a jolt.
+        met = _feasible(v0, lo, dt, s, cap, zones, decel, jerk, 0.0, 0.0)
+        low, high = 0.0, 1.0 + 2.0 * (v0 + abs(lo) * dt + 0.5 * lo * lo / jerk)
+        if _feasible(v0, lo, dt, s, cap, zones, decel, jerk, LAG_TICKS, high):
+            for _ in range(_BISECTIONS):
+                mid = 0.5 * (low + high)
+                if _feasible(v0, lo, dt, s, cap, zones, decel, jerk, LAG_TICKS, mid):
+                    high = mid
+                else:
+                    low = mid
+            a1 = _largest_feasible(v0, lo, hi, dt, s, cap, zones, decel, jerk, LAG_TICKS, high)
+        else:
+            a1 = lo
     # Never below rest: within the jerk window, the acceleration that just stops the chair (if it is there).
     a1 = max(a1, min(-v0 / dt, hi))
     v1 = max(0.0, v0 + a1 * dt)

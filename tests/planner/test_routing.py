@@ -165,11 +165,11 @@ def test_a_stall_mid_run_triggers_one_reroute() -> None:
     class FirstPlanIntoTheCup(Router):
         calls = 0
 
-        def route(self, start, goal):  # type: ignore[no-untyped-def]
+        def route(self, start, goal, **options):  # type: ignore[no-untyped-def]
             self.calls += 1
             if self.calls == 1:
                 return Route(np.array([[4.5, 0.0], goal]), 0.0, 0.0, 0.0)
-            return super().route(start, goal)
+            return super().route(start, goal, **options)
 
     router = FirstPlanIntoTheCup(scene, CHAIR.protective_radius)
     result = simulate(scene, CHAIR, GAINS, (0.0, 0.0, 0.0), (10.0, 0.0), route=True, router=router)

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from floorplans import load_plan
@@ -127,13 +127,19 @@ def test_an_arrival_still_turning_where_no_move_lowers_l_counts_its_stop_as_over
                       (11.87658887131887, 0.5274512889007004), mode="sampled", dt=dt, max_time=120.0)
     assert result.status is Status.ARRIVED
     assert _comfort_violations(result.trace, chair, limits, dt) == []
-    assert result.trace.overridden[-1]  # the stop was not the profile's
-    assert result.comfort is not None and result.comfort.overridden_ticks == int(result.trace.overridden.sum())
+    # The stop (from the last command to rest) is within the deceleration and yaw-acceleration limits, or it is
+    # marked as not the profile's. (Since 2026-12-21 the profile eases off in time here and the stop is planned.)
+    trace = result.trace
+    last_speed, last_yaw = trace.speed(chair)[-2], abs(trace.yaw_rate(chair)[-2])
+    planned = last_speed / dt <= limits.max_decel and last_yaw / dt <= limits.max_yaw_accel * (1 + 1e-9)
+    assert planned or trace.overridden[-1]
+    assert result.comfort is not None and result.comfort.overridden_ticks == int(trace.overridden.sum())
 
 
 @COMMON
 @given(v=st.floats(0.0, 1.5), a=st.floats(-1.0, 1.0), v_end=st.floats(0.0, 1.0), decel=st.floats(0.2, 1.5),
        jerk=st.floats(0.3, 3.0))
+@example(v=1.125, a=-0.8125, v_end=1.0, decel=1.0, jerk=3.0)
 def test_braking_distance_is_what_a_jerk_limited_brake_covers(v: float, a: float, v_end: float, decel: float,
                                                              jerk: float) -> None:
     """Integrated at fine steps: ramp the acceleration down at the jerk limit to at most −decel, and ease it
@@ -148,13 +154,15 @@ def test_braking_distance_is_what_a_jerk_limited_brake_covers(v: float, a: float
     h = 2e-5
     speed, acc, travelled = v, a, 0.0
     for _ in range(2_000_000):
-        # Easing off from here levels off at speed + acc·|acc|/(2·jerk) (acc < 0): start when that is v_end.
-        easing = acc < 0.0 and speed - acc * acc / (2 * jerk) <= v_end
+        # Easing off from here levels off at speed − acc²/(2·jerk) (acc < 0): start when one more step of
+        # braking would level off below v_end. (Starting a step late levels off below v_end, and the speed
+        # then crosses it some ms early, on a tangent: 2-4 mm short, the example below.)
+        easing = acc < 0.0 and speed + acc * h - (acc - jerk * h) ** 2 / (2 * jerk) <= v_end
         target = 0.0 if easing else -decel
         acc += max(-jerk * h, min(jerk * h, target - acc))
         travelled += speed * h + 0.5 * acc * h * h
         speed += acc * h
-        if speed <= v_end and acc <= 0.0:
+        if (speed <= v_end and acc <= 0.0) or (easing and acc >= 0.0):
             break
     assert travelled == pytest.approx(d, rel=1e-2, abs=1e-3)
     if -decel <= a <= 0.0:
@@ -318,3 +326,31 @@ def test_a_slow_zone_where_the_chair_cuts_a_corner_is_foreseen_though_the_route_
     assert slow.shape[0] >= 1
     inside = progress[cut_gaps < comfort.slow_clearance]
     assert slow[:, 0].min() <= inside.min() and slow[:, 1].max() >= inside.max()
+
+
+@pytest.mark.parametrize("waypoints", [[(4.0, 0.0), (4.0, 4.0), (0.0, 4.0)],
+                                       [(3.0, 0.0), (5.0, 2.0), (5.0, 5.0), (2.0, 6.0)],
+                                       [(2.0, 0.0), (2.0, 2.0), (4.0, 2.0), (4.0, 4.0)]])
+def test_corners_on_an_open_floor_keep_every_limit_on_every_tick(waypoints: list[tuple[float, float]]) -> None:
+    # Found on the care home (2026-12-21): a chair cutting a corner crosses its bisector, where the route's
+    # nearest point jumps to the next leg; the target a look-ahead further on jumped with it (up to 18 chair
+    # steps in one tick), and the LbCS direction with it, faster than the yaw-acceleration limit: 2-3 ticks
+    # overridden on each of these routes, most of the overrides of clearance-keeping care-home routes.
+    chair = ChairGeometry(0.56, 0.17, 0.28, 5.9, comfort=ComfortLimits(lookahead=0.5))
+    dt = 0.05
+    result = simulate(Scene.empty(), chair, Gains(), (0.0, 0.0, 0.0), waypoints[-1], waypoints=waypoints[:-1], dt=dt)
+    assert result.status is Status.ARRIVED, result.reason
+    assert result.comfort is not None and result.comfort.overridden_ticks == 0
+    assert _comfort_violations(result.trace, chair, chair.comfort, dt) == []
+
+
+def test_progress_along_a_route_grows_by_at_most_the_advance_allowed() -> None:
+    from planner import kernels
+
+    path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    cum = np.array([0.0, 2.0, 4.0])
+    # Inside the corner, past its bisector: the nearest point is on the second leg, 0.5 m up it.
+    x, y = 1.8, 0.5
+    assert kernels.progress_on_path(x, y, path, cum, 1.6, 3.0, np.inf) == pytest.approx(2.5)
+    assert kernels.progress_on_path(x, y, path, cum, 1.6, 3.0, 0.1) == pytest.approx(1.7)
+    assert kernels.progress_on_path(x, y, path, cum, 1.6, 3.0, 0.0) == pytest.approx(1.6)
