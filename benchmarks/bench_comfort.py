@@ -25,8 +25,8 @@ import numpy as np  # noqa: E402
 
 from floorplans import load_plan  # noqa: E402
 from floorplans.planning import plan_chair, plan_gains, plan_scene  # noqa: E402
-from planner import ComfortLimits, Router, SimulationResult, Status, kernels, simulate  # noqa: E402
-from planner.following import ROUTE_CLEARANCE_OVER_SLOW, polyline, route_keep_clear, route_zones  # noqa: E402
+from planner import ComfortLimits, Router, SimulationResult, Status, kernels, route_keep_clear, simulate  # noqa: E402
+from planner.following import ROUTE_CLEARANCE_OVER_SLOW, polyline, route_zones  # noqa: E402
 from planner.shaping import next_speed  # noqa: E402
 from planner.simulation import _Inflated  # noqa: E402
 
@@ -102,19 +102,22 @@ def main(argv: list[str] | None = None) -> int:
     def run(pair: tuple[str, str]) -> tuple[tuple[str, str], float, SimulationResult, SimulationResult, float,
                                             dict[str, float | SimulationResult]]:
         start, goal = places[pair[0]], places[pair[1]][:2]
-        route = router.route(start[:2], goal)
+        shortest = router.route(start[:2], goal)
+        # What a shaped chair drives (simulate(route=True), the fleet, the service): clear of the slow zone where
+        # the floor has room. The lower bound stays the shortest route's.
+        route = router.route(start[:2], goal, keep_clear=keep_clear)
         shaped = simulate(scene, chair, gains, start, goal, waypoints=route.waypoints, dt=DT, record=False)
-        unshaped = simulate(scene, plain, gains, start, goal, waypoints=route.waypoints, dt=DT, record=False)
+        unshaped = simulate(scene, plain, gains, start, goal, waypoints=shortest.waypoints, dt=DT, record=False)
         points = np.vstack([[start[:2]], route.waypoints])
         bound = zone_bound(points, limits, inflated)
-        # The same trip on a route that keeps clear of the slow zone where there is room (not driven yet).
-        roomy = router.route(start[:2], goal, keep_clear=keep_clear)
-        roomy_points = np.vstack([[start[:2]], roomy.waypoints])
-        other = {"slow": slow_share(points, limits, inflated), "roomy_slow": slow_share(roomy_points, limits, inflated),
-                 "roomy_bound": zone_bound(roomy_points, limits, inflated),
-                 "roomy_run": simulate(scene, chair, gains, start, goal, waypoints=roomy.waypoints, dt=DT,
+        # The same trip on the shortest route (what shaped chairs drove until 2026-12-21).
+        short_points = np.vstack([[start[:2]], shortest.waypoints])
+        other = {"slow": slow_share(points, limits, inflated),
+                 "short_slow": slow_share(short_points, limits, inflated),
+                 "short_bound": zone_bound(short_points, limits, inflated),
+                 "short_run": simulate(scene, chair, gains, start, goal, waypoints=shortest.waypoints, dt=DT,
                                        record=False)}
-        return pair, route.length, shaped, unshaped, bound, other
+        return pair, shortest.length, shaped, unshaped, bound, other
 
     with ThreadPoolExecutor(max_workers=2) as pool:  # the kernels release the GIL
         results = list(pool.map(run, pairs))
@@ -158,33 +161,32 @@ def main(argv: list[str] | None = None) -> int:
         paper_rows.append([name, runs[0].status.value, f"{runs[0].time_s:.2f}", "yes" if same else "NO"])
 
     median_ratio = statistics.median(ratios) if ratios else math.nan
-    # Clearance-keeping routes, against the same lower bound (the shortest route's length).
+    # Shortest routes, against the same lower bound (the shortest route's length).
     profile_ratios = [r[4] / lower_bound(r[1], limits) for r in results]
-    roomy_profile_ratios = [r[5]["roomy_bound"] / lower_bound(r[1], limits) for r in results]
-    roomy_runs = [r[5]["roomy_run"] for r in results]
-    roomy_arrived = [(r[5]["roomy_run"], r[1]) for r in results if r[5]["roomy_run"].status is Status.ARRIVED]
-    roomy_ratios = [run.time_s / lower_bound(length, limits) for run, length in roomy_arrived]
-    roomy_overridden = sum(run.comfort.overridden_ticks for run in roomy_runs if run.comfort is not None)
-    roomy_kept = sum(run.comfort is not None and run.comfort.within(limits) for run in roomy_runs)
-    roomy_entrance = next((r[5]["roomy_run"] for r in results if r[0] == ("entrance", "lounge")), None)
-    roomy_rows = [
+    short_profile_ratios = [r[5]["short_bound"] / lower_bound(r[1], limits) for r in results]
+    short_runs = [r[5]["short_run"] for r in results]
+    short_arrived = [(r[5]["short_run"], r[1]) for r in results if r[5]["short_run"].status is Status.ARRIVED]
+    short_ratios = [run.time_s / lower_bound(length, limits) for run, length in short_arrived]
+    short_overridden = sum(run.comfort.overridden_ticks for run in short_runs if run.comfort is not None)
+    short_kept = sum(run.comfort is not None and run.comfort.within(limits) for run in short_runs)
+    short_entrance = next((r[5]["short_run"] for r in results if r[0] == ("entrance", "lounge")), None)
+    route_rows = [
         ["share of the route within the slow-zone clearance (median)",
          f"{statistics.median(r[5]['slow'] for r in results):.2f}",
-         f"{statistics.median(r[5]['roomy_slow'] for r in results):.2f}"],
+         f"{statistics.median(r[5]['short_slow'] for r in results):.2f}"],
         ["the route's own speed profile / lower bound (median; p90)",
          f"{statistics.median(profile_ratios):.2f}; {quantile(profile_ratios, 0.9):.2f}",
-         f"{statistics.median(roomy_profile_ratios):.2f}; {quantile(roomy_profile_ratios, 0.9):.2f}"],
-        ["driven with today's shaping: arrived", f"{len(arrived)} / {len(results)}",
-         f"{len(roomy_arrived)} / {len(results)}"],
+         f"{statistics.median(short_profile_ratios):.2f}; {quantile(short_profile_ratios, 0.9):.2f}"],
+        ["driven: arrived", f"{len(arrived)} / {len(results)}", f"{len(short_arrived)} / {len(results)}"],
         ["driven: median time / lower bound", f"{median_ratio:.2f}" if ratios else "n/a",
-         f"{statistics.median(roomy_ratios):.2f}" if roomy_ratios else "n/a"],
+         f"{statistics.median(short_ratios):.2f}" if short_ratios else "n/a"],
         ["driven: trips keeping every limit on every tick", f"{kept} / {len(comforts)}",
-         f"{roomy_kept} / {len(roomy_runs)}"],
-        ["driven: ticks where a safety check or hard cap overrode the limits", str(overridden), str(roomy_overridden)],
+         f"{short_kept} / {len(short_runs)}"],
+        ["driven: ticks where a safety check or hard cap overrode the limits", str(overridden), str(short_overridden)],
         ["driven: closest approach (m)", f"{min(r[2].min_clearance for r in results):.3f}",
-         f"{min(run.min_clearance for run in roomy_runs):.3f}"],
+         f"{min(run.min_clearance for run in short_runs):.3f}"],
         ["driven: entrance → lounge (s)", "n/a" if entrance is None else f"{entrance[2].time_s:.1f}",
-         "n/a" if roomy_entrance is None else f"{roomy_entrance.time_s:.1f}"],
+         "n/a" if short_entrance is None else f"{short_entrance.time_s:.1f}"],
     ]
     elapsed = time.perf_counter() - began
     rows = [
@@ -218,41 +220,38 @@ def main(argv: list[str] | None = None) -> int:
         "",
         table(["paper mode", "status", "time", "same with comfort limits"], paper_rows),
         "",
-        "What falls short, and why. (1) Trip time: the lower bound runs the whole route at cruise speed, but "
-        "the care home's routes pass doors and furniture closer than the slow-zone clearance (0.3 m; a 1.4 m "
-        "bedroom door leaves a 1.06 m chair 0.17 m each side, and shortest routes hug every jamb they turn "
-        "round), where the chair keeps to 0.3 m/s, and corners cap the speed by the yaw-rate and lateral "
-        "limits. Against the route's own speed profile (the same limits, zones and corners, the route "
-        "followed exactly) the trips take the median ratio above: the shaping itself loses little; routes "
-        "that keep more clearance where there is room gain most (the second table). (2) Entrance → lounge starts "
-        "from the entrance spot, which faces out of the front door: the chair first turns half a circle in place "
-        "(≈ 4 s), and its route runs along the hall wall and through the lounge door within the slow zone. "
-        "(3) Limits: the overridden ticks are where a safety check (clearance, L) or a hard cap (yaw rate, its "
-        "growth, lateral acceleration) cut a command the profile had not foreseen — the LbCS direction turning "
-        "faster than the yaw limits let the chair follow at its speed, where the obstacle terms of L bend it or "
-        "where the moving target rounds a route vertex (the target's direction turns at once there: a kink in the "
-        "route is a step in the yaw rate the chair is asked for); those ticks carry the largest deceleration and "
-        "jerk above.",
+        "What falls short, and why. (1) Trip time: the lower bound runs the whole shortest route at cruise "
+        "speed. A shaped chair's route keeps the slow-zone clearance + "
+        f"{ROUTE_CLEARANCE_OVER_SLOW:g} m from obstacles where the floor has room (`planner.route_keep_clear`: A* "
+        "with an inflation cost, string pulling that keeps the path's own clearance), but doors and narrow gaps "
+        "leave none: a 1.4 m bedroom door leaves a 1.06 m chair 0.17 m each side, where it keeps to the slow-zone "
+        "speed (0.3 m/s), and corners cap the speed by the yaw-rate and lateral limits. Against the route's own "
+        "speed profile (the same limits, zones and corners, the route followed exactly) the trips take the median "
+        "ratio above: the shaping itself loses little. (2) Entrance → lounge starts from the entrance spot, which "
+        "faces out of the front door: the chair first turns half a circle in place (≈ 4 s), and the lounge door "
+        "is a slow zone. (3) Limits: the overridden ticks are where a safety check (clearance, L) or a hard cap "
+        "(yaw rate, its growth, lateral acceleration) cut a command the profile had not foreseen — the LbCS "
+        "direction turning faster than the yaw limits let the chair follow at its speed, where the obstacle terms "
+        "of L bend it; those ticks carry the largest deceleration and jerk above.",
         "",
-        f"Routes that keep clear of the slow zone where there is room (`Router.route(..., keep_clear=)` = "
-        f"`planner.route_keep_clear`, the slow-zone clearance + {ROUTE_CLEARANCE_OVER_SLOW:g} m: A* with an "
-        "inflation cost, string pulling that keeps the path's own clearance), against the shortest routes the "
-        "service drives; the same chair and shaping, the same lower bound (the shortest route's length):",
+        "Shaped chairs' routes against the shortest routes they drove until 2026-12-21 (the same chair and "
+        "shaping, the target rounding corners in both; the same lower bound, the shortest route's length):",
         "",
-        table(["", "shortest routes (driven)", "clearance-keeping routes"], roomy_rows),
+        table(["", "clearance-keeping routes (driven)", "shortest routes (before)"], route_rows),
         "",
-        f"About {statistics.median(r[5]['slow'] for r in results):.0%} of a shortest route's length lies within "
-        "the slow-zone clearance, so even its own speed profile takes about twice the lower bound; routes that "
-        "keep clear cut that share. Their overridden ticks were many more (2,676 on 2026-12-20) until (a) the "
-        "profile foresaw the slow zones the chair meets where it cuts corners (it predicts the chair's path as a "
-        "point chasing the look-ahead target) and (b) the target stopped jumping: a chair cutting a corner crosses "
-        "its bisector, where the route's nearest point jumps to the next leg, and the target a look-ahead further "
-        "on jumped with it (up to 18 chair steps in one tick); progress along a route now grows by at most "
-        "`kernels.PROGRESS_RATE` (2) times the distance the chair moved. What is left is mostly the vertex kinks, "
-        "where the chair turns onto the next leg at speed (the named entrance → lounge test breaks its "
-        "deceleration limit once there on a clearance-keeping route): so the service still drives the shortest "
-        "routes. Next: round the route's corners with arcs within its clearance, so that the target's direction "
-        "turns smoothly, then drive clearance-keeping routes.",
+        f"About {statistics.median(r[5]['short_slow'] for r in results):.0%} of a shortest route's length lies "
+        "within the slow-zone clearance, so even its own speed profile takes about twice the lower bound; routes "
+        "that keep clear cut that share to the table's. Their overridden ticks were many more (2,676 on "
+        "2026-12-20) until (a) the profile foresaw the slow zones the chair meets where it cuts corners (it "
+        "predicts the chair's path as a point chasing the look-ahead target), (b) the target stopped jumping — a "
+        "chair cutting a corner crosses its bisector, where the route's nearest point jumps to the next leg, and "
+        "the target a look-ahead further on jumped with it (up to 18 chair steps in one tick); progress along a "
+        "route now grows by at most `kernels.PROGRESS_RATE` (2) times the distance the chair moved — and (c) the "
+        "target rounds the route's corners (`kernels.corner_cuts`: a quadratic Bézier over up to a look-ahead "
+        "either side of a vertex, keeping the legs' clearance but 0.05 m) instead of turning on the spot, where "
+        "its direction, and the LbCS direction with it, turned at once: a step in the yaw rate asked of the "
+        "chair. On shortest routes, which hug what they turn round, rounding cuts towards the obstacle and leaves "
+        "more overrides than it removes (the right-hand column); on clearance-keeping ones, fewer.",
         "",
         *(["Trips that did not arrive:", "", *[f"- {line}" for line in failures], ""] if failures else []),
         *(["Trips that broke a limit somewhere (most overridden ticks first):", "",

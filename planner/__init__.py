@@ -3,6 +3,7 @@ kinematics, and simulation. Pure mathematics: numpy and numba, no I/O outside th
 
 from planner.fleet import Fleet, FleetCommand, FleetSettings, Phase, Wait, choose_spot
 from planner.fleet_sim import FleetChairResult, FleetResult, simulate_fleet
+from planner.following import route_keep_clear
 from planner.model import ChairGeometry, ComfortLimits, Gains, InvalidParameter, Scene
 from planner.routing import NoRoute, Route, Router, RouterCache
 from planner.simulation import (
@@ -56,6 +57,7 @@ __all__ = [
     "default_max_time",
     "default_tolerance",
     "normalize_angle",
+    "route_keep_clear",
     "simulate",
     "simulate_batch",
     "simulate_fleet",

@@ -44,7 +44,7 @@ from enum import StrEnum
 import numpy as np
 
 from planner import kernels
-from planner.following import polyline, route_zones
+from planner.following import polyline, route_keep_clear, route_zones
 from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
 from planner.routing import MARGINS, NoRoute, Router
 from planner.simulation import (
@@ -214,6 +214,7 @@ class _Trip:
     follow_of: np.ndarray | None = None
     follow_path: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
     follow_cum: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    follow_cuts: np.ndarray = field(default_factory=lambda: np.zeros(1))  # its rounded corners (kernels.corner_cuts)
     follow_zones: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     follow_s: float = 0.0
     follow_xy: tuple[float, float] = (0.0, 0.0)  # where the chair was when follow_s was last updated
@@ -767,6 +768,8 @@ class Fleet:
             trip.follow_of = trip.targets
             trip.follow_base = min(trip.wp, end)
             trip.follow_path, trip.follow_cum = polyline((x, y), trip.targets[trip.follow_base:])
+            trip.follow_cuts = kernels.corner_cuts(trip.follow_path, trip.follow_cum,
+                                                   member.params[kernels.P_LOOKAHEAD], ob.ox, ob.oy, ob.R, ob.walls)
             comfort = member.geometry.comfort
             assert comfort is not None
             zones = route_zones(trip.follow_path, trip.follow_cum, comfort, ob.ox, ob.oy, ob.R, ob.walls)
@@ -785,8 +788,8 @@ class Fleet:
         trip.follow_xy = (x, y)
         trip.follow_s = float(kernels.progress_on_path(x, y, path, cum, trip.follow_s, 2.0 + lookahead,
                                                        kernels.PROGRESS_RATE * moved))
-        a, b, s_target, segment = kernels.carrot(x, y, path, cum, trip.follow_s, lookahead, *ob.args(),
-                                                 trip.follow_target)
+        a, b, s_target, segment = kernels.carrot(x, y, path, cum, trip.follow_cuts, trip.follow_s, lookahead,
+                                                 *ob.args(), trip.follow_target)
         trip.follow_target = float(s_target)
         trip.wp = min(trip.follow_base + int(segment), end)
         total = float(cum[-1])
@@ -1602,7 +1605,11 @@ class Fleet:
         if extra.shape[0]:
             gaps = np.hypot(extra[:, 0] - start[0], extra[:, 1] - start[1]) - extra[:, 2] - member.radius
             extra = extra[gaps > 0.06 * member.radius]
-        route = self.router(member.radius).route(start, goal, extra=extra if extra.shape[0] else None)
+        # A shaped chair's route keeps clear of the slow zone where there is room — but not one round other
+        # chairs: such a detour is brief, among chairs that must pass one another.
+        keep_clear = route_keep_clear(member.geometry.comfort) if member.shaping and not extra.shape[0] else 0.0
+        route = self.router(member.radius).route(start, goal, extra=extra if extra.shape[0] else None,
+                                                 keep_clear=keep_clear)
         return np.ascontiguousarray(route.waypoints)
 
     def _stretches(self, member: _Member, route: np.ndarray) -> list[Stretch]:

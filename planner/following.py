@@ -29,18 +29,17 @@ SAMPLE_SPACING = 0.05
 CURVATURE_MARGIN = 1.3
 #: Step of the pursuit path's prediction, m.
 PURSUIT_STEP = 0.02
-#: The clearance routes for speed-shaped chairs would keep from obstacles where the floor has room, over the
-#: slow-zone clearance, m: the chair tracks its route within about 0.05–0.15 m of it.
+#: The clearance a speed-shaped chair's route keeps from obstacles where the floor has room, over the slow-zone
+#: clearance, m: the chair tracks its route within about 0.05–0.15 m of it.
 ROUTE_CLEARANCE_OVER_SLOW = 0.15
 
 
-def route_keep_clear(comfort: ComfortLimits) -> float:
-    """The `keep_clear` (m, planner.routing.Router.route) that keeps a chair with these comfort limits out of
-    the slow zone wherever the floor has room: half of a shortest route through the care home runs within it
-    (BENCHMARKS.md, comfort). Measured by benchmarks/bench_comfort.py; not driven yet: a route's vertices are
-    kinks, where the target's direction turns at once and a hard yaw cap cuts the speed (the next step rounds
-    them)."""
-    return comfort.slow_clearance + ROUTE_CLEARANCE_OVER_SLOW
+def route_keep_clear(comfort: ComfortLimits | None) -> float:
+    """The `keep_clear` (m, planner.routing.Router.route) of the routes a chair with these comfort limits
+    drives: with speed shaping, out of the slow zone wherever the floor has room — half of a shortest route
+    through the care home runs within it, at the slow-zone speed (BENCHMARKS.md, comfort); without, the
+    shortest route (0)."""
+    return 0.0 if comfort is None else comfort.slow_clearance + ROUTE_CLEARANCE_OVER_SLOW
 
 
 def polyline(start: tuple[float, float], targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -60,7 +59,7 @@ def corner_speed(turn: float, comfort: ComfortLimits) -> float:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _pursuit(points, cum, lookahead, step):
+def _pursuit(points, cum, cuts, lookahead, step):
     total = cum[cum.size - 1]
     n = int(4.0 * total / step) + 10
     progress = np.empty(n + 1)
@@ -70,7 +69,7 @@ def _pursuit(points, cum, lookahead, step):
     count = 1
     for _ in range(n):
         s = kernels.progress_on_path(x, y, points, cum, s, 2.0 + lookahead, kernels.PROGRESS_RATE * step)
-        a, b, _ = kernels.point_on_path(points, cum, min(total, s + lookahead))
+        a, b, _ = kernels.point_on_route(points, cum, cuts, min(total, s + lookahead))
         d = math.hypot(a - x, b - y)
         if d <= step:
             break
@@ -81,13 +80,15 @@ def _pursuit(points, cum, lookahead, step):
     return progress[:count], xy[:count]
 
 
-def pursuit_path(points: np.ndarray, cum: np.ndarray, lookahead: float,
+def pursuit_path(points: np.ndarray, cum: np.ndarray, lookahead: float, cuts: np.ndarray | None = None,
                  step: float = PURSUIT_STEP) -> tuple[np.ndarray, np.ndarray]:
     """Where a point chasing a target `lookahead` m ahead along the polyline goes (the LbCS centre point
-    driving at the carrot, obstacles aside): (route arc length of each point's progress, the points).
-    It cuts every corner, towards the obstacle the route turns round."""
-    return _pursuit(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(cum, dtype=float),
-                    float(lookahead), float(step))
+    driving at the carrot, obstacles aside), the target rounding the corners by `cuts` (kernels.corner_cuts;
+    None: sharp): (route arc length of each point's progress, the points). It cuts every corner, towards
+    the obstacle the route turns round."""
+    points = np.ascontiguousarray(points, dtype=float)
+    cuts = np.zeros(points.shape[0]) if cuts is None else np.ascontiguousarray(cuts, dtype=float)
+    return _pursuit(points, np.ascontiguousarray(cum, dtype=float), cuts, float(lookahead), float(step))
 
 
 def _narrow_rows(s: np.ndarray, narrow: np.ndarray, speed: float) -> list[tuple[float, float, float]]:
@@ -121,7 +122,9 @@ def route_zones(points: np.ndarray, cum: np.ndarray, comfort: ComfortLimits, ox:
         rows += _narrow_rows(s, gaps < comfort.slow_clearance, comfort.slow_speed)
         # And where the chair will be: aiming `lookahead` ahead, it cuts the route's corners, nearer what they
         # turn round — a slow zone met there unforeseen would be braked for beyond the limits.
-        progress, cut = pursuit_path(points, cum, lookahead)
+        cuts = kernels.corner_cuts(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(cum, dtype=float),
+                                   lookahead, ox, oy, R, walls)
+        progress, cut = pursuit_path(points, cum, lookahead, cuts)
         cut_gaps = kernels.clearances(np.ascontiguousarray(cut[:, 0]), np.ascontiguousarray(cut[:, 1]), ox, oy, R,
                                       walls)
         rows += _narrow_rows(progress, cut_gaps < comfort.slow_clearance, comfort.slow_speed)

@@ -542,15 +542,93 @@ def progress_on_path(x, y, path, cum, s_previous, window, max_advance):
 
 # How much faster than the chair moves its progress along a route may grow (catching up after a corner).
 PROGRESS_RATE = 2.0
+# The target rounds a corner over at most this share of each leg next to it, and keeps all but CUT_SLACK m of
+# the clearance the corner's two legs keep; CUT_TRIES halvings of the rounding before a corner stays sharp.
+CUT_SHARE = 0.5
+CUT_SLACK = 0.05
+CUT_TRIES = 4
+_CUT_SAMPLES = 9
 
 
 @njit(**_JIT)
-def carrot(x, y, path, cum, s_progress, lookahead, ox, oy, R, R2, beta, walls, s_before):
+def _corner_point(path, j, d, u):
+    """The point at u ∈ [0, 1] of vertex j's rounding: a quadratic Bézier from d m before the vertex to d m
+    after it, with the vertex as its control point (tangent to both legs at its ends)."""
+    l1x = path[j, 0] - path[j - 1, 0]
+    l1y = path[j, 1] - path[j - 1, 1]
+    l2x = path[j + 1, 0] - path[j, 0]
+    l2y = path[j + 1, 1] - path[j, 1]
+    n1 = math.sqrt(l1x * l1x + l1y * l1y)
+    n2 = math.sqrt(l2x * l2x + l2y * l2y)
+    t1x = path[j, 0] - d * l1x / n1
+    t1y = path[j, 1] - d * l1y / n1
+    t2x = path[j, 0] + d * l2x / n2
+    t2y = path[j, 1] + d * l2y / n2
+    w0 = (1.0 - u) * (1.0 - u)
+    w1 = 2.0 * u * (1.0 - u)
+    w2 = u * u
+    return w0 * t1x + w1 * path[j, 0] + w2 * t2x, w0 * t1y + w1 * path[j, 1] + w2 * t2y
+
+
+@njit(**_JIT)
+def corner_cuts(path, cum, reach, ox, oy, R, walls):
+    """Per vertex of the polyline `path`, the distance d (m) either side of it over which the moving target
+    rounds the corner instead of turning on the spot (0: sharp; always at the ends). A kink makes the
+    target's direction of travel, and with it the LbCS direction, turn at once: a step in the yaw rate the
+    chair is asked for. d is at most `reach` (the look-ahead) and CUT_SHARE of each leg, and the rounding
+    keeps all but CUT_SLACK of the least clearance the two legs keep over it (halved until it does)."""
+    n = path.shape[0]
+    cuts = np.zeros(n)
+    for j in range(1, n - 1):
+        l1 = cum[j] - cum[j - 1]
+        l2 = cum[j + 1] - cum[j]
+        if l1 <= 0.0 or l2 <= 0.0:
+            continue
+        d = min(reach, CUT_SHARE * l1, CUT_SHARE * l2)
+        for _ in range(CUT_TRIES):
+            own = np.inf
+            worst = np.inf
+            for k in range(_CUT_SAMPLES):
+                u = k / (_CUT_SAMPLES - 1.0)
+                # The legs' own clearance over the rounded stretch, and the rounding's.
+                if u <= 0.5:
+                    f = 1.0 - 2.0 * u
+                    px = path[j, 0] + f * d * (path[j - 1, 0] - path[j, 0]) / l1
+                    py = path[j, 1] + f * d * (path[j - 1, 1] - path[j, 1]) / l1
+                else:
+                    f = 2.0 * u - 1.0
+                    px = path[j, 0] + f * d * (path[j + 1, 0] - path[j, 0]) / l2
+                    py = path[j, 1] + f * d * (path[j + 1, 1] - path[j, 1]) / l2
+                own = min(own, clearance(px, py, ox, oy, R, walls))
+                bx, by = _corner_point(path, j, d, u)
+                worst = min(worst, clearance(bx, by, ox, oy, R, walls))
+            if worst > 0.0 and worst >= own - CUT_SLACK:
+                cuts[j] = d
+                break
+            d *= 0.5
+    return cuts
+
+
+@njit(**_JIT)
+def point_on_route(path, cum, cuts, s):
+    """`point_on_path`, with the corners rounded by `cuts` (corner_cuts): within cuts[j] of vertex j along
+    the route, the point on its rounding, at the same share of the way."""
+    a, b, i = point_on_path(path, cum, s)
+    for j in (i, i + 1):
+        if 0 < j < path.shape[0] - 1 and cuts[j] > 0.0 and abs(s - cum[j]) < cuts[j]:
+            a, b = _corner_point(path, j, cuts[j], (s - cum[j] + cuts[j]) / (2.0 * cuts[j]))
+            break
+    return a, b, i
+
+
+@njit(**_JIT)
+def carrot(x, y, path, cum, cuts, s_progress, lookahead, ox, oy, R, R2, beta, walls, s_before):
     """The target LbCS drives at while following a route: the point `lookahead` m along the route past the
     chair's progress, or nearer (in quarters) while the straight segment to it is not clear of every
     inflated obstacle — but not back behind the last tick's target `s_before` while that is in sight.
-    Moving the target smoothly along the route is what blends one leg into the next (no jump in direction
-    or speed at a waypoint). Returns (a, b, s of the target, its segment)."""
+    Moving the target smoothly along the route, round its corners (`cuts`, corner_cuts), is what blends one
+    leg into the next (no jump in direction or speed at a waypoint). Returns (a, b, s of the target, its
+    segment)."""
     total = cum[cum.size - 1]
     a, b, seg = path[0, 0], path[0, 1], 0
     s_target = s_progress
@@ -558,7 +636,7 @@ def carrot(x, y, path, cum, s_progress, lookahead, ox, oy, R, R2, beta, walls, s
         s_target = min(total, s_progress + lookahead * 0.25 * k) if k >= 0 else s_progress
         if k >= 0 and s_target < s_before:
             s_target = s_before  # try the last target before anything nearer
-        a, b, seg = point_on_path(path, cum, s_target)
+        a, b, seg = point_on_route(path, cum, cuts, s_target)
         _, _, _, w, sight = evaluate(a, b, 0.0, 0.0, 0.0, ox, oy, R, R2, beta, walls, x, y, 0.0)
         if sight > 0.0 and w > 0.0:
             break
@@ -645,8 +723,10 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
     progress = 0.0
     s_target = 0.0
     lookahead = P[P_LOOKAHEAD]
+    cuts = np.zeros(path.shape[0])
     if follow:
-        a, b, s_target, wp = carrot(x, y, path, cum, progress, lookahead, ox, oy, R, R2, beta, walls, 0.0)
+        cuts = corner_cuts(path, cum, lookahead, ox, oy, R, walls)
+        a, b, s_target, wp = carrot(x, y, path, cum, cuts, progress, lookahead, ox, oy, R, R2, beta, walls, 0.0)
     L, f, g, _, _ = evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x, y, 0.0)
     L_start = L
     trace = np.empty((1024 if record else 1, N_COLS))
@@ -699,8 +779,8 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
     while True:
         if follow:
             progress = progress_on_path(x, y, path, cum, progress, 2.0 + lookahead, PROGRESS_RATE * last_step)
-            a1, b1, s_target, seg = carrot(x, y, path, cum, progress, lookahead, ox, oy, R, R2, beta, walls,
-                                           s_target)
+            a1, b1, s_target, seg = carrot(x, y, path, cum, cuts, progress, lookahead, ox, oy, R, R2, beta,
+                                           walls, s_target)
             if a1 != a or b1 != b:
                 a, b = a1, b1
                 L, f, g, _, _ = evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x, y, 0.0)

@@ -11,7 +11,7 @@ from typing import Literal
 import numpy as np
 
 from planner import kernels
-from planner.following import polyline, route_zones
+from planner.following import polyline, route_keep_clear, route_zones
 from planner.model import ChairGeometry, ComfortLimits, Gains, InvalidParameter, Scene
 from planner.routing import NoRoute, Route, Router
 from planner.shaping import NO_ZONES
@@ -330,12 +330,12 @@ def _reason(outcome: int, mode: str, t: float, x: float, y: float, goal: Sequenc
 
 
 def _route_for(scene: Scene, chair: ChairGeometry, start: Sequence[float], goal: Sequence[float],
-               router: Router | None) -> Route:
+               router: Router | None, shaped: bool) -> Route:
     if router is None:
         router = Router(scene, chair.protective_radius)
     elif not math.isclose(router.radius, chair.protective_radius):
         raise InvalidParameter("router", "was built for another chair size")
-    return router.route(start[:2], goal)
+    return router.route(start[:2], goal, keep_clear=route_keep_clear(chair.comfort) if shaped else 0.0)
 
 
 def simulate(
@@ -375,6 +375,7 @@ def simulate(
         return _rejected(problem)
     sx, sy, sth = (float(v) for v in start)
     gx, gy = (float(v) for v in goal)
+    shaped = mode == "sampled" and chair.comfort is not None
     if waypoints is not None:
         points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
         if points.shape[0] and np.allclose(points[-1], (gx, gy)):
@@ -384,7 +385,7 @@ def simulate(
             return _rejected("waypoints: must be finite")
     elif route:
         try:
-            targets = _route_for(scene, chair, (sx, sy), (gx, gy), router).waypoints
+            targets = _route_for(scene, chair, (sx, sy), (gx, gy), router, shaped).waypoints
         except NoRoute as error:
             return _rejected(error.reason)
     else:
@@ -397,8 +398,6 @@ def simulate(
     inflated = _Inflated.of(scene, chair)
     params = parameter_vector(chair, gains)
     switch = chair.protective_radius if switch_radius is None else float(switch_radius)
-
-    shaped = mode == "sampled" and chair.comfort is not None
 
     def leg(pose: tuple[float, float, float], legs: np.ndarray, time_left: float) -> tuple:
         legs = np.ascontiguousarray(legs)
@@ -420,7 +419,7 @@ def simulate(
         # One fresh route from where the chair stopped, before giving up.
         reroutes = 1
         try:
-            fresh = _route_for(scene, chair, (x, y), (gx, gy), router).waypoints
+            fresh = _route_for(scene, chair, (x, y), (gx, gy), router, shaped).waypoints
         except NoRoute as error:
             reroute_note = f"; re-route from there failed: {error.reason}"
         else:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.following import route_keep_clear
 from planner.model import ChairGeometry, ComfortLimits, Gains, Scene
 from planner.routing import NoRoute, Router
 from planner.simulation import DEFAULT_DT, SimulationResult, Status, simulate
@@ -80,7 +81,7 @@ def tune(scene_for: Callable[[float], Scene], chair: ChairGeometry,
     unroutable = 0
     for start, goal in trips:
         try:
-            routed.append((start, goal, router.route(start[:2], goal).waypoints))
+            routed.append((start, goal, router.route(start[:2], goal, keep_clear=route_keep_clear(limits)).waypoints))
         except NoRoute:
             unroutable += 1
     settings = [Setting(a, b, c, look) for a, b, c, look in itertools.product(alphas, betas, chis, lookaheads)]

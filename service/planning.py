@@ -83,9 +83,11 @@ class RouterCache:
         protective_radius: float,
         start: tuple[float, float],
         goal: tuple[float, float],
+        keep_clear: float = 0.0,
     ) -> Route:
-        """Waypoints (the goal last) from ``start`` to ``goal``; raises ``planner.NoRoute`` with the reason."""
-        return self.router(plan, scene, protective_radius).route(start, goal)
+        """Waypoints (the goal last) from ``start`` to ``goal``, keeping ``keep_clear`` m from obstacles where
+        the floor has room (``planner.route_keep_clear``); raises ``planner.NoRoute`` with the reason."""
+        return self.router(plan, scene, protective_radius).route(start, goal, keep_clear=keep_clear)
 
 
 def plan_key(plan: FloorPlan) -> str:

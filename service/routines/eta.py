@@ -29,7 +29,17 @@ import numpy as np
 
 from floorplans import FloorPlan, FloorPlanError
 from floorplans.planning import plan_gains, plan_scene
-from planner import ChairGeometry, Gains, NoRoute, Scene, SimulationResult, Status, default_max_time, simulate
+from planner import (
+    ChairGeometry,
+    Gains,
+    NoRoute,
+    Scene,
+    SimulationResult,
+    Status,
+    default_max_time,
+    route_keep_clear,
+    simulate,
+)
 from service.chairs.models import ChairRecord
 from service.floorplans.models import FloorPlanRecord
 from service.lru import LruCache
@@ -144,7 +154,9 @@ class EtaEstimator:
         waypoints = np.empty((0, 2))  # ROUTING off: the paper's controller straight at the destination
         if self.settings.routing:
             try:
-                route = self.routers.route(plan, scene, size.protective_radius, (start[0], start[1]), (goal.x, goal.y))
+                # The route the live trip drives (planner.Fleet routes a shaped chair clear of the slow zone).
+                route = self.routers.route(plan, scene, size.protective_radius, (start[0], start[1]), (goal.x, goal.y),
+                                           keep_clear=route_keep_clear(geometry.comfort))
             except NoRoute as no_route:
                 return EtaEstimate(None, f"no route from the chair's pose: {no_route.reason}", key)
             waypoints = route.waypoints[:-1]  # the goal is passed on its own

@@ -354,3 +354,47 @@ def test_progress_along_a_route_grows_by_at_most_the_advance_allowed() -> None:
     assert kernels.progress_on_path(x, y, path, cum, 1.6, 3.0, np.inf) == pytest.approx(2.5)
     assert kernels.progress_on_path(x, y, path, cum, 1.6, 3.0, 0.1) == pytest.approx(1.7)
     assert kernels.progress_on_path(x, y, path, cum, 1.6, 3.0, 0.0) == pytest.approx(1.6)
+
+
+def test_the_target_rounds_a_corner_smoothly_and_keeps_the_legs_clearance() -> None:
+    from planner import kernels
+
+    path = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]])
+    cum = np.array([0.0, 3.0, 6.0])
+    nothing = (np.empty(0), np.empty(0), np.empty(0), np.empty((0, kernels.N_WALL_COLS)))
+    cuts = kernels.corner_cuts(path, cum, 0.8, *nothing)
+    assert cuts.tolist() == [0.0, 0.8, 0.0]  # the look-ahead either side; the ends stay as they are
+    s = np.linspace(0.0, 6.0, 6001)
+    points = np.array([kernels.point_on_route(path, cum, cuts, v)[:2] for v in s])
+    steps = np.diff(points, axis=0)
+    heading = np.unwrap(np.arctan2(steps[:, 1], steps[:, 0]))
+    assert np.abs(np.diff(heading)).max() < math.radians(0.5)  # no kink: the direction turns a little per mm
+    assert heading[-1] - heading[0] == pytest.approx(math.pi / 2)
+    np.testing.assert_allclose(points[s <= 2.2], np.column_stack([s[s <= 2.2], np.zeros((s <= 2.2).sum())]), atol=1e-12)
+    # A post inside the corner: the rounding shrinks (or goes) so as to keep the legs' clearance but CUT_SLACK.
+    ox, oy, R = np.array([2.6]), np.array([0.45]), np.array([0.3])
+    walls = np.empty((0, kernels.N_WALL_COLS))
+    tight = kernels.corner_cuts(path, cum, 0.8, ox, oy, R, walls)
+    assert tight[1] < 0.8
+    near = np.array([kernels.point_on_route(path, cum, tight, v)[:2] for v in np.linspace(2.0, 4.0, 201)])
+    legs = np.array([kernels.point_on_path(path, cum, v)[:2] for v in np.linspace(2.0, 4.0, 201)])
+    assert (kernels.clearances(near[:, 0].copy(), near[:, 1].copy(), ox, oy, R, walls).min()
+            >= kernels.clearances(legs[:, 0].copy(), legs[:, 1].copy(), ox, oy, R, walls).min() - kernels.CUT_SLACK)
+
+
+def test_a_shaped_chair_drives_a_route_clear_of_the_slow_zone_where_there_is_room() -> None:
+    from planner import Router, route_keep_clear
+
+    plan, scene, gains, chair = _care_home()
+    lounge = plan.destination("lounge")
+    router = Router(scene, chair.protective_radius)
+    start, goal = (16.5, 1.6, math.pi / 2), (lounge.x, lounge.y)
+    shaped = simulate(scene, chair, gains, start, goal, route=True, router=router, dt=0.05, record=False)
+    plain = simulate(scene, dataclasses.replace(chair, comfort=None), gains, start, goal, route=True, router=router,
+                     dt=0.05, record=False)
+    keep = route_keep_clear(chair.comfort)
+    assert keep == pytest.approx(chair.comfort.slow_clearance + 0.15)
+    np.testing.assert_array_equal(shaped.waypoints, router.route(start[:2], goal, keep_clear=keep).waypoints)
+    np.testing.assert_array_equal(plain.waypoints, router.route(start[:2], goal).waypoints)
+    assert not np.array_equal(shaped.waypoints, plain.waypoints)
+    assert shaped.status is Status.ARRIVED and shaped.min_clearance > 0.0
