@@ -200,8 +200,10 @@ def test_kill_9_of_the_floors_owner_the_other_takes_the_floor_within_the_lease(c
 
 def test_sigterm_hands_the_floor_over_without_interrupting_queued_trips(cluster: Cluster) -> None:
     # One chair at a time on the first process: the second trip waits (queued, its chair never moved).
-    # Slow chairs on the first process, so that the moving one is still moving when it is told to stop.
-    first = cluster.start("first", WHEELCHAIR_NAV_MAX_DRIVING_CHAIRS="1", WHEELCHAIR_NAV_TIME_SCALE="2")
+    # Slow chairs in real time on the first process, so that the moving one is still moving when it is told to
+    # stop: the second process's start is in between (at time scale 2 the trip once ended first, CI on a loaded
+    # machine, 2026-12-21).
+    first = cluster.start("first", WHEELCHAIR_NAV_MAX_DRIVING_CHAIRS="1", WHEELCHAIR_NAV_TIME_SCALE="1")
     with httpx.Client(base_url=first.url, timeout=10.0) as one:
         plan_id, chairs = _setup(one, comfort={"cruise_speed": 0.25, "slow_speed": 0.2})
         moving = _send(one, chairs[0])
