@@ -21,7 +21,7 @@ from floorplans import FloorPlan, load_plan
 from floorplans.generate_care_home import STORE_POINTS
 from floorplans.generate_paper_examples import CHECK_HEADINGS
 from floorplans.planning import plan_chair, plan_gains, plan_scene
-from planner import ChairGeometry, Gains, Router, Scene, simulate
+from planner import ChairGeometry, Gains, Router, Scene, route_keep_clear, simulate
 
 
 def planner_inputs(plan: FloorPlan) -> tuple[Scene, ChairGeometry, Gains]:
@@ -82,8 +82,10 @@ def test_care_home_destination_is_reachable_with_routing(care_home: CareHome, st
     assert result.status == "arrived", result.reason
     assert result.min_clearance > 0
     assert math.hypot(result.final_pose[0] - goal.x, result.final_pose[1] - goal.y) < 0.05
-    # The chair follows its route: no long detours around the waypoints.
-    route = care_home.router.route((start.x, start.y), (goal.x, goal.y))
+    # The chair follows its route — for a speed-shaped chair, the one clear of the slow zone — with no long
+    # detours around the waypoints.
+    keep_clear = route_keep_clear(care_home.chair.comfort)
+    route = care_home.router.route((start.x, start.y), (goal.x, goal.y), keep_clear=keep_clear)
     assert result.path_length < 1.15 * route.length
 
 
