@@ -1142,11 +1142,14 @@ class Fleet:
             if near_ok:
                 return float(near[0]), float(near[1])
         router = self.router(member.radius)
+        # Only where it can drive to, past the chairs standing still (the one it makes way for included).
+        standing = self.others_as_disks(member.id, only_parked=True)
+        here = (member.pose[0], member.pose[1])
         found = refuge(router, self.passages(member.radius), (float(near[0]), float(near[1])), avoid, keep + 0.1,
-                       statics)
+                       statics, reach_from=here, blocking=standing)
         if found is None:
-            found = refuge(router, self.passages(member.radius), (member.pose[0], member.pose[1]), avoid,
-                           keep + 0.1, statics)
+            found = refuge(router, self.passages(member.radius), here, avoid, keep + 0.1, statics,
+                           reach_from=here, blocking=standing)
         if found is None:
             return member.pose[0], member.pose[1]
         return found

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from planner.model import Scene
-from planner.routing import MARGINS, Router
+from planner.routing import _NEIGHBOURS, MARGINS, Router, _components, _stamp_disks
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
@@ -351,11 +351,14 @@ class Claims:
 
 
 def refuge(router: Router, passages: PassageMap | None, near: Sequence[float], avoid: Sequence[np.ndarray],
-           keep_away: float, others: np.ndarray, search_radius: float = 4.0) -> tuple[float, float] | None:
+           keep_away: float, others: np.ndarray, search_radius: float = 4.0, reach_from: Sequence[float] | None = None,
+           blocking: np.ndarray | None = None) -> tuple[float, float] | None:
     """A place to wait near `near` that is out of the way: drivable with room to spare, not narrow, at
     least `keep_away` from every polyline in `avoid` (the routes of the chairs waited for) and clear of
-    the chairs in `others` (rows x, y, radius; their radius plus ours plus a margin). The nearest such
-    grid point to `near`, or None."""
+    the chairs in `others` (rows x, y, radius; their radius plus ours plus a margin). With `reach_from`
+    (where the chair stands), only places it can drive to from there past the chairs in `blocking` (rows
+    x, y, radius; default `others`): the nearest place as the crow flies may lie behind a wall, through a
+    door that the very chair being made way for stands in. The nearest such grid point to `near`, or None."""
     radius = router.radius
     grid = passages.grid if passages is not None else router.grid  # one consistent grid throughout
     step = max(grid.cell, 0.1)
@@ -377,10 +380,32 @@ def refuge(router: Router, passages: PassageMap | None, near: Sequence[float], a
         ok &= _distance_to_polyline(candidates, line) >= keep_away
     for x, y, r in others:
         ok &= np.hypot(candidates[:, 0] - x, candidates[:, 1] - y) >= r + radius + 0.2
+    if reach_from is not None and ok.any():
+        ok &= _reachable(grid, radius, reach_from, others if blocking is None else blocking)[j, i]
     if not ok.any():
         return None
     best = int(np.argmin(np.where(ok, distance, np.inf)))
     return float(candidates[best, 0]), float(candidates[best, 1])
+
+
+def _reachable(grid, radius: float, start: Sequence[float], blocking: np.ndarray) -> np.ndarray:
+    """Cells of `grid` a chair of `radius` standing at `start` can drive to, past the disks in `blocking`
+    (rows x, y, radius) and with the routing's least margin (one flood fill of the grid)."""
+    field = grid.field.copy()
+    blocking = np.asarray(blocking, dtype=float).reshape(-1, 3)
+    if blocking.shape[0]:
+        _stamp_disks(field, grid.x0, grid.y0, grid.cell, np.ascontiguousarray(blocking[:, 0]),
+                     np.ascontiguousarray(blocking[:, 1]), np.ascontiguousarray(blocking[:, 2]), 2.0 * radius)
+    labels = _components(field > radius * (1.0 + MARGINS[-1]), _NEIGHBOURS)
+    j0, i0 = grid.cell_of(float(start[0]), float(start[1]))
+    # The chair may stand nearer an obstacle than the margin (it got there driving): the group of a free
+    # cell next to it, as Router.unreachable does.
+    for dj in (0, -1, 1, -2, 2):
+        for di in (0, -1, 1, -2, 2):
+            jj, ii = j0 + dj, i0 + di
+            if 0 <= jj < grid.ny and 0 <= ii < grid.nx and labels[jj, ii] >= 0:
+                return labels == labels[jj, ii]
+    return np.zeros(labels.shape, dtype=bool)
 
 
 def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from planner import (
     choose_spot,
     simulate_fleet,
 )
+from planner.traffic import _distance_to_polyline, refuge
 
 CARE_HOME = load_plan("care_home")
 CARE_GAINS = plan_gains(CARE_HOME)
@@ -261,6 +262,49 @@ def test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the
     # 3 finds its way out when asked, and chair 1 need not give up its right of way as it had to before.
     reasons = [w.reason for w in result.chairs[1].waits]
     assert any("making way for chair 3" in r or "waiting for chair 3" in r for r in reasons), reasons
+
+
+def test_a_chair_making_way_by_a_door_goes_to_a_place_it_can_reach() -> None:
+    # Hypothesis's example (2026-12-21): a wall at x = 6 with a door at y 3.14-4.54. Chair 3 parks at its goal
+    # by the door's east side; chair 0, coming east through the door, meets chair 1 beside its goal north of
+    # chair 3 and asks it to make way. The nearest refuge as the crow flies lay west of the wall, through the
+    # door chair 0 stood in: chair 1 could not drive there, held where it was, and both waited 60 s until
+    # the wait limit ended both trips. A refuge is now one the chair can reach past the chairs standing still.
+    walls = room(12.0, 6.0, [[6.0, 0.0, 6.0, 3.14, 0.12, 0.01], [6.0, 4.54, 6.0, 6.0, 0.12, 0.01]])
+    scene = Scene.from_arrays([], [], [], [0.01], walls=walls)
+    small = ChairGeometry(wheelbase=0.5, wheel_radius=0.15, eta=0.25, max_wheel_speed=5.0)
+    trips = [((4.7, 2.1), (11.2, 0.8)), ((9.9, 2.1), (7.3, 4.7)), ((3.4, 4.7), (0.8, 0.8)),
+             ((9.9, 3.4), (7.3, 3.4)), ((4.7, 0.8), (0.8, 2.1)), ((11.2, 4.7), (11.2, 3.4))]
+    rows = [(CHAIR if k == 0 else small, (*start, 0.0), goal) for k, (start, goal) in enumerate(trips)]
+    result = run_named(scene, rows, headings=[None, 0.0, None, None, None, None],
+                       settings=FleetSettings(traffic_wait_s=60.0), max_time=400.0)
+    assert waiting_cycle_at_timeouts(result) == []
+    assert [run.status for run in result.chairs] == [Status.ARRIVED] * 6, [run.reason for run in result.chairs]
+    making_way = [w for w in result.chairs[1].waits if w.reason == "making way for chair 0"]
+    assert making_way, [w.reason for w in result.chairs[1].waits]
+    # It made way east of the wall, the side it stood on, and its wait ended before any wait limit.
+    rows1 = result.chairs[1].trace
+    during = rows1[(rows1[:, 0] >= making_way[0].start_s) & (rows1[:, 0] <= making_way[0].end_s)]
+    assert (during[:, 1] > 6.0).all()
+    assert making_way[0].end_s - making_way[0].start_s < 60.0
+
+
+def test_a_refuge_is_one_the_chair_can_reach_past_the_chairs_standing_still() -> None:
+    # The scene above at the moment chair 1 was asked to make way: chair 0 in the door, chair 3 parked.
+    walls = room(12.0, 6.0, [[6.0, 0.0, 6.0, 3.14, 0.12, 0.01], [6.0, 4.54, 6.0, 6.0, 0.12, 0.01]])
+    fleet = Fleet(Scene.from_arrays([], [], [], [0.01], walls=walls), Gains())
+    radius = 0.4717
+    standing = np.array([[6.2, 3.78, 0.53], [7.3, 3.4, radius]])
+    line = np.array([[6.2, 3.78], [6.8, 4.37], [7.31, 4.47], [7.78, 4.39], [8.58, 3.68], [9.89, 2.24], [11.2, 0.8]])
+    here = (6.84, 4.76)
+    args = (fleet.router(radius), fleet.passages(radius), here, [line], 1.2, standing)
+    crow_flies = refuge(*args)
+    reachable = refuge(*args, reach_from=here, blocking=standing)
+    assert crow_flies is not None and crow_flies[0] < 6.0, crow_flies  # behind the wall: what went wrong
+    assert reachable is not None and reachable[0] > 6.0, reachable
+    assert _distance_to_polyline(np.array([reachable]), line)[0] >= 1.2
+    route = fleet.router(radius).route(here, reachable, extra=standing)  # drivable past both chairs
+    assert route.waypoints.shape[0] >= 1
 
 
 def test_head_on_in_the_open_the_chairs_pass_each_other() -> None:
