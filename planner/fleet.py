@@ -772,7 +772,8 @@ class Fleet:
                                                    member.params[kernels.P_LOOKAHEAD], ob.ox, ob.oy, ob.R, ob.walls)
             comfort = member.geometry.comfort
             assert comfort is not None
-            zones = route_zones(trip.follow_path, trip.follow_cum, comfort, ob.ox, ob.oy, ob.R, ob.walls)
+            zones = route_zones(trip.follow_path, trip.follow_cum, comfort, ob.ox, ob.oy, ob.R, ob.walls,
+                                cuts=trip.follow_cuts)  # params' look-ahead is comfort.lookahead
             total = float(trip.follow_cum[-1])
             # The leg's end is a stop: the zones measure from its end backwards (s = −distance left).
             trip.follow_zones = np.ascontiguousarray(np.vstack([
@@ -1203,9 +1204,11 @@ class Fleet:
             if other is None or other.trip is None or other.trip.phase is Phase.DONE:
                 self._replan(member, note=None)
                 return
-            if self._holds_up_claim_of(member, other):
-                # Stepped aside yet still holding a passage the chair it makes way for now waits to enter:
-                # each would wait for the other for good. It lets go (and claims again when it drives on).
+            if self._holds_up_a_claim(member):
+                # Stepped aside yet still holding a passage another chair now waits to enter: the chair it makes
+                # way for (each would wait for the other for good), or one that chair waits for in turn (a ring:
+                # harness seed 541, 3 waiting for 6 waiting for 4's passage, 4 making way for 3). It lets go, and
+                # claims again when it drives on.
                 self._release_claims(member)
             if other.trip.phase is Phase.WAITING and other.trip.waiting_chair == member.id:
                 return  # it still waits for this chair to be out of its way
@@ -1228,6 +1231,10 @@ class Fleet:
         self.claims.release_chair(member.id)
         trip.claim = None
         trip.held = []
+
+    def _holds_up_a_claim(self, member: _Member) -> bool:
+        """Whether any other chair waits for a stretch that a claim of `member`'s keeps it out of."""
+        return any(self._holds_up_claim_of(member, other) for other in self._members.values() if other is not member)
 
     def _holds_up_claim_of(self, member: _Member, other: _Member) -> bool:
         """Whether `other` waits for a stretch that a claim of `member`'s keeps it out of."""
@@ -1397,10 +1404,10 @@ class Fleet:
         if other is None or other.trip is None or other.trip.phase is Phase.DONE:
             return
         line = self._remaining_line(other)
-        # If the other waits for a passage this chair holds, this chair gives it up: it will not drive it until
+        # If a chair waits for a passage this chair holds, this chair gives it up: it will not drive it until
         # the other has passed (and claims it again then); held by a chair waiting in a refuge, it would keep
-        # the other out for good — each waiting for the other.
-        if self._holds_up_claim_of(member, other):
+        # the other out for good — each waiting for the other, directly or round a ring of chairs.
+        if self._holds_up_a_claim(member):
             self._release_claims(member)
         if trip.making_way_for != other.id or math.dist(trip.making_way_xy, member.pose[:2]) > member.radius:
             trip.making_way_for, trip.making_way_since = other.id, self.now
@@ -1608,9 +1615,9 @@ class Fleet:
         if extra.shape[0]:
             gaps = np.hypot(extra[:, 0] - start[0], extra[:, 1] - start[1]) - extra[:, 2] - member.radius
             extra = extra[gaps > 0.06 * member.radius]
-        # A shaped chair's route keeps clear of the slow zone where there is room — but not one round other
-        # chairs: such a detour is brief, among chairs that must pass one another.
-        keep_clear = route_keep_clear(member.geometry.comfort) if member.shaping and not extra.shape[0] else 0.0
+        # A shaped chair's route keeps clear of the slow zone where there is room, round standing chairs too
+        # (a soft cost: where there is no room it passes as near as the margins allow).
+        keep_clear = route_keep_clear(member.geometry.comfort) if member.shaping else 0.0
         route = self.router(member.radius).route(start, goal, extra=extra if extra.shape[0] else None,
                                                  keep_clear=keep_clear)
         return np.ascontiguousarray(route.waypoints)

@@ -99,9 +99,10 @@ def _narrow_rows(s: np.ndarray, narrow: np.ndarray, speed: float) -> list[tuple[
 
 
 def route_zones(points: np.ndarray, cum: np.ndarray, comfort: ComfortLimits, ox: np.ndarray, oy: np.ndarray,
-                R: np.ndarray, walls: np.ndarray) -> np.ndarray:
+                R: np.ndarray, walls: np.ndarray, cuts: np.ndarray | None = None) -> np.ndarray:
     """Speed-limit zones (s_from, s_to, v_max) along the polyline `points` for a chair whose inflated
-    obstacles are (ox, oy, R, walls) in the kernels' layout."""
+    obstacles are (ox, oy, R, walls) in the kernels' layout; `cuts`: the polyline's rounded corners if the
+    caller has them (kernels.corner_cuts with the comfort look-ahead), else they are computed here."""
     rows: list[tuple[float, float, float]] = []
     lookahead = comfort.lookahead
     for i in range(1, points.shape[0] - 1):
@@ -122,8 +123,9 @@ def route_zones(points: np.ndarray, cum: np.ndarray, comfort: ComfortLimits, ox:
         rows += _narrow_rows(s, gaps < comfort.slow_clearance, comfort.slow_speed)
         # And where the chair will be: aiming `lookahead` ahead, it cuts the route's corners, nearer what they
         # turn round — a slow zone met there unforeseen would be braked for beyond the limits.
-        cuts = kernels.corner_cuts(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(cum, dtype=float),
-                                   lookahead, ox, oy, R, walls)
+        if cuts is None:
+            cuts = kernels.corner_cuts(np.ascontiguousarray(points, dtype=float),
+                                       np.ascontiguousarray(cum, dtype=float), lookahead, ox, oy, R, walls)
         progress, cut = pursuit_path(points, cum, lookahead, cuts)
         cut_gaps = kernels.clearances(np.ascontiguousarray(cut[:, 0]), np.ascontiguousarray(cut[:, 1]), ox, oy, R,
                                       walls)

@@ -412,10 +412,13 @@ class Router:
         while i < len(points) - 1:
             # own[k]: the path's least clearance from point i to i + k
             own = np.minimum.accumulate(gaps[i:]) if keep_clear > 0.0 and gaps is not None else None
+            # A start nearer an obstacle than `needed` (and the cells it escapes by, `_escape`) may leave on a
+            # chord that gets no nearer than it stands.
+            here = min(needed, self._sight(points[i], points[i], extra))
             j = len(points) - 1
             while j > i + 1:
-                floor = needed if own is None else max(
-                    needed, self.radius + min(keep_clear, float(own[j - i])) - SHORTCUT_SLACK)
+                floor = here if own is None else max(
+                    here, self.radius + min(keep_clear, float(own[j - i])) - SHORTCUT_SLACK)
                 if self._sight(points[i], points[j], extra) >= floor:
                     break
                 j -= 1
@@ -467,12 +470,16 @@ class Router:
             field = _stamp_disks(grid.field.copy(), grid.x0, grid.y0, grid.cell, extra[:, 0], extra[:, 1],
                                  extra[:, 2], CLEARANCE_CAP_RADII * self.radius)
         cost = _clearance_cost(field, self.radius, keep_clear)
+        escape = self._escape(field, sj, si)
         found: list[tuple[float, list[tuple[float, float]], float]] = []
         for fraction in reversed(MARGINS):  # tightest first: it is the shortest
             margin = fraction * self.radius
             # Between two neighbouring free centres the clearance dips by at most 0.71 cell (the field is
             # 1-Lipschitz); the margin, at least a cell, absorbs that, so the chair's disk stays clear.
             free = field > self.radius + margin
+            if escape is not None:
+                j0, i0, mask = escape
+                free[j0:j0 + mask.shape[0], i0:i0 + mask.shape[1]] |= mask
             cells = _astar(free, cost, sj, si, gj, gi, _NEIGHBOURS)
             if cells.shape[0] == 0:
                 break
@@ -491,6 +498,24 @@ class Router:
             raise NoRoute(self._why_not(sj, si, gj, gi, field))  # same grid: field is grid.field or its copy
         _, kept, margin = found[-1]
         return self._made(kept[1:], start_xy, margin, extra)
+
+    def _escape(self, field: np.ndarray, sj: int, si: int) -> tuple[int, int, np.ndarray] | None:
+        """Cells a chair standing at cell (sj, si) nearer an obstacle than the tightest margin may leave
+        through: within MARGINS[0] r_w of it and at least as clear as where it stands, so it gets no nearer
+        to anything (A* counts only the start itself as free, and from such a place every neighbour may be
+        blocked: a chair that driving left 7 mm nearer a hall wall than the margin waited there for good).
+        Returns (j0, i0, mask) of a window of the grid, or None when the start is clear of the margin."""
+        start_field = float(field[sj, si])
+        if start_field > self.radius * (1.0 + MARGINS[-1]) or start_field <= 0.0:
+            return None
+        cell = self.grid.cell
+        reach = MARGINS[0] * self.radius
+        k = int(reach / cell) + 1
+        j0, j1 = max(0, sj - k), min(field.shape[0], sj + k + 1)
+        i0, i1 = max(0, si - k), min(field.shape[1], si + k + 1)
+        dj, di = np.meshgrid(np.arange(j0, j1) - sj, np.arange(i0, i1) - si, indexing="ij")
+        mask = (np.hypot(dj, di) * cell <= reach) & (field[j0:j1, i0:i1] >= start_field)
+        return j0, i0, mask
 
     def _made(self, waypoints: list[tuple[float, float]], start: tuple[float, float], margin: float,
               extra: np.ndarray | None = None) -> Route:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -300,3 +301,29 @@ def test_comfort_ramp_limits_speeding_up_but_never_slowing_down() -> None:
     assert speed[0] <= 2.0 * 0.05 + 1e-12  # from rest
     assert np.all(np.diff(speed)[:-1] <= 2.0 * 0.05 + 1e-9)
     assert np.all(trace.L_dot <= 0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(gap=st.floats(0.001, 0.025), along=st.floats(1.5, 8.5), keep_clear=st.sampled_from([0.0, 0.45]))
+def test_a_chair_left_nearer_a_wall_than_the_margins_gets_a_route_that_takes_it_no_nearer(
+        gap: float, along: float, keep_clear: float) -> None:
+    # Harness seed 348 (2026-12-21): driving left a chair 7 mm from its protective disk touching the hall wall,
+    # nearer than the router's tightest margin (5 % of r_w). A* counts the start itself as free but no cell round
+    # it, so every route from there failed ("no gap wide enough"), and the chair waited at the wall for good.
+    t = 0.2
+    walls = [[0, 0, 10, 0, t, 0.01], [10, 0, 10, 6, t, 0.01], [10, 6, 0, 6, t, 0.01], [0, 6, 0, 0, t, 0.01]]
+    scene = Scene.from_arrays([], [], [], [0.01], walls=walls)
+    r = CHAIR.protective_radius
+    low, high = 0.0, 2.0  # the start's y where its disk's gap to the wall y = 0 is `gap`
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if scene.min_clearance(along, mid, r) < gap else (low, mid)
+    start = (along, high)
+    router = Router(scene, r)
+    route = router.route(start, (5.0, 4.0), keep_clear=keep_clear)
+    points = [start, *map(tuple, route.waypoints)]
+    stands = router.sight(start, start)
+    assert stands < r * (1.0 + routing.MARGINS[-1])  # the case: nearer the wall than the tightest margin
+    assert router.sight(points[0], points[1]) >= stands - 1e-9  # it leaves getting no nearer
+    for a, b in itertools.pairwise(points[1:]):
+        assert router.sight(a, b) > r  # and drives on clear of its protective disk
