@@ -93,6 +93,10 @@ def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: 
     # pushed against the jamb, wedged between it and the other chair with no command the safety checks would
     # let it drive — "driving" for good. They go through in single file now.
     (558, 50.0, 1.0),
+    # With clearance-keeping routes round standing chairs (2026-12-21): seed 541 ringed, chair 4 making way for
+    # 3 kept its claim on the dining door's passage while 6, whom 3 waited for, waited for it; seed 348 left a
+    # chair 7 mm nearer the hall wall than the router's tightest margin, and no route left from there.
+    (348, 20.0, 1.0),
 ])
 def test_eight_chairs_sent_apart_on_a_late_control_loop_all_reach_their_dining_spots(
         seed: int, stagger_s: float, late_factor: float) -> None:
