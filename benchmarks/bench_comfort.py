@@ -229,10 +229,13 @@ def main(argv: list[str] | None = None) -> int:
         "speed profile (the same limits, zones and corners, the route followed exactly) the trips take the median "
         "ratio above: the shaping itself loses little. (2) Entrance → lounge starts from the entrance spot, which "
         "faces out of the front door: the chair first turns half a circle in place (≈ 4 s), and the lounge door "
-        "is a slow zone. (3) Limits: the overridden ticks are where a safety check (clearance, L) or a hard cap "
-        "(yaw rate, its growth, lateral acceleration) cut a command the profile had not foreseen — the LbCS "
-        "direction turning faster than the yaw limits let the chair follow at its speed, where the obstacle terms "
-        "of L bend it; those ticks carry the largest deceleration and jerk above.",
+        "is a slow zone. (3) Limits: a tick counts as overridden where a safety check (clearance, L) or a hard cap "
+        "(yaw rate, its growth, lateral acceleration, wheel speeds) cut the profile's speed, or where the profile "
+        "found no acceleration that keeps every limit from then on. Until 2026-12-21 the profile took the cap "
+        "from the yaw rate's allowed growth this tick as one to stay under from then on; accelerating out of a "
+        "corner's slow stretch, that cap (rising by P_YAW_ACC·dt / curvature a tick) came within what easing off "
+        "at the jerk limit overshoots, and the tick was counted (24, one a trip, while its command kept every "
+        "limit). It is now a cap of the tick alone.",
         "",
         "Shaped chairs' routes against the shortest routes they drove until 2026-12-21 (the same chair and "
         "shaping, the target rounding corners in both; the same lower bound, the shortest route's length):",

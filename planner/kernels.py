@@ -305,17 +305,21 @@ def shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap):
     wheel = max(abs(v_right) / P[P_VRMAX], abs(v_left) / P[P_VLMAX])
     hard = u0 / wheel * (1.0 - 1e-12) if wheel > 0.0 else np.inf  # rounding must not cross the limit
     turn = abs(omega)
+    growth = np.inf
     if turn > 0.0:
-        yaw_cap = min(P[P_YAW], abs(motion[M_YAW]) + P[P_YAW_ACC] * dt)
-        hard = min(hard, u0 * yaw_cap / turn, math.sqrt(P[P_LAT] * u0 / turn))
+        hard = min(hard, u0 * P[P_YAW] / turn, math.sqrt(P[P_LAT] * u0 / turn))
+        # The yaw rate's growth this tick: a cap of this tick alone (it rises by P_YAW_ACC·dt/curvature a
+        # tick as the yaw rate grows), so the profile is not asked to stay under it from now on — easing off
+        # to under it at the jerk limit would often be impossible, and needless.
+        growth = u0 * (abs(motion[M_YAW]) + P[P_YAW_ACC] * dt) / turn
     cap = min(hard, P[P_CRUISE])
     if gap < P[P_SLOW_GAP]:
         cap = min(cap, P[P_SLOW])
     v1, _, met = next_speed(motion[M_SPEED], 0.0 if motion[M_RESUME] > 0.0 else motion[M_ACCEL], dt, s, cap,
                             zones, P[P_ACCEL], P[P_DECEL], P[P_JERK])
     profiled = True
-    if v1 > hard:
-        v1 = hard
+    if v1 > min(hard, growth):
+        v1 = min(hard, growth)
         met = False
         profiled = False
     v1 = min(v1, P[P_CRUISE])  # the profile's slack of a µm/s stops here

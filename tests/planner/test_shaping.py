@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from floorplans import load_plan
 from floorplans.planning import plan_chair, plan_gains, plan_scene
-from planner import ChairGeometry, Gains, Status, advance_pose, simulate, simulate_fleet
+from planner import ChairGeometry, Gains, Router, Status, advance_pose, route_keep_clear, simulate, simulate_fleet
 from planner.model import ComfortLimits, InvalidParameter, Scene
 from planner.shaping import braking_distance, next_speed
 
@@ -342,6 +342,26 @@ def test_corners_on_an_open_floor_keep_every_limit_on_every_tick(waypoints: list
     assert result.status is Status.ARRIVED, result.reason
     assert result.comfort is not None and result.comfort.overridden_ticks == 0
     assert _comfort_violations(result.trace, chair, chair.comfort, dt) == []
+
+
+@pytest.mark.parametrize(("start", "goal"), [("tea room", "bedroom 1"), ("dining room", "chair park"),
+                                             ("lounge", "nurse station")])
+def test_accelerating_out_of_a_corner_keeps_every_limit_with_no_tick_overridden(start: str, goal: str) -> None:
+    # Found by bench_comfort (2026-12-21): one tick a trip on 24 care-home trips was counted overridden. The
+    # profile took the cap from the yaw rate's allowed growth this tick as a cap to stay under from then on;
+    # accelerating out of a corner's slow stretch, easing off at the jerk limit would overshoot it, so the
+    # profile found no acceleration keeping every limit, though the cap rose again the next tick.
+    plan, scene, gains, _ = _care_home()
+    chair = plan_chair(plan)  # the plan's own comfort limits (its tuned look-ahead), as bench_comfort drives
+    assert chair is not None and chair.comfort is not None
+    a, b = plan.destination(start).spot_poses()[0], plan.destination(goal).spot_poses()[0]
+    dt = 0.05
+    route = Router(scene, chair.protective_radius).route(a[:2], b[:2], keep_clear=route_keep_clear(chair.comfort))
+    result = simulate(scene, chair, gains, (a[0], a[1], a[2] or 0.0), (b[0], b[1]), waypoints=route.waypoints, dt=dt)
+    assert result.status is Status.ARRIVED, result.reason
+    assert result.comfort is not None and result.comfort.overridden_ticks == 0
+    assert _comfort_violations(result.trace, chair, chair.comfort, dt) == []
+    assert result.min_clearance > 0.0
 
 
 def test_progress_along_a_route_grows_by_at_most_the_advance_allowed() -> None:
