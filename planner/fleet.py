@@ -1507,8 +1507,13 @@ class Fleet:
                     members = [self._members[c] for c in ring]
                     claimants = [m for m in members if m.trip is not None and m.trip.resume == "claim"]
                     if claimants:
+                        # It steps aside for the chair holding the passage it claims — or, when it stands off
+                        # that chair's way (a longer ring: harness seed 33, 3 claiming 4's passage, 4 following
+                        # 2, 2 waiting for 3 to make way), for the chair that waits for it.
                         yielder = claimants[0]
-                        self._make_way(yielder, waits[yielder.id])
+                        holder = self._members[waits[yielder.id]]
+                        index = ring.index(yielder.id)
+                        self._make_way(yielder, holder.id if self._in_way_of(yielder, holder) else ring[index - 1])
                     else:
                         # The last in right of way (a chair leaving another's goal is never it).
                         lowest = members[0]

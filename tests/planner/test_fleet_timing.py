@@ -97,6 +97,10 @@ def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: 
     # 3 kept its claim on the dining door's passage while 6, whom 3 waited for, waited for it; seed 348 left a
     # chair 7 mm nearer the hall wall than the router's tightest margin, and no route left from there.
     (348, 20.0, 1.0),
+    # A longer ring (after the yaw-growth cap became a cap of the tick alone, 2026-12-21): chair 3 claimed the
+    # passage 4 held, 4 followed 2, and 2 waited for 3 to make way; 3, told to make way for 4, stood off 4's way
+    # already and stayed. It now makes way for the chair waiting for it.
+    (33, 6.0, 1.0),
 ])
 def test_eight_chairs_sent_apart_on_a_late_control_loop_all_reach_their_dining_spots(
         seed: int, stagger_s: float, late_factor: float) -> None:
