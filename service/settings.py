@@ -223,11 +223,10 @@ class Settings(BaseSettings):
         description="seconds between the supervisor's looks for queued or running trips no task drives",
     )
     speed_shaping: bool = Field(
-        default=False,
+        default=True,
         description="live trips, their pre-flights and routine ETAs follow each chair's comfort limits (speed "
-        "shaping: cruise speed, smooth acceleration and jerk, no jolts at waypoints). Off by default for now: "
-        "among several chairs on one floor the traffic rules were built for slow chairs, and fast chairs still "
-        "deadlock head-on in tests (issue 13's note); a floor with one chair at a time may turn it on",
+        "shaping: cruise speed, smooth acceleration and jerk, no jolts at waypoints); false: the paper's speeds "
+        "(a chair's own profile can also turn shaping off: comfort.speed_shaping)",
     )
     traffic_wait_s: float = Field(
         default=300.0,
