@@ -223,10 +223,11 @@ class Settings(BaseSettings):
         description="seconds between the supervisor's looks for queued or running trips no task drives",
     )
     speed_shaping: bool = Field(
-        default=True,
+        default=False,
         description="live trips, their pre-flights and routine ETAs follow each chair's comfort limits (speed "
-        "shaping: cruise speed, smooth acceleration and jerk, no jolts at waypoints); false: the paper's speeds "
-        "(a chair's own profile can also turn shaping off: comfort.speed_shaping)",
+        "shaping: cruise speed, smooth acceleration and jerk, no jolts at waypoints). Off by default for now: "
+        "among several chairs on one floor the traffic rules were built for slow chairs, and fast chairs still "
+        "deadlock head-on in tests (issue 13's note); a floor with one chair at a time may turn it on",
     )
     traffic_wait_s: float = Field(
         default=300.0,
