@@ -1,8 +1,9 @@
 """wheelchair-nav's planner: the LbCS controller of Kumar, Vanualailai & Prasad (2021), the chair's
 kinematics, and simulation. Pure mathematics: numpy and numba, no I/O outside the CLI."""
 
-from planner.fleet import Fleet, FleetCommand, FleetSettings, Phase, Wait, choose_spot
+from planner.fleet import Fleet, choose_spot
 from planner.fleet_sim import FleetChairResult, FleetResult, simulate_fleet
+from planner.fleet_state import FleetCommand, FleetSettings, Phase, Wait
 from planner.following import route_keep_clear
 from planner.model import ChairGeometry, ComfortLimits, Gains, InvalidParameter, Scene
 from planner.routing import NoRoute, Route, Router, RouterCache

@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner import kernels
-from planner.fleet import Fleet, FleetSettings, Phase, Wait
+from planner.fleet import Fleet
+from planner.fleet_state import FleetSettings, Phase, Wait
 from planner.model import ChairGeometry, Gains, Scene
 from planner.routing import Router
 from planner.simulation import DEFAULT_DT, Status, default_max_time, normalize_angle, parameter_vector

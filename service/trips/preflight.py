@@ -83,7 +83,7 @@ def _scene_of(plan: FloorPlan) -> tuple[str, Scene]:
 
 
 #: A chair standing farther than this (gap between the disks, m) from every point a pre-flight's chair passed
-#: cannot have changed its run: beyond the fleet's influence distance (planner.fleet.INFLUENCE_M, 1.5 m) no
+#: cannot have changed its run: beyond the fleet's influence distance (planner.fleet_state.INFLUENCE_M, 1.5 m) no
 #: command term or safety check sees it; the rest is room for the route's clearance preference.
 RELEVANT_GAP_M = 2.5
 #: Rounds of "run with the chairs near the path, check that no left-out chair came near" before all are used.
