@@ -37,7 +37,9 @@ CHROMIUM_ARGS = [
     "--no-first-run",
 ]
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
-TIME_SCALE = 5.0  # a 6 m trip takes about 7 s of wall time: long enough to watch it run
+# A 6 m trip takes about 7 s of wall time, long enough to watch it run: 35 s of chair time at the paper's speeds,
+# about 10 s shaped (cruise 0.8 m/s; at 5x a shaped trip ended before the page drew its goal, CI 2026-12-21).
+TIME_SCALE = 1.5 if Settings().speed_shaping else 5.0
 TABLET_PORTRAIT = {"width": 820, "height": 1180}
 PHONE_PORTRAIT = {"width": 390, "height": 844}
 WAIT_MS = 30_000
