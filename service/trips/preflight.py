@@ -17,10 +17,9 @@ import logging
 import math
 import multiprocessing
 import os
-import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +30,7 @@ from floorplans.planning import plan_gains, plan_scene
 from planner import ChairGeometry, FleetChairResult, FleetSettings, Gains, Router, Scene, Status, simulate_fleet
 from service.budgets import MB, MemoryBudgetExceeded, memory_budget
 from service.planning import RouterCache, plan_key
+from service.trips.preflight_worker import start_worker
 
 log = logging.getLogger(__name__)
 
@@ -267,46 +267,6 @@ def _noop() -> int:
     return os.getpid()
 
 
-#: Pre-flight workers run this much nicer than the service: on a machine with as many workers as cores, the
-#: control plane's thread must still get a core the moment a tick is due.
-WORKER_NICENESS = 10
-
-
-#: How often a worker checks that the service that started it is still alive, s.
-PARENT_POLL_S = 1.0
-
-
-def _exit_with(parent: int) -> None:
-    """End this worker when the service that started it is gone. A service killed with -9 cannot shut its pool
-    down, and its workers would otherwise wait for work for ever (each holding a few hundred MB)."""
-
-    def watch() -> None:
-        while True:
-            time.sleep(PARENT_POLL_S)
-            if os.getppid() != parent:
-                os._exit(0)
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
-
-
-def _warm_worker(flags: Any = None, parent: int | None = None) -> None:
-    """Lower the worker's priority, keep the pool's cancel flags, end with the service, then load the planner's
-    compiled kernels so its first pre-flight does not wait."""
-    from service.trips.runner import _warm_up_planner
-
-    global _CANCEL_FLAGS, _IN_WORKER
-    _CANCEL_FLAGS = flags
-    _IN_WORKER = True
-    if parent is not None:
-        _exit_with(parent)
-
-    # Not on this platform, or not permitted: run at the same priority.
-    with contextlib.suppress(AttributeError, OSError):
-        os.nice(WORKER_NICENESS)
-
-    _warm_up_planner(0.05)
-
-
 class PreflightPool:
     """Pre-flights on ``processes`` worker processes (0: on threads of this process, for small set-ups and
     tests). Started on first use; ``close`` cancels what has not started."""
@@ -318,6 +278,7 @@ class PreflightPool:
         self.budget_s = budget_s
         self.memory_mb = memory_mb
         self._executor: Executor | None = None
+        self._started: list[Future[int]] = []
         self._context = multiprocessing.get_context("spawn")
         # Slots of the cancel flags: a byte per submitted job, shared with the workers without a lock (one
         # writer per slot at a time: the pool sets it, the job reads it). A job waits for a slot rather than
@@ -359,7 +320,7 @@ class PreflightPool:
                 # spawn, not fork: the parent runs threads (the control plane, the writer) that a fork
                 # would copy mid-flight.
                 self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=self._context,
-                                                     initializer=_warm_worker, initargs=(self._flags, os.getpid()))
+                                                     initializer=start_worker, initargs=(self._flags, os.getpid()))
             else:
                 global _CANCEL_FLAGS
                 _CANCEL_FLAGS = self._flags
@@ -371,8 +332,19 @@ class PreflightPool:
         """Start the workers now (each loads the planner's kernels), so the first trip does not wait."""
         pool = self._pool()
         if self.processes > 0:
-            for _ in range(self.processes):
-                pool.submit(_noop)
+            self._started = [pool.submit(_noop) for _ in range(self.processes)]
+
+    async def warmed(self, timeout_s: float) -> bool:
+        """Wait (up to `timeout_s`) until the workers `start` began have loaded the planner: a routine due just
+        after a start-up is pre-flighted on time. False when they had not by then (it goes on regardless)."""
+        started, self._started = self._started, []
+        if not started:
+            return True
+        try:
+            await asyncio.wait_for(asyncio.gather(*(asyncio.wrap_future(f) for f in started)), timeout_s)
+        except Exception:  # a timeout, or a worker that failed to start: the pool reports that on first use
+            return False
+        return True
 
     async def run(self, job: PreflightInput) -> Preflight:
         """The pre-flight of ``job`` within its budget; cancelling the awaiting task abandons it in the worker

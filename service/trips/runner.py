@@ -45,17 +45,11 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from planner import (
     ChairGeometry,
-    ComfortLimits,
-    Controller,
     FleetCommand,
     FleetSettings,
-    Gains,
     Phase,
-    Router,
-    Scene,
-    simulate,
-    simulate_fleet,
 )
+from planner.warm_up import warm_up
 from service.chairs.models import ChairStatus
 from service.cluster.leases import process_identity
 from service.db import utcnow
@@ -85,6 +79,8 @@ DRIVER_READY_WAIT_S = 5.0
 # for the traffic the pre-flight could not foresee (chairs sent later). Speed shaping halved trip times, so the
 # factor alone gives that traffic half the room it had; 60 s (was 30) gives it back.
 TRIP_TIME_SLACK_S = 60.0
+# Start-up waits this long at most for the pre-flight workers to load the planner (s).
+PREFLIGHT_WARM_UP_S = 30.0
 # Wall-clock seconds between a spot-waiting trip's attempts to claim a spot.
 SPOT_RETRY_S = 1.0
 # A queued trip no process has taken after this long (wall-clock s) counts as stranded.
@@ -269,10 +265,13 @@ class TripRunner:
         self._flusher = loop.create_task(self._flush_periodically(), name="telemetry-flusher")
         self._supervisor = loop.create_task(self._supervise(), name="supervisor")
         self._lease_watch = loop.create_task(self._watch_leases(), name="lease-watch")
-        self.preflights.start()
+        self.preflights.start()  # its workers load the planner at a lower priority, alongside this
         if self.settings.warm_up_planner:
             # Compile the planner's kernels off the loop so the first trip's ticks are not held up.
-            await asyncio.to_thread(_warm_up_planner, self.control_dt)
+            await asyncio.to_thread(warm_up, self.control_dt)
+            if not await self.preflights.warmed(PREFLIGHT_WARM_UP_S):
+                log.warning("the pre-flight workers had not loaded the planner %.0f s after start-up; the first "
+                            "pre-flights may be late", PREFLIGHT_WARM_UP_S)
 
     async def shutdown(self) -> None:
         """Stop every chair that is moving; their trips end ``interrupted`` and the chairs ``stopped``."""
@@ -916,21 +915,6 @@ async def _wait_for_remote(done: Callable[[], Awaitable[bool]]) -> bool:
             return False
         await asyncio.sleep(REMOTE_POLL_S)
     return True
-
-
-def _warm_up_planner(dt_s: float) -> None:
-    """Tiny trips through every kernel (routing, passages, a fleet with a final turn, the live controller),
-    so numba compiles (or loads) them all now, not during the first trip's ticks."""
-    # With speed shaping, as the service's chairs drive (its kernels, the moving target's, compile too).
-    geometry = ChairGeometry(wheelbase=0.56, wheel_radius=0.17, eta=0.3, max_wheel_speed=5.0, comfort=ComfortLimits())
-    scene = Scene.from_arrays([2.0], [0.3], [0.3], [0.01], walls=[[2.0, -2.0, 2.0, -1.0, 0.1, 0.01]])
-    route = Router(scene, geometry.protective_radius).route((0.0, 0.0), (4.0, 0.0))
-    waypoints = route.waypoints[:-1]
-    simulate(scene, geometry, Gains(), start=(0.0, 0.0, 0.0), goal=(4.0, 0.0), dt=dt_s, record=False,
-             waypoints=waypoints)
-    Controller(scene, geometry, Gains(), goal=(4.0, 0.0), dt=dt_s, waypoints=waypoints).command(0.0, 0.0, 0.0)
-    simulate_fleet(scene, [(geometry, (0.0, 0.0, 0.0), (4.0, 0.0)), (geometry, (4.0, 1.5, 3.1), (0.0, 1.5))],
-                   Gains(), headings=[1.0, None], dt=dt_s, record=False)
 
 
 #: What request handlers and the scheduler are given: the runner on a thread here, or the control plane process.

@@ -163,7 +163,9 @@ def test_two_servers_on_one_database_make_one_trip_per_occurrence(
         httpx.Client(base_url=second.url, timeout=10.0) as two,
     ):
         chair_one, chair_two = _setup(one)
-        when = _in(3.0)
+        # Far enough ahead for both requests to be in before it (each routine's ETA is a pre-flight; on a loaded
+        # CI machine, soon after start-up, the second came in after 3 s: 422 "in the past", 2026-12-21).
+        when = _in(8.0)
         # Each server is asked for one routine; only the lease holder fires, for both.
         a = _routine(two, chair_one, when, mode="depart_at")
         b = _routine(one, chair_two, when, mode="depart_at", destination="Lounge")
@@ -190,9 +192,10 @@ def test_a_routine_created_before_kill_9_fires_after_the_restart(start: Callable
         chair_one, chair_two = _setup(http)
         killed_at = _in(0.0)
         lost = _routine(http, chair_two, _in(0.8), mode="depart_at", destination="Lounge")  # falls in the downtime
-        # Due well after the restart begins (6.5 s): a restart takes 5-7 s on a loaded 2-core machine, and the
-        # occurrence must still be within its grace (5 s) when the new scheduler first looks.
-        kept = _routine(http, chair_one, _in(12.0), mode="depart_at")
+        # Due well after the restart begins (6.5 s): the occurrence must still be within its grace (5 s) when the
+        # new scheduler first looks, so this is how long a restart may take. A start-up took 8 s here on an idle
+        # machine, and 16 s in a loaded CI run (2026-12-21; due at 12 s, it was missed).
+        kept = _routine(http, chair_one, _in(20.0), mode="depart_at")
         server.kill()  # kill -9 before either is due
     assert server.process is not None and server.process.returncode == -signal.SIGKILL
 
