@@ -163,6 +163,9 @@ class Fleet(RightOfWay):
         if not (math.isfinite(lag_s) and lag_s >= 0.0):
             raise InvalidParameter("lag_s", f"must be a finite number ≥ 0, got {lag_s}")
         member.lag_s = float(lag_s)
+        if member.lag_s == 0.0:
+            member.in_flight.clear()
+            member.slack = 0.0
         right, left = member.geometry.v_right_max, member.geometry.v_left_max
         if max_wheel_speed is not None:
             right, left = min(right, max_wheel_speed), min(left, max_wheel_speed)
@@ -338,12 +341,43 @@ class Fleet(RightOfWay):
         self._drop_stale_claims()
         self._break_cycles()
         for member in driving:
-            commands[member.id] = self._tick_one(member)
+            if member.lag_s > 0.0:
+                member.slack = self._link_slack(member)
+            commands[member.id] = command = self._tick_one(member)
+            if member.lag_s > 0.0 and (command.v_right != 0.0 or command.v_left != 0.0):
+                member.in_flight.append((self.now, *self._speeds(member, command.v_right, command.v_left)))
         if include_idle:
             for member in self._order:
                 if member.id not in commands:
                     commands[member.id] = self._idle_command(member)
         return commands
+
+    def _speeds(self, member: Member, v_right: float, v_left: float) -> tuple[float, float]:
+        """(centre-point speed m/s, yaw rate rad/s) of the wheel speeds (rad/s)."""
+        P = member.params
+        v = 0.5 * P[kernels.P_R] * (v_right + v_left)
+        yaw = P[kernels.P_R] * (v_right - v_left) / P[kernels.P_S]
+        return math.hypot(v, P[kernels.P_ETA] * yaw), abs(yaw)
+
+    def _link_slack(self, member: Member) -> float:
+        """How far a lagging chair may be from the pose just read when its new command takes effect, m.
+
+        The command lands up to lag_s after the read; until then the chair goes on with the commands still
+        in flight (each held for dt once it lands). So it starts the new arc up to v·lag_s further on, and
+        turned by up to ω·lag_s, which swings the new arc (at most v_max·(dt + lag_s) long) by that angle.
+        Only commands sent within lag_s + dt of now can still move it: a chair that was standing starts
+        exactly where it was read."""
+        horizon = self.now - member.lag_s - self.dt
+        member.in_flight = [entry for entry in member.in_flight if entry[0] > horizon]
+        if not member.in_flight:
+            return 0.0
+        speed = max(entry[1] for entry in member.in_flight)
+        yaw = max(entry[2] for entry in member.in_flight)
+        P = member.params
+        top = P[kernels.P_R] * max(P[kernels.P_VRMAX], P[kernels.P_VLMAX]) * max(
+            1.0, 2.0 * P[kernels.P_ETA] / P[kernels.P_S])
+        lag = member.lag_s
+        return lag * (speed + yaw * top * (self.dt + lag))
 
     def _idle_command(self, member: Member) -> FleetCommand:
         """Zero for a chair without a running trip (its gaps are not worked out: nobody drives it)."""
@@ -391,7 +425,7 @@ class Fleet(RightOfWay):
         R = np.concatenate([ob.R, R_chairs])
         caps = np.empty((near.size, kernels.N_CAP_COLS))
         caps[:, :5] = rows[:, COL_CAP:COL_CAP + 5]
-        caps[:, kernels.K_NEED] = R_chairs + self.settings.pair_margin
+        caps[:, kernels.K_NEED] = R_chairs + self.settings.pair_margin + member.slack
         return (np.concatenate([ob.ox, rows[:, COL_X]]), np.concatenate([ob.oy, rows[:, COL_Y]]), R, R * R,
                 np.concatenate([ob.beta, np.full(near.size, self.settings.beta_chair)]), ob.walls, caps)
 
@@ -499,7 +533,7 @@ class Fleet(RightOfWay):
                 self._watch_stall(member)
             return self._hold(member, gap, pair, L=L)
         member.previous_speed = max(abs(vr), abs(vl))
-        member.capsule = (x, y, float(x1), float(y1), float(bulge))
+        member.capsule = (x, y, float(x1), float(y1), float(bulge) + member.slack)
         trip.path_length += float(length) * self.dt / (self.dt + member.lag_s)  # the arc checked is longer
         trip.max_wheel_speed = max(trip.max_wheel_speed, abs(vr), abs(vl))
         if blocker is not None and scale < 0.5 and trip.phase is not Phase.WAITING:
@@ -605,7 +639,7 @@ class Fleet(RightOfWay):
             trip.align = None
             return None
         member.previous_speed = max(abs(vr), abs(vl))
-        member.capsule = (x, y, float(x1), float(y1), float(bulge))
+        member.capsule = (x, y, float(x1), float(y1), float(bulge) + member.slack)
         trip.path_length += float(length) * self.dt / (self.dt + member.lag_s)
         trip.max_wheel_speed = max(trip.max_wheel_speed, abs(vr), abs(vl))
         return FleetCommand(member.id, float(vr), float(vl), trip.phase, float(L), float(l_dot), float(scale), gap,
@@ -627,7 +661,8 @@ class Fleet(RightOfWay):
         trip = member.trip
         member.previous_speed = 0.0
         member.motion[:] = 0.0
-        member.capsule = (member.pose[0], member.pose[1], member.pose[0], member.pose[1], 0.0)
+        # A lagging chair goes on with its last commands until the zero lands.
+        member.capsule = (member.pose[0], member.pose[1], member.pose[0], member.pose[1], member.slack)
         assert trip is not None
         if not math.isfinite(L):
             L = self._lyapunov(member)[0]
@@ -713,7 +748,7 @@ class Fleet(RightOfWay):
             self._stop_waiting(member)
             trip.phase = Phase.TURNING
         member.previous_speed = max(abs(vr), abs(vl))
-        member.capsule = (x, y, float(x1), float(y1), float(bulge))
+        member.capsule = (x, y, float(x1), float(y1), float(bulge) + member.slack)
         trip.path_length += float(length) * self.dt / (self.dt + member.lag_s)  # the arc checked is longer
         trip.max_wheel_speed = max(trip.max_wheel_speed, abs(vr), abs(vl))
         # Not LbCS: the turn swings the centre point off the goal a little, so L may rise while it lasts.

@@ -217,6 +217,13 @@ class Member:
         # How long after its pose was read a command may take effect (a bridged chair's link), s: the
         # safety check of each tick covers the period plus this.
         self.lag_s = 0.0
+        # Commands that may still be moving the chair after its next pose is read (a link's lag): (chair
+        # time sent, centre-point speed m/s, yaw rate rad/s). Only kept while lag_s > 0.
+        self.in_flight: list[tuple[float, float, float]] = []
+        # How far the chair may be, this tick, from where the pose read says it is by the time its command
+        # takes effect, m (link_slack): added to its checked distance from other chairs and to the reach
+        # of the capsule they keep clear of.
+        self.slack = 0.0
 
     @property
     def pose(self) -> Pose:

@@ -284,6 +284,11 @@ class RightOfWay:
                 # claims again when it drives on.
                 self._release_claims(member)
             if other.trip.phase is Phase.WAITING and other.trip.waiting_chair == member.id:
+                if other.trip.resume == "passed" and self._goes_first(member, other):
+                    # Each making way for the other (both told to, a tick apart): each would wait for the
+                    # other to pass for good (four-way crossing with commands landing a period late, seed
+                    # 221). The one with the right of way drives on; the other keeps out of its way.
+                    self._replan(member, note=None)
                 return  # it still waits for this chair to be out of its way
             waited = self.now - (trip.waiting_since if trip.waiting_since is not None else self.now)
             if waited >= self.settings.retry_s and not self._in_way_of(member, other):

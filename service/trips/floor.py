@@ -12,6 +12,7 @@ import asyncio
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -29,6 +30,15 @@ if TYPE_CHECKING:
     from service.trips.runner import ActiveTrip, TripRunner
 
 log = logging.getLogger(__name__)
+
+# The command delay the safety check allows for: the largest read→send delay of the floor's ticks in the last
+# DELAY_WINDOW_S, times DELAY_HEADROOM, plus DELAY_FLOOR_S of wall time for what a tick cannot see (the driver's
+# own write, the scheduler waking the chair's side). Never more than one period of chair time: a chair holds
+# each command for one period and then stands, so however late a tick is, the chair has moved on for at most
+# that long since its pose was read.
+DELAY_WINDOW_S = 2.0
+DELAY_HEADROOM = 1.5
+DELAY_FLOOR_S = 0.002
 
 
 @dataclass(frozen=True)
@@ -72,6 +82,28 @@ class FloorLoop:
         self.departing: dict[int, tuple[ActiveTrip, float]] = {}
         self.task: asyncio.Task[None] | None = None
         self._clock: Callable[[], float] = lambda: time.monotonic() * runner.settings.time_scale
+        # Each tick's largest delay from a chair's pose read to its command sent, wall s: a command lands
+        # that long after the pose it was computed from (at 20 chairs, most of it is the fleet's tick).
+        self._delays: deque[float] = deque(maxlen=max(1, math.ceil(DELAY_WINDOW_S / runner.period_s)))
+        self.command_delay_s = 0.0  # the bound the fleet's checks use now, chair s
+
+    def _note_delay(self, delay_s: float) -> bool:
+        """Take one tick's read→send delay (wall s); True when the bound grew (apply it at once)."""
+        self._delays.append(delay_s)
+        bound = self._delay_bound()
+        if bound > self.command_delay_s:
+            self.command_delay_s = bound
+            return True
+        return False
+
+    def _relax_delay(self) -> None:
+        """Let the bound come down to the window's (at the health check: a spike has passed)."""
+        if self._delays:
+            self.command_delay_s = self._delay_bound()
+
+    def _delay_bound(self) -> float:
+        wall = max(self._delays) * DELAY_HEADROOM + DELAY_FLOOR_S
+        return min(wall * self.runner.settings.time_scale, self.runner.control_dt)
 
     def now(self) -> float:
         """The floor's chair clock, s (all chairs on a floor share the service's time scale)."""
@@ -152,23 +184,27 @@ class FloorLoop:
         return None
 
     def check_link(self, active: ActiveTrip) -> str | None:
-        """Fit the chair's safety check and speed to its link's measured round trip (bridged chairs);
-        returns why the link is too slow to drive on, or None."""
+        """Fit the chair's safety check to how late its commands land: its link's measured round trip
+        (bridged chairs; their speed is fitted to it too) plus the floor's read→send delay (every chair).
+        Returns why the link is too slow to drive on, or None."""
         if active.driver is None:
             return None
-        lag = active.driver.latency_bound_s()
+        link = active.driver.latency_bound_s()
+        lag = link + self.command_delay_s
         if lag == active.link_lag_s:
             return None
-        geometry = self.geometries[active.chair_id]
-        cap, too_slow = link_limits(lag, self.runner.control_dt, geometry.max_linear_speed, geometry.wheel_radius,
-                                    self.runner.settings.link_timeout_s)
-        if too_slow is not None:
-            return too_slow
+        if link != active.link_round_trip_s:
+            geometry = self.geometries[active.chair_id]
+            cap, too_slow = link_limits(link, self.runner.control_dt, geometry.max_linear_speed,
+                                        geometry.wheel_radius, self.runner.settings.link_timeout_s)
+            if too_slow is not None:
+                return too_slow
+            active.link_round_trip_s, active.link_cap = link, cap
+            if cap is not None:
+                log.info("chair %s: round trip %.0f ms, slowed to %.2f m/s", active.chair_id, link * 1000,
+                         cap * geometry.wheel_radius)
         active.link_lag_s = lag
-        self.fleet.set_link(active.chair_id, lag, cap)
-        if cap is not None:
-            log.info("chair %s: round trip %.0f ms, slowed to %.2f m/s", active.chair_id, lag * 1000,
-                     cap * geometry.wheel_radius)
+        self.fleet.set_link(active.chair_id, lag, active.link_cap)
         return None
 
     def end(self, chair_id: int, reason: str) -> None:
@@ -203,11 +239,13 @@ class FloorLoop:
                 trips = list(self.trips.items())
                 poses: dict[int, Pose3] = {}
                 lost: list[tuple[ActiveTrip, LinkLost]] = []
+                read_at: dict[int, float] = {}
                 for chair_id, active in trips:
                     active.note_tick(lateness, late)
                     if active.driver is not None:
                         try:
                             poses[chair_id] = await active.driver.pose()
+                            read_at[chair_id] = loop.time()
                         except LinkLost as why:
                             lost.append((active, why))
                 for active, why in lost:
@@ -219,12 +257,19 @@ class FloorLoop:
                 trips = [(chair_id, active) for chair_id, active in trips if chair_id in poses]
                 chair_now = self.now()
                 commands = self.fleet.tick(chair_now, poses)
+                delay = 0.0
                 for chair_id, active in trips:
                     if self.trips.get(chair_id) is not active or active.driver is None:
                         continue  # halted while this tick read poses
                     await self._apply(active, commands[chair_id], poses[chair_id], chair_now, control_dt)
+                    delay = max(delay, loop.time() - read_at[chair_id])
+                if trips and self._note_delay(delay):
+                    # Later than the checks allowed for: from the next tick on they allow for this.
+                    for _, active in list(self.trips.items()):
+                        self.check_link(active)
                 if now >= next_health:
                     next_health = now + runner.settings.health_check_s
+                    self._relax_delay()
                     for chair_id, active in list(self.trips.items()):
                         if active.driver is None:
                             continue

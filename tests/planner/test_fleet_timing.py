@@ -108,3 +108,101 @@ def test_eight_chairs_sent_apart_on_a_late_control_loop_all_reach_their_dining_s
     assert all(s is not None and s["status"] is not None and s["reason"] for s in summaries), summaries
     assert [s["status"] for s in summaries] == ["arrived"] * 8, [s["reason"] for s in summaries]
     assert least_gap > 0.0
+
+
+def _in_flight_motion(pose: tuple[float, float, float], pieces: list[tuple[float, float, float, float]],
+                      t0: float, t1: float, params: np.ndarray) -> tuple[float, float, float]:
+    """The pose at t1 of a chair at `pose` at t0 driving `pieces` (start, end, v_R, v_L), standing between."""
+    for start, end, v_right, v_left in pieces:
+        a, b = max(start, t0), min(end, t1)
+        if b > a and (v_right or v_left):
+            x1, y1, th1, _, _ = kernels.arc(*pose, v_right, v_left, b - a, params)
+            pose = (float(x1), float(y1), float(normalize_angle(th1)))
+    return pose
+
+
+def _four_way_crossing_with_latency(seed: int, latency_s: float, stagger_s: float, late_factor: float,
+                                    declared: bool) -> tuple[list, float]:
+    """The live test's four-way crossing of the care home's hall (a fifth chair parked on the lounge's first
+    spot; the first chair sent once the second is on its way), with a live chair's command latency: the
+    command computed from the pose read at t takes effect at t + d, d uniform in [0, latency_s], the chair
+    going on with its previous command (held DT) until then. One tick in five is late by up to `late_factor`
+    periods. `declared`: the fleet is told each chair's latency bound (Fleet.set_link). Returns the trips'
+    summaries and the least gap between two chairs' protective disks, sampled every 10 ms of chair time."""
+    rng = random.Random(seed)
+    half = math.pi / 2
+    lounge = CARE_HOME.destination("lounge").spot_poses()
+    poses = {0: (16.5, 2.5, half), 1: (16.5, 11.0, -half), 2: (12.5, 6.0, 0.0), 3: (21.0, 8.5, math.pi),
+             4: (float(lounge[0][0]), float(lounge[0][1]), float(lounge[0][2] or 0.0))}
+    goals = {0: (16.5, 11.0, None), 1: (16.5, 2.5, None), 2: (*lounge[1][:2], lounge[1][2]), 3: (12.5, 6.0, None)}
+    # The service's time limits for these trips (twice the pre-flight's time plus a minute).
+    limits = {0: 87.75, 1: 87.75, 2: 150.5, 3: 102.2}
+    fleet = Fleet(CARE_SCENE, CARE_GAINS, dt=DT, settings=FleetSettings())
+    for k, pose in poses.items():
+        fleet.place(k, CARE_CHAIR, pose)
+        if declared and k in goals:
+            fleet.set_link(k, latency_s)
+    release = rng.uniform(1.2, 5.0)  # how far chair 1 is from its start when chair 0 is sent
+    starts = {1: 0.0, 2: rng.uniform(0.0, stagger_s), 3: rng.uniform(0.0, stagger_s)}
+    params = parameter_vector(CARE_CHAIR, CARE_GAINS)
+    radius = CARE_CHAIR.protective_radius
+    active: dict[int, tuple[float, float, float, float]] = {}  # the command each chair drives: start, end, v_R, v_L
+    started: set[int] = set()
+    least_gap = math.inf
+    t = 0.0
+    while t < 300.0:
+        for k, (gx, gy, heading) in goals.items():
+            due = (k == 0 and 1 in started and math.dist(poses[1][:2], (16.5, 11.0)) >= release) or (
+                k != 0 and t >= starts[k])
+            if k not in started and due:
+                assert fleet.start_trip(k, (gx, gy), heading=heading, priority=1.0, now=t, max_time=limits[k],
+                                        check_goal=False) is None
+                started.add(k)
+        commands = fleet.tick(t, poses, include_idle=False)
+        period = DT * (1.0 + (rng.random() * late_factor if rng.random() < 0.2 else 0.0))
+        plans: dict[int, list[tuple[float, float, float, float]]] = {}
+        for k in goals:
+            pieces = [active[k]] if k in active else []
+            command = commands.get(k)
+            if command is not None:
+                delay = rng.uniform(0.0, latency_s)
+                if k in active:  # the previous command ends when the new one lands
+                    start, end, v_right, v_left = active.pop(k)
+                    pieces = [(start, min(end, t + delay), v_right, v_left)]
+                if command.v_right or command.v_left:
+                    active[k] = (t + delay, t + delay + DT, command.v_right, command.v_left)
+                    pieces.append(active[k])
+            plans[k] = pieces
+        steps = max(1, math.ceil(period / 0.01))
+        for i in range(1, steps + 1):
+            t0, t1 = t + (i - 1) * period / steps, t + i * period / steps
+            for k in goals:
+                poses[k] = _in_flight_motion(poses[k], plans[k], t0, t1, params)
+            xy = np.array([poses[k][:2] for k in sorted(poses)])
+            d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) + np.diag([math.inf] * 5)
+            least_gap = min(least_gap, float(d.min()) - 2.0 * radius)
+        t += period
+        if len(started) == 4 and all(fleet.phase(k) in (Phase.DONE, Phase.PARKED) for k in goals):
+            break
+    return [fleet.trip_summary(k) for k in goals], least_gap
+
+
+@pytest.mark.parametrize(("seed", "latency_s"), [
+    # Undeclared, seed 120 ended in a stand-off at 0.014 m (chairs 0 and 1 nose to nose until the 300 s
+    # limit), 121 in three "timeout … of driving" at 0.013 m, 122 at 0.020 m: each command swept an arc from the
+    # pose read while the chair was still up to v·d further on under the previous one — the CI failure of
+    # 2026-12-21 (test_fleet_live's four-way crossing, chairs nose to nose 0.047 m apart at time scale 10).
+    (120, 0.12),
+    (121, 0.12),
+    (122, 0.12),
+    # Commands landing as late as a whole period: seed 221 left chairs 0 and 1 each making way for the other
+    # (told to a tick apart), each waiting for the other to pass until the traffic limit.
+    (205, 0.25),
+    (221, 0.25),
+])
+def test_a_four_way_crossing_whose_commands_land_late_keeps_the_pair_margin_and_arrives(
+        seed: int, latency_s: float) -> None:
+    summaries, least_gap = _four_way_crossing_with_latency(seed, latency_s, 3.0, 1.0, declared=True)
+    assert all(s is not None and s["status"] is not None and s["reason"] is not None for s in summaries), summaries
+    assert [s["status"] for s in summaries] == ["arrived"] * 4, [s["reason"] for s in summaries]
+    assert least_gap >= FleetSettings().pair_margin

@@ -22,7 +22,7 @@ assert GEOMETRY is not None
 
 def _floor(on_trips: set[int]) -> FloorLoop:
     # Only what FloorLoop reads of its runner: the routers, the control period, the fleet's settings.
-    runner = SimpleNamespace(routers=RouterCache(), control_dt=0.05, fleet_settings=FleetSettings(),
+    runner = SimpleNamespace(routers=RouterCache(), control_dt=0.05, period_s=0.05, fleet_settings=FleetSettings(),
                              settings=SimpleNamespace(routing=True, time_scale=1.0),
                              chairs_on_trips=lambda: set(on_trips))
     return FloorLoop(runner, 1, "care-home", PLAN)  # type: ignore[arg-type]
