@@ -114,6 +114,9 @@ class ChairState:
 class Client:
     connection: ServerConnection
     subscriptions: dict[str, str] = field(default_factory=dict)  # topic -> subscribe id
+    # topic -> the subscription's throttle_rate, s (rosbridge: the least time between two messages sent)
+    throttles: dict[str, float] = field(default_factory=dict)
+    last_sent: dict[str, float] = field(default_factory=dict)  # topic -> when its last message was queued
     outbox: asyncio.Queue[tuple[float, str]] = field(default_factory=asyncio.Queue)
     last_delivery: float = -math.inf  # when the last queued message goes out
 
@@ -204,6 +207,11 @@ class ChairSim:
             self.event("op_seen", op=op, fields=sorted(message))
         if op == "subscribe":
             client.subscriptions[message["topic"]] = message.get("id", "")
+            try:
+                throttle = max(0.0, float(message.get("throttle_rate") or 0) / 1000.0)
+            except (TypeError, ValueError):
+                throttle = 0.0
+            client.throttles[message["topic"]] = throttle if math.isfinite(throttle) else 0.0
         elif op == "unsubscribe":
             client.subscriptions.pop(message["topic"], None)
         elif op in ("advertise", "unadvertise"):
@@ -269,7 +277,13 @@ class ChairSim:
         odometry = None
         for client in list(self.clients):
             subscribe_id = client.subscriptions.get(self.pose_topic)
-            if subscribe_id is None or self._dropped():
+            if subscribe_id is None:
+                continue
+            now = self.clock()
+            if now - client.last_sent.get(self.pose_topic, -math.inf) < client.throttles.get(self.pose_topic, 0.0):
+                continue  # the subscriber asked for no more than one message per throttle_rate
+            client.last_sent[self.pose_topic] = now
+            if self._dropped():
                 continue
             odometry = odometry or self._odometry()
             text = json.dumps({"op": "publish", "id": subscribe_id, "topic": self.pose_topic, "msg": odometry})
@@ -315,7 +329,7 @@ class ChairSim:
                 await client.connection.close(code=1001, reason="link cut (fault injection)")
 
     async def run(self, host: str, port: int, ready: Callable[[int], None] | None = None) -> None:
-        async with serve(self.handle, host, port, max_size=2**20) as server:
+        async with serve(self.handle, host, port, max_size=2**20, compression=None) as server:
             self.server = server
             bound = next(iter(server.sockets)).getsockname()[1]
             self.event("listening", port=bound, x=self.state.x, y=self.state.y, theta=self.state.theta)

@@ -37,6 +37,9 @@ CONNECT_WAIT_S = 5.0  # how long a trip's start waits for the link and a first p
 LATENCY_WINDOW = 200  # round trips kept for the latency figures
 MIN_ROUND_TRIPS = 3  # measured before the link's own figure replaces the worst case
 RECONNECT_MAX_DELAY_S = 10.0
+# The pose subscription's throttle_rate as a share of the control period: a little under one period, so that a
+# publisher's own clock never makes the bridge skip a tick's pose.
+POSE_THROTTLE_SHARE = 0.8
 # A command is matched by the odometry's twist within these (its round trip is then measured).
 MATCH_V = 0.02  # m/s
 MATCH_OMEGA = 0.05  # rad/s
@@ -107,7 +110,12 @@ class BridgedChair(ChairDriver):
         self._cmd = roslibpy.Topic(ros, self.config.cmd_vel_topic,
                                    "geometry_msgs/TwistStamped" if self.config.stamped else "geometry_msgs/Twist",
                                    queue_size=1)
-        self._odom = roslibpy.Topic(ros, self.config.pose_topic, self.config.pose_type, queue_length=1)
+        # One pose per control period is all a tick reads: the bridge drops the rest at its end (throttle_rate,
+        # ms). At 50 Hz odometry, five chairs' poses kept roslibpy's one thread (shared by every link) busy
+        # enough that poses came in up to 0.9 s late and the link watchdog fired (test_bridge_live on a
+        # 2-core machine, 2026-12-22).
+        self._odom = roslibpy.Topic(ros, self.config.pose_topic, self.config.pose_type, queue_length=1,
+                                    throttle_rate=max(0, math.floor(self.period_s * 1000.0 * POSE_THROTTLE_SHARE)))
         self._odom.subscribe(self._on_pose)
         self._cmd.advertise()
         self._ros = ros

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+SIM_NICENESS = 10
 
 
 class ChairSimProcess:
@@ -38,7 +41,11 @@ class ChairSimProcess:
         self.process = subprocess.Popen(
             [sys.executable, "-m", "service.cli", "chair-sim", "--port", "0", "--x", repr(x), "--y", repr(y),
              "--theta", repr(theta), "--seed", "7", "--log", str(self.log_path), *self.flags],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+            # A real chair's bridge runs on the chair's own computer, not on the service's cores: here the
+            # simulators yield to the service (five of them took a core's worth of the 2-core CI machine, and
+            # the service's link watchdog saw poses come in up to 0.9 s late).
+            preexec_fn=lambda: os.nice(SIM_NICENESS))
         assert self.process.stdout is not None
         deadline = time.monotonic() + timeout_s
         line = ""
