@@ -163,13 +163,20 @@ class Fleet(RightOfWay):
         if not (math.isfinite(lag_s) and lag_s >= 0.0):
             raise InvalidParameter("lag_s", f"must be a finite number ≥ 0, got {lag_s}")
         member.lag_s = float(lag_s)
-        if member.lag_s == 0.0:
-            member.in_flight.clear()
-            member.slack = 0.0
         right, left = member.geometry.v_right_max, member.geometry.v_left_max
         if max_wheel_speed is not None:
             right, left = min(right, max_wheel_speed), min(left, max_wheel_speed)
         member.params[kernels.P_VRMAX], member.params[kernels.P_VLMAX] = right, left
+
+    def set_command_delay(self, chair_id: Hashable, delay_s: float) -> None:
+        """How long after its pose was read a chair's command may be sent, s (the caller's own tick: reading
+        every pose, this tick, sending every command). Meanwhile the chair goes on with the command it holds,
+        for at most dt: its distance to other chairs, and the capsule they keep clear of, allow for that
+        (`_link_slack`). Its own arcs stay dt long: the chair holds each command for dt from when it lands."""
+        member = self._members[chair_id]
+        if not (math.isfinite(delay_s) and delay_s >= 0.0):
+            raise InvalidParameter("delay_s", f"must be a finite number ≥ 0, got {delay_s}")
+        member.delay_s = float(delay_s)
 
     def remove(self, chair_id: Hashable) -> None:
         """The chair leaves the floor (deleted, moved to another plan)."""
@@ -341,10 +348,11 @@ class Fleet(RightOfWay):
         self._drop_stale_claims()
         self._break_cycles()
         for member in driving:
-            if member.lag_s > 0.0:
+            late = member.lag_s + member.delay_s > 0.0
+            if late or member.in_flight:
                 member.slack = self._link_slack(member)
             commands[member.id] = command = self._tick_one(member)
-            if member.lag_s > 0.0 and (command.v_right != 0.0 or command.v_left != 0.0):
+            if late and (command.v_right != 0.0 or command.v_left != 0.0):
                 member.in_flight.append((self.now, *self._speeds(member, command.v_right, command.v_left)))
         if include_idle:
             for member in self._order:
@@ -360,14 +368,15 @@ class Fleet(RightOfWay):
         return math.hypot(v, P[kernels.P_ETA] * yaw), abs(yaw)
 
     def _link_slack(self, member: Member) -> float:
-        """How far a lagging chair may be from the pose just read when its new command takes effect, m.
+        """How far a late chair may be from the pose just read when its new command takes effect, m.
 
-        The command lands up to lag_s after the read; until then the chair goes on with the commands still
-        in flight (each held for dt once it lands). So it starts the new arc up to v·lag_s further on, and
-        turned by up to ω·lag_s, which swings the new arc (at most v_max·(dt + lag_s) long) by that angle.
-        Only commands sent within lag_s + dt of now can still move it: a chair that was standing starts
-        exactly where it was read."""
-        horizon = self.now - member.lag_s - self.dt
+        The command lands up to lag = lag_s + delay_s after the read; until then the chair goes on with the
+        commands still in flight (each held for dt once it lands). So it starts the new arc up to v·lag
+        further on, and turned by up to ω·lag, which swings the new arc (at most v_max·(dt + lag) long) by
+        that angle. Only commands sent within lag + dt of now can still move it: a chair that was standing
+        starts exactly where it was read."""
+        lag = member.lag_s + member.delay_s
+        horizon = self.now - lag - self.dt
         member.in_flight = [entry for entry in member.in_flight if entry[0] > horizon]
         if not member.in_flight:
             return 0.0
@@ -376,7 +385,6 @@ class Fleet(RightOfWay):
         P = member.params
         top = P[kernels.P_R] * max(P[kernels.P_VRMAX], P[kernels.P_VLMAX]) * max(
             1.0, 2.0 * P[kernels.P_ETA] / P[kernels.P_S])
-        lag = member.lag_s
         return lag * (speed + yaw * top * (self.dt + lag))
 
     def _idle_command(self, member: Member) -> FleetCommand:

@@ -217,8 +217,11 @@ class Member:
         # How long after its pose was read a command may take effect (a bridged chair's link), s: the
         # safety check of each tick covers the period plus this.
         self.lag_s = 0.0
+        # How long after its pose was read its command may be sent (the caller's tick), s: only the distance
+        # to other chairs allows for it (Fleet.set_command_delay).
+        self.delay_s = 0.0
         # Commands that may still be moving the chair after its next pose is read (a link's lag): (chair
-        # time sent, centre-point speed m/s, yaw rate rad/s). Only kept while lag_s > 0.
+        # time sent, centre-point speed m/s, yaw rate rad/s). Only kept while lag_s + delay_s > 0.
         self.in_flight: list[tuple[float, float, float]] = []
         # How far the chair may be, this tick, from where the pose read says it is by the time its command
         # takes effect, m (link_slack): added to its checked distance from other chairs and to the reach

@@ -185,26 +185,25 @@ class FloorLoop:
 
     def check_link(self, active: ActiveTrip) -> str | None:
         """Fit the chair's safety check to how late its commands land: its link's measured round trip
-        (bridged chairs; their speed is fitted to it too) plus the floor's read→send delay (every chair).
+        (bridged chairs; their speed is fitted to it too) and the floor's read→send delay (every chair).
         Returns why the link is too slow to drive on, or None."""
         if active.driver is None:
             return None
         link = active.driver.latency_bound_s()
-        lag = link + self.command_delay_s
-        if lag == active.link_lag_s:
-            return None
-        if link != active.link_round_trip_s:
+        if link != active.link_lag_s:
             geometry = self.geometries[active.chair_id]
             cap, too_slow = link_limits(link, self.runner.control_dt, geometry.max_linear_speed,
                                         geometry.wheel_radius, self.runner.settings.link_timeout_s)
             if too_slow is not None:
                 return too_slow
-            active.link_round_trip_s, active.link_cap = link, cap
+            active.link_lag_s = link
+            self.fleet.set_link(active.chair_id, link, cap)
             if cap is not None:
                 log.info("chair %s: round trip %.0f ms, slowed to %.2f m/s", active.chair_id, link * 1000,
                          cap * geometry.wheel_radius)
-        active.link_lag_s = lag
-        self.fleet.set_link(active.chair_id, lag, active.link_cap)
+        if active.command_delay_s != self.command_delay_s:
+            active.command_delay_s = self.command_delay_s
+            self.fleet.set_command_delay(active.chair_id, self.command_delay_s)
         return None
 
     def end(self, chair_id: int, reason: str) -> None:

@@ -111,11 +111,8 @@ class ActiveTrip:
     finishing: bool = False  # the final write is under way; no more batches for it
     handed_back: bool = False  # given back unstarted (shutdown, lost floor): nothing is written for it
     running: bool = False  # pre-flight passed; ticks are being run
-    # How late its commands may land, chair s: what its floor's safety check allows for (the link's round
-    # trip plus the floor's read→send delay).
-    link_lag_s: float = 0.0
-    link_round_trip_s: float = 0.0  # the link's part (bridged chairs), s
-    link_cap: float | None = None  # the wheel-speed cap that link needs (rad/s; None: none)
+    link_lag_s: float = 0.0  # the round trip its floor's safety check allows for (bridged chairs)
+    command_delay_s: float = 0.0  # the floor's read→send delay its distance to other chairs allows for, chair s
     floor: FloorLoop | None = None
     outcome: asyncio.Future[Ending] | None = None  # set by the floor when the fleet ends the trip
     goal: tuple[float, float] | None = None

@@ -127,7 +127,7 @@ def _four_way_crossing_with_latency(seed: int, latency_s: float, stagger_s: floa
     spot; the first chair sent once the second is on its way), with a live chair's command latency: the
     command computed from the pose read at t takes effect at t + d, d uniform in [0, latency_s], the chair
     going on with its previous command (held DT) until then. One tick in five is late by up to `late_factor`
-    periods. `declared`: the fleet is told each chair's latency bound (Fleet.set_link). Returns the trips'
+    periods. `declared`: the fleet is told each chair's latency bound (Fleet.set_command_delay). Returns the trips'
     summaries and the least gap between two chairs' protective disks, sampled every 10 ms of chair time."""
     rng = random.Random(seed)
     half = math.pi / 2
@@ -141,7 +141,7 @@ def _four_way_crossing_with_latency(seed: int, latency_s: float, stagger_s: floa
     for k, pose in poses.items():
         fleet.place(k, CARE_CHAIR, pose)
         if declared and k in goals:
-            fleet.set_link(k, latency_s)
+            fleet.set_command_delay(k, latency_s)
     release = rng.uniform(1.2, 5.0)  # how far chair 1 is from its start when chair 0 is sent
     starts = {1: 0.0, 2: rng.uniform(0.0, stagger_s), 3: rng.uniform(0.0, stagger_s)}
     params = parameter_vector(CARE_CHAIR, CARE_GAINS)

@@ -53,7 +53,9 @@ def _on_trip(floor: FloorLoop, chair_id: int, driver: SimulatedChair) -> ActiveT
 
 
 def _lag(floor: FloorLoop, chair_id: int) -> float:
-    return floor.fleet._members[chair_id].lag_s
+    """How late the fleet's checks of the chair allow its commands to land: link and command delay, chair s."""
+    member = floor.fleet._members[chair_id]
+    return member.lag_s + member.delay_s
 
 
 @pytest.mark.parametrize("time_scale", [1.0, 10.0])
@@ -71,6 +73,9 @@ def test_every_chair_on_a_trip_is_checked_for_the_floors_read_to_send_delay_in_c
     expected = (0.004 * DELAY_HEADROOM + DELAY_FLOOR_S) * time_scale
     assert _lag(floor, 1) == pytest.approx(expected)
     assert _lag(floor, 2) == pytest.approx(0.08 + expected)
+    # The delay widens only the distances to other chairs: the chair's own arcs stay one period long (it
+    # holds each command one period from when it lands), so a lone chair's trip keeps its pre-flight's time.
+    assert floor.fleet._members[1].lag_s == 0.0
     assert not floor._note_delay(0.001)  # a quicker tick does not lower the bound at once
 
 
