@@ -130,6 +130,14 @@ class Settings(BaseSettings):
         description="a trip is stopped and failed after this many times its pre-flight time (+60 s)",
     )
     health_check_s: float = Field(default=1.0, gt=0, description="seconds between driver health checks on a trip")
+    command_delay_check: bool = Field(
+        default=False,
+        description="allow, in the distance every chair on a trip keeps from other chairs, for the floor's measured "
+                    "delay from reading a pose to sending the command computed from it (chair seconds; the chair "
+                    "goes on under its previous command meanwhile). Off by default until the live fleet tests pass "
+                    "with it: with it on, eight chairs sent to the dining room at time scale 10 jammed at its door "
+                    "(CI 2026-12-22)",
+    )
     db_pool_size: int = Field(
         default=16, ge=1, le=256,
         description="database connections for request handlers; also the number of request threads, so a "

@@ -201,7 +201,7 @@ class FloorLoop:
             if cap is not None:
                 log.info("chair %s: round trip %.0f ms, slowed to %.2f m/s", active.chair_id, link * 1000,
                          cap * geometry.wheel_radius)
-        if active.command_delay_s != self.command_delay_s:
+        if self.runner.settings.command_delay_check and active.command_delay_s != self.command_delay_s:
             active.command_delay_s = self.command_delay_s
             self.fleet.set_command_delay(active.chair_id, self.command_delay_s)
         return None

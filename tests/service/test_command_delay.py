@@ -40,7 +40,8 @@ class _LaggingLink(SimulatedChair):
 def _floor(time_scale: float) -> FloorLoop:
     runner = SimpleNamespace(routers=RouterCache(), control_dt=PERIOD_S * time_scale, period_s=PERIOD_S,
                              fleet_settings=FleetSettings(),
-                             settings=SimpleNamespace(routing=True, time_scale=time_scale, link_timeout_s=0.5),
+                             settings=SimpleNamespace(routing=True, time_scale=time_scale, link_timeout_s=0.5,
+                                                      command_delay_check=True),
                              chairs_on_trips=set)
     return FloorLoop(runner, 1, "care-home", PLAN)  # type: ignore[arg-type]
 
