@@ -353,19 +353,13 @@ class Fleet(RightOfWay):
                 member.slack = self._link_slack(member)
             commands[member.id] = command = self._tick_one(member)
             if late and (command.v_right != 0.0 or command.v_left != 0.0):
-                member.in_flight.append((self.now, *self._speeds(member, command.v_right, command.v_left)))
+                xd, yd, yaw = kernels.velocity(0.0, command.v_right, command.v_left, member.params)
+                member.in_flight.append((self.now, math.hypot(xd, yd), abs(yaw)))
         if include_idle:
             for member in self._order:
                 if member.id not in commands:
                     commands[member.id] = self._idle_command(member)
         return commands
-
-    def _speeds(self, member: Member, v_right: float, v_left: float) -> tuple[float, float]:
-        """(centre-point speed m/s, yaw rate rad/s) of the wheel speeds (rad/s)."""
-        P = member.params
-        v = 0.5 * P[kernels.P_R] * (v_right + v_left)
-        yaw = P[kernels.P_R] * (v_right - v_left) / P[kernels.P_S]
-        return math.hypot(v, P[kernels.P_ETA] * yaw), abs(yaw)
 
     def _link_slack(self, member: Member) -> float:
         """How far a late chair may be from the pose just read when its new command takes effect, m.
@@ -382,9 +376,10 @@ class Fleet(RightOfWay):
             return 0.0
         speed = max(entry[1] for entry in member.in_flight)
         yaw = max(entry[2] for entry in member.in_flight)
-        P = member.params
-        top = P[kernels.P_R] * max(P[kernels.P_VRMAX], P[kernels.P_VLMAX]) * max(
-            1.0, 2.0 * P[kernels.P_ETA] / P[kernels.P_S])
+        # The chair's top speed under its wheel-speed caps (a link's cap scales it down).
+        P, geometry = member.params, member.geometry
+        top = geometry.max_linear_speed * max(P[kernels.P_VRMAX], P[kernels.P_VLMAX]) / max(
+            geometry.v_right_max, geometry.v_left_max)
         return lag * (speed + yaw * top * (self.dt + lag))
 
     def _idle_command(self, member: Member) -> FleetCommand:

@@ -201,10 +201,14 @@ class FloorLoop:
             if cap is not None:
                 log.info("chair %s: round trip %.0f ms, slowed to %.2f m/s", active.chair_id, link * 1000,
                          cap * geometry.wheel_radius)
+        self._pass_delay(active)
+        return None
+
+    def _pass_delay(self, active: ActiveTrip) -> None:
+        """Give the fleet the floor's read→send delay for the chair (when the service allows for it)."""
         if self.runner.settings.command_delay_check and active.command_delay_s != self.command_delay_s:
             active.command_delay_s = self.command_delay_s
             self.fleet.set_command_delay(active.chair_id, self.command_delay_s)
-        return None
 
     def end(self, chair_id: int, reason: str) -> None:
         """Stop driving the chair's trip (cancelled, stopped, failed elsewhere); it stays on the floor, parked."""
@@ -262,10 +266,10 @@ class FloorLoop:
                         continue  # halted while this tick read poses
                     await self._apply(active, commands[chair_id], poses[chair_id], chair_now, control_dt)
                     delay = max(delay, loop.time() - read_at[chair_id])
-                if trips and self._note_delay(delay):
+                if trips and self._note_delay(delay) and runner.settings.command_delay_check:
                     # Later than the checks allowed for: from the next tick on they allow for this.
                     for _, active in list(self.trips.items()):
-                        self.check_link(active)
+                        self._pass_delay(active)
                 if now >= next_health:
                     next_health = now + runner.settings.health_check_s
                     self._relax_delay()
