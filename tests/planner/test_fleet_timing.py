@@ -18,7 +18,7 @@ import pytest
 from floorplans import load_plan
 from floorplans.planning import plan_chair, plan_gains, plan_scene
 from planner import kernels
-from planner.fleet import Fleet, FleetSettings, Phase, choose_spot
+from planner.fleet import Fleet, FleetCommand, FleetSettings, Phase, choose_spot
 from planner.simulation import normalize_angle, parameter_vector
 
 CARE_HOME = load_plan("care_home")
@@ -30,10 +30,14 @@ DT = 0.25  # chair seconds per tick: the live tests' 40 Hz at time scale 10
 LIMIT_S = 420.0  # chair seconds: every trip must have ended by then (300 s traffic limit plus the drive)
 
 
-def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: float) -> tuple[list, float]:
+def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: float, latency_s: float = 0.0,
+                                     declared: bool = False) -> tuple[list, float]:
     """Eight chairs from the chair park to their own dining room spots, trip k starting at a random time
-    within `stagger_s`; one tick in five is late by up to `late_factor` periods. Returns the trips'
-    summaries and the least gap between two chairs' protective disks seen at any tick."""
+    within `stagger_s`; one tick in five is late by up to `late_factor` periods. With `latency_s`, each command
+    takes effect up to that long after its pose was read, the chair going on under its previous one until then
+    (as in `_four_way_crossing_with_latency`); `declared`: the fleet is told (Fleet.set_command_delay). Returns
+    the trips' summaries and the least gap between two chairs' protective disks (sampled every 20 ms of chair
+    time with a latency, at every tick without)."""
     rng = random.Random(seed)
     park = CARE_HOME.destination("chair park").spot_poses()
     dining = CARE_HOME.destination("dining room").spot_poses()
@@ -43,6 +47,8 @@ def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: 
         x, y, theta = park[k]
         poses[k] = (float(x), float(y), float(theta or 0.0))
         fleet.place(k, CARE_CHAIR, poses[k])
+        if declared:
+            fleet.set_command_delay(k, latency_s)
     spots: list[int] = []
     for _ in range(8):
         spot = choose_spot(dining, CARE_CHAIR.protective_radius, np.empty((0, 3)), spots)
@@ -51,8 +57,16 @@ def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: 
     starts = sorted(rng.uniform(0.0, stagger_s) for _ in range(8))
     params = parameter_vector(CARE_CHAIR, CARE_GAINS)
     radius = CARE_CHAIR.protective_radius
+    active: dict[int, tuple[float, float, float, float]] = {}  # the command each chair drives: start, end, v_R, v_L
     started: set[int] = set()
     least_gap = math.inf
+
+    def note_gap() -> None:
+        nonlocal least_gap
+        xy = np.array([poses[k][:2] for k in range(8)])
+        d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) + np.diag([math.inf] * 8)
+        least_gap = min(least_gap, float(d.min()) - 2.0 * radius)
+
     t = 0.0
     while t < LIMIT_S:
         for k in range(8):
@@ -62,13 +76,22 @@ def _eight_to_dining_with_live_timing(seed: int, stagger_s: float, late_factor: 
                 started.add(k)
         commands = fleet.tick(t, poses, include_idle=False)
         period = DT * (1.0 + (rng.random() * late_factor if rng.random() < 0.2 else 0.0))
-        for k, command in commands.items():
-            if command.v_right or command.v_left:
-                x1, y1, th1, _, _ = kernels.arc(*poses[k], command.v_right, command.v_left, min(period, DT), params)
-                poses[k] = (float(x1), float(y1), float(normalize_angle(th1)))
-        xy = np.array([poses[k][:2] for k in range(8)])
-        d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) + np.diag([math.inf] * 8)
-        least_gap = min(least_gap, float(d.min()) - 2.0 * radius)
+        if latency_s == 0.0:
+            for k, command in commands.items():
+                if command.v_right or command.v_left:
+                    x1, y1, th1, _, _ = kernels.arc(*poses[k], command.v_right, command.v_left, min(period, DT),
+                                                    params)
+                    poses[k] = (float(x1), float(y1), float(normalize_angle(th1)))
+            note_gap()
+        else:
+            plans = {k: _commands_in_flight(active, k, commands.get(k), t, rng.uniform(0.0, latency_s)
+                                            if k in commands else 0.0) for k in range(8)}
+            steps = max(1, math.ceil(period / 0.02))
+            for i in range(1, steps + 1):
+                t0, t1 = t + (i - 1) * period / steps, t + i * period / steps
+                for k in range(8):
+                    poses[k] = _in_flight_motion(poses[k], plans[k], t0, t1, params)
+                note_gap()
         t += period
         if len(started) == 8 and all(fleet.phase(k) in (Phase.DONE, Phase.PARKED) for k in range(8)):
             break
@@ -108,6 +131,33 @@ def test_eight_chairs_sent_apart_on_a_late_control_loop_all_reach_their_dining_s
     assert all(s is not None and s["status"] is not None and s["reason"] for s in summaries), summaries
     assert [s["status"] for s in summaries] == ["arrived"] * 8, [s["reason"] for s in summaries]
     assert least_gap > 0.0
+
+
+@pytest.mark.parametrize("seed", [100, 101, 102])
+def test_eight_chairs_whose_commands_land_late_keep_the_pair_margin_and_reach_their_dining_spots(seed: int) -> None:
+    """The live service's read-to-send delay at time scale 10 (up to one period, 0.25 chair s), declared to the
+    fleet as the service declares it (WHEELCHAIR_NAV_COMMAND_DELAY_CHECK, on by default). Undeclared, these
+    seeds ended with least gaps of 0.022, 0.030 and 0.029 m (inside the 0.05 m pair margin) and chairs jammed at
+    the hall and dining room doors until the traffic limit ("making way for chair 1")."""
+    summaries, least_gap = _eight_to_dining_with_live_timing(seed, 2.0, 1.0, latency_s=0.25, declared=True)
+    assert all(s is not None and s["status"] is not None and s["reason"] for s in summaries), summaries
+    assert [s["status"] for s in summaries] == ["arrived"] * 8, [s["reason"] for s in summaries]
+    assert least_gap >= FleetSettings().pair_margin
+
+
+def _commands_in_flight(active: dict[int, tuple[float, float, float, float]], k: int, command: FleetCommand | None,
+                        t: float, delay: float) -> list[tuple[float, float, float, float]]:
+    """What drives chair k from the tick at t on: the command it drives (`active`, start, end, v_R, v_L) until
+    the new one lands at t + delay, then the new one, held DT. Updates `active`."""
+    pieces = [active[k]] if k in active else []
+    if command is not None:
+        if k in active:  # the previous command ends when the new one lands
+            start, end, v_right, v_left = active.pop(k)
+            pieces = [(start, min(end, t + delay), v_right, v_left)]
+        if command.v_right or command.v_left:
+            active[k] = (t + delay, t + delay + DT, command.v_right, command.v_left)
+            pieces.append(active[k])
+    return pieces
 
 
 def _in_flight_motion(pose: tuple[float, float, float], pieces: list[tuple[float, float, float, float]],
@@ -160,19 +210,8 @@ def _four_way_crossing_with_latency(seed: int, latency_s: float, stagger_s: floa
                 started.add(k)
         commands = fleet.tick(t, poses, include_idle=False)
         period = DT * (1.0 + (rng.random() * late_factor if rng.random() < 0.2 else 0.0))
-        plans: dict[int, list[tuple[float, float, float, float]]] = {}
-        for k in goals:
-            pieces = [active[k]] if k in active else []
-            command = commands.get(k)
-            if command is not None:
-                delay = rng.uniform(0.0, latency_s)
-                if k in active:  # the previous command ends when the new one lands
-                    start, end, v_right, v_left = active.pop(k)
-                    pieces = [(start, min(end, t + delay), v_right, v_left)]
-                if command.v_right or command.v_left:
-                    active[k] = (t + delay, t + delay + DT, command.v_right, command.v_left)
-                    pieces.append(active[k])
-            plans[k] = pieces
+        plans = {k: _commands_in_flight(active, k, commands.get(k), t, rng.uniform(0.0, latency_s)
+                                        if k in commands else 0.0) for k in goals}
         steps = max(1, math.ceil(period / 0.01))
         for i in range(1, steps + 1):
             t0, t1 = t + (i - 1) * period / steps, t + i * period / steps
