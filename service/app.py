@@ -22,6 +22,7 @@ from floorplans.limits import MAX_EXCERPT, excerpt
 from service import __version__
 from service.auth import KeyRing
 from service.chairs.views import router as chairs_router
+from service.cluster.leases import process_identity
 from service.cluster.ownership import FloorOwnership
 from service.dashboard import mount_dashboard
 from service.db import control_plane_engines, make_engine, make_session_factory, upgrade_database
@@ -83,9 +84,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             # waiting behind a /live rebuild (pure Python, ~20 ms at 100 chairs) then waits at every step.
             sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
         else:
-            control_engine, ownership_engine = control_plane_engines(settings)
+            owner = process_identity(settings.node_name)  # the trips' owner and the leases' holder
+            control_engine, ownership_engine = control_plane_engines(settings, owner)
             engines.extend((control_engine, ownership_engine))
-            runner = TripRunner(settings, make_session_factory(control_engine))
+            runner = TripRunner(settings, make_session_factory(control_engine), owner)
             app.state.runner = runner
             await runner.start()
             # Floors this process drives (several processes may share the database). Its first look runs now:

@@ -89,9 +89,12 @@ def _configure_sqlite_connection(dbapi_connection: Any, connection_record: Any, 
 
 
 def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeout_s: float | None = None,
-                busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_MS) -> Engine:
+                busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_MS, application_name: str | None = None,
+                lock_timeout_ms: int | None = None) -> Engine:
     """An engine with a bounded pool: at most ``pool_size`` connections (default: the request threads),
-    and a checkout that gives up after ``pool_timeout_s`` (answered 503 + Retry-After) instead of hanging."""
+    and a checkout that gives up after ``pool_timeout_s`` (answered 503 + Retry-After) instead of hanging.
+    On PostgreSQL, ``application_name`` names its sessions (a fence: ``leases.fence_out``) and
+    ``lock_timeout_ms`` bounds a wait for a row lock (SQLite's counterpart is ``busy_timeout_ms``)."""
     url = settings.database_url
     connect_args: dict[str, Any] = {}
     is_sqlite = url.startswith("sqlite")
@@ -102,6 +105,11 @@ def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeou
         # Sessions move between the request thread pool and the runner's writer thread (never in parallel).
         connect_args["check_same_thread"] = False
         connect_args["timeout"] = busy_timeout_ms / 1000
+    elif url.startswith("postgresql"):
+        if application_name is not None:
+            connect_args["application_name"] = application_name
+        if lock_timeout_ms is not None:
+            connect_args["options"] = f"-c lock_timeout={int(lock_timeout_ms)}"
     options: dict[str, Any] = {}
     if not (is_sqlite and settings.sqlite_path() is None):  # an in-memory database keeps its own pool
         options.update(pool_size=pool_size or settings.db_pool_size, max_overflow=0,
@@ -113,13 +121,18 @@ def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeou
     return engine
 
 
-def control_plane_engines(settings: Settings) -> tuple[Engine, Engine]:
+def control_plane_engines(settings: Settings, owner: str) -> tuple[Engine, Engine]:
     """The control plane's own small pools, so that no burst of requests can make a trip's final status or a
-    lease renewal wait for a connection: the runner's writer's, and the floor leases' (short busy timeout: a
-    renewal stuck behind a write lock must not outlast the lease)."""
-    control = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
-    ownership = make_engine(settings, pool_size=2, pool_timeout_s=5.0,
-                            busy_timeout_ms=int(settings.floor_lease * 1000 / 4))
+    lease renewal wait for a connection: the runner's writer's, and the floor leases' (short busy and lock
+    timeouts: a renewal stuck behind a lock must not outlast the lease). Their sessions carry ``owner``'s fence
+    name, so that a process taking a floor whose lease ``owner`` let lapse can end them."""
+    from service.cluster.leases import fence_name
+
+    fence = fence_name(owner)
+    control = make_engine(settings, pool_size=2, pool_timeout_s=30.0, application_name=fence)
+    quarter_lease_ms = int(settings.floor_lease * 1000 / 4)
+    ownership = make_engine(settings, pool_size=2, pool_timeout_s=5.0, busy_timeout_ms=quarter_lease_ms,
+                            application_name=fence, lock_timeout_ms=quarter_lease_ms)
     return control, ownership
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import logging
 import os
 import secrets
 import socket
@@ -18,13 +19,15 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import delete, func, or_, select, update
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy import delete, func, or_, select, text, update
+from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
 from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster.models import ClusterMemberRecord, ControlRequestRecord, FloorLeaseRecord
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord, TripStatus
+
+log = logging.getLogger(__name__)
 
 #: The PostgreSQL channel every process listens on: "trip <floor>", "request <floor>", "released <floor>".
 CHANNEL = "wheelchair_nav"
@@ -88,6 +91,35 @@ def holder_is_dead_here(holder: str | None, here: str | None = None) -> bool:
     return False
 
 
+def fence_name(holder: str) -> str:
+    """The PostgreSQL ``application_name`` of ``holder``'s control-plane connections (the runner's writer and the
+    floor leases'): what a process taking one of its floors over terminates (``fence_out``). A hash, since
+    identities may be longer than the 63 bytes PostgreSQL keeps of the name."""
+    return f"wheelchair-nav control {hashlib.sha256(holder.encode()).hexdigest()[:16]}"
+
+
+_TERMINATE = text("SELECT count(*) FILTER (WHERE pg_terminate_backend(pid)) FROM pg_stat_activity "
+                  "WHERE application_name = :name AND pid <> pg_backend_pid()")
+
+
+def fence_out(session: Session, holder: str) -> int:
+    """End every control-plane session of ``holder``, whose lease has lapsed, before its floor is taken
+    (PostgreSQL; elsewhere nothing: SQLite has one writer at a time). A holder that stalled (SIGSTOP, a frozen
+    VM, a partition) may wake inside a transaction begun before: it would commit samples and poses onto trips
+    the new owner has ended — a check of ownership before a write is stale by the commit — and the row locks it
+    holds would keep the new owner waiting for as long as it stays frozen. A terminated session's transaction
+    is rolled back; the holder's writer retries on a new connection, where the ownership check stops it.
+    Returns the sessions terminated (0 also when this role may not terminate them: that is logged)."""
+    if session.get_bind().dialect.name != "postgresql":
+        return 0
+    try:
+        with session.begin_nested():
+            return int(session.scalar(_TERMINATE, {"name": fence_name(holder)}) or 0)
+    except DBAPIError as error:
+        log.warning("could not end the sessions of %s, whose lease lapsed: %s", holder, error)
+        return 0
+
+
 def notify(session: Session, message: str) -> None:
     """Tell every process listening (PostgreSQL: delivered when the transaction commits; elsewhere
     nothing: the others poll)."""
@@ -145,6 +177,8 @@ def try_take_floor(session: Session, floorplan_id: int, holder: str, now: dt.dat
         how = "its lease on the floor lapsed"
     else:
         return False, current, "held"
+    if current is not None:
+        fence_out(session, current)  # before the compare-and-set: its open transaction may lock the lease row
     table = FloorLeaseRecord
     if session.get(FloorLeaseRecord, floorplan_id) is None:
         try:

@@ -291,12 +291,14 @@ def control_plane_main(settings: Settings, conn: Connection) -> None:
     logging.basicConfig(level=settings.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s control-plane %(name)s: %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)  # its plugins announce themselves on import
+    from service.cluster.leases import process_identity
     from service.cluster.ownership import FloorOwnership
     from service.db import control_plane_engines, make_session_factory
     from service.trips.runner import TripRunner
 
-    control_engine, ownership_engine = control_plane_engines(settings)
-    runner = TripRunner(settings, make_session_factory(control_engine))
+    owner = process_identity(settings.node_name)  # the trips' owner and the leases' holder
+    control_engine, ownership_engine = control_plane_engines(settings, owner)
+    runner = TripRunner(settings, make_session_factory(control_engine), owner)
     asyncio.run(runner.start())
     ownership = FloorOwnership(settings, make_session_factory(ownership_engine), runner)
     runner.ownership = ownership

@@ -208,7 +208,7 @@ class ControlPlane:
 
 
 class TripRunner:
-    def __init__(self, settings: Settings, session_factory: sessionmaker[Session]) -> None:
+    def __init__(self, settings: Settings, session_factory: sessionmaker[Session], owner: str | None = None) -> None:
         self.settings = settings
         self.period_s = settings.control_period_s
         self.control_dt = self.period_s * settings.time_scale  # chair seconds per tick
@@ -217,7 +217,7 @@ class TripRunner:
         self.metrics = RunnerMetrics()
         # Who drives a trip: written on the trip when this process takes it, so no other process's
         # supervisor takes it for stranded, and every write for it is fenced on it.
-        self.owner = process_identity(settings.node_name)
+        self.owner = owner or process_identity(settings.node_name)
         # Why the last renewal of the floor leases failed (None after one that succeeded): said on the trips of
         # a floor given up when its lease ran out unrenewed — a locked or unreachable database, not a takeover.
         self.lease_problem: str | None = None

@@ -205,15 +205,15 @@ def test_sigterm_hands_the_floor_over_without_interrupting_queued_trips(cluster:
     # One chair at a time on the first process: the second trip waits (queued, its chair never moved).
     # Slow chairs in real time on the first process, so that the moving one is still moving when it is told to
     # stop: the second process's start is in between (at time scale 2 the trip once ended first, CI on a loaded
-    # machine, 2026-12-21).
+    # machine, 2026-12-21; at 0.25 m/s it ended first twice in three runs beside a benchmark, 2026-12-23).
     first = cluster.start("first", WHEELCHAIR_NAV_MAX_DRIVING_CHAIRS="1", WHEELCHAIR_NAV_TIME_SCALE="1")
     with httpx.Client(base_url=first.url, timeout=10.0) as one:
-        plan_id, chairs = _setup(one, comfort={"cruise_speed": 0.25, "slow_speed": 0.2})
+        plan_id, chairs = _setup(one, comfort={"cruise_speed": 0.15, "slow_speed": 0.15})
         moving = _send(one, chairs[0])
         _until(one, moving, {"running"})
         waiting = _send(one, chairs[2], "Porch")
         wait_for("the second trip to wait for capacity",
-                  lambda: "control capacity" in (_trip(one, waiting)["waiting_for"] or ""), 10.0)
+                  lambda: "control capacity" in (_trip(one, waiting)["waiting_for"] or ""), 20.0)
         second = cluster.start("second")
         handed_at = time.monotonic()
         assert first.terminate()

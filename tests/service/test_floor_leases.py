@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import select
+from sqlalchemy import select, text
+from sqlalchemy.exc import DBAPIError
 
 from service.app import create_app
 from service.chairs.models import ChairRecord
@@ -121,6 +122,48 @@ def test_taking_a_floor_interrupts_the_old_owners_running_trips_and_takes_its_qu
         assert trips[chairs[2]].status == "queued"
         assert chair_rows[chairs[1]].status == "busy" and chair_rows[chairs[2]].status == "busy"
         assert [row[1] for row in leases.unowned_queued_trips(session, {plan_id})] == [chairs[1], chairs[2]]
+
+
+def test_a_holder_stalled_inside_a_transaction_is_fenced_out_when_its_floor_is_taken(tmp_path: Path) -> None:
+    """A make test run of 2026-12-23 (test_cluster_live, PostgreSQL): the floor's owner, frozen by
+    SIGSTOP between its writer's ownership check and its commit, woke after the takeover and committed four
+    samples onto the trip the new owner had ended. Frozen inside a transaction, it also holds the row locks of
+    its writes and renewals, and the new owner would wait on them for as long as it stayed frozen."""
+    settings, plan_id, chairs = _floor_with_chairs(tmp_path)
+    if not settings.database_url.startswith("postgresql"):
+        pytest.skip("PostgreSQL sessions (SQLite has one writer at a time, behind a file lock)")
+    stale = "old:1:a"
+    insert_trip(settings, chairs[0], plan_id, "running", stale, T0)
+    with unit_of_work(make_session_factory(make_engine(settings))) as session:
+        assert leases.try_take_floor(session, plan_id, stale, T0, LEASE_S)[0]
+        trip_id = session.scalar(select(TripRecord.id))
+    # The stale holder's control plane, frozen mid-transaction: a sample written, the trip's progress and the
+    # lease row updated (its writer's batch and its renewal), nothing committed.
+    frozen = make_engine(settings, application_name=leases.fence_name(stale)).connect()
+    frozen.begin()
+    frozen.execute(text("INSERT INTO telemetry_samples (trip_id, seq, t, x, y, theta, v_right, v_left, lyapunov, "
+                        "lyapunov_rate, waypoint, phase) VALUES (:id, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 'driving')"),
+                   {"id": trip_id})
+    frozen.execute(text("UPDATE trips SET progress = 0.5 WHERE id = :id"), {"id": trip_id})
+    frozen.execute(text("UPDATE floor_leases SET renewed_at = renewed_at WHERE floorplan_id = :id"), {"id": plan_id})
+    # Another process takes the floor once the lease has lapsed; a lock it would wait for fails it in 2 s.
+    taker = make_session_factory(make_engine(settings, lock_timeout_ms=2000))
+    with unit_of_work(taker) as session:
+        taken, previous, how = leases.try_take_floor(session, plan_id, "new:2:b", T0 + dt.timedelta(seconds=5.1),
+                                                     LEASE_S)
+        assert (taken, previous, how) == (True, stale, "its lease on the floor lapsed")
+        done = leases.take_over(session, plan_id, "new:2:b", previous, T0 + dt.timedelta(seconds=5.1), how)
+    assert done.interrupted == (trip_id,)
+    # The stale process wakes: its transaction is gone, and nothing of it landed.
+    with pytest.raises(DBAPIError):
+        frozen.commit()
+    frozen.close()
+    with unit_of_work(taker) as session:
+        trip = session.get(TripRecord, trip_id)
+        assert trip is not None and trip.status == "interrupted" and trip.progress == 0.0
+        assert session.scalar(text("SELECT count(*) FROM telemetry_samples")) == 0
+    # Its own sessions are not the fence's: a process never ends itself.
+    assert leases.fence_name(stale) != leases.fence_name("new:2:b")
 
 
 def test_the_lease_defaults_to_3_s_on_postgresql_and_10_s_on_sqlite() -> None:
