@@ -51,7 +51,6 @@ from planner import (
 )
 from planner.warm_up import warm_up
 from service.chairs.models import ChairStatus
-from service.cluster.leases import process_identity
 from service.db import utcnow
 from service.drivers.base import ChairDriver, DriverHealth, LinkLost, LinkState, Pose3, link_limits
 from service.drivers.registry import DriverRegistry
@@ -208,16 +207,17 @@ class ControlPlane:
 
 
 class TripRunner:
-    def __init__(self, settings: Settings, session_factory: sessionmaker[Session], owner: str | None = None) -> None:
+    def __init__(self, settings: Settings, session_factory: sessionmaker[Session], owner: str) -> None:
         self.settings = settings
         self.period_s = settings.control_period_s
         self.control_dt = self.period_s * settings.time_scale  # chair seconds per tick
         self.fleet_settings = FleetSettings(pair_margin=settings.pair_margin_m, traffic_wait_s=settings.traffic_wait_s,
                                             speed_shaping=settings.speed_shaping)
         self.metrics = RunnerMetrics()
-        # Who drives a trip: written on the trip when this process takes it, so no other process's
-        # supervisor takes it for stranded, and every write for it is fenced on it.
-        self.owner = owner or process_identity(settings.node_name)
+        # Who drives a trip (leases.process_identity, made before the engines, whose sessions carry its fence
+        # name): written on the trip when this process takes it, so no other process's supervisor takes it for
+        # stranded, and every write for it is fenced on it.
+        self.owner = owner
         # Why the last renewal of the floor leases failed (None after one that succeeded): said on the trips of
         # a floor given up when its lease ran out unrenewed — a locked or unreachable database, not a takeover.
         self.lease_problem: str | None = None
