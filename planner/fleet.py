@@ -64,6 +64,7 @@ from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
 from planner.right_of_way import RightOfWay
 from planner.routing import MARGINS, NoRoute, Router
 from planner.simulation import (
+    BRAKE_RADII,
     DEFAULT_DT,
     Status,
     _Inflated,
@@ -499,7 +500,19 @@ class Fleet(RightOfWay):
             self._aim_turn(member)
             a, b, last, remaining = self._target(member)
         settled = not member.shaping or bool(kernels.can_stop(member.motion, self.dt, member.params))
-        if last and trip.leg == "goal" and math.hypot(x - a, y - b) <= trip.tolerance and settled:
+        within = last and math.hypot(x - a, y - b) <= trip.tolerance
+        if trip.braking_for is not trip.targets:
+            trip.braking_for = None
+        if trip.braking_for is not None:
+            trip.braking_left = max(0.0, trip.braking_left - member.motion[kernels.M_SPEED] * self.dt)
+        if within and not settled and trip.braking_for is None:
+            trip.braking_for, trip.braking_left = trip.targets, remaining
+        elif trip.braking_for is not None and settled:
+            # Braked to rest after a reading within the arrival radius: judged there, on a radius widened by what
+            # the brake may have carried it (a pose read far outside it starts the approach again, from rest).
+            within = math.hypot(x - a, y - b) <= BRAKE_RADII * trip.tolerance
+            trip.braking_for = None
+        if last and trip.leg == "goal" and within and settled:
             if trip.heading is None:
                 self._end(member, Status.ARRIVED, "")
                 return self._hold(member, gap, pair)
@@ -508,7 +521,7 @@ class Fleet(RightOfWay):
             else:
                 trip.phase = Phase.TURNING
                 return self._turn(member, gap, pair)
-        if last and trip.leg == "hold" and math.hypot(x - a, y - b) <= trip.tolerance and settled:
+        if last and trip.leg == "hold" and within and settled:
             return self._hold(member, gap, pair)
         L, f, g, w, _ = kernels.evaluate(x, y, a, b, member.params[kernels.P_ALPHA], ox, oy, R, R2, beta, walls,
                                          x, y, 0.0)
@@ -522,7 +535,9 @@ class Fleet(RightOfWay):
                 return aligned
         (scale, _, vr, vl, l_dot, x1, y1, th1, _, _, _, _, length, bulge, limiter, _) = kernels.sampled_tick(
             x, y, theta, a, b, L, f, g, self.dt + member.lag_s, member.params, ox, oy, R, R2, beta, walls,
-            member.previous_speed, caps, member.motion, -remaining, trip.follow_zones, min(gap, pair))
+            member.previous_speed, caps, member.motion,
+            -trip.braking_left if trip.braking_for is not None else -remaining,
+            trip.follow_zones, min(gap, pair))
         blocker = self._member_of_cap(member, int(limiter))
         if scale == 0.0:
             if blocker is not None and trip.phase is not Phase.WAITING:

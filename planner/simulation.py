@@ -24,6 +24,9 @@ DEFAULT_DT = 0.05
 # Yaw deceleration a turn in place brakes at towards its heading, rad/s²: a quarter turn takes ~1.8 s
 # and a late command overshoots by little (see kernels.turn_tick).
 TURN_YAW_DECEL = 1.0
+#: A chair that braked to rest after a pose read within its arrival radius has arrived if the pose read at rest is
+#: within this many arrival radii (the brake from a creep carries it at most about one radius on).
+BRAKE_RADII = 2.0
 
 
 class Status(StrEnum):
@@ -563,6 +566,10 @@ class Controller:
         self._previous_speed = 0.0  # the chair is taken to be at rest before the first command
         self._motion = np.zeros(kernels.N_MOTION)  # speed shaping's state (with chair.comfort)
         self._goal_zone = np.array([[0.0, math.inf, 0.0]])
+        # Speed shaping: the distance left (m) when a pose was first read within the tolerance but the chair could
+        # not stop yet, counted down by its own speed; None until then. Its profile brakes for that, not for the
+        # distance a noisy pose reads each tick (as Fleet does: FleetTrip.braking_for).
+        self._braking_left: float | None = None
         self.set_route(waypoints)
 
     def set_route(self, waypoints: Sequence[Sequence[float]] | None) -> None:
@@ -573,6 +580,7 @@ class Controller:
             points = points[:-1]
         self.targets = np.ascontiguousarray(np.vstack([points, [self.goal]]))
         self.waypoint = 0
+        self._braking_left = None
 
     def distance_to_goal(self, x: float, y: float) -> float:
         """Straight-line distance to the goal, m."""
@@ -595,8 +603,16 @@ class Controller:
         L, f, g, w, _ = kernels.evaluate(pose[0], pose[1], a, b, self._params[kernels.P_ALPHA], *ob.args(),
                                          pose[0], pose[1], 0.0)
         final = self.waypoint == self.targets.shape[0] - 1
-        if final and distance <= self.tolerance and (self.chair.comfort is None
-                                                      or kernels.can_stop(self._motion, self.dt, self._params)):
+        settled = self.chair.comfort is None or bool(kernels.can_stop(self._motion, self.dt, self._params))
+        within = final and distance <= self.tolerance
+        if self._braking_left is not None:
+            self._braking_left = max(0.0, self._braking_left - self._motion[kernels.M_SPEED] * self.dt)
+            if settled:  # braked to rest: judged on a radius widened by what the brake may have carried it
+                within = final and distance <= BRAKE_RADII * self.tolerance
+                self._braking_left = None
+        elif within and not settled:
+            self._braking_left = self.distance_remaining(x, y)
+        if within and settled:
             self.halted()
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, True, False, pose)
         if not (w > 0.0 and math.isfinite(L)):
@@ -604,9 +620,10 @@ class Controller:
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, False, True, pose)
         # Speed shaping (with chair.comfort) brakes for the goal along the route; this controller switches
         # waypoints as `simulate` without shaping does.
+        left = self.distance_remaining(x, y) if self._braking_left is None else self._braking_left
         (scale, _, vr, vl, l_dot, x1, y1, th1, *_rest) = kernels.sampled_tick(
             pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self._params, *ob.args(), self._previous_speed,
-            kernels.NO_CAPS, self._motion, -self.distance_remaining(x, y), self._goal_zone, gap)
+            kernels.NO_CAPS, self._motion, -left, self._goal_zone, gap)
         self._previous_speed = max(abs(vr), abs(vl))
         return Command(float(vr), float(vl), float(L), float(l_dot), float(scale), gap, distance, False,
                        scale == 0.0, (float(x1), float(y1), float(normalize_angle(th1))))

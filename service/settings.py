@@ -131,12 +131,12 @@ class Settings(BaseSettings):
     )
     health_check_s: float = Field(default=1.0, gt=0, description="seconds between driver health checks on a trip")
     command_delay_check: bool = Field(
-        default=False,
+        default=True,
         description="allow, in the distance every chair on a trip keeps from other chairs, for the floor's measured "
                     "delay from reading a pose to sending the command computed from it (chair seconds; the chair "
-                    "goes on under its previous command meanwhile). Off by default with SPEED_SHAPING off: with it "
-                    "on and shaping off, eight chairs sent to the dining room at time scale 10 jammed at its door "
-                    "(CI 2026-12-22); turn both on together (the live fleet tests passed 4 of 4 runs so)",
+                    "goes on under its previous command meanwhile). Keep it on with SPEED_SHAPING: without it two "
+                    "shaped chairs met nose to nose 0.047 m apart at time scale 10 (CI 2026-12-21); on with "
+                    "shaping off, eight chairs sent to the dining room jammed at its door (CI 2026-12-22)",
     )
     db_pool_size: int = Field(
         default=16, ge=1, le=256,
@@ -231,12 +231,11 @@ class Settings(BaseSettings):
         description="seconds between the supervisor's looks for queued or running trips no task drives",
     )
     speed_shaping: bool = Field(
-        default=False,
+        default=True,
         description="live trips, their pre-flights and routine ETAs follow each chair's comfort limits (speed "
-        "shaping: cruise speed, smooth acceleration and jerk, no jolts at waypoints). Off by default for now: "
-        "on, a bridged chair with noisy odometry (0.02 m) once ended 'stalled' 0.034 m from its goal in the "
-        "clean-clone CI run of 2026-12-23 (test_bridge_live), and among several chairs it needs "
-        "COMMAND_DELAY_CHECK on too (issue 13's note)",
+        "shaping: cruise speed, smooth acceleration and jerk, no jolts at waypoints); a chair whose comfort "
+        "block says speed_shaping false keeps the paper's speeds. Off: every chair at the paper's speeds "
+        "(then turn COMMAND_DELAY_CHECK off too)",
     )
     traffic_wait_s: float = Field(
         default=300.0,

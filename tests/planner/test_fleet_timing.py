@@ -136,7 +136,7 @@ def test_eight_chairs_sent_apart_on_a_late_control_loop_all_reach_their_dining_s
 @pytest.mark.parametrize("seed", [100, 101, 102])
 def test_eight_chairs_whose_commands_land_late_keep_the_pair_margin_and_reach_their_dining_spots(seed: int) -> None:
     """The live service's read-to-send delay at time scale 10 (up to one period, 0.25 chair s), declared to the
-    fleet as the service declares it (WHEELCHAIR_NAV_COMMAND_DELAY_CHECK). Undeclared, these
+    fleet as the service declares it (WHEELCHAIR_NAV_COMMAND_DELAY_CHECK, on by default). Undeclared, these
     seeds ended with least gaps of 0.022, 0.030 and 0.029 m (inside the 0.05 m pair margin) and chairs jammed at
     the hall and dining room doors until the traffic limit ("making way for chair 1")."""
     summaries, least_gap = _eight_to_dining_with_live_timing(seed, 2.0, 1.0, latency_s=0.25, declared=True)

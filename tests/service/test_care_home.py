@@ -87,9 +87,9 @@ def test_the_shipped_care_home_has_spots_for_its_tables_rooms_and_chairs() -> No
 
 
 def test_speed_shaping_setting_drives_the_chairs_comfort_limits(tmp_path: Path) -> None:
-    """WHEELCHAIR_NAV_SPEED_SHAPING on: the pre-flight and the live trip follow the chair's comfort limits (a
-    trip quicker, never above its cruise speed, no wheel backwards but in a turn in place); off (the default): the
-    paper's speeds, as before."""
+    """WHEELCHAIR_NAV_SPEED_SHAPING on (the default): the pre-flight and the live trip follow the chair's comfort
+    limits (a trip quicker, never above its cruise speed, no wheel backwards but in a turn in place); off: the
+    paper's speeds."""
     plan = load_plan("care_home")
     assert plan.chair is not None
     entrance = plan.destination("entrance")
