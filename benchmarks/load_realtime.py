@@ -55,10 +55,13 @@ from load_service import (
     start_jitter_probe,
 )
 
-LANE_M = 20.0
-#: The routines case's lanes: short trips (about 10 s), so that 1,000 in a minute keep about 150 chairs moving at once,
-#: what one process drives at 20 Hz on two cores (the chairs-and-clients runs above measure that limit).
-ROUTINE_LANE_M = 1.0
+#: Long enough that every chair still drives when a run's window ends: 78 s shaped (speed shaping is on by default
+#: since 2026-12-23; at 20 m the shaped trips, 28 s, ended inside the 30 s window).
+LANE_M = 60.0
+#: The routines case's lanes: short trips (about 10 s shaped; 1 m took 11 s at the paper's speeds), so that 1,000 in a
+#: minute keep about 150 chairs moving at once, what one process drives at 20 Hz on two cores (the chairs-and-clients
+#: runs above measure that limit).
+ROUTINE_LANE_M = 6.0
 
 
 def lanes(count: int, name: str, length: float = LANE_M) -> dict[str, Any]:
