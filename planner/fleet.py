@@ -64,10 +64,10 @@ from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
 from planner.right_of_way import RightOfWay
 from planner.routing import MARGINS, NoRoute, Router
 from planner.simulation import (
-    BRAKE_RADII,
     DEFAULT_DT,
     Status,
     _Inflated,
+    arrival_brake,
     check_trip,
     default_max_time,
     default_tolerance,
@@ -500,18 +500,11 @@ class Fleet(RightOfWay):
             self._aim_turn(member)
             a, b, last, remaining = self._target(member)
         settled = not member.shaping or bool(kernels.can_stop(member.motion, self.dt, member.params))
-        within = last and math.hypot(x - a, y - b) <= trip.tolerance
         if trip.braking_for is not trip.targets:
-            trip.braking_for = None
-        if trip.braking_for is not None:
-            trip.braking_left = max(0.0, trip.braking_left - member.motion[kernels.M_SPEED] * self.dt)
-        if within and not settled and trip.braking_for is None:
-            trip.braking_for, trip.braking_left = trip.targets, remaining
-        elif trip.braking_for is not None and settled:
-            # Braked to rest after a reading within the arrival radius: judged there, on a radius widened by what
-            # the brake may have carried it (a pose read far outside it starts the approach again, from rest).
-            within = math.hypot(x - a, y - b) <= BRAKE_RADII * trip.tolerance
-            trip.braking_for = None
+            trip.braking_left = None  # new targets (re-aimed, re-routed, a hold): approached afresh
+        trip.braking_left, within = arrival_brake(trip.braking_left, last, math.hypot(x - a, y - b), trip.tolerance,
+                                                  settled, remaining, float(member.motion[kernels.M_SPEED]), self.dt)
+        trip.braking_for = None if trip.braking_left is None else trip.targets
         if last and trip.leg == "goal" and within and settled:
             if trip.heading is None:
                 self._end(member, Status.ARRIVED, "")
@@ -536,7 +529,7 @@ class Fleet(RightOfWay):
         (scale, _, vr, vl, l_dot, x1, y1, th1, _, _, _, _, length, bulge, limiter, _) = kernels.sampled_tick(
             x, y, theta, a, b, L, f, g, self.dt + member.lag_s, member.params, ox, oy, R, R2, beta, walls,
             member.previous_speed, caps, member.motion,
-            -trip.braking_left if trip.braking_for is not None else -remaining,
+            -remaining if trip.braking_left is None else -trip.braking_left,
             trip.follow_zones, min(gap, pair))
         blocker = self._member_of_cap(member, int(limiter))
         if scale == 0.0:

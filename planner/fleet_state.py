@@ -171,12 +171,11 @@ class FleetTrip:
     follow_base: int = 0  # index in `targets` of the polyline's first target
     align_checked: bool = False  # whether this leg's first move was checked for a turn in place
     align: tuple[float, int] | None = None  # that turn: the heading (rad) and the way round (±1)
-    # Speed shaping: the targets whose end a pose was first read within the arrival radius of, the chair not yet
-    # able to stop, and the distance left then (m), counted down by the chair's own speed since. Until it can
-    # stop, its profile brakes for that distance, not for the one a noisy pose reads each tick (on either side of
-    # the goal, so that the approach never settled); then it has arrived (`Fleet._tick_one`).
+    # Speed shaping on noisy poses (simulation.arrival_brake): the distance (m) the chair brakes for since a pose
+    # was read within its arrival radius before it could stop (None: not braking), and the targets it was read
+    # for (new targets end the brake).
+    braking_left: float | None = None
     braking_for: np.ndarray | None = None
-    braking_left: float = 0.0
 
     def count_as_traffic(self, dt: float) -> None:
         """A tick another chair held up: its time counts against the traffic wait limit, not the driving

@@ -29,6 +29,23 @@ TURN_YAW_DECEL = 1.0
 BRAKE_RADII = 2.0
 
 
+def arrival_brake(braking_left: float | None, at_end: bool, distance: float, tolerance: float, settled: bool,
+                  remaining: float, speed: float, dt: float) -> tuple[float | None, bool]:
+    """Arrival of a speed-shaped chair on noisy poses (Fleet and Controller): once a pose is read within the
+    arrival radius while the chair cannot stop yet (`settled` False), its profile brakes for the distance left
+    then (`remaining`, m), counted down by its own speed (m/s) over each tick `dt`, not for the distance each
+    reading gives (on either side of the goal, so that the approach never settled); at rest it is judged on
+    BRAKE_RADII arrival radii. `braking_left`: that distance, or None while not braking; `at_end`: the target is
+    its leg's end; `distance` to it, m. Returns (`braking_left` from now on, whether the chair is within its
+    arrival radius this tick)."""
+    if braking_left is not None:
+        if settled:  # braked to rest: judged on a radius widened by what the brake may have carried it
+            return None, at_end and distance <= BRAKE_RADII * tolerance
+        return max(0.0, braking_left - speed * dt), at_end and distance <= tolerance
+    within = at_end and distance <= tolerance
+    return (remaining if within and not settled else None), within
+
+
 class Status(StrEnum):
     ARRIVED = "arrived"
     STALLED = "stalled"
@@ -604,14 +621,9 @@ class Controller:
                                          pose[0], pose[1], 0.0)
         final = self.waypoint == self.targets.shape[0] - 1
         settled = self.chair.comfort is None or bool(kernels.can_stop(self._motion, self.dt, self._params))
-        within = final and distance <= self.tolerance
-        if self._braking_left is not None:
-            self._braking_left = max(0.0, self._braking_left - self._motion[kernels.M_SPEED] * self.dt)
-            if settled:  # braked to rest: judged on a radius widened by what the brake may have carried it
-                within = final and distance <= BRAKE_RADII * self.tolerance
-                self._braking_left = None
-        elif within and not settled:
-            self._braking_left = self.distance_remaining(x, y)
+        remaining = self.distance_remaining(x, y)
+        self._braking_left, within = arrival_brake(self._braking_left, final, distance, self.tolerance, settled,
+                                                   remaining, float(self._motion[kernels.M_SPEED]), self.dt)
         if within and settled:
             self.halted()
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, True, False, pose)
@@ -620,7 +632,7 @@ class Controller:
             return Command(0.0, 0.0, float(L), 0.0, 0.0, gap, distance, False, True, pose)
         # Speed shaping (with chair.comfort) brakes for the goal along the route; this controller switches
         # waypoints as `simulate` without shaping does.
-        left = self.distance_remaining(x, y) if self._braking_left is None else self._braking_left
+        left = remaining if self._braking_left is None else self._braking_left
         (scale, _, vr, vl, l_dot, x1, y1, th1, *_rest) = kernels.sampled_tick(
             pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self._params, *ob.args(), self._previous_speed,
             kernels.NO_CAPS, self._motion, -left, self._goal_zone, gap)
