@@ -62,6 +62,8 @@ LANE_M = 60.0
 #: minute keep about 150 chairs moving at once, what one process drives at 20 Hz on two cores (the chairs-and-clients
 #: runs above measure that limit).
 ROUTINE_LANE_M = 6.0
+#: Lanes on one floor at most (3 m apart: a floor of 100 is 300 m wide, the plans' limit is 400 m).
+FLOOR_CHAIRS = 100
 
 
 def lanes(count: int, name: str, length: float = LANE_M) -> dict[str, Any]:
@@ -249,6 +251,8 @@ def measure(server: Server, http: httpx.Client, payload: dict[str, Any], duratio
     result.update(window=window, cpu=cpu, ticks=ticks, late=late, jitter=jitter,
                   tick_p99_ms=histogram_quantile(lateness, 0.99) * 1000,
                   tick_max_ms=after["wheelchair_nav_tick_lateness_max_seconds"] * 1000,
+                  tick_work_us=after.get("wheelchair_nav_tick_work_per_chair_seconds", math.nan) * 1e6,
+                  capacity=after.get("wheelchair_nav_control_capacity_chairs", math.nan),
                   shed=after.get("wheelchair_nav_telemetry_samples_shed_total", 0.0))
     return result
 
@@ -260,9 +264,16 @@ def run_load(chairs: int, clients: int, duration: float) -> dict[str, Any]:
         server = Server(Path(tmp), f"caregiver:{key}", "warning")
         try:
             with httpx.Client(base_url=server.url, headers=headers, timeout=60.0) as http:
-                plan_id, chair_ids, probe_ids = setup_floor(http, chairs, "load", probes=4)
+                # Floors of at most FLOOR_CHAIRS lanes (the plans' size limit); the clients watch the first.
+                plan_id, chair_ids, probe_ids = setup_floor(http, min(chairs, FLOOR_CHAIRS), "load", probes=4)
+                lanes_of = list(range(len(chair_ids)))
+                for floor in range(1, math.ceil(chairs / FLOOR_CHAIRS)):
+                    _, more, _ = setup_floor(http, min(FLOOR_CHAIRS, chairs - FLOOR_CHAIRS * floor), f"load-{floor}",
+                                             offset=FLOOR_CHAIRS * floor)
+                    chair_ids += more
+                    lanes_of += range(len(more))
                 trip_ids = []
-                for lane, chair in enumerate(chair_ids):
+                for lane, chair in zip(lanes_of, chair_ids, strict=True):
                     accepted = http.post("/navigate", json={"chair_id": chair, "destination": f"end-{lane}"})
                     accepted.raise_for_status()
                     trip_ids.append(accepted.json()["trip_id"])
@@ -353,6 +364,8 @@ def run_routines(count: int, floors: int, spread_s: float) -> dict[str, Any]:
         peak = max(peak, moving)
     return {"count": count, "floors": floors, "spread_s": spread_s, "started": len(lateness), "failed": failed,
             "peak_moving": peak,
+            "tick_work_us": after.get("wheelchair_nav_tick_work_per_chair_seconds", math.nan) * 1e6,
+            "capacity": after.get("wheelchair_nav_control_capacity_chairs", math.nan),
             "queued": queued, "missing": missing, "start_lateness": lateness, "late_share": late / max(1, ticks),
             "jitter": jitter, "stages": stage_quantiles(before, after),
             "fired_ahead_s": {"min": min(fired_ahead, default=math.nan), "max": max(fired_ahead, default=math.nan),
@@ -522,11 +535,12 @@ def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) ->
             f"{late_pct:.2f} % (floor {r['jitter']['late_share_pct']:.2f} %)",
             f"≤{r['tick_p99_ms']:g} / {r['tick_max_ms']:.0f} ms (floor {r['jitter']['max_ms']:.0f})",
             f"{100 * r['cpu'] / r['window']:.0f} % (clients {100 * r['client_cpu'] / r['window']:.0f} %)",
+            f"{r['tick_work_us']:.0f} µs ({r['capacity']:.0f})",
             f"{r['shed']:.0f}", f"{r['running_at_end']}/{r['chairs']}",
         ])
     header = ["chairs", "clients", "requests", "errors", "503 + Retry-After", "API p50 / p99 / max",
               "slowest kind (p99)", "e-stop p50 / p99", "late ticks", "tick lateness p99 / max",
-              "server CPU (load generator)",
+              "server CPU (load generator)", "tick work per chair (capacity)",
               "samples shed", "trips running at end"]
     lines = [_report.table(header, rows), ""]
     if routines is not None:
@@ -538,7 +552,8 @@ def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) ->
             f"{routines['queued']} left queued, {routines['missing']} made no trip; start after the scheduled "
             f"departure p50 {statistics.median(lateness):.2f} s, p99 {percentile(lateness, 0.99):.2f} s, max "
             f"{max(lateness):.2f} s; late ticks {100 * routines['late_share']:.2f} % (machine floor "
-            f"{routines['jitter']['late_share_pct']:.2f} %). Trips made {routines['fired_ahead_s']['min']:.0f}–"
+            f"{routines['jitter']['late_share_pct']:.2f} %), tick work per chair {routines['tick_work_us']:.0f} µs "
+            f"(capacity {routines['capacity']:.0f} chairs). Trips made {routines['fired_ahead_s']['min']:.0f}–"
             f"{routines['fired_ahead_s']['max']:.0f} s before their departure; {stages_text(routines['stages'])}."
             if lateness else
             f"Routines: none of {routines['count']} started.",
@@ -550,7 +565,7 @@ def summarise(results: list[dict[str, Any]], routines: dict[str, Any] | None) ->
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--clients", type=int, nargs="+", default=[10, 20, 50, 100])
-    parser.add_argument("--chairs", type=int, nargs="+", default=[20, 100])
+    parser.add_argument("--chairs", type=int, nargs="+", default=[20, 100, 200])
     parser.add_argument("--duration", type=float, default=30.0, help="measurement window per run, s")
     parser.add_argument("--routines", type=int, default=1000, help="routines in the one-minute case (0: skip)")
     parser.add_argument("--routine-floors", type=int, default=10)

@@ -41,6 +41,8 @@ LATENESS_BUCKETS_S: tuple[float, ...] = (
 #: Buckets of the writer's per-call histograms and the pre-flights' (seconds).
 WRITER_BUCKETS_S = (0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 PREFLIGHT_BUCKETS_S = (0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
+#: Weight of each floor tick in the moving average of tick work per chair (about the last hundred ticks).
+TICK_WORK_SMOOTHING = 0.01
 
 
 class Histogram:
@@ -68,6 +70,9 @@ class RunnerMetrics:
         self.trips_finished_total: dict[str, int] = {}
         self.preflights_total = 0
         self.capacity_waits_total = 0  # trips that waited for control capacity (MAX_DRIVING_CHAIRS)
+        #: A floor tick's work per chair it drives, wall s (moving average): what one more chair would cost.
+        self.tick_work_per_chair_s = 0.0
+        self.control_capacity = 0  # chairs this process may drive at once now (Runner.control_capacity)
         self.telemetry_batches_total = 0
         self.telemetry_samples_total = 0
         self.telemetry_batch_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0))
@@ -115,6 +120,16 @@ class RunnerMetrics:
         if late:
             self.ticks_late_total += 1
         return late
+
+    def observe_tick_work(self, seconds: float, chairs: int) -> None:
+        """One floor tick took ``seconds`` (wall) for ``chairs`` driving chairs."""
+        if chairs <= 0:
+            return
+        per_chair = seconds / chairs
+        if self.tick_work_per_chair_s == 0.0:
+            self.tick_work_per_chair_s = per_chair
+        else:
+            self.tick_work_per_chair_s += TICK_WORK_SMOOTHING * (per_chair - self.tick_work_per_chair_s)
 
     def observe_batch(self, samples: int, seconds: float) -> None:
         with self._lock:
@@ -200,6 +215,19 @@ class RunnerMetrics:
             "counter",
             "trips that waited to start because MAX_DRIVING_CHAIRS chairs were driving",
             [("", self.capacity_waits_total)],
+        )
+        metric(
+            "wheelchair_nav_tick_work_per_chair_seconds",
+            "gauge",
+            "a floor tick's work per chair it drives, wall-clock (moving average)",
+            [("", self.tick_work_per_chair_s)],
+        )
+        metric(
+            "wheelchair_nav_control_capacity_chairs",
+            "gauge",
+            "chairs this process lets drive at once now: MAX_DRIVING_CHAIRS, or fewer where the ticks' measured "
+            "work would pass CONTROL_LOAD_LIMIT",
+            [("", self.control_capacity)],
         )
         metric(
             "wheelchair_nav_telemetry_samples_total",

@@ -182,11 +182,19 @@ class Settings(BaseSettings):
         "service process instead)",
     )
     max_driving_chairs: int = Field(
-        default=100,
+        default=200,
         ge=1,
         le=100_000,
-        description="chairs one process drives at once; a trip past it waits (queued, saying so) until one "
-        "ends, so the chairs moving keep their 20 Hz ticks (about 100 on 2 cores, see BENCHMARKS.md)",
+        description="chairs one process drives at once at most; a trip past it waits (queued, saying so) until "
+        "one ends, so the chairs moving keep their 20 Hz ticks (see also CONTROL_LOAD_LIMIT)",
+    )
+    control_load_limit: float = Field(
+        default=0.5,
+        gt=0,
+        le=1,
+        description="share of each control period the chairs' ticks may take, measured (the work per chair of "
+        "the last ticks × chairs driving): a trip that would pass it waits, as past MAX_DRIVING_CHAIRS, so that "
+        "on slower or shared cores fewer chairs drive rather than all of them late",
     )
     preflight_budget_s: float = Field(
         default=20.0,

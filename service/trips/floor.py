@@ -285,6 +285,7 @@ class FloorLoop:
                         if not health.ok and self.trips.get(chair_id) is active:
                             why = f"chair driver not healthy: {health.detail}"
                             await self._conclude(active, Ending(TripStatus.FAILED, why, ChairStatus.OFFLINE, why))
+                metrics.observe_tick_work(loop.time() - now, len(trips))
                 next_tick += period
                 await asyncio.sleep(max(0.0, next_tick - loop.time()))
         except Exception as error:

@@ -26,6 +26,7 @@ Life of a trip in here:
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import dataclasses
 import datetime as dt
@@ -232,6 +233,7 @@ class TripRunner:
         self._by_chair: dict[int, ActiveTrip] = {}
         self._floors: dict[int, FloorLoop] = {}
         self._admitted: set[int] = set()  # trips let through to drive (MAX_DRIVING_CHAIRS)
+        self._capacity_queue: collections.deque[int] = collections.deque()  # trips waiting for it, in order
         self._flusher: asyncio.Task[None] | None = None
         self._closing = False
         self._warned_speed_limit = False
@@ -535,6 +537,7 @@ class TripRunner:
 
     def metrics_text(self) -> str:
         """The control plane's metrics in the Prometheus text format (any thread)."""
+        self.control_capacity()
         return self.metrics.prometheus_text()
 
     def floor_deadlines(self) -> dict[int, float]:
@@ -689,20 +692,40 @@ class TripRunner:
         """Chairs this process is driving now (or has let through to drive), on every floor."""
         return len(self._admitted)
 
+    def control_capacity(self) -> int:
+        """Chairs this process lets drive at once now: MAX_DRIVING_CHAIRS, or fewer where the ticks' measured
+        work per chair would take more than CONTROL_LOAD_LIMIT of the control period. At least one."""
+        limit = self.settings.max_driving_chairs
+        per_chair = self.metrics.tick_work_per_chair_s
+        if per_chair > 0.0:
+            limit = min(limit, max(1, int(self.settings.control_load_limit * self.period_s / per_chair)))
+        self.metrics.control_capacity = limit
+        return limit
+
     async def _wait_for_capacity(self, active: ActiveTrip, trip_id: int, preflight_status: str) -> None:
-        """Start moving only while the control plane has room (MAX_DRIVING_CHAIRS): past it every chair's
+        """Start moving only while the control plane has room (``control_capacity``): past it every chair's
         ticks would come late, so a trip waits in its place — first come first served — rather than slow
         the chairs already moving."""
-        limit = self.settings.max_driving_chairs
+        limit = self.control_capacity()
         # Counted from the moment a trip is let through, not from when its floor first ticks it: trips let
         # through together would otherwise all see room and overrun the limit.
-        while len(self._admitted) >= limit:
-            why = f"waiting for control capacity: {limit} chairs are driving, this process's limit"
-            if active.waiting_for != why:
-                active.waiting_for = why
-                self.metrics.capacity_waits_total += 1
-                await self.store.call(self.store.set_waiting, trip_id, why, preflight_status)
-            await asyncio.sleep(CAPACITY_RETRY_S)
+        if len(self._admitted) >= limit or self._capacity_queue:
+            # In arrival order: the first as many as there is room for go. Waiters that only polled for room
+            # went in whatever order they happened to look: with 1,000 routines in a minute some waited 45 s
+            # while later ones left at once.
+            self._capacity_queue.append(trip_id)
+            try:
+                while self._capacity_queue.index(trip_id) >= limit - len(self._admitted):
+                    why = f"waiting for control capacity: {len(self._admitted)} chairs are driving, this process's " \
+                          f"limit now ({limit})"
+                    if active.waiting_for is None or not active.waiting_for.startswith("waiting for control"):
+                        active.waiting_for = why
+                        self.metrics.capacity_waits_total += 1
+                        await self.store.call(self.store.set_waiting, trip_id, why, preflight_status)
+                    await asyncio.sleep(CAPACITY_RETRY_S)
+                    limit = self.control_capacity()
+            finally:
+                self._capacity_queue.remove(trip_id)
         self._admitted.add(trip_id)
         if active.waiting_for is not None and active.waiting_for.startswith("waiting for control capacity"):
             active.waiting_for = None

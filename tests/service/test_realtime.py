@@ -5,6 +5,8 @@ status; a request that cannot get a database connection in time is answered 503 
 from __future__ import annotations
 
 import datetime as dt
+import itertools
+import re
 import sqlite3
 import time
 from pathlib import Path
@@ -26,6 +28,7 @@ from .conftest import (
     sqlite_only,
     wait_for_trip,
 )
+from .live_server import wait_for
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 STOP_BODIES: list[tuple[dict[str, str], bytes]] = [
@@ -245,3 +248,59 @@ def test_trips_let_through_together_never_overrun_the_driving_limit(tmp_path: Pa
             time.sleep(0.02)
         assert statuses == ["succeeded"] * 4
         assert most <= 2
+
+
+def test_past_the_measured_control_load_a_trip_waits_though_under_the_driving_limit(tmp_path: Path) -> None:
+    # On slower or shared cores the ticks' own work says how many chairs fit: a load limit so low that one chair's
+    # measured ticks pass it leaves room for that one only (never for none), whatever MAX_DRIVING_CHAIRS allows.
+    settings = make_settings(tmp_path / "load.db", max_driving_chairs=100, control_load_limit=1e-6)
+    with TestClient(create_app(settings)) as client:
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+        first, second = (client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"],
+                                                      "profile": CHAIR_PROFILE,
+                                                      "pose": {"x": 0.0, "y": 1.8 * k, "theta": 0.0}},
+                                     headers=CAREGIVER).json() for k in (0, 1))
+        one = client.post("/navigate", json={"chair_id": first["id"], "x": 5.0, "y": 0.0}, headers=CAREGIVER).json()
+        wait_for_trip(client, one["trip_id"], {"running"})
+        two = client.post("/navigate", json={"chair_id": second["id"], "x": 5.0, "y": 1.8},
+                          headers=CAREGIVER).json()
+        waiting = wait_for("the second trip to wait for capacity", lambda: client.get(
+            f"/trips/{two['trip_id']}", headers=CAREGIVER).json()["waiting_for"], 20.0, 0.02)
+        assert "waiting for control capacity" in waiting and "limit now (1)" in waiting, waiting
+        metrics = client.get("/metrics", headers=CAREGIVER).text
+        assert "wheelchair_nav_control_capacity_chairs 1\n" in metrics
+        work = re.search(r"^wheelchair_nav_tick_work_per_chair_seconds (\S+)$", metrics, re.M)
+        assert work is not None and float(work.group(1)) > 0.0
+        finals = [wait_for_trip(client, trip, FINAL, 60.0) for trip in (one["trip_id"], two["trip_id"])]
+        assert [t["status"] for t in finals] == ["succeeded", "succeeded"]
+        assert finals[1]["started_at"] >= finals[0]["finished_at"]
+
+
+def test_trips_waiting_for_capacity_go_in_the_order_they_came(tmp_path: Path) -> None:
+    # 1,000 routines in a minute: waiters that only polled for room left in whatever order they looked, some
+    # 45 s late while later ones left at once. First come, first served.
+    # Time scale 2: the first chair's 6 m (about 5 s) outlasts the others' queueing behind it.
+    settings = make_settings(tmp_path / "order.db", max_driving_chairs=1, time_scale=2.0, control_hz=20.0)
+    with TestClient(create_app(settings)) as client:
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+        chairs = [client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
+                                               "pose": {"x": 0.0, "y": -1.8 + 1.2 * k, "theta": 0.0}},
+                              headers=CAREGIVER).json() for k in range(4)]
+        trips = []
+        for k, chair in enumerate(chairs):
+            trip = client.post("/navigate", json={"chair_id": chair["id"], "x": 6.0 if k == 0 else 1.0,
+                                                  "y": -1.8 + 1.2 * k}, headers=CAREGIVER).json()["trip_id"]
+            trips.append(trip)
+            # Each waits in its place before the next comes (the first drives).
+            if k == 0:
+                wait_for_trip(client, trip, {"running"})
+            else:
+                wait_for(f"trip {trip} to wait for capacity", lambda trip=trip: "control capacity" in (
+                    client.get(f"/trips/{trip}", headers=CAREGIVER).json()["waiting_for"] or ""), 20.0, 0.02)
+        assert client.get(f"/trips/{trips[0]}", headers=CAREGIVER).json()["status"] == "running"
+        finals = [wait_for_trip(client, trip, FINAL, 60.0) for trip in trips]
+        assert [t["status"] for t in finals] == ["succeeded"] * 4
+        starts = [t["started_at"] for t in finals]
+        assert starts == sorted(starts), starts
+        # One at a time: each left after the one before it had arrived.
+        assert all(later["started_at"] >= earlier["finished_at"] for earlier, later in itertools.pairwise(finals))
