@@ -22,8 +22,11 @@ PG_TESTS := tests/service/test_storage.py tests/service/test_chairs.py tests/ser
             tests/service/test_routines_api.py tests/service/test_realtime.py tests/service/test_bridge_api.py \
             tests/service/test_floor_leases.py tests/service/test_cluster_live.py
 
+# The planner's and the floor plans' tests are pure computation with no timing in them: they run on both
+# cores. The service's run one at a time (live servers, control ticks, time-scaled trips).
 test: lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --durations=15 tests/planner tests/floorplans
+	$(PY) -m pytest -q --durations=40 tests/service tests/test_deploy_files.py
 	$(PY) tests/postgres_pass.py $(PG_TESTS)
 
 bench: $(STAMP)

@@ -233,7 +233,9 @@ class TripRunner:
         self._by_chair: dict[int, ActiveTrip] = {}
         self._floors: dict[int, FloorLoop] = {}
         self._admitted: set[int] = set()  # trips let through to drive (MAX_DRIVING_CHAIRS)
-        self._capacity_queue: collections.deque[int] = collections.deque()  # trips waiting for it, in order
+        # Trips waiting for control capacity, in arrival order, each with the future that lets it through.
+        self._capacity_queue: collections.deque[tuple[int, asyncio.Future[None]]] = collections.deque()
+        self._capacity_pump: asyncio.Task[None] | None = None
         self._flusher: asyncio.Task[None] | None = None
         self._closing = False
         self._warned_speed_limit = False
@@ -268,6 +270,7 @@ class TripRunner:
         self._flusher = loop.create_task(self._flush_periodically(), name="telemetry-flusher")
         self._supervisor = loop.create_task(self._supervise(), name="supervisor")
         self._lease_watch = loop.create_task(self._watch_leases(), name="lease-watch")
+        self._capacity_pump = loop.create_task(self._pump_capacity(), name="capacity-pump")
         self.preflights.start()  # its workers load the planner at a lower priority, alongside this
         if self.settings.warm_up_planner:
             # Compile the planner's kernels off the loop so the first trip's ticks are not held up.
@@ -301,7 +304,7 @@ class TripRunner:
         await asyncio.gather(*(self._halt(active, ending) for active in list(self._by_trip.values())))
         if unstarted:
             await self.store.call(self.store.hand_back, [active.trip_id for active in unstarted])
-        for task in (self._flusher, self._supervisor, self._lease_watch):
+        for task in (self._flusher, self._supervisor, self._lease_watch, self._capacity_pump):
             if task is not None:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -683,6 +686,7 @@ class TripRunner:
             log.exception("could not record the end of trip %s", active.trip_id)
         finally:
             self._admitted.discard(active.trip_id)
+            self._release_waiting()  # its room goes to the next in line at once
             self._by_trip.pop(active.trip_id, None)
             if self._by_chair.get(active.chair_id) is active:
                 del self._by_chair[active.chair_id]
@@ -694,11 +698,16 @@ class TripRunner:
 
     def control_capacity(self) -> int:
         """Chairs this process lets drive at once now: MAX_DRIVING_CHAIRS, or fewer where the ticks' measured
-        work per chair would take more than CONTROL_LOAD_LIMIT of the control period. At least one."""
+        work per chair would take more than CONTROL_LOAD_LIMIT of the control period (wall-clock: time the
+        process waits for a shared core counts too). At least one.
+
+        Not also "none more while ticks come late": sporadic late ticks (0.2 % in a burst of 1,000 routines)
+        then held trips back for a second at a time, and starts came up to 5 s late instead of 1 s."""
         limit = self.settings.max_driving_chairs
         per_chair = self.metrics.tick_work_per_chair_s
         if per_chair > 0.0:
-            limit = min(limit, max(1, int(self.settings.control_load_limit * self.period_s / per_chair)))
+            limit = min(limit, int(self.settings.control_load_limit * self.period_s / per_chair))
+        limit = max(1, limit)
         self.metrics.control_capacity = limit
         return limit
 
@@ -706,29 +715,51 @@ class TripRunner:
         """Start moving only while the control plane has room (``control_capacity``): past it every chair's
         ticks would come late, so a trip waits in its place — first come first served — rather than slow
         the chairs already moving."""
-        limit = self.control_capacity()
         # Counted from the moment a trip is let through, not from when its floor first ticks it: trips let
         # through together would otherwise all see room and overrun the limit.
-        if len(self._admitted) >= limit or self._capacity_queue:
-            # In arrival order: the first as many as there is room for go. Waiters that only polled for room
-            # went in whatever order they happened to look: with 1,000 routines in a minute some waited 45 s
-            # while later ones left at once.
-            self._capacity_queue.append(trip_id)
-            try:
-                while self._capacity_queue.index(trip_id) >= limit - len(self._admitted):
-                    why = f"waiting for control capacity: {len(self._admitted)} chairs are driving, this process's " \
-                          f"limit now ({limit})"
-                    if active.waiting_for is None or not active.waiting_for.startswith("waiting for control"):
-                        active.waiting_for = why
-                        self.metrics.capacity_waits_total += 1
-                        await self.store.call(self.store.set_waiting, trip_id, why, preflight_status)
-                    await asyncio.sleep(CAPACITY_RETRY_S)
-                    limit = self.control_capacity()
-            finally:
-                self._capacity_queue.remove(trip_id)
-        self._admitted.add(trip_id)
+        if not self._capacity_queue and len(self._admitted) < self.control_capacity():
+            self._admitted.add(trip_id)
+            return
+        # In arrival order (``_release_waiting``). Waiters that polled for room went in whatever order they
+        # happened to look: with 1,000 routines in a minute some waited 45 s while later ones left at once.
+        admitted: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._capacity_queue.append((trip_id, admitted))
+        self._release_waiting()
+        if not admitted.done():
+            active.waiting_for = (f"waiting for control capacity: {len(self._admitted)} chairs are driving, this "
+                                  f"process's limit now ({self.control_capacity()})")
+            self.metrics.capacity_waits_total += 1
+            await self.store.call(self.store.set_waiting, trip_id, active.waiting_for, preflight_status)
+        await admitted  # cancelled with the trip (a stop, a cancel, shutdown): _release_waiting skips it
         if active.waiting_for is not None and active.waiting_for.startswith("waiting for control capacity"):
             active.waiting_for = None
+
+    def _release_waiting(self) -> None:
+        """Let the first trips waiting for control capacity through, as many as there is room for."""
+        queue = self._capacity_queue
+        if self._closing:
+            return  # shutting down: the waiting trips are handed back, not started
+        while queue and queue[0][1].done():
+            queue.popleft()
+        if not queue:
+            return
+        room = self.control_capacity() - len(self._admitted)
+        while room > 0 and queue:
+            trip_id, admitted = queue.popleft()
+            if admitted.done():
+                continue
+            self._admitted.add(trip_id)
+            admitted.set_result(None)
+            room -= 1
+
+    async def _pump_capacity(self) -> None:
+        """Room also opens without a trip ending (the ticks' measured work per chair falls): look again
+        every CAPACITY_RETRY_S while trips wait, and drop the ones cancelled meanwhile."""
+        while True:
+            await asyncio.sleep(CAPACITY_RETRY_S)
+            if self._capacity_queue:
+                self._capacity_queue = collections.deque(e for e in self._capacity_queue if not e[1].done())
+                self._release_waiting()
 
     def _floor_for(self, job: TripJob) -> FloorLoop:
         """The floor's coordinator, built on first use and rebuilt when its plan was replaced."""

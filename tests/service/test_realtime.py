@@ -250,6 +250,30 @@ def test_trips_let_through_together_never_overrun_the_driving_limit(tmp_path: Pa
         assert most <= 2
 
 
+def test_a_trip_cancelled_while_waiting_for_capacity_gives_its_place_to_the_next(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path / "skip.db", max_driving_chairs=1, time_scale=2.0, control_hz=20.0)
+    with TestClient(create_app(settings)) as client:
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+        chairs = [client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
+                                               "pose": {"x": 0.0, "y": -1.8 + 1.2 * k, "theta": 0.0}},
+                              headers=CAREGIVER).json() for k in range(3)]
+        trips = []
+        for k, chair in enumerate(chairs):
+            trip = client.post("/navigate", json={"chair_id": chair["id"], "x": 6.0 if k == 0 else 1.0,
+                                                  "y": -1.8 + 1.2 * k}, headers=CAREGIVER).json()["trip_id"]
+            trips.append(trip)
+            if k == 0:
+                wait_for_trip(client, trip, {"running"})
+            else:
+                wait_for(f"trip {trip} to wait for capacity", lambda trip=trip: "control capacity" in (
+                    client.get(f"/trips/{trip}", headers=CAREGIVER).json()["waiting_for"] or ""), 20.0, 0.02)
+        assert client.post(f"/trips/{trips[1]}/cancel", headers=CAREGIVER).status_code == 200
+        finals = [wait_for_trip(client, trip, FINAL, 60.0) for trip in trips]
+        assert [t["status"] for t in finals] == ["succeeded", "cancelled", "succeeded"], finals
+        assert finals[2]["started_at"] >= finals[0]["finished_at"]
+        assert finals[1]["started_at"] is None  # it never moved
+
+
 def test_past_the_measured_control_load_a_trip_waits_though_under_the_driving_limit(tmp_path: Path) -> None:
     # On slower or shared cores the ticks' own work says how many chairs fit: a load limit so low that one chair's
     # measured ticks pass it leaves room for that one only (never for none), whatever MAX_DRIVING_CHAIRS allows.
@@ -274,6 +298,23 @@ def test_past_the_measured_control_load_a_trip_waits_though_under_the_driving_li
         finals = [wait_for_trip(client, trip, FINAL, 60.0) for trip in (one["trip_id"], two["trip_id"])]
         assert [t["status"] for t in finals] == ["succeeded", "succeeded"]
         assert finals[1]["started_at"] >= finals[0]["finished_at"]
+
+
+def test_control_capacity_follows_the_measured_tick_work(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path / "policy.db", max_driving_chairs=150, control_load_limit=0.5)
+    with TestClient(create_app(settings)) as client:
+        runner = client.app.state.runner
+        assert runner.control_capacity() == 150  # nothing measured yet: the setting
+        period = runner.period_s
+        # Half the period is room for 125 chairs whose ticks take 0.4 % of it each (to rounding).
+        runner.metrics.observe_tick_work(period * 0.004 * 10, 10)
+        assert runner.control_capacity() in (124, 125)
+        runner.metrics.observe_tick_work(period * 0.02 * 10, 10)  # dearer ticks: the average follows
+        assert runner.control_capacity() < 124
+        runner.metrics.tick_work_per_chair_s = period  # a chair's ticks alone fill the period
+        assert runner.control_capacity() == 1  # never none
+        runner.metrics.tick_work_per_chair_s = period * 0.001
+        assert runner.control_capacity() == 150
 
 
 def test_trips_waiting_for_capacity_go_in_the_order_they_came(tmp_path: Path) -> None:
