@@ -97,8 +97,9 @@ def test_past_its_cancel_slots_a_preflight_waits_for_one_and_can_still_be_abando
         short = await asyncio.gather(*(pool.run(_job(dt=0.05)) for _ in range(3)))
         assert all(verdict.run.arrived for verdict in short)  # each waited for the slot in turn
         assert pool.free_slots == 1
-        first = asyncio.ensure_future(pool.run(_job()))
-        second = asyncio.ensure_future(pool.run(_job()))
+        # Long enough (about 2.5 s) to be still running when looked at: the default job now takes ~0.4 s.
+        first = asyncio.ensure_future(pool.run(_job(dt=0.001)))
+        second = asyncio.ensure_future(pool.run(_job(dt=0.001)))
         await asyncio.sleep(0.3)
         assert pool.free_slots == 0 and len(pool._slot_waiters) == 1  # the second waits; it has not started
         began = time.monotonic()
@@ -110,7 +111,7 @@ def test_past_its_cancel_slots_a_preflight_waits_for_one_and_can_still_be_abando
             await asyncio.sleep(0.01)
         stopped_after = time.monotonic() - began
         full = time.monotonic()
-        await pool.run(_job())
+        await pool.run(_job(dt=0.001))
         assert stopped_after < (time.monotonic() - full) / 2, stopped_after
         assert pool.free_slots == 1 and not any(not w.done() for w in pool._slot_waiters)
 
