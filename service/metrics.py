@@ -69,7 +69,7 @@ class RunnerMetrics:
         self.trips_started_total = 0
         self.trips_finished_total: dict[str, int] = {}
         self.preflights_total = 0
-        self.capacity_waits_total = 0  # trips that waited for control capacity (MAX_DRIVING_CHAIRS)
+        self.capacity_waits_total = 0  # trips that waited for control capacity (Runner.control_capacity)
         #: A floor tick's work per chair it drives, wall s (moving average): what one more chair would cost.
         self.tick_work_per_chair_s = 0.0
         self.control_capacity = 0  # chairs this process may drive at once now (Runner.control_capacity)
@@ -213,7 +213,8 @@ class RunnerMetrics:
         metric(
             "wheelchair_nav_capacity_waits_total",
             "counter",
-            "trips that waited to start because MAX_DRIVING_CHAIRS chairs were driving",
+            "trips that waited to start because the control capacity (wheelchair_nav_control_capacity_chairs) "
+            "was taken",
             [("", self.capacity_waits_total)],
         )
         metric(

@@ -86,7 +86,7 @@ SPOT_RETRY_S = 1.0
 # A queued trip no process has taken after this long (wall-clock s) counts as stranded.
 STRANDED_AFTER_S = 10.0
 GIL_SWITCH_INTERVAL_S = 0.001
-#: How often a trip waiting for control capacity looks again, s.
+#: How often the capacity pump looks again for room while trips wait for control capacity, s.
 CAPACITY_RETRY_S = 0.1
 #: How often the control loop checks that it still holds the leases of the floors it drives, s.
 LEASE_WATCH_S = 0.1
@@ -232,7 +232,7 @@ class TripRunner:
         self._by_trip: dict[int, ActiveTrip] = {}
         self._by_chair: dict[int, ActiveTrip] = {}
         self._floors: dict[int, FloorLoop] = {}
-        self._admitted: set[int] = set()  # trips let through to drive (MAX_DRIVING_CHAIRS)
+        self._admitted: set[int] = set()  # trips let through to drive (control_capacity)
         # Trips waiting for control capacity, in arrival order, each with the future that lets it through.
         self._capacity_queue: collections.deque[tuple[int, asyncio.Future[None]]] = collections.deque()
         self._capacity_pump: asyncio.Task[None] | None = None
@@ -737,12 +737,8 @@ class TripRunner:
     def _release_waiting(self) -> None:
         """Let the first trips waiting for control capacity through, as many as there is room for."""
         queue = self._capacity_queue
-        if self._closing:
+        if self._closing or not queue:
             return  # shutting down: the waiting trips are handed back, not started
-        while queue and queue[0][1].done():
-            queue.popleft()
-        if not queue:
-            return
         room = self.control_capacity() - len(self._admitted)
         while room > 0 and queue:
             trip_id, admitted = queue.popleft()

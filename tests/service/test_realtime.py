@@ -250,23 +250,31 @@ def test_trips_let_through_together_never_overrun_the_driving_limit(tmp_path: Pa
         assert most <= 2
 
 
+def _queue_behind_one_driving(client: TestClient, count: int) -> list[int]:
+    """``count`` chairs on the corridor, one trip each: the first drives 6 m, each of the others is sent once the
+    one before it waits for control capacity (MAX_DRIVING_CHAIRS 1; at time scale 2 the first trip, about 5 s,
+    outlasts the others' queueing). Their trip ids, in the order sent."""
+    plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+    chairs = [client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
+                                           "pose": {"x": 0.0, "y": -1.8 + 1.2 * k, "theta": 0.0}},
+                          headers=CAREGIVER).json() for k in range(count)]
+    trips = []
+    for k, chair in enumerate(chairs):
+        trip = client.post("/navigate", json={"chair_id": chair["id"], "x": 6.0 if k == 0 else 1.0,
+                                              "y": -1.8 + 1.2 * k}, headers=CAREGIVER).json()["trip_id"]
+        trips.append(trip)
+        if k == 0:
+            wait_for_trip(client, trip, {"running"})
+        else:
+            wait_for(f"trip {trip} to wait for capacity", lambda trip=trip: "control capacity" in (
+                client.get(f"/trips/{trip}", headers=CAREGIVER).json()["waiting_for"] or ""), 20.0, 0.02)
+    return trips
+
+
 def test_a_trip_cancelled_while_waiting_for_capacity_gives_its_place_to_the_next(tmp_path: Path) -> None:
     settings = make_settings(tmp_path / "skip.db", max_driving_chairs=1, time_scale=2.0, control_hz=20.0)
     with TestClient(create_app(settings)) as client:
-        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
-        chairs = [client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
-                                               "pose": {"x": 0.0, "y": -1.8 + 1.2 * k, "theta": 0.0}},
-                              headers=CAREGIVER).json() for k in range(3)]
-        trips = []
-        for k, chair in enumerate(chairs):
-            trip = client.post("/navigate", json={"chair_id": chair["id"], "x": 6.0 if k == 0 else 1.0,
-                                                  "y": -1.8 + 1.2 * k}, headers=CAREGIVER).json()["trip_id"]
-            trips.append(trip)
-            if k == 0:
-                wait_for_trip(client, trip, {"running"})
-            else:
-                wait_for(f"trip {trip} to wait for capacity", lambda trip=trip: "control capacity" in (
-                    client.get(f"/trips/{trip}", headers=CAREGIVER).json()["waiting_for"] or ""), 20.0, 0.02)
+        trips = _queue_behind_one_driving(client, 3)
         assert client.post(f"/trips/{trips[1]}/cancel", headers=CAREGIVER).status_code == 200
         finals = [wait_for_trip(client, trip, FINAL, 60.0) for trip in trips]
         assert [t["status"] for t in finals] == ["succeeded", "cancelled", "succeeded"], finals
@@ -320,24 +328,9 @@ def test_control_capacity_follows_the_measured_tick_work(tmp_path: Path) -> None
 def test_trips_waiting_for_capacity_go_in_the_order_they_came(tmp_path: Path) -> None:
     # 1,000 routines in a minute: waiters that only polled for room left in whatever order they looked, some
     # 45 s late while later ones left at once. First come, first served.
-    # Time scale 2: the first chair's 6 m (about 5 s) outlasts the others' queueing behind it.
     settings = make_settings(tmp_path / "order.db", max_driving_chairs=1, time_scale=2.0, control_hz=20.0)
     with TestClient(create_app(settings)) as client:
-        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
-        chairs = [client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
-                                               "pose": {"x": 0.0, "y": -1.8 + 1.2 * k, "theta": 0.0}},
-                              headers=CAREGIVER).json() for k in range(4)]
-        trips = []
-        for k, chair in enumerate(chairs):
-            trip = client.post("/navigate", json={"chair_id": chair["id"], "x": 6.0 if k == 0 else 1.0,
-                                                  "y": -1.8 + 1.2 * k}, headers=CAREGIVER).json()["trip_id"]
-            trips.append(trip)
-            # Each waits in its place before the next comes (the first drives).
-            if k == 0:
-                wait_for_trip(client, trip, {"running"})
-            else:
-                wait_for(f"trip {trip} to wait for capacity", lambda trip=trip: "control capacity" in (
-                    client.get(f"/trips/{trip}", headers=CAREGIVER).json()["waiting_for"] or ""), 20.0, 0.02)
+        trips = _queue_behind_one_driving(client, 4)
         assert client.get(f"/trips/{trips[0]}", headers=CAREGIVER).json()["status"] == "running"
         finals = [wait_for_trip(client, trip, FINAL, 60.0) for trip in trips]
         assert [t["status"] for t in finals] == ["succeeded"] * 4
