@@ -21,6 +21,7 @@ from service.db import after_commit, utcnow
 from service.drivers.base import LinkState
 from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.floorplans.models import FloorPlanRecord
+from service.floorplans.service import lock_floor
 from service.planning import ChairSize, outside_floor_problem, position_clearance_problem
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 
@@ -75,28 +76,19 @@ def create_chair(session: Session, data: ChairCreate, runner: Runner | None = No
                                        "(WHEELCHAIR_NAV_TIME_SCALE)")
         assert data.bridge is not None  # the schema's rule
         _check_bridge_host(data.bridge.url, runner.settings.bridge_hosts)
-    plan = plan_record.plan()
-    profile = data.profile or plan.chair
-    if profile is None:
-        raise InvalidInputError.at(("body", "profile"), "required: floor plan has no default chair to take it from")
-    size = ChairSize.of(profile.wheelbase, profile.wheel_radius, profile.eta, profile.max_wheel_speed, profile.comfort)
-    try:
-        size.geometry()
-    except InvalidParameter as error:
-        raise InvalidInputError.at(("body", "profile", error.field), str(error)) from None
-    # Every destination of the plan must stay reachable-standing for every chair registered on it.
-    too_close = plan.clearance_problems(size.protective_radius)
-    if too_close:
-        raise InvalidInputError(
-            [(("body", "profile"), f"chair too large for floor plan {plan.name!r}: {p}") for p in too_close]
-        )
-    outside = outside_floor_problem(plan, data.pose.x, data.pose.y)
-    if outside:
-        raise InvalidInputError.at(("body", "pose", outside[0]), outside[1])
-    problem = position_clearance_problem(plan, size.protective_radius, data.pose.x, data.pose.y)
-    if problem:
-        raise InvalidInputError.at(("body", "pose"), f"the chair cannot stand there: {problem}")
-    for other in session.scalars(select(ChairRecord).where(ChairRecord.floorplan_id == data.floorplan_id)):
+    size, profile = _check_against_plan(plan_record, data)
+    # The slow checks against the plan are done; now the floor is held until this request has committed, so
+    # that no other chair is registered beside this one (nor the plan replaced) between the checks below and
+    # the insert: concurrent registrations of overlapping chairs would otherwise all pass.
+    locked_version = lock_floor(session, data.floorplan_id)
+    if locked_version is None:
+        raise InvalidInputError.at(("body", "floorplan_id"), f"no floor plan with id {data.floorplan_id}")
+    if locked_version != plan_record.updated_at:  # replaced meanwhile: check against the plan as it is now
+        session.refresh(plan_record)
+        size, profile = _check_against_plan(plan_record, data)
+    others = session.scalars(select(ChairRecord).where(ChairRecord.floorplan_id == data.floorplan_id)
+                             .execution_options(populate_existing=True))
+    for other in others:
         gap = math.hypot(other.pose_x - data.pose.x, other.pose_y - data.pose.y) - (
             other.size.protective_radius + size.protective_radius)
         if gap <= 0:
@@ -126,6 +118,33 @@ def create_chair(session: Session, data: ChairCreate, runner: Runner | None = No
         chair_id, floorplan_id, pose = chair.id, chair.floorplan_id, chair.pose
         after_commit(session, lambda: runner.place_chair(floorplan_id, chair_id, size, pose))
     return chair
+
+
+def _check_against_plan(plan_record: FloorPlanRecord, data: ChairCreate) -> tuple[ChairSize, ChairProfile]:
+    """The chair's size and profile, once it is known to fit every destination of the plan and to stand clear
+    of its obstacles and walls at its pose; 422 naming the field otherwise."""
+    plan = plan_record.plan()
+    profile = data.profile or plan.chair
+    if profile is None:
+        raise InvalidInputError.at(("body", "profile"), "required: floor plan has no default chair to take it from")
+    size = ChairSize.of(profile.wheelbase, profile.wheel_radius, profile.eta, profile.max_wheel_speed, profile.comfort)
+    try:
+        size.geometry()
+    except InvalidParameter as error:
+        raise InvalidInputError.at(("body", "profile", error.field), str(error)) from None
+    # Every destination of the plan must stay reachable-standing for every chair registered on it.
+    too_close = plan.clearance_problems(size.protective_radius)
+    if too_close:
+        raise InvalidInputError(
+            [(("body", "profile"), f"chair too large for floor plan {plan.name!r}: {p}") for p in too_close]
+        )
+    outside = outside_floor_problem(plan, data.pose.x, data.pose.y)
+    if outside:
+        raise InvalidInputError.at(("body", "pose", outside[0]), outside[1])
+    problem = position_clearance_problem(plan, size.protective_radius, data.pose.x, data.pose.y)
+    if problem:
+        raise InvalidInputError.at(("body", "pose"), f"the chair cannot stand there: {problem}")
+    return size, profile
 
 
 def _check_bridge_host(url: str, allowed: str) -> None:

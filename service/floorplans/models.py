@@ -50,10 +50,18 @@ class FloorPlanRecord(Base):
         """Destinations the plan's chair cannot reach (one flood fill of its clearance grid, cached by content)."""
         return list(_warnings(self.document))
 
-    def store(self, plan: FloorPlan) -> None:
+    def store(self, plan: FloorPlan, document: str | None = None) -> None:
         """Take ``plan`` (validated), and work out its warnings now: callers store a plan before they write,
-        so the database's write lock is not held while a large plan's reachability is computed."""
+        so the database's write lock is not held while a large plan's reachability is computed. ``document``:
+        what ``prepare(plan)`` answered, when the caller prepared it before taking a lock."""
         self.name = plan.name
-        self.document = plan.to_json(indent=None)
-        _PLANS.put(self.document, plan)
-        self.warnings()
+        self.document = prepare(plan) if document is None else document
+
+
+def prepare(plan: FloorPlan) -> str:
+    """``plan``'s document, with its parse and its warnings cached: the slow part of storing a plan, done
+    before a caller holds a lock."""
+    document = plan.to_json(indent=None)
+    _PLANS.put(document, plan)
+    _warnings(document)
+    return document

@@ -6,16 +6,17 @@ import datetime as dt
 import math
 import re
 
-from sqlalchemy import func, select
+from sqlalchemy import func, or_, select, update
 from sqlalchemy.orm import Session
 
-from floorplans import FloorPlan
+from floorplans import FloorPlan, FloorPlanError
 from service.chairs.models import ChairRecord, ChairStatus
 from service.errors import ConflictError, InvalidInputError, Location, NotFoundError
-from service.floorplans.models import FloorPlanRecord
+from service.floorplans.models import FloorPlanRecord, prepare
 from service.floorplans.schemas import FloorPlanSummary, SpotState
 from service.lru import LruCache
 from service.planning import position_clearance_problem
+from service.routines.models import OPEN_OCCURRENCE_STATUSES, OccurrenceRecord, RoutineRecord
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 from service.trips.service import SPOT_MARGIN_M
 
@@ -61,12 +62,41 @@ def get_plan(session: Session, floorplan_id: int) -> FloorPlanRecord:
     return record
 
 
+def lock_floor(session: Session, floorplan_id: int) -> dt.datetime | None:
+    """Hold floor plan ``floorplan_id`` for the rest of the unit of work: another request that locks the same
+    floor (registering a chair on it, replacing or deleting the plan) waits until this one has committed or
+    rolled back, so a check of the floor's chairs and obstacles and the write it allows are one step. Returns
+    the plan's ``updated_at`` as it stands once locked (None: no such plan), for a caller that checked an
+    earlier read to tell whether the plan changed meanwhile.
+
+    PostgreSQL: a row lock (``FOR NO KEY UPDATE``: inserts of rows that refer to the plan, such as trips, are
+    not held up), which holds across every process on the database. SQLite: the database's write lock — the
+    only lock it has — taken by a write that changes nothing, because its driver opens a transaction only at a
+    transaction's first write; the reads that follow then see every commit made before the lock was had."""
+    if session.get_bind().dialect.name == "sqlite":
+        session.execute(
+            update(FloorPlanRecord)
+            .where(FloorPlanRecord.id == floorplan_id)
+            .values(updated_at=FloorPlanRecord.updated_at)  # set: so its onupdate does not fire either
+            .execution_options(synchronize_session=False)
+        )
+    else:
+        session.execute(select(FloorPlanRecord.id).where(FloorPlanRecord.id == floorplan_id)
+                        .with_for_update(key_share=True))
+    return session.scalar(select(FloorPlanRecord.updated_at).where(FloorPlanRecord.id == floorplan_id))
+
+
 def find_plan_by_name(session: Session, name: str) -> FloorPlanRecord | None:
     return session.scalar(select(FloorPlanRecord).where(FloorPlanRecord.name == name))
 
 
-def _chairs_on(session: Session, floorplan_id: int) -> list[ChairRecord]:
-    return list(session.scalars(select(ChairRecord).where(ChairRecord.floorplan_id == floorplan_id)))
+def _chairs_on(session: Session, floorplan_id: int, *, fresh: bool = False) -> list[ChairRecord]:
+    """The chairs registered on the floor, by id; ``fresh``: as the database has them now, also those this
+    session read before (a read in the same session otherwise keeps the values it first loaded)."""
+    query = select(ChairRecord).where(ChairRecord.floorplan_id == floorplan_id).order_by(ChairRecord.id)
+    if fresh:
+        query = query.execution_options(populate_existing=True)
+    return list(session.scalars(query))
 
 
 def _largest_protective_radius(plan: FloorPlan, chairs: list[ChairRecord]) -> float:
@@ -100,14 +130,9 @@ def create_plan(session: Session, plan: FloorPlan) -> FloorPlanRecord:
     return record
 
 
-def replace_plan(session: Session, floorplan_id: int, plan: FloorPlan) -> FloorPlanRecord:
-    record = get_plan(session, floorplan_id)
-    _ensure_name_free(session, plan.name, keep_id=floorplan_id)
-    chairs = _chairs_on(session, floorplan_id)
-    moving = [chair.name for chair in chairs if chair.status == ChairStatus.BUSY]
-    if moving:
-        # A running controller holds the old obstacles; changing them under it would void its guarantee.
-        raise ConflictError(f"floor plan {floorplan_id} is in use by chairs on a trip: {', '.join(moving)}")
+def _replacement_problems(plan: FloorPlan, chairs: list[ChairRecord]) -> None:
+    """422 when a chair on the floor would not fit some destination of ``plan``, or would stand in one of its
+    obstacles."""
     check_destinations_fit(plan, _largest_protective_radius(plan, chairs), ("body",))
     stranded = [
         (("body", "obstacles"), f"chair {chair.name!r} stands at {problem}")
@@ -116,13 +141,89 @@ def replace_plan(session: Session, floorplan_id: int, plan: FloorPlan) -> FloorP
     ]
     if stranded:
         raise InvalidInputError(stranded)
-    record.store(plan)
+
+
+def _chair_places(chairs: list[ChairRecord]) -> list[tuple[int, str, float, float, float]]:
+    """What the replacement checks read of the floor's chairs: id, status, where each stands and how big."""
+    return [(c.id, c.status, c.pose_x, c.pose_y, c.size.protective_radius) for c in chairs]
+
+
+def _routines_needing(session: Session, floorplan_id: int, plan: FloorPlan) -> dict[str, list[RoutineRecord]]:
+    """The enabled routines of the floor's chairs that still have an occurrence to run (one to come, or one
+    due and not settled) and go to a destination ``plan`` does not have, by that destination."""
+    open_occurrence = (
+        select(OccurrenceRecord.id)
+        .where(OccurrenceRecord.routine_id == RoutineRecord.id, OccurrenceRecord.status.in_(OPEN_OCCURRENCE_STATUSES))
+        .exists()
+    )
+    routines = session.scalars(
+        select(RoutineRecord)
+        .join(ChairRecord, ChairRecord.id == RoutineRecord.chair_id)
+        .where(
+            ChairRecord.floorplan_id == floorplan_id,
+            RoutineRecord.enabled.is_(True),
+            RoutineRecord.deleted_at.is_(None),
+            or_(RoutineRecord.next_planned_at.is_not(None), open_occurrence),
+        )
+        .order_by(RoutineRecord.id)
+    )
+    missing: dict[str, list[RoutineRecord]] = {}
+    for routine in routines:
+        try:
+            plan.destination(routine.destination)  # as trips find it: case and surrounding blanks ignored
+        except FloorPlanError:
+            missing.setdefault(routine.destination, []).append(routine)
+    return missing
+
+
+def _check_routines_keep_destinations(session: Session, floorplan_id: int, plan: FloorPlan) -> None:
+    """409 when ``plan`` drops (or renames) a destination that enabled routines are still to go to: every one
+    of their trips would fail "unknown destination" when it came due."""
+    missing = _routines_needing(session, floorplan_id, plan)
+    if not missing:
+        return
+    parts = []
+    for destination, routines in missing.items():
+        named = ", ".join(f"{r.id} ({r.label!r}, chair {r.chair_id})" if r.label else f"{r.id} (chair {r.chair_id})"
+                          for r in routines)
+        parts.append(f"{destination!r} (routine{'s' if len(routines) > 1 else ''} {named})")
+    raise ConflictError(
+        f"floor plan {floorplan_id}: the new plan has no destination {'; '.join(parts)}, which enabled routines "
+        "still go to; keep the destination, or change, disable or delete those routines first"
+    )
+
+
+def replace_plan(session: Session, floorplan_id: int, plan: FloorPlan) -> FloorPlanRecord:
+    record = get_plan(session, floorplan_id)
+    _ensure_name_free(session, plan.name, keep_id=floorplan_id)
+    chairs = _chairs_on(session, floorplan_id)
+    # The slow checks first, before the floor is locked (on SQLite that lock is the whole database's).
+    _check_not_moving(floorplan_id, chairs)
+    _replacement_problems(plan, chairs)
+    document = prepare(plan)
+    # Then the floor is held, and what the checks read is read again: a chair registered (or one whose state
+    # changed) meanwhile is checked against the new plan too, before the plan is written.
+    lock_floor(session, floorplan_id)
+    now = _chairs_on(session, floorplan_id, fresh=True)
+    if _chair_places(now) != _chair_places(chairs):
+        _check_not_moving(floorplan_id, now)
+        _replacement_problems(plan, now)
+    _check_routines_keep_destinations(session, floorplan_id, plan)
+    record.store(plan, document)
     session.flush()
     return record
 
 
+def _check_not_moving(floorplan_id: int, chairs: list[ChairRecord]) -> None:
+    moving = [chair.name for chair in chairs if chair.status == ChairStatus.BUSY]
+    if moving:
+        # A running controller holds the old obstacles; changing them under it would void its guarantee.
+        raise ConflictError(f"floor plan {floorplan_id} is in use by chairs on a trip: {', '.join(moving)}")
+
+
 def delete_plan(session: Session, floorplan_id: int) -> None:
     record = get_plan(session, floorplan_id)
+    lock_floor(session, floorplan_id)  # no chair registered on it between the count and the delete
     chair_count = session.scalar(
         select(func.count()).select_from(ChairRecord).where(ChairRecord.floorplan_id == floorplan_id)
     )

@@ -86,10 +86,14 @@ def list_spots(floorplan_id: FloorPlanId, session: ReadSessionDep) -> Response:
 @router.put(
     "/{floorplan_id}",
     response_model=FloorPlanRead,
-    responses={**_PLAN_ID_DOC, 409: {"description": "name taken, or a chair on this plan is on a trip"}},
+    responses={**_PLAN_ID_DOC, 409: {"description": "name taken, a chair on this plan is on a trip, or the new "
+                                     "plan drops a destination that enabled routines go to (they are named)"}},
 )
 def replace_floorplan(floorplan_id: FloorPlanId, plan: FloorPlanWrite, session: SessionDep) -> FloorPlanRead:
-    """Replace the whole plan; refused while a chair on it is moving or when a chair would be stranded."""
+    """Replace the whole plan; refused while a chair on it is moving, when a chair would be stranded, and
+    (409, naming them) when enabled routines go to a destination the new plan no longer has — keep it, or
+    change, disable or delete those routines first. A destination's name is matched as trips match it
+    (case and surrounding blanks ignored), so a rename counts as a removal."""
     return to_read(service.replace_plan(session, floorplan_id, plan))
 
 

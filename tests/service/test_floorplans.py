@@ -192,3 +192,57 @@ def test_openapi_describes_every_field(client: TestClient) -> None:
             if "description" not in spec:
                 undescribed.append(f"{name}.{field}")
     assert undescribed == []
+
+
+def _routine(client: TestClient, chair_id: int, destination: str, **fields: Any) -> dict[str, Any]:
+    response = client.post("/routines", json={"chair_id": chair_id, "destination": destination,
+                                              "schedule": {"times": ["12:00"]}, **fields}, headers=CAREGIVER)
+    assert response.status_code == 201, response.text
+    return response.json()
+
+
+def _without(name: str, **renamed: str) -> dict[str, Any]:
+    """The corridor plan without destination ``name``, others renamed as given (old name → new name)."""
+    plan = corridor_plan()
+    plan["destinations"] = [{**d, "name": renamed.get(d["name"], d["name"])} for d in plan["destinations"]
+                            if d["name"] != name]
+    return plan
+
+
+def test_a_destination_that_enabled_routines_go_to_may_not_be_removed_or_renamed(
+    client: TestClient, plan_id: int, make_chair: Callable[..., dict[str, Any]]
+) -> None:
+    chair = make_chair()
+    lunch = _routine(client, chair["id"], "Dining room", label="Lunch")
+    before = client.get(f"/floorplans/{plan_id}", headers=VIEWER).json()
+
+    removed = client.put(f"/floorplans/{plan_id}", json=_without("Dining room"), headers=CAREGIVER)
+    assert removed.status_code == 409, removed.text
+    message = removed.json()["detail"]
+    assert "'Dining room'" in message and f"routine {lunch['id']} ('Lunch', chair {chair['id']})" in message
+    renamed = corridor_plan()
+    renamed["destinations"][1]["name"] = "Dining hall"
+    response = client.put(f"/floorplans/{plan_id}", json=renamed, headers=CAREGIVER)
+    assert response.status_code == 409 and f"routine {lunch['id']}" in response.json()["detail"]
+    assert client.get(f"/floorplans/{plan_id}", headers=VIEWER).json() == before  # nothing stored
+
+    # Another destination may go, and the routine's may change its case or its place (trips find it so).
+    assert client.put(f"/floorplans/{plan_id}", json=_without("Garden"), headers=CAREGIVER).status_code == 200
+    moved = _without("Garden")
+    moved["destinations"][1] = {"name": "DINING ROOM", "x": 6.0, "y": -1.0}
+    assert client.put(f"/floorplans/{plan_id}", json=moved, headers=CAREGIVER).status_code == 200
+
+    # Once the routine is disabled (or deleted), its destination may go.
+    assert client.patch(f"/routines/{lunch['id']}", json={"enabled": False}, headers=CAREGIVER).status_code == 200
+    response = client.put(f"/floorplans/{plan_id}", json=_without("Dining room"), headers=CAREGIVER)
+    assert response.status_code == 200, response.text
+
+
+def test_a_deleted_routine_does_not_hold_its_destination(
+    client: TestClient, plan_id: int, make_chair: Callable[..., dict[str, Any]]
+) -> None:
+    chair = make_chair()
+    routine = _routine(client, chair["id"], "Dining room")
+    assert client.delete(f"/routines/{routine['id']}", headers=CAREGIVER).status_code == 204
+    response = client.put(f"/floorplans/{plan_id}", json=_without("Dining room"), headers=CAREGIVER)
+    assert response.status_code == 200, response.text
