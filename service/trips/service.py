@@ -123,17 +123,33 @@ def free_spot(session: Session, chair: ChairRecord, destination: Destination,
     return choose_spot(poses, chair.size.protective_radius, disks, claimed, margin=SPOT_MARGIN_M)
 
 
-def _resolve_goal(session: Session, chair: ChairRecord, request: NavigateRequest) -> tuple[Goal, str | None]:
-    """Where the chair goes: a free spot of the destination, or the point asked for; and, when that place
-    is taken (every spot, or the point), why — 409 for the caller unless the request says ``wait``."""
+def _check_target(session: Session, chair: ChairRecord, request: NavigateRequest) -> Destination | None:
+    """The destination asked for (None: a point), once the target is known to be one the chair could be sent
+    to at all — a destination of its floor plan, or a point inside the plan where a chair of its size can
+    stand; 422 naming the field otherwise. Whether the place is free now is ``_resolve_goal``'s business."""
     plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
     assert plan_record is not None  # foreign key
     plan = plan_record.plan()
     if request.destination is not None:
         try:
-            destination = plan.destination(request.destination)
+            return plan.destination(request.destination)
         except FloorPlanError as error:
             raise InvalidInputError.at(("body", "destination"), str(error)) from None
+    assert request.x is not None and request.y is not None
+    outside = outside_floor_problem(plan, request.x, request.y)
+    if outside:
+        raise InvalidInputError.at(("body", outside[0]), outside[1])
+    problem = position_clearance_problem(plan, chair.size.protective_radius, request.x, request.y)
+    if problem:
+        raise InvalidInputError.at(("body", "x"), f"the chair cannot stand at the target: {problem}")
+    return None
+
+
+def _resolve_goal(session: Session, chair: ChairRecord, request: NavigateRequest,
+                  destination: Destination | None) -> tuple[Goal, str | None]:
+    """Where the chair goes: a free spot of ``destination``, or the point asked for; and, when that place
+    is taken (every spot, or the point), why — 409 for the caller unless the request says ``wait``."""
+    if destination is not None:
         poses = destination.spot_poses()
         spot = free_spot(session, chair, destination)
         if spot is None:
@@ -146,12 +162,6 @@ def _resolve_goal(session: Session, chair: ChairRecord, request: NavigateRequest
         x, y, theta = poses[spot]
         return Goal(destination.name, x, y, theta, spot), None
     assert request.x is not None and request.y is not None
-    outside = outside_floor_problem(plan, request.x, request.y)
-    if outside:
-        raise InvalidInputError.at(("body", outside[0]), outside[1])
-    problem = position_clearance_problem(plan, chair.size.protective_radius, request.x, request.y)
-    if problem:
-        raise InvalidInputError.at(("body", "x"), f"the chair cannot stand at the target: {problem}")
     return Goal(None, request.x, request.y, request.theta, None), place_taken(session, chair, request.x, request.y)
 
 
@@ -184,6 +194,10 @@ def navigate(
 ) -> TripRecord:
     """Create a ``queued`` trip and hand it to the runner once committed; 409 unless the chair is idle.
 
+    The request is judged before the chair's state: a target that could never be reached (an unknown
+    destination, a point off the plan or inside an obstacle) is 422 whether or not the chair is free now, so
+    a caller is not told to wait for a chair when the request itself must change.
+
     ``spot_deadline``: how long a trip with ``wait`` may queue for a spot (routines: their grace period;
     otherwise TRAFFIC_WAIT_S). ``depart_at``: the chair does not move before then (a routine made ahead
     of its departure, so that its pre-flight is done in time).
@@ -191,9 +205,10 @@ def navigate(
     chair = session.get(ChairRecord, request.chair_id)
     if chair is None:
         raise NotFoundError(f"chair {request.chair_id} not found")
+    destination = _check_target(session, chair, request)
     if chair.status != ChairStatus.IDLE:
         raise ConflictError(_why_not_idle(session, chair))
-    goal, taken = _resolve_goal(session, chair, request)
+    goal, taken = _resolve_goal(session, chair, request, destination)
     if taken and not request.wait:
         raise ConflictError(f"{taken}; send \"wait\": true to queue until it is free")
     # Claim the chair with a conditional UPDATE: of two simultaneous requests exactly one wins.
