@@ -124,7 +124,10 @@ async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep)
     Always allowed, also when already stopped. The body is optional (`{"reason": "..."}`); a missing,
     malformed, over-long or undecodable reason is replaced, never a cause to keep driving."""
     runner.halt_now(chair_id)  # first: nothing below may delay it
-    reason = stop_reason(await _read_at_most(request, STOP_BODY_LIMIT))
+    try:
+        reason = stop_reason(await _read_at_most(request, STOP_BODY_LIMIT))
+    except Exception:  # the client went away mid-body, or its framing broke: the stop goes on all the same
+        reason = UNREADABLE_REASON
     # One text for the chair and its trip, within the chair's 500 characters.
     why = clip_text(f"emergency stop: {reason}", REASON_LENGTH) if reason else "emergency stop"
     stored = await runner.emergency_stop_async(chair_id, why)
@@ -138,6 +141,8 @@ async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep)
 STOP_BODY_LIMIT = 4096
 #: Characters of a stop's recorded reason (the chair's status_reason column).
 REASON_LENGTH = 500
+#: What a stop records when its request's body could not be read or parsed.
+UNREADABLE_REASON = "(the request's reason could not be read)"
 
 
 async def _read_at_most(request: Request, limit: int) -> bytes:
@@ -155,8 +160,8 @@ def stop_reason(body: bytes) -> str | None:
         return None
     try:
         data = json.loads(body.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
-        return "(the request's reason could not be read)"
+    except (UnicodeDecodeError, ValueError, RecursionError):  # RecursionError: JSON nested too deep to parse
+        return UNREADABLE_REASON
     reason = data.get("reason") if isinstance(data, dict) else None
     if reason is None:
         return None

@@ -94,6 +94,11 @@ LEASE_WATCH_S = 0.1
 REMOTE_WAIT_S = 3.0
 #: How often it looks meanwhile, s.
 REMOTE_POLL_S = 0.05
+#: After a halt, how long the runner waits for the stop's request to ask for the trip's ending before it ends
+#: the trip itself (the request may never come: its body unreadable, its client gone), wall-clock s.
+STOP_FOLLOW_UP_S = 2.0
+#: The reason a stop ended by the runner itself records.
+STOP_REQUEST_LOST = "emergency stop (its request did not complete)"
 PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
                Phase.PARKED: "driving"}
 
@@ -246,6 +251,7 @@ class TripRunner:
         self._floor_deadlines: dict[int, float] = {}
         self._lease_watch: asyncio.Task[None] | None = None
         self._submitted: set[int] = set()  # handed over, not yet started on the control loop
+        self._stops_awaited: collections.Counter[int] = collections.Counter()  # halts whose request is to come
         self._supervisor: asyncio.Task[None] | None = None
 
     # ----- life cycle -------------------------------------------------------------------------------
@@ -406,6 +412,22 @@ class TripRunner:
         return await asyncio.wait_for(asyncio.wrap_future(future), HALT_TIMEOUT_S)
 
     async def _emergency_stop(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
+        if self._stops_awaited[chair_id] > 0:
+            self._stops_awaited[chair_id] -= 1
+        return await self._stop_and_record(chair_id, reason)
+
+    def _follow_up_halt(self, chair_id: int) -> None:
+        """A halt whose request never asked for the trip's ending: end it here, so that no chair is left
+        halted with its trip ``running`` (on the control loop)."""
+        if self._stops_awaited[chair_id] <= 0:
+            return
+        self._stops_awaited[chair_id] -= 1
+        log.warning("chair %d: emergency stop request did not complete; ending its trip", chair_id)
+        task = asyncio.get_running_loop().create_task(self._stop_and_record(chair_id, STOP_REQUEST_LOST),
+                                                      name=f"stop-follow-up-{chair_id}")
+        task.add_done_callback(_log_failure)
+
+    async def _stop_and_record(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
         ending = Ending(TripStatus.CANCELLED, reason, ChairStatus.STOPPED, reason)
         here = await self._halt_chair(chair_id, ending)
         await self.store.call_first(self.store.stop_chair, chair_id, reason)
@@ -431,6 +453,8 @@ class TripRunner:
         driver = active.driver if active is not None and active.driver is not None else self.drivers.get(chair_id)
         if driver is not None:
             asyncio.get_running_loop().create_task(driver.stop(), name=f"halt-{chair_id}")
+        self._stops_awaited[chair_id] += 1
+        asyncio.get_running_loop().call_later(STOP_FOLLOW_UP_S, self._follow_up_halt, chair_id)
 
     def cancel_trip(self, trip_id: int, reason: str) -> bool:
         """Stop the trip's chair and end it ``cancelled``; False when this process is not driving it."""
@@ -970,3 +994,8 @@ async def _wait_for_remote(done: Callable[[], Awaitable[bool]]) -> bool:
 
 #: What request handlers and the scheduler are given: the runner on a thread here, or the control plane process.
 Runner = TripRunner | ControlPlaneProcess
+
+
+def _log_failure(task: asyncio.Task[Any]) -> None:
+    if not task.cancelled() and task.exception() is not None:
+        log.error("%s failed", task.get_name(), exc_info=task.exception())
