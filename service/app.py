@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import re
 import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -154,7 +155,34 @@ async def _http_error_response(request: Request, error: Exception) -> Response:
         why = f"{type(cause).__name__}: {excerpt(str(cause))}" if cause is not None else "unreadable"
         return JSONResponse(status_code=422, content={"detail": [
             {"type": "body_unreadable", "loc": ["body"], "msg": f"the body could not be read as JSON ({why})"}]})
+    if error.status_code == 405:
+        # Starlette's Allow names the first route matching the path only; a path has a route per method.
+        return JSONResponse(status_code=405, content={"detail": "Method Not Allowed"},
+                            headers={"Allow": ", ".join(allowed_methods(request))})
     return await http_exception_handler(request, error)
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method the API answers at the request's path, read off its OpenAPI description (routers
+    included in the app are not plain routes to match), with HEAD beside GET as Starlette serves it."""
+    methods: set[str] = set()
+    for pattern, path_methods in _path_patterns(request.app):
+        if pattern.fullmatch(request.url.path):
+            methods |= path_methods
+    if "GET" in methods:
+        methods.add("HEAD")
+    return sorted(methods)
+
+
+def _path_patterns(app: FastAPI) -> list[tuple[re.Pattern[str], set[str]]]:
+    patterns: list[tuple[re.Pattern[str], set[str]]] | None = getattr(app.state, "path_patterns", None)
+    if patterns is None:
+        patterns = []
+        for template, operations in app.openapi().get("paths", {}).items():
+            regex = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+            patterns.append((re.compile(regex), {method.upper() for method in operations}))
+        app.state.path_patterns = patterns
+    return patterns
 
 
 async def _validation_error_response(request: Request, error: Exception) -> JSONResponse:

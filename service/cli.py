@@ -17,6 +17,7 @@ def serve(settings: Settings, host: str | None = None, port: int | None = None) 
     import uvicorn
 
     from service.app import create_app
+    from service.http_guard import HttpLimits, protocol_class
 
     logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     uvicorn.run(
@@ -28,6 +29,12 @@ def serve(settings: Settings, host: str | None = None, port: int | None = None) 
         # One process: the trip runner and its chairs live in it; several workers would each drive them.
         workers=1,
         timeout_graceful_shutdown=5,
+        http=protocol_class(HttpLimits(
+            max_header_bytes=settings.max_header_bytes,
+            max_header_count=settings.max_header_count,
+            header_timeout_s=settings.header_timeout_s,
+            body_timeout_s=settings.body_timeout_s,
+        )),
     )
 
 

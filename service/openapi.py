@@ -19,6 +19,20 @@ PUBLIC_PATHS = frozenset({"/healthz"})
 READ_METHODS = frozenset({"get", "head", "options"})
 
 
+_TEXT = {"text/plain": {"schema": {"type": "string"}}, **_ERROR}
+
+#: What the HTTP layer answers before any route sees the request (service/http_guard.py, the body limit).
+HTTP_LAYER_ANSWERS = {
+    "400": "the request is not well-formed HTTP/1.1 (broken chunked framing, say); the connection is closed",
+    "408": "the request's head did not arrive within HEADER_TIMEOUT_S of the connection opening (or of its "
+           "last answer), or its body within BODY_TIMEOUT_S of its head; the connection is closed",
+    "413": "the request's Content-Length (or its body as read) is longer than MAX_BODY_BYTES, on any method",
+    "414": "the request line is longer than MAX_HEADER_BYTES; the connection is closed",
+    "431": "the request head is longer than MAX_HEADER_BYTES, or has more than MAX_HEADER_COUNT header "
+           "fields; the connection is closed",
+}
+
+
 def _response(description: str, content: dict[str, Any] | None = None) -> dict[str, Any]:
     return {"description": description, "content": content or _ERROR}
 
@@ -35,6 +49,8 @@ def document_responses(app: FastAPI) -> None:
                 if not isinstance(operation, dict) or "responses" not in operation:
                     continue
                 responses = operation["responses"]
+                for status, description in HTTP_LAYER_ANSWERS.items():
+                    responses.setdefault(status, _response(description, _TEXT))
                 if path in PUBLIC_PATHS:
                     continue
                 responses.setdefault("401", _response("no key, or an unknown key (`Authorization: Bearer <key>`)"))
@@ -43,10 +59,6 @@ def document_responses(app: FastAPI) -> None:
                     # A row the database refuses (a name taken by a request at the same moment): see errors.py.
                     responses.setdefault("409", _response("the change conflicts with the stored data, perhaps "
                                                           "with a change made at the same moment; try again"))
-                if "requestBody" in operation:
-                    responses.setdefault("413", _response("the request body is longer than MAX_BODY_BYTES",
-                                                          {"text/plain": {"schema": {"type": "string"}},
-                                                           **_ERROR}))
                 if operation.get("parameters") or "requestBody" in operation:
                     responses.setdefault("422", _response("a parameter or the body is not valid; `detail` names "
                                                           "the field"))

@@ -160,6 +160,25 @@ class Settings(BaseSettings):
         description="largest request body, bytes; a longer one is answered 413 before it is read (an "
         "emergency stop is exempt: it reads at most 4 KB of any body)",
     )
+    max_header_bytes: int = Field(
+        default=32_768, ge=4096, le=1_048_576,
+        description="largest request head (request line and header fields), bytes; past it the request is "
+        "answered 431 (414 while still in the URL) and its connection closed, before the rest is read",
+    )
+    max_header_count: int = Field(
+        default=100, ge=16, le=10_000,
+        description="most header fields in one request; past it the request is answered 431 and closed",
+    )
+    header_timeout_s: float = Field(
+        default=10.0, gt=0, le=600,
+        description="wall-clock seconds a connection has to send a whole request head, from when it opens or "
+        "its last answer was sent; a slower or idle one is answered 408 and closed",
+    )
+    body_timeout_s: float = Field(
+        default=20.0, gt=0, le=3600,
+        description="wall-clock seconds a request has to send its whole body after its head; a slower one is "
+        "answered 408 (when nothing was answered yet) and its connection closed",
+    )
     host: str = Field(default="127.0.0.1", description="address `serve` binds to")
     port: int = Field(default=8000, ge=0, le=65535, description="port `serve` listens on")
     log_level: str = Field(default="info", description="uvicorn/service log level")
