@@ -15,7 +15,9 @@ applies two rules on top:
   the fold, so in the repeated hour 01:00 GMT "came before" 01:15 BST and the BST times were lost.)
 * Cron strings are read the standard crontab way: weekday 0 and 7 are Sunday (APScheduler 3 takes 0 as
   Monday, so the weekday field is rewritten to names first), and when both day-of-month and weekday are
-  restricted the routine runs when either matches.
+  restricted the routine runs when either matches. A string whose days of the month fall in none of its
+  months (``0 0 31 2,4,6,9,11 *``) is refused as it is built, told from 28 years of calendar rather than by
+  searching to 9999; with a weekday too, only the weekday half is kept.
 
 Every datetime returned is timezone-aware UTC; callers convert to the routine's zone for display.
 """
@@ -182,10 +184,27 @@ def _date_bounds(
     return start, end
 
 
+#: Whether a cron string's days of the month fall in its months at all is looked up in these 28 years: they
+#: hold every calendar a month can have (the 1st on each weekday, February with 28 and with 29 days: 2000 is
+#: a leap year). A cron string names only minutes, hours, days, months and weekdays, so one that matches no
+#: time in them matches none ever — found by walking 28 years (about a millisecond) instead of every year
+#: up to 9999 (seconds), the walk APScheduler makes for such a trigger on each call.
+_EVERY_CALENDAR = (dt.datetime(2000, 1, 1, tzinfo=dt.UTC), dt.datetime(2027, 12, 31, 23, 59, 59, tzinfo=dt.UTC))
+
+
+def _days_fall_in_months(day: str, month: str) -> bool:
+    """Whether the day-of-month field ``day`` names a date of some month of the field ``month``."""
+    first, last = _EVERY_CALENDAR
+    trigger = CronTrigger(day=day, month=month, hour=0, minute=0, second=0, timezone=dt.UTC, start_date=first,
+                          end_date=last)
+    return trigger.get_next_fire_time(None, first) is not None
+
+
 def cron_trigger(
     expression: str, tz: ZoneInfo, start_date: dt.date | None = None, end_date: dt.date | None = None
 ) -> BaseTrigger:
-    """A standard 5-field crontab string as a trigger; ValueError (APScheduler's message) when rejected."""
+    """A standard 5-field crontab string as a trigger; ValueError (APScheduler's message) when rejected, or
+    when the string never fires (no month it names has a day it names, as ``0 0 31 2,4,6,9,11 *``)."""
     fields = expression.split()
     if len(fields) != 5:
         raise ValueError(f"a cron string has 5 fields (minute hour day month weekday), got {len(fields)}")
@@ -194,12 +213,19 @@ def cron_trigger(
     common = {"minute": minute, "hour": hour, "month": month, "second": 0, "timezone": tz}
     common |= {"start_date": start, "end_date": end}
     weekday_names = cron_weekdays(weekday)
-    if day not in ("*", "?") and weekday_names != "*":
+    day = "*" if day == "?" else day
+    CronTrigger(day=day, day_of_week=weekday_names, **common)  # APScheduler's own checks of every field first
+    if day != "*" and not _days_fall_in_months(day, month):
+        if weekday_names == "*":
+            raise ValueError(f"it never fires: no day {day!r} falls in the months {month!r}")
+        # Only the weekday can match (crontab's "either"): the day's half would walk to 9999 on every call.
+        return CronTrigger(day="*", day_of_week=weekday_names, **common)
+    if day != "*" and weekday_names != "*":
         # crontab: "if both fields are restricted, the command runs when either field matches".
         return EarliestOf(
             [CronTrigger(day=day, day_of_week="*", **common), CronTrigger(day="*", day_of_week=weekday_names, **common)]
         )
-    return CronTrigger(day=day if day != "?" else "*", day_of_week=weekday_names, **common)
+    return CronTrigger(day=day, day_of_week=weekday_names, **common)
 
 
 @functools.lru_cache(maxsize=1024)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import datetime as dt
 import itertools
+import time
 from zoneinfo import ZoneInfo
 
 import pytest
@@ -247,8 +248,52 @@ def test_cron_strings_apscheduler_or_crontab_rejects(expression: str) -> None:
         cron_trigger(expression, LONDON)
 
 
-def test_a_cron_that_never_fires_has_no_occurrence() -> None:
-    assert Occurrences.of(Schedule(cron="0 0 30 2 *"), "Europe/London").first_at_or_after(utc(2026, 1, 1)) is None
+@pytest.mark.parametrize("expression", ["0 0 30 2 *", "0 0 31 2,4,6,9,11 *", "*/5 * 30-31 feb *", "0 0 31 4-6/2 *"])
+def test_a_cron_that_never_fires_is_rejected_without_searching_for_years(expression: str) -> None:
+    # Searching for its first occurrence walked every year up to 9999 (0.3-5.5 s): it is told from 28 years.
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match="never fires"):
+        cron_trigger(expression, LONDON)
+    assert time.perf_counter() - start < 0.5
+
+
+#: The longest a day of the month can be, by month (February in a leap year).
+_LONGEST = {1: 31, 2: 29, 3: 31, 4: 30, 5: 31, 6: 30, 7: 31, 8: 31, 9: 30, 10: 31, 11: 30, 12: 31}
+
+
+@settings(max_examples=150, deadline=None)
+@given(days=st.sets(st.integers(1, 31), min_size=1, max_size=4), months=st.sets(st.integers(1, 12), min_size=1,
+                                                                                 max_size=4))
+def test_a_cron_is_rejected_exactly_when_no_listed_month_has_a_listed_day(days: set[int], months: set[int]) -> None:
+    expression = f"0 0 {','.join(map(str, sorted(days)))} {','.join(map(str, sorted(months)))} *"
+    possible = any(day <= _LONGEST[month] for day in days for month in months)
+    try:
+        trigger = cron_trigger(expression, LONDON)
+    except ValueError as error:
+        assert not possible, error
+        return
+    assert possible
+    first = trigger.get_next_fire_time(None, london(2026, 1, 1))
+    assert first is not None and first.day in days and first.month in months
+
+
+def test_an_impossible_day_with_a_weekday_runs_on_the_weekday_at_its_pace() -> None:
+    # crontab's "either": Mondays in February, or 31 February. The half that never matches walked to 9999 on
+    # every step (0.08 s an occurrence: ~12 s for this Monday's 144).
+    found = walk(Schedule(cron="0 9 31 2 1"), london(2027, 1, 1), 5)
+    assert [moment.astimezone(LONDON).strftime("%Y-%m-%d") for moment in found] == [
+        "2027-02-01", "2027-02-08", "2027-02-15", "2027-02-22", "2028-02-07"
+    ]
+    start = time.perf_counter()
+    monday = list(Occurrences.of(Schedule(cron="*/10 * 31 2 1"), "Europe/London").between(
+        *local_day_bounds(dt.date(2027, 2, 1), LONDON)))
+    assert len(monday) == 144
+    assert time.perf_counter() - start < 2.0
+
+
+@pytest.mark.parametrize("expression", ["0 0 29 2 *", "0 0 31 2 1", "0 0 last 2 *", "0 0 30 1-3 *"])
+def test_crons_that_fire_rarely_or_on_weekdays_are_kept(expression: str) -> None:
+    assert Occurrences.of(Schedule(cron=expression), "Europe/London").first_at_or_after(utc(2026, 1, 1)) is not None
 
 
 # ----- small parsers ----------------------------------------------------------------------------------
