@@ -100,7 +100,8 @@ class ScheduleIn(BaseModel):
         min_length=1,
         max_length=200,
         description="standard 5-field crontab 'minute hour day-of-month month weekday' in the routine's time "
-        "zone; weekday 0 and 7 are Sunday, 1-5 Monday to Friday",
+        "zone; weekday 0 and 7 are Sunday, 1-5 Monday to Friday. One that never fires (a day of the month "
+        "none of its months has, as '0 0 31 2,4,6,9,11 *') is refused",
         examples=["0 12 * * 1-5"],
     )
 
@@ -301,7 +302,11 @@ class Agenda(BaseModel):
     limit: int = Field(description="page size asked for")
     offset: int = Field(description="occurrences skipped before this page")
     has_more: bool = Field(description="whether more occurrences follow this page")
-    next_offset: int | None = Field(description="the offset of the next page, or null when this is the last")
+    next_offset: int | None = Field(
+        description="the offset of the next page; null when this is the last, or when the next would start past "
+        "the window (`offset` + `limit` at most AGENDA_WINDOW, 2,000 occurrences: then `has_more` is still true, "
+        "and the rest of the day is read a chair at a time)"
+    )
 
 
 OUTCOME_OF_STATUS = {

@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 from floorplans.limits import MAX_ID
 from service.auth import authorize
 from service.db import after_commit, utcnow
-from service.deps import RunnerDep, SessionDep
+from service.deps import ReadSessionDep, RunnerDep, SessionDep
 from service.errors import InvalidInputError
 from service.params import RoutineId
 from service.routines import service
@@ -28,6 +28,7 @@ from service.routines.schemas import (
     SkipRead,
     SkipRequest,
 )
+from service.routines.work import GATE_SIZES, through
 from service.settings import Settings
 
 router = APIRouter(prefix="/routines", tags=["routines"], dependencies=[Depends(authorize)])
@@ -42,6 +43,24 @@ _VALIDATION_DOC: dict[int | str, dict[str, Any]] = {
         "names the field"
     }
 }
+
+
+def _busy_doc(name: str, what: str) -> dict[int | str, dict[str, Any]]:
+    size = GATE_SIZES[name]
+    return {
+        503: {
+            "description": f"{what} run {size.slots} at a time, {size.queue} more waiting at most "
+            f"{size.wait_s:g} s for their turn: past that the service is busy; or the database is busy. Try "
+            "again after `Retry-After` seconds"
+        }
+    }
+
+
+#: Requests that walk schedules run through small pools of their own (``service.routines.work``).
+_READS = Depends(through("reads"), scope="function")
+_CHANGES = Depends(through("changes"), scope="function")
+_READS_DOC = _busy_doc("reads", "agenda and routine-list reads")
+_CHANGES_DOC = _busy_doc("changes", "routine changes (with their schedule checks and ETA)")
 _DUPLICATE_DOC: dict[int | str, dict[str, Any]] = {
     409: {
         "model": DuplicateRoutine,
@@ -86,7 +105,8 @@ def _read_one(session: Session, routine_id: int, settings: Settings) -> RoutineR
     "",
     status_code=status.HTTP_201_CREATED,
     response_model=RoutineRead,
-    responses={**_VALIDATION_DOC, **_DUPLICATE_DOC},
+    responses={**_VALIDATION_DOC, **_DUPLICATE_DOC, **_CHANGES_DOC},
+    dependencies=[_CHANGES],
 )
 def create_routine(
     data: RoutineCreate, session: SessionDep, request: Request, response: Response
@@ -111,9 +131,9 @@ def create_routine(
     return read
 
 
-@router.get("", response_model=list[RoutineRead])
+@router.get("", response_model=list[RoutineRead], responses=_READS_DOC, dependencies=[_READS])
 def list_routines(
-    session: SessionDep,
+    session: ReadSessionDep,
     request: Request,
     chair_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="only routines of this chair")] = None,
     enabled: Annotated[bool | None, Query(description="only enabled (true) or disabled (false) routines")] = None,
@@ -134,7 +154,8 @@ _TIMING_FIELDS = frozenset({"schedule", "timezone", "start_date", "end_date"})
 @router.patch(
     "/{routine_id}",
     response_model=RoutineRead,
-    responses={**_ROUTINE_ID_DOC, **_VALIDATION_DOC, **_DUPLICATE_DOC},
+    responses={**_ROUTINE_ID_DOC, **_VALIDATION_DOC, **_DUPLICATE_DOC, **_CHANGES_DOC},
+    dependencies=[_CHANGES],
 )
 def update_routine(
     routine_id: RoutineId, patch: RoutinePatch, session: SessionDep, request: Request
@@ -172,7 +193,9 @@ def delete_routine(routine_id: RoutineId, session: SessionDep, request: Request)
         **_ROUTINE_ID_DOC,
         409: {"description": "that occurrence has already run"},
         422: {"description": "the routine has no occurrence on that date (and time)"},
+        **_CHANGES_DOC,
     },
+    dependencies=[_CHANGES],
 )
 def skip(routine_id: RoutineId, body: SkipRequest, session: SessionDep, request: Request) -> SkipRead:
     """Skip the occurrence on a local `date` (only the one at `time`, when given); it shows as skipped."""
@@ -223,9 +246,18 @@ def _zone_name(timezone: str | None, settings: Settings) -> str:
     return name
 
 
-@agenda_router.get("/agenda", response_model=Agenda, responses={422: {"description": "bad date or time zone"}})
+@agenda_router.get(
+    "/agenda",
+    response_model=Agenda,
+    responses={
+        422: {"description": "bad date or time zone, or a page past the window (`offset` + `limit` more than "
+              f"{service.AGENDA_WINDOW:,}); `loc` names the parameter"},
+        **_READS_DOC,
+    },
+    dependencies=[_READS],
+)
 def get_agenda(
-    session: SessionDep,
+    session: ReadSessionDep,
     request: Request,
     date: Annotated[RoutineDate | None, Query(description="local day YYYY-MM-DD; default today")] = None,
     chair_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="only this chair's occurrences")] = None,
@@ -233,11 +265,24 @@ def get_agenda(
         str | None,
         Query(max_length=64, description="IANA time zone the day is read in; default the TIMEZONE setting"),
     ] = None,
-    limit: Annotated[int, Query(ge=1, le=1000, description="page size")] = service.AGENDA_PAGE,
-    offset: Annotated[int, Query(ge=0, le=1_000_000, description="occurrences to skip")] = 0,
+    limit: Annotated[
+        int,
+        Query(ge=1, le=service.AGENDA_MAX_LIMIT,
+              description=f"page size, occurrences (at most {service.AGENDA_MAX_LIMIT:,})"),
+    ] = service.AGENDA_PAGE,
+    offset: Annotated[
+        int,
+        Query(ge=0, le=service.AGENDA_WINDOW - 1,
+              description=f"occurrences to skip; `offset` + `limit` at most {service.AGENDA_WINDOW:,}, the "
+              "occurrences one request computes (else 422 naming `offset`): read a busier day a chair at a "
+              "time (`chair_id`)"),
+    ] = 0,
 ) -> Agenda:
     """The day's occurrences of every routine in time order: what is planned, and for the past ones the trip
-    each made and how it ended — or why there was none (skipped, missed: chair busy, chair stopped, ...)."""
+    each made and how it ended — or why there was none (skipped, missed: chair busy, chair stopped, ...).
+
+    One request computes at most `offset` + `limit` occurrences (AGENDA_WINDOW) besides each routine's first
+    of the day; agenda reads run a few at a time (503 with `Retry-After` when too many wait)."""
     settings = _settings(request)
     try:
         tz_name = _zone_name(timezone, settings)

@@ -10,11 +10,13 @@ import datetime as dt
 from typing import Any
 from zoneinfo import ZoneInfo
 
+import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import update
 
 from service.chairs.models import ChairStatus
 from service.db import unit_of_work
+from service.errors import InvalidInputError
 from service.routines import service as routines
 from service.routines.schemas import Agenda, SkipRequest
 from service.trips.models import TripRecord, TripStatus
@@ -160,6 +162,46 @@ def test_a_dst_day_lists_each_local_time_once(home: Home) -> None:  # noqa: F811
     items = agenda_of(home, london(6), day=fall_back).items
     hours = [item.scheduled_at.strftime("%H:%M") for item in items]
     assert hours == [f"{hour:02d}:00" for hour in range(24)]  # a 25-hour day, 01:00 only once
+
+
+def test_pages_of_recorded_and_planned_occurrences_join_up_to_the_whole_day(home: Home) -> None:  # noqa: F811
+    two = home.chair_ids[1]
+    home.routine(london(6), schedule={"times": ["08:00", "12:00", "18:00"]}, label="Meals")
+    home.routine(london(6), chair_id=two, destination="Lounge", schedule={"cron": "30 */2 * * *"})
+    home.scheduler("A").poll(london(8))  # 06:30 and 08:00 are recorded, the rest still to come
+    whole = agenda_of(home, london(8, 1))
+    assert len(whole.items) == 3 + 9 and not whole.has_more
+
+    def page(offset: int) -> Agenda:
+        with home.sessions() as session:
+            return routines.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
+                                   now=london(8, 1), limit=4, offset=offset)
+
+    pages, offset = [], 0
+    while True:
+        found = page(offset)
+        pages.append(found)
+        if found.next_offset is None:
+            break
+        offset = found.next_offset
+    assert [item for found in pages for item in found.items] == whole.items
+    assert [found.has_more for found in pages] == [True, True, False]
+    assert any(item.occurrence_id is not None for item in whole.items)  # recorded ones among them
+
+
+def test_a_page_past_the_window_is_refused_before_any_walk(home: Home) -> None:  # noqa: F811
+    for chair_id in home.chair_ids:  # 2,880 occurrences that day
+        home.routine(london(0, day=DAY - dt.timedelta(days=1)), chair_id=chair_id, schedule={"cron": "* * * * *"})
+    with home.sessions() as session, pytest.raises(InvalidInputError) as refused:
+        routines.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
+                        now=london(6), limit=routines.AGENDA_MAX_LIMIT, offset=routines.AGENDA_WINDOW)
+    [(where, message)] = refused.value.problems
+    assert where == ("query", "offset") and f"{routines.AGENDA_WINDOW:,}" in message
+    # The deepest page that fits: full, more follows, but no next offset past the window.
+    with home.sessions() as session:
+        last = routines.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
+                               now=london(6), limit=100, offset=routines.AGENDA_WINDOW - 100)
+    assert len(last.items) == 100 and last.has_more and last.next_offset is None
 
 
 # ----- over HTTP --------------------------------------------------------------------------------------
