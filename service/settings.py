@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
@@ -78,6 +79,47 @@ def parse_api_keys(raw: str) -> list[ApiKey]:
     return keys
 
 
+#: A bridge allow-list: host (lower case; an IPv6 address without brackets) → the ports allowed on it, or None
+#: for any port.
+BridgeHosts = dict[str, frozenset[int] | None]
+_PORTED_IPV6 = re.compile(r"^\[([^\[\]]+)\](?::(\d+))?$")
+
+
+def parse_bridge_hosts(raw: str) -> BridgeHosts:
+    """``"chair-3.local:9090,10.0.0.7,[fd00::7]:9090"`` → {host: ports}; raises ValueError naming the entry.
+
+    A bare host allows every port on it (and wins over a host:port entry for the same host); host:port
+    entries for one host add up. An address with more than one colon and no brackets is an IPv6 address,
+    any port."""
+    hosts: BridgeHosts = {}
+    for position, entry in enumerate((part.strip() for part in raw.split(",")), start=1):
+        if not entry:
+            continue
+        port_text: str | None
+        if entry.startswith("["):
+            match = _PORTED_IPV6.match(entry)
+            if match is None:
+                raise ValueError(f"BRIDGE_HOSTS entry {position} ({entry!r}) must look like [address] or "
+                                 "[address]:port")
+            host, port_text = match.group(1), match.group(2)
+        elif entry.count(":") == 1:
+            host, _, port_text = entry.partition(":")
+        else:
+            host, port_text = entry, None
+        if not host or any(c.isspace() or c in "/@[]" for c in host):
+            raise ValueError(f"BRIDGE_HOSTS entry {position} ({entry!r}) must be a host name or address, "
+                             "optionally with :port")
+        host = host.lower()
+        if port_text is None:
+            hosts[host] = None
+            continue
+        if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
+            raise ValueError(f"BRIDGE_HOSTS entry {position} ({entry!r}) has a port that is not 1 to 65535")
+        if host not in hosts or hosts[host] is not None:
+            hosts[host] = (hosts.get(host) or frozenset()) | {int(port_text)}
+    return hosts
+
+
 #: Floor lease on PostgreSQL (row locks: a long write elsewhere does not hold up the renewal), s.
 DEFAULT_FLOOR_LEASE_S = 3.0
 #: Floor lease on SQLite (one writer at a time: the renewal waits behind any long write), s.
@@ -109,8 +151,10 @@ class Settings(BaseSettings):
     bridge_hosts: str = Field(
         default="",
         max_length=10_000,
-        description="comma-separated host names or addresses a bridged chair's URL may name (empty: any); "
-        "a caregiver key then cannot point the service at an arbitrary host",
+        description="comma-separated hosts a bridged chair's URL may name (empty: any), each a host name or "
+        "address (any port on it) or host:port (that port only; an IPv6 address with a port in brackets, "
+        "[fd00::7]:9090); the port of a URL without one is 80 (ws) or 443 (wss). A caregiver key then cannot "
+        "point the service at an arbitrary host, nor at another service on an allowed one",
     )
     link_timeout_s: float = Field(
         default=0.5,
@@ -338,6 +382,17 @@ class Settings(BaseSettings):
     def _keys_parse(cls, value: SecretStr) -> SecretStr:
         parse_api_keys(value.get_secret_value())  # fail at start-up, not on the first request
         return value
+
+    @field_validator("bridge_hosts")
+    @classmethod
+    def _bridge_hosts_parse(cls, value: str) -> str:
+        parse_bridge_hosts(value)  # fail at start-up, not when a chair is registered
+        return value
+
+    @cached_property
+    def bridge_allow_list(self) -> BridgeHosts:
+        """``bridge_hosts`` parsed (empty: any host)."""
+        return parse_bridge_hosts(self.bridge_hosts)
 
     @field_validator("timezone")
     @classmethod

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Literal
-from urllib.parse import urlsplit
+from typing import Any, Literal
+from urllib.parse import urlsplit, urlunsplit
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -51,20 +51,72 @@ class BridgeSettings(BaseModel):
     @field_validator("url")
     @classmethod
     def _websocket_url(cls, url: str) -> str:
-        try:
-            parts = urlsplit(url)
-            port = parts.port
-        except ValueError as error:
-            raise ValueError(f"not a URL: {error}") from None
-        if parts.scheme not in ("ws", "wss"):
-            raise ValueError("must be a ws:// or wss:// URL")
-        if not parts.hostname:
-            raise ValueError("must name a host, e.g. ws://chair-3.local:9090")
-        if port == 0:
-            raise ValueError("port 0 is not a port")
-        if any(ord(c) < 33 for c in url):
-            raise ValueError("must not contain spaces or control characters")
+        return check_bridge_url(url)
+
+
+def check_bridge_url(url: str) -> str:
+    """``url`` if the chair's WebSocket client (roslibpy over autobahn) can connect to it as written and it
+    holds nothing secret; ValueError saying what is wrong otherwise. The URL is stored and shown to every
+    viewer of the chair, and a URL the client refuses would fail every trip of the chair later, not now."""
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError as error:
+        raise ValueError(f"not a URL: {error}") from None
+    if parts.scheme not in ("ws", "wss"):
+        raise ValueError("must be a ws:// or wss:// URL")
+    if any(ord(c) < 33 for c in url):
+        raise ValueError("must not contain spaces or control characters")
+    if "@" in parts.netloc:
+        # The client sends no credentials from a URL, and the URL is shown to viewers: a secret in it would
+        # be published and not even used.
+        raise ValueError("must not carry credentials (user:password@ before the host): the service shows the URL "
+                         "to everyone who may read the chair, and its rosbridge client does not log in; give "
+                         "the URL without them and keep the bridge reachable only from the service's network")
+    if not parts.hostname:
+        raise ValueError("must name a host, e.g. ws://chair-3.local:9090")
+    if parts.hostname == "unix":
+        raise ValueError("host 'unix' means a Unix socket to the WebSocket client, which a chair's link cannot use; "
+                         "name the chair's host")
+    if port == 0:
+        raise ValueError("port 0 is not a port")
+    if "#" in url:
+        raise ValueError("must not have a fragment ('#...'): a WebSocket URL has none, and the client refuses it")
+    if ";" in parts.path:
+        raise ValueError("must not have ';' in its path: the client would drop what follows it")
+    return url
+
+
+def masked_bridge_url(url: str) -> str:
+    """``url`` with any credentials before its host replaced by '***', for showing a URL stored before they
+    were refused."""
+    try:
+        parts = urlsplit(url)
+    except ValueError:
         return url
+    if "@" not in parts.netloc:
+        return url
+    return urlunsplit(parts._replace(netloc="***@" + parts.netloc.rpartition("@")[2]))
+
+
+class BridgeRead(BaseModel):
+    """A bridged chair's link settings as stored (credentials in a URL stored before they were refused are
+    masked)."""
+
+    url: str = Field(description="rosbridge WebSocket URL")
+    cmd_vel_topic: str = Field(description="topic the chair's base takes velocity commands on")
+    stamped: bool = Field(description="whether commands are geometry_msgs/TwistStamped instead of Twist")
+    pose_topic: str = Field(description="topic the chair publishes its localised pose on (base_link)")
+    pose_type: str = Field(description="message type of the pose topic")
+    frame: str = Field(description="frame_id the pose must come in")
+
+    @classmethod
+    def of(cls, stored: dict[str, Any]) -> BridgeRead:
+        # Stored settings are read as they are, with the defaults for fields an older row lacks: validating
+        # them again as input would refuse (and fail the answer for) a URL stored before a rule was added.
+        values = {name: field.default for name, field in BridgeSettings.model_fields.items()}
+        values.update({k: v for k, v in stored.items() if k in values})
+        return cls(**{**values, "url": masked_bridge_url(str(values["url"]))})
 
 
 class ChairCreate(BaseModel):
@@ -121,7 +173,7 @@ class ChairRead(BaseModel):
     name: str = Field(description="unique name")
     floorplan_id: int = Field(description="floor plan the chair drives on")
     driver: str = Field(description="driver kind ('sim' or 'rosbridge')")
-    bridge: BridgeSettings | None = Field(description="rosbridge link settings (null for simulated chairs)")
+    bridge: BridgeRead | None = Field(description="rosbridge link settings (null for simulated chairs)")
     link: LinkRead | None = Field(description="the bridged chair's link now (null: simulated, or no link opened)")
     profile: ChairProfile = Field(description="geometry (metres) and wheel-speed limit (rad/s)")
     protective_radius: float = Field(

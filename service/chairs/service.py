@@ -23,6 +23,7 @@ from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.floorplans.models import FloorPlanRecord
 from service.floorplans.service import lock_floor
 from service.planning import ChairSize, outside_floor_problem, position_clearance_problem
+from service.settings import Settings
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 
 if TYPE_CHECKING:
@@ -75,7 +76,7 @@ def create_chair(session: Session, data: ChairCreate, runner: Runner | None = No
                                        f"runs simulated time ×{runner.settings.time_scale:g} "
                                        "(WHEELCHAIR_NAV_TIME_SCALE)")
         assert data.bridge is not None  # the schema's rule
-        _check_bridge_host(data.bridge.url, runner.settings.bridge_hosts)
+        _check_bridge_host(data.bridge.url, runner.settings)
     size, profile = _check_against_plan(plan_record, data)
     # The slow checks against the plan are done; now the floor is held until this request has committed, so
     # that no other chair is registered beside this one (nor the plan replaced) between the checks below and
@@ -147,12 +148,23 @@ def _check_against_plan(plan_record: FloorPlanRecord, data: ChairCreate) -> tupl
     return size, profile
 
 
-def _check_bridge_host(url: str, allowed: str) -> None:
-    hosts = {host.strip().lower() for host in allowed.split(",") if host.strip()}
-    host = (urlsplit(url).hostname or "").lower()
-    if hosts and host not in hosts:
+def _check_bridge_host(url: str, settings: Settings) -> None:
+    """422 unless the URL's host — and its port, where the allow-list names ports for that host — is one
+    ``WHEELCHAIR_NAV_BRIDGE_HOSTS`` allows (empty: any)."""
+    allowed = settings.bridge_allow_list
+    if not allowed:
+        return
+    parts = urlsplit(url)  # parsed by the schema already
+    host = (parts.hostname or "").lower()
+    port = parts.port or (443 if parts.scheme == "wss" else 80)
+    listed = ", ".join(sorted(entry.strip() for entry in settings.bridge_hosts.split(",") if entry.strip()))
+    if host not in allowed:
         raise InvalidInputError.at(("body", "bridge", "url"), f"host {host!r} is not one this service may "
-                                   f"connect to (WHEELCHAIR_NAV_BRIDGE_HOSTS: {', '.join(sorted(hosts))})")
+                                   f"connect to (WHEELCHAIR_NAV_BRIDGE_HOSTS: {listed})")
+    ports = allowed[host]
+    if ports is not None and port not in ports:
+        raise InvalidInputError.at(("body", "bridge", "url"), f"port {port} of host {host!r} is not one this "
+                                   f"service may connect to (WHEELCHAIR_NAV_BRIDGE_HOSTS: {listed})")
 
 
 def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: Runner) -> ChairRecord:
@@ -163,7 +175,7 @@ def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: Ru
                                    "'rosbridge' chair has link settings")
     if chair.status == ChairStatus.BUSY or current_trip_ids(session, [chair_id]):
         raise ConflictError(f"chair {chair_id} is on a trip; change its link settings when it has ended")
-    _check_bridge_host(data.bridge.url, runner.settings.bridge_hosts)
+    _check_bridge_host(data.bridge.url, runner.settings)
     chair.bridge = data.bridge.model_dump()
     session.flush()
     floorplan_id = chair.floorplan_id

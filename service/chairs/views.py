@@ -12,7 +12,16 @@ from sqlalchemy.orm import Session
 from service.auth import authorize
 from service.chairs import service
 from service.chairs.models import ChairRecord, ChairStatus
-from service.chairs.schemas import BridgeSettings, ChairCreate, ChairRead, ChairUpdate, LinkRead, Pose, StopRequest
+from service.chairs.schemas import (
+    BridgeRead,
+    ChairCreate,
+    ChairRead,
+    ChairUpdate,
+    LinkRead,
+    Pose,
+    StopRequest,
+    masked_bridge_url,
+)
 from service.db import clip_text
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
 from service.drivers.base import LinkState
@@ -30,7 +39,7 @@ def _link(state: LinkState | None) -> LinkRead | None:
         return None
     return LinkRead(
         state=state.state,  # type: ignore[arg-type]
-        url=state.url,
+        url=masked_bridge_url(state.url),
         pose_age_s=state.pose_age_s,
         latency_ms=None if state.latency_s is None else state.latency_s * 1000.0,
         latency_p99_ms=None if state.latency_p99_s is None else state.latency_p99_s * 1000.0,
@@ -45,7 +54,7 @@ def to_read(chair: ChairRecord, current_trip_id: int | None, link: LinkState | N
         name=chair.name,
         floorplan_id=chair.floorplan_id,
         driver=chair.driver,
-        bridge=None if chair.bridge is None else BridgeSettings.model_validate(chair.bridge),
+        bridge=None if chair.bridge is None else BridgeRead.of(chair.bridge),
         link=_link(link),
         profile=service.profile_of(chair),
         protective_radius=chair.size.protective_radius,
