@@ -61,7 +61,7 @@ from planner.fleet_state import (
 )
 from planner.following import polyline, route_keep_clear, route_zones
 from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
-from planner.right_of_way import RightOfWay
+from planner.right_of_way import RightOfWay, blocked_by_reason
 from planner.routing import MARGINS, NoRoute, Router
 from planner.simulation import (
     DEFAULT_DT,
@@ -138,12 +138,16 @@ class Fleet(RightOfWay):
             self._inflated[key] = kernel_walls(self.scene, key)
         return self._inflated[key]
 
-    def place(self, chair_id: Hashable, geometry: ChairGeometry, pose: Sequence[float]) -> None:
-        """A chair standing on the floor (parked), or a parked chair's new pose. Refused inside an obstacle."""
+    def place(self, chair_id: Hashable, geometry: ChairGeometry, pose: Sequence[float],
+              label: str | None = None) -> None:
+        """A chair standing on the floor (parked), or a parked chair's new pose. Refused inside an obstacle.
+        `label`: how reasons name it (default "chair <id>")."""
         if not self.settings.speed_shaping and geometry.comfort is not None:
             geometry = dataclasses.replace(geometry, comfort=None)
         pose3 = (float(pose[0]), float(pose[1]), float(pose[2]))
         member = self._members.get(chair_id)
+        if member is not None and label is not None:
+            member.label = label
         if member is not None and member.geometry == geometry:
             member.pose = pose3
             if member.trip is None or member.trip.phase is Phase.DONE:
@@ -153,6 +157,8 @@ class Fleet(RightOfWay):
             raise InvalidParameter("chair", f"chair {chair_id} is on a trip; its geometry cannot change now")
         self._members[chair_id] = Member(chair_id, geometry, self.gains, pose3,
                                           self._inflated_for(geometry.protective_radius))
+        if label is not None:
+            self._members[chair_id].label = label
         self._reindex()
 
     def set_link(self, chair_id: Hashable, lag_s: float, max_wheel_speed: float | None = None) -> None:
@@ -456,6 +462,10 @@ class Fleet(RightOfWay):
                     points = self._route(member, (x, y), trip.goal, chairs=False)
                 except NoRoute:
                     self._end(member, Status.REJECTED, error.reason)
+                    return self._hold(member, gap, pair)
+                blocker = self._parked_blocker(member, trip.goal)
+                if blocker is not None:
+                    self._end(member, Status.REJECTED, blocked_by_reason(blocker))
                     return self._hold(member, gap, pair)
             self._set_route(member, points)
         if not trip.time_limit_given and math.isinf(trip.max_move_s):

@@ -3,6 +3,7 @@ exact arcs of eq. 6 between ticks and the smallest distance between any two chai
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -13,7 +14,7 @@ import numpy as np
 from planner import kernels
 from planner.fleet import Fleet
 from planner.fleet_state import FleetSettings, Phase, Wait
-from planner.model import ChairGeometry, Gains, Scene
+from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
 from planner.routing import Router
 from planner.simulation import DEFAULT_DT, Status, default_max_time, normalize_angle, parameter_vector
 
@@ -123,6 +124,7 @@ def simulate_fleet(
     spots: Sequence[int | None] | None = None,
     substeps: int = 8,
     stop: Callable[[], str | None] | None = None,
+    parked_labels: Sequence[str] | None = None,
 ) -> FleetResult:
     """Several chairs on one floor at once: `chairs` rows (geometry, start (x, y, θ), goal (x, y)).
 
@@ -132,16 +134,21 @@ def simulate_fleet(
     points of every arc in between. `max_time` bounds the whole run (default: the longest chair's limit
     plus the traffic wait limit). `stop`, asked every STOP_CHECK_TICKS ticks, may end the run early with a
     reason (a wall-clock budget, a cancelled request): the chairs still going end `timeout` with it.
+    `parked_labels` name the parked chairs in reasons (default "chair <n>", n counted after the moving ones).
+    Parked chairs never move here, so a trip that only they bar from its goal ends `rejected` at once.
     """
     gains = gains or Gains()
-    settings = settings or FleetSettings()
+    settings = dataclasses.replace(settings or FleetSettings(), parked_stay=True)
+    labels = [f"chair {len(chairs) + k}" for k in range(len(parked))] if parked_labels is None else list(parked_labels)
+    if len(labels) != len(parked):
+        raise InvalidParameter("parked_labels", f"one label per parked chair: {len(labels)} for {len(parked)}")
     fleet = Fleet(scene, gains, dt=dt, settings=settings, routers=routers, routing=routing)
     ids = list(range(len(chairs)))
     geometries = [c[0] for c in chairs] + [p[0] for p in parked]
     for index, (geometry, start, _) in enumerate(chairs):
         fleet.place(index, geometry, start)
     for k, (geometry, pose) in enumerate(parked):
-        fleet.place(len(chairs) + k, geometry, pose)
+        fleet.place(len(chairs) + k, geometry, pose, label=labels[k])
     rejected: dict[int, str] = {}
     limit = 0.0
     for index, (geometry, start, goal) in enumerate(chairs):
@@ -153,7 +160,7 @@ def simulate_fleet(
         for k, (other, pose) in enumerate(parked):
             if math.hypot(pose[0] - goal[0], pose[1] - goal[1]) <= (other.protective_radius + radius
                                                                      + settings.pair_margin):
-                why = f"chair {len(chairs) + k} is parked at the goal ({goal[0]:g}, {goal[1]:g})"
+                why = f"{labels[k]} is parked at the goal ({goal[0]:g}, {goal[1]:g})"
         for earlier in range(index):
             other, _, other_goal = chairs[earlier]
             if earlier not in rejected and math.hypot(other_goal[0] - goal[0], other_goal[1] - goal[1]) <= (

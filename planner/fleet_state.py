@@ -41,6 +41,9 @@ class FleetSettings:
     recheck_s: float = 0.25  # a refused claim is asked again this often
     # Chairs with comfort limits drive speed-shaped (issue 13); False: every chair at the paper's speeds.
     speed_shaping: bool = True
+    # Chairs not on a trip never move (a simulation, a pre-flight): a trip that only they bar from its goal
+    # ends at once, naming the chair in the way, instead of waiting for it to leave.
+    parked_stay: bool = False
 
     def __post_init__(self) -> None:
         for name in ("pair_margin", "claim_margin", "beta_chair", "traffic_wait_s", "claim_ahead",
@@ -205,6 +208,7 @@ class Member:
     def __init__(self, chair_id: Hashable, geometry: ChairGeometry, gains: Gains, pose: Pose,
                  inflated: _Inflated) -> None:
         self.id = chair_id
+        self.label = f"chair {chair_id}"  # how reasons name it
         self.geometry = geometry
         self.radius = geometry.protective_radius
         self.params = parameter_vector(geometry, gains)

@@ -528,6 +528,10 @@ class RightOfWay:
                 past_parked = self._route(member, (x, y), trip.goal, only_parked=True)
             except NoRoute:
                 past_parked = None
+                blocker = self._parked_blocker(member, trip.goal)
+                if blocker is not None:
+                    self._end(member, Status.REJECTED, blocked_by_reason(blocker))
+                    return
             if past_parked is not None:
                 trip.wanted = past_parked
                 line = np.vstack([[member.pose[:2]], past_parked])
@@ -560,6 +564,32 @@ class RightOfWay:
             return
         self._stop_waiting(member)
         self._set_route(member, points)
+
+    def _parked_blocker(self, member: Member, goal: tuple[float, float]) -> Member | None:
+        """With ``parked_stay`` (parked chairs never move), the parked chair that bars `member`'s every way to
+        `goal` — the one nearest it on the way past the floor's obstacles alone — or None when a way past the
+        parked chairs exists (or parked chairs may move)."""
+        if not self.settings.parked_stay:
+            return None
+        start = (member.pose[0], member.pose[1])
+        try:
+            self._route(member, start, goal, only_parked=True)
+            return None
+        except NoRoute:
+            pass
+        parked = [m for m in self._members.values()
+                  if m is not member and (m.trip is None or m.trip.phase is Phase.DONE)]
+        if not parked:
+            return None
+        try:
+            line = np.vstack([[start], self._route(member, start, goal, chairs=False)])
+        except NoRoute:
+            return None
+        gaps = [distance_to_line(np.array(m.pose[:2]), line) - m.radius - member.radius for m in parked]
+        on_way = [m for m, gap in zip(parked, gaps, strict=True) if gap < self.settings.pair_margin]
+        if on_way:
+            return min(on_way, key=lambda m: math.dist(m.pose[:2], start))
+        return parked[int(np.argmin(gaps))]
 
     def _drop_stale_claims(self) -> None:
         """A claim outlives its trip only by mistake, and would then block a passage for good: let go of any
@@ -606,3 +636,9 @@ class RightOfWay:
                 if nxt in ring:
                     break
                 ring.append(nxt)
+
+
+def blocked_by_reason(blocker: Member) -> str:
+    """Why a trip that parked chairs bar from its goal ends at once."""
+    return (f"no way to the goal: {blocker.label}, parked at ({blocker.pose[0]:.1f}, {blocker.pose[1]:.1f}), "
+            f"blocks it and does not move by itself")

@@ -48,6 +48,7 @@ class FloorSnapshot:
     parked: tuple[tuple[ChairGeometry, Pose3], ...]  # standing chairs, and spots other trips have claimed
     # Chairs on trips, oldest trip first: geometry, pose, goal, heading, routine or ad hoc.
     movers: tuple[tuple[ChairGeometry, Pose3, tuple[float, float], float | None, bool], ...]
+    parked_labels: tuple[str, ...] = ()  # how a pre-flight's reason names each of `parked`
 
 
 class FloorLoop:
@@ -135,6 +136,7 @@ class FloorLoop:
         None: now). A chair waiting to leave at its own departure is a mover if it leaves first (or at the
         same time), else parked where it stands: it is still there when this one passes."""
         parked: list[tuple[ChairGeometry, Pose3]] = []
+        labels: list[str] = []
         movers = []
         leaving = self.runner.chairs_on_trips() | self._claimed
         leaves = time.time() if departs_at is None else departs_at
@@ -147,12 +149,14 @@ class FloorLoop:
                 waiting, at = self.departing[other]
                 if at > leaves:
                     parked.append((geometry, self.fleet.pose(other)))
+                    labels.append(f"chair {other}")
                     continue
                 active = waiting
             if active is None or active.goal is None:
                 # A chair whose trip has not started moving yet is leaving too: the fleet waits for it.
                 if other not in leaving:
                     parked.append((geometry, self.fleet.pose(other)))
+                    labels.append(f"chair {other}")
                 continue
             pose = self.fleet.pose(other)
             movers.append((active.trip_id, (geometry, pose, active.goal, active.heading, active.routine)))
@@ -162,7 +166,9 @@ class FloorLoop:
             reach = geometry.protective_radius + self.geometries.get(chair_id, geometry).protective_radius
             if mine is None or math.hypot(active.goal[0] - mine[0], active.goal[1] - mine[1]) > reach:
                 parked.append((geometry, (active.goal[0], active.goal[1], active.heading or 0.0)))
-        return FloorSnapshot(tuple(parked), tuple(mover for _, mover in sorted(movers, key=lambda m: m[0])))
+                labels.append(f"chair {other} (where it is going)")
+        return FloorSnapshot(tuple(parked), tuple(mover for _, mover in sorted(movers, key=lambda m: m[0])),
+                             tuple(labels))
 
     # ----- trips -----------------------------------------------------------------------------------
 

@@ -57,6 +57,7 @@ class PreflightInput:
     budget_s: float = math.inf  # wall-clock seconds the pre-flight may take (PreflightPool sets it)
     memory_bytes: int = 0  # memory it may take in its worker process (0: no cap; PreflightPool sets it)
     slot: int = -1  # its cancel flag in the pool's shared array (-1: none)
+    parked_labels: tuple[str, ...] = ()  # how reasons name each of `parked` (none: the planner's numbering)
 
 
 @dataclass(frozen=True)
@@ -119,15 +120,17 @@ def _solo(job: PreflightInput, scene: Scene, gains: Gains, routers: Callable[[fl
     repeated with any left-out chair its path came near, and a chair never near the path could not have
     changed it. On a floor of a hundred parked chairs this makes a pre-flight several times cheaper."""
     parked = list(job.parked)
+    labels = list(job.parked_labels) if len(job.parked_labels) == len(parked) else None
     disks = _disks(parked)
     radius = job.geometry.protective_radius
     path = np.array([job.start[:2], job.goal], dtype=np.float64)
     keep = _gaps_to_path(path, disks, radius) < RELEVANT_GAP_M
     for _ in range(PRUNE_ROUNDS):
         chosen = [entry for entry, kept in zip(parked, keep, strict=True) if kept]
+        chosen_labels = None if labels is None else [label for label, kept in zip(labels, keep, strict=True) if kept]
         result = simulate_fleet(scene, [(job.geometry, job.start, job.goal)], gains, headings=[job.heading],
                                 parked=chosen, dt=job.dt, settings=job.settings, routing=job.routing, routers=routers,
-                                record=True, stop=stop).chairs[0]
+                                record=True, stop=stop, parked_labels=chosen_labels).chairs[0]
         trace = result.trace[:, 1:3] if len(result.trace) else path
         near = _gaps_to_path(trace, disks, radius) < RELEVANT_GAP_M
         if not np.any(near & ~keep) or (result.status is Status.TIMEOUT and stop() is not None):
@@ -135,7 +138,7 @@ def _solo(job: PreflightInput, scene: Scene, gains: Gains, routers: Callable[[fl
         keep |= near
     return simulate_fleet(scene, [(job.geometry, job.start, job.goal)], gains, headings=[job.heading],
                           parked=parked, dt=job.dt, settings=job.settings, routing=job.routing, routers=routers,
-                          record=False, stop=stop).chairs[0]
+                          record=False, stop=stop, parked_labels=labels).chairs[0]
 
 
 def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None = None) -> Preflight:

@@ -850,7 +850,7 @@ class TripRunner:
         asked = time.monotonic()
         preflight = await self.preflights.run(PreflightInput(
             job.plan, geometry, start, job.goal, job.goal_theta, snapshot.parked, snapshot.movers, control_dt,
-            self.fleet_settings, self.settings.routing, routine=active.routine))
+            self.fleet_settings, self.settings.routing, routine=active.routine, parked_labels=snapshot.parked_labels))
         self.metrics.preflight_seconds.observe(time.monotonic() - asked)
         self.metrics.preflight_compute_seconds.observe(preflight.compute_s)
         run = preflight.run
