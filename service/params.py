@@ -2,7 +2,9 @@
 
 An id is a SQL BIGINT, so a path id past 2^63 − 1 cannot name anything: it is refused (422, naming the
 parameter) before any query is built, instead of overflowing the driver. Dates and times in a query must be
-written out in ISO 8601; pydantic would otherwise read ``date=0`` as 1970-01-01.
+written out in ISO 8601; pydantic would otherwise read ``date=0`` as 1970-01-01. A date and time must also
+exist in UTC, where it is compared: ``9999-12-31T23:59:59-00:01`` is in the year 10,000 there (and
+``0001-01-01T00:00:00+00:01`` in the year 0), so it is refused (422) instead of overflowing (a 500).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import re
 from typing import Annotated
 
 from fastapi import Path
-from pydantic import BeforeValidator
+from pydantic import AfterValidator, BeforeValidator
 
 from floorplans.limits import MAX_ID
 
@@ -37,5 +39,21 @@ def _iso_datetime(value: object) -> object:
     return value
 
 
+def in_utc_calendar(value: dt.datetime) -> dt.datetime:
+    """``value`` when it can be converted to UTC (within years 1 to 9999 there); ValueError otherwise."""
+    if value.tzinfo is not None:
+        try:
+            value.astimezone(dt.UTC)
+        except OverflowError:
+            raise ValueError(
+                "is outside the calendar in UTC: with its offset it falls before 0001-01-01T00:00:00Z or after "
+                "9999-12-31T23:59:59Z"
+            ) from None
+    return value
+
+
 IsoDate = Annotated[dt.date, BeforeValidator(_iso_date)]
-IsoDateTime = Annotated[dt.datetime, BeforeValidator(_iso_datetime)]
+#: A date and time written out in ISO 8601, not yet checked against the calendar in UTC (for types that
+#: check a narrower range of their own first, such as a routine's dates).
+IsoDateTimeText = Annotated[dt.datetime, BeforeValidator(_iso_datetime)]
+IsoDateTime = Annotated[IsoDateTimeText, AfterValidator(in_utc_calendar)]

@@ -17,7 +17,7 @@ from pydantic import (
 )
 
 from floorplans.limits import Id, Label, Name, Reason
-from service.params import IsoDate, IsoDateTime
+from service.params import IsoDate, IsoDateTimeText, in_utc_calendar
 from service.routines.models import OccurrenceStatus, RoutineMode
 from service.routines.schedule import WEEKDAYS, cron_trigger, normalize_day, normalize_time, zone
 from service.trips.models import TripStatus
@@ -58,7 +58,9 @@ def _in_calendar(value: _Day) -> _Day:
 
 #: Dates and times in a request body: ISO 8601 text only, as in a query (``service.params``), within the calendar.
 BodyDate = Annotated[IsoDate, BeforeValidator(_date_text), AfterValidator(_in_calendar)]
-BodyDateTime = Annotated[IsoDateTime, BeforeValidator(_datetime_text), AfterValidator(_in_calendar)]
+BodyDateTime = Annotated[
+    IsoDateTimeText, BeforeValidator(_datetime_text), AfterValidator(_in_calendar), AfterValidator(in_utc_calendar)
+]
 #: A date in a query or path (the agenda's day, a skip to undo).
 RoutineDate = Annotated[IsoDate, AfterValidator(_in_calendar)]
 

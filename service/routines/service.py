@@ -61,6 +61,8 @@ from service.routines.schedule import (
     zone,
 )
 from service.routines.schemas import (
+    MAX_DATE,
+    MIN_DATE,
     OUTCOME_OF_STATUS,
     Agenda,
     AgendaItem,
@@ -213,12 +215,25 @@ def _resolve_chair_and_destination(
     return chair, plan_record, name
 
 
+def _check_at_in_calendar(at: dt.datetime, tz_name: str, where: tuple[str, ...]) -> None:
+    """422 at ``where`` when a one-shot falls outside the routine dates (MIN_DATE..MAX_DATE) in the zone it is
+    stored and shown in: a UTC offset written with it can move it there by up to a day."""
+    local = at.astimezone(zone(tz_name))
+    if not MIN_DATE <= local.date() <= MAX_DATE:
+        raise InvalidInputError.at(
+            where,
+            f"{at.isoformat()} is {local.isoformat()} in {tz_name}: a routine's date must be between "
+            f"{MIN_DATE.isoformat()} and {MAX_DATE.isoformat()} in its time zone",
+        )
+
+
 def _schedule_of(data: ScheduleIn, tz_name: str, now: dt.datetime) -> Schedule:
     if data.at is not None:
         at = localize(data.at, zone(tz_name))
         if at <= now:
             local_now = now.astimezone(zone(tz_name)).isoformat(timespec="seconds")
             raise InvalidInputError.at(("body", "schedule", "at"), f"{at.isoformat()} is in the past (now {local_now})")
+        _check_at_in_calendar(at, tz_name, ("body", "schedule", "at"))
         return Schedule(at=at.astimezone(zone(tz_name)))
     if data.cron is not None:
         return Schedule(cron=data.cron)
@@ -427,6 +442,9 @@ def update_routine(
         schedule_json = _schedule_of(patch.schedule, tz_name, now).to_json()
     else:
         schedule_json = routine.schedule
+        stored_at = Schedule.from_json(schedule_json).at
+        if stored_at is not None and tz_name != routine.timezone:
+            _check_at_in_calendar(stored_at, tz_name, ("body", "timezone"))
 
     timing_changed = (
         schedule_json != routine.schedule

@@ -142,6 +142,60 @@ def test_dates_at_the_ends_of_the_calendar_are_422_not_an_overflow(
     assert (where, msg) == (loc, "Value error, must be between 1970-01-01 and 9998-12-31")
 
 
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("from", "9999-12-31T23:59:59-00:01"),
+        ("to", "9999-12-31T23:59:59-23:59"),
+        ("from", "0001-01-01T00:00:00+00:01"),
+        ("to", "0001-01-01T00:00:00+23:59"),
+    ],
+)
+def test_query_times_outside_the_calendar_in_utc_are_422_naming_the_parameter(
+    client: TestClient, name: str, value: str
+) -> None:
+    # They were a 500: the OverflowError of converting them to UTC to compare.
+    [(where, _, msg)] = problems(client.get("/trips", params={name: value}, headers=VIEWER))
+    assert where == ["query", name] and "outside the calendar in UTC" in msg
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{"from": "9999-12-31T23:59:59Z"}, {"from": "0001-01-01T00:00:00+00:00"}, {"to": "9999-12-31T23:59:59+23:59"},
+     {"from": "0001-01-01T00:00:00-23:59"}, {"to": "9999-12-31T23:59:59"}],
+)
+def test_query_times_at_the_ends_of_the_calendar_in_utc_are_answered(client: TestClient, params: dict) -> None:
+    response = client.get("/trips", params=params, headers=VIEWER)
+    assert response.status_code == 200, response.text
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"schedule": {"at": "9998-12-31T23:59-23:59"}},  # 9999-01-01T23:58 in Europe/London
+        {"schedule": {"at": "9998-12-31T12:00:00Z"}, "timezone": "Pacific/Kiritimati"},  # 9999-01-01T02:00+14:00
+    ],
+)
+def test_a_one_shot_past_the_last_date_in_its_zone_is_422_and_not_stored(
+    client: TestClient, chair: dict, fields: dict
+) -> None:
+    [(where, _, msg)] = problems(client.post("/routines", json=body(chair["id"], **fields), headers=CAREGIVER))
+    assert where == ["body", "schedule", "at"] and "between 1970-01-01 and 9998-12-31" in msg
+    assert client.get("/routines", headers=VIEWER).json() == []
+
+
+def test_a_time_zone_that_moves_a_one_shot_past_the_last_date_is_422(client: TestClient, chair: dict) -> None:
+    routine = create(client, chair["id"], schedule={"at": "9998-12-31T12:00:00Z"})
+    assert routine["schedule"]["at"] == "9998-12-31T12:00:00Z"
+    moved = client.patch(f"/routines/{routine['id']}", json={"timezone": "Pacific/Kiritimati"}, headers=CAREGIVER)
+    [(where, _, msg)] = problems(moved)
+    assert where == ["body", "timezone"] and "9999-01-01T02:00:00+14:00" in msg
+    stored = client.get(f"/routines/{routine['id']}", headers=VIEWER).json()
+    assert (stored["timezone"], stored["revision"]) == ("Europe/London", routine["revision"])
+    west = client.patch(f"/routines/{routine['id']}", json={"timezone": "America/New_York"}, headers=CAREGIVER)
+    assert west.status_code == 200 and west.json()["schedule"]["at"] == "9998-12-31T07:00:00-05:00"
+
+
 @pytest.mark.parametrize("text", ["\x00", "tea\x1b[2J", "line\nbreak"])
 def test_text_fields_refuse_control_characters(
     client: TestClient, chair: dict, text: str
