@@ -11,6 +11,8 @@ from typing import Any
 import httpx
 from fastapi.testclient import TestClient
 
+from service.app import create_app
+
 from .conftest import CAREGIVER, VIEWER, corridor_plan
 
 RACES = 5
@@ -73,3 +75,20 @@ def test_a_registration_racing_a_plan_that_puts_an_obstacle_there_does_not_leave
         # Back to the plan without the obstacle (and no chair there) for the next race.
         if replaced.status_code == 200:
             assert client.put(f"/floorplans/{plan_id}", json=corridor_plan(), headers=CAREGIVER).status_code == 200
+
+
+def test_two_service_processes_on_one_database_accept_at_most_one_of_overlapping_chairs(client: TestClient,
+                                                                                        plan_id: int) -> None:
+    # A second app on the same database has engines and connections of its own, as another process would
+    # (on PostgreSQL the service may run as several): a lock inside one process would not keep them apart.
+    settings = client.app.state.settings  # type: ignore[attr-defined]
+    with TestClient(create_app(settings), base_url="http://127.0.0.1") as other:
+        for race, (x0, y) in enumerate(PLACES[:RACES]):
+            answers = _all_at_once([
+                partial((client, other)[k % 2].post, "/chairs", json=_chair(plan_id, f"r{race}-{k}", x0 + 0.05 * k, y),
+                        headers=CAREGIVER)
+                for k in range(RACERS)
+            ])
+            codes = sorted(answer.status_code for answer in answers)
+            assert codes == [201] + [422] * (RACERS - 1), [answer.text for answer in answers]
+    assert len(client.get("/chairs", headers=VIEWER).json()) == RACES
