@@ -184,12 +184,13 @@ def _check_routines_keep_destinations(session: Session, floorplan_id: int, plan:
         return
     parts = []
     for destination, routines in missing.items():
-        named = ", ".join(f"{r.id} ({r.label!r}, chair {r.chair_id})" if r.label else f"{r.id} (chair {r.chair_id})"
+        named = ", ".join(f"{r.id} {r.label!r} of chair {r.chair_id}" if r.label else f"{r.id} of chair {r.chair_id}"
                           for r in routines)
         parts.append(f"{destination!r} (routine{'s' if len(routines) > 1 else ''} {named})")
     raise ConflictError(
-        f"floor plan {floorplan_id}: the new plan has no destination {'; '.join(parts)}, which enabled routines "
-        "still go to; keep the destination, or change, disable or delete those routines first"
+        f"floor plan {floorplan_id}: enabled routines go to destinations the new plan does not have: "
+        f"{'; '.join(parts)}. Keep those destinations (a renamed one counts as removed), or change, disable or "
+        "delete the routines first"
     )
 
 

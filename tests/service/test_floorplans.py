@@ -219,7 +219,7 @@ def test_a_destination_that_enabled_routines_go_to_may_not_be_removed_or_renamed
     removed = client.put(f"/floorplans/{plan_id}", json=_without("Dining room"), headers=CAREGIVER)
     assert removed.status_code == 409, removed.text
     message = removed.json()["detail"]
-    assert "'Dining room'" in message and f"routine {lunch['id']} ('Lunch', chair {chair['id']})" in message
+    assert "'Dining room'" in message and f"routine {lunch['id']} 'Lunch' of chair {chair['id']}" in message
     renamed = corridor_plan()
     renamed["destinations"][1]["name"] = "Dining hall"
     response = client.put(f"/floorplans/{plan_id}", json=renamed, headers=CAREGIVER)
