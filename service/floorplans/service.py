@@ -176,6 +176,10 @@ def _routines_needing(session: Session, floorplan_id: int, plan: FloorPlan) -> d
     return missing
 
 
+#: Routines named per destination in that refusal (the rest are counted).
+NAMED_ROUTINES = 10
+
+
 def _check_routines_keep_destinations(session: Session, floorplan_id: int, plan: FloorPlan) -> None:
     """409 when ``plan`` drops (or renames) a destination that enabled routines are still to go to: every one
     of their trips would fail "unknown destination" when it came due."""
@@ -185,7 +189,9 @@ def _check_routines_keep_destinations(session: Session, floorplan_id: int, plan:
     parts = []
     for destination, routines in missing.items():
         named = ", ".join(f"{r.id} {r.label!r} of chair {r.chair_id}" if r.label else f"{r.id} of chair {r.chair_id}"
-                          for r in routines)
+                          for r in routines[:NAMED_ROUTINES])
+        if len(routines) > NAMED_ROUTINES:
+            named += f" and {len(routines) - NAMED_ROUTINES} more"
         parts.append(f"{destination!r} (routine{'s' if len(routines) > 1 else ''} {named})")
     raise ConflictError(
         f"floor plan {floorplan_id}: enabled routines go to destinations the new plan does not have: "
