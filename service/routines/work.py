@@ -58,6 +58,11 @@ class WorkGate:
         self._semaphore = asyncio.Semaphore(slots)
         self._admitted = 0  # running or waiting
 
+    @property
+    def admitted(self) -> int:
+        """Requests running or waiting for a slot now."""
+        return self._admitted
+
     def _busy(self, why: str) -> UnavailableError:
         return UnavailableError(
             f"the service is busy with {_WORK.get(self.what, self.what)} ({why}); try again in {RETRY_AFTER_S} s"

@@ -211,3 +211,19 @@ def test_crons_that_fire_rarely_or_by_weekday_are_accepted(client: TestClient, m
     response = client.post("/routines", json=body, headers=CAREGIVER)
     assert response.status_code == 201, response.text
     assert response.json()["next_run_at"] is not None
+
+
+def test_requests_that_fail_give_their_slot_back(app: FastAPI, client: TestClient, chair: dict) -> None:
+    changes, reads = small_gate(app, "changes", queue=0), small_gate(app, "reads", queue=0)
+    bad_cron = {"chair_id": chair["id"], "destination": "Lounge", "schedule": {"cron": "0 0 30 2 *"}}
+    unknown = {"chair_id": chair["id"], "destination": "Attic", "schedule": {"times": ["12:00"]}}
+    for _ in range(3):  # more than the one slot: each gave it back
+        assert client.post("/routines", json=bad_cron, headers=CAREGIVER).status_code == 422  # the body
+        assert client.post("/routines", json=unknown, headers=CAREGIVER).status_code == 422  # the handler
+        assert client.patch("/routines/999", json={"enabled": False}, headers=CAREGIVER).status_code == 404
+        assert client.get("/agenda", params={"date": tomorrow(), "offset": 1999, "limit": 2},
+                          headers=VIEWER).status_code == 422
+    good = {"chair_id": chair["id"], "destination": "Lounge", "schedule": {"times": ["12:00"]}}
+    assert client.post("/routines", json=good, headers=CAREGIVER).status_code == 201
+    assert client.get("/agenda", params={"date": tomorrow()}, headers=VIEWER).status_code == 200
+    assert (changes.admitted, reads.admitted) == (0, 0)
