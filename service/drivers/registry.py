@@ -3,6 +3,8 @@ its link settings."""
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Iterable
 from typing import Any
 
 from service.drivers.base import ChairDriver, Pose3
@@ -10,6 +12,8 @@ from service.drivers.sim import SimulatedChair
 from service.planning import ChairSize
 
 DRIVER_KINDS = ("sim", "rosbridge")
+
+log = logging.getLogger(__name__)
 
 
 class DriverRegistry:
@@ -43,6 +47,13 @@ class DriverRegistry:
         replaced = None
         if driver is not None and kind == "rosbridge" and self._bridges.get(chair_id) != bridge:
             replaced, driver = driver, None
+        if driver is not None and kind == "sim" and not (
+                isinstance(driver, SimulatedChair) and driver.at_rest_at(stored_pose)):
+            # A simulated chair at rest is where the database says: another process may have driven it since
+            # this one last did (a floor taken over and given back), or its pose was set anew.
+            log.warning("chair %d: the simulated chair stood at %s, the stored pose is %s; it starts from the "
+                        "stored pose", chair_id, _pose_text(driver), _format(stored_pose))
+            replaced, driver = driver, None
         if driver is None:
             if kind == "sim":
                 # A simulated chair is where the database says; a bridged one reports its own pose.
@@ -59,8 +70,21 @@ class DriverRegistry:
             self._drivers[chair_id] = driver
         return driver, replaced
 
+    def forget_all(self, chair_ids: Iterable[int]) -> list[ChairDriver]:
+        """Drop the drivers of these chairs (their floor was given up: another process drives them now); the
+        caller closes them. A bridged chair's link is closed with its driver."""
+        return [driver for driver in (self.forget(chair_id) for chair_id in chair_ids) if driver is not None]
+
     def close_all(self) -> None:
         for driver in self._drivers.values():
             driver.close()
         self._drivers.clear()
         self._bridges.clear()
+
+
+def _format(pose: Pose3) -> str:
+    return f"({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})"
+
+
+def _pose_text(driver: ChairDriver) -> str:
+    return _format(driver.current_pose) if isinstance(driver, SimulatedChair) else "(unknown)"

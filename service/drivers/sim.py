@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
@@ -10,6 +11,9 @@ from service.drivers.base import ChairDriver, DriverHealth, Pose3
 
 # Wall-clock seconds of old-command motion a new command may absorb instead of computing an arc for it.
 COMMAND_FOLD_S = 0.001
+#: How far a simulated chair at rest may stand from its stored pose and still count as there, m and rad.
+POSE_AGREEMENT_M = 0.02
+HEADING_AGREEMENT_RAD = 0.02
 
 
 class SimulatedChair(ChairDriver):
@@ -52,6 +56,19 @@ class SimulatedChair(ChairDriver):
         if now >= self._hold_until:
             self._v_right = self._v_left = 0.0
         return self._pose
+
+    @property
+    def current_pose(self) -> Pose3:
+        """Where the chair is now (no await; on the control loop, as every other call)."""
+        return self._advance()
+
+    def at_rest_at(self, pose: Pose3, tolerance_m: float = POSE_AGREEMENT_M,
+                   tolerance_rad: float = HEADING_AGREEMENT_RAD) -> bool:
+        """Whether the chair stands still at ``pose`` (within the tolerances; headings compared normalised)."""
+        x, y, theta = self._advance()
+        turned = math.remainder(theta - pose[2], math.tau)
+        return (self._v_right == 0.0 and self._v_left == 0.0 and math.hypot(x - pose[0], y - pose[1]) <= tolerance_m
+                and abs(turned) <= tolerance_rad)
 
     async def pose(self) -> Pose3:
         return self._advance()

@@ -297,6 +297,12 @@ class TripRunner:
 
     async def _shutdown_on_control_plane(self) -> None:
         self._closing = True
+        # The supervisor first: the trips handed back below leave the runner before their hand-back is
+        # written, and it would take them for strays meanwhile.
+        if self._supervisor is not None:
+            self._supervisor.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._supervisor
         ending = Ending(
             TripStatus.INTERRUPTED,
             "the service shut down during the trip",
@@ -366,13 +372,34 @@ class TripRunner:
 
     async def _drop_floor(self, floorplan_id: int, why: str | None = None) -> None:
         trips = [active for active in self._by_trip.values() if active.floorplan_id == floorplan_id]
-        if not trips:
+        if trips:
+            # The same ending as the floor's own tick gives when it finds the lease gone first.
+            ending = lease_lost_ending(why or self.lease_lapsed_reason())
+            log.error("floor %s given up with %d trip(s) on it: %s", floorplan_id, len(trips), ending.reason)
+            unstarted = [active for active in trips if not active.running]
+            await asyncio.gather(*(self._hand_back(active) for active in unstarted))
+            await asyncio.gather(*(self._halt(active, ending) for active in trips if active.running))
+            # In the database too: whoever holds the floor next — this process again, after a stall that did
+            # not cost the lease — takes them on (an owner left set would keep every process off them).
+            handed = [active.trip_id for active in unstarted if active.handed_back]
+            if handed:
+                try:
+                    await self.store.call(self.store.hand_back, handed)
+                except Exception:
+                    log.exception("could not write the hand-back of trips %s; the supervisor hands them back",
+                                  handed)
+        self._forget_drivers_of(floorplan_id)
+
+    def _forget_drivers_of(self, floorplan_id: int) -> None:
+        """The floor is another process's now: its chairs' drivers go (a simulated chair's pose would be stale
+        when the floor comes back; a bridged chair's link is closed, so that the chair has one client)."""
+        floor = self._floors.get(floorplan_id)
+        if floor is None:
             return
-        # The same ending as the floor's own tick gives when it finds the lease gone first.
-        ending = lease_lost_ending(why or self.lease_lapsed_reason())
-        log.error("floor %s given up with %d trip(s) on it: %s", floorplan_id, len(trips), ending.reason)
-        await asyncio.gather(*(self._hand_back(active) for active in trips if not active.running))
-        await asyncio.gather(*(self._halt(active, ending) for active in trips if active.running))
+        idle = [chair_id for chair_id in floor.fleet.chair_ids() if chair_id not in self._by_chair]
+        loop = asyncio.get_running_loop()
+        for driver in self.drivers.forget_all(idle):
+            loop.run_in_executor(None, driver.close)
 
     async def _watch_leases(self) -> None:
         """On the control loop: a floor whose lease this process could not renew in time is given up here,
@@ -935,9 +962,9 @@ class TripRunner:
                 log.exception("could not hand telemetry to the writer; trips go on")
 
     async def _supervise(self) -> None:
-        """Trips queued or running in the database that no task drives (a failed hand-over, a crashed
-        task, a process that died before taking them) end with the reason, and their chairs are freed:
-        idle when it never moved, stopped (a caregiver checks the rider) when it was running."""
+        """Trips this process took in the database that no task of its drives (a failed hand-over, a crashed
+        task): a queued one is handed back (its chair never moved; the floor's owner starts it), a running one
+        ends ``interrupted`` with the reason and its chair ``stopped`` (a caregiver checks the rider)."""
         while True:
             await asyncio.sleep(self.settings.supervisor_s)
             try:
@@ -948,13 +975,15 @@ class TripRunner:
                         continue  # driven; or another process's (or nobody's yet: the floor's owner starts it)
                     if status == TripStatus.QUEUED.value and (now - created_at).total_seconds() < STRANDED_AFTER_S:
                         continue  # just taken, on its way to a task
-                    if status == TripStatus.RUNNING.value:
-                        ending = Ending(TripStatus.INTERRUPTED, "stranded: no task was driving the running trip "
-                                        "(found by the supervisor)", ChairStatus.STOPPED,
-                                        "a trip was left without a driver; check the rider, then release the chair")
-                    else:
-                        ending = Ending(TripStatus.FAILED, "stranded: the queued trip was never started (found by "
-                                        "the supervisor)", ChairStatus.IDLE)
+                    if status == TripStatus.QUEUED.value:
+                        # Its chair never moved: it is handed back, and the floor's owner starts it.
+                        log.warning("trip %s: queued, taken by this process but not driven; handed back", trip_id)
+                        await self.store.call(self.store.hand_back, [trip_id])
+                        self.metrics.stranded_trips_total += 1
+                        continue
+                    ending = Ending(TripStatus.INTERRUPTED, "stranded: no task was driving the running trip "
+                                    "(found by the supervisor)", ChairStatus.STOPPED,
+                                    "a trip was left without a driver; check the rider, then release the chair")
                     log.warning("trip %s %s: %s", trip_id, ending.status.value, ending.reason)
                     await self.store.call(self.store.finish, trip_id, chair_id, ending, [], None, None)
                     self.metrics.stranded_trips_total += 1

@@ -72,7 +72,7 @@ def test_an_emergency_stop_needs_a_caregiver_key_and_an_existing_chair(client: T
     assert client.post("/chairs/999/stop", headers=CAREGIVER).status_code == 404
 
 
-def test_a_stranded_trip_is_ended_by_the_supervisor(tmp_path: Path) -> None:
+def test_a_stranded_trip_is_handed_back_or_ended_by_the_supervisor(tmp_path: Path) -> None:
     settings = make_settings(tmp_path / "db.sqlite", supervisor_s=0.2)
     with TestClient(create_app(settings)) as client:
         plan_id = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
@@ -86,17 +86,18 @@ def test_a_stranded_trip_is_ended_by_the_supervisor(tmp_path: Path) -> None:
         mine = client.app.state.runner.owner
         for chair_id, status, owner in ((ids[0], "queued", mine), (ids[1], "running", mine)):
             insert_trip(settings, chair_id, plan_id, status, owner, a_minute_ago)
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
             trips = client.get("/trips", headers=VIEWER).json()["items"]
             if all(t["status"] in FINAL for t in trips):
                 break
             time.sleep(0.1)
         by_chair = {t["chair_id"]: t for t in trips}
-        assert by_chair[ids[0]]["status"] == "failed" and "stranded" in by_chair[ids[0]]["reason"]
+        # The queued one's chair never moved: handed back, it is driven on by the floor's owner (this process).
+        assert by_chair[ids[0]]["status"] == "succeeded", by_chair[ids[0]]
         assert by_chair[ids[1]]["status"] == "interrupted" and "stranded" in by_chair[ids[1]]["reason"]
         chairs = {c["id"]: c for c in client.get("/chairs", headers=VIEWER).json()}
-        assert chairs[ids[0]]["status"] == "idle"  # it never moved
+        assert chairs[ids[0]]["status"] == "idle"
         assert chairs[ids[1]]["status"] == "stopped"  # a caregiver checks the rider first
         metrics = client.get("/metrics", headers=VIEWER).text
         assert "wheelchair_nav_stranded_trips_total 2" in metrics
