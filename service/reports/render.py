@@ -114,6 +114,8 @@ def render_within(inputs: ReportInputs, image_format: ImageFormat, budget_s: flo
     except ImportError as error:
         raise PlottingUnavailable(UNAVAILABLE) from error
 
+    _warm_blas()
+
     def over_budget(signum: int, frame: object) -> None:
         raise RenderBudgetExceeded(f"drawing it ran past its budget of {budget_s:.3g} s")
 
@@ -125,6 +127,24 @@ def render_within(inputs: ReportInputs, image_format: ImageFormat, budget_s: flo
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, previous)
+
+
+_blas_warm = False
+
+
+def _warm_blas() -> None:
+    """Have numpy's BLAS (OpenBLAS) allocate its work buffers now, once per process, before any memory cap.
+
+    matplotlib's transforms multiply and invert matrices; OpenBLAS allocates its buffers on the first such
+    call, and when that allocation fails under the cap it aborts the whole process (the renderer died, a 503,
+    instead of the drawing failing with MemoryError, a 422).
+    """
+    global _blas_warm
+    if not _blas_warm:
+        square = np.ones((256, 256))
+        square @ square  # run for its side effect: every BLAS thread takes its buffer
+        np.linalg.inv(np.eye(3))
+        _blas_warm = True
 
 
 def tag_path(figure: object, trace: Trace) -> None:
