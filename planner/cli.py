@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.model import ChairGeometry, ComfortLimits, Gains, InvalidParameter, Scene
+from planner.plot import unit_names
 from planner.simulation import DEFAULT_DT, MODES, SimulationResult, Status, simulate
 
 EXIT_CODES = {Status.ARRIVED: 0, Status.STALLED: 1, Status.TIMEOUT: 3, Status.REJECTED: 4}
@@ -157,6 +158,13 @@ def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple
     return plan_scene(plan, gains), chair, gains, start, goal
 
 
+def _plan_units(name: str) -> str:
+    """The units of plan ``name`` ("m" or "paper"), for labels (``_setup`` has loaded the plan already)."""
+    from floorplans import load_plan
+
+    return load_plan(name).units
+
+
 def write_trace(result: SimulationResult, path: Path, with_waypoint: bool = False) -> None:
     columns = ((*result.trace.COLUMNS, "waypoint", "L_next", "overridden") if with_waypoint
                else result.trace.COLUMNS)
@@ -178,8 +186,11 @@ def simulate_command(args: argparse.Namespace) -> int:
         from planner.plot import PlottingUnavailable, plot_run, save_figure
 
         try:
+            # Sampled runs hold each command for one period (dt); paper runs are continuous (RK4 steps).
             figure = plot_run(result.trace, scene, chair, goal, waypoints=result.waypoints[:-1],
-                              title=f"{args.plan}: {result.status.value} — {args.mode} mode, dt={args.dt:g}")
+                              title=f"{args.plan}: {result.status.value} — {args.mode} mode, dt={args.dt:g}",
+                              units=_plan_units(args.plan), period_s=args.dt if args.mode == "sampled" else 0.0,
+                              status=result.status.value, reason=result.reason)
             save_figure(figure, args.plot)
         except PlottingUnavailable as error:
             print(f"--plot: {error}", file=sys.stderr)
@@ -194,8 +205,11 @@ def simulate_command(args: argparse.Namespace) -> int:
             print(f"  {key:16} {summary[key]}")
         if result.comfort is not None:
             c = result.comfort
-            print(f"  comfort          peak accel {c.max_accel:.3g} m/s², decel {c.max_decel:.3g} m/s², jerk "
-                  f"{c.max_jerk:.3g} m/s³, yaw {c.max_yaw_rate:.3g} rad/s, yaw accel {c.max_yaw_accel:.3g} rad/s²; "
+            accel = unit_names(_plan_units(args.plan))[2]
+            jerk = accel.replace("²", "³")
+            print(f"  comfort          peak accel {c.max_accel:.3g} {accel}, decel {c.max_decel:.3g} {accel}, "
+                  f"jerk {c.max_jerk:.3g} {jerk}, yaw {c.max_yaw_rate:.3g} rad/s, yaw accel "
+                  f"{c.max_yaw_accel:.3g} rad/s²; "
                   f"{c.overridden_ticks} ticks overridden by safety, {c.backwards_ticks} with a wheel backwards")
     return EXIT_CODES[result.status]
 
@@ -260,10 +274,12 @@ def fleet_command(args: argparse.Namespace) -> int:
         from planner.plot import PlottingUnavailable, plot_fleet, save_figure
 
         try:
+            closest = result.min_pair_distance
+            title = f"{args.plan}: {len(rows)} chair{'s' if len(rows) != 1 else ''}"
+            if math.isfinite(closest):  # infinite with no second chair to approach
+                title += f", closest approach {closest:.3g} {unit_names(plan.units)[0]}"
             figure = plot_fleet([c.trace for c in result.chairs], [chair.protective_radius] * len(rows),
-                                [c.goal for c in result.chairs], scene,
-                                title=f"{args.plan}: {len(rows)} chairs, closest approach "
-                                      f"{result.min_pair_distance:.3g} m")
+                                [c.goal for c in result.chairs], scene, title=title, units=plan.units)
             save_figure(figure, args.plot)
         except PlottingUnavailable as error:
             print(f"--plot: {error}", file=sys.stderr)
@@ -275,7 +291,9 @@ def fleet_command(args: argparse.Namespace) -> int:
         for index, entry in enumerate(summary["chairs"]):
             spot = "" if entry["spot"] is None else f" (spot {entry['spot']})"
             print(f"chair {index}{spot}: {entry['status']}: {entry['reason']}")
-        print(f"closest approach between two chairs' disks: {summary['min_pair_distance']} m")
+        closest = summary["min_pair_distance"]
+        print("closest approach between two chairs' disks: "
+              + ("none (no two chairs)" if closest is None else f"{closest} {unit_names(plan.units)[0]}"))
     return max(EXIT_CODES[status] for status in statuses)
 
 
