@@ -40,6 +40,10 @@ class ReportInputs:
     finished: bool
     version: Hashable  # changes whenever the figure would change
     units: str = "m"  # the plan's: "m", or "paper" for the paper's length unit
+    period_s: float | None = None  # the trip's control period in chair-clock s (accelerations are per period)
+    status: str | None = None  # the trip's status and reason, at the head of the report
+    reason: str | None = None
+    pose: tuple[float, float, float] | None = None  # where the chair stood (x, y, θ), drawn without telemetry
 
 
 def watch_parent(parent_pid: int, interval_s: float = 0.5) -> None:
@@ -81,7 +85,8 @@ def render(inputs: ReportInputs, image_format: ImageFormat) -> bytes:
     # Every sample drawn as recorded (no line simplification); stable SVG ids for the same trip.
     with matplotlib.rc_context({"path.simplify": False, "svg.hashsalt": f"trip-{inputs.trip_id}"}):
         figure = plot_run(inputs.trace, inputs.scene, inputs.chair, inputs.goal, title=inputs.title, waypoints=None,
-                          units=inputs.units)
+                          units=inputs.units, period_s=inputs.period_s, status=inputs.status,
+                          reason=inputs.reason, pose=inputs.pose)
         tag_path(figure, inputs.trace)
         buffer = io.BytesIO()
         save_figure(figure, buffer, image_format)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import math
 import multiprocessing
 import os
@@ -54,7 +55,7 @@ from service.reports.render import (
     watch_parent,
 )
 from service.trips import service as trips_service
-from service.trips.models import TelemetrySampleRecord
+from service.trips.models import TelemetrySampleRecord, TripRecord
 
 # Read-only: the trips router's dependency, so viewers may read reports and unknown keys get 401.
 router = APIRouter(prefix="/trips", tags=["reports"], dependencies=[Depends(authorize)])
@@ -175,8 +176,30 @@ def load_inputs(session: Session, trip_id: int) -> ReportInputs:
         goal=goal,
         finished=not trip.is_active,
         units=plan.units,
+        period_s=_control_period(rows),
+        status=trip.status,
+        reason=trip.reason,
+        pose=_trip_pose(trip),
         version=(trip.status, len(rows), last.seq if last else None, plan_record.updated_at, chair.updated_at),
     )
+
+
+def _control_period(rows: list[TelemetrySampleRecord]) -> float | None:
+    """The trip's control period in chair-clock s: the median time per tick between consecutive rows (rows
+    may be every n-th tick, and the last one closer), so a few late ticks do not move it; None with fewer
+    than two ticks apart in time (the report then takes the samples' own spacing)."""
+    per_tick = [(b.t - a.t) / (b.seq - a.seq) for a, b in itertools.pairwise(rows)
+                if b.seq > a.seq and b.t > a.t]
+    return float(np.median(per_tick)) if per_tick else None
+
+
+def _trip_pose(trip: TripRecord) -> tuple[float, float, float] | None:
+    """Where the trip last knew its chair (x, y, θ), else where it started; None if it never knew, or knew a
+    pose no floor plan holds (nothing to draw)."""
+    for pose in ((trip.pose_x, trip.pose_y, trip.pose_theta), (trip.start_x, trip.start_y, trip.start_theta)):
+        if all(v is not None and math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in pose):
+            return (float(pose[0]), float(pose[1]), float(pose[2]))  # type: ignore[arg-type]
+    return None
 
 
 def _trace(rows: list[TelemetrySampleRecord]) -> Trace:
@@ -311,8 +334,11 @@ async def _report(request: Request, session: Session, trip_id: int, image_format
 )
 async def trip_report_svg(trip_id: TripId, request: Request, session: SessionDep) -> Response:
     """The paper's Figs 7–10 for this trip as SVG: the path on the floor plan with the chair's disk and
-    heading at intervals, L and dL/dt, wheel angular and linear velocities over chair-clock time.
-    The path is the SVG group with id `trip-path`. A running trip shows its telemetry so far."""
+    heading at intervals, L and dL/dt, wheel angular and linear velocities over chair-clock time, under the
+    trip's status and reason and a one-line summary (length, time, top speed, closest approach, peak
+    acceleration per control period, in the plan's units). The path is the SVG group with id `trip-path`.
+    A running trip shows its telemetry so far; a trip without telemetry (a failed pre-flight) says so in
+    each time panel."""
     return await _report(request, session, trip_id, "svg")
 
 

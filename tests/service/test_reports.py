@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import re
 import sys
 import xml.etree.ElementTree as ET
@@ -11,9 +12,21 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from planner.plot import NO_TELEMETRY
 from service.reports.render import PATH_GID
+from service.settings import Settings
 
-from .conftest import CAREGIVER, VIEWER, navigate, wait_for_trip
+from .conftest import (
+    CAREGIVER,
+    CHAIR_PROFILE,
+    TEST_CONTROL_HZ,
+    TEST_TIME_SCALE,
+    VIEWER,
+    insert_trip,
+    navigate,
+    run_sql,
+    wait_for_trip,
+)
 
 SVG = "{http://www.w3.org/2000/svg}"
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
@@ -85,6 +98,57 @@ def test_report_of_a_trip_without_telemetry(client: TestClient, chair: dict[str,
     assert response.status_code == 200, response.text
     assert f"<!-- Trip {trip_id}: chair-1 to Garden — failed -->" in response.text
     assert f'id="{PATH_GID}"' not in response.text
+
+
+def svg_text(svg: str) -> str:
+    """Every string in a report, one line after another (matplotlib keeps each line of text as a comment)."""
+    return " ".join(" ".join(line.split()) for line in re.findall(r"<!--(.*?)-->", svg, re.S))
+
+
+def test_failed_trip_report_shows_its_status_and_reason(client: TestClient, chair: dict[str, Any]) -> None:
+    trip_id = navigate(client, chair["id"], destination="Garden")["trip_id"]
+    trip = wait_for_trip(client, trip_id, FINAL)
+    assert trip["status"] == "failed" and trip["reason"], trip
+    response = client.get(f"/trips/{trip_id}/report.svg", headers=VIEWER)
+    assert response.status_code == 200, response.text
+    text = svg_text(response.text)
+    # The status and the reason, word for word (long reasons wrap over lines), in the report itself.
+    assert f"failed: {' '.join(trip['reason'].split())}" in text, text[-2000:]
+    # No empty axes: each time panel says plainly that there is no telemetry.
+    assert text.count(NO_TELEMETRY) == 3
+
+
+def test_report_acceleration_is_per_control_period_across_a_late_tick(
+    client: TestClient, settings: Settings, chair: dict[str, Any], plan_id: int
+) -> None:
+    """A finished trip's stored telemetry (written as the control plane writes it): the speed steps up
+    0.125 m/s per 0.25 s tick (0.5 m/s² per control period) to 0.75 m/s, along y = -1.2 m (clear of the
+    armchair), and tick 3 comes late, 0.02 chair-s (2 ms of wall time at the tests' time scale) before the
+    next."""
+    period = TEST_TIME_SCALE / TEST_CONTROL_HZ
+    insert_trip(settings, chair["id"], plan_id, "succeeded", None, dt.datetime.now(dt.UTC))
+    run_sql(settings, "UPDATE chairs SET status = 'idle' WHERE id = :id", {"id": chair["id"]})
+    trip_id = run_sql(settings, "SELECT max(id) FROM trips")
+    ticks = 30
+    t = np.arange(ticks) * period
+    t[3] += period - 0.02
+    speed = np.minimum(np.arange(ticks) * 0.125, 0.75)
+    x = np.concatenate([[0.0], np.cumsum(speed[:-1] * np.diff(t))])
+    wheel = speed / CHAIR_PROFILE["wheel_radius"]
+    for seq in range(ticks):
+        run_sql(settings,
+                "INSERT INTO telemetry_samples (trip_id, seq, t, x, y, theta, v_right, v_left, lyapunov, "
+                "lyapunov_rate) VALUES (:trip, :seq, :t, :x, -1.2, 0, :w, :w, 1, -0.1)",
+                {"trip": trip_id, "seq": seq, "t": float(t[seq]), "x": float(x[seq]), "w": float(wheel[seq])})
+    run_sql(settings, "UPDATE trips SET ticks = :n WHERE id = :id", {"n": ticks, "id": trip_id})
+
+    response = client.get(f"/trips/{trip_id}/report.svg", headers=VIEWER)
+    assert response.status_code == 200, response.text
+    match = re.search(r"(smooth|jolts): peak acceleration ([0-9.e+-]+) m/s²", svg_text(response.text))
+    assert match, svg_text(response.text)[-1000:]
+    # Between the raw samples it is 0.125 / 0.02 = 6.2 m/s²; per control period, 0.5 m/s².
+    assert float(match.group(2)) == pytest.approx(0.5, abs=0.02)
+    assert match.group(1) == "smooth"
 
 
 def test_unknown_trip_is_404(client: TestClient) -> None:
