@@ -20,8 +20,8 @@ from service.cluster import leases
 from service.db import after_commit, utcnow
 from service.drivers.base import LinkState
 from service.errors import ConflictError, InvalidInputError, NotFoundError
+from service.floorplans.locks import lock_floor
 from service.floorplans.models import FloorPlanRecord
-from service.floorplans.service import lock_floor
 from service.planning import ChairSize, outside_floor_problem, position_clearance_problem
 from service.settings import Settings
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord

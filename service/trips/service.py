@@ -19,6 +19,7 @@ from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster import leases
 from service.db import after_commit, utcnow
 from service.errors import ConflictError, InvalidInputError, NotFoundError, UnavailableError
+from service.floorplans.locks import lock_floor
 from service.floorplans.models import FloorPlanRecord
 from service.planning import outside_floor_problem, position_clearance_problem
 from service.trips.models import (
@@ -208,6 +209,9 @@ def navigate(
     destination = _check_target(session, chair, request)
     if chair.status != ChairStatus.IDLE:
         raise ConflictError(_why_not_idle(session, chair))
+    # Whether the place is free and the trip that takes it are one step: two chairs sent to one point at once
+    # cannot both find it free (a named spot has its unique index too). Other floors are not held up.
+    lock_floor(session, chair.floorplan_id)
     goal, taken = _resolve_goal(session, chair, request, destination)
     if taken and not request.wait:
         raise ConflictError(f"{taken}; send \"wait\": true to queue until it is free")

@@ -92,3 +92,28 @@ def test_two_service_processes_on_one_database_accept_at_most_one_of_overlapping
             codes = sorted(answer.status_code for answer in answers)
             assert codes == [201] + [422] * (RACERS - 1), [answer.text for answer in answers]
     assert len(client.get("/chairs", headers=VIEWER).json()) == RACES
+
+
+def test_concurrent_trips_of_different_chairs_to_one_point_accept_at_most_one(client: TestClient,
+                                                                              plan_id: int) -> None:
+    # Chairs spread along y = ±1.3; each race sends all of them to one free point at once (no "wait").
+    chairs = [client.post("/chairs", json=_chair(plan_id, f"n{k}", 0.0 + 1.3 * (k // 2), 1.3 if k % 2 else -1.3),
+                          headers=CAREGIVER).json()["id"] for k in range(4)]
+    for race, point in enumerate(((5.0, -1.2), (5.0, 1.2), (6.6, 0.0))):
+        answers = _all_at_once([
+            partial(client.post, "/navigate", json={"chair_id": chair, "x": point[0], "y": point[1]},
+                    headers=CAREGIVER)
+            for chair in chairs
+        ])
+        codes = sorted(answer.status_code for answer in answers)
+        assert codes == [202] + [409] * (len(chairs) - 1), (race, [answer.text for answer in answers])
+        won = next(answer.json()["trip_id"] for answer in answers if answer.status_code == 202)
+        client.post(f"/trips/{won}/cancel", headers=CAREGIVER)
+        deadline = threading.Event()
+        for _ in range(100):
+            if client.get(f"/trips/{won}", headers=VIEWER).json()["status"] not in ("queued", "running"):
+                break
+            deadline.wait(0.05)
+        for chair in chairs:  # a cancelled trip leaves its chair idle; a chair that had moved is released
+            if client.get(f"/chairs/{chair}", headers=VIEWER).json()["status"] == "stopped":
+                client.post(f"/chairs/{chair}/release", headers=CAREGIVER)
