@@ -421,13 +421,21 @@ def update_routine(
     routes: RouteCheck | None = None,
 ) -> RoutineRecord:
     """Change a routine; the same checks as ``create_routine`` for what the patch changes: reachability when
-    the chair or destination changes, duplicates when its timing or chair changes or it is enabled."""
-    routine = _locked_routine(session, routine_id)
+    the chair or destination changes, duplicates when its timing or chair changes or it is enabled.
+
+    The slow checks (route, ETA: a pre-flight, seconds on a large plan) run on the routine as read before it
+    is locked: its lock is a write, which on SQLite holds every other writer (the floor leases' renewals, the
+    trips' telemetry) until the request commits. A routine changed by another request meanwhile is 409."""
+    seen = session.get(RoutineRecord, routine_id)
+    if seen is None or seen.deleted_at is not None:
+        raise NotFoundError(f"routine {routine_id} not found")
+    seen_revision = seen.revision
     given = patch.model_fields_set
     for name in ("chair_id", "destination", "schedule", "timezone", "mode", "enabled"):
         if name in given and getattr(patch, name) is None:
             raise InvalidInputError.at(("body", name), "may not be null")
 
+    routine = seen
     chair_id = patch.chair_id if "chair_id" in given and patch.chair_id is not None else routine.chair_id
     destination = patch.destination if "destination" in given and patch.destination else routine.destination
     chair, plan_record, destination = _resolve_chair_and_destination(
@@ -456,6 +464,15 @@ def update_routine(
     trip_changed = chair_changed or destination != routine.destination
     if trip_changed and routes is not None and not patch.force:
         _check_reachable(routes, chair, plan_record, destination)
+    mode = patch.mode.value if "mode" in given and patch.mode is not None else routine.mode
+    estimate = None
+    if mode == RoutineMode.ARRIVE_BY.value and (trip_changed or routine.eta_key is None or "mode" in given):
+        estimate = estimator.estimate(chair, plan_record, destination)
+
+    routine = _locked_routine(session, routine_id)
+    if routine.revision != seen_revision + 1:
+        raise ConflictError(f"routine {routine_id} was changed by another request at the same moment; read it "
+                            "and try again")
     was_enabled = routine.enabled
     enabled = patch.enabled if "enabled" in given and patch.enabled is not None else routine.enabled
 
@@ -465,8 +482,7 @@ def update_routine(
     routine.timezone = tz_name
     routine.start_date = start_date
     routine.end_date = end_date
-    if "mode" in given and patch.mode is not None:
-        routine.mode = patch.mode.value
+    routine.mode = mode
     if "label" in given:
         routine.label = patch.label
     routine.enabled = enabled
@@ -480,8 +496,8 @@ def update_routine(
         if first is None and timing_changed:
             raise _never_runs(routine)
         routine.next_planned_at = first
-    if arrives_by(routine) and (trip_changed or routine.eta_key is None or "mode" in given):
-        _apply_eta(routine, estimator.estimate(chair, plan_record, destination), now)
+    if estimate is not None:
+        _apply_eta(routine, estimate, now)
     if enabled and (timing_changed or chair_changed or not was_enabled):
         _check_duplicates(session, routine, now)
     routine.updated_at = now

@@ -8,7 +8,10 @@ finishes the trip itself.
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Iterator
+import sqlite3
+import threading
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,6 +25,7 @@ from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import ChairCreate, Pose
 from service.chairs.service import create_chair
 from service.db import make_engine, make_session_factory, unit_of_work, upgrade_database
+from service.errors import ConflictError
 from service.floorplans.service import create_plan
 from service.routines import service as routines
 from service.routines.eta import EtaEstimate
@@ -31,7 +35,7 @@ from service.scheduler import NotLeaderError, RoutineScheduler, fence, lease_hol
 from service.settings import Settings
 from service.trips.models import TripRecord, TripStatus
 
-from .conftest import corridor_plan, make_settings
+from .conftest import corridor_plan, make_settings, sqlite_only
 
 UTC = dt.UTC
 T0 = dt.datetime(2026, 6, 1, 9, 0, tzinfo=UTC)  # Monday 1 June 2026, 10:00 BST
@@ -501,3 +505,73 @@ def test_eta_is_re_estimated_when_the_chair_moves(home: Home) -> None:
     assert home.occurrences() == []
     scheduler.poll(leave)
     assert home.occurrences()[0].due_at == leave
+
+
+class SlowEta(FixedEta):
+    """Each estimate takes ``delay_s`` of wall-clock time (a pre-flight on a large plan), then runs ``during``."""
+
+    def __init__(self, delay_s: float, during: Callable[[], None] | None = None) -> None:
+        super().__init__()
+        self.delay_s = delay_s
+        self.during = during
+
+    def estimate(self, chair: ChairRecord, plan_record: Any, destination: str) -> EtaEstimate:
+        time.sleep(self.delay_s)
+        if self.during is not None:
+            self.during()
+        return super().estimate(chair, plan_record, destination)
+
+
+def _rival_writes(database: str, while_alive: threading.Thread) -> tuple[int, int]:
+    """Short writes from another connection (50 ms busy timeout, as a lease renewal under load) while
+    ``while_alive`` runs: (tried, refused)."""
+    tried = refused = 0
+    while while_alive.is_alive():
+        rival = sqlite3.connect(database, timeout=0.05, isolation_level=None)
+        try:
+            tried += 1
+            rival.execute("BEGIN IMMEDIATE")
+            rival.execute("UPDATE chairs SET status_reason = NULL WHERE id = -1")
+            rival.execute("COMMIT")
+        except sqlite3.OperationalError:
+            refused += 1
+        finally:
+            rival.close()
+        time.sleep(0.05)
+    return tried, refused
+
+
+@sqlite_only
+def test_a_routine_change_computes_its_eta_without_holding_the_write_lock(home: Home) -> None:
+    routine_id = home.routine(T0, schedule={"times": ["12:00"]})
+    slow = SlowEta(delay_s=0.8)
+
+    def change() -> None:
+        with unit_of_work(home.sessions) as session:
+            routines.update_routine(session, routine_id, RoutinePatch.model_validate({"mode": "arrive_by"}),
+                                    settings=home.settings, estimator=slow, now=T0)
+
+    changing = threading.Thread(target=change)
+    changing.start()
+    tried, refused = _rival_writes(home.settings.database_url.removeprefix("sqlite:///"), changing)
+    changing.join()
+    assert tried >= 8 and refused == 0, f"{refused} of {tried} writes waited out while the ETA was computed"
+    with home.sessions() as session:
+        stored = session.get(RoutineRecord, routine_id)
+        assert stored is not None and (stored.mode, stored.eta_s) == ("arrive_by", 300.0)
+
+
+def test_a_routine_changed_by_another_request_meanwhile_is_409(home: Home) -> None:
+    routine_id = home.routine(T0, schedule={"times": ["12:00"]})
+
+    def another_request() -> None:
+        with unit_of_work(home.sessions) as session:
+            routines.update_routine(session, routine_id, RoutinePatch(label="lunch"), settings=home.settings,
+                                    estimator=home.eta, now=T0)
+
+    with pytest.raises(ConflictError, match="changed by another request"), unit_of_work(home.sessions) as session:
+        routines.update_routine(session, routine_id, RoutinePatch.model_validate({"mode": "arrive_by"}),
+                                settings=home.settings, estimator=SlowEta(0.0, during=another_request), now=T0)
+    with home.sessions() as session:
+        stored = session.get(RoutineRecord, routine_id)
+        assert stored is not None and (stored.mode, stored.label) == ("depart_at", "lunch")
