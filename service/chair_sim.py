@@ -11,7 +11,9 @@ both scaled down together to the wheel-speed limit — and publishes ``nav_msgs/
 Faults for tests and for trying a deployment without a ROS machine: latency and jitter (per message, each
 way, order kept as TCP keeps it), message drop, odometry noise, wheel slip, a frozen pose, a cut link and a
 crash. Every command applied and every stop is logged as a JSON line (``--log``), with wall-clock times,
-so a test can measure how long the chair kept moving.
+so a test can measure how long the chair kept moving; ``--log-motion`` adds the integrated state itself
+(every span of constant wheel speeds, noise-free), the ground truth ``peak_accelerations`` measures the
+ride from.
 """
 
 from __future__ import annotations
@@ -124,7 +126,7 @@ class Client:
 class ChairSim:
     def __init__(self, state: ChairState, *, cmd_topic: str, pose_topic: str, frame: str, cmd_timeout_s: float,
                  faults: Faults, log_file: TextIO | None, rng: random.Random | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, log_motion: bool = False) -> None:
         self.state = state
         self.cmd_topic = cmd_topic
         self.pose_topic = pose_topic
@@ -141,6 +143,8 @@ class ChairSim:
         self._inbox_free_at = -math.inf  # FIFO delivery time of the last delayed incoming message
         self.server: Server | None = None
         self.ops_seen: set[str] = set()
+        self.log_motion = log_motion
+        self._integrated_at = self.started  # the state above is the chair's at this instant (monotonic)
 
     # ----- log -------------------------------------------------------------------------------------
 
@@ -232,6 +236,9 @@ class ChairSim:
         if not (math.isfinite(v) and math.isfinite(omega)):
             self.event("bad_command", msg=str(msg)[:200])
             return
+        # The old wheel speeds up to this instant, the new ones from it: a command takes effect when it
+        # arrives, not at the next physics step (up to 10 ms earlier or later).
+        self.integrate(self.clock())
         self.state.set_twist(v, omega)
         self.state.last_command_at = self.clock()
         self.event("command", v=v, omega=omega, v_right=self.state.v_right, v_left=self.state.v_left)
@@ -293,24 +300,40 @@ class ChairSim:
 
     # ----- time ---------------------------------------------------------------------------------------
 
+    def integrate(self, now: float) -> None:
+        """Move the state on to `now` (monotonic) with the wheel speeds being applied, stopping them at the
+        base's own velocity timeout."""
+        deadline = self.state.last_command_at + self.cmd_timeout_s
+        if self.state.moving and deadline < now:
+            # The base's own velocity timeout, at its very instant (not at the next physics step).
+            self._span(max(0.0, deadline - self._integrated_at))
+            self.state.v_right = self.state.v_left = 0.0
+            self.event("timeout_stop", since_last_command_s=self.cmd_timeout_s, late_s=now - deadline,
+                       at=time.time() - (now - deadline))
+            self._span(now - max(deadline, self._integrated_at))
+        else:
+            self._span(now - self._integrated_at)
+        self._integrated_at = now
+
+    def _span(self, duration: float) -> None:
+        """Integrate `duration` s at the wheel speeds being applied (logged with ``log_motion``)."""
+        if duration <= 0.0:
+            return
+        self.state.advance(duration, self.faults.slip)
+        if self.log_motion:
+            v, omega = self.state.twist()
+            keep = 1.0 - self.faults.slip
+            self.event("motion", span=duration, v=v * keep, omega=omega * keep, x=self.state.x, y=self.state.y,
+                       theta=self.state.theta)
+
     async def physics(self) -> None:
         period = 1.0 / PHYSICS_HZ
         pose_every = max(1, round(PHYSICS_HZ / POSE_HZ))
-        last = self.clock()
+        self._integrated_at = self.clock()
         tick = 0
         while True:
             await asyncio.sleep(period)
-            now = self.clock()
-            deadline = self.state.last_command_at + self.cmd_timeout_s
-            if self.state.moving and deadline < now:
-                # The base's own velocity timeout, at its very instant (not at the next physics step).
-                self.state.advance(max(0.0, deadline - last), self.faults.slip)
-                self.state.v_right = self.state.v_left = 0.0
-                self.event("timeout_stop", since_last_command_s=self.cmd_timeout_s, late_s=now - deadline,
-                           at=time.time() - (now - deadline))
-            else:
-                self.state.advance(now - last, self.faults.slip)
-            last = now
+            self.integrate(self.clock())
             tick += 1
             if tick % pose_every == 0:
                 self._publish_pose()
@@ -336,6 +359,61 @@ class ChairSim:
             if ready is not None:
                 ready(bound)
             await self.physics()
+
+
+@dataclass(frozen=True)
+class Ride:
+    """What a chair did, measured per control period from chair-sim's integrated state (m, s, rad)."""
+
+    duration_s: float  # from the first motion record to the last
+    max_speed: float  # the centre point's, mean over a period
+    max_accel: float
+    max_decel: float
+    max_jerk: float
+    max_yaw_rate: float
+    max_yaw_accel: float
+
+
+def ride(events: list[dict[str, Any]], eta: float, period_s: float, resolution_s: float = 0.001) -> Ride:
+    """The ride of the centre point (η ahead of base_link) in a ``--log-motion`` log's ``motion`` records.
+
+    Speeds are means over a control period (distance over `period_s`), accelerations the change between two
+    consecutive such windows over the period, jerk the change between two accelerations likewise, and every
+    window start `resolution_s` apart is tried: a step in the wheel speeds counts over the period it falls in,
+    never as distance between two raw samples over the gap between them (a 2 ms gap after a late sample would
+    read as a jolt of hundreds of m/s²). What the chair integrates is exact, so no noise enters.
+    """
+    import numpy as np
+
+    spans = [row for row in events if row.get("event") == "motion"]
+    if not spans:
+        return Ride(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    span = np.array([float(row["span"]) for row in spans])
+    speed = np.hypot([float(row["v"]) for row in spans], [eta * float(row["omega"]) for row in spans])
+    yaw = np.array([float(row["omega"]) for row in spans])
+    ends = np.concatenate([[0.0], np.cumsum(span)])
+    # Distance and heading turned are piecewise linear in time: exact at every grid point.
+    distance = np.concatenate([[0.0], np.cumsum(span * speed)])
+    turned = np.concatenate([[0.0], np.cumsum(span * yaw)])
+    grid = np.arange(0.0, ends[-1] + resolution_s / 2.0, resolution_s)
+    n = max(1, round(period_s / resolution_s))
+
+    def windows(values: np.ndarray) -> np.ndarray:
+        at = np.interp(grid, ends, values)
+        return (at[n:] - at[:-n]) / (n * resolution_s)  # the mean rate over each window
+
+    mean_speed = windows(distance)
+    mean_yaw = windows(turned)
+    accel = (mean_speed[n:] - mean_speed[:-n]) / period_s
+    jerk = (accel[n:] - accel[:-n]) / period_s
+    yaw_accel = (mean_yaw[n:] - mean_yaw[:-n]) / period_s
+
+    def peak(values: np.ndarray) -> float:
+        return float(values.max()) if values.size else 0.0
+
+    return Ride(duration_s=float(ends[-1]), max_speed=peak(mean_speed), max_accel=peak(accel), max_decel=peak(-accel),
+                max_jerk=peak(np.abs(jerk)), max_yaw_rate=peak(np.abs(mean_yaw)),
+                max_yaw_accel=peak(np.abs(yaw_accel)))
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -369,6 +447,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--seed", type=int, help="seed of the fault injection's random numbers")
     parser.add_argument("--log", help="append one JSON line per command, stop and link event to this file "
                         "('-' for standard output)")
+    parser.add_argument("--log-motion", action="store_true", help="also log the integrated state after every span of "
+                        "constant wheel speeds (about 120 lines a second): the chair's true motion, without noise")
     return parser
 
 
@@ -406,7 +486,7 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
         log_file = open(arguments.log, "a", encoding="utf-8")  # noqa: SIM115 - open for the process's life
     sim = ChairSim(state, cmd_topic=arguments.cmd_topic, pose_topic=arguments.pose_topic, frame=arguments.frame,
                    cmd_timeout_s=arguments.cmd_timeout, faults=faults, log_file=log_file,
-                   rng=random.Random(arguments.seed))
+                   rng=random.Random(arguments.seed), log_motion=arguments.log_motion)
 
     def ready(port: int) -> None:
         print(f"chair-sim: rosbridge v2 on ws://{arguments.host}:{port}", flush=True)
