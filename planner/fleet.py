@@ -164,14 +164,26 @@ class Fleet(RightOfWay):
     def set_link(self, chair_id: Hashable, lag_s: float, max_wheel_speed: float | None = None) -> None:
         """A chair whose commands take effect up to `lag_s` s after its pose was read (a remote chair's
         round trip): every tick's safety check, and the motion the other chairs keep clear of, cover
-        dt + lag_s instead of dt. `max_wheel_speed` (rad/s) slows it down below its own limit; None lifts
-        that cap."""
+        dt + lag_s instead of dt; its speed profile still steps by dt, the time from one command to the next.
+        `max_wheel_speed` (rad/s) slows it down below its own limit; None lifts that cap. A shaped chair
+        takes the cap as a top speed of its centre point, r · max_wheel_speed (the same travel per command),
+        which its profile levels off under: on the wheels the cap would fall and rise with the curvature
+        and cut the profile with a jolt in every curve."""
         member = self._members[chair_id]
         if not (math.isfinite(lag_s) and lag_s >= 0.0):
             raise InvalidParameter("lag_s", f"must be a finite number ≥ 0, got {lag_s}")
+        if max_wheel_speed is not None and not (math.isfinite(max_wheel_speed) and max_wheel_speed > 0.0):
+            raise InvalidParameter("max_wheel_speed", f"must be a finite number > 0, got {max_wheel_speed}")
         member.lag_s = float(lag_s)
-        right, left = member.geometry.v_right_max, member.geometry.v_left_max
-        if max_wheel_speed is not None:
+        geometry = member.geometry
+        right, left = geometry.v_right_max, geometry.v_left_max
+        if member.shaping:
+            assert geometry.comfort is not None
+            cruise = geometry.comfort.cruise_speed
+            if max_wheel_speed is not None:
+                cruise = min(cruise, max_wheel_speed * geometry.wheel_radius)
+            member.params[kernels.P_CRUISE] = cruise
+        elif max_wheel_speed is not None:
             right, left = min(right, max_wheel_speed), min(left, max_wheel_speed)
         member.params[kernels.P_VRMAX], member.params[kernels.P_VLMAX] = right, left
 
@@ -383,10 +395,13 @@ class Fleet(RightOfWay):
             return 0.0
         speed = max(entry[1] for entry in member.in_flight)
         yaw = max(entry[2] for entry in member.in_flight)
-        # The chair's top speed under its wheel-speed caps (a link's cap scales it down).
+        # The chair's top speed under its wheel-speed caps (a link's cap scales it down), and a shaped chair's
+        # under its profile's top speed (where a link's cap goes for it).
         P, geometry = member.params, member.geometry
         top = geometry.max_linear_speed * max(P[kernels.P_VRMAX], P[kernels.P_VLMAX]) / max(
             geometry.v_right_max, geometry.v_left_max)
+        if member.shaping:
+            top = min(top, P[kernels.P_CRUISE])
         return lag * (speed + yaw * top * (self.dt + lag))
 
     def _idle_command(self, member: Member) -> FleetCommand:
@@ -537,7 +552,7 @@ class Fleet(RightOfWay):
             if aligned is not None:
                 return aligned
         (scale, _, vr, vl, l_dot, x1, y1, th1, _, _, _, _, length, bulge, limiter, _) = kernels.sampled_tick(
-            x, y, theta, a, b, L, f, g, self.dt + member.lag_s, member.params, ox, oy, R, R2, beta, walls,
+            x, y, theta, a, b, L, f, g, self.dt, self.dt + member.lag_s, member.params, ox, oy, R, R2, beta, walls,
             member.previous_speed, caps, member.motion,
             -remaining if trip.braking_left is None else -trip.braking_left,
             trip.follow_zones, min(gap, pair))
@@ -649,7 +664,8 @@ class Fleet(RightOfWay):
         ox, oy, R, R2, beta, walls, caps = obstacles
         saved = member.motion.copy()
         scale, vr, vl, x1, y1, th1, length, bulge, _ = kernels.turn_tick(
-            x, y, theta, heading, self.dt + member.lag_s, params, ox, oy, R, R2, beta, walls, member.previous_speed,
+            x, y, theta, heading, self.dt, self.dt + member.lag_s, params, ox, oy, R, R2, beta, walls,
+            member.previous_speed,
             caps, direction if abs(error) > kernels.ALIGNED else 0, member.motion)
         L1, _, _, _, _ = kernels.evaluate(float(x1), float(y1), a, b, params[kernels.P_ALPHA], ox, oy, R, R2, beta,
                                           walls, float(x1), float(y1), 0.0)
@@ -738,7 +754,7 @@ class Fleet(RightOfWay):
             return self._hold(member, gap, pair)
         ox, oy, R, R2, beta, walls, caps = self._obstacles(member)
         scale, vr, vl, x1, y1, th1, length, bulge, limiter = kernels.turn_tick(
-            x, y, theta, trip.heading, self.dt + member.lag_s, member.params, ox, oy, R, R2, beta, walls,
+            x, y, theta, trip.heading, self.dt, self.dt + member.lag_s, member.params, ox, oy, R, R2, beta, walls,
             member.previous_speed,
             caps, trip.turn_direction, member.motion)
         if scale == 0.0:

@@ -332,10 +332,9 @@ def shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap):
 
 
 @njit(**_JIT)
-def record_motion(motion, length, v_right, v_left, dt, P):
-    """Carry the applied command into `motion`: the centre point's speed (the arc's length over the
-    period), its change, and the yaw rate."""
-    speed = length / dt
+def record_motion(motion, speed, v_right, v_left, dt, P):
+    """Carry the applied command into `motion`: the centre point's speed (m/s), its change over the control
+    period `dt`, and the yaw rate."""
     yaw = P[P_R] * (v_right - v_left) / P[P_S]
     motion[M_ACCEL] = (speed - motion[M_SPEED]) / dt
     motion[M_SPEED] = speed
@@ -353,12 +352,17 @@ def can_stop(motion, dt, P):
 
 
 @njit(**_JIT)
-def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, previous_speed, caps, motion, s,
-                 zones, gap):
+def sampled_tick(x, y, theta, a, b, L, f, g, dt, horizon, P, ox, oy, R, R2, beta, walls, previous_speed, caps,
+                 motion, s, zones, gap):
     """One control period of a real chair: command, speed shaping, comfort ramp, safety scaling, exact
     motion.
 
-    The controller's wheel speeds (eq. 20) are held for `dt`. With speed shaping on (P_SHAPE), they are
+    The controller's wheel speeds (eq. 20) are held for the control period `dt`: the comfort profile and ramp
+    step by it, the time between one command and the next. The safety checks cover the arc over `horizon`
+    (≥ dt): a chair whose commands land late (a remote chair's round trip) may still be moving on the one
+    before when this one lands, so its arc is checked, and its capsule committed, that much longer; and its
+    profile brakes from where it will be by then, `horizon − dt` further along at its speed. For a chair
+    driven directly, horizon = dt. With speed shaping on (P_SHAPE), they are
     first multiplied by `shaped_factor` (σ > 0, from the motion state `motion`, route position `s`,
     `zones` and clearance `gap`): LbCS still decides the direction. If they would speed a wheel up faster
     than P_AMAX from `previous_speed` (the larger wheel speed of the last command), both are scaled down
@@ -371,13 +375,15 @@ def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, 
     Returns (scale, ramp, v_R, v_L, dL/dt, x1, y1, θ1, L1, f1, g1, W_min1, length, bulge, cap, met):
     `scale` the factor applied after shaping (0: blocked), `ramp` the comfort part of it, `cap` the other
     chair that first refused a command (−1: none did), `met` False when shaping could not keep every
-    comfort limit (a hard cap or the safety check overrode it). `motion` is updated in place.
+    comfort limit (a hard cap or the safety check overrode it); `length` and `bulge` are the arc's over
+    `horizon`. `motion` is updated in place.
     """
     v_right, v_left, l_dot = wheel_speeds(f, g, theta, P)
     met = True
     profiled = True
     if P[P_SHAPE] > 0.0:
-        sigma, met, profiled = shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap)
+        ahead = s + motion[M_SPEED] * max(0.0, horizon - dt)  # where the chair is when this command lands
+        sigma, met, profiled = shaped_factor(v_right, v_left, theta, dt, P, motion, ahead, zones, gap)
         v_right *= sigma
         v_left *= sigma
         l_dot *= sigma  # dL/dt is linear in the wheel speeds' common factor
@@ -388,13 +394,13 @@ def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, 
     scale = ramp
     limiter = -1
     for _ in range(MAX_SCALINGS + 1):
-        x1, y1, th1, length, bulge = arc(x, y, theta, scale * v_right, scale * v_left, dt, P)
+        x1, y1, th1, length, bulge = arc(x, y, theta, scale * v_right, scale * v_left, horizon, P)
         L1, f1, g1, w1, swept = evaluate(x1, y1, a, b, P[P_ALPHA], ox, oy, R, R2, beta, walls, x, y, bulge)
         finite = math.isfinite(L1) and math.isfinite(f1) and math.isfinite(g1) and math.isfinite(th1)
         if finite and swept > 0.0 and w1 > 0.0 and L1 <= L:
             cap = _caps_clear(x, y, x1, y1, bulge, caps)
             if cap < 0:
-                record_motion(motion, length, scale * v_right, scale * v_left, dt, P)
+                record_motion(motion, length / horizon, scale * v_right, scale * v_left, dt, P)
                 motion[M_RESUME] = 0.0 if profiled and scale == ramp else 1.0
                 return (scale, ramp, scale * v_right, scale * v_left, scale * l_dot,  # dL/dt is linear in scale
                         x1, y1, th1, L1, f1, g1, w1, length, bulge, limiter, met and scale == ramp)
@@ -406,8 +412,10 @@ def sampled_tick(x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, 
 
 
 @njit(**_JIT)
-def turn_tick(x, y, theta, heading, dt, P, ox, oy, R, R2, beta, walls, previous_speed, caps, direction, motion):
-    """One control period of a turn in place towards `heading` (wheels at ±w about the axle centre).
+def turn_tick(x, y, theta, heading, dt, horizon, P, ox, oy, R, R2, beta, walls, previous_speed, caps, direction,
+              motion):
+    """One control period `dt` of a turn in place towards `heading` (wheels at ±w about the axle centre),
+    its arc checked over `horizon` (≥ dt) as `sampled_tick`'s is.
 
     `direction` +1 turns counter-clockwise, −1 clockwise, 0 the shorter way.
 
@@ -433,7 +441,8 @@ def turn_tick(x, y, theta, heading, dt, P, ox, oy, R, R2, beta, walls, previous_
         return 1.0, 0.0, 0.0, x, y, theta, 0.0, 0.0, -1
     # ω = r (v_R − v_L) / ς = 2 r w / ς for v_R = −v_L = w.
     to_wheel = P[P_S] / (2.0 * P[P_R])  # wheel speed per yaw rate
-    exact = abs(remaining) * to_wheel / dt
+    # No more than turns the angle left over the horizon: a late command must not swing past the heading.
+    exact = abs(remaining) * to_wheel / horizon
     decel = P[P_TURN_DECEL]
     w = min(exact, P[P_VRMAX], P[P_VLMAX], previous_speed + P[P_AMAX] * dt)
     if P[P_SHAPE] > 0.0:
@@ -445,7 +454,9 @@ def turn_tick(x, y, theta, heading, dt, P, ox, oy, R, R2, beta, walls, previous_
         rate = max(0.0, toward * motion[M_YAW])  # turning the other way: from rest (a reversal)
         rate_accel = toward * motion[M_YAW_ACC] if rate > 0.0 else 0.0
         yaw_cap = min(P[P_YAW], P[P_CRUISE] / eta, math.sqrt(P[P_LAT] / eta), min(P[P_VRMAX], P[P_VLMAX]) / to_wheel)
-        next_rate, _, _ = next_speed(rate, rate_accel, dt, -abs(remaining), yaw_cap, TURN_STOP,
+        # Braking for the heading from where the chair will have turned to when this command lands.
+        left = -abs(remaining) + rate * max(0.0, horizon - dt)
+        next_rate, _, _ = next_speed(rate, rate_accel, dt, left, yaw_cap, TURN_STOP,
                                      min(P[P_YAW_ACC], P[P_ACCEL] / eta), min(P[P_YAW_ACC], P[P_DECEL] / eta),
                                      min(2.0 * P[P_YAW_ACC], P[P_JERK] / eta))
         w = min(w, min(next_rate, yaw_cap * (1.0 - 1e-12)) * to_wheel)
@@ -456,12 +467,12 @@ def turn_tick(x, y, theta, heading, dt, P, ox, oy, R, R2, beta, walls, previous_
     limiter = -1
     scale = 1.0
     for _ in range(MAX_SCALINGS + 1):
-        x1, y1, th1, length, bulge = arc(x, y, theta, scale * w, -scale * w, dt, P)
+        x1, y1, th1, length, bulge = arc(x, y, theta, scale * w, -scale * w, horizon, P)
         _, _, _, w1, swept = evaluate(x1, y1, x1, y1, 0.0, ox, oy, R, R2, beta, walls, x, y, bulge)
         if swept > 0.0 and w1 > 0.0:
             cap = _caps_clear(x, y, x1, y1, bulge, caps)
             if cap < 0:
-                record_motion(motion, length, scale * w, -scale * w, dt, P)
+                record_motion(motion, length / horizon, scale * w, -scale * w, dt, P)
                 return scale, scale * w, -scale * w, x1, y1, th1, length, bulge, limiter
             if limiter < 0:
                 limiter = cap
@@ -843,7 +854,7 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
             if aligning:
                 saved[:] = motion
                 turn_scale, v_right, v_left, x1, y1, th1, length, _, _ = turn_tick(
-                    x, y, theta, align_heading, dt, P, ox, oy, R, R2, beta, walls, previous_speed, NO_CAPS,
+                    x, y, theta, align_heading, dt, dt, P, ox, oy, R, R2, beta, walls, previous_speed, NO_CAPS,
                     align_direction if abs(error) > ALIGNED else 0, motion)
                 L1, f1, g1, w1, _ = evaluate(x1, y1, a, b, alpha, ox, oy, R, R2, beta, walls, x1, y1, 0.0)
                 xd, yd, _ = velocity(theta, v_right, v_left, P)
@@ -860,7 +871,7 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
             pass
         elif sampled:
             (scale, ramp, v_right, v_left, l_dot, x1, y1, th1, L1, f1, g1, w1, length, _, _, met) = sampled_tick(
-                x, y, theta, a, b, L, f, g, dt, P, ox, oy, R, R2, beta, walls, previous_speed, NO_CAPS, motion,
+                x, y, theta, a, b, L, f, g, dt, dt, P, ox, oy, R, R2, beta, walls, previous_speed, NO_CAPS, motion,
                 total - (to_goal + (total - s_target) if follow else to_goal), all_zones, gap)
             if scale == 0.0:
                 # At the goal already, where no move lowers L: arrived, if not as gently as planned.

@@ -634,7 +634,7 @@ class Controller:
         # waypoints as `simulate` without shaping does.
         left = remaining if self._braking_left is None else self._braking_left
         (scale, _, vr, vl, l_dot, x1, y1, th1, *_rest) = kernels.sampled_tick(
-            pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self._params, *ob.args(), self._previous_speed,
+            pose[0], pose[1], pose[2], a, b, L, f, g, self.dt, self.dt, self._params, *ob.args(), self._previous_speed,
             kernels.NO_CAPS, self._motion, -left, self._goal_zone, gap)
         self._previous_speed = max(abs(vr), abs(vl))
         return Command(float(vr), float(vl), float(L), float(l_dot), float(scale), gap, distance, False,
