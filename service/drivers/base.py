@@ -39,6 +39,9 @@ class LinkState:
 class ChairDriver(ABC):
     #: how many chair-clock seconds pass per wall-clock second (1 for real chairs).
     time_scale: float = 1.0
+    #: True for a chair that keeps its last command until the next one (or its own velocity timeout) rather
+    #: than for the hold time: its speed changes when, and only when, a command lands.
+    keeps_last_command: bool = False
 
     @abstractmethod
     def now(self) -> float:

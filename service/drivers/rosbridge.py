@@ -62,6 +62,7 @@ def _yaw(orientation: dict[str, Any]) -> float:
 
 class BridgedChair(ChairDriver):
     time_scale = 1.0
+    keeps_last_command = True  # a base keeps its twist until the next (or its cmd_vel_timeout)
 
     def __init__(self, chair_id: int, config: BridgeConfig, wheelbase: float, wheel_radius: float, eta: float,
                  link_timeout_s: float, fallback_pose: Pose3, period_s: float = 0.05,

@@ -292,7 +292,8 @@ class FloorLoop:
                             why = f"chair driver not healthy: {health.detail}"
                             await self._conclude(active, Ending(TripStatus.FAILED, why, ChairStatus.OFFLINE, why))
                 metrics.observe_tick_work(loop.time() - now, len(trips))
-                next_tick += period
+                next_tick = next_tick_at(next_tick, now, period, any(
+                    active.driver is not None and active.driver.keeps_last_command for active in self.trips.values()))
                 await asyncio.sleep(max(0.0, next_tick - loop.time()))
         except Exception as error:
             log.exception("floor %s: control task failed", self.floorplan_id)
@@ -334,6 +335,18 @@ class FloorLoop:
             self.fleet.place(active.chair_id, self.geometries[active.chair_id], final)
         if active.outcome is not None and not active.outcome.done():
             active.outcome.set_result(ending)
+
+
+def next_tick_at(scheduled: float, started: float, period: float, keeps_last_command: bool) -> float:
+    """When the tick after one `scheduled` at that time (loop s) and `started` at that time should start.
+
+    On the grid, `period` after the scheduled time, so that a tick a little late is made up for — unless a
+    chair on the floor keeps its last command until the next one lands (a bridged base): then never sooner
+    than a period after this tick started. Its speed changes only when a command lands, by one period's step
+    of its profile; a command a period late then one on time would put two steps less than a period apart,
+    a harder acceleration than the profile's."""
+    following = scheduled + period
+    return max(following, started + period) if keeps_last_command else following
 
 
 def lease_lost_ending(why: str = "this process no longer holds the floor's lease") -> Ending:
