@@ -1,5 +1,6 @@
 """Imports every ORM model so ``Base.metadata`` is complete (Alembic's env.py and tests use it)."""
 
+from service.alerts.models import AlertRecord, EventRecord, EventSequenceRecord
 from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster.models import ClusterMemberRecord, ControlRequestRecord, FloorLeaseRecord
 from service.db import Base
@@ -8,11 +9,14 @@ from service.routines.models import OccurrenceRecord, RoutineRecord, RoutineSkip
 from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus
 
 __all__ = [
+    "AlertRecord",
     "Base",
     "ChairRecord",
     "ChairStatus",
     "ClusterMemberRecord",
     "ControlRequestRecord",
+    "EventRecord",
+    "EventSequenceRecord",
     "FloorLeaseRecord",
     "FloorPlanRecord",
     "OccurrenceRecord",
