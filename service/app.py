@@ -21,6 +21,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from floorplans import FloorPlanError
 from floorplans.limits import MAX_EXCERPT, excerpt
 from service import __version__
+from service.alerts.monitor import AlertMonitor
 from service.auth import KeyRing
 from service.chairs.views import router as chairs_router
 from service.cluster.leases import process_identity
@@ -105,9 +106,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             scheduler.start()
         app.state.scheduler = scheduler
         # ----- end routines scheduler -----
+        alert_monitor = AlertMonitor(settings, runner)  # alerts, from the stored state (service.alerts)
+        alert_monitor.start()
+        app.state.alert_monitor = alert_monitor
         try:
             yield
         finally:
+            await asyncio.to_thread(alert_monitor.stop)
             if scheduler is not None:  # routines scheduler (issue 4): stop firing before the chairs stop
                 await asyncio.to_thread(scheduler.shutdown)
             await runner.shutdown()  # hands back the trips whose chairs have not moved

@@ -376,6 +376,26 @@ class Settings(BaseSettings):
         description="seconds between a process's looks for work queued by other processes (trips on its "
         "floors, stop and cancel requests); on PostgreSQL LISTEN/NOTIFY wakes it at once besides",
     )
+    # ----- alerts (service.alerts) -----
+    alert_poll_s: float = Field(
+        default=1.0, gt=0, le=60,
+        description="seconds between the alert monitor's looks at the stored state (trips, chairs, links, "
+        "routines, floor leases): an alert is raised or resolved at most this long after its cause changed",
+    )
+    alert_wait_s: float = Field(
+        default=120.0, gt=0, le=86_400,
+        description="wall-clock seconds a chair on a trip may wait (for traffic, a free spot or control "
+        "capacity) without advancing 0.1 m along its route before a 'chair waiting' alert is raised",
+    )
+    alert_escalate_s: float = Field(
+        default=120.0, gt=0, le=86_400,
+        description="wall-clock seconds a critical alert may stay unacknowledged before it is marked escalated",
+    )
+    alert_write_failure_s: float = Field(
+        default=5.0, ge=0, le=3600,
+        description="wall-clock seconds the control plane's database writes must keep failing (what /readyz "
+        "reports) before a 'database writes failing' alert is raised: a passing lock retried at once raises none",
+    )
 
     @field_validator("api_keys")
     @classmethod

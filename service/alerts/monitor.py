@@ -1,0 +1,207 @@
+"""The alert monitor: a thread of the service process that looks at the stored state every ALERT_POLL_S and
+keeps the alerts in step with it (``service.alerts.causes`` says what raises and resolves each type).
+
+**Why from the stored state.** Every cause is something the control plane or the scheduler has already
+written (a trip's ending, a chair's status, the links a floor's owner publishes, a missed occurrence, a floor
+lease): an alert is raised whichever process — or which control plane, since restarted — caused it, it
+survives a crash of that process, and a cause that arose while no monitor ran is found by the next one to
+start. Nothing is added to the control plane's loop, and no request waits for a look: the monitor has its own
+thread and its own pool of two connections, and a look that finds nothing new writes nothing.
+
+**Why every process looks.** The unique index over the open alerts' causes keeps one open alert per cause
+when two processes raise it at once (the second insert is refused and skipped), and resolving or escalating
+is a conditional UPDATE that only one process's call carries out, so several monitors need no lease between
+them: alerts go on being raised while any process runs, including one that does not hold the routine
+scheduler's lease (or has no scheduler). A cause cleared by one process a moment after another read it is not
+raised again by the latter: a cause resolved since the look began is skipped until the next look.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session, sessionmaker
+
+from service.alerts.causes import Catalogue, Findings
+from service.alerts.models import AlertRecord, AlertState, AlertType, Severity
+from service.alerts.service import (
+    Cause,
+    causes_resolved_since,
+    causes_seen,
+    escalate,
+    raise_alert,
+    resolve_alert,
+    unresolved_alerts,
+)
+from service.db import make_engine, make_session_factory, unit_of_work, utcnow
+from service.settings import Settings
+
+if TYPE_CHECKING:
+    from service.trips.runner import Runner
+
+log = logging.getLogger(__name__)
+
+#: A failing look is logged at most this often (s); every failure is counted in the metrics.
+FAILURE_LOG_EVERY_S = 60.0
+
+
+class AlertMonitor:
+    def __init__(self, settings: Settings, runner: Runner, *, session_factory: sessionmaker[Session] | None = None,
+                 clock: Callable[[], dt.datetime] = utcnow) -> None:
+        self.settings = settings
+        self.runner = runner
+        self.clock = clock
+        self._engine: Engine | None = None
+        if session_factory is None:
+            # Two connections of its own: a look never waits behind requests, nor they behind it.
+            self._engine = make_engine(settings, pool_size=2, pool_timeout_s=5.0)
+            session_factory = make_session_factory(self._engine)
+        self._session_factory = session_factory
+        self._catalogue = Catalogue(settings)
+        self._lock = threading.Lock()  # one look at a time (the thread's, or a test's)
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_failure_log = -FAILURE_LOG_EVERY_S
+        # Metrics, as of the last look (read by request threads; a torn read is harmless).
+        self.open_alerts: dict[tuple[str, str], int] = {}
+        self.escalated_open = 0
+        self.looks_total = 0
+        self.look_failures_total = 0
+        self.raised_total: dict[str, int] = {}
+        self.last_look_seconds = 0.0
+
+    # ----- life cycle -------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="alert-monitor", daemon=True)
+        self._thread.start()
+        log.info("alert monitor started (a look every %g s)", self.settings.alert_poll_s)
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        self._stopping.set()
+        if self._thread is not None and self._thread.is_alive():
+            self._thread.join(timeout_s)
+        if self._engine is not None:
+            self._engine.dispose()
+
+    def _run(self) -> None:
+        while not self._stopping.is_set():
+            started = time.monotonic()
+            try:
+                self.look()
+            except Exception:
+                self.look_failures_total += 1
+                if started - self._last_failure_log >= FAILURE_LOG_EVERY_S:
+                    self._last_failure_log = started
+                    log.exception("the alert monitor's look failed; it looks again every %g s (failures are "
+                                  "counted in wheelchair_nav_alert_look_failures_total)", self.settings.alert_poll_s)
+            self._stopping.wait(max(0.0, self.settings.alert_poll_s - (time.monotonic() - started)))
+
+    # ----- one look ---------------------------------------------------------------------------------------
+
+    def look(self, now: dt.datetime | None = None) -> Findings:
+        """Read the stored state, then raise, resolve and escalate what it calls for (in one transaction,
+        only when there is something to write)."""
+        with self._lock:
+            started = time.perf_counter()
+            now = now or self.clock()
+            with self._session_factory() as session:
+                unresolved = unresolved_alerts(session)
+                found = self._catalogue.evaluate(session, now, unresolved, writer=self.runner.writer_health(),
+                                                 process=self.runner.owner or "service")
+            resolving = {alert_id for alert_id, _ in found.resolved}
+            due = [alert.id for alert in unresolved if _escalation_due(alert, now, self.settings.alert_escalate_s)
+                   and alert.id not in resolving]
+            raised: list[Cause] = []
+            if found.raised or found.resolved or due:
+                raised = self._write(found, due, now)
+                self._catalogue.recorded(raised)
+            self.looks_total += 1
+            self._count(unresolved, resolving, raised, set(due))
+            self.last_look_seconds = time.perf_counter() - started
+            return found
+
+    def _write(self, found: Findings, due: list[int], now: dt.datetime) -> list[Cause]:
+        raised: list[Cause] = []
+        with unit_of_work(self._session_factory) as session:
+            for alert_id, why in found.resolved:
+                if resolve_alert(session, alert_id, why, now):
+                    log.info("alert %s resolved: %s", alert_id, why)
+            once = [cause.key for cause in found.raised if cause.once]
+            seen = causes_seen(session, once) if once else set()
+            # Cleared by another process since this look read the state: not raised again on that stale read.
+            recent = causes_resolved_since(session, now) if len(once) < len(found.raised) else set()
+            for cause in found.raised:
+                if cause.key in (seen if cause.once else recent):
+                    continue
+                alert = raise_alert(session, cause, now)
+                if alert is None:
+                    continue  # another process raised it first
+                raised.append(cause)
+                self.raised_total[cause.type.value] = self.raised_total.get(cause.type.value, 0) + 1
+                log.warning("alert %s raised (%s, %s): %s", alert.id, cause.type.value, cause.severity.value,
+                            cause.title)
+            for alert_id in due:
+                if escalate(session, alert_id, now):
+                    log.warning("alert %s escalated: critical and unacknowledged for %g s", alert_id,
+                                self.settings.alert_escalate_s)
+        return raised
+
+    def _count(self, unresolved: list[AlertRecord], resolved: set[int], raised: list[Cause],
+               escalated: set[int]) -> None:
+        counts: dict[tuple[str, str], int] = {}
+        escalated_open = 0
+        for alert in unresolved:
+            if alert.id in resolved:
+                continue
+            key = (alert.severity, alert.state.value)
+            counts[key] = counts.get(key, 0) + 1
+            if alert.acknowledged_at is None and (alert.escalated or alert.id in escalated):
+                escalated_open += 1
+        for cause in raised:
+            if cause.resolved_why is None:
+                key = (cause.severity.value, AlertState.OPEN.value)
+                counts[key] = counts.get(key, 0) + 1
+        self.open_alerts = counts
+        self.escalated_open = escalated_open
+
+    # ----- metrics ----------------------------------------------------------------------------------------
+
+    def prometheus_text(self) -> str:
+        """The alert metrics in the Prometheus text format, as of the last look."""
+        lines = ["# HELP wheelchair_nav_alerts_open unresolved alerts by severity and state (open: nobody has "
+                 "acknowledged it; acknowledged: someone has, its cause has not cleared)",
+                 "# TYPE wheelchair_nav_alerts_open gauge"]
+        for severity in Severity:
+            for state in (AlertState.OPEN, AlertState.ACKNOWLEDGED):
+                count = self.open_alerts.get((severity.value, state.value), 0)
+                lines.append(f'wheelchair_nav_alerts_open{{severity="{severity.value}",state="{state.value}"}} {count}')
+        lines += ["# HELP wheelchair_nav_alerts_escalated critical alerts unacknowledged past ALERT_ESCALATE_S",
+                  "# TYPE wheelchair_nav_alerts_escalated gauge",
+                  f"wheelchair_nav_alerts_escalated {self.escalated_open}",
+                  "# HELP wheelchair_nav_alerts_raised_total alerts this process raised, by type",
+                  "# TYPE wheelchair_nav_alerts_raised_total counter"]
+        lines += [f'wheelchair_nav_alerts_raised_total{{type="{kind.value}"}} {self.raised_total.get(kind.value, 0)}'
+                  for kind in AlertType]
+        lines += ["# HELP wheelchair_nav_alert_looks_total the alert monitor's looks at the stored state",
+                  "# TYPE wheelchair_nav_alert_looks_total counter",
+                  f"wheelchair_nav_alert_looks_total {self.looks_total}",
+                  "# HELP wheelchair_nav_alert_look_failures_total looks that failed (the database did not answer or "
+                  "refused the writes); the next look tries again",
+                  "# TYPE wheelchair_nav_alert_look_failures_total counter",
+                  f"wheelchair_nav_alert_look_failures_total {self.look_failures_total}",
+                  "# HELP wheelchair_nav_alert_look_seconds how long the last look took",
+                  "# TYPE wheelchair_nav_alert_look_seconds gauge",
+                  f"wheelchair_nav_alert_look_seconds {self.last_look_seconds:.9g}"]
+        return "\n".join(lines) + "\n"
+
+
+def _escalation_due(alert: AlertRecord, now: dt.datetime, escalate_s: float) -> bool:
+    return (alert.severity == Severity.CRITICAL.value and not alert.escalated and alert.acknowledged_at is None
+            and (now - alert.raised_at).total_seconds() >= escalate_s)
