@@ -22,6 +22,7 @@ from floorplans import FloorPlanError
 from floorplans.limits import MAX_EXCERPT, excerpt
 from service import __version__
 from service.alerts.monitor import AlertMonitor
+from service.alerts.views import router as alerts_router
 from service.auth import KeyRing
 from service.chairs.views import router as chairs_router
 from service.cluster.leases import process_identity
@@ -146,6 +147,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(reports_router)
     app.include_router(routines_router)  # routines (issue 4)
     app.include_router(agenda_router)  # routines (issue 4)
+    app.include_router(alerts_router)
     mount_dashboard(app)
     document_responses(app)
     return app

@@ -51,9 +51,14 @@ def readyz(request: Request) -> JSONResponse:
 
 
 @router.get("/metrics", response_class=PlainTextResponse)
-def metrics(runner: RunnerDep) -> PlainTextResponse:
-    """Control-loop and telemetry metrics in the Prometheus text format (tick lateness, batches, CPU)."""
-    return PlainTextResponse(runner.metrics_text(), media_type="text/plain; version=0.0.4")
+def metrics(runner: RunnerDep, request: Request) -> PlainTextResponse:
+    """Control-loop and telemetry metrics in the Prometheus text format (tick lateness, batches, CPU), and
+    the open alerts by severity as of the alert monitor's last look."""
+    text = runner.metrics_text()
+    monitor = getattr(request.app.state, "alert_monitor", None)
+    if monitor is not None:
+        text += monitor.prometheus_text()
+    return PlainTextResponse(text, media_type="text/plain; version=0.0.4")
 
 
 class WhoAmI(BaseModel):

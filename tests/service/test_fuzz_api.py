@@ -6,7 +6,7 @@ matches the documented schema, and the content type it declares. The server is t
 (``wheelchair-nav serve`` on a free loopback port) on its own SQLite file, seeded with a plan, chairs, a trip
 and a routine so that ids in paths can hit something; at the end it must still be healthy and its stored
 data readable. The run is bounded twice: CASES requests in all, shared evenly by the operations and the two
-generation modes (34 operations: 34 × 2 modes × 4 = 272 of the default 300), and BUDGET_S seconds of wall-clock
+generation modes (37 operations: 37 × 2 modes × 4 = 296 of the default 300), and BUDGET_S seconds of wall-clock
 time — past it, each operation and mode not yet tried still gets its first request, the rest are left out
 (and said so in a warning). The seed is fixed so a failure reproduces. A failure class found here gets its
 own regression test (``test_hardening.py``).
