@@ -7,6 +7,7 @@ fro, each stop sent while its trip runs.
 
 from __future__ import annotations
 
+import json
 import socket
 import time
 from collections.abc import Iterator
@@ -16,6 +17,9 @@ import httpx
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given
+from hypothesis import settings as hypothesis_settings
+from hypothesis import strategies as st
 
 from service.trips.runner import STOP_FOLLOW_UP_S, STOP_REQUEST_LOST
 
@@ -162,3 +166,38 @@ def test_a_halt_followed_by_its_request_is_ended_once_with_the_requests_reason(
     assert (trip["status"], trip["reason"]) == ("cancelled", "emergency stop: spilt tea"), trip
     stored = client.get(f"/chairs/{chair['id']}", headers=VIEWER).json()
     assert stored["status_reason"] == "emergency stop: spilt tea", stored
+
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=50),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    max_leaves=30,
+)
+
+
+def _nested(depth: int, opener: str, closer: str) -> bytes:
+    return (opener * depth + closer * depth).encode()
+
+
+_BODIES = st.one_of(
+    st.binary(max_size=6000),
+    _JSON.map(lambda value: json.dumps({"reason": value}).encode()),
+    _JSON.map(lambda value: json.dumps(value).encode()),
+    st.integers(1, 100_000).map(lambda depth: _nested(depth, "[", "]")),
+    st.integers(1, 5000).map(lambda depth: ('{"a":' * depth).encode()),
+    st.text(max_size=3000).map(lambda text: text.encode("utf-8", "surrogatepass")),
+)
+
+
+@hypothesis_settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(body=_BODIES)
+def test_any_stop_body_stops_the_chair_and_answers_200(client: TestClient, chair: dict[str, Any],
+                                                      body: bytes) -> None:
+    response = client.post(f"/chairs/{chair['id']}/stop", content=body,
+                           headers={**CAREGIVER, "Content-Type": "application/json"})
+    assert response.status_code == 200, response.text[:300]
+    stored = response.json()
+    assert stored["status"] == "stopped" and stored["status_reason"].startswith("emergency stop"), stored
+    assert len(stored["status_reason"]) <= 500
+    assert client.post(f"/chairs/{chair['id']}/release", headers=CAREGIVER).status_code == 200
