@@ -15,6 +15,14 @@
   const PLAN_REFRESH_MS = 15000;
   const AGENDA_REFRESH_MS = 30000;
   const AGENDA_RETRY_MS = 300000; // re-ask a service without an agenda every five minutes
+  const ALERTS_REFRESH_MS = 3000; // open alerts: a few seconds late at most, and at once after an action
+  const ALERTS_RETRY_MS = 300000; // a service without alerts is asked again every five minutes
+  const ALERTS_PAGE = 50;
+  // The trip report's smallest words (planner/plot.py: annotations and legends at 7 pt) are drawn at least
+  // MIN_TEXT_PX high, so the figure opens at that scale and scrolls in its box.
+  const REPORT_SMALLEST_PT = 7;
+  const MIN_TEXT_PX = 14;
+  const SEVERITY_RANK = { critical: 0, warning: 1, info: 2 };
   const RECENT_KEEP_MS = 120000; // a finished trip's path stays on the map this long
   const RECENT_COUNT = 10;
   const MAX_PATH_POINTS = 400;
@@ -60,6 +68,7 @@
     paths: new Map(), // trip id -> {points: [[x, y]], fetchedAt, final}
     spots: [], // GET /floorplans/{id}/spots: every parking spot and whether it is free
     agenda: { available: null, items: [], fetchedAt: 0 },
+    alerts: { available: null, items: [], fetchedAt: 0 }, // GET /alerts?state=unresolved: open and acknowledged
   };
 
   // ----- API ---------------------------------------------------------------------------------------
@@ -240,12 +249,13 @@
     state.paths.clear();
     state.spots = [];
     state.agenda = { available: null, items: [], fetchedAt: 0 };
+    state.alerts = { available: null, items: [], fetchedAt: 0 };
     state.bounds = null;
     state.again = false;
     $('send-chair').dataset.signature = '';
     $('send-destination').dataset.signature = '';
     sessionStorage.removeItem(KEY_STORAGE);
-    for (const id of ['chair-list', 'running-list', 'recent-list', 'upcoming-list', 'map-static', 'map-dynamic', 'map-labels']) {
+    for (const id of ['attention-list', 'chair-list', 'running-list', 'recent-list', 'upcoming-list', 'map-static', 'map-dynamic', 'map-labels']) {
       $(id).replaceChildren();
     }
     $('sign-in-error').textContent = message || '';
@@ -276,8 +286,10 @@
         ? 'Viewer key: you can watch. Sending, cancelling and stopping chairs need a caregiver key.'
         : 'The service did not say what this key may do, so only the read-only view is shown.';
     $('send-panel').hidden = !caregiver;
-    $('send-feedback').textContent = '';
-    $('action-feedback').textContent = '';
+    for (const id of ['send-feedback', 'action-feedback', 'attention-feedback']) {
+      $(id).textContent = '';
+      delete $(id).dataset.tone;
+    }
     setConnection('connecting…', 'pending');
   }
 
@@ -349,6 +361,8 @@
       state.spots = [];
     }
     await refreshPaths();
+    const alertsDue = state.alerts.available === false ? ALERTS_RETRY_MS : ALERTS_REFRESH_MS;
+    if (now - state.alerts.fetchedAt > alertsDue) await refreshAlerts();
     const agendaDue = state.agenda.available === false ? AGENDA_RETRY_MS : AGENDA_REFRESH_MS;
     if (now - state.agenda.fetchedAt > agendaDue) await refreshAgenda();
   }
@@ -452,6 +466,23 @@
       // 404 (no agenda yet) or any other answer: hide the panel.
       state.agenda.available = false;
       state.agenda.items = [];
+    }
+  }
+
+  async function refreshAlerts() {
+    state.alerts.fetchedAt = Date.now();
+    try {
+      const items = await api(`alerts?state=unresolved&limit=${ALERTS_PAGE}`);
+      state.alerts.available = true;
+      state.alerts.items = Array.isArray(items) ? items : [];
+    } catch (failure) {
+      if (failure instanceof ApiError && failure.status === 401) throw failure;
+      if (failure instanceof ApiError && failure.status === 404) {
+        state.alerts.available = false; // a service without alerts: stopped chairs and waits are still shown
+        state.alerts.items = [];
+      } else {
+        throw failure; // the service is busy or out of reach: the connection line says so
+      }
     }
   }
 
@@ -576,6 +607,7 @@
 
     $('map-title').textContent = `Floor plan: ${plan.name}`;
     $('floor-title').textContent = `Floor plan: ${plan.name}`;
+    $('floor-title').title = plan.name;
   }
 
   function renderDynamicMap() {
@@ -770,6 +802,10 @@
     }
   }
 
+  function tripStatusInfo(trip) {
+    return TRIP_STATUS[trip.status] || { icon: '?', label: trip.status, tone: 'warn' };
+  }
+
   function destinationName(trip) {
     const d = trip.destination;
     return d.name || `(${fmtNumber(d.x, 2)}, ${fmtNumber(d.y, 2)})`;
@@ -782,7 +818,7 @@
 
   // Line(s) describing a trip: status, where to, progress bar and ETA while active, outcome after.
   function tripSummary(trip, { withChair = true } = {}) {
-    const info = TRIP_STATUS[trip.status] || { icon: '?', label: trip.status, tone: 'warn' };
+    const info = tripStatusInfo(trip);
     const line = el('p', { className: 'trip-line' });
     line.append(statusPill(info, 'trip-status'), ' ', el('span', { className: 'trip-id', text: `Trip ${trip.id}` }));
     const spot = trip.spot ? ` (spot ${trip.spot.index + 1})` : '';
@@ -881,6 +917,123 @@
     );
   }
 
+  // ----- rendering: what needs a person ------------------------------------------------------------
+
+  // Open and acknowledged alerts (every floor: a caregiver must hear of a chair stopped upstairs too), then
+  // this floor's stopped or unreachable chairs and waiting trips that no alert speaks for yet.
+  function attentionItems() {
+    const items = [];
+    const chairsWithAlert = new Set();
+    const tripsWithAlert = new Set();
+    for (const alert of state.alerts.items) {
+      const open = alert.state === 'open';
+      items.push({
+        key: `alert-${alert.id}`, kind: 'alert', alert, severity: alert.severity,
+        rank: (open ? 0 : 10) + (SEVERITY_RANK[alert.severity] ?? 3), at: alert.raised_at,
+      });
+      if (alert.chair_id !== null) chairsWithAlert.add(alert.chair_id);
+      if (alert.trip_id !== null) tripsWithAlert.add(alert.trip_id);
+    }
+    for (const chair of chairsOnPlan()) {
+      if (chairsWithAlert.has(chair.id)) continue;
+      if (chair.status === 'stopped') {
+        items.push({ key: `stopped-${chair.id}`, kind: 'stopped', chair, severity: 'critical', rank: 1, at: chair.updated_at });
+      } else if (chair.status === 'offline') {
+        items.push({ key: `offline-${chair.id}`, kind: 'offline', chair, severity: 'warning', rank: 2, at: chair.updated_at });
+      }
+    }
+    for (const trip of tripsOnPlan()) {
+      if (!ACTIVE.has(trip.status) || !trip.waiting_for || tripsWithAlert.has(trip.id)) continue;
+      items.push({ key: `waiting-${trip.id}`, kind: 'waiting', trip, severity: 'info', rank: 20, at: trip.created_at });
+    }
+    // Most urgent first; among equals the newest first.
+    return items.sort((a, b) => a.rank - b.rank || String(b.at).localeCompare(String(a.at)));
+  }
+
+  function createAttentionItem(item) {
+    const node = el('li', { className: 'attention-item' });
+    const body = el('div', { className: 'attention-body' },
+      el('p', { className: 'attention-title' }), el('p', { className: 'attention-message' }),
+      el('p', { className: 'attention-meta' }));
+    const actions = el('div', { className: 'attention-actions' });
+    if (state.role === 'caregiver') {
+      if (item.kind === 'alert') {
+        const acknowledge = el('button', { type: 'button', className: 'attend action-acknowledge', text: 'Acknowledge' });
+        acknowledge.addEventListener('click', () => acknowledgeAlert(acknowledge, Number(node.dataset.alertId)));
+        actions.append(acknowledge);
+      }
+      if (item.kind === 'alert' || item.kind === 'stopped') {
+        const release = el('button', { type: 'button', className: 'secondary action-release', text: 'Release' });
+        release.addEventListener('click', () => releaseChair(release, Number(node.dataset.chairId), $('attention-feedback')));
+        actions.append(release);
+      }
+    }
+    node.append(body, actions);
+    body.querySelector('.attention-message').addEventListener('click', () => node.classList.toggle('expanded'));
+    return node;
+  }
+
+  function updateAttentionItem(node, item) {
+    const title = node.querySelector('.attention-title');
+    const message = node.querySelector('.attention-message');
+    const meta = node.querySelector('.attention-meta');
+    node.dataset.kind = item.kind;
+    node.dataset.severity = item.severity;
+    let chair = null;
+    if (item.kind === 'alert') {
+      const { alert } = item;
+      node.dataset.alertId = String(alert.id);
+      node.dataset.state = alert.state;
+      chair = alert.chair_id !== null ? state.chairs.find((c) => c.id === alert.chair_id) || null : null;
+      title.textContent = `${severityWord(alert.severity)}: ${alert.title}`;
+      message.textContent = alert.message;
+      const when = [`raised ${fmtClock(alert.raised_at, { seconds: false })}`];
+      if (alert.escalated) when.push('nobody had acknowledged it in time');
+      if (alert.acknowledged_at) when.push(`acknowledged ${fmtClock(alert.acknowledged_at, { seconds: false })}`);
+      meta.textContent = when.join(' · ');
+      const acknowledge = node.querySelector('.action-acknowledge');
+      if (acknowledge) {
+        acknowledge.hidden = alert.state !== 'open';
+        acknowledge.setAttribute('aria-label', `Acknowledge: ${alert.title}`);
+      }
+    } else if (item.kind === 'stopped' || item.kind === 'offline') {
+      chair = item.chair;
+      node.dataset.state = item.kind;
+      title.textContent = item.kind === 'stopped' ? `${chair.name} is stopped` : `${chair.name} cannot be reached`;
+      message.textContent = item.kind === 'stopped'
+        ? `${chair.status_reason ? `${chair.status_reason}. ` : ''}Check on the rider, then release the chair.`
+        : chair.status_reason || 'The service has no contact with the chair.';
+      meta.textContent = `since ${fmtClock(chair.updated_at, { seconds: false })}`;
+    } else {
+      const { trip } = item;
+      node.dataset.state = 'waiting';
+      title.textContent = `${chairName(trip.chair_id)} is waiting`;
+      message.textContent = trip.waiting_for;
+      meta.textContent = `on the way to ${destinationName(trip)}`;
+    }
+    node.dataset.chairId = chair ? String(chair.id) : '';
+    const release = node.querySelector('.action-release');
+    if (release) {
+      release.hidden = !(chair && chair.status === 'stopped');
+      if (chair) release.setAttribute('aria-label', `Release ${chair.name}`);
+    }
+  }
+
+  function severityWord(severity) {
+    return { critical: 'Urgent', warning: 'Warning', info: 'Note' }[severity] || 'Note';
+  }
+
+  function renderAttention() {
+    const items = attentionItems();
+    syncList($('attention-list'), items, (item) => item.key, createAttentionItem, updateAttentionItem);
+    $('attention-empty').hidden = items.length > 0;
+    $('attention-count').textContent = items.length ? String(items.length) : '';
+    const open = items.filter((item) => item.kind !== 'alert' || item.alert.state === 'open');
+    const level = open.some((item) => item.severity === 'critical') ? 'critical'
+      : open.some((item) => item.severity === 'warning') ? 'warning' : '';
+    $('attention').dataset.level = level;
+  }
+
   // ----- rendering: the send form ------------------------------------------------------------------
 
   function renderSendForm() {
@@ -934,12 +1087,12 @@
     syncList($('recent-list'), recent, (t) => t.id, createTripItem, updateTripItem);
     renderAgenda();
     renderSendForm();
+    renderAttention();
   }
 
   // ----- actions -----------------------------------------------------------------------------------
 
-  async function act(button, path, body, describe) {
-    const feedback = $('action-feedback');
+  async function act(button, path, body, describe, feedback = $('action-feedback')) {
     button.disabled = true;
     try {
       const result = await api(path, { method: 'POST', body: body === null ? undefined : body });
@@ -951,8 +1104,36 @@
       if (failure instanceof ApiError && failure.status === 401) signOut('The service no longer accepts this key.');
     } finally {
       button.disabled = false;
+      state.alerts.fetchedAt = 0; // an action may raise or clear an alert: ask at once
       pollNow();
     }
+  }
+
+  async function acknowledgeAlert(button, alertId) {
+    const feedback = $('attention-feedback');
+    button.disabled = true;
+    try {
+      const answer = await api(`alerts/${alertId}/acknowledge`, { method: 'POST' });
+      // What the service answered, at once: the alert as it now stands.
+      state.alerts.items = state.alerts.items.map((alert) => (alert.id === answer.id ? answer : alert));
+      feedback.dataset.tone = 'ok';
+      feedback.textContent = answer.state === 'resolved'
+        ? `Acknowledged: ${answer.title} (it had already cleared).`
+        : `Acknowledged: ${answer.title}. It stays listed until its cause has cleared.`;
+      renderAttention();
+    } catch (failure) {
+      feedback.dataset.tone = 'error';
+      feedback.textContent = `Not acknowledged: ${failure.message}`;
+      if (failure instanceof ApiError && failure.status === 401) signOut('The service no longer accepts this key.');
+    } finally {
+      button.disabled = false;
+      state.alerts.fetchedAt = 0;
+      pollNow();
+    }
+  }
+
+  function releaseChair(button, chairId, feedback) {
+    return act(button, `chairs/${chairId}/release`, null, (c) => `${c.name} is released and ready.`, feedback);
   }
 
   async function sendChair(event) {
@@ -984,6 +1165,32 @@
   // ----- trip reports ------------------------------------------------------------------------------
 
   let reportUrl = null;
+  let reportFit = false; // false: the figure at its readable scale (it scrolls); true: fitted to the dialog
+
+  // A plain summary of the trip above the figure, in the dialog's own text (at least 16 px).
+  function reportSummary(trip) {
+    if (!trip) return '';
+    const parts = [`${chairName(trip.chair_id)} to ${destinationName(trip)}: ${tripStatusInfo(trip).label}`];
+    if (trip.started_at && trip.finished_at) {
+      parts.push(`took ${fmtDuration((new Date(trip.finished_at) - new Date(trip.started_at)) / 1000)}`);
+    }
+    if (trip.finished_at) parts.push(`ended ${fmtClock(trip.finished_at, { seconds: false })}`);
+    let text = `${parts.join(', ')}.`;
+    if (trip.reason) text += ` ${trip.reason}`;
+    return text;
+  }
+
+  function sizeReportImage() {
+    const image = $('report-image');
+    if (!image.naturalWidth) return;
+    const box = $('report-figure');
+    const readable = (MIN_TEXT_PX / (REPORT_SMALLEST_PT * (96 / 72))) * image.naturalWidth;
+    const fitted = Math.max(200, box.clientWidth - 2);
+    image.style.width = `${Math.round(reportFit ? fitted : Math.max(readable, fitted))}px`;
+    const zoom = $('report-zoom');
+    zoom.textContent = reportFit ? 'Readable size' : 'Fit to the screen';
+    zoom.setAttribute('aria-pressed', String(reportFit));
+  }
 
   async function openReport(tripId) {
     const dialog = $('report-dialog');
@@ -992,23 +1199,29 @@
     const download = $('report-download');
     if (reportUrl) URL.revokeObjectURL(reportUrl);
     reportUrl = null;
+    reportFit = false;
     image.hidden = true;
-    download.hidden = true;
+    $('report-tools').hidden = true;
     $('report-title').textContent = `Report of trip ${tripId}`;
-    status.textContent = 'Drawing the report (this can take a few seconds)…';
+    $('report-summary').textContent = reportSummary(state.trips.get(tripId));
+    status.dataset.tone = 'pending';
+    status.textContent = 'Drawing the report (this can take a few seconds)';
     if (!dialog.open) dialog.showModal();
     try {
       const response = await api(`trips/${tripId}/report.svg`, { accept: 'image/svg+xml' });
       if (!response.ok) throw new ApiError(response.status, `HTTP ${response.status}`);
       reportUrl = URL.createObjectURL(await response.blob());
+      image.onload = sizeReportImage;
       image.src = reportUrl;
-      image.alt = `Trip ${tripId}: path on the floor plan, Lyapunov function, wheel angular and linear velocities`;
+      image.alt = `Trip ${tripId}: its path on the floor plan, the Lyapunov function, and the wheels' speeds`;
       image.hidden = false;
       download.href = reportUrl;
       download.download = `trip-${tripId}-report.svg`;
-      download.hidden = false;
+      $('report-tools').hidden = false;
+      delete status.dataset.tone;
       status.textContent = '';
     } catch (failure) {
+      status.dataset.tone = 'error';
       status.textContent = failure instanceof ApiError && failure.status === 404
         ? 'No report for this trip (the service may not offer reports).'
         : `The report could not be drawn: ${failure.message}`;
@@ -1043,6 +1256,11 @@
       pollNow();
     });
     $('report-close').addEventListener('click', () => $('report-dialog').close());
+    $('report-zoom').addEventListener('click', () => {
+      reportFit = !reportFit;
+      sizeReportImage();
+    });
+    window.addEventListener('resize', sizeReportImage);
     document.addEventListener('visibilitychange', () => {
       if (!document.hidden && state.key) pollNow();
     });

@@ -1,17 +1,14 @@
-"""The dashboard page: its files over HTTP, and the page itself in headless Chromium against the real server.
+"""The dashboard page: its files over HTTP, and the page itself in headless Chromium against the real server
+(fixtures in tests/service/browser.py)."""
 
-The browser is Debian's /usr/bin/chromium driven by the Python playwright package (never `playwright
-install`). The server is uvicorn in a subprocess on a free 127.0.0.1 port; the browser may load nothing
-that is not served by it. Screenshots go to test-artifacts/ (gitignored).
-"""
+# The fixtures are imported from tests/service/browser.py, and a test naming one as its argument redefines it.
+# ruff: noqa: F811
 
 from __future__ import annotations
 
-import os
 import re
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -22,29 +19,22 @@ from service.app import create_app
 from service.dashboard import STATIC_DIR
 from service.settings import Settings
 
+from .browser import (  # noqa: F401 - fixtures
+    FINAL,
+    PHONE_PORTRAIT,
+    TABLET_PORTRAIT,
+    browser,
+    http,
+    open_page,
+    screenshot,
+    server,
+    sign_in,
+    wait_for_api,
+)
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer
-from .test_live_server import _env as live_env
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
-# A 6 m trip takes about 7 s of wall time, long enough to watch it run: 35 s of chair time at the paper's speeds,
-# about 10 s shaped (cruise 0.8 m/s; at 5x a shaped trip ended before the page drew its goal, CI 2026-12-21).
-TIME_SCALE = 1.5 if Settings().speed_shaping else 5.0
-TABLET_PORTRAIT = {"width": 820, "height": 1180}
-PHONE_PORTRAIT = {"width": 390, "height": 844}
-WAIT_MS = 30_000
-FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
-CAREGIVER_BUTTONS = ("Send", "Cancel trip", "Emergency stop", "Release")
+CAREGIVER_BUTTONS = ("Send", "Cancel trip", "Emergency stop", "Release", "Acknowledge")
 
 
 # ----- the page's files over HTTP (no browser) ------------------------------------------------------
@@ -94,38 +84,6 @@ def test_whoami_says_the_role(page_client: TestClient) -> None:
 # ----- the page in headless Chromium against the real server ----------------------------------------
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    if not CHROMIUM.exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} is missing: .ci/run installs Debian's chromium package")
-        pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)")
-    from playwright.sync_api import expect, sync_playwright
-
-    expect.set_options(timeout=WAIT_MS)
-    with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, timeout=60_000)
-        try:
-            yield browser
-        finally:
-            browser.close()
-
-
-@pytest.fixture
-def server(tmp_path: Path) -> Iterator[LiveServer]:
-    live = LiveServer(tmp_path / "live.db", live_env(TIME_SCALE), tmp_path / "server.log")
-    try:
-        yield live.start()
-    finally:
-        live.kill()
-
-
-@pytest.fixture
-def http(server: LiveServer) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=server.url, timeout=10.0) as client:
-        yield client
-
-
 @pytest.fixture
 def floor(http: httpx.Client) -> dict[str, Any]:
     """The corridor plan with chair-1 at the Lounge and chair-2 beside it."""
@@ -141,70 +99,6 @@ def floor(http: httpx.Client) -> dict[str, Any]:
         assert chair.status_code == 201, chair.text
         chairs.append(chair.json())
     return {"plan": plan.json(), "chairs": chairs}
-
-
-class PageWatch:
-    """Everything the page does on the network, and its script errors."""
-
-    def __init__(self, server_url: str) -> None:
-        self.server_url = server_url
-        self.blocked: list[str] = []
-        self.requests: list[tuple[float, str]] = []
-        self.errors: list[str] = []
-
-    def route(self, route: Any) -> None:
-        url = route.request.url
-        if url.startswith(self.server_url + "/") or url.startswith("data:") or url.startswith("blob:"):
-            self.requests.append((time.monotonic(), url))
-            route.continue_()
-        else:  # the page must talk to its own server only
-            self.blocked.append(url)
-            route.abort()
-
-
-@pytest.fixture
-def open_page(browser: Any, server: LiveServer) -> Iterator[Any]:
-    contexts = []
-    watches: list[PageWatch] = []
-
-    def open_(viewport: dict[str, int] = TABLET_PORTRAIT) -> tuple[Any, PageWatch]:
-        context = browser.new_context(viewport=viewport, device_scale_factor=1, has_touch=True)
-        context.set_default_timeout(WAIT_MS)
-        watch = PageWatch(server.url)
-        context.route("**/*", watch.route)
-        page = context.new_page()
-        page.on("pageerror", lambda error: watch.errors.append(str(error)))
-        contexts.append(context)
-        watches.append(watch)
-        page.goto(server.url + "/")
-        return page, watch
-
-    yield open_
-    for context in contexts:
-        context.close()
-    for watch in watches:
-        assert watch.blocked == [], f"the page tried to reach other hosts: {watch.blocked}"
-        assert watch.errors == [], f"script errors on the page: {watch.errors}"
-
-
-def sign_in(page: Any, key: str) -> None:
-    page.get_by_label("API key").fill(key)
-    page.get_by_role("button", name="Sign in").click()
-
-
-def wait_for_api(http: httpx.Client, trip_id: int, statuses: set[str], timeout_s: float = 30.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        trip = http.get(f"/trips/{trip_id}", headers=VIEWER).json()
-        if trip["status"] in statuses:
-            return trip
-        assert time.monotonic() < deadline, f"trip still {trip['status']}: {trip}"
-        time.sleep(0.1)
-
-
-def screenshot(page: Any, name: str) -> None:
-    ARTIFACTS.mkdir(exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / name), full_page=True)
 
 
 def test_viewer_watches_a_trip_run_and_succeed(
@@ -239,7 +133,7 @@ def test_viewer_watches_a_trip_run_and_succeed(
         expect(page.get_by_role("button", name=name)).to_have_count(0)
     # The service has an agenda: the upcoming block shows it (nothing planned on this test floor).
     expect(page.locator("#upcoming-block")).to_be_visible()
-    expect(page.locator("#upcoming-block")).to_contain_text("Nothing else planned today")
+    expect(page.locator("#upcoming-block")).to_contain_text("Nothing planned today")
 
     # Polled at least once a second.
     since = time.monotonic()
