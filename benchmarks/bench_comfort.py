@@ -1,8 +1,10 @@
 """The ride (issue 13): every ordered pair of care-home destinations, routed, 20 Hz, the default chair with
 speed shaping, against the same trips without it and against the lower bound
-path length / cruise speed + the time to accelerate and brake at the limits.
+path length / cruise speed + the time to accelerate and brake at the limits. Then bridged chairs: the real
+service drives care-home trips over chair-sim on loopback, each beside the same trip on a simulated chair,
+and the ride is measured per control period from what each chair did (chair-sim's integrated state).
 
-    .venv/bin/python benchmarks/bench_comfort.py [--quick]
+    .venv/bin/python benchmarks/bench_comfort.py [--quick] [--bridged N]
 
 Writes the "comfort" section of BENCHMARKS.md.
 """
@@ -11,11 +13,18 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import math
+import os
+import signal
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
 
 from _report import CpuWatch, ensure_repo_on_path, machine_markdown, table, write_section
 
@@ -29,8 +38,26 @@ from planner import ComfortLimits, Router, SimulationResult, Status, kernels, ro
 from planner.following import ROUTE_CLEARANCE_OVER_SLOW, polyline, route_zones  # noqa: E402
 from planner.shaping import next_speed  # noqa: E402
 from planner.simulation import _Inflated  # noqa: E402
+from service.chair_sim import ride  # noqa: E402
 
 DT = 0.05
+KEY = "bench-comfort-caregiver-key-0"
+# The README's walkthrough: the chair in the park (its centre point; chair-sim's base_link η behind it).
+PARK = (25.0, 0.8, -math.pi / 2)
+# chair-sim's faults for the trips over a slow, jittery link (tests/service/test_bridge_live.py's).
+LATENCY_FLAGS = ("--latency-ms", "100", "--jitter-ms", "30")
+LATENCY_TRIPS = 2
+# The bridged rides before the profile stepped by the control period alone (it stepped by the period plus the
+# link's round trip): this script's bridged part at cfa8024, 2026-12-24, the same trips.
+BEFORE = (
+    "Before (the same trips at cfa8024, 2026-12-24, when the profile stepped by the period plus the link's "
+    "measured round trip — the link timeout, 0.5 s, until three round trips were measured, then about 44 ms on "
+    "loopback): over the clean link the bridged chairs' largest acceleration was 5.27 m/s², deceleration "
+    "1.01 m/s², yaw acceleration up to the final approach 11.4 rad/s² (0 → 0.24 m/s and 0 → 0.55 rad/s in one "
+    "tick at the start of every trip, then 0.94 m/s² wherever they sped up), and 300 of 5,558 commands stepped "
+    "more than a period's change; worked out from the poses, 536 m/s², 1,226 ticks above 0.55 m/s². Over "
+    "100 ± 30 ms: 5.42 m/s², 1.2 m/s², 14.9 rad/s², 92 of 2,855 commands."
+)
 
 
 def lower_bound(length: float, limits: ComfortLimits) -> float:
@@ -76,10 +103,210 @@ def slow_share(points: np.ndarray, limits: ComfortLimits, inflated: _Inflated) -
     return float(np.mean(gaps < limits.slow_clearance))
 
 
+def _serve(work: Path) -> tuple[subprocess.Popen[bytes], Any]:
+    """The real service on a free loopback port (SQLite in `work`), and a client for it once it answers."""
+    import httpx
+    from bench_bridge import free_port
+
+    port = free_port()
+    env = {**os.environ, "WHEELCHAIR_NAV_DATABASE_URL": f"sqlite:///{work / 'comfort.db'}",
+           "WHEELCHAIR_NAV_API_KEYS": f"caregiver:{KEY}", "WHEELCHAIR_NAV_ACCESS_LOG": "false",
+           "WHEELCHAIR_NAV_BRIDGE_HOSTS": "127.0.0.1"}
+    server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(port)],
+                              cwd=Path(__file__).resolve().parent.parent, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0, headers={"Authorization": f"Bearer {KEY}"})
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline:
+        try:
+            if http.get("/healthz").status_code == 200:
+                return server, http
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    server.kill()
+    raise RuntimeError("the service did not start")
+
+
+def _before_approach(events: list[dict[str, Any]], eta: float, reach: float) -> list[dict[str, Any]]:
+    """chair-sim's motion records up to where the chair's centre point first came within `reach` of where it
+    stopped (the final approach, where a heading re-aims the target)."""
+    motion = [row for row in events if row["event"] == "motion"]
+    if not motion:
+        return motion
+    last = motion[-1]
+    end = (last["x"] + eta * math.cos(last["theta"]), last["y"] + eta * math.sin(last["theta"]))
+    for k, row in enumerate(motion):
+        if math.hypot(row["x"] + eta * math.cos(row["theta"]) - end[0],
+                      row["y"] + eta * math.sin(row["theta"]) - end[1]) <= reach:
+            return motion[:k]
+    return motion
+
+
+def _speed(chair: Any, v_right: float, v_left: float) -> float:
+    """The centre point's speed for these wheel speeds, m/s (eq. 6)."""
+    v = 0.5 * chair.wheel_radius * (v_right + v_left)
+    return math.hypot(v, chair.eta * chair.wheel_radius * (v_right - v_left) / chair.wheelbase)
+
+
+def _simulated_motion(samples: list[dict[str, Any]], chair: Any) -> list[dict[str, Any]]:
+    """A simulated chair's motion as chair-sim's records, from its telemetry: each tick's command held for one
+    period from the tick (service.drivers.sim holds it for its hold time), then standing until the next."""
+    rows = []
+    for here, after in itertools.pairwise(samples):
+        gap = after["t"] - here["t"]
+        v = 0.5 * chair.wheel_radius * (here["v_right"] + here["v_left"])
+        omega = chair.wheel_radius * (here["v_right"] - here["v_left"]) / chair.wheelbase
+        # Positions of base_link, as chair-sim logs them (the telemetry's are the centre point's, η ahead).
+        pose = {"x": after["x"] - chair.eta * math.cos(after["theta"]),
+                "y": after["y"] - chair.eta * math.sin(after["theta"]), "theta": after["theta"]}
+        rows.append({"event": "motion", "span": min(gap, DT), "v": v, "omega": omega, **pose})
+        if gap > DT:
+            rows.append({"event": "motion", "span": gap - DT, "v": 0.0, "omega": 0.0, **pose})
+    return rows
+
+
+def _from_poses(samples: list[dict[str, Any]]) -> tuple[float, int]:
+    """Peak acceleration worked out tick by tick from the telemetry's poses (m/s²) and the ticks above
+    0.55 m/s²: how the issue measured it, pose age and all."""
+    speeds, times = [], []
+    for a, b in itertools.pairwise(samples):
+        if b["t"] > a["t"]:
+            speeds.append(math.hypot(b["x"] - a["x"], b["y"] - a["y"]) / (b["t"] - a["t"]))
+            times.append(b["t"])
+    accels = [(v1 - v0) / (t1 - t0) for v0, v1, t0, t1 in zip(speeds, speeds[1:], times, times[1:], strict=False)
+              if t1 > t0]
+    return (max(accels, default=0.0), sum(a > 0.55 for a in accels))
+
+
+def _late_ticks(samples: list[dict[str, Any]]) -> int:
+    """Ticks that came more than a millisecond over a period after the one before (telemetry times)."""
+    return sum(b["t"] - a["t"] > DT + 0.001 for a, b in itertools.pairwise(samples))
+
+
+def bridged_rides(count: int, latency_trips: int) -> list[dict[str, Any]]:
+    """`count` clean-link trips (the README's first) and `latency_trips` over 100 ± 30 ms, each over chair-sim
+    beside the same trip on a simulated chair; two of each at a time (the machine has 2 cores)."""
+    from bench_bridge import Sim, trip_pairs
+
+    plan = load_plan("care_home")
+    chair = plan_chair(plan)
+    assert chair is not None
+    cases: list[tuple[tuple[float, float, float], str, tuple[str, ...]]] = [(PARK, "lounge", ())]
+    pairs = trip_pairs(count + latency_trips)
+    cases += [(start, goal, ()) for start, goal in pairs[:count - 1]]
+    cases += [(start, goal, LATENCY_FLAGS) for start, goal in pairs[count - 1:count - 1 + latency_trips]]
+    approach = 2.0 * chair.eta + chair.protective_radius  # where a heading re-aims the target (Fleet._aim_turn)
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as scratch:
+        work = Path(scratch)
+        server, http = _serve(work)
+        try:
+            for first in range(0, len(cases), 2):
+                batch = []
+                for k, (start, goal, flags) in enumerate(cases[first:first + 2], start=first):
+                    sim = Sim(work / f"trip-{k}.jsonl", start, "--log-motion", *flags)
+                    trips = {}
+                    for kind in ("bridged", "simulated"):
+                        floor = http.post("/floorplans", json={**plan.to_dict(), "name": f"care home {k} {kind}"})
+                        body: dict[str, Any] = {"name": f"{kind}-{k}", "floorplan_id": floor.json()["id"],
+                                                "pose": dict(zip(("x", "y", "theta"), start, strict=True))}
+                        if kind == "bridged":
+                            body |= {"driver": "rosbridge", "bridge": {"url": sim.url}}
+                        created = http.post("/chairs", json=body).json()
+                        trips[kind] = http.post("/navigate", json={"chair_id": created["id"],
+                                                                   "destination": goal}).json()["trip_id"]
+                    batch.append((k, start, goal, flags, sim, trips))
+                deadline = time.monotonic() + 400
+                while time.monotonic() < deadline:
+                    states = [http.get(f"/trips/{t}").json()["status"] for *_, trips in batch for t in trips.values()]
+                    if all(s in ("succeeded", "failed", "cancelled", "interrupted") for s in states):
+                        break
+                    time.sleep(1.0)
+                for k, start, goal, flags, sim, trips in batch:
+                    sim.kill()
+                    events = sim.events()
+                    row: dict[str, Any] = {"trip": k, "start": start, "goal": goal, "latency": bool(flags)}
+                    for kind, trip_id in trips.items():
+                        trip = http.get(f"/trips/{trip_id}").json()
+                        samples = http.get(f"/trips/{trip_id}/telemetry").json()["samples"]
+                        motion = events if kind == "bridged" else _simulated_motion(samples, chair)
+                        row[kind] = {"status": trip["status"], "reason": trip["reason"],
+                                     "ride": ride(motion, chair.eta, DT),
+                                     "before_approach": ride(_before_approach(motion, chair.eta, approach),
+                                                             chair.eta, DT),
+                                     "poses": _from_poses(samples), "late": _late_ticks(samples),
+                                     "ticks": len(samples)}
+                    commands = [_speed(chair, e["v_right"], e["v_left"]) for e in events if e["event"] == "command"]
+                    limits = chair.comfort
+                    assert limits is not None
+                    row["steps_over"] = sum(
+                        (b - a) / DT > limits.max_accel * 1.01 or (a - b) / DT > limits.max_decel * 1.01
+                        for a, b in zip([0.0, *commands], commands, strict=False))
+                    row["commands"] = len(commands)
+                    rows.append(row)
+        finally:
+            server.send_signal(signal.SIGKILL)
+            server.wait()
+            http.close()
+    return rows
+
+
+def bridged_markdown(rows: list[dict[str, Any]], limits: ComfortLimits) -> list[str]:
+    """The bridged section's table and notes."""
+    def peak(kind: str, field: str, latency: bool, part: str = "ride") -> str:
+        values = [getattr(r[kind][part], field) for r in rows if r["latency"] is latency]
+        return f"{max(values):.3g}" if values else "–"
+
+    lines = []
+    for latency, what in ((False, "loopback, chair-sim's default flags (the README's)"),
+                          (True, "100 ± 30 ms each way (chair-sim --latency-ms 100 --jitter-ms 30)")):
+        chosen = [r for r in rows if r["latency"] is latency]
+        if not chosen:
+            continue
+        arrived = {kind: sum(r[kind]["status"] == "succeeded" for r in chosen) for kind in ("bridged", "simulated")}
+        table_rows = [
+            ["trips arrived", f"{arrived['bridged']} / {len(chosen)}", f"{arrived['simulated']} / {len(chosen)}", ""],
+            ["largest acceleration (m/s²)", peak("bridged", "max_accel", latency),
+             peak("simulated", "max_accel", latency), f"{limits.max_accel:g}"],
+            ["largest deceleration (m/s²)", peak("bridged", "max_decel", latency),
+             peak("simulated", "max_decel", latency), f"{limits.max_decel:g}"],
+            ["largest speed (m/s)", peak("bridged", "max_speed", latency), peak("simulated", "max_speed", latency),
+             f"{limits.cruise_speed:g}"],
+            ["largest yaw rate (rad/s)", peak("bridged", "max_yaw_rate", latency),
+             peak("simulated", "max_yaw_rate", latency), f"{limits.max_yaw_rate:g}"],
+            ["largest yaw acceleration up to the final approach (rad/s²)",
+             peak("bridged", "max_yaw_accel", latency, "before_approach"),
+             peak("simulated", "max_yaw_accel", latency, "before_approach"), f"{limits.max_yaw_accel:g}"],
+            ["largest yaw acceleration, the final approach in (rad/s²)", peak("bridged", "max_yaw_accel", latency),
+             peak("simulated", "max_yaw_accel", latency), f"{limits.max_yaw_accel:g}"],
+            ["ticks more than 1 ms over a period after the one before (of all)",
+             f"{sum(r['bridged']['late'] for r in chosen)} of {sum(r['bridged']['ticks'] for r in chosen)}",
+             f"{sum(r['simulated']['late'] for r in chosen)} of {sum(r['simulated']['ticks'] for r in chosen)}", ""],
+            ["commands whose speed step exceeds one period's change (of all sent)",
+             f"{sum(r['steps_over'] for r in chosen)} of {sum(r['commands'] for r in chosen)}", "", "0"],
+            ["tick by tick from the telemetry's poses: peak acceleration (m/s²)",
+             f"{max(r['bridged']['poses'][0] for r in chosen):.3g}",
+             f"{max(r['simulated']['poses'][0] for r in chosen):.3g}", ""],
+            ["… ticks above 0.55 m/s² (all trips)", str(sum(r["bridged"]["poses"][1] for r in chosen)),
+             str(sum(r["simulated"]["poses"][1] for r in chosen)), ""],
+        ]
+        lines += [f"{what}:", "", table(["", "bridged (chair-sim)", "simulated (same trips, same service)", "limit"],
+                                        table_rows), ""]
+    failed = [f"- trip {r['trip']} {kind} ({r['start'][:2]} → {r['goal']}): {r[kind]['status']}: {r[kind]['reason']}"
+              for r in rows for kind in ("bridged", "simulated") if r[kind]["status"] != "succeeded"]
+    if failed:
+        lines += ["Trips that did not arrive:", "", *failed, ""]
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="the first 40 pairs only")
+    parser.add_argument("--quick", action="store_true", help="the first 40 pairs only, 2 bridged trips")
+    parser.add_argument("--bridged", type=int, help="bridged trips over a clean link (default 6; 0: none), and two "
+                        "over a slow one")
     args = parser.parse_args(argv)
+    bridged_count = args.bridged if args.bridged is not None else (2 if args.quick else 6)
     began = time.perf_counter()
     watch = CpuWatch()
     plan = load_plan("care_home")
@@ -189,6 +416,9 @@ def main(argv: list[str] | None = None) -> int:
          "n/a" if short_entrance is None else f"{short_entrance.time_s:.1f}"],
     ]
     elapsed = time.perf_counter() - began
+    bridged_began = time.perf_counter()
+    bridged = bridged_rides(bridged_count, LATENCY_TRIPS) if bridged_count > 0 else []
+    bridged_s = time.perf_counter() - bridged_began
     rows = [
         ["trips (ordered pairs of destinations)", str(len(results)), ""],
         ["arrived with shaping / without", f"{len(arrived)} / {arrived_before}", "all of today's"],
@@ -259,6 +489,44 @@ def main(argv: list[str] | None = None) -> int:
         *(["Trips that did not arrive:", "", *[f"- {line}" for line in failures], ""] if failures else []),
         *(["Trips that broke a limit somewhere (most overridden ticks first):", "",
            *[f"- {a} → {b}: {ticks} ticks overridden" for ticks, (a, b) in unkept], ""] if unkept else []),
+        *([
+            "### Bridged chairs over chair-sim, against simulated ones",
+            "",
+            f"The real service (20 Hz, time scale 1) drives {sum(not r['latency'] for r in bridged)} care-home trips "
+            "over chair-sim on loopback — the first the README's walkthrough, chair park → lounge — and "
+            f"{sum(r['latency'] for r in bridged)} over a slow link, each beside the same trip on a simulated chair "
+            f"on the same service, two of each at a time; {bridged_s:.0f} s. Goal (issue 31): a bridged chair keeps "
+            "its limits as a simulated one does.",
+            "",
+            "Measured per control period (50 ms) from what each chair did: chair-sim's integrated state "
+            "(`--log-motion`, `service.chair_sim.ride`: the centre point's mean speed over each period, its change "
+            "from one period to the next, every window start 1 ms apart), and for a simulated chair its commands as "
+            "it holds them (each for one period from its tick). Not from the telemetry's poses: the last two rows "
+            "of each table are speeds worked out tick by tick from them (how the issue measured), which mix in how "
+            "old each pose was when read (50 Hz odometry throttled to one a tick) — not the chair's motion.",
+            "",
+            *bridged_markdown(bridged, limits),
+            BEFORE,
+            "",
+            "Reading the tables. (1) A bridged chair's commands keep its limits on a clean link (the commands "
+            "row); what it does over a period can still exceed them by a few per cent where a command reaches "
+            "chair-sim a few ms early after one a few ms late (both processes' schedulers on a shared machine). "
+            "The floor does not bring a tick sooner after a late one when it drives a bridged base "
+            "(`floor.next_tick_at`): its ticks slip instead, hence its many ticks just over a period. (2) A "
+            "simulated chair holds each command for exactly one period (`service.drivers.sim`: never further than "
+            "the arc the checks passed) and stands when it runs out, so a tick more than a period after the one "
+            "before stops it for the difference: the dips in its column, on a machine whose other processes used "
+            "a share of the cores (above); its commands keep the limits (the 156 trips above). (3) The yaw "
+            "acceleration with the final approach in: a trip to a spot with a heading re-aims its last target near "
+            "the goal (`Fleet._aim_turn`, to where the turn to the heading ends), which bends the way faster than "
+            "the limit on every chair, simulated ones too; not fixed here. (4) Over the slow link the commands "
+            "reach the chair 70–130 ms after they leave, in order: one held back behind the one before lands with "
+            "the next, and the chair takes two periods' steps at once. No service can smooth what the network does "
+            "to its commands' timing: the base's own acceleration limit keeps that ride smooth (README, \"What "
+            "stays on the chair\"). Its few commands over a period's change came on the final approach (the "
+            "planner, fed poses 0.1 s old, reproduces them there: the re-aimed bend's yaw-rate cap cuts the speed).",
+            "",
+        ] if bridged else []),
     ])
     write_section("comfort", markdown)
     print(markdown)
