@@ -3,9 +3,9 @@ keeps its comfort limits as a chair driven directly does.
 
 The round trip widens the safety check: each command's arc is checked, and its capsule committed, over the
 period plus the round trip. The comfort profile must still step by the period alone — the time from one
-command to the next, over which the chair really changes speed. Stepped by period + round trip, a bridged
-chair on chair-sim sped up at 4.7 m/s² (0 → 0.24 m/s in one tick) and turned up to 11 rad/s², limits 0.5 and
-1.0, while a simulated chair on the same floor kept them.
+command to the next, over which the chair really changes speed. Stepped by period + round trip, the chair
+speeds up (period + round trip) / period times as hard as its limit: 0.94 m/s² at the 44 ms round trip of
+chair-sim on loopback, 5.3 m/s² at the 0.5 s assumed before any round trip is measured (limit 0.5).
 
 The chair here is what chair-sim is on a clean link: each command applied as it is given and held for one
 period along its exact arc, the pose read back at the next tick.

@@ -4,9 +4,10 @@ measured from chair-sim's own integrated state (``--log-motion``), per control p
 What the chair does is what counts, not what its odometry seems to say: speeds worked out tick by tick from
 the trip's telemetry (poses of varying age, 50 Hz odometry throttled to one a tick) read 14 m/s² on a trip
 whose chair never went past 0.53 m/s². chair-sim's state is exact, so the figures here are the chair's own.
-While the speed profile stepped by the period plus the link's round trip, the README's chair in the park,
-sent to the lounge, went 0 → 0.24 m/s in one tick (4.7 m/s², limit 0.5) and turned at up to 11 rad/s²
-(limit 1.0), on the same service that kept its simulated chairs within their limits.
+A speed profile stepped by the period plus the link's round trip (the safety check's horizon) instead of the
+period alone drives the README's chair from the park to the lounge at 4.7 m/s² (0 → 0.24 m/s in one tick,
+limit 0.5) and turns it at 11 rad/s² (limit 1.0), while simulated chairs, whose round trip is nil, keep their
+limits; this test fails on it.
 """
 
 from __future__ import annotations
