@@ -15,6 +15,7 @@
   const PLAN_REFRESH_MS = 15000;
   const AGENDA_REFRESH_MS = 30000;
   const AGENDA_RETRY_MS = 300000; // re-ask a service without an agenda every five minutes
+  const AGENDA_LIMIT = 200; // occurrences of the day shown at most
   const ALERTS_REFRESH_MS = 3000; // open alerts: a few seconds late at most, and at once after an action
   const ALERTS_RETRY_MS = 300000; // a service without alerts is asked again every five minutes
   const ALERTS_PAGE = 50;
@@ -67,7 +68,8 @@
     trips: new Map(), // id -> trip (the latest page plus the chairs' current trips)
     paths: new Map(), // trip id -> {points: [[x, y]], fetchedAt, final}
     spots: [], // GET /floorplans/{id}/spots: every parking spot and whether it is free
-    agenda: { available: null, items: [], fetchedAt: 0 },
+    agenda: { available: null, items: [], fetchedAt: 0, date: null },
+    timezone: null, // the home's IANA zone, as the service says
     alerts: { available: null, items: [], fetchedAt: 0 }, // GET /alerts?state=unresolved: open and acknowledged
   };
 
@@ -177,16 +179,56 @@
     return `${Math.floor(m / 60)} h ${m % 60} min`;
   }
 
+  // ----- the home's clock: every time on the page is the care home's (WHEELCHAIR_NAV_TIMEZONE) ----------
+
+  // The zone comes from the service (GET /agenda names it with the home's today); until it has answered,
+  // and if it never does, the device's own zone is used and the header says so.
+  const clockFormats = new Map();
+
+  function clockFormat(seconds) {
+    const key = `${state.timezone || ''}|${seconds}`;
+    let format = clockFormats.get(key);
+    if (!format) {
+      const options = { hour: '2-digit', minute: '2-digit', hourCycle: 'h23' };
+      if (seconds) options.second = '2-digit';
+      if (state.timezone) options.timeZone = state.timezone;
+      format = new Intl.DateTimeFormat('en-GB', options);
+      clockFormats.set(key, format);
+    }
+    return format;
+  }
+
   function fmtClock(value, { seconds = true } = {}) {
     const date = value instanceof Date ? value : new Date(value);
     if (Number.isNaN(date.getTime())) return '';
-    const parts = seconds ? { hour: '2-digit', minute: '2-digit', second: '2-digit' } : { hour: '2-digit', minute: '2-digit' };
-    return date.toLocaleTimeString([], parts);
+    return clockFormat(seconds).format(date);
   }
 
-  function localDate(date = new Date()) {
-    const pad = (n) => String(n).padStart(2, '0');
-    return `${date.getFullYear()}-${pad(date.getMonth() + 1)}-${pad(date.getDate())}`;
+  // A day the service named ("2026-12-24", the home's date) in words: "Thursday 24 December".
+  function fmtDay(isoDate) {
+    const [year, month, day] = String(isoDate).split('-').map(Number);
+    if (!year || !month || !day) return String(isoDate);
+    return new Intl.DateTimeFormat('en-GB', { weekday: 'long', day: 'numeric', month: 'long', timeZone: 'UTC' })
+      .format(new Date(Date.UTC(year, month - 1, day)));
+  }
+
+  function setTimezone(name) {
+    if (!name || name === state.timezone) return;
+    try {
+      new Intl.DateTimeFormat('en-GB', { timeZone: name }); // this browser knows the zone
+    } catch (error) {
+      return;
+    }
+    state.timezone = name;
+    renderClock();
+  }
+
+  function renderClock() {
+    $('home-clock').hidden = false;
+    $('clock-time').textContent = fmtClock(new Date(), { seconds: false });
+    const zone = state.timezone ? `${state.timezone.replace(/_/g, ' ')} time` : "this device's time";
+    if ($('clock-zone').textContent !== zone) $('clock-zone').textContent = zone;
+    $('home-clock').setAttribute('aria-label', `Time at the home: ${$('clock-time').textContent}, ${zone}`);
   }
 
   function unitName() {
@@ -217,7 +259,9 @@
     await learnRole();
     sessionStorage.setItem(KEY_STORAGE, key);
     state.generation += 1;
+    await refreshAgenda().catch(() => {}); // the home's zone and today before anything is drawn
     showDashboard();
+    renderClock();
     pollNow();
     return true;
   }
@@ -248,7 +292,7 @@
     state.trips.clear();
     state.paths.clear();
     state.spots = [];
-    state.agenda = { available: null, items: [], fetchedAt: 0 };
+    state.agenda = { available: null, items: [], fetchedAt: 0, date: null };
     state.alerts = { available: null, items: [], fetchedAt: 0 };
     state.bounds = null;
     state.again = false;
@@ -319,6 +363,7 @@
       await refresh(generation);
       if (generation !== state.generation) return;
       render();
+      renderClock();
       state.lastUpdate = new Date();
       setConnection('✓ live', 'ok', state.lastUpdate);
     } catch (failure) {
@@ -457,10 +502,12 @@
   async function refreshAgenda() {
     state.agenda.fetchedAt = Date.now();
     try {
-      const data = await api(`agenda?date=${localDate()}`);
-      const items = Array.isArray(data) ? data : (data && (data.items || data.entries || data.trips)) || [];
+      // No date: the service answers with the home's today, and names the home's time zone.
+      const data = await api(`agenda?limit=${AGENDA_LIMIT}`);
+      setTimezone(data && data.timezone);
       state.agenda.available = true;
-      state.agenda.items = items;
+      state.agenda.date = (data && data.date) || null;
+      state.agenda.items = (data && Array.isArray(data.items)) ? data.items : [];
     } catch (failure) {
       if (failure instanceof ApiError && failure.status === 401) throw failure;
       // 404 (no agenda yet) or any other answer: hide the panel.
@@ -885,36 +932,61 @@
     item.querySelector('.action-report').hidden = trip.status === 'queued';
   }
 
-  function agendaField(item, ...names) {
-    for (const name of names) if (item && item[name] !== undefined && item[name] !== null) return item[name];
-    return null;
+  // What became of an occurrence, or what is planned, in a few words.
+  function occurrenceOutcome(item) {
+    const trip = item.trip_id !== null ? state.trips.get(item.trip_id) : null;
+    const tripStatus = (trip && trip.status) || item.trip_status;
+    switch (item.outcome) {
+      case 'planned':
+        return {
+          tone: 'plan', icon: '◷',
+          text: item.mode === 'arrive_by' ? `to arrive ${fmtClock(item.scheduled_at, { seconds: false })}; sets off about ${fmtClock(item.expected_departure, { seconds: false })}` : 'planned',
+        };
+      case 'pending':
+        return { tone: 'busy', icon: '◔', text: 'due now' };
+      case 'waiting':
+        return { tone: 'warn', icon: '◔', text: `waiting: ${item.detail || item.reason || 'the chair is not free yet'}` };
+      case 'skipped':
+        return { tone: 'warn', icon: '⊘', text: `skipped${item.detail ? `: ${item.detail}` : ''}` };
+      case 'missed':
+        return { tone: 'stop', icon: '✗', text: `missed: ${item.detail || item.reason || 'no trip was made'}` };
+      case 'trip': {
+        const info = TRIP_STATUS[tripStatus] || { icon: '?', label: tripStatus || 'trip', tone: 'busy' };
+        const reason = (trip && trip.reason) || item.trip_reason;
+        const finished = (trip && trip.finished_at) || item.trip_finished_at;
+        let text = info.label;
+        if (finished) text += ` ${fmtClock(finished, { seconds: false })}`;
+        if (reason && tripStatus !== 'succeeded') text += `: ${reason}`;
+        return { tone: info.tone, icon: info.icon, text };
+      }
+      default:
+        return { tone: 'plan', icon: '◷', text: item.outcome || '' };
+    }
   }
 
   function renderAgenda() {
     const block = $('upcoming-block');
     block.hidden = !state.agenda.available;
     if (!state.agenda.available) return;
-    const now = Date.now();
-    const items = state.agenda.items
-      .map((item) => ({ item, at: agendaField(item, 'at', 'time', 'scheduled_at', 'scheduled_for', 'start', 'when') }))
-      .filter(({ at }) => !at || Number.isNaN(new Date(at).getTime()) || new Date(at).getTime() >= now - 60000);
+    $('upcoming-title').textContent = state.agenda.date ? `Today, ${fmtDay(state.agenda.date)}` : 'Today';
+    const onPlan = new Set(chairsOnPlan().map((c) => c.id));
+    const items = state.agenda.items.filter((item) => !onPlan.size || onPlan.has(item.chair_id));
     $('upcoming-empty').hidden = items.length > 0;
-    const list = $('upcoming-list');
-    list.replaceChildren(
-      ...items.slice(0, 20).map(({ item, at }) => {
-        const destination = agendaField(item, 'destination', 'destination_name');
-        const where = destination && typeof destination === 'object' ? destination.name : destination;
-        const chairId = agendaField(item, 'chair_id');
-        const chair = agendaField(item, 'chair_name') || (chairId !== null ? chairName(chairId) : null);
-        const routine = agendaField(item, 'routine_name', 'name', 'title');
-        const time = at ? (Number.isNaN(new Date(at).getTime()) ? String(at) : fmtClock(at, { seconds: false })) : '';
+    syncList($('upcoming-list'), items, (item) => `${item.routine_id}@${item.scheduled_at}#${item.occurrence_id ?? ''}`,
+      () => el('li', { className: 'trip-item agenda-item' }, el('div', { className: 'trip-body' })),
+      (node, item) => {
+        const outcome = occurrenceOutcome(item);
+        node.dataset.outcome = item.outcome;
+        node.dataset.routineId = String(item.routine_id);
+        node.dataset.tripId = item.trip_id !== null ? String(item.trip_id) : '';
         const line = el('p', { className: 'trip-line' });
-        line.append(el('span', { className: 'pill tone-plan' }, el('span', { 'aria-hidden': 'true', text: '◷' }), ` ${time || 'today'}`));
-        const words = [chair && where ? `${chair} → ${where}` : chair || where, routine ? `(${routine})` : null];
-        line.append(` ${words.filter(Boolean).join(' ')}`);
-        return el('li', { className: 'trip-item' }, el('div', { className: 'trip-body' }, line));
-      }),
-    );
+        line.append(el('span', { className: 'pill tone-plan agenda-time' }, el('span', { 'aria-hidden': 'true', text: '◷' }),
+          ` ${fmtClock(item.scheduled_at, { seconds: false })}`));
+        line.append(` ${item.routine_name}: ${chairName(item.chair_id)} → ${item.destination}${item.manual ? ' (run by hand)' : ''}`);
+        const result = el('p', { className: 'trip-meta agenda-outcome' });
+        result.append(el('span', { className: `pill tone-${outcome.tone}` }, el('span', { 'aria-hidden': 'true', text: outcome.icon }), ` ${outcome.text}`));
+        node.querySelector('.trip-body').replaceChildren(line, result);
+      });
   }
 
   // ----- rendering: what needs a person ------------------------------------------------------------
@@ -1264,6 +1336,9 @@
     document.addEventListener('visibilitychange', () => {
       if (!document.hidden && state.key) pollNow();
     });
+    setInterval(() => {
+      if (state.key) renderClock(); // the header's clock goes on while the service is out of reach too
+    }, 10000);
     const remembered = sessionStorage.getItem(KEY_STORAGE);
     if (remembered) signIn(remembered, { remembered: true });
     else showSignIn();

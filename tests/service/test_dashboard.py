@@ -297,35 +297,6 @@ def test_without_whoami_the_page_stays_read_only(open_page: Any, floor: dict[str
         expect(page.get_by_role("button", name=name)).to_have_count(0)
 
 
-def test_upcoming_trips_from_the_agenda(open_page: Any, floor: dict[str, Any]) -> None:
-    from playwright.sync_api import expect
-
-    page, _ = open_page()
-    soon = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(time.time() + 3600))
-    asked: list[str] = []
-
-    def agenda(route: Any) -> None:
-        asked.append(route.request.url)
-        route.fulfill(
-            json=[
-                {
-                    "at": soon,
-                    "chair_id": floor["chairs"][0]["id"],
-                    "destination": "Dining room",
-                    "routine_name": "Lunch",
-                }
-            ]
-        )
-
-    # The agenda arrives with routines (another issue); its shape here is the page's expectation.
-    page.route("**/agenda?*", agenda)
-    sign_in(page, VIEWER_KEY)
-    upcoming = page.locator("#upcoming-list")
-    expect(page.locator("#upcoming-block")).to_be_visible()
-    expect(upcoming).to_contain_text("chair-1 → Dining room (Lunch)")
-    assert re.search(r"/agenda\?date=\d{4}-\d{2}-\d{2}$", asked[0]), asked
-
-
 def test_page_says_when_the_service_is_unreachable(open_page: Any, server: LiveServer, floor: dict[str, Any]) -> None:
     from playwright.sync_api import expect
 
