@@ -66,7 +66,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # ones, so no burst of requests can make a trip's final status or a routine wait for a connection.
     engine = make_engine(settings, busy_timeout_ms=REQUEST_BUSY_TIMEOUT_MS)
     session_factory = make_session_factory(engine)
-    scheduler_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0)
+    scheduler_engine = make_engine(settings, pool_size=2, pool_timeout_s=30.0,
+                                   statement_timeout_s=settings.db_control_statement_timeout_s)
     engines = [engine, scheduler_engine]
 
     @asynccontextmanager

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
+import weakref
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from functools import partial
@@ -17,9 +18,18 @@ from typing import Any
 from alembic import command
 from alembic.config import Config
 from sqlalchemy import DateTime, Engine, String, create_engine, event, text
+from sqlalchemy.exc import DBAPIError, InterfaceError
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 from sqlalchemy.types import TypeDecorator
 
+from service.db_guard import (
+    CUT_MARGIN_S,
+    CommitUnconfirmed,
+    guard_engine,
+    postgres_connect_args,
+    public_text,
+    unavailable_reason,
+)
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -27,6 +37,8 @@ log = logging.getLogger(__name__)
 SQLITE_BUSY_TIMEOUT_MS = 5000
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
 _AFTER_COMMIT_KEY = "after_commit_callbacks"
+#: PostgreSQL engines → how long the server waits for a transaction's COMMIT once it is due (``_commit``), ms.
+_COMMIT_GRACE_MS: weakref.WeakKeyDictionary[Engine, int] = weakref.WeakKeyDictionary()
 
 
 class Base(DeclarativeBase):
@@ -90,14 +102,22 @@ def _configure_sqlite_connection(dbapi_connection: Any, connection_record: Any, 
 
 def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeout_s: float | None = None,
                 busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_MS, application_name: str | None = None,
-                lock_timeout_ms: int | None = None) -> Engine:
+                lock_timeout_ms: int | None = None, statement_timeout_s: float | None = None,
+                call_bound_s: float | None = None) -> Engine:
     """An engine with a bounded pool: at most ``pool_size`` connections (default: the request threads),
     and a checkout that gives up after ``pool_timeout_s`` (answered 503 + Retry-After) instead of hanging.
-    On PostgreSQL, ``application_name`` names its sessions (a fence: ``leases.fence_out``) and
-    ``lock_timeout_ms`` bounds a wait for a row lock (SQLite's counterpart is ``busy_timeout_ms``)."""
+
+    On PostgreSQL every call is bounded too (``service.db_guard``): the connect (``DB_CONNECT_TIMEOUT_S``), a
+    statement and a row-lock wait on the server (``statement_timeout_s``, default ``DB_STATEMENT_TIMEOUT_S``;
+    ``lock_timeout_ms``, default the same), and on the client side a call the server never answers is cut
+    ``call_bound_s`` after it began (default: the statement timeout + 0.5 s). ``application_name`` names its
+    sessions (a fence: ``leases.fence_out``). SQLite's counterpart is ``busy_timeout_ms``: how long a writer
+    waits for another's lock."""
     url = settings.database_url
     connect_args: dict[str, Any] = {}
     is_sqlite = url.startswith("sqlite")
+    is_postgres = url.startswith("postgresql")
+    statement_s = settings.db_statement_timeout_s if statement_timeout_s is None else statement_timeout_s
     if is_sqlite:
         path = settings.sqlite_path()
         if path is not None:
@@ -105,34 +125,45 @@ def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeou
         # Sessions move between the request thread pool and the runner's writer thread (never in parallel).
         connect_args["check_same_thread"] = False
         connect_args["timeout"] = busy_timeout_ms / 1000
-    elif url.startswith("postgresql"):
-        if application_name is not None:
-            connect_args["application_name"] = application_name
-        if lock_timeout_ms is not None:
-            connect_args["options"] = f"-c lock_timeout={int(lock_timeout_ms)}"
+    elif is_postgres:
+        connect_args = postgres_connect_args(
+            connect_timeout_s=settings.db_connect_timeout_s, statement_timeout_ms=int(statement_s * 1000),
+            lock_timeout_ms=int(statement_s * 1000) if lock_timeout_ms is None else lock_timeout_ms,
+            application_name=application_name)
     options: dict[str, Any] = {}
     if not (is_sqlite and settings.sqlite_path() is None):  # an in-memory database keeps its own pool
         options.update(pool_size=pool_size or settings.db_pool_size, max_overflow=0,
                        pool_timeout=settings.db_pool_timeout_s if pool_timeout_s is None else pool_timeout_s)
-    engine = create_engine(url, connect_args=connect_args, pool_pre_ping=not is_sqlite, **options)
+    # PostgreSQL: pooled connections are pinged on checkout by guard_engine, with a bound (pool_pre_ping's has none).
+    engine = create_engine(url, connect_args=connect_args, pool_pre_ping=not is_sqlite and not is_postgres,
+                           **options)
     if is_sqlite:
         event.listen(engine, "connect", partial(_configure_sqlite_connection, busy_timeout_ms=busy_timeout_ms,
                                                 max_pages=settings.sqlite_max_pages()))
+    elif is_postgres:
+        guard_engine(engine, statement_s + CUT_MARGIN_S if call_bound_s is None else call_bound_s)
+        _COMMIT_GRACE_MS[engine] = int(statement_s * 1000)
     return engine
 
 
 def control_plane_engines(settings: Settings, owner: str) -> tuple[Engine, Engine]:
     """The control plane's own small pools, so that no burst of requests can make a trip's final status or a
-    lease renewal wait for a connection: the runner's writer's, and the floor leases' (short busy and lock
-    timeouts: a renewal stuck behind a lock must not outlast the lease). Their sessions carry ``owner``'s fence
-    name, so that a process taking a floor whose lease ``owner`` let lapse can end them."""
+    lease renewal wait for a connection: the runner's writer's, and the floor leases' (short busy, lock and
+    statement timeouts: a renewal stuck behind a lock, or on a database that does not answer, must not outlast
+    the lease). Their sessions carry ``owner``'s fence name, so that a process taking a floor whose lease
+    ``owner`` let lapse can end them."""
     from service.cluster.leases import fence_name
 
     fence = fence_name(owner)
-    control = make_engine(settings, pool_size=2, pool_timeout_s=30.0, application_name=fence)
-    quarter_lease_ms = int(settings.floor_lease * 1000 / 4)
+    control = make_engine(settings, pool_size=2, pool_timeout_s=30.0, application_name=fence,
+                          statement_timeout_s=settings.db_control_statement_timeout_s)
+    quarter_lease_s = settings.floor_lease / 4
+    quarter_lease_ms = int(quarter_lease_s * 1000)
+    # A renewal is tried every quarter lease and the floor given up after three quarters without one: a call that
+    # goes unanswered is cut within a third of a lease, so that the next renewal still has its chance.
     ownership = make_engine(settings, pool_size=2, pool_timeout_s=5.0, busy_timeout_ms=quarter_lease_ms,
-                            application_name=fence, lock_timeout_ms=quarter_lease_ms)
+                            application_name=fence, lock_timeout_ms=quarter_lease_ms,
+                            statement_timeout_s=quarter_lease_s, call_bound_s=settings.floor_lease / 3)
     return control, ownership
 
 
@@ -158,7 +189,7 @@ def unit_of_work(session_factory: sessionmaker[Session]) -> Iterator[Session]:
     session = session_factory()
     try:
         yield session
-        session.commit()
+        _commit(session)
     except BaseException:
         session.rollback()
         raise
@@ -170,13 +201,37 @@ def unit_of_work(session_factory: sessionmaker[Session]) -> Iterator[Session]:
         callback()
 
 
+def _commit(session: Session) -> None:
+    """Commit; on PostgreSQL with a deadline for the COMMIT to reach the server. A COMMIT held up on its way (a
+    network path or proxy that went silent) would otherwise be carried out whenever it arrives — after the
+    client has cut the call and told its caller the change failed. The server ends a transaction that waits
+    longer than the statement timeout for its next command; past the client's bound (longer), the caller is told
+    the change may or may not have been made (``CommitUnconfirmed``): its answer, not its COMMIT, was lost."""
+    bind = session.get_bind()
+    grace_ms = _COMMIT_GRACE_MS.get(bind) if isinstance(bind, Engine) else None
+    if grace_ms:
+        session.flush()
+        if session.in_transaction():
+            session.execute(text(f"SET LOCAL idle_in_transaction_session_timeout = {int(grace_ms)}"))
+        try:
+            session.commit()
+        except DBAPIError as error:
+            # Lost on the way (cut for silence, or the connection dropped): the outcome is not known. Any other
+            # error at COMMIT (a conflict, say) is the server's answer: nothing was made.
+            if error.connection_invalidated or isinstance(error, InterfaceError):
+                raise CommitUnconfirmed(unavailable_reason(error) or "the database did not answer") from error
+            raise
+        return
+    session.commit()
+
+
 def database_is_reachable(engine: Engine) -> bool:
     try:
         with engine.connect() as connection:
             connection.execute(text("SELECT 1"))
         return True
-    except Exception:
-        log.warning("database not reachable", exc_info=True)
+    except Exception as error:
+        log.warning("database not reachable: %s", public_text(error))
         return False
 
 
@@ -189,8 +244,20 @@ def alembic_config(engine: Engine) -> Config:
 
 
 def upgrade_database(engine: Engine, revision: str = "head") -> None:
-    """Create or upgrade the schema to ``revision`` with the packaged Alembic migrations."""
-    command.upgrade(alembic_config(engine), revision)
+    """Create or upgrade the schema to ``revision`` with the packaged Alembic migrations.
+
+    On PostgreSQL on a connection of its own, without the request engines' statement bounds (a migration may
+    rewrite a large table); it still gives up connecting after ``connect_timeout``."""
+    if engine.dialect.name != "postgresql":
+        command.upgrade(alembic_config(engine), revision)
+        return
+    from sqlalchemy.pool import NullPool
+
+    unbounded = create_engine(engine.url, poolclass=NullPool, connect_args={"connect_timeout": 10})
+    try:
+        command.upgrade(alembic_config(unbounded), revision)
+    finally:
+        unbounded.dispose()
 
 
 def libpq_url(url: str) -> str:

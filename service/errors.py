@@ -10,10 +10,11 @@ from collections.abc import Sequence
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
-from sqlalchemy.exc import DataError, IntegrityError, OperationalError
+from sqlalchemy.exc import DataError, DBAPIError, IntegrityError, PendingRollbackError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 
 from floorplans.limits import excerpt
+from service.db_guard import CommitUnconfirmed, public_text, unavailable_reason
 
 Location = tuple[str | int, ...]
 
@@ -73,13 +74,16 @@ RETRY_AFTER_S = 1
 
 
 def _database_busy_response(request: Request, error: Exception) -> JSONResponse:
-    """A request that could not get a connection in time, or met a locked/full database: 503, try again."""
-    text = str(getattr(error, "orig", None) or error).splitlines()[0][:120]
-    if isinstance(error, OperationalError) and not any(word in text for word in ("locked", "busy", "full")):
-        # Not a passing condition (a broken schema, say): a 500 that says so.
-        return JSONResponse(status_code=500, content={"detail": f"database error: {text}"})
-    return JSONResponse(status_code=503, headers={"Retry-After": str(RETRY_AFTER_S)},
-                        content={"detail": f"the database is busy ({text}); try again in {RETRY_AFTER_S} s"})
+    """The database cannot be used just now (it refused the connection, did not answer in time, is locked or
+    full, or no connection came free): 503 with Retry-After, saying so in words of our own, since libpq's
+    messages name the database's host, port and user. Anything else (a broken schema, say) is a 500 that says
+    what failed, without those details either."""
+    reason = unavailable_reason(error)
+    if reason is None:
+        return JSONResponse(status_code=500, content={"detail": f"database error: {public_text(error)}"})
+    detail = str(error) if isinstance(error, CommitUnconfirmed) else (
+        f"the database cannot be used just now ({reason}); try again in {RETRY_AFTER_S} s")
+    return JSONResponse(status_code=503, headers={"Retry-After": str(RETRY_AFTER_S)}, content={"detail": detail})
 
 
 def _database_refused_response(request: Request, error: Exception) -> JSONResponse:
@@ -100,5 +104,7 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ServiceError, _service_error_response)
     app.add_exception_handler(DataError, _database_refused_response)
     app.add_exception_handler(IntegrityError, _database_refused_response)
-    app.add_exception_handler(PoolTimeoutError, _database_busy_response)
-    app.add_exception_handler(OperationalError, _database_busy_response)
+    # Every other database error (OperationalError, InterfaceError, a lost connection's PendingRollbackError, a
+    # commit whose answer never came): 503 when it passes, else a 500 naming no host, port or user.
+    for kind in (DBAPIError, PoolTimeoutError, PendingRollbackError, CommitUnconfirmed):
+        app.add_exception_handler(kind, _database_busy_response)

@@ -192,6 +192,23 @@ class Settings(BaseSettings):
         description="seconds a request waits for a database connection before it is answered 503 with "
         "Retry-After (instead of hanging)",
     )
+    db_connect_timeout_s: float = Field(
+        default=2.0, ge=2, le=60,
+        description="PostgreSQL: seconds a new connection may take to be made (libpq's connect_timeout; 2 at "
+        "least); past it the request is answered 503 with Retry-After",
+    )
+    db_statement_timeout_s: float = Field(
+        default=2.0, gt=0, le=600,
+        description="PostgreSQL: seconds one statement of a request may run, or wait for a row lock, on the "
+        "server (statement_timeout, lock_timeout); a database that does not answer at all is cut on the client "
+        "side 0.5 s later. Past either, the request is answered 503 with Retry-After and nothing it did is kept",
+    )
+    db_control_statement_timeout_s: float = Field(
+        default=5.0, gt=0, le=600,
+        description="PostgreSQL: the same for the control plane's writer (telemetry, trips' final statuses) and "
+        "the routine scheduler; their writes are retried, never dropped. The floor leases' calls are bounded by a "
+        "quarter of the lease",
+    )
     sqlite_max_mb: float | None = Field(
         default=None, gt=0,
         description="cap on the SQLite file's size, MB (none by default): writes past it fail as on a full "

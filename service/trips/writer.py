@@ -32,6 +32,7 @@ from typing import Any, TypeVar
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 
+from service.db_guard import public_text, unavailable_reason
 from service.metrics import RunnerMetrics
 
 log = logging.getLogger(__name__)
@@ -58,6 +59,8 @@ def is_transient(error: BaseException) -> bool:
     if isinstance(error, PoolTimeoutError):
         return True
     if isinstance(error, DBAPIError) and error.connection_invalidated:
+        return True
+    if unavailable_reason(error) is not None:
         return True
     if isinstance(error, OperationalError):
         text = str(error.orig if error.orig is not None else error).lower()
@@ -232,7 +235,8 @@ class DatabaseWriter:
         if self.healthy:
             log.warning("database write failed (%s), retrying: %s", what, error)
         self.healthy = False
-        self.last_error = f"{what}: {type(error).__name__}: {str(error).splitlines()[0][:200]}"
+        # Shown by /readyz: in the service's own words (a database's message names its host, port and user).
+        self.last_error = f"{what}: {public_text(error)}"
         if self.failing_since is None:
             self.failing_since = time.monotonic()
 
