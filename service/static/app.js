@@ -10,6 +10,11 @@
   const KEY_STORAGE = 'wheelchair-nav.api-key';
   const PLAN_STORAGE = 'wheelchair-nav.floorplan';
   const POLL_MS = 1000;
+  const REQUEST_TIMEOUT_MS = 10000; // a request unanswered this long counts as no answer
+  const REPORT_TIMEOUT_MS = 90000; // a report may take a while to draw
+  const DOWN_AFTER_FAILURES = 2; // polls answered with an error before the page counts the service as down
+  // A bridged chair's pose older than this is not a working link (the service's LINK_TIMEOUT_S is at most 1 s).
+  const LINK_POSE_MAX_AGE_S = 1.0;
   const HIDDEN_POLL_MS = 5000; // tab in the background
   const PATH_REFRESH_MS = 60000; // a running trip's whole path again, now and then
   const PLAN_REFRESH_MS = 15000;
@@ -71,16 +76,23 @@
     agenda: { available: null, items: [], fetchedAt: 0, date: null },
     timezone: null, // the home's IANA zone, as the service says
     alerts: { available: null, items: [], fetchedAt: 0 }, // GET /alerts?state=unresolved: open and acknowledged
+    links: new Map(), // bridged chair id -> its `link` (GET /chairs/{id}): up or down, latency
+    sent: null, // the last trip sent from this page: {tripId, chairId}; its message follows the trip's status
+    failures: 0, // polls failed in a row
   };
 
   // ----- API ---------------------------------------------------------------------------------------
 
   class ApiError extends Error {
-    constructor(status, message) {
+    constructor(status, message, body = null) {
       super(message);
       this.status = status;
+      this.body = body; // the answer's JSON, for the words shown to a person
     }
   }
+
+  // No answer at all: the service is down, the network is, or it did not answer in time.
+  class Unreachable extends Error {}
 
   function detailText(body, status) {
     if (body && typeof body.detail === 'string') return body.detail;
@@ -90,14 +102,23 @@
     return `HTTP ${status}`;
   }
 
-  async function api(path, { method = 'GET', body, accept = 'application/json' } = {}) {
+  async function api(path, { method = 'GET', body, accept = 'application/json', timeoutMs = REQUEST_TIMEOUT_MS } = {}) {
     const headers = { Authorization: `Bearer ${state.key}`, Accept: accept };
-    const init = { method, headers, cache: 'no-store' };
+    const abort = new AbortController();
+    const init = { method, headers, cache: 'no-store', signal: abort.signal };
     if (body !== undefined) {
       headers['Content-Type'] = 'application/json';
       init.body = JSON.stringify(body);
     }
-    const response = await fetch(path, init);
+    const timer = setTimeout(() => abort.abort(), timeoutMs);
+    let response;
+    try {
+      response = await fetch(path, init);
+    } catch (error) {
+      throw new Unreachable(abort.signal.aborted ? 'no answer in time' : 'no answer');
+    } finally {
+      clearTimeout(timer);
+    }
     if (accept !== 'application/json' && response.ok) return response;
     let data = null;
     const text = await response.text();
@@ -108,7 +129,7 @@
         data = null;
       }
     }
-    if (!response.ok) throw new ApiError(response.status, detailText(data, response.status));
+    if (!response.ok) throw new ApiError(response.status, detailText(data, response.status), data);
     return data;
   }
 
@@ -294,6 +315,8 @@
     state.spots = [];
     state.agenda = { available: null, items: [], fetchedAt: 0, date: null };
     state.alerts = { available: null, items: [], fetchedAt: 0 };
+    state.links.clear();
+    state.sent = null;
     state.bounds = null;
     state.again = false;
     $('send-chair').dataset.signature = '';
@@ -345,6 +368,32 @@
     $('updated-at').textContent = updatedAt ? `· updated ${fmtClock(updatedAt)}` : '';
   }
 
+  // ----- the service out of reach: the page greys out and offers nothing until it answers again ------
+
+  function setReachable(reachable) {
+    const was = document.body.dataset.connection;
+    document.body.dataset.connection = reachable ? 'live' : 'down';
+    const banner = $('offline-banner');
+    if (!reachable) {
+      const since = state.lastUpdate ? ` What you see is from ${fmtClock(state.lastUpdate)} and may be out of date.` : '';
+      banner.textContent = `The service is not answering.${since} Buttons are off until it is back; if a rider needs help, go to them.`;
+      banner.hidden = false;
+      // Every control off (marked, so that exactly these come back), and no chair offered.
+      // (All of them are marked; the next render after the service is back sets each one as it should be.)
+      for (const node of document.querySelectorAll('main button, main select, main input, dialog button')) {
+        node.disabled = true;
+        node.dataset.offline = '1';
+      }
+    } else if (was === 'down') {
+      banner.hidden = true;
+      banner.textContent = '';
+      for (const node of document.querySelectorAll('[data-offline]')) {
+        node.disabled = false;
+        delete node.dataset.offline;
+      }
+    }
+  }
+
   // ----- polling -----------------------------------------------------------------------------------
 
   function pollNow() {
@@ -362,6 +411,8 @@
     try {
       await refresh(generation);
       if (generation !== state.generation) return;
+      state.failures = 0;
+      setReachable(true);
       render();
       renderClock();
       state.lastUpdate = new Date();
@@ -372,7 +423,15 @@
         signOut('The service no longer accepts this key. Please sign in again.');
         return;
       }
-      setConnection(`⚠ connection problem (${failure.message}) — retrying`, 'warn', state.lastUpdate);
+      state.failures = (state.failures || 0) + 1;
+      // No answer at all means down at once; an error answer (busy, say) only when it goes on.
+      const down = failure instanceof Unreachable || state.failures >= DOWN_AFTER_FAILURES;
+      if (down) {
+        setReachable(false);
+        setConnection('⚠ service not answering — retrying', 'down', state.lastUpdate);
+      } else {
+        setConnection(`⚠ service busy (${failure.message}) — retrying`, 'warn', state.lastUpdate);
+      }
     } finally {
       state.inFlight = false;
       // Go on polling; after a sign-out only if someone signed in again meanwhile (pollNow set `again`).
@@ -405,6 +464,7 @@
       state.trips = new Map();
       state.spots = [];
     }
+    await refreshLinks();
     await refreshPaths();
     const alertsDue = state.alerts.available === false ? ALERTS_RETRY_MS : ALERTS_REFRESH_MS;
     if (now - state.alerts.fetchedAt > alertsDue) await refreshAlerts();
@@ -514,6 +574,44 @@
       state.agenda.available = false;
       state.agenda.items = [];
     }
+  }
+
+  // A bridged chair's link as the service sees it (the floor's live answer does not carry it).
+  async function refreshLinks() {
+    const bridged = chairsOnPlan().filter((chair) => chair.driver === 'rosbridge');
+    const keep = new Set(bridged.map((chair) => chair.id));
+    for (const id of Array.from(state.links.keys())) if (!keep.has(id)) state.links.delete(id);
+    await Promise.all(bridged.map(async (chair) => {
+      if (chair.link) {
+        state.links.set(chair.id, chair.link);
+        return;
+      }
+      const read = await api(`chairs/${chair.id}`);
+      state.links.set(chair.id, read.link);
+    }));
+  }
+
+  // up: the service has a fresh pose over a connected link; down: it has not, so the chair cannot be
+  // driven now; unopened: the link is opened when the chair is first sent; none: a simulated chair.
+  function linkOf(chair) {
+    if (chair.driver !== 'rosbridge') return { kind: 'none', text: '' };
+    const link = state.links.get(chair.id) || chair.link;
+    if (!link || link.state === 'idle') {
+      return { kind: 'unopened', text: 'Link not opened yet: the service connects when the chair is sent.' };
+    }
+    if (link.state === 'connected' && (link.pose_age_s === null || link.pose_age_s <= LINK_POSE_MAX_AGE_S)) {
+      const latency = Number.isFinite(link.latency_ms) ? ` · ${Math.round(link.latency_ms)} ms` : '';
+      return { kind: 'up', text: `Link up${latency}` };
+    }
+    if (link.state === 'connected') {
+      return { kind: 'down', text: `Link down: no position from the chair for ${fmtDuration(link.pose_age_s)}` };
+    }
+    if (link.state === 'connecting') return { kind: 'down', text: 'Link down: connecting…' };
+    return { kind: 'down', text: 'Link down: no contact with the chair' };
+  }
+
+  function sendable(chair) {
+    return chair.status === 'idle' && linkOf(chair).kind !== 'down';
   }
 
   async function refreshAlerts() {
@@ -727,7 +825,8 @@
       const trip = chair.current_trip_id ? state.trips.get(chair.current_trip_id) : null;
       const waiting = trip && trip.waiting_for;
       const group = svg('g', {
-        class: `chair chair-${chair.status}${waiting ? ' chair-waiting' : ''}`, 'data-chair-id': chair.id,
+        class: `chair chair-${chair.status}${waiting ? ' chair-waiting' : ''}${linkOf(chair).kind === 'down' ? ' chair-link-down' : ''}`,
+        'data-chair-id': chair.id,
         'data-waiting-for': waiting || null,
       });
       group.append(svgTitle(`${chair.name}: ${info.label} at (${fmtNumber(x, 2)}, ${fmtNumber(y, 2)}), heading ${fmtNumber((theta * 180) / Math.PI, 0)}°${waiting ? ` — ${waiting}` : ''}`));
@@ -796,6 +895,7 @@
       head,
       el('p', { className: 'status-reason' }),
       el('p', { className: 'battery' }),
+      el('p', { className: 'link-line' }),
       el('div', { className: 'current-trip' }),
     );
     if (state.role === 'caregiver') {
@@ -805,7 +905,10 @@
       stop.append(el('span', { 'aria-hidden': 'true', text: '■ ' }), 'Emergency stop');
       const release = el('button', { type: 'button', className: 'action-release', text: 'Release' });
       cancel.addEventListener('click', () => act(cancel, `trips/${card.dataset.tripId}/cancel`, null, (t) => `Trip ${t.id} cancelled; ${card.dataset.chairName} stopped where it was.`));
-      stop.addEventListener('click', () => act(stop, `chairs/${chair.id}/stop`, { reason: 'stopped from the dashboard' }, (c) => `${c.name} is stopped. Check the chair and its rider, then release it.`));
+      stop.addEventListener('click', () => act(stop, `chairs/${chair.id}/stop`, { reason: 'stopped from the dashboard' }, (c) => (
+        c.name ? `${c.name} is ${c.status}. Check the chair and its rider, then release it.`
+          // 202: the wheels are halted, the record follows when the database answers
+          : `${card.dataset.chairName}: the wheels are stopped; the service is still recording the stop.`)));
       release.addEventListener('click', () => act(release, `chairs/${chair.id}/release`, null, (c) => `${c.name} is released and idle.`));
       actions.append(cancel, stop, release);
       card.append(actions);
@@ -827,6 +930,13 @@
     const battery = card.querySelector('.battery');
     battery.hidden = !Number.isFinite(batteryValue);
     battery.textContent = Number.isFinite(batteryValue) ? `Battery ${Math.round(batteryValue)} %` : '';
+
+    const link = linkOf(chair);
+    const linkLine = card.querySelector('.link-line');
+    linkLine.hidden = link.kind === 'none';
+    linkLine.textContent = link.text;
+    linkLine.dataset.link = link.kind;
+    card.dataset.link = link.kind;
 
     const trip = chair.current_trip_id ? state.trips.get(chair.current_trip_id) : null;
     const slot = card.querySelector('.current-trip');
@@ -1010,7 +1120,7 @@
       if (chairsWithAlert.has(chair.id)) continue;
       if (chair.status === 'stopped') {
         items.push({ key: `stopped-${chair.id}`, kind: 'stopped', chair, severity: 'critical', rank: 1, at: chair.updated_at });
-      } else if (chair.status === 'offline') {
+      } else if (chair.status === 'offline' || linkOf(chair).kind === 'down') {
         items.push({ key: `offline-${chair.id}`, kind: 'offline', chair, severity: 'warning', rank: 2, at: chair.updated_at });
       }
     }
@@ -1074,7 +1184,7 @@
       title.textContent = item.kind === 'stopped' ? `${chair.name} is stopped` : `${chair.name} cannot be reached`;
       message.textContent = item.kind === 'stopped'
         ? `${chair.status_reason ? `${chair.status_reason}. ` : ''}Check on the rider, then release the chair.`
-        : chair.status_reason || 'The service has no contact with the chair.';
+        : chair.status_reason || `${linkOf(chair).text}. It cannot be sent until the service can reach it.`;
       meta.textContent = `since ${fmtClock(chair.updated_at, { seconds: false })}`;
     } else {
       const { trip } = item;
@@ -1113,17 +1223,17 @@
     const chairSelect = $('send-chair');
     const destinationSelect = $('send-destination');
     const chairs = chairsOnPlan();
-    const chairSignature = chairs.map((c) => `${c.id}:${c.name}:${c.status}`).join('|');
+    // Only a chair that can set off now is offered: idle, and (bridged) with a working link.
+    const why = (c) => (c.status === 'idle' && linkOf(c).kind === 'down' ? 'link down'
+      : (CHAIR_STATUS[c.status] || { label: c.status }).label);
+    const chairSignature = chairs.map((c) => `${c.id}:${c.name}:${why(c)}`).join('|');
     if (chairSelect.dataset.signature !== chairSignature) {
       const previous = chairSelect.value;
       chairSelect.replaceChildren(
-        ...chairs.map((c) => {
-          const info = CHAIR_STATUS[c.status] || { label: c.status };
-          return el('option', { value: c.id, disabled: c.status !== 'idle', text: `${c.name} (${info.label})` });
-        }),
+        ...chairs.map((c) => el('option', { value: c.id, disabled: !sendable(c), text: `${c.name} (${why(c)})` })),
       );
-      const keep = chairs.find((c) => String(c.id) === previous && c.status === 'idle');
-      const firstIdle = chairs.find((c) => c.status === 'idle');
+      const keep = chairs.find((c) => String(c.id) === previous && sendable(c));
+      const firstIdle = chairs.find((c) => sendable(c));
       chairSelect.value = keep ? previous : firstIdle ? String(firstIdle.id) : '';
       chairSelect.dataset.signature = chairSignature;
     }
@@ -1135,7 +1245,40 @@
       if (destinations.some((d) => d.name === previous)) destinationSelect.value = previous;
       destinationSelect.dataset.signature = destinationSignature;
     }
-    $('send-button').disabled = !chairs.some((c) => c.status === 'idle');
+    $('send-button').disabled = !chairs.some((c) => sendable(c));
+    renderSentTrip();
+  }
+
+  // The message under the form follows the trip it sent, as the service reports it: accepted, checking
+  // the route, on its way, arrived — or that it did not go, and why.
+  function renderSentTrip() {
+    const sent = state.sent;
+    if (!sent) return;
+    const trip = state.trips.get(sent.tripId);
+    if (!trip) return; // not on this floor's list (yet): the last message stands
+    const feedback = $('send-feedback');
+    const who = chairName(trip.chair_id);
+    const where = destinationName(trip);
+    let tone = 'ok';
+    let text;
+    switch (trip.status) {
+      case 'queued':
+        tone = 'pending';
+        text = trip.waiting_for ? `Trip ${trip.id}: ${who} is waiting to leave for ${where}. ${trip.waiting_for}`
+          : `Trip ${trip.id}: ${who} is getting ready for ${where} (checking the way).`;
+        break;
+      case 'running':
+        text = `Trip ${trip.id}: ${who} is on its way to ${where}.`;
+        break;
+      case 'succeeded':
+        text = `Trip ${trip.id}: ${who} arrived at ${where}.`;
+        break;
+      default:
+        tone = 'error';
+        text = `Trip ${trip.id}: ${who} did not get to ${where} (${tripStatusInfo(trip).label})${trip.reason ? `: ${trip.reason}` : '.'}`;
+    }
+    if (feedback.textContent !== text) feedback.textContent = text;
+    feedback.dataset.tone = tone;
   }
 
   function render() {
@@ -1223,9 +1366,12 @@
     button.disabled = true;
     try {
       const accepted = await api('navigate', { method: 'POST', body: { chair_id: chairId, destination, wait } });
-      feedback.dataset.tone = 'ok';
-      feedback.textContent = `Trip ${accepted.trip_id}: ${chairName(chairId)} is on its way to ${accepted.destination.name || destination}.`;
+      // Accepted is not on its way: the message follows the trip's status from here (renderSentTrip).
+      state.sent = { tripId: accepted.trip_id, chairId };
+      feedback.dataset.tone = 'pending';
+      feedback.textContent = `Trip ${accepted.trip_id}: ${chairName(chairId)} is getting ready for ${accepted.destination.name || destination} (checking the way).`;
     } catch (failure) {
+      state.sent = null;
       feedback.dataset.tone = 'error';
       feedback.textContent = `Not sent: ${failure.message}`;
     } finally {
@@ -1280,7 +1426,7 @@
     status.textContent = 'Drawing the report (this can take a few seconds)';
     if (!dialog.open) dialog.showModal();
     try {
-      const response = await api(`trips/${tripId}/report.svg`, { accept: 'image/svg+xml' });
+      const response = await api(`trips/${tripId}/report.svg`, { accept: 'image/svg+xml', timeoutMs: REPORT_TIMEOUT_MS });
       if (!response.ok) throw new ApiError(response.status, `HTTP ${response.status}`);
       reportUrl = URL.createObjectURL(await response.blob());
       image.onload = sizeReportImage;

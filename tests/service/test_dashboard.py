@@ -297,15 +297,56 @@ def test_without_whoami_the_page_stays_read_only(open_page: Any, floor: dict[str
         expect(page.get_by_role("button", name=name)).to_have_count(0)
 
 
-def test_page_says_when_the_service_is_unreachable(open_page: Any, server: LiveServer, floor: dict[str, Any]) -> None:
+def test_the_page_greys_out_while_the_service_is_stopped_and_recovers(
+    open_page: Any, server: LiveServer, floor: dict[str, Any]
+) -> None:
     from playwright.sync_api import expect
 
     page, _ = open_page()
-    sign_in(page, VIEWER_KEY)
+    sign_in(page, CAREGIVER_KEY)
     expect(page.locator("#connection")).to_have_text("✓ live")
+    send = page.get_by_role("button", name="Send", exact=True)
+    expect(send).to_be_enabled()
     server.kill()
-    expect(page.locator("#connection")).to_contain_text("connection problem")
-    expect(page.locator("#map .chair")).to_have_count(2)  # the last known state stays on screen
+    expect(page.locator("body")).to_have_attribute("data-connection", "down")
+    expect(page.locator("#connection")).to_contain_text("not answering")
+    expect(page.locator("#offline-banner")).to_be_visible()
+    expect(page.locator("#offline-banner")).to_contain_text("Buttons are off")
+    # The last known state stays on screen, greyed, and nothing can be pressed.
+    expect(page.locator("#map .chair")).to_have_count(2)
+    assert page.evaluate("getComputedStyle(document.querySelector('main')).filter").startswith("grayscale")
+    live_controls = page.evaluate(
+        "Array.from(document.querySelectorAll('main button, main select, main input'))"
+        ".filter((n) => !n.disabled && n.offsetParent !== null).map((n) => n.textContent || n.id)"
+    )
+    assert live_controls == []
+    screenshot(page, "dashboard-unreachable.png", full_page=False)
+    server.start()
+    expect(page.locator("body")).to_have_attribute("data-connection", "live")
+    expect(page.locator("#connection")).to_have_text("✓ live")
+    expect(page.locator("#offline-banner")).to_be_hidden()
+    expect(send).to_be_enabled()
+    card = page.locator(f'#chair-list [data-chair-id="{floor["chairs"][1]["id"]}"]')
+    expect(card.get_by_role("button", name="Emergency stop")).to_be_enabled()
+
+
+def test_a_send_that_fails_says_so(open_page: Any, http: httpx.Client, floor: dict[str, Any]) -> None:
+    from playwright.sync_api import expect
+
+    # The Garden is walled in: the trip is accepted, its pre-flight finds no way, and it fails at once.
+    page, _ = open_page()
+    sign_in(page, CAREGIVER_KEY)
+    page.get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
+    page.get_by_label("Destination", exact=True).select_option("Garden")
+    page.get_by_role("button", name="Send", exact=True).click()
+    feedback = page.locator("#send-feedback")
+    expect(feedback).to_have_attribute("data-tone", "error")
+    expect(feedback).to_contain_text("did not get to Garden")
+    assert "on its way" not in feedback.inner_text()
+    trip = http.get("/trips", headers=VIEWER).json()["items"][0]
+    assert trip["status"] == "failed" and trip["destination"]["name"] == "Garden"
+    page.wait_for_timeout(1500)  # later polls do not bring back a hopeful message
+    expect(feedback).to_have_attribute("data-tone", "error")
 
 
 def test_spots_and_a_waiting_chair_are_drawn_with_what_it_waits_for(open_page: Any, http: httpx.Client) -> None:
