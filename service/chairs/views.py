@@ -6,7 +6,8 @@ import json
 import unicodedata
 
 from fastapi import APIRouter, Depends, Request, Response, status
-from pydantic import TypeAdapter
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field, TypeAdapter
 from sqlalchemy.orm import Session
 
 from service.auth import authorize
@@ -25,9 +26,11 @@ from service.chairs.schemas import (
 from service.db import clip_text
 from service.deps import ReadSessionDep, RunnerDep, SessionDep
 from service.drivers.base import LinkState
-from service.errors import NotFoundError
+from service.errors import RETRY_AFTER_S, NotFoundError
 from service.params import ChairId
 from service.responses import model_json, models_json
+from service.trips.runner import STOP_ANSWER_S
+from service.trips.store import StopPending
 
 router = APIRouter(prefix="/chairs", tags=["chairs"], dependencies=[Depends(authorize)])
 
@@ -113,10 +116,30 @@ def update_chair(chair_id: ChairId, data: ChairUpdate, session: SessionDep, runn
     return _read_one(session, service.update_bridge(session, chair_id, data, runner), runner)
 
 
+class StopAccepted(BaseModel):
+    """An emergency stop answered before the database took its record: the wheels are halted."""
+
+    chair_id: int = Field(description="the chair")
+    halted: bool = Field(description="true: this process drives the chair, and its wheels were stopped")
+    recorded: bool = Field(description="false: the chair's `stopped` status and its trip's ending are not stored "
+                           "yet; they are written when the database answers")
+    trip_id: int | None = Field(description="the trip the stop ends, as this process knows it")
+    detail: str = Field(description="what happened, in words")
+
+
+_STOP_ACCEPTED_DOC = {
+    202: {"model": StopAccepted, "description": "the wheels are halted, but the database did not take the stop's "
+          f"record within {STOP_ANSWER_S:g} s (it is away or slow): the chair `stopped` and its trip's ending are "
+          "written when it answers"},
+    503: {"description": "this process does not drive the chair, and the database, through which the stop reaches the "
+          "process that does, did not answer in time; send the stop again (to any process)"},
+}
+
+
 @router.post(
     "/{chair_id}/stop",
     response_model=ChairRead,
-    responses=_CHAIR_ID_DOC,
+    responses={**_CHAIR_ID_DOC, **_STOP_ACCEPTED_DOC},
     # Exempt from MAX_BODY_BYTES: a stop with any body stops the chair; it reads at most STOP_BODY_LIMIT bytes.
     max_body_size=2**62,
     openapi_extra={
@@ -127,11 +150,16 @@ def update_chair(chair_id: ChairId, data: ChairUpdate, session: SessionDep, runn
         }
     },
 )
-async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep) -> ChairRead:
+async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep) -> ChairRead | JSONResponse:
     """Emergency stop: the wheels stop at once — before the request's body is even read — the trip (if
     any) ends `cancelled` with the reason, and the chair stays `stopped` until `POST /chairs/{id}/release`.
     Always allowed, also when already stopped. The body is optional (`{"reason": "..."}`); a missing,
-    malformed, over-long or undecodable reason is replaced, never a cause to keep driving."""
+    malformed, over-long or undecodable reason is replaced, never a cause to keep driving.
+
+    The answer comes within a second whatever the database does: 200 with the chair once the stop is stored;
+    202 when the wheels are halted but the database has not taken the record yet (it is written when the
+    database answers); 503 when the chair is driven by another process and the database, the way to it, does
+    not answer."""
     runner.halt_now(chair_id)  # first: nothing below may delay it
     try:
         reason = stop_reason(await _read_at_most(request, STOP_BODY_LIMIT))
@@ -140,10 +168,29 @@ async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep)
     # One text for the chair and its trip, within the chair's 500 characters.
     why = clip_text(f"emergency stop: {reason}", REASON_LENGTH) if reason else "emergency stop"
     stored = await runner.emergency_stop_async(chair_id, why)
+    if isinstance(stored, StopPending):
+        return _stop_pending(stored)
     if stored is None:
         raise NotFoundError(f"chair {chair_id} not found")
     chair, trip_id = stored
     return to_read(chair, trip_id)
+
+
+def _stop_pending(pending: StopPending) -> JSONResponse:
+    """The answer to a stop whose record the database has not taken: what this process knows without it."""
+    waited = f"{pending.waited_s:.1f} s"
+    if pending.halted:
+        trip = f", and its trip {pending.trip_id} `cancelled`," if pending.trip_id is not None else ""
+        body = StopAccepted(
+            chair_id=pending.chair_id, halted=True, recorded=False, trip_id=pending.trip_id,
+            detail=f"the chair's wheels are stopped; the database did not answer within {waited}, so the chair is "
+                   f"recorded `stopped`{trip} when it does")
+        return JSONResponse(status_code=202, content=body.model_dump())
+    return JSONResponse(status_code=503, headers={"Retry-After": str(RETRY_AFTER_S)}, content={"detail": (
+        f"this process does not drive the chair, and the database — which knows the process that does, and "
+        f"passes the stop on to it — did not answer within {waited}; the stop is passed on when it answers, but "
+        "send it again (to any process). A process that loses the database stops its chairs by itself within "
+        "three quarters of the floor lease")})
 
 
 #: Bytes of an emergency stop's body that are read; the rest is ignored.

@@ -34,6 +34,10 @@ CHANNEL = "wheelchair_nav"
 
 #: Control requests older than this (s) are deleted; their owner has long acted on them (or died).
 REQUEST_KEEP_S = 600.0
+#: How a floor's previous holder is known to have gone when its process is gone from this very node.
+HOW_DEAD_HERE = "its process no longer exists on this host"
+#: The words a trip's reason ends with when a floor's new owner ended it (``take_over``).
+TAKEN_OVER_BY = "the floor was taken over by"
 
 
 @dataclass(frozen=True)
@@ -145,6 +149,11 @@ def floors_held(session: Session, now: dt.datetime, lease_s: float) -> dict[str,
     return counts
 
 
+def floor_count(session: Session) -> int:
+    """Floors with a lease row, held or free: the floors there are to spread over the processes."""
+    return int(session.scalar(select(func.count()).select_from(FloorLeaseRecord)) or 0)
+
+
 def heartbeat(session: Session, holder: str, now: dt.datetime) -> None:
     """``holder`` is alive (with every renewal): a member for the spreading of floors."""
     updated = session.execute(update(ClusterMemberRecord).where(ClusterMemberRecord.holder == holder)
@@ -172,7 +181,7 @@ def try_take_floor(session: Session, floorplan_id: int, holder: str, now: dt.dat
     if current is None:
         how = "nobody held the floor"
     elif holder_is_dead_here(current, holder.split(":")[0]):
-        how = "its process no longer exists on this host"
+        how = HOW_DEAD_HERE
     elif expires_at is None or expires_at <= now:
         how = "its lease on the floor lapsed"
     else:
@@ -262,10 +271,17 @@ def take_over(session: Session, floorplan_id: int, holder: str, previous: str | 
     running = list(session.scalars(select(trips).where(
         trips.floorplan_id == floorplan_id, trips.status == TripStatus.RUNNING.value,
         or_(trips.owner.is_(None), trips.owner != holder))))
+    # What the taker knows: a process of its own node that no longer exists stopped; any other let its lease lapse
+    # — stopped, stalled, or cut off from the database (then it stops its chairs itself, and adds its own account
+    # of what happened to the trip when it can: TripStore.finish).
+    if how == HOW_DEAD_HERE:
+        what = f"stopped while the trip was running ({how})"
+    else:
+        what = (f"did not renew its lease on the floor in time ({how}: that process stopped, stalled, or could not "
+                "reach the database)")
     for trip in running:
         trip.status = TripStatus.INTERRUPTED.value
-        trip.reason = (f"the service process driving it ({trip.owner or who}) stopped while the trip was running "
-                       f"({how}); the floor was taken over by {holder}")
+        trip.reason = f"the service process driving it ({trip.owner or who}) {what}; {TAKEN_OVER_BY} {holder}"
         trip.finished_at = now
         trip.eta_s = None
         trip.waiting_for = None

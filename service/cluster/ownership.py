@@ -36,15 +36,16 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import logging
+import math
 import threading
 import time
 from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from floorplans.limits import excerpt
 from service.cluster import leases
 from service.db import unit_of_work, utcnow
+from service.db_guard import public_text
 from service.settings import Settings
 
 if TYPE_CHECKING:
@@ -58,6 +59,11 @@ RENEW_SHARE = 0.25
 SELF_FENCE_SHARE = 0.75
 #: Seconds of control requests re-read on every look (ids are not committed in order).
 REQUEST_WINDOW_S = 30.0
+#: A process that holds more floors than its share gives up at most one idle floor this many leases apart.
+REBALANCE_EVERY_LEASES = 1.0
+#: The first wait before a failed LISTEN connection is made again, and the longest (doubling between), s.
+LISTEN_RETRY_FIRST_S = 0.5
+LISTEN_RETRY_MAX_S = 30.0
 #: A process that drives more floors than another live one leaves a floor nobody holds to it this long
 #: (s) before taking it itself: floors spread over the processes, and none waits longer than this for a driver.
 BALANCE_GRACE_S = 0.5
@@ -86,7 +92,16 @@ class FloorOwnership:
         self._with_links: set[int] = set()  # floors whose row holds links written by this process
         self._deferred: dict[int, float] = {}  # free floors left to a process with fewer, since (monotonic)
         self._last_prune = 0.0
+        self._next_rebalance = 0.0
+        self._look_began: float | None = None
+        # The LISTEN connection (PostgreSQL), made again with back-off when it fails, on a thread of its own: a
+        # connection attempt to a database that does not answer must not hold up the renewals.
         self._listener: Any = None
+        self._listener_lock = threading.Lock()
+        self._listen_retry_s = LISTEN_RETRY_FIRST_S
+        self._next_listen = 0.0
+        self._listening: threading.Thread | None = None
+        self.listen_connections = 0  # LISTEN connections made, for the tests
 
     # ----- life cycle -----------------------------------------------------------------------------
 
@@ -132,19 +147,34 @@ class FloorOwnership:
                 self.step()
             except Exception as error:
                 self.runner.metrics.ownership_failures_total += 1
-                self.runner.lease_problem = (f"the database refused or did not answer the renewal "
-                                             f"({excerpt(f'{type(error).__name__}: {error}'.splitlines()[0], 120)})")
+                # Said on the trips of a floor given up for it: in the service's own words (no host or port).
+                self.runner.lease_problem = f"the database refused or did not answer the renewal ({public_text(error)})"
                 log.exception("floor ownership: a look at the database failed; trying again")
 
+    def looking_for(self) -> float:
+        """Seconds the look under way has taken so far (0 when none is): a database that does not answer."""
+        began = self._look_began
+        return 0.0 if began is None else time.monotonic() - began
+
     def step(self) -> None:
+        self._look_began = time.monotonic()
+        try:
+            self._step()
+        finally:
+            self._look_began = None
+
+    def _step(self) -> None:
         monotonic = time.monotonic()
         now = utcnow()
         taken: list[leases.Takeover] = []
         renewed: set[int] | None = None
+        lost: dict[int, str | None] = {}  # floors this process held whose renewal came too late → their holder now
         with unit_of_work(self._session_factory) as session:
             if monotonic >= self._next_renew:
                 leases.heartbeat(session, self.holder, now)
                 renewed = leases.renew_floors(session, self.holder, now, self.lease_s)
+                lost = {floorplan_id: leases.lease_of(session, floorplan_id)[0]
+                        for floorplan_id in set(self._deadlines) - renewed}
                 # The bridged chairs' links, for the other processes to show (only this one has them open).
                 links: dict[int, dict[str, dict[str, Any]] | None] = dict(self.runner.link_snapshot(renewed))
                 for floorplan_id in self._with_links - set(links):
@@ -170,15 +200,30 @@ class FloorOwnership:
                 got, previous, how = leases.try_take_floor(session, floorplan_id, self.holder, now, self.lease_s)
                 if got:
                     taken.append(leases.take_over(session, floorplan_id, self.holder, previous, now, how))
+            if renewed is not None and monotonic >= self._next_rebalance:
+                self._next_rebalance = monotonic + REBALANCE_EVERY_LEASES * self.lease_s
+                spare = self._spare_floor(session, now, renewed)
+                if spare is not None:
+                    # Out of the runner's hands first (nothing moves there), then free for whoever gets work on it.
+                    self.runner.drop_floor(spare, "the floor was left to a process with fewer floors")
+                    leases.release_floors(session, self.holder, [spare])
+                    renewed.discard(spare)
+                    self._taken_at.pop(spare, None)
+                    log.info("left idle floor %s to a process with fewer floors", spare)
         # Committed: only now are the leases written ours (a failed commit leaves the old deadline to run out).
         deadline = monotonic + SELF_FENCE_SHARE * self.lease_s
         if renewed is not None:
-            self.runner.lease_problem = None
-            for floorplan_id in set(self._deadlines) - renewed:
-                # Renewed, but not this one: its lease had lapsed and another process may hold it now.
+            problem, self.runner.lease_problem = self.runner.lease_problem, None
+            for floorplan_id, holder in lost.items():
+                # Renewed, but not this one: its lease had lapsed (this process's chairs there have stopped).
                 self._taken_at.pop(floorplan_id, None)
-                self.runner.drop_floor(floorplan_id, "another process may hold the floor's lease now: this "
-                                       "process renewed it too late (its lease had run out)")
+                if holder is not None and holder != self.holder:
+                    why = (f"another process ({holder}) holds the floor's lease now: this process renewed it too "
+                           "late (its lease had run out)")
+                else:
+                    why = (f"this process's lease on the floor ran out before it could be renewed "
+                           f"({problem or 'this process stalled'}); nobody else took the floor")
+                self.runner.drop_floor(floorplan_id, why)
             self._deadlines = dict.fromkeys(renewed, deadline)
             self._next_renew = monotonic + RENEW_SHARE * self.lease_s
         for takeover in taken:
@@ -211,6 +256,22 @@ class FloorOwnership:
             if monotonic - at > 2 * REQUEST_WINDOW_S:
                 del self._handled[request_id]
 
+    def _spare_floor(self, session: Session, now: dt.datetime, mine: set[int]) -> int | None:
+        """An idle floor this process should give up so that floors spread again (after a fail-over the survivor
+        holds them all; a process that comes back holds none): only while this process holds more than its share
+        and two more than the live process with the fewest, and only a floor with no trip on it — no chair on it
+        moves or is about to. None when there is none to give."""
+        counts = leases.floors_held(session, now, self.lease_s)
+        others = [n for holder, n in counts.items() if holder != self.holder]
+        if not others:
+            return None
+        share = math.ceil(leases.floor_count(session) / (len(others) + 1))
+        if len(mine) <= share or len(mine) - min(others) < 2:
+            return None
+        busy = leases.floors_with_work(session)
+        idle = sorted(f for f in mine if f not in busy and not self.runner.drives_on(f))
+        return idle[0] if idle else None
+
     def _floor_work(self, now: dt.datetime, monotonic: float) -> tuple[list[tuple[int, int, int]], list[Any]]:
         """This process's floors' queued trips nobody has taken (oldest first), and the requests for them."""
         with unit_of_work(self._session_factory) as session:
@@ -242,7 +303,7 @@ class FloorOwnership:
     # ----- waking up --------------------------------------------------------------------------------
 
     def _listen(self) -> Any:
-        """A connection LISTENing on the channel (PostgreSQL), or None (poll only)."""
+        """A connection LISTENing on the channel (PostgreSQL), or None (poll only; tried again later)."""
         url = self.settings.database_url
         if not url.startswith("postgresql"):
             return None
@@ -250,29 +311,65 @@ class FloorOwnership:
             import psycopg
 
             from service.db import libpq_url
+            from service.db_guard import postgres_connect_args
 
-            connection = psycopg.connect(libpq_url(url), autocommit=True)
+            bounds = postgres_connect_args(connect_timeout_s=self.settings.db_connect_timeout_s,
+                                           statement_timeout_ms=None, lock_timeout_ms=None, application_name=None)
+            connection = psycopg.connect(libpq_url(url), autocommit=True, **bounds)
             connection.execute(f"LISTEN {leases.CHANNEL}")
-            return connection
-        except Exception:
-            log.exception("could not LISTEN for floor work; polling every %.2f s instead", self.poll_s)
+        except Exception as error:
+            log.warning("could not LISTEN for floor work (%s); polling every %.2f s, and trying again in %.1f s",
+                        public_text(error), self.poll_s, self._listen_retry_s)
+            self._next_listen = time.monotonic() + self._listen_retry_s
+            self._listen_retry_s = min(LISTEN_RETRY_MAX_S, 2 * self._listen_retry_s)
             return None
+        self._listen_retry_s = LISTEN_RETRY_FIRST_S
+        self.listen_connections += 1
+        return connection
+
+    def _listen_again(self) -> None:
+        """On a thread of its own: a new LISTEN connection, handed over when made."""
+        connection = self._listen()
+        with self._listener_lock:
+            if connection is not None and (self._listener is not None or self._stopping.is_set()):
+                with contextlib.suppress(Exception):
+                    connection.close()
+                return
+            if connection is not None:
+                log.info("LISTENing for floor work again")
+                self._listener = connection
+
+    def _maybe_listen_again(self) -> None:
+        if (self._listener is not None or not self.settings.database_url.startswith("postgresql")
+                or time.monotonic() < self._next_listen or self._stopping.is_set()):
+            return
+        if self._listening is not None and self._listening.is_alive():
+            return
+        self._listening = threading.Thread(target=self._listen_again, name="floor-listen", daemon=True)
+        self._listening.start()
 
     def _wait(self) -> None:
         deadline = time.monotonic() + self.poll_s
+        self._maybe_listen_again()
         while not self._wake.is_set() and not self._stopping.is_set():
             left = deadline - time.monotonic()
             if left <= 0:
                 break
-            if self._listener is None:
+            with self._listener_lock:
+                listener = self._listener
+            if listener is None:
                 self._wake.wait(left)
                 continue
             try:
-                if any(True for _ in self._listener.notifies(timeout=min(left, 0.05), stop_after=1)):
+                if any(True for _ in listener.notifies(timeout=min(left, 0.05), stop_after=1)):
                     break
-            except Exception:
-                log.exception("the LISTEN connection failed; polling")
+            except Exception as error:
+                log.warning("the LISTEN connection failed (%s); polling, and LISTENing again in %.1f s",
+                            public_text(error), self._listen_retry_s)
                 with contextlib.suppress(Exception):
-                    self._listener.close()
-                self._listener = None
+                    listener.close()
+                with self._listener_lock:
+                    self._listener = None
+                self._next_listen = time.monotonic() + self._listen_retry_s
+                self._listen_retry_s = min(LISTEN_RETRY_MAX_S, 2 * self._listen_retry_s)
         self._wake.clear()

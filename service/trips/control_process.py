@@ -38,6 +38,7 @@ import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -54,6 +55,9 @@ STATE_EVERY_S = 0.1
 READY_TIMEOUT_S = 600.0
 #: A call's answer is awaited this long beyond the runner's own halt timeout (10 s), s.
 CALL_TIMEOUT_S = 12.0
+#: An emergency stop's answer is awaited this long: the control plane gives it within 0.8 s when the database does
+#: not answer, and within about 4 s when it does and another process, which drives the chair, must act, s.
+STOP_CALL_TIMEOUT_S = 8.0
 #: How long the shutdown waits for the control plane to stop its chairs and write their trips, s.
 SHUTDOWN_TIMEOUT_S = 15.0
 #: Wait before starting a control plane that died (no tight restart loop), s.
@@ -231,12 +235,15 @@ class ControlPlaneProcess:
         """Stop the chair's wheels at once (the control plane acts on it before anything queued behind it)."""
         self._send("halt_now", (chair_id,), reply=False)
 
-    async def emergency_stop_async(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
+    async def emergency_stop_async(self, chair_id: int, reason: str) -> tuple[Any, int | None] | Any | None:
+        """The stop's record, or a ``StopPending`` when the database has not taken it within the runner's
+        STOP_ANSWER_S (the control plane answers within that whatever the database does)."""
         future = self._send("emergency_stop_and_read", (chair_id, reason), reply=True)
         try:
-            return await asyncio.wait_for(asyncio.wrap_future(future), CALL_TIMEOUT_S)
+            return await asyncio.wait_for(asyncio.wrap_future(future), STOP_CALL_TIMEOUT_S)
         except TimeoutError as error:
-            raise ControlPlaneDown(f"the control plane did not answer within {CALL_TIMEOUT_S:g} s") from error
+            raise ControlPlaneDown(f"the control plane did not confirm the halt within {STOP_CALL_TIMEOUT_S:g} s; "
+                                   "send the stop again") from error
 
     def submit(self, trip_id: int, chair_id: int, floorplan_id: int) -> None:
         # A trip handed over while the control plane restarts stays queued; the new one finds it.
@@ -350,6 +357,9 @@ def control_plane_main(settings: Settings, conn: Connection) -> None:
             os._exit(1)
         if method == "halt_now":
             runner.halt_now(*args)  # first, before anything queued behind it
+        elif method == "emergency_stop_and_read" and call_id is not None:
+            # On the control loop itself, not the call threads: those may all be waiting on the database.
+            runner.emergency_stop_future(*args).add_done_callback(partial(_reply_with, send, call_id))
         elif method == "shutdown":
             shutdown_call = call_id
             break
@@ -366,6 +376,19 @@ def control_plane_main(settings: Settings, conn: Connection) -> None:
     with contextlib.suppress(OSError, ValueError):
         send(("reply", shutdown_call, True, None))
     conn.close()
+
+
+def _reply_with(send: Any, call_id: int, future: Future[Any]) -> None:
+    """Send a call's answer once its future is done (any thread)."""
+    try:
+        value, ok = future.result(), True
+    except BaseException as error:
+        value, ok = error, False
+    try:
+        send(("reply", call_id, ok, value))
+    except Exception as error:  # not picklable, say
+        with contextlib.suppress(OSError, ValueError):
+            send(("reply", call_id, False, RuntimeError(f"emergency stop: {type(error).__name__}: {error}")))
 
 
 def _die_with_parent() -> None:

@@ -62,7 +62,7 @@ from service.trips.control_process import ControlPlaneProcess
 from service.trips.floor import FloorLoop, lease_lost_ending, link_lost_ending
 from service.trips.models import TripSource, TripStatus
 from service.trips.preflight import PreflightInput, PreflightPool
-from service.trips.store import Ending, Progress, SampleRow, TripJob, TripStore
+from service.trips.store import Ending, Progress, SampleRow, StopPending, TripJob, TripStore
 
 if TYPE_CHECKING:
     from service.cluster.ownership import FloorOwnership
@@ -99,6 +99,9 @@ REMOTE_POLL_S = 0.05
 STOP_FOLLOW_UP_S = 2.0
 #: The reason a stop ended by the runner itself records.
 STOP_REQUEST_LOST = "emergency stop (its request did not complete)"
+#: How long an emergency stop's request waits for the stop's record (the chair ``stopped``, its trip ended) before
+#: it is answered with what is known without the database: the wheels are halted, and the record follows, s.
+STOP_ANSWER_S = 0.8
 PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
                Phase.PARKED: "driving"}
 
@@ -252,6 +255,7 @@ class TripRunner:
         self._lease_watch: asyncio.Task[None] | None = None
         self._submitted: set[int] = set()  # handed over, not yet started on the control loop
         self._stops_awaited: collections.Counter[int] = collections.Counter()  # halts whose request is to come
+        self._stop_records: set[asyncio.Task[Any]] = set()  # emergency stops' records still being written
         self._supervisor: asyncio.Task[None] | None = None
 
     # ----- life cycle -------------------------------------------------------------------------------
@@ -360,6 +364,10 @@ class TripRunner:
         problem = self.lease_problem
         if problem:
             return f"this process could not renew the floor's lease in time: {problem}"
+        waiting = self.ownership.looking_for() if self.ownership is not None else 0.0
+        if waiting > LEASE_WATCH_S:
+            return (f"this process could not renew the floor's lease in time: the database has not answered the "
+                    f"renewal for {waiting:.1f} s")
         return "this process could not renew the floor's lease in time (it stalled)"
 
     def drop_floor(self, floorplan_id: int, why: str | None = None) -> None:
@@ -431,17 +439,52 @@ class TripRunner:
         self.metrics.emergency_stops_total += 1
         self._require_loop().call_soon_threadsafe(self._halt_wheels, chair_id)
 
-    async def emergency_stop_async(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
+    async def emergency_stop_async(self, chair_id: int, reason: str) -> tuple[Any, int | None] | StopPending | None:
         """From an async handler: halt the chair, end its trip ``cancelled`` and keep it ``stopped`` (all on
         the control plane and its own database connection); returns the chair as then stored, and its
-        active trip's id (None), or None when there is no such chair."""
-        future = asyncio.run_coroutine_threadsafe(self._emergency_stop(chair_id, reason), self._require_loop())
-        return await asyncio.wait_for(asyncio.wrap_future(future), HALT_TIMEOUT_S)
+        active trip's id (None), or None when there is no such chair — or, when the database has not taken the
+        record within STOP_ANSWER_S, a ``StopPending`` (the record is written when it answers)."""
+        return await asyncio.wait_for(asyncio.wrap_future(self.emergency_stop_future(chair_id, reason)),
+                                      HALT_TIMEOUT_S)
 
-    async def _emergency_stop(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
+    def emergency_stop_future(self, chair_id: int, reason: str) -> Future[tuple[Any, int | None] | StopPending | None]:
+        """``_emergency_stop`` on the control loop, from any thread (its answer comes within STOP_ANSWER_S)."""
+        return asyncio.run_coroutine_threadsafe(self._emergency_stop(chair_id, reason), self._require_loop())
+
+    async def _emergency_stop(self, chair_id: int, reason: str) -> tuple[Any, int | None] | StopPending | None:
         if self._stops_awaited[chair_id] > 0:
             self._stops_awaited[chair_id] -= 1
-        return await self._stop_and_record(chair_id, reason)
+        asked = time.monotonic()
+        active = self._by_chair.get(chair_id)
+        driver = active.driver if active is not None and active.driver is not None else self.drivers.get(chair_id)
+        # The record goes on to the end whatever the caller does: a database that is away delays it, and the
+        # writer retries until it answers (the chair stays halted meanwhile: no floor commands it any more).
+        stored_at = asyncio.Event()
+        record = asyncio.get_running_loop().create_task(self._stop_and_record(chair_id, reason, stored_at),
+                                                        name=f"stop-record-{chair_id}")
+        self._stop_records.add(record)
+        record.add_done_callback(self._stop_records.discard)
+        record.add_done_callback(_log_failure)
+        if driver is not None:
+            # The wheels were stopped by halt_now, ahead of this; stopping again is how to know it is done (a
+            # bridged chair: the zero command sent). Never more than the answer's time.
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(driver.stop(), STOP_ANSWER_S)
+        left = STOP_ANSWER_S - (time.monotonic() - asked)
+        done, _ = await asyncio.wait({record}, timeout=max(0.0, left))
+        if record not in done and stored_at.is_set():
+            # The database answers: the rest is another process acting on the stop, awaited as before.
+            done, _ = await asyncio.wait({record}, timeout=REMOTE_WAIT_S + STOP_ANSWER_S)
+        if record in done:
+            return record.result()
+        log.warning("chair %d: emergency stop answered before its record (the database has not answered for "
+                    "%.1f s); the record follows", chair_id, time.monotonic() - asked)
+        # Halted: this process drives the chair's trip, or holds its driver, or the chair stands on a floor this
+        # process drives (then nothing else can move it). Otherwise only the database knows who drives it.
+        mine = active is not None or driver is not None or any(
+            chair_id in floor.geometries and self.owns(floorplan_id) for floorplan_id, floor in self._floors.items())
+        return StopPending(chair_id, halted=mine, trip_id=None if active is None else active.trip_id,
+                           waited_s=time.monotonic() - asked)
 
     def _follow_up_halt(self, chair_id: int) -> None:
         """A halt whose request never asked for the trip's ending: end it here, so that no chair is left
@@ -454,10 +497,16 @@ class TripRunner:
                                                       name=f"stop-follow-up-{chair_id}")
         task.add_done_callback(_log_failure)
 
-    async def _stop_and_record(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
+    async def _stop_and_record(self, chair_id: int, reason: str,
+                               stored_at: asyncio.Event | None = None) -> tuple[Any, int | None] | None:
+        """Halt, then record: the trip ended, the chair ``stopped``; for a chair another process drives, the stop
+        posted to it and its acting awaited (briefly). ``stored_at`` is set once the chair's ``stopped`` is
+        stored: the database answers, and what is left is up to the other process."""
         ending = Ending(TripStatus.CANCELLED, reason, ChairStatus.STOPPED, reason)
         here = await self._halt_chair(chair_id, ending)
         await self.store.call_first(self.store.stop_chair, chair_id, reason)
+        if stored_at is not None:
+            stored_at.set()
         stored = await self.store.call(self.store.read_chair, chair_id)
         if here or stored is None or stored[1] is None:
             return stored
@@ -578,8 +627,8 @@ class TripRunner:
 
         loop.call_soon_threadsafe(drop)
 
-    def emergency_stop_and_read(self, chair_id: int, reason: str) -> tuple[Any, int | None] | None:
-        """``emergency_stop_async`` from a thread (the control-plane process's call handlers)."""
+    def emergency_stop_and_read(self, chair_id: int, reason: str) -> tuple[Any, int | None] | StopPending | None:
+        """``emergency_stop_async`` from a thread."""
         return self._call_from_thread(self._emergency_stop(chair_id, reason))
 
     def writer_health(self) -> tuple[bool, str | None]:
@@ -606,6 +655,11 @@ class TripRunner:
             if state is not None:
                 states[chair_id] = state
         return states
+
+    def drives_on(self, floorplan_id: int) -> bool:
+        """Whether this process has a trip (queued or running) on the floor (any thread; a snapshot). A trip
+        handed over but not started yet is queued in the database, where ``leases.floors_with_work`` sees it."""
+        return any(active.floorplan_id == floorplan_id for active in list(self._by_trip.values()))
 
     def chairs_on_trips(self) -> set[int]:
         """Chairs with a queued or running trip in this process (control loop)."""

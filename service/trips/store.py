@@ -96,6 +96,17 @@ class Ending:
     preflight_status: str | None = None  # the planner's status when the pre-flight decided the ending
 
 
+@dataclass(frozen=True)
+class StopPending:
+    """An emergency stop whose record (the chair ``stopped``, its trip ended) the database has not taken in the
+    time its request waits: what is known without it. The record is written when the database answers."""
+
+    chair_id: int
+    halted: bool  # this process drives the chair (or holds its driver), and its wheels were stopped
+    trip_id: int | None  # the trip this process was driving for it, if any
+    waited_s: float
+
+
 class TripStore:
     def __init__(self, session_factory: sessionmaker[Session], metrics: RunnerMetrics, owner: str) -> None:
         self._session_factory = session_factory
@@ -379,7 +390,17 @@ class TripStore:
                 .execution_options(synchronize_session=False)
             )
             if ended.rowcount != 1:  # type: ignore[attr-defined]
-                return  # ended already (by a caregiver, or by the floor's new owner): its chair is not ours
+                # Ended already (by a caregiver, or by the floor's new owner): its chair is not ours. A new owner
+                # could only guess why this process stopped driving; this process knows, and says so first.
+                theirs = session.scalar(select(TripRecord.reason).where(
+                    TripRecord.id == trip_id, TripRecord.owner == self.owner,
+                    TripRecord.status == TripStatus.INTERRUPTED.value))
+                if theirs and leases.TAKEN_OVER_BY in theirs and not theirs.startswith(_OWN_ACCOUNT):
+                    ours = f"{_OWN_ACCOUNT} {ending.status.value}: {ending.reason or 'no reason given'}"
+                    session.execute(update(TripRecord).where(TripRecord.id == trip_id)
+                                    .values(reason=f"{ours}; then {theirs}")
+                                    .execution_options(synchronize_session=False))
+                return
             chair_values: dict[str, object] = {
                 "status": ending.chair_status.value,
                 "status_reason": ending.chair_reason,
@@ -451,6 +472,9 @@ class TripStore:
                 ],
             )
 
+
+#: How the account of a trip's own driver begins when it is added to a new owner's ending (``finish``).
+_OWN_ACCOUNT = "as its driver saw it:"
 
 _SAMPLE_COLUMNS = ("trip_id", "seq", "t", "x", "y", "theta", "v_right", "v_left", "lyapunov", "lyapunov_rate",
                    "waypoint", "phase")

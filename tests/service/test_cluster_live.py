@@ -173,7 +173,7 @@ def test_kill_9_of_the_floors_owner_the_other_takes_the_floor_within_the_lease(c
         ended = _until(survivor_http, trip_id, FINAL, timeout_s=LEASE_S + 5.0)
         took_s = time.monotonic() - frozen_at
         assert ended["status"] == "interrupted", ended
-        assert "stopped while the trip was running" in ended["reason"]
+        assert "did not renew its lease on the floor in time" in ended["reason"]  # frozen: not known to be dead
         assert "lease on the floor lapsed" in ended["reason"]
         assert took_s <= LEASE_S + 1.0 + 0.5, f"took {took_s:.2f} s"  # lease + 1 s (+ this test's polling)
         assert cluster.floor_holder_pid(plan_id) == survivor.control_pid
@@ -354,3 +354,34 @@ def test_floors_nobody_holds_are_spread_over_the_processes(cluster: Cluster) -> 
         assert members == {str(pid) for pid in pids}
     assert first.terminate() and second.terminate()
     assert cluster.sql("SELECT holder FROM cluster_members") == []  # each left on SIGTERM
+
+
+def test_floors_spread_again_when_a_process_comes_back_after_a_fail_over(cluster: Cluster) -> None:
+    # After a fail-over the survivor held every floor, and kept them when a process came back: one process drove
+    # everything from then on. Now a process with more than its share leaves idle floors (no trip on them, no
+    # chair moving) free, one a lease apart, and the process that came back takes them when work comes.
+    first = cluster.start("first")
+    second = cluster.start("second")
+    with httpx.Client(base_url=first.url, timeout=10.0) as one:
+        floors = [_setup(one, chairs=1, name=f"Floor {k}") for k in range(4)]
+        for trip_id in [_send(one, chairs[0]) for _, chairs in floors]:
+            assert _until(one, trip_id, FINAL)["status"] == "succeeded"
+        pids = [cluster.floor_holder_pid(plan_id) for plan_id, _ in floors]
+        assert sorted(pids.count(pid) for pid in (first.control_pid, second.control_pid)) == [2, 2], pids
+        second.kill()  # kill -9: the survivor takes its floors as work comes to them
+        for trip_id in [_send(one, chairs[0], "Lounge") for _, chairs in floors]:
+            assert _until(one, trip_id, FINAL)["status"] == "succeeded"
+        assert [cluster.floor_holder_pid(plan_id) for plan_id, _ in floors] == [first.control_pid] * 4
+        third = cluster.start("third")
+
+        def held_by_first() -> int:
+            return [cluster.floor_holder_pid(plan_id) for plan_id, _ in floors].count(first.control_pid)
+
+        wait_for("the survivor to leave two idle floors free", lambda: held_by_first() == 2, 6 * LEASE_S + 10.0)
+        time.sleep(LEASE_S)
+        assert held_by_first() == 2  # its share, no fewer
+        for trip_id in [_send(one, chairs[0]) for _, chairs in floors]:  # every trip asked of the survivor
+            assert _until(one, trip_id, FINAL)["status"] == "succeeded"
+        holders = [cluster.floor_holder_pid(plan_id) for plan_id, _ in floors]
+        assert holders.count(third.control_pid) == 2 and holders.count(first.control_pid) == 2, holders
+    assert first.terminate() and third.terminate()

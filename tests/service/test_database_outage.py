@@ -1,13 +1,19 @@
 """The database goes away: refusing connections, or accepting them and never answering (a TCP proxy in front of
-PostgreSQL on 127.0.0.1:5432, ``db_proxy``).
+PostgreSQL on 127.0.0.1:5432, ``db_proxy``), and, on SQLite, a file lock another process holds.
 
 Every request is answered within a second or two — 503 with Retry-After, naming no host, port or user — and
-nothing a caller was told failed is done later. The service runs as it does in production (uvicorn, the control
-plane in a process of its own). The PostgreSQL tests run in the PostgreSQL pass (``tests/postgres_pass.py``, part
-of ``make test``), which skips when no server answers and fails in CI then; the SQLite ones in the main pass.
+nothing a caller was told failed is done later; an emergency stop is answered within a second with the wheels
+halted, its record written when the database is back; trips the outage interrupted say what happened. The service
+runs as it does in production (uvicorn, the control plane in a process of its own). The PostgreSQL tests run in
+the PostgreSQL pass (``tests/postgres_pass.py``, part of ``make test``), which skips when no server answers and
+fails in CI then; the SQLite ones in the main pass.
 """
 from __future__ import annotations
 
+import datetime as dt
+import subprocess
+import sys
+import textwrap
 import time
 import uuid
 from collections.abc import Iterator
@@ -253,6 +259,156 @@ def test_a_commit_held_up_on_its_way_is_not_carried_out_when_it_arrives_late(out
     time.sleep(1.0)
     assert outage.sql("SELECT count(*) FROM cluster_members WHERE holder = 'late-commit'") == [(0,)]
     engine.dispose()
+
+
+# ----- item: an emergency stop while the database is away; what the outage's trips say ---------------------
+
+
+def test_an_emergency_stop_is_answered_within_a_second_while_the_database_is_silent(
+        outage: Outage, tmp_path: Path, servers: list[LiveServer]) -> None:
+    # Once the wheels stopped within 0.3 s but the caller heard 503 after 10.35 s; and the outage's trips said "the
+    # service process driving it stopped while the trip was running" of a process alive all along.
+    server = _server(outage, tmp_path, WHEELCHAIR_NAV_TIME_SCALE="1")  # real time: trips outlast the outage
+    servers.append(server)
+    with httpx.Client(base_url=server.url, timeout=10.0) as http:
+        _, chairs = _floor(http, chairs=3)
+        stopped = http.post("/navigate", json={"chair_id": chairs[0], "destination": "Dining room"},
+                            headers=CAREGIVER).json()["trip_id"]
+        driven = http.post("/navigate", json={"chair_id": chairs[2], "destination": "Porch"},
+                           headers=CAREGIVER).json()["trip_id"]
+        for trip_id in (stopped, driven):
+            _until(http, trip_id, {"running"})
+        time.sleep(1.0)
+        outage.proxy.freeze()
+        time.sleep(0.5)
+        asked_at = dt.datetime.now(dt.UTC)
+        answer = _ask(http, "POST", f"/chairs/{chairs[0]}/stop", json={"reason": "rider asked"})
+        assert answer.seconds < STOP_WITHIN_S, answer
+        assert answer.status == 202, answer
+        body = httpx.Response(200, text=answer.text).json()
+        assert body["halted"] is True and body["recorded"] is False and body["trip_id"] == stopped, body
+        time.sleep(4.0)  # past the 3 s lease: the floor is given up, its other trip interrupted
+        outage.proxy.forward(resume=False)
+        ended = _until(http, stopped, FINAL, timeout_s=15.0)
+        assert ended["status"] == "cancelled" and "rider asked" in ended["reason"], ended  # written when back
+        chair = http.get(f"/chairs/{chairs[0]}", headers=VIEWER).json()
+        assert chair["status"] == "stopped", chair
+        # The wheels stopped when asked: the last sample is from then, and the chair stands where it ended.
+        started = dt.datetime.fromisoformat(ended["started_at"])
+        last = outage.sql("SELECT max(t) FROM telemetry_samples WHERE trip_id = :id", {"id": stopped})[0][0]
+        assert last <= (asked_at - started).total_seconds() + 0.5, (last, asked_at, started)
+        time.sleep(0.5)
+        assert http.get(f"/chairs/{chairs[0]}", headers=VIEWER).json()["pose"] == chair["pose"]
+        # The other trip: interrupted, saying what happened — the database did not answer — in the service's words.
+        other = _until(http, driven, FINAL, timeout_s=15.0)
+        assert other["status"] == "interrupted", other
+        assert "could not renew the floor's lease in time" in other["reason"], other
+        assert "did not answer" in other["reason"] and "stalled" not in other["reason"], other
+        assert "stopped while the trip was running" not in other["reason"], other
+        _names_no_connection_details(Answer(200, None, other["reason"], 0.0), outage)
+        assert http.get(f"/chairs/{chairs[2]}", headers=VIEWER).json()["status"] == "stopped"
+
+
+def test_after_an_outage_two_processes_agree_the_trip_was_lost_to_the_database(
+        outage: Outage, tmp_path: Path, servers: list[LiveServer]) -> None:
+    # Both lose the database; when it is back, the other process may take the floor before the driver has written
+    # its trip's ending: the trip still says what its driver saw (once: "the service process driving it (…)
+    # stopped while the trip was running", of a process that was alive).
+    lease = {"WHEELCHAIR_NAV_FLOOR_LEASE_S": "2", "WHEELCHAIR_NAV_TIME_SCALE": "1"}
+    first = _server(outage, tmp_path, "first", **lease)
+    second = _server(outage, tmp_path, "second", **lease)
+    servers.extend((first, second))
+    with httpx.Client(base_url=first.url, timeout=10.0) as http:
+        _, chairs = _floor(http)
+        trip_id = http.post("/navigate", json={"chair_id": chairs[0], "destination": "Dining room"},
+                            headers=CAREGIVER).json()["trip_id"]
+        _until(http, trip_id, {"running"})
+        outage.proxy.refuse()
+        time.sleep(3.0)  # past the lease
+        outage.proxy.forward()
+        ended = _until(http, trip_id, FINAL, timeout_s=20.0)
+        assert ended["status"] == "interrupted", ended
+        assert "could not renew the floor's lease in time: the database refused or did not answer" in ended["reason"]
+        _names_no_connection_details(Answer(200, None, ended["reason"], 0.0), outage)
+
+
+# ----- item: the LISTEN connection after a blip --------------------------------------------------------------
+
+
+def test_the_listen_connection_is_made_again_after_a_database_blip(outage: Outage, tmp_path: Path) -> None:
+    # Once: "LISTEN connection failed; polling", and never subscribed again.
+    settings = make_settings(tmp_path / "unused.db", database_url=outage.proxied_url)
+    with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
+        ownership = client.app.state.runner.ownership  # type: ignore[attr-defined]
+        assert ownership._listener is not None
+        outage.proxy.refuse()  # resets every connection, the LISTEN one too
+        assert wait_until(lambda: ownership._listener is None, 3.0), "the broken LISTEN connection went unnoticed"
+        time.sleep(1.0)
+        outage.proxy.forward()
+        assert wait_until(lambda: ownership._listener is not None, 10.0), "not LISTENing again 10 s after the blip"
+        assert ownership.listen_connections >= 2
+        # It works: a trip asked is picked up (NOTIFY or poll) and driven.
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
+        chair = client.post("/chairs", json={"name": "c", "floorplan_id": plan, "pose": {"x": 0.0, "y": 0.0}},
+                            headers=CAREGIVER).json()["id"]
+        trip = client.post("/navigate", json={"chair_id": chair, "destination": "Dining room"}, headers=CAREGIVER)
+        assert trip.status_code == 202, trip.text
+        assert wait_until(lambda: client.get(f"/trips/{trip.json()['trip_id']}", headers=VIEWER).json()["status"]
+                          == "succeeded", 30.0)
+
+
+# ----- SQLite: a lock another process holds ------------------------------------------------------------------
+
+_HOLD_LOCK = textwrap.dedent("""
+    import sqlite3, sys, time
+    connection = sqlite3.connect(sys.argv[1], isolation_level=None, timeout=30)
+    connection.execute("BEGIN EXCLUSIVE")
+    print("locked", flush=True)
+    time.sleep(float(sys.argv[2]))
+    connection.execute("ROLLBACK")
+""")
+
+
+@sqlite_only
+def test_a_sqlite_file_locked_by_another_process_is_503_quickly_and_a_stop_halts_at_once(
+        tmp_path: Path) -> None:
+    database = tmp_path / "locked.db"
+    settings = make_settings(database, time_scale=1.0)
+    with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
+        chairs = [client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan,
+                                               "pose": {"x": 0.0, "y": 1.5 * k - 1.5}}, headers=CAREGIVER).json()["id"]
+                  for k in range(2)]
+        moving = client.post("/navigate", json={"chair_id": chairs[0], "destination": "Dining room"},
+                             headers=CAREGIVER).json()["trip_id"]
+        assert wait_until(lambda: client.get(f"/trips/{moving}", headers=VIEWER).json()["status"] == "running", 20.0)
+        before = len(client.get("/trips", headers=VIEWER).json()["items"])
+        holder = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(database), "6"], stdout=subprocess.PIPE,
+                                  text=True)
+        try:
+            assert holder.stdout is not None and holder.stdout.readline().strip() == "locked"
+            for method, path, kwargs in [("POST", "/navigate", {"json": {"chair_id": chairs[1], "x": 4.5, "y": -1.2}}),
+                                         ("POST", "/floorplans", {"json": corridor_plan("While locked")})]:
+                began = time.monotonic()
+                answer = client.request(method, path, headers=CAREGIVER, **kwargs)
+                took = time.monotonic() - began
+                assert answer.status_code == 503 and "retry-after" in answer.headers, (path, answer.text)
+                assert took < ANSWER_WITHIN_S, (path, took)
+            for path in ("/trips", f"/chairs/{chairs[1]}", f"/floorplans/{plan}/live"):  # readers are not held up
+                began = time.monotonic()
+                assert client.get(path, headers=VIEWER).status_code == 200
+                assert time.monotonic() - began < 1.0, path
+            began = time.monotonic()
+            stop = client.post(f"/chairs/{chairs[0]}/stop", json={"reason": "rider asked"}, headers=CAREGIVER)
+            assert time.monotonic() - began < STOP_WITHIN_S, stop.text
+            assert stop.status_code == 202 and stop.json()["halted"] is True, stop.text
+        finally:
+            holder.wait(timeout=30)
+        ended = wait_until(lambda: (t := client.get(f"/trips/{moving}", headers=VIEWER).json())["status"] in FINAL
+                           and t, 15.0)
+        assert ended and ended["status"] == "cancelled" and "rider asked" in ended["reason"], ended
+        assert client.get(f"/chairs/{chairs[0]}", headers=VIEWER).json()["status"] == "stopped"
+        assert len(client.get("/trips", headers=VIEWER).json()["items"]) == before  # the refused navigate: never made
 
 
 # ----- what an error says ------------------------------------------------------------------------------------

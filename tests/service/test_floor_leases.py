@@ -114,7 +114,8 @@ def test_taking_a_floor_interrupts_the_old_owners_running_trips_and_takes_its_qu
         chair_rows = {c.id: c for c in session.scalars(select(ChairRecord))}
         assert len(done.interrupted) == 1 and len(done.requeued) == 1
         running = trips[chairs[0]]
-        assert running.status == "interrupted" and "stopped while the trip was running" in running.reason
+        # A lapsed lease: it may have stopped, stalled, or lost the database (it was once said to have stopped).
+        assert running.status == "interrupted" and "did not renew its lease on the floor in time" in running.reason
         assert "old:1:a" in running.reason and "new:2:b" in running.reason
         assert chair_rows[chairs[0]].status == "stopped"  # a caregiver checks the rider
         # Queued ones never moved: the new owner starts them, oldest first.
@@ -216,9 +217,10 @@ def test_a_floor_given_up_says_whether_the_database_refused_the_renewal_or_the_l
         ended = wait_for_trip(client, trip_id, {"interrupted"}, timeout_s=10.0)
         if renewal == "refused":
             assert "could not renew the floor's lease in time: the database refused or did not answer the renewal " \
-                   "('OperationalError: (builtins.Exception) database is locked" in ended["reason"], ended["reason"]
+                   "(the database is locked by another writer)" in ended["reason"], ended["reason"]
         else:
-            assert "another process may hold the floor's lease now" in ended["reason"], ended["reason"]
+            reason = ended["reason"]
+            assert "renewed it too late" in reason or "ran out before it could be renewed" in reason, reason
         assert client.get(f"/chairs/{chair}", headers=CAREGIVER).json()["status"] == "stopped"
 
 
