@@ -37,21 +37,8 @@
   const CHAIR_COLOURS = ['#0072B2', '#E69F00', '#CC79A7', '#56B4E9', '#009E73', '#D55E00', '#000000', '#F0E442'];
   const ACTIVE = new Set(['queued', 'running']);
 
-  // Status is always shown as an icon and a word, never by colour alone.
-  const CHAIR_STATUS = {
-    idle: { icon: '✓', label: 'idle', tone: 'ok' },
-    busy: { icon: '▶', label: 'busy', tone: 'busy' },
-    stopped: { icon: '■', label: 'stopped', tone: 'stop' },
-    offline: { icon: '⚠', label: 'offline', tone: 'warn' },
-  };
-  const TRIP_STATUS = {
-    queued: { icon: '◔', label: 'queued', tone: 'busy' },
-    running: { icon: '▶', label: 'running', tone: 'busy' },
-    succeeded: { icon: '✓', label: 'succeeded', tone: 'ok' },
-    failed: { icon: '✗', label: 'failed', tone: 'stop' },
-    cancelled: { icon: '⊘', label: 'cancelled', tone: 'warn' },
-    interrupted: { icon: '⚠', label: 'interrupted', tone: 'warn' },
-  };
+  // Statuses and the service's reasons in a caregiver's words: words.js (PlainWords), the one place for them.
+  const Words = window.PlainWords;
 
   const $ = (id) => document.getElementById(id);
 
@@ -77,6 +64,7 @@
     timezone: null, // the home's IANA zone, as the service says
     alerts: { available: null, items: [], fetchedAt: 0 }, // GET /alerts?state=unresolved: open and acknowledged
     links: new Map(), // bridged chair id -> its `link` (GET /chairs/{id}): up or down, latency
+    waitOffer: null, // a send refused for a taken place: {chairId, destination}, offered again with wait: true
     sent: null, // the last trip sent from this page: {tripId, chairId}; its message follows the trip's status
     failures: 0, // polls failed in a row
   };
@@ -272,7 +260,7 @@
           ? 'The saved key is no longer accepted. Please enter your API key again.'
           : 'This API key was not accepted. Check it and try again.';
       } else {
-        error.textContent = `Could not reach the service (${failure.message}). Try again in a moment.`;
+        error.textContent = `Could not sign in: ${refusal(failure).text}`;
       }
       showSignIn();
       return false;
@@ -430,7 +418,7 @@
         setReachable(false);
         setConnection('⚠ service not answering — retrying', 'down', state.lastUpdate);
       } else {
-        setConnection(`⚠ service busy (${failure.message}) — retrying`, 'warn', state.lastUpdate);
+        setConnection('⚠ service busy — retrying', 'warn', state.lastUpdate);
       }
     } finally {
       state.inFlight = false;
@@ -724,7 +712,7 @@
     const s = font * 0.55;
     for (const d of plan.destinations || []) {
       const group = svg('g', { class: 'destination', 'data-name': d.name });
-      group.append(svgTitle(`destination: ${d.name} (${fmtNumber(d.x, 2)}, ${fmtNumber(d.y, 2)})`));
+      group.append(svgTitle(`destination: ${d.name}`));
       group.append(svg('path', {
         class: 'destination-mark',
         d: `M ${d.x} ${-d.y - s} L ${d.x + s} ${-d.y} L ${d.x} ${-d.y + s} L ${d.x - s} ${-d.y} Z`,
@@ -776,7 +764,7 @@
           class: 'path', points: path.points.map(([x, y]) => `${x},${-y}`).join(' '),
           stroke: colour, 'stroke-width': stroke * 1.6, 'data-trip-id': trip.id,
         });
-        polyline.append(svgTitle(`path of trip ${trip.id} (${trip.status})`));
+        polyline.append(svgTitle(`the way ${chairName(trip.chair_id)} has driven (${tripStatusInfo(trip).label})`));
         group.append(polyline);
       }
       if (ACTIVE.has(trip.status)) {
@@ -784,7 +772,7 @@
         const g = trip.destination;
         const r = chair ? chair.protective_radius : font;
         const goal = svg('g', { class: 'goal', 'data-trip-id': trip.id });
-        goal.append(svgTitle(`trip ${trip.id} goes to ${g.name || `(${fmtNumber(g.x, 2)}, ${fmtNumber(g.y, 2)})`}`));
+        goal.append(svgTitle(`where ${chairName(trip.chair_id)} is going: ${destinationName(trip)}`));
         goal.append(svg('circle', { cx: g.x, cy: -g.y, r, stroke: colour, 'stroke-width': stroke, class: 'goal-disk' }));
         const c = r * 0.6;
         goal.append(svg('path', {
@@ -804,8 +792,9 @@
         class: `spot spot-${spot.state}`, 'data-destination': spot.destination, 'data-index': spot.index,
         'data-state': spot.state,
       });
-      const who = spot.chair_id !== null ? ` (${chairName(spot.chair_id)}${spot.trip_id !== null ? `, trip ${spot.trip_id}` : ''})` : '';
-      group.append(svgTitle(`${spot.destination}, spot ${spot.index + 1}: ${spot.state}${who}`));
+      const who = spot.chair_id !== null ? ` (${chairName(spot.chair_id)})` : '';
+      const taken = { free: 'free', occupied: 'taken', claimed: 'kept for a chair on its way' }[spot.state] || spot.state;
+      group.append(svgTitle(`${spot.destination}, parking place ${spot.index + 1}: ${taken}${who}`));
       group.append(svg('rect', { class: 'spot-box', x: spot.x - half, y: -spot.y - half, width: 2 * half, height: 2 * half }));
       if (spot.theta !== null) {
         group.append(svg('line', {
@@ -821,7 +810,7 @@
       const colour = chairColour(chair.id);
       const { x, y, theta } = chair.pose;
       const r = chair.protective_radius;
-      const info = CHAIR_STATUS[chair.status] || { label: chair.status };
+      const info = Words.chairStatus(chair.status);
       const trip = chair.current_trip_id ? state.trips.get(chair.current_trip_id) : null;
       const waiting = trip && trip.waiting_for;
       const group = svg('g', {
@@ -829,7 +818,7 @@
         'data-chair-id': chair.id,
         'data-waiting-for': waiting || null,
       });
-      group.append(svgTitle(`${chair.name}: ${info.label} at (${fmtNumber(x, 2)}, ${fmtNumber(y, 2)}), heading ${fmtNumber((theta * 180) / Math.PI, 0)}°${waiting ? ` — ${waiting}` : ''}`));
+      group.append(svgTitle(`${chair.name}: ${info.label}${waiting ? ` — ${words('waiting', waiting, trip).text}` : ''}`));
       group.append(svg('circle', {
         class: 'chair-disk', cx: x, cy: -y, r, fill: colour, stroke: colour, 'stroke-width': stroke,
       }));
@@ -862,7 +851,7 @@
     $('map-desc').textContent =
       `${plan.name}, drawn to scale: ${(plan.obstacles || []).length} obstacles, ${(plan.walls || []).length} walls, ` +
       `${(plan.destinations || []).length} destinations, ${state.spots.filter((p) => p.state === 'free').length} of ${state.spots.length} spots free. ` +
-      chairs.map((c) => `${c.name} is ${c.status} at (${fmtNumber(c.pose.x)}, ${fmtNumber(c.pose.y)}).`).join(' ');
+      chairs.map((c) => `${c.name}: ${Words.chairStatus(c.status).label}.`).join(' ');
   }
 
   // What the stored plan says will not work (e.g. a destination its chair cannot reach).
@@ -904,7 +893,8 @@
       const stop = el('button', { type: 'button', className: 'danger action-stop' });
       stop.append(el('span', { 'aria-hidden': 'true', text: '■ ' }), 'Emergency stop');
       const release = el('button', { type: 'button', className: 'action-release', text: 'Release' });
-      cancel.addEventListener('click', () => act(cancel, `trips/${card.dataset.tripId}/cancel`, null, (t) => `Trip ${t.id} cancelled; ${card.dataset.chairName} stopped where it was.`));
+      cancel.addEventListener('click', () => act(cancel, `trips/${card.dataset.tripId}/cancel`, null, (t) => (
+        `${chairName(t.chair_id)}'s trip to ${destinationName(t)} is ${tripStatusInfo(t).label}; the chair stopped where it was.`)));
       stop.addEventListener('click', () => act(stop, `chairs/${chair.id}/stop`, { reason: 'stopped from the dashboard' }, (c) => (
         c.name ? `${c.name} is ${c.status}. Check the chair and its rider, then release it.`
           // 202: the wheels are halted, the record follows when the database answers
@@ -917,14 +907,14 @@
   }
 
   function updateChairCard(card, chair) {
-    const info = CHAIR_STATUS[chair.status] || { icon: '?', label: chair.status, tone: 'warn' };
+    const info = Words.chairStatus(chair.status);
     card.dataset.chairName = chair.name;
     card.dataset.status = chair.status;
     card.querySelector('.swatch').style.backgroundColor = chairColour(chair.id);
     card.querySelector('.chair-name').textContent = chair.name;
     card.querySelector('.status').replaceChildren(statusPill(info));
     const reason = card.querySelector('.status-reason');
-    reason.textContent = chair.status_reason || '';
+    reason.textContent = chair.status_reason ? words('reason', chair.status_reason, { chair_id: chair.id }).text : '';
     reason.hidden = !chair.status_reason;
     const batteryValue = chair.battery_percent ?? chair.battery;
     const battery = card.querySelector('.battery');
@@ -953,14 +943,14 @@
       stop.hidden = chair.status === 'stopped';
       release.hidden = chair.status !== 'stopped';
       // Several cards have the same buttons: say which chair each one is for.
-      cancel.setAttribute('aria-label', trip ? `Cancel trip ${trip.id} of ${chair.name}` : 'Cancel trip');
+      cancel.setAttribute('aria-label', trip ? `Cancel trip of ${chair.name} to ${destinationName(trip)}` : 'Cancel trip');
       stop.setAttribute('aria-label', `Emergency stop ${chair.name}`);
       release.setAttribute('aria-label', `Release ${chair.name}`);
     }
   }
 
   function tripStatusInfo(trip) {
-    return TRIP_STATUS[trip.status] || { icon: '?', label: trip.status, tone: 'warn' };
+    return Words.tripStatus(trip.status);
   }
 
   function destinationName(trip) {
@@ -970,30 +960,51 @@
 
   function chairName(chairId) {
     const chair = state.chairs.find((c) => c.id === chairId);
-    return chair ? chair.name : `chair ${chairId}`;
+    return chair ? chair.name : 'another chair';
+  }
+
+  function knownName(chairId) {
+    const chair = state.chairs.find((c) => c.id === chairId);
+    return chair ? chair.name : null;
+  }
+
+  // PlainWords.say with this page's chair names; `about` names the trip (or chair) the text is about.
+  function words(kind, text, about = {}, extra = {}) {
+    const context = { name: knownName, ...extra };
+    if (about.chair_id !== undefined) context.chair = chairName(about.chair_id);
+    if (about.destination !== undefined) context.destination = destinationName(about);
+    return Words.say(kind, text, context);
+  }
+
+  function refusal(failure) {
+    if (failure instanceof Unreachable) return Words.say('refusal', '', { status: 'unreachable' });
+    const status = failure instanceof ApiError ? failure.status : null;
+    return Words.say('refusal', failure.message, { name: knownName, status });
   }
 
   // Line(s) describing a trip: status, where to, progress bar and ETA while active, outcome after.
   function tripSummary(trip, { withChair = true } = {}) {
     const info = tripStatusInfo(trip);
     const line = el('p', { className: 'trip-line' });
-    line.append(statusPill(info, 'trip-status'), ' ', el('span', { className: 'trip-id', text: `Trip ${trip.id}` }));
-    const spot = trip.spot ? ` (spot ${trip.spot.index + 1})` : '';
-    line.append(` · ${withChair ? `${chairName(trip.chair_id)} → ` : 'to '}${destinationName(trip)}${spot}`);
+    line.append(statusPill(info, 'trip-status'));
+    const spot = trip.spot ? ` (parking place ${trip.spot.index + 1})` : '';
+    const routine = trip.routine_id !== null && trip.routine_id !== undefined ? routineName(trip.routine_id) : null;
+    line.append(` ${withChair ? `${chairName(trip.chair_id)} → ` : 'to '}${destinationName(trip)}${spot}`);
+    if (routine) line.append(el('span', { className: 'trip-routine', text: ` · ${routine}` }));
     const parts = [line];
     if (ACTIVE.has(trip.status) && trip.waiting_for) {
       const wait = el('p', { className: 'trip-waiting' });
-      wait.append(el('span', { 'aria-hidden': 'true', text: '◔ ' }), `Waiting: ${trip.waiting_for}`);
+      wait.append(el('span', { 'aria-hidden': 'true', text: '◔ ' }), words('waiting', trip.waiting_for, trip).text);
       parts.push(wait);
     }
     if (ACTIVE.has(trip.status)) {
       const percent = Math.round((trip.progress || 0) * 100);
       const bar = el('progress', {
-        className: 'progress', max: 100, value: percent, 'aria-label': `Trip ${trip.id} progress`,
+        className: 'progress', max: 100, value: percent, 'aria-label': `How far ${chairName(trip.chair_id)} has come`,
       });
       bar.textContent = `${percent} %`;
       let eta = '';
-      if (trip.status === 'queued') eta = trip.waiting_for ? 'waiting to start' : 'checking the route…';
+      if (trip.status === 'queued') eta = trip.waiting_for ? 'waiting to start' : 'checking the way…';
       else if (Number.isFinite(trip.eta_s)) {
         eta = `ETA ${fmtDuration(trip.eta_s)} (about ${fmtClock(new Date(Date.now() + trip.eta_s * 1000), { seconds: false })})`;
       }
@@ -1009,7 +1020,7 @@
         ? ` after ${fmtDuration((new Date(trip.finished_at) - new Date(trip.started_at)) / 1000)}` : '';
       meta.textContent = `${when}${took}`;
       parts.push(meta);
-      if (trip.reason) parts.push(el('p', { className: 'trip-reason', text: `Reason: ${trip.reason}` }));
+      if (trip.reason) parts.push(el('p', { className: 'trip-reason', text: words('reason', trip.reason, trip).text }));
     }
     return parts;
   }
@@ -1021,13 +1032,14 @@
     item.append(el('div', { className: 'trip-body' }));
     const actions = el('div', { className: 'actions' });
     const report = el('button', { type: 'button', className: 'secondary action-report', text: 'Report' });
-    report.setAttribute('aria-label', `Report of trip ${trip.id}`);
+    report.setAttribute('aria-label', `Report of ${chairName(trip.chair_id)}'s trip to ${destinationName(trip)}`);
     report.addEventListener('click', () => openReport(trip.id));
     actions.append(report);
     if (state.role === 'caregiver') {
       const cancel = el('button', { type: 'button', className: 'action-cancel', text: 'Cancel trip' });
-      cancel.setAttribute('aria-label', `Cancel trip ${trip.id}`);
-      cancel.addEventListener('click', () => act(cancel, `trips/${trip.id}/cancel`, null, (t) => `Trip ${t.id} cancelled.`));
+      cancel.setAttribute('aria-label', `Cancel trip of ${chairName(trip.chair_id)} to ${destinationName(trip)}`);
+      cancel.addEventListener('click', () => act(cancel, `trips/${trip.id}/cancel`, null, (t) => (
+        `${chairName(t.chair_id)}'s trip to ${destinationName(t)} is ${tripStatusInfo(t).label}.`)));
       actions.append(cancel);
     }
     item.append(actions);
@@ -1055,18 +1067,21 @@
       case 'pending':
         return { tone: 'busy', icon: '◔', text: 'due now' };
       case 'waiting':
-        return { tone: 'warn', icon: '◔', text: `waiting: ${item.detail || item.reason || 'the chair is not free yet'}` };
+        return { tone: 'warn', icon: '◔', text: `waiting: ${Words.say('outcome', item.detail, { code: item.reason, name: knownName }).text}` };
       case 'skipped':
-        return { tone: 'warn', icon: '⊘', text: `skipped${item.detail ? `: ${item.detail}` : ''}` };
+        return { tone: 'warn', icon: '⊘', text: item.reason && item.reason !== 'skipped'
+          ? `skipped: ${Words.say('outcome', item.detail, { code: item.reason, name: knownName }).text}` : 'skipped' };
       case 'missed':
-        return { tone: 'stop', icon: '✗', text: `missed: ${item.detail || item.reason || 'no trip was made'}` };
+        return { tone: 'stop', icon: '✗', text: `missed: ${Words.say('outcome', item.detail, { code: item.reason, name: knownName }).text}` };
       case 'trip': {
-        const info = TRIP_STATUS[tripStatus] || { icon: '?', label: tripStatus || 'trip', tone: 'busy' };
+        const info = Words.tripStatus(tripStatus);
         const reason = (trip && trip.reason) || item.trip_reason;
         const finished = (trip && trip.finished_at) || item.trip_finished_at;
         let text = info.label;
         if (finished) text += ` ${fmtClock(finished, { seconds: false })}`;
-        if (reason && tripStatus !== 'succeeded') text += `: ${reason}`;
+        if (reason && tripStatus !== 'succeeded') {
+          text += `: ${words('reason', reason, { chair_id: item.chair_id, destination: { name: item.destination } }).text}`;
+        }
         return { tone: info.tone, icon: info.icon, text };
       }
       default:
@@ -1183,14 +1198,15 @@
       node.dataset.state = item.kind;
       title.textContent = item.kind === 'stopped' ? `${chair.name} is stopped` : `${chair.name} cannot be reached`;
       message.textContent = item.kind === 'stopped'
-        ? `${chair.status_reason ? `${chair.status_reason}. ` : ''}Check on the rider, then release the chair.`
-        : chair.status_reason || `${linkOf(chair).text}. It cannot be sent until the service can reach it.`;
+        ? stoppedMessage(chair)
+        : chair.status_reason ? words('reason', chair.status_reason, { chair_id: chair.id }).text
+          : `${linkOf(chair).text}. It cannot be sent until the service can reach it.`;
       meta.textContent = `since ${fmtClock(chair.updated_at, { seconds: false })}`;
     } else {
       const { trip } = item;
       node.dataset.state = 'waiting';
       title.textContent = `${chairName(trip.chair_id)} is waiting`;
-      message.textContent = trip.waiting_for;
+      message.textContent = words('waiting', trip.waiting_for, trip).text;
       meta.textContent = `on the way to ${destinationName(trip)}`;
     }
     node.dataset.chairId = chair ? String(chair.id) : '';
@@ -1199,6 +1215,20 @@
       release.hidden = !(chair && chair.status === 'stopped');
       if (chair) release.setAttribute('aria-label', `Release ${chair.name}`);
     }
+  }
+
+  function stoppedMessage(chair) {
+    const why = chair.status_reason ? words('reason', chair.status_reason, { chair_id: chair.id }).text : '';
+    return /rider/.test(why) ? why : `${why ? `${why} ` : ''}Check on the rider, then release the chair.`;
+  }
+
+  // A routine as people know it: its label, else where it goes.
+  function routineName(routineId) {
+    const routine = ((state.routines && state.routines.items) || []).find((r) => r.id === routineId);
+    if (routine) return routine.label || `routine to ${routine.destination}`;
+    const item = state.agenda.items.find((i) => i.routine_id === routineId);
+    if (item) return item.label || `routine to ${item.destination}`;
+    return 'a routine';
   }
 
   function severityWord(severity) {
@@ -1225,7 +1255,7 @@
     const chairs = chairsOnPlan();
     // Only a chair that can set off now is offered: idle, and (bridged) with a working link.
     const why = (c) => (c.status === 'idle' && linkOf(c).kind === 'down' ? 'link down'
-      : (CHAIR_STATUS[c.status] || { label: c.status }).label);
+      : Words.chairStatus(c.status).label);
     const chairSignature = chairs.map((c) => `${c.id}:${c.name}:${why(c)}`).join('|');
     if (chairSelect.dataset.signature !== chairSignature) {
       const previous = chairSelect.value;
@@ -1264,18 +1294,18 @@
     switch (trip.status) {
       case 'queued':
         tone = 'pending';
-        text = trip.waiting_for ? `Trip ${trip.id}: ${who} is waiting to leave for ${where}. ${trip.waiting_for}`
-          : `Trip ${trip.id}: ${who} is getting ready for ${where} (checking the way).`;
+        text = trip.waiting_for ? `${who} is waiting to leave for ${where}. ${words('waiting', trip.waiting_for, trip).text}`
+          : `${who} is getting ready to go to ${where} (checking the way).`;
         break;
       case 'running':
-        text = `Trip ${trip.id}: ${who} is on its way to ${where}.`;
+        text = `${who} is on its way to ${where}.`;
         break;
       case 'succeeded':
-        text = `Trip ${trip.id}: ${who} arrived at ${where}.`;
+        text = `${who} arrived at ${where}.`;
         break;
       default:
         tone = 'error';
-        text = `Trip ${trip.id}: ${who} did not get to ${where} (${tripStatusInfo(trip).label})${trip.reason ? `: ${trip.reason}` : '.'}`;
+        text = `${who} did not get to ${where}. ${trip.reason ? words('reason', trip.reason, trip).text : tripStatusInfo(trip).label}`;
     }
     if (feedback.textContent !== text) feedback.textContent = text;
     feedback.dataset.tone = tone;
@@ -1315,7 +1345,7 @@
       feedback.textContent = describe(result);
     } catch (failure) {
       feedback.dataset.tone = 'error';
-      feedback.textContent = `Not done: ${failure.message}`;
+      feedback.textContent = `Not done: ${refusal(failure).text}`;
       if (failure instanceof ApiError && failure.status === 401) signOut('The service no longer accepts this key.');
     } finally {
       button.disabled = false;
@@ -1338,7 +1368,7 @@
       renderAttention();
     } catch (failure) {
       feedback.dataset.tone = 'error';
-      feedback.textContent = `Not acknowledged: ${failure.message}`;
+      feedback.textContent = `Not acknowledged: ${refusal(failure).text}`;
       if (failure instanceof ApiError && failure.status === 401) signOut('The service no longer accepts this key.');
     } finally {
       button.disabled = false;
@@ -1351,34 +1381,48 @@
     return act(button, `chairs/${chairId}/release`, null, (c) => `${c.name} is released and ready.`, feedback);
   }
 
-  async function sendChair(event) {
+  function sendChair(event) {
     event.preventDefault();
-    const feedback = $('send-feedback');
     const chairId = Number($('send-chair').value);
     const destination = $('send-destination').value;
-    const wait = $('send-wait').checked;
     if (!chairId || !destination) {
+      const feedback = $('send-feedback');
       feedback.dataset.tone = 'error';
       feedback.textContent = 'Choose an idle chair and a destination.';
       return;
     }
-    const button = $('send-button');
+    send(chairId, destination, $('send-wait').checked, $('send-button'));
+  }
+
+  // POST /navigate; a refusal is said in plain words, and a taken place offers to wait for it (wait: true).
+  async function send(chairId, destination, wait, button) {
+    const feedback = $('send-feedback');
+    const offer = $('send-wait-offer');
+    offer.hidden = true;
+    state.waitOffer = null;
     button.disabled = true;
     try {
       const accepted = await api('navigate', { method: 'POST', body: { chair_id: chairId, destination, wait } });
       // Accepted is not on its way: the message follows the trip's status from here (renderSentTrip).
       state.sent = { tripId: accepted.trip_id, chairId };
       feedback.dataset.tone = 'pending';
-      feedback.textContent = `Trip ${accepted.trip_id}: ${chairName(chairId)} is getting ready for ${accepted.destination.name || destination} (checking the way).`;
+      feedback.textContent = `${chairName(chairId)} is getting ready to go to ${accepted.destination.name || destination} (checking the way).`;
     } catch (failure) {
       state.sent = null;
+      const said = refusal(failure);
       feedback.dataset.tone = 'error';
-      feedback.textContent = `Not sent: ${failure.message}`;
+      feedback.textContent = `${chairName(chairId)} was not sent. ${said.text}`;
+      if (said.offer === 'wait' && !wait) {
+        state.waitOffer = { chairId, destination };
+        offer.setAttribute('aria-label', `Wait for a place at ${destination}, then send ${chairName(chairId)}`);
+        offer.hidden = false;
+      }
     } finally {
-      button.disabled = false;
+      button.disabled = document.body.dataset.connection === 'down';
       pollNow();
     }
   }
+
 
   // ----- trip reports ------------------------------------------------------------------------------
 
@@ -1394,7 +1438,7 @@
     }
     if (trip.finished_at) parts.push(`ended ${fmtClock(trip.finished_at, { seconds: false })}`);
     let text = `${parts.join(', ')}.`;
-    if (trip.reason) text += ` ${trip.reason}`;
+    if (trip.reason) text += ` ${words('reason', trip.reason, trip).text}`;
     return text;
   }
 
@@ -1420,8 +1464,9 @@
     reportFit = false;
     image.hidden = true;
     $('report-tools').hidden = true;
-    $('report-title').textContent = `Report of trip ${tripId}`;
-    $('report-summary').textContent = reportSummary(state.trips.get(tripId));
+    const trip = state.trips.get(tripId);
+    $('report-title').textContent = trip ? `Trip report: ${chairName(trip.chair_id)} to ${destinationName(trip)}` : 'Trip report';
+    $('report-summary').textContent = reportSummary(trip);
     status.dataset.tone = 'pending';
     status.textContent = 'Drawing the report (this can take a few seconds)';
     if (!dialog.open) dialog.showModal();
@@ -1431,7 +1476,7 @@
       reportUrl = URL.createObjectURL(await response.blob());
       image.onload = sizeReportImage;
       image.src = reportUrl;
-      image.alt = `Trip ${tripId}: its path on the floor plan, the Lyapunov function, and the wheels' speeds`;
+      image.alt = 'The trip: its way on the floor plan, the controller\'s Lyapunov function, and the wheels\' speeds';
       image.hidden = false;
       download.href = reportUrl;
       download.download = `trip-${tripId}-report.svg`;
@@ -1442,7 +1487,7 @@
       status.dataset.tone = 'error';
       status.textContent = failure instanceof ApiError && failure.status === 404
         ? 'No report for this trip (the service may not offer reports).'
-        : `The report could not be drawn: ${failure.message}`;
+        : `The report could not be drawn: ${refusal(failure).text}`;
     }
   }
 
@@ -1464,6 +1509,9 @@
     });
     $('sign-out').addEventListener('click', () => signOut('Signed out.'));
     $('send-form').addEventListener('submit', sendChair);
+    $('send-wait-offer').addEventListener('click', () => {
+      if (state.waitOffer) send(state.waitOffer.chairId, state.waitOffer.destination, true, $('send-wait-offer'));
+    });
     $('plan-picker').addEventListener('change', (event) => {
       state.planId = Number(event.target.value);
       sessionStorage.setItem(PLAN_STORAGE, String(state.planId));

@@ -145,8 +145,8 @@ def test_viewer_watches_a_trip_run_and_succeed(
         "/navigate", json={"chair_id": chair["id"], "destination": "Dining room"}, headers=CAREGIVER
     ).json()["trip_id"]
     running = page.locator(f'#running-list [data-trip-id="{trip_id}"]')
-    expect(running.locator(".trip-status")).to_have_text(re.compile("running"))
-    expect(card.locator(".status")).to_have_text(re.compile("busy"))
+    expect(running.locator(".trip-status")).to_have_text(re.compile("on its way"))
+    expect(card.locator(".status")).to_have_text(re.compile("on a trip"))
     expect(card.locator("progress")).to_be_visible()
     expect(card.locator(".eta")).to_contain_text("ETA")
     path = page.locator(f'#map polyline.path[data-trip-id="{trip_id}"]')
@@ -162,7 +162,7 @@ def test_viewer_watches_a_trip_run_and_succeed(
     screenshot(page, "dashboard-running.png")
 
     finished = page.locator(f'#recent-list [data-trip-id="{trip_id}"]')
-    expect(finished.locator(".trip-status")).to_have_text(re.compile("succeeded"))
+    expect(finished.locator(".trip-status")).to_have_text(re.compile("arrived"))
     expect(running).to_have_count(0)
     expect(card.locator(".status")).to_have_text(re.compile("idle"))
     trip = http.get(f"/trips/{trip_id}", headers=VIEWER).json()
@@ -211,10 +211,11 @@ def test_caregiver_sends_cancels_stops_and_releases_from_the_page(
     assert len(trips) == 1 and trips[0]["chair_id"] == first["id"]
     assert trips[0]["destination"]["name"] == "Dining room" and trips[0]["source"] == "adhoc"
     trip_id = trips[0]["id"]
-    expect(page.locator(f'#running-list [data-trip-id="{trip_id}"] .trip-status')).to_have_text(re.compile("running"))
-    expect(card.locator(".status")).to_have_text(re.compile("busy"))
+    running = page.locator(f'#running-list [data-trip-id="{trip_id}"] .trip-status')
+    expect(running).to_have_text(re.compile("on its way"))
+    expect(card.locator(".status")).to_have_text(re.compile("on a trip"))
     screenshot(page, "dashboard-caregiver-running.png")
-    expect(page.locator(f'#recent-list [data-trip-id="{trip_id}"] .trip-status')).to_have_text(re.compile("succeeded"))
+    expect(page.locator(f'#recent-list [data-trip-id="{trip_id}"] .trip-status')).to_have_text(re.compile("arrived"))
     assert wait_for_api(http, trip_id, FINAL)["status"] == "succeeded"
 
     # Send it back and cancel the trip from its card.
@@ -228,7 +229,7 @@ def test_caregiver_sends_cancels_stops_and_releases_from_the_page(
     back_id = http.get("/trips", headers=VIEWER).json()["items"][0]["id"]
     cancelled = page.locator(f'#recent-list [data-trip-id="{back_id}"]')
     expect(cancelled.locator(".trip-status")).to_have_text(re.compile("cancelled"))
-    expect(cancelled).to_contain_text("Reason: cancelled by a caregiver")
+    expect(cancelled).to_contain_text("A caregiver cancelled the trip.")
     assert http.get(f"/trips/{back_id}", headers=VIEWER).json()["status"] == "cancelled"
 
     # Emergency stop chair-2, then release it.
@@ -257,7 +258,7 @@ def test_trip_report_opens_from_the_page(open_page: Any, http: httpx.Client, flo
     page, _ = open_page()
     sign_in(page, VIEWER_KEY)
     item = page.locator(f'#recent-list [data-trip-id="{trip_id}"]')
-    item.get_by_role("button", name=f"Report of trip {trip_id}").click()
+    item.get_by_role("button", name="Report of chair-1's trip to Dining room").click()
     dialog = page.locator("#report-dialog")
     expect(dialog).to_be_visible()
     image = dialog.locator("#report-image")
@@ -374,7 +375,7 @@ def test_spots_and_a_waiting_chair_are_drawn_with_what_it_waits_for(open_page: A
     waiting = page.locator("#map .chair.chair-waiting")
     expect(waiting).to_have_count(1)
     expect(waiting.locator(".chair-label")).to_contain_text("(waiting)")
-    expect(page.locator("#running-list .trip-waiting")).to_contain_text(re.compile(r"Waiting: waiting for chair \d+"))
+    expect(page.locator("#running-list .trip-waiting")).to_contain_text(re.compile(r"Waiting for (west|east)-1"))
     screenshot(page, "dashboard-waiting.png")
     assert wait_for_api(http, going_east, FINAL, timeout_s=60)["status"] == "succeeded"
     expect(page.locator('#map .spot[data-destination="East room"][data-index="0"]')).to_have_attribute(
