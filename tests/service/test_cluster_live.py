@@ -58,9 +58,37 @@ class Cluster:
         finally:
             engine.dispose()
 
+    def freeze(self, pid: int) -> None:
+        """SIGSTOP ``pid``, at a moment it does not hold SQLite's write lock: frozen holding it, it would keep
+        every process on the file from writing (a takeover included) until it wakes — SQLite's one writer,
+        which no process can take from another; PostgreSQL ends a frozen holder's sessions instead."""
+        database = self.tmp_path / "cluster.db"
+        for _ in range(50):
+            os.kill(pid, signal.SIGSTOP)
+            if not self.database_url.startswith("sqlite") or not _holds_wal_write_lock(pid, database):
+                return
+            os.kill(pid, signal.SIGCONT)
+            time.sleep(0.01)
+        raise AssertionError(f"process {pid} held SQLite's write lock at every one of 50 tries")
+
     def floor_holder_pid(self, floorplan_id: int) -> int | None:
         rows = self.sql("SELECT holder FROM floor_leases WHERE floorplan_id = :id", {"id": floorplan_id})
         return int(rows[0][0].split(":")[1]) if rows and rows[0][0] else None
+
+
+def _holds_wal_write_lock(pid: int, database: Path) -> bool:
+    """Whether ``pid`` holds the write lock of SQLite database ``database`` in WAL mode: a POSIX write lock
+    on byte 120 of its ``-shm`` file (the unix VFS's WAL_WRITE_LOCK), as /proc/locks lists it."""
+    shm = Path(f"{database}-shm")
+    if not shm.exists():
+        return False
+    inode = shm.stat().st_ino
+    for line in Path("/proc/locks").read_text().splitlines():
+        fields = line.split()
+        if len(fields) >= 8 and fields[1] == "POSIX" and fields[3] == "WRITE" and fields[4] == str(pid) \
+                and fields[5].rsplit(":", 1)[-1] == str(inode) and fields[6] == "120":
+            return True
+    return False
 
 
 @pytest.fixture
@@ -167,7 +195,7 @@ def test_kill_9_of_the_floors_owner_the_other_takes_the_floor_within_the_lease(c
                                           else (second, first, one))
         time.sleep(0.6)  # a few telemetry batches
         # Frozen, not dead (a stalled host): nobody on this host can tell, so the lease is waited out.
-        os.kill(owner.control_pid, signal.SIGSTOP)  # the process that drives the chairs
+        cluster.freeze(owner.control_pid)  # the process that drives the chairs
         frozen_at = time.monotonic()
         samples_at_freeze = _assert_telemetry_whole(cluster, trip_id)
         ended = _until(survivor_http, trip_id, FINAL, timeout_s=LEASE_S + 5.0)
