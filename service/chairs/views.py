@@ -132,7 +132,8 @@ _STOP_ACCEPTED_DOC = {
           f"record within {STOP_ANSWER_S:g} s (it is away or slow): the chair `stopped` and its trip's ending are "
           "written when it answers"},
     503: {"description": "this process does not drive the chair, and the database, through which the stop reaches the "
-          "process that does, did not answer in time; send the stop again (to any process)"},
+          "process that does, did not answer in time; send the stop again (to any process)",
+          "content": {"application/json": {"schema": {"type": "object", "properties": {"detail": {}}}}}},
 }
 
 
@@ -188,7 +189,7 @@ def _stop_pending(pending: StopPending) -> JSONResponse:
         return JSONResponse(status_code=202, content=body.model_dump())
     return JSONResponse(status_code=503, headers={"Retry-After": str(RETRY_AFTER_S)}, content={"detail": (
         f"this process does not drive the chair, and the database — which knows the process that does, and "
-        f"passes the stop on to it — did not answer within {waited}; the stop is passed on when it answers, but "
+        f"passes the stop on to it — did not answer within {waited}: the stop was not passed on, and is not later; "
         "send it again (to any process). A process that loses the database stops its chairs by itself within "
         "three quarters of the floor lease")})
 

@@ -269,8 +269,10 @@ class FloorOwnership:
         if len(mine) <= share or len(mine) - min(others) < 2:
             return None
         busy = leases.floors_with_work(session)
-        idle = sorted(f for f in mine if f not in busy and not self.runner.drives_on(f))
-        return idle[0] if idle else None
+        # Floors whose bridged chairs' links this process keeps open go last: giving one up closes the links.
+        idle = sorted((bool(self.runner.link_snapshot({f})), f) for f in mine
+                      if f not in busy and not self.runner.drives_on(f))
+        return idle[0][1] if idle else None
 
     def _floor_work(self, now: dt.datetime, monotonic: float) -> tuple[list[tuple[int, int, int]], list[Any]]:
         """This process's floors' queued trips nobody has taken (oldest first), and the requests for them."""

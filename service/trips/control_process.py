@@ -55,7 +55,7 @@ STATE_EVERY_S = 0.1
 READY_TIMEOUT_S = 600.0
 #: A call's answer is awaited this long beyond the runner's own halt timeout (10 s), s.
 CALL_TIMEOUT_S = 12.0
-#: An emergency stop's answer is awaited this long: the control plane gives it within 0.8 s when the database does
+#: An emergency stop's answer is awaited this long: the control plane gives it within 0.5 s when the database does
 #: not answer, and within about 4 s when it does and another process, which drives the chair, must act, s.
 STOP_CALL_TIMEOUT_S = 8.0
 #: How long the shutdown waits for the control plane to stop its chairs and write their trips, s.

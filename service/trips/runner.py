@@ -101,7 +101,7 @@ STOP_FOLLOW_UP_S = 2.0
 STOP_REQUEST_LOST = "emergency stop (its request did not complete)"
 #: How long an emergency stop's request waits for the stop's record (the chair ``stopped``, its trip ended) before
 #: it is answered with what is known without the database: the wheels are halted, and the record follows, s.
-STOP_ANSWER_S = 0.8
+STOP_ANSWER_S = 0.5
 PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
                Phase.PARKED: "driving"}
 
@@ -457,11 +457,15 @@ class TripRunner:
         asked = time.monotonic()
         active = self._by_chair.get(chair_id)
         driver = active.driver if active is not None and active.driver is not None else self.drivers.get(chair_id)
+        # Halted: this process drives the chair's trip, or holds its driver, or the chair stands on a floor this
+        # process drives (then nothing else can move it). Otherwise only the database knows who drives it.
+        mine = active is not None or driver is not None or any(
+            chair_id in floor.geometries and self.owns(floorplan_id) for floorplan_id, floor in self._floors.items())
         # The record goes on to the end whatever the caller does: a database that is away delays it, and the
         # writer retries until it answers (the chair stays halted meanwhile: no floor commands it any more).
-        stored_at = asyncio.Event()
-        record = asyncio.get_running_loop().create_task(self._stop_and_record(chair_id, reason, stored_at),
-                                                        name=f"stop-record-{chair_id}")
+        stored_at, abandoned = asyncio.Event(), threading.Event()
+        record = asyncio.get_running_loop().create_task(
+            self._stop_and_record(chair_id, reason, stored_at, abandoned), name=f"stop-record-{chair_id}")
         self._stop_records.add(record)
         record.add_done_callback(self._stop_records.discard)
         record.add_done_callback(_log_failure)
@@ -470,19 +474,24 @@ class TripRunner:
             # bridged chair: the zero command sent). Never more than the answer's time.
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(driver.stop(), STOP_ANSWER_S)
-        left = STOP_ANSWER_S - (time.monotonic() - asked)
+        # A database known to be away is not waited for at all.
+        left = 0.0 if self.store.database_away() else STOP_ANSWER_S - (time.monotonic() - asked)
         done, _ = await asyncio.wait({record}, timeout=max(0.0, left))
         if record not in done and stored_at.is_set():
             # The database answers: the rest is another process acting on the stop, awaited as before.
             done, _ = await asyncio.wait({record}, timeout=REMOTE_WAIT_S + STOP_ANSWER_S)
         if record in done:
             return record.result()
-        log.warning("chair %d: emergency stop answered before its record (the database has not answered for "
-                    "%.1f s); the record follows", chair_id, time.monotonic() - asked)
-        # Halted: this process drives the chair's trip, or holds its driver, or the chair stands on a floor this
-        # process drives (then nothing else can move it). Otherwise only the database knows who drives it.
-        mine = active is not None or driver is not None or any(
-            chair_id in floor.geometries and self.owns(floorplan_id) for floorplan_id, floor in self._floors.items())
+        if mine:
+            log.warning("chair %d: emergency stop answered before its record (the database has not answered for "
+                        "%.1f s); the record follows", chair_id, time.monotonic() - asked)
+        else:
+            # Its caller hears that the stop failed (and sends it again): nothing of it is done later — a stop
+            # delivered when the database is back could halt a chair released and sent on since.
+            abandoned.set()
+            record.cancel()
+            log.warning("chair %d: emergency stop of a chair this process does not drive, with the database away; "
+                        "answered 503 and dropped", chair_id)
         return StopPending(chair_id, halted=mine, trip_id=None if active is None else active.trip_id,
                            waited_s=time.monotonic() - asked)
 
@@ -497,21 +506,23 @@ class TripRunner:
                                                       name=f"stop-follow-up-{chair_id}")
         task.add_done_callback(_log_failure)
 
-    async def _stop_and_record(self, chair_id: int, reason: str,
-                               stored_at: asyncio.Event | None = None) -> tuple[Any, int | None] | None:
+    async def _stop_and_record(self, chair_id: int, reason: str, stored_at: asyncio.Event | None = None,
+                               abandoned: threading.Event | None = None) -> tuple[Any, int | None] | None:
         """Halt, then record: the trip ended, the chair ``stopped``; for a chair another process drives, the stop
         posted to it and its acting awaited (briefly). ``stored_at`` is set once the chair's ``stopped`` is
-        stored: the database answers, and what is left is up to the other process."""
+        stored: the database answers, and what is left is up to the other process. Once ``abandoned`` is set,
+        nothing more is written."""
         ending = Ending(TripStatus.CANCELLED, reason, ChairStatus.STOPPED, reason)
         here = await self._halt_chair(chair_id, ending)
-        await self.store.call_first(self.store.stop_chair, chair_id, reason)
+        await self.store.call_first(self.store.stop_chair, chair_id, reason, abandoned)
         if stored_at is not None:
             stored_at.set()
         stored = await self.store.call(self.store.read_chair, chair_id)
         if here or stored is None or stored[1] is None:
             return stored
         # Its trip is driven by another process: ask the floor's owner, and wait (briefly) until it acted.
-        await self.store.call(self.store.post_request, stored[0].floorplan_id, "stop", chair_id, None, reason)
+        await self.store.call(self.store.post_request, stored[0].floorplan_id, "stop", chair_id, None, reason,
+                              abandoned)
 
         async def trip_ended() -> bool:
             nonlocal stored

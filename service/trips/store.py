@@ -7,6 +7,7 @@ keep their order: a trip's pending telemetry lands with (never after) its final 
 from __future__ import annotations
 
 import datetime as dt
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ from floorplans import FloorPlan
 from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster import leases
 from service.db import unit_of_work, utcnow
+from service.db_guard import HEALTH, database_key
 from service.drivers.base import Pose3
 from service.floorplans.models import FloorPlanRecord
 from service.metrics import RunnerMetrics
@@ -147,8 +149,16 @@ class TripStore:
             )
             return [tuple(row) for row in rows]  # type: ignore[misc]
 
-    def stop_chair(self, chair_id: int, reason: str) -> None:
-        """An emergency stop of a chair with no trip in this process: it stays ``stopped`` until released."""
+    def database_away(self) -> bool:
+        """Whether the database refused or did not answer a moment ago (and has not answered since)."""
+        bind = self._session_factory.kw.get("bind")
+        return bind is not None and HEALTH.away(database_key(bind))
+
+    def stop_chair(self, chair_id: int, reason: str, abandoned: threading.Event | None = None) -> None:
+        """An emergency stop of a chair with no trip in this process: it stays ``stopped`` until released. Not
+        written once ``abandoned`` is set (its caller was told it failed), however often the writer retries."""
+        if abandoned is not None and abandoned.is_set():
+            return
         with unit_of_work(self._session_factory) as session:
             session.execute(
                 update(ChairRecord)
@@ -334,8 +344,10 @@ class TripStore:
                 leases.notify(session, f"trip {floorplan_id}")
 
     def post_request(self, floorplan_id: int, kind: str, chair_id: int | None, trip_id: int | None,
-                     reason: str | None) -> None:
-        """A stop, cancel, new chair or new link for the process that drives the floor."""
+                     reason: str | None, abandoned: threading.Event | None = None) -> None:
+        """A stop, cancel, new chair or new link for the process that drives the floor (not once ``abandoned``)."""
+        if abandoned is not None and abandoned.is_set():
+            return
         with unit_of_work(self._session_factory) as session:
             leases.post_request(session, floorplan_id, kind, self.owner, chair_id=chair_id, trip_id=trip_id,
                                 reason=reason)

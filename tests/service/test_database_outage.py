@@ -319,17 +319,31 @@ def test_after_an_outage_two_processes_agree_the_trip_was_lost_to_the_database(
     second = _server(outage, tmp_path, "second", **lease)
     servers.extend((first, second))
     with httpx.Client(base_url=first.url, timeout=10.0) as http:
-        _, chairs = _floor(http)
+        plan_id, chairs = _floor(http)
         trip_id = http.post("/navigate", json={"chair_id": chairs[0], "destination": "Dining room"},
                             headers=CAREGIVER).json()["trip_id"]
         _until(http, trip_id, {"running"})
+        holder = int(outage.sql("SELECT holder FROM floor_leases WHERE floorplan_id = :id", {"id": plan_id})[0][0]
+                     .split(":")[1])
+        other = second if holder == first.control_pid else first
         outage.proxy.refuse()
-        time.sleep(3.0)  # past the lease
+        time.sleep(0.5)
+        # A stop asked of the process that does not drive the chair cannot reach the one that does: 503 at once,
+        # and nothing of it is done when the database is back (it would stop a chair released since).
+        with httpx.Client(base_url=other.url, timeout=10.0) as elsewhere:
+            answer = _ask(elsewhere, "POST", f"/chairs/{chairs[0]}/stop", json={"reason": "asked elsewhere"})
+        assert answer.status == 503 and answer.seconds < STOP_WITHIN_S, answer
+        assert answer.headers is not None and "retry-after" in answer.headers
+        time.sleep(2.5)  # past the lease
         outage.proxy.forward()
         ended = _until(http, trip_id, FINAL, timeout_s=20.0)
         assert ended["status"] == "interrupted", ended
         assert "could not renew the floor's lease in time: the database refused or did not answer" in ended["reason"]
         _names_no_connection_details(Answer(200, None, ended["reason"], 0.0), outage)
+        time.sleep(3.0)
+        assert outage.sql("SELECT count(*) FROM control_requests WHERE kind = 'stop'") == [(0,)]
+        chair = http.get(f"/chairs/{chairs[0]}", headers=VIEWER).json()
+        assert "asked elsewhere" not in (chair["status_reason"] or ""), chair
 
 
 # ----- item: the LISTEN connection after a blip --------------------------------------------------------------
