@@ -21,6 +21,8 @@
   const AGENDA_REFRESH_MS = 30000;
   const AGENDA_RETRY_MS = 300000; // re-ask a service without an agenda every five minutes
   const AGENDA_LIMIT = 200; // occurrences of the day shown at most
+  const ROUTINES_REFRESH_MS = 30000;
+  const DELETE_CONFIRM_MS = 5000; // a Delete tap asks again; the second tap must follow within this
   const ALERTS_REFRESH_MS = 3000; // open alerts: a few seconds late at most, and at once after an action
   const ALERTS_RETRY_MS = 300000; // a service without alerts is asked again every five minutes
   const ALERTS_PAGE = 50;
@@ -62,6 +64,7 @@
     spots: [], // GET /floorplans/{id}/spots: every parking spot and whether it is free
     agenda: { available: null, items: [], fetchedAt: 0, date: null },
     timezone: null, // the home's IANA zone, as the service says
+    routines: { available: null, items: [], fetchedAt: 0 }, // GET /routines
     alerts: { available: null, items: [], fetchedAt: 0 }, // GET /alerts?state=unresolved: open and acknowledged
     links: new Map(), // bridged chair id -> its `link` (GET /chairs/{id}): up or down, latency
     waitOffer: null, // a send refused for a taken place: {chairId, destination}, offered again with wait: true
@@ -303,6 +306,7 @@
     state.spots = [];
     state.agenda = { available: null, items: [], fetchedAt: 0, date: null };
     state.alerts = { available: null, items: [], fetchedAt: 0 };
+    state.routines = { available: null, items: [], fetchedAt: 0 };
     state.links.clear();
     state.sent = null;
     state.bounds = null;
@@ -310,7 +314,7 @@
     $('send-chair').dataset.signature = '';
     $('send-destination').dataset.signature = '';
     sessionStorage.removeItem(KEY_STORAGE);
-    for (const id of ['attention-list', 'chair-list', 'running-list', 'recent-list', 'upcoming-list', 'map-static', 'map-dynamic', 'map-labels']) {
+    for (const id of ['attention-list', 'routine-list', 'chair-list', 'running-list', 'recent-list', 'upcoming-list', 'map-static', 'map-dynamic', 'map-labels']) {
       $(id).replaceChildren();
     }
     $('sign-in-error').textContent = message || '';
@@ -341,7 +345,7 @@
         ? 'Viewer key: you can watch. Sending, cancelling and stopping chairs need a caregiver key.'
         : 'The service did not say what this key may do, so only the read-only view is shown.';
     $('send-panel').hidden = !caregiver;
-    for (const id of ['send-feedback', 'action-feedback', 'attention-feedback']) {
+    for (const id of ['send-feedback', 'action-feedback', 'attention-feedback', 'routine-feedback', 'routine-form-feedback']) {
       $(id).textContent = '';
       delete $(id).dataset.tone;
     }
@@ -456,6 +460,8 @@
     await refreshPaths();
     const alertsDue = state.alerts.available === false ? ALERTS_RETRY_MS : ALERTS_REFRESH_MS;
     if (now - state.alerts.fetchedAt > alertsDue) await refreshAlerts();
+    const routinesDue = state.routines.available === false ? AGENDA_RETRY_MS : ROUTINES_REFRESH_MS;
+    if (now - state.routines.fetchedAt > routinesDue) await refreshRoutines();
     const agendaDue = state.agenda.available === false ? AGENDA_RETRY_MS : AGENDA_REFRESH_MS;
     if (now - state.agenda.fetchedAt > agendaDue) await refreshAgenda();
   }
@@ -979,6 +985,16 @@
   function refusal(failure) {
     if (failure instanceof Unreachable) return Words.say('refusal', '', { status: 'unreachable' });
     const status = failure instanceof ApiError ? failure.status : null;
+    const detail = failure instanceof ApiError && failure.body ? failure.body.detail : null;
+    if (status === 422 && Array.isArray(detail)) {
+      // Each problem in the words of the form's field it is about (`loc` after 'body' or 'query').
+      const said = detail.map((problem) => {
+        const loc = Array.isArray(problem && problem.loc) ? problem.loc : [];
+        const field = loc.filter((part, index) => !(index === 0 && (part === 'body' || part === 'query'))).join('.');
+        return Words.say('invalid', (problem && problem.msg) || '', { name: knownName, field }).text;
+      });
+      return { text: Array.from(new Set(said)).join(' ') };
+    }
     return Words.say('refusal', failure.message, { name: knownName, status });
   }
 
@@ -1098,7 +1114,7 @@
     const items = state.agenda.items.filter((item) => !onPlan.size || onPlan.has(item.chair_id));
     $('upcoming-empty').hidden = items.length > 0;
     syncList($('upcoming-list'), items, (item) => `${item.routine_id}@${item.scheduled_at}#${item.occurrence_id ?? ''}`,
-      () => el('li', { className: 'trip-item agenda-item' }, el('div', { className: 'trip-body' })),
+      createAgendaItem,
       (node, item) => {
         const outcome = occurrenceOutcome(item);
         node.dataset.outcome = item.outcome;
@@ -1107,11 +1123,315 @@
         const line = el('p', { className: 'trip-line' });
         line.append(el('span', { className: 'pill tone-plan agenda-time' }, el('span', { 'aria-hidden': 'true', text: '◷' }),
           ` ${fmtClock(item.scheduled_at, { seconds: false })}`));
-        line.append(` ${item.routine_name}: ${chairName(item.chair_id)} → ${item.destination}${item.manual ? ' (run by hand)' : ''}`);
+        const name = item.label || `Routine to ${item.destination}`;
+        line.append(` ${name}: ${chairName(item.chair_id)} → ${item.destination}${item.manual ? ' (run now by hand)' : ''}`);
         const result = el('p', { className: 'trip-meta agenda-outcome' });
         result.append(el('span', { className: `pill tone-${outcome.tone}` }, el('span', { 'aria-hidden': 'true', text: outcome.icon }), ` ${outcome.text}`));
         node.querySelector('.trip-body').replaceChildren(line, result);
+        const skip = node.querySelector('.action-skip');
+        if (skip) {
+          skip.hidden = item.outcome !== 'planned';
+          skip.setAttribute('aria-label', `Skip ${name} at ${fmtClock(item.scheduled_at, { seconds: false })}`);
+          skip.onclick = () => skipOccurrence(skip, item.routine_id, item.scheduled_at, name);
+        }
       });
+  }
+
+  function createAgendaItem() {
+    const node = el('li', { className: 'trip-item agenda-item' }, el('div', { className: 'trip-body' }));
+    if (state.role === 'caregiver') {
+      node.append(el('div', { className: 'actions' },
+        el('button', { type: 'button', className: 'secondary action-skip', text: 'Skip' })));
+    }
+    return node;
+  }
+
+  // ----- routines: listed with what they do next; made, paused, skipped, run and deleted here -------
+
+  const WEEKDAY_NAMES = { mon: 'Mon', tue: 'Tue', wed: 'Wed', thu: 'Thu', fri: 'Fri', sat: 'Sat', sun: 'Sun' };
+
+  // The local date 'YYYY-MM-DD' and time 'HH:MM' of an instant in a zone (a routine's, or the home's).
+  function partsIn(value, zone) {
+    const options = { year: 'numeric', month: '2-digit', day: '2-digit', hour: '2-digit', minute: '2-digit', hourCycle: 'h23' };
+    if (zone) options.timeZone = zone;
+    const parts = Object.fromEntries(new Intl.DateTimeFormat('en-GB', options).formatToParts(new Date(value))
+      .map((part) => [part.type, part.value]));
+    return { date: `${parts.year}-${parts.month}-${parts.day}`, time: `${parts.hour}:${parts.minute}` };
+  }
+
+  // "today", "tomorrow" or "Friday 25 December" (the home's days).
+  function dayWords(value) {
+    const { date } = partsIn(value, state.timezone);
+    const today = state.agenda.date || partsIn(new Date(), state.timezone).date;
+    if (date === today) return 'today';
+    const next = new Date(`${today}T12:00:00Z`);
+    next.setUTCDate(next.getUTCDate() + 1);
+    if (date === next.toISOString().slice(0, 10)) return 'tomorrow';
+    return fmtDay(date);
+  }
+
+  function routineLabel(routine) {
+    return routine.label || `Routine to ${routine.destination}`;
+  }
+
+  function scheduleWords(routine) {
+    const schedule = routine.schedule || {};
+    const verb = routine.mode === 'depart_at' ? 'setting off at' : 'there by';
+    if (schedule.at) return `once, ${dayWords(schedule.at)}, ${verb} ${fmtClock(schedule.at, { seconds: false })}`;
+    if (schedule.times) {
+      const days = schedule.days && schedule.days.length < 7
+        ? schedule.days.map((day) => WEEKDAY_NAMES[day] || day).join(', ') : 'every day';
+      return `${days}, ${verb} ${schedule.times.join(', ')}`;
+    }
+    if (schedule.cron) return `on a timetable (${schedule.cron}), ${verb} its times`;
+    return '';
+  }
+
+  function nextWords(routine) {
+    if (!routine.enabled) return 'Paused: it does not run until it is resumed.';
+    if (!routine.next_run_at) return 'It has no more runs.';
+    const at = `${dayWords(routine.next_run_at)} at ${fmtClock(routine.next_run_at, { seconds: false })}`;
+    const leaves = routine.mode === 'arrive_by' && routine.expected_departure
+      ? `, setting off about ${fmtClock(routine.expected_departure, { seconds: false })}` : '';
+    return `Next: ${at}${leaves}.`;
+  }
+
+  async function refreshRoutines() {
+    state.routines.fetchedAt = Date.now();
+    try {
+      const items = await api('routines');
+      state.routines.available = true;
+      state.routines.items = Array.isArray(items) ? items : [];
+    } catch (failure) {
+      if (failure instanceof ApiError && failure.status === 404) {
+        state.routines.available = false;
+        state.routines.items = [];
+      } else {
+        throw failure;
+      }
+    }
+  }
+
+  function createRoutineItem(routine) {
+    const node = el('li', { className: 'trip-item routine-item', 'data-routine-id': routine.id });
+    node.append(el('div', { className: 'trip-body' },
+      el('p', { className: 'trip-line routine-name' }), el('p', { className: 'trip-meta routine-schedule' }),
+      el('p', { className: 'trip-meta routine-next' }), el('p', { className: 'trip-reason routine-problem' })));
+    if (state.role === 'caregiver') {
+      const pause = el('button', { type: 'button', className: 'secondary action-pause' });
+      const skip = el('button', { type: 'button', className: 'secondary action-skip-next', text: 'Skip next' });
+      const run = el('button', { type: 'button', className: 'action-run', text: 'Run now' });
+      const remove = el('button', { type: 'button', className: 'secondary action-delete', text: 'Delete' });
+      const id = routine.id;
+      pause.addEventListener('click', () => pauseRoutine(pause, id));
+      skip.addEventListener('click', () => {
+        const current = state.routines.items.find((r) => r.id === id);
+        if (current && current.next_run_at) skipOccurrence(skip, id, current.next_run_at, routineLabel(current));
+      });
+      run.addEventListener('click', () => runRoutine(run, id));
+      remove.addEventListener('click', () => deleteRoutine(remove, id));
+      node.append(el('div', { className: 'actions' }, pause, skip, run, remove));
+    }
+    return node;
+  }
+
+  function updateRoutineItem(node, routine) {
+    const name = routineLabel(routine);
+    node.dataset.enabled = String(routine.enabled);
+    node.querySelector('.routine-name').textContent = `${name}: ${chairName(routine.chair_id)} → ${routine.destination}`;
+    node.querySelector('.routine-schedule').textContent = sentenceCase(scheduleWords(routine));
+    node.querySelector('.routine-next').textContent = nextWords(routine);
+    const problem = node.querySelector('.routine-problem');
+    problem.hidden = !routine.eta_problem;
+    problem.textContent = routine.eta_problem
+      ? `It may not get there: ${words('reason', `no route: ${routine.eta_problem}`, { chair_id: routine.chair_id, destination: { name: routine.destination } }).text}`
+      : '';
+    const pause = node.querySelector('.action-pause');
+    if (!pause) return;
+    pause.textContent = routine.enabled ? 'Pause' : 'Resume';
+    pause.setAttribute('aria-label', `${routine.enabled ? 'Pause' : 'Resume'} ${name}`);
+    node.querySelector('.action-skip-next').hidden = !(routine.enabled && routine.next_run_at);
+    node.querySelector('.action-skip-next').setAttribute('aria-label', `Skip the next run of ${name}`);
+    node.querySelector('.action-run').setAttribute('aria-label', `Run ${name} now`);
+    const remove = node.querySelector('.action-delete');
+    if (!remove.dataset.armed) remove.setAttribute('aria-label', `Delete ${name}`);
+  }
+
+  function sentenceCase(text) {
+    return text ? text.charAt(0).toUpperCase() + text.slice(1) : text;
+  }
+
+  function renderRoutines() {
+    const panel = $('routines-panel');
+    panel.hidden = !state.routines.available;
+    if (!state.routines.available) return;
+    const onPlan = new Set(chairsOnPlan().map((c) => c.id));
+    const routines = state.routines.items.filter((r) => onPlan.has(r.chair_id)).sort((a, b) => (
+      String(a.next_run_at || '~').localeCompare(String(b.next_run_at || '~')) || a.id - b.id));
+    $('routines-empty').hidden = routines.length > 0;
+    syncList($('routine-list'), routines, (r) => r.id, createRoutineItem, updateRoutineItem);
+    renderRoutineForm();
+  }
+
+  function fillSelect(select, options, signature) {
+    if (select.dataset.signature === signature) return;
+    const previous = select.value;
+    select.replaceChildren(...options.map(([value, text]) => el('option', { value, text })));
+    if (options.some(([value]) => String(value) === previous)) select.value = previous;
+    select.dataset.signature = signature;
+  }
+
+  function renderRoutineForm() {
+    const form = $('routine-new');
+    form.hidden = state.role !== 'caregiver';
+    if (form.hidden) return;
+    const chairs = chairsOnPlan();
+    fillSelect($('routine-chair'), chairs.map((c) => [c.id, c.name]), chairs.map((c) => `${c.id}:${c.name}`).join('|'));
+    const destinations = (state.plan && state.plan.destinations) || [];
+    fillSelect($('routine-destination'), destinations.map((d) => [d.name, d.name]),
+      `${state.planId}:${destinations.map((d) => d.name).join('|')}`);
+  }
+
+  function showRoutineKind() {
+    const kind = document.querySelector('input[name="routine-kind"]:checked').value;
+    $('routine-time-field').hidden = kind === 'once';
+    $('routine-days').hidden = kind !== 'days';
+    $('routine-at-field').hidden = kind !== 'once';
+  }
+
+  function routineChanged(message, tone = 'ok', where = $('routine-feedback')) {
+    where.dataset.tone = tone;
+    where.textContent = message;
+    state.routines.fetchedAt = 0; // the list, the agenda and alerts again, at once
+    state.agenda.fetchedAt = 0;
+    state.alerts.fetchedAt = 0;
+    pollNow();
+  }
+
+  function routineFailed(failure, what, where = $('routine-feedback')) {
+    where.dataset.tone = 'error';
+    where.textContent = `${what}: ${refusal(failure).text}`;
+    if (failure instanceof ApiError && failure.status === 401) signOut('The service no longer accepts this key.');
+  }
+
+  // The service's answer replaces the routine shown, at once.
+  function storeRoutine(routine) {
+    const items = state.routines.items.filter((r) => r.id !== routine.id);
+    items.push(routine);
+    state.routines.items = items;
+    renderRoutines();
+  }
+
+  async function createRoutine(event) {
+    event.preventDefault();
+    const feedback = $('routine-form-feedback');
+    const kind = document.querySelector('input[name="routine-kind"]:checked').value;
+    const mode = document.querySelector('input[name="routine-mode"]:checked').value;
+    const time = $('routine-time').value;
+    const days = Array.from(document.querySelectorAll('#routine-days input:checked')).map((input) => input.value);
+    const at = $('routine-at').value;
+    let problem = null;
+    if (kind !== 'once' && !time) problem = 'Choose a time.';
+    else if (kind === 'days' && !days.length) problem = 'Choose at least one day.';
+    else if (kind === 'once' && !at) problem = 'Choose the date and time.';
+    else if (!$('routine-chair').value || !$('routine-destination').value) problem = 'Choose a chair and a destination.';
+    if (problem) {
+      feedback.dataset.tone = 'error';
+      feedback.textContent = problem;
+      return;
+    }
+    // Times are the home's wall-clock times: the service reads them in its time zone (no offset is sent).
+    const schedule = kind === 'once' ? { at } : kind === 'days' ? { times: [time], days } : { times: [time] };
+    const body = { chair_id: Number($('routine-chair').value), destination: $('routine-destination').value, schedule, mode };
+    const label = $('routine-label').value.trim();
+    if (label) body.label = label;
+    const button = $('routine-create');
+    button.disabled = true;
+    try {
+      const routine = await api('routines', { method: 'POST', body });
+      storeRoutine(routine);
+      const note = routine.note ? ` ${routine.note}` : '';
+      routineChanged(`${routineLabel(routine)} is stored: ${scheduleWords(routine)}. ${nextWords(routine)}${note}`, 'ok', feedback);
+      $('routine-label').value = '';
+    } catch (failure) {
+      routineFailed(failure, 'Not stored', feedback);
+    } finally {
+      button.disabled = document.body.dataset.connection === 'down';
+    }
+  }
+
+  async function pauseRoutine(button, routineId) {
+    const routine = state.routines.items.find((r) => r.id === routineId);
+    if (!routine) return;
+    button.disabled = true;
+    try {
+      const answer = await api(`routines/${routineId}`, { method: 'PATCH', body: { enabled: !routine.enabled } });
+      storeRoutine(answer);
+      routineChanged(answer.enabled ? `${routineLabel(answer)} runs again. ${nextWords(answer)}`
+        : `${routineLabel(answer)} is paused: it does not run until it is resumed.`);
+    } catch (failure) {
+      routineFailed(failure, `${routineLabel(routine)} was not changed`);
+    } finally {
+      button.disabled = document.body.dataset.connection === 'down';
+    }
+  }
+
+  async function skipOccurrence(button, routineId, scheduledAt, name) {
+    const routine = state.routines.items.find((r) => r.id === routineId);
+    const { date, time } = partsIn(scheduledAt, (routine && routine.timezone) || state.timezone);
+    button.disabled = true;
+    try {
+      const answer = await api(`routines/${routineId}/skip`, { method: 'POST', body: { date, time } });
+      const skipped = (answer.skipped || []).map((at) => fmtClock(at, { seconds: false })).join(', ');
+      routineChanged(`${name} ${dayWords(scheduledAt)} at ${skipped || time} is skipped.`);
+    } catch (failure) {
+      routineFailed(failure, `${name} was not skipped`);
+    } finally {
+      button.disabled = document.body.dataset.connection === 'down';
+    }
+  }
+
+  async function runRoutine(button, routineId) {
+    const routine = state.routines.items.find((r) => r.id === routineId);
+    if (!routine) return;
+    button.disabled = true;
+    try {
+      const answer = await api(`routines/${routineId}/run`, { method: 'POST' });
+      routineChanged(`${routineLabel(routine)} started now: ${chairName(routine.chair_id)} is getting ready to go to ${routine.destination}.`);
+      state.sent = { tripId: answer.trip_id, chairId: routine.chair_id };
+    } catch (failure) {
+      routineFailed(failure, `${routineLabel(routine)} did not start`);
+    } finally {
+      button.disabled = document.body.dataset.connection === 'down';
+    }
+  }
+
+  // Two taps: the first asks, the second (within a few seconds) deletes.
+  async function deleteRoutine(button, routineId) {
+    const routine = state.routines.items.find((r) => r.id === routineId);
+    if (!routine) return;
+    if (!button.dataset.armed) {
+      button.dataset.armed = '1';
+      button.textContent = 'Tap again to delete';
+      button.setAttribute('aria-label', `Tap again to delete ${routineLabel(routine)}`);
+      setTimeout(() => {
+        delete button.dataset.armed;
+        button.textContent = 'Delete';
+        button.setAttribute('aria-label', `Delete ${routineLabel(routine)}`);
+      }, DELETE_CONFIRM_MS);
+      return;
+    }
+    button.disabled = true;
+    try {
+      await api(`routines/${routineId}`, { method: 'DELETE' });
+      state.routines.items = state.routines.items.filter((r) => r.id !== routineId);
+      renderRoutines();
+      routineChanged(`${routineLabel(routine)} is deleted; what it did today stays in the agenda.`);
+    } catch (failure) {
+      routineFailed(failure, `${routineLabel(routine)} was not deleted`);
+    } finally {
+      button.disabled = document.body.dataset.connection === 'down';
+    }
   }
 
   // ----- rendering: what needs a person ------------------------------------------------------------
@@ -1225,9 +1545,9 @@
   // A routine as people know it: its label, else where it goes.
   function routineName(routineId) {
     const routine = ((state.routines && state.routines.items) || []).find((r) => r.id === routineId);
-    if (routine) return routine.label || `routine to ${routine.destination}`;
+    if (routine) return routineLabel(routine);
     const item = state.agenda.items.find((i) => i.routine_id === routineId);
-    if (item) return item.label || `routine to ${item.destination}`;
+    if (item) return item.label || `Routine to ${item.destination}`;
     return 'a routine';
   }
 
@@ -1331,6 +1651,7 @@
     syncList($('running-list'), running, (t) => t.id, createTripItem, updateTripItem);
     syncList($('recent-list'), recent, (t) => t.id, createTripItem, updateTripItem);
     renderAgenda();
+    renderRoutines();
     renderSendForm();
     renderAttention();
   }
@@ -1509,6 +1830,8 @@
     });
     $('sign-out').addEventListener('click', () => signOut('Signed out.'));
     $('send-form').addEventListener('submit', sendChair);
+    $('routine-form').addEventListener('submit', createRoutine);
+    for (const radio of document.querySelectorAll('input[name="routine-kind"]')) radio.addEventListener('change', showRoutineKind);
     $('send-wait-offer').addEventListener('click', () => {
       if (state.waitOffer) send(state.waitOffer.chairId, state.waitOffer.destination, true, $('send-wait-offer'));
     });

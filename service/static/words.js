@@ -7,6 +7,7 @@
 //            'waiting'  what a trip is waiting for (its `waiting_for`)
 //            'refusal'  an answer that refused a request (context.status: its HTTP status; text: `detail`)
 //            'outcome'  an agenda occurrence's reason ('chair busy', 'skipped', ...) and its detail
+//            'invalid'  one problem of a 422 answer (its `msg`; context.field: its `loc` after 'body', dotted)
 //   context  {name(id) → the chair's name, chair: the name of the chair the text is about, destination,
 //             status: the trip's or the HTTP status}
 //   offer    'wait' when the sentence offers to queue for a taken place (the page shows a button for it)
@@ -153,6 +154,40 @@
     [/^routine (\d+) was changed by another request/, () => 'Someone changed this routine at the same moment. Look again, then try again.'],
     [/^the occurrence of routine .* has already run/, () => 'That one has already run, so it cannot be skipped.'],
     [/a chair named .* already exists/, () => 'A chair with that name exists already.'],
+    [/^chair (\d+) already has routine \d+(?: \('(.*?)'\))? at (\d\d:\d\d)/, (m, c) => (
+      `${nameOf(c, m[1])} already has a routine at ${m[3]}${m[2] ? ` (${m[2]})` : ''}. Change or delete that one instead.`)],
+  ];
+
+  // What a field is called on the page, by its place in the request body.
+  const FIELDS = [
+    [/^schedule\.times/, 'The time'],
+    [/^schedule\.days/, 'The days'],
+    [/^schedule\.at/, 'The date and time'],
+    [/^schedule\.cron/, 'The timetable'],
+    [/^schedule/, 'When'],
+    [/^destination/, 'The destination'],
+    [/^chair_id/, 'The chair'],
+    [/^label/, 'The name'],
+    [/^start_date/, 'The first day'],
+    [/^end_date/, 'The last day'],
+    [/^timezone/, 'The time zone'],
+    [/^date/, 'The day'],
+    [/^time/, 'The time'],
+  ];
+
+  const PROBLEMS = [
+    [/is not a time of day/, () => 'The time must be written like 14:30 (from 00:00 to 23:59).'],
+    [/ is in the past/, () => 'That time has already passed: choose a later one.'],
+    [/give exactly one of 'at'/, () => 'Choose when: a time every day, on some days, or once.'],
+    [/'days' goes with 'times'/, () => 'Days go with a time of day.'],
+    [/^no route from chair (\d+)'s pose to '(.+?)'/, (m, c) => (
+      `No way leads from where ${nameOf(c, m[1])} is to ${m[2]}, so the routine could not run.`)],
+    [/^unknown destination '(.+?)'/, (m) => `There is no destination called ${m[1]} on this floor.`],
+    [/^end_date .* is before start_date/, () => 'The last day is before the first day.'],
+    [/has no occurrence on/, () => 'The routine does not run then.'],
+    [/at most (\d+) characters/, (m, c) => `${c.fieldName} is too long: at most ${m[1]} characters.`],
+    [/Field required|field required/, (m, c) => `${c.fieldName} is missing.`],
+    [/never fires|can never fire/, () => 'That timetable never comes round.'],
   ];
 
   // An agenda occurrence without a trip: its `reason` code, and the service's `detail`.
@@ -192,6 +227,15 @@
       const found = apply(WAITS, raw, context);
       if (found) return { text: found };
       return { text: sentence(tidy(raw, context).replace(/^waiting for /, 'Waiting for ')) };
+    }
+    if (kind === 'invalid') {
+      const field = String((context && context.field) || '');
+      const named = FIELDS.find(([pattern]) => pattern.test(field));
+      const withName = { ...context, fieldName: named ? named[1] : 'A value' };
+      const message = raw.replace(/^Value error, /, '');
+      const found = apply(PROBLEMS, message, withName);
+      if (found) return { text: found };
+      return { text: sentence(`${withName.fieldName}: ${tidy(message, context)}`) };
     }
     if (kind === 'outcome') {
       const code = (context && context.code) || raw;

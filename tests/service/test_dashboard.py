@@ -203,8 +203,8 @@ def test_caregiver_sends_cancels_stops_and_releases_from_the_page(
     expect(card.locator(".status")).to_have_text(re.compile("idle"))
 
     # Send chair-1 to the dining room from the page and watch it run and arrive.
-    page.get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
-    page.get_by_label("Destination", exact=True).select_option("Dining room")
+    page.locator("#send-panel").get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
+    page.locator("#send-panel").get_by_label("Destination", exact=True).select_option("Dining room")
     page.get_by_role("button", name="Send", exact=True).click()
     expect(page.locator("#send-feedback")).to_contain_text("on its way to Dining room")
     trips = http.get("/trips", headers=VIEWER).json()["items"]
@@ -220,8 +220,8 @@ def test_caregiver_sends_cancels_stops_and_releases_from_the_page(
 
     # Send it back and cancel the trip from its card.
     expect(card.locator(".status")).to_have_text(re.compile("idle"))
-    page.get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
-    page.get_by_label("Destination", exact=True).select_option("Lounge")
+    page.locator("#send-panel").get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
+    page.locator("#send-panel").get_by_label("Destination", exact=True).select_option("Lounge")
     page.get_by_role("button", name="Send", exact=True).click()
     expect(page.locator("#send-feedback")).to_contain_text("on its way to Lounge")
     card.get_by_role("button", name="Cancel trip").click()
@@ -337,8 +337,8 @@ def test_a_send_that_fails_says_so(open_page: Any, http: httpx.Client, floor: di
     # The Garden is walled in: the trip is accepted, its pre-flight finds no way, and it fails at once.
     page, _ = open_page()
     sign_in(page, CAREGIVER_KEY)
-    page.get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
-    page.get_by_label("Destination", exact=True).select_option("Garden")
+    page.locator("#send-panel").get_by_label("Chair", exact=True).select_option(label="chair-1 (idle)")
+    page.locator("#send-panel").get_by_label("Destination", exact=True).select_option("Garden")
     page.get_by_role("button", name="Send", exact=True).click()
     feedback = page.locator("#send-feedback")
     expect(feedback).to_have_attribute("data-tone", "error")

@@ -37,8 +37,8 @@ CARE_HOME = Path(__file__).resolve().parents[2] / "floorplans" / "plans" / "care
 SIZES = [TABLET_PORTRAIT, TABLET_LANDSCAPE, LAPTOP, DESKTOP]
 MIN_TOUCH_PX = 44
 MIN_TEXT_PX = 14
-# Every control a finger may need: buttons, fields, the map key's toggle, link-buttons (checkboxes by their label).
-CONTROLS = "button, select, input:not([type=checkbox]), summary, .button-link, .field-check label"
+# Every control a finger may need: buttons, fields, toggles, link-buttons (checkboxes and radios by their label).
+CONTROLS = "button, select, input:not([type=checkbox]):not([type=radio]), summary, .button-link, .field-check label"
 
 
 @pytest.fixture
@@ -150,8 +150,8 @@ def test_nothing_moves_under_a_finger_after_an_action(
     page.locator("#send-panel").scroll_into_view_if_needed()
     page.wait_for_timeout(300)
     before = layout()
-    page.get_by_label("Chair", exact=True).select_option(str(care_home["chairs"]["Ivy"]["id"]))
-    page.get_by_label("Destination", exact=True).select_option("lounge")
+    page.locator("#send-panel").get_by_label("Chair", exact=True).select_option(str(care_home["chairs"]["Ivy"]["id"]))
+    page.locator("#send-panel").get_by_label("Destination", exact=True).select_option("lounge")
     page.get_by_role("button", name="Send", exact=True).click()
     expect(page.locator("#send-feedback")).to_contain_text("Ivy")
     page.wait_for_timeout(1500)  # a poll or two: the new trip is drawn on the map and listed

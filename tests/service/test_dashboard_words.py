@@ -72,6 +72,20 @@ CASES: list[tuple[str, str, dict[str, Any], str, str | None]] = [
     ("outcome", "the chair was busy on trip 12 all through the grace period", {"code": "chair busy"},
      "the chair was on another trip", None),
     ("outcome", "", {"code": "service down"}, "the service was not running", None),
+    ("refusal", "chair 1 already has routine 4 ('Lunch') at 12:00 every day (Europe/London): both would run on "
+     "2026-12-24 at 12:00; edit or delete routine 4 instead", {"status": 409},
+     "Rose already has a routine at 12:00 (Lunch). Change or delete that one instead.", None),
+    ("invalid", "Value error, '25:00' is not a time of day: use HH:MM from 00:00 to 23:59 (24-hour, local time)",
+     {"field": "schedule.times.0"}, "The time must be written like 14:30 (from 00:00 to 23:59).", None),
+    ("invalid", "2020-01-01T12:00:00+00:00 is in the past (now 2026-12-24T09:37:08+00:00)", {"field": "schedule.at"},
+     "That time has already passed: choose a later one.", None),
+    ("invalid", "no route from chair 2's pose to 'Garden': destination enclosed: no way leads there from the start, "
+     'whatever the chair\'s size; give "force": true to store the routine anyway', {"field": "destination"},
+     "No way leads from where Lily is to Garden, so the routine could not run.", None),
+    ("invalid", "end_date 2027-01-01 is before start_date 2027-01-05", {"field": "end_date"},
+     "The last day is before the first day.", None),
+    ("invalid", "String should have at most 200 characters", {"field": "label"},
+     "The name is too long: at most 200 characters.", None),
 ]
 INTERNAL = re.compile(r"\bchair \d|\btrip \d|wss?://|https?://|\(\s*-?\d+(\.\d+)?,|pre-flight|\bpose\b|\blease\b|"
                       r"capacity|\bspots?\b|\"wait\"")
@@ -125,8 +139,8 @@ def test_a_taken_place_offers_to_wait_for_it(open_page: Any, http: httpx.Client)
     page, _ = open_page()
     sign_in(page, CAREGIVER_KEY)
     # Rose is parked on the Lounge's only place: sending Lily there is refused, in plain words, with an offer.
-    page.get_by_label("Chair", exact=True).select_option(str(chairs[1]["id"]))
-    page.get_by_label("Destination", exact=True).select_option("Lounge")
+    page.locator("#send-panel").get_by_label("Chair", exact=True).select_option(str(chairs[1]["id"]))
+    page.locator("#send-panel").get_by_label("Destination", exact=True).select_option("Lounge")
     page.get_by_role("button", name="Send", exact=True).click()
     feedback = page.locator("#send-feedback")
     expect(feedback).to_have_text("Lily was not sent. The only parking place at Lounge is taken — wait for it?")

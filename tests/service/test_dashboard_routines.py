@@ -1,0 +1,135 @@
+"""Routines on the dashboard: made from the page (with the API's refusals in plain words), one occurrence skipped,
+run now, paused, deleted; the day's agenda shows what became of each occurrence (fixtures in browser.py)."""
+
+# The fixtures are imported from tests/service/browser.py, and a test naming one as its argument redefines it.
+# ruff: noqa: F811
+
+from __future__ import annotations
+
+import datetime as dt
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+from zoneinfo import ZoneInfo
+
+import httpx
+import pytest
+
+from .browser import (  # noqa: F401 - fixtures
+    FINAL,
+    browser,
+    http,
+    open_page,
+    screenshot,
+    sign_in,
+    start_server,
+    wait_for_api,
+)
+from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, corridor_plan
+from .live_server import LiveServer
+from .test_dashboard_clock import home_zone
+
+HOME = home_zone()  # a zone whose day has time left in it, so that a routine made now runs today
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[LiveServer]:
+    live = start_server(tmp_path, WHEELCHAIR_NAV_TIMEZONE=HOME)
+    try:
+        yield live
+    finally:
+        live.kill()
+
+
+def fill_routine(page: Any, *, label: str = "", destination: str, kind: str = "daily", time: str = "",
+                 at: str = "") -> None:
+    form = page.locator("#routine-form")
+    form.get_by_label("Name (optional)").fill(label)
+    form.get_by_label("Destination").select_option(destination)
+    form.get_by_label({"daily": "Every day", "days": "On some days", "once": "Once"}[kind]).check()
+    if time:
+        form.get_by_label("Time", exact=True).fill(time)
+    if at:
+        form.get_by_label("Date and time").fill(at)
+    form.get_by_role("button", name="Create the routine").click()
+
+
+def test_a_routine_is_made_skipped_run_paused_and_deleted_from_the_page(open_page: Any, http: httpx.Client) -> None:
+    from playwright.sync_api import expect
+
+    plan = http.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+    chair = http.post("/chairs", json={"name": "chair-1", "floorplan_id": plan["id"],
+                                       "pose": {"x": 0.0, "y": 0.0, "theta": 0.0}}, headers=CAREGIVER)
+    assert chair.status_code == 201, chair.text
+    zone = ZoneInfo(HOME)
+    now = dt.datetime.now(zone)
+    lunch = (now + dt.timedelta(minutes=50)).strftime("%H:%M")
+    page, _ = open_page()
+    sign_in(page, CAREGIVER_KEY)
+    panel = page.locator("#routines-panel")
+    expect(panel).to_contain_text("No routines on this floor yet.")
+    panel.locator("#routine-new summary").click()
+
+    # Made from the page: the service's answer is what the page shows.
+    fill_routine(page, label="Lunch", destination="Dining room", time=lunch)
+    feedback = page.locator("#routine-form-feedback")
+    expect(feedback).to_contain_text(f"Lunch is stored: every day, there by {lunch}.")
+    routines = http.get("/routines", headers=VIEWER).json()
+    assert [(r["label"], r["schedule"]["times"], r["mode"], r["timezone"]) for r in routines] == [
+        ("Lunch", [lunch], "arrive_by", HOME)]
+    routine_id = routines[0]["id"]
+    item = panel.locator(f'.routine-item[data-routine-id="{routine_id}"]')
+    expect(item).to_contain_text("Lunch: chair-1 → Dining room")
+    expect(item.locator(".routine-next")).to_contain_text(f"Next: today at {lunch}")
+
+    # The API's refusals, in plain words.
+    fill_routine(page, label="Lunch again", destination="Dining room", time=lunch)
+    expect(feedback).to_have_text(f"Not stored: chair-1 already has a routine at {lunch} (Lunch). "
+                                  "Change or delete that one instead.")
+    yesterday = (now - dt.timedelta(days=1)).strftime("%Y-%m-%dT%H:%M")
+    fill_routine(page, destination="Dining room", kind="once", at=yesterday)
+    expect(feedback).to_have_text("Not stored: That time has already passed: choose a later one.")
+    fill_routine(page, destination="Garden", time=(now + dt.timedelta(minutes=55)).strftime("%H:%M"))
+    expect(feedback).to_have_text("Not stored: No way leads from where chair-1 is to Garden, so the routine could "
+                                  "not run.")
+    assert len(http.get("/routines", headers=VIEWER).json()) == 1
+
+    # Today's occurrence is skipped from the agenda.
+    planned = page.locator('#upcoming-list .agenda-item[data-outcome="planned"]')
+    expect(planned).to_have_count(1)
+    planned.get_by_role("button", name=f"Skip Lunch at {lunch}").click()
+    expect(page.locator("#routine-feedback")).to_contain_text(f"Lunch today at {lunch} is skipped.")
+    skipped = page.locator('#upcoming-list .agenda-item[data-outcome="skipped"]')
+    expect(skipped).to_contain_text(lunch)
+    expect(skipped.locator(".agenda-outcome")).to_contain_text("skipped")
+    agenda = http.get("/agenda", headers=VIEWER).json()["items"]
+    assert [i["outcome"] for i in agenda if i["routine_id"] == routine_id] == ["skipped"]
+
+    # Run now: the trip names its routine; the agenda shows how the occurrence ended.
+    item.get_by_role("button", name="Run Lunch now").click()
+    expect(page.locator("#routine-feedback")).to_contain_text("Lunch started now: chair-1 is getting ready")
+    running = page.locator("#running-list .trip-item").first
+    expect(running.locator(".trip-routine")).to_have_text(" · Lunch")
+    manual = page.locator("#upcoming-list .agenda-item", has_text="run now by hand")
+    expect(manual).to_have_count(1)
+    trip_id = int(manual.get_attribute("data-trip-id"))
+    assert wait_for_api(http, trip_id, FINAL)["status"] == "succeeded"
+    expect(manual.locator(".agenda-outcome")).to_contain_text(re.compile(r"arrived \d\d:\d\d"))
+    screenshot(page, "dashboard-routines.png")
+
+    # Paused and resumed, then deleted with two taps.
+    item.get_by_role("button", name="Pause Lunch").click()
+    expect(item.locator(".routine-next")).to_have_text("Paused: it does not run until it is resumed.")
+    assert http.get(f"/routines/{routine_id}", headers=VIEWER).json()["enabled"] is False
+    item.get_by_role("button", name="Resume Lunch").click()
+    expect(item.locator(".routine-next")).to_contain_text("Next:")
+    assert http.get(f"/routines/{routine_id}", headers=VIEWER).json()["enabled"] is True
+    item.get_by_role("button", name="Delete Lunch").click()
+    assert http.get(f"/routines/{routine_id}", headers=VIEWER).status_code == 200  # asked, not done yet
+    item.get_by_role("button", name="Tap again to delete Lunch").click()
+    expect(page.locator("#routine-feedback")).to_contain_text("Lunch is deleted")
+    expect(item).to_have_count(0)
+    assert http.get(f"/routines/{routine_id}", headers=VIEWER).status_code == 404
+    # What it did today stays in the agenda.
+    expect(manual.locator(".agenda-outcome")).to_contain_text("arrived")
