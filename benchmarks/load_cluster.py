@@ -22,14 +22,26 @@ a floor's live view, a trip, a chair, a trip's telemetry one request in ten. Rep
 
 The same load then runs on one process with SQLite; its "fail-over" is a restart after kill -9 (what systemd does),
 with the restart's own time counted.
+
+    .venv/bin/python benchmarks/load_cluster.py --only outage   # the database outages alone
+
+Database outages (``--only outage``, and after the others in a full run): two processes on PostgreSQL reach it
+through a TCP proxy (``tests/service/db_proxy.py``) that, for ``--outage-s`` each, refuses connections, then
+accepts them and forwards nothing (a silent database), with recovery between; chairs keep driving their lanes
+meanwhile and the clients keep asking 100 requests/s. Counted over each outage and the 5 s after it: answers by
+kind, 5xx other than 503 with Retry-After, requests unanswered after 5 s, the latency of those answered; emergency
+stops sent during the outage (answer time and code); and over the whole run, pose jumps (a trip that started
+more than 5 cm from where its chair's previous trip left it) and queued trips failed "stranded".
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import contextlib
 import datetime as dt
 import json
+import math
 import os
 import random
 import secrets
@@ -209,16 +221,22 @@ def _expanding() -> Any:
 
 async def _client_task(urls: list[str], headers: dict[str, str], rate: float, stop_at: float, seed: int,
                        plan_ids: list[int], chair_ids: list[int], trip_ids: list[int], out: dict[str, list[float]],
-                       errors: list[str]) -> None:
+                       errors: list[str], events: list[tuple[float, str, int, float]] | None = None,
+                       stop_path: str | None = None) -> None:
+    """One of the clients: ``rate`` requests/s, each awaited at most UNANSWERED_S, until ``stop_at`` or until the
+    file ``stop_path`` exists; ``events`` (when given) gets (wall time asked, kind, status — 0 unanswered, -1 no
+    connection, minus a 5xx that is not 503 + Retry-After —, seconds) of every request."""
+
     rng = random.Random(seed)
     connections = [RawClient(*_endpoint(url), headers) for url in urls]
     period = 1.0 / rate
     due = time.perf_counter() + rng.uniform(0, period)
     k = seed
+    stop_file = Path(stop_path) if stop_path else None
     try:
         while True:
             await asyncio_sleep_until(due)
-            if time.perf_counter() >= stop_at:
+            if time.perf_counter() >= stop_at or (stop_file is not None and stop_file.exists()):
                 break
             connection = connections[k % len(connections)]  # every other request to the other process
             choice = k % 10
@@ -231,18 +249,33 @@ async def _client_task(urls: list[str], headers: dict[str, str], rate: float, st
             else:
                 kind, path = "GET live", f"/floorplans/{rng.choice(plan_ids)}/live"
             began = time.perf_counter()
+            at = time.time()
+            code = -1
             try:
-                status, response_headers = await connection.request("GET", path)
+                status, response_headers = await asyncio.wait_for(connection.request("GET", path), UNANSWERED_S)
+                code = status
                 if status >= 500 and not (status == 503 and "retry-after" in response_headers):
                     errors.append(f"{kind} {status}")
+                    code = -status  # a 5xx that is not 503 + Retry-After
+            except TimeoutError:
+                errors.append(f"{kind} unanswered after {UNANSWERED_S:g} s")
+                code = 0
+                await connection.close()
             except (OSError, ConnectionError) as error:
                 errors.append(f"{kind} {type(error).__name__}")
-            out.setdefault(kind, []).append(time.perf_counter() - began)
+            took = time.perf_counter() - began
+            out.setdefault(kind, []).append(took)
+            if events is not None:
+                events.append((at, kind, code, took))
             k += 1
             due += period
     finally:
         for connection in connections:
             await connection.close()
+
+
+#: A request not answered this long counts as unanswered (and its connection is dropped), s.
+UNANSWERED_S = 5.0
 
 
 async def asyncio_sleep_until(when: float) -> None:
@@ -259,17 +292,19 @@ def run_clients(payload: dict[str, Any]) -> dict[str, Any]:
 
     out: dict[str, list[float]] = {}
     errors: list[str] = []
+    events: list[tuple[float, str, int, float]] | None = [] if payload.get("events") else None
     stop_at = time.perf_counter() + payload["duration"]
     tasks = payload["tasks"]
 
     async def main() -> None:
         await asyncio.gather(*(
             _client_task(payload["urls"], payload["headers"], payload["rate"] / tasks, stop_at, seed,
-                         payload["plan_ids"], payload["chair_ids"], payload["trip_ids"], out, errors)
+                         payload["plan_ids"], payload["chair_ids"], payload["trip_ids"], out, errors, events,
+                         payload.get("stop_file"))
             for seed in range(tasks)))
 
     asyncio.run(main())
-    return {"latencies": out, "errors": errors}
+    return {"latencies": out, "errors": errors, "events": events}
 
 
 _CLIENT_MAIN = """
@@ -612,13 +647,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--failovers", type=int, default=20)
     parser.add_argument("--routines", type=int, default=100)
     parser.add_argument("--quick", action="store_true", help="20 s of load, 6 fail-overs, 40 routines")
-    parser.add_argument("--only", choices=["postgresql", "sqlite"])
+    parser.add_argument("--only", choices=["postgresql", "sqlite", "outage"])
+    parser.add_argument("--outage-s", type=float, default=10.0, help="length of each database outage, s")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
     if args.quick:
         args.duration, args.failovers, args.routines = 20.0, 6, 40
     watch = _report.CpuWatch()
     results = []
+    outages: dict[str, Any] | None = None
     with tempfile.TemporaryDirectory(prefix="wcn-cluster-") as tmp:
         if args.only in (None, "postgresql"):
             print("two processes on PostgreSQL ...", file=sys.stderr, flush=True)
@@ -630,29 +667,295 @@ def main(argv: list[str] | None = None) -> int:
             print("one process on SQLite ...", file=sys.stderr, flush=True)
             results.append(run_setup("sqlite", f"sqlite:///{Path(tmp) / 'single.db'}", Path(tmp), args))
             print(json.dumps({k: v for k, v in results[-1].items() if k != "latencies"})[:1500], file=sys.stderr)
-    section = "\n".join([
-        "## Several processes on one database (`benchmarks/load_cluster.py`)",
-        "",
-        _report.machine_markdown([
-            f"- TIME_SCALE 1, CONTROL_HZ 20, default leases (3 s PostgreSQL, 10 s SQLite); {FLOORS} floors × "
-            f"{CHAIRS_PER_FLOOR} chairs driving, {RATE_PER_S:.0f} requests/s for {args.duration:g} s; "
-            f"{watch.summary()}"]),
-        "",
-        "Goals (issue 14): API p99 ≤ 50 ms; late ticks ≤ floor + 0.5 pp; a trip asked of any process taken by its "
-        "floor's owner within 100 ms; fail-over p99 ≤ lease + 1 s; 0 routine occurrences doubled or lost.",
-        "",
-        summarise(results, args),
-        "",
-        "Pick-up: from the request to the floor's owner taking the trip (the row's `owner`, read every 5 ms); the "
-        "pre-flight follows. Fail-over: from kill -9 of a floor's owner to a new trip on that floor running (its "
-        "first tick), the trip asked of the survivor just after the kill; on SQLite (one process) from kill -9 to "
-        "the same trip running on the process started again at once. Late ticks: both processes' ticks, against a "
-        "bare 20 Hz loop in another process meanwhile (the machine floor).",
-    ])
+        if args.only in (None, "outage"):
+            print("database outages, two processes on PostgreSQL through a proxy ...", file=sys.stderr, flush=True)
+            with postgres_database() as url:
+                outages = run_outages(url, Path(tmp), args)
+            print(json.dumps({k: v for k, v in outages.items() if k != "events"})[:3000], file=sys.stderr)
+    kept_main, kept_outages = _kept_parts()
+    main_part = kept_main
+    if results:
+        main_part = "\n".join([
+            "## Several processes on one database (`benchmarks/load_cluster.py`)",
+            "",
+            _report.machine_markdown([
+                f"- TIME_SCALE 1, CONTROL_HZ 20, default leases (3 s PostgreSQL, 10 s SQLite); {FLOORS} floors × "
+                f"{CHAIRS_PER_FLOOR} chairs driving, {RATE_PER_S:.0f} requests/s for {args.duration:g} s; "
+                f"{watch.summary()}"]),
+            "",
+            "Goals (issue 14): API p99 ≤ 50 ms; late ticks ≤ floor + 0.5 pp; a trip asked of any process taken by its "
+            "floor's owner within 100 ms; fail-over p99 ≤ lease + 1 s; 0 routine occurrences doubled or lost.",
+            "",
+            summarise(results, args),
+            "",
+            "Pick-up: from the request to the floor's owner taking the trip (the row's `owner`, read every 5 ms); the "
+            "pre-flight follows. Fail-over: from kill -9 of a floor's owner to a new trip on that floor running (its "
+            "first tick), the trip asked of the survivor just after the kill; on SQLite (one process) from kill -9 "
+            "to the same trip running on the process started again at once. Late ticks: both processes' ticks, "
+            "against a bare 20 Hz loop in another process meanwhile (the machine floor).",
+        ])
+    outage_part = kept_outages if outages is None else summarise_outages(outages, args, watch)
+    section = "\n\n".join(part for part in (main_part, outage_part) if part)
     print(section)
     if not args.no_write:
         _report.write_section("cluster", section)
     return 0
+
+
+#: Where the outages' part of the cluster section begins.
+OUTAGE_HEADING = "### Database outages"
+
+
+def _kept_parts() -> tuple[str, str]:
+    """The cluster section's two parts as BENCHMARKS.md has them now (a run of one part keeps the other)."""
+    try:
+        document = _report.REPORT.read_text(encoding="utf-8")
+    except OSError:
+        return "", ""
+    begin, end = _report.markers("cluster")
+    if begin not in document or end not in document:
+        return "", ""
+    body = document.split(begin, 1)[1].split(end, 1)[0].strip()
+    main_part, _, outage_part = body.partition(OUTAGE_HEADING)
+    return main_part.strip(), (OUTAGE_HEADING + outage_part).strip() if outage_part else ""
+
+
+# ----- database outages -------------------------------------------------------------------------------------
+
+OUTAGE_FLOORS = 4
+OUTAGE_CHAIRS = 6
+#: Chairs per floor sent on a trip before each outage and stopped (POST /chairs/{id}/stop) during it.
+OUTAGE_PROBES = 2
+#: Seconds of load before the first outage, and of recovery after each.
+OUTAGE_WARM_S = 10.0
+OUTAGE_RECOVER_S = 20.0
+#: The stops are sent this long into an outage (the chairs still driving: the floors' leases last 3 s), s.
+STOP_AFTER_S = 1.0
+#: A trip that starts farther than this from where its chair's last trip left it has jumped, m.
+JUMP_M = 0.05
+
+
+def run_outages(database_url: str, workdir: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """Two processes through a proxy; a refusing, then a silent database, each ``args.outage_s`` long."""
+    _report.ensure_repo_on_path()
+    from tests.service.db_proxy import DatabaseProxy
+
+    key = secrets.token_urlsafe(16)
+    headers = {"Authorization": f"Bearer {key}"}
+    port = int(database_url.split("@127.0.0.1:", 1)[1].split("/", 1)[0])
+    proxy = DatabaseProxy(port, lifetime_s=3600.0).start()
+    proxied = proxy.url(database_url)
+    processes = [Process(workdir, f"outage-{k}", proxied, f"caregiver:{key}") for k in range(2)]
+    engine = create_engine(database_url)  # the harness reads the database past the proxy
+    result: dict[str, Any] = {"outage_s": args.outage_s, "cases": []}
+    try:
+        for process in processes:
+            process.start()
+        lanes: dict[int, tuple[int, int]] = {}
+        probes: list[tuple[int, int]] = []  # (chair, lane)
+        plan_ids = []
+        with httpx.Client(base_url=processes[0].url, headers=headers, timeout=60.0) as http:
+            for floor in range(OUTAGE_FLOORS):
+                name = f"outage-floor-{floor}"
+                plan_id, chairs, extra = setup_floor(http, OUTAGE_CHAIRS, name, probes=OUTAGE_PROBES,
+                                                     plan_body=lanes_plan(OUTAGE_CHAIRS + OUTAGE_PROBES, name))
+                plan_ids.append(plan_id)
+                lanes.update({c: (lane, plan_id) for lane, c in enumerate(chairs)})
+                probes += [(c, OUTAGE_CHAIRS + k) for k, c in enumerate(extra)]
+        keeper = Keeper(engine, processes, headers, lanes, [c for c, _ in probes])
+        keeper.start()
+        time.sleep(5.0)
+        _settle(engine, list(lanes), 300.0)
+        with engine.connect() as connection:
+            trip_ids = list(connection.execute(text("SELECT id FROM trips ORDER BY id DESC LIMIT 100")).scalars())
+        modes = ("refuse", "freeze")
+        duration = 3600.0  # until told to stop (the stop file), after the last outage's recovery
+        stop_file = workdir / "clients-outage.stop"
+        payload = {"urls": [p.url for p in processes], "headers": headers, "rate": RATE_PER_S, "tasks": 10,
+                   "duration": duration, "plan_ids": plan_ids, "chair_ids": list(lanes), "trip_ids": trip_ids,
+                   "events": True, "stop_file": str(stop_file)}
+        payload_file = workdir / "clients-outage.json"
+        payload_file.write_text(json.dumps(payload))
+        clients = subprocess.Popen([sys.executable, "-c", _CLIENT_MAIN, str(Path(__file__).resolve().parent)],
+                                   stdin=payload_file.open(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
+        time.sleep(OUTAGE_WARM_S)
+        for mode in modes:
+            # The stopped chairs of the last outage are released by the keeper (5 s after); sent again meanwhile.
+            stop_trips = _send_probes(engine, processes, headers, probes)
+            began = time.time()
+            getattr(proxy, mode)()
+            time.sleep(STOP_AFTER_S)
+            stops = _stop_probes(processes, headers, stop_trips)
+            time.sleep(max(0.0, began + args.outage_s - time.time()))
+            proxy.forward(resume=mode == "freeze")  # a silent path that comes back delivers what it held
+            ended = time.time()
+            result["cases"].append({"mode": mode, "began": began, "ended": ended, "stops": stops,
+                                    "stop_trips": [trip for _, trip in stop_trips]})
+            time.sleep(OUTAGE_RECOVER_S)
+        stop_file.touch()
+        out, err = clients.communicate(timeout=120)
+        if clients.returncode != 0:
+            raise RuntimeError(err[-2000:])
+        load = json.loads(out.strip().splitlines()[-1])
+        keeper.done.set()
+        keeper.join(timeout=30)
+        result["events"] = load["events"]
+        result["keeper_errors"] = list(keeper.errors)
+        result.update(_trips_after(engine, result["cases"]))
+    finally:
+        for process in processes:
+            process.stop()
+        proxy.close()
+        engine.dispose()
+    return result
+
+
+def _send_probes(engine: Engine, processes: list[Process], headers: dict[str, str],
+                 probes: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Each idle probe chair down its lane (asked of the processes in turn); (chair, trip) of those running."""
+    sent = []
+    with engine.connect() as connection:
+        rows = dict(connection.execute(text("SELECT id, pose_x FROM chairs WHERE status = 'idle' AND id IN :ids")
+                                       .bindparams(_expanding()), {"ids": [c for c, _ in probes]}).all())
+    for k, (chair, lane) in enumerate(probes):
+        if chair not in rows:
+            continue
+        plan_lane = f"at-{lane}-{_mark(float(rows[chair] or 0.0), ahead=False)}"
+        with contextlib.suppress(httpx.HTTPError):
+            answer = httpx.post(f"{processes[k % 2].url}/navigate", json={"chair_id": chair, "destination": plan_lane},
+                                headers=headers, timeout=10.0)
+            if answer.status_code == 202:
+                sent.append((chair, answer.json()["trip_id"]))
+    deadline = time.monotonic() + 60.0
+    running: list[tuple[int, int]] = []
+    while time.monotonic() < deadline:
+        with engine.connect() as connection:
+            statuses = dict(connection.execute(text("SELECT id, status FROM trips WHERE id IN :ids")
+                                               .bindparams(_expanding()), {"ids": [t for _, t in sent] or [0]}).all())
+        running = [(c, t) for c, t in sent if statuses.get(t) == "running"]
+        if len(running) == len(sent) or any(statuses.get(t) not in ("queued", "running") for _, t in sent):
+            break
+        time.sleep(0.2)
+    return running
+
+
+def _stop_probes(processes: list[Process], headers: dict[str, str],
+                 trips: list[tuple[int, int]]) -> list[dict[str, Any]]:
+    """An emergency stop of each probe, asked of the processes in turn, all at once; code and seconds of each."""
+    answers: list[dict[str, Any]] = []
+
+    def stop(k: int, chair: int) -> None:
+        began = time.perf_counter()
+        try:
+            answer = httpx.post(f"{processes[k % 2].url}/chairs/{chair}/stop", json={"reason": "outage drill"},
+                                headers=headers, timeout=10.0)
+            code, halted = answer.status_code, answer.json().get("halted") if answer.status_code == 202 else None
+        except httpx.HTTPError as error:
+            code, halted = type(error).__name__, None
+        answers.append({"chair": chair, "code": code, "halted": halted, "s": time.perf_counter() - began})
+
+    threads = [threading.Thread(target=stop, args=(k, chair)) for k, (chair, _) in enumerate(trips)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(15.0)
+    return answers
+
+
+def _trips_after(engine: Engine, cases: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over every trip of the run: pose jumps, queued trips failed "stranded", the outages' trips' endings."""
+    with engine.connect() as connection:
+        trips = connection.execute(text(
+            "SELECT id, chair_id, start_x, start_y, status, reason FROM trips ORDER BY chair_id, id")).all()
+        last = {row[0]: (row[1], row[2]) for row in connection.execute(text(
+            "SELECT DISTINCT ON (trip_id) trip_id, x, y FROM telemetry_samples ORDER BY trip_id, seq DESC"))}
+    jumps: list[dict[str, Any]] = []
+    left_at: dict[int, tuple[float, float]] = {}  # chair → where its last trip left it
+    for trip_id, chair_id, x, y, _, _ in trips:
+        if x is not None and y is not None:
+            where = left_at.get(chair_id)
+            off = math.inf if where is None else math.hypot(x - where[0], y - where[1])
+            if where is not None and off > JUMP_M:
+                jumps.append({"trip": trip_id, "chair": chair_id, "m": round(off, 3)})
+            left_at[chair_id] = last.get(trip_id, (x, y))
+    endings: dict[str, int] = {}
+    for _, _, _, _, status, reason in trips:
+        if status in ("interrupted", "failed"):
+            words = (reason or "").split(" (")[0][:90]
+            endings[f"{status}: {words}"] = endings.get(f"{status}: {words}", 0) + 1
+    stop_endings = {}
+    stopped = [trip for case in cases for trip in case["stop_trips"]]
+    for trip_id, _, _, _, status, reason in trips:
+        if trip_id in stopped:
+            stop_endings[trip_id] = f"{status}: {(reason or '')[:60]}"
+    return {"trips": len(trips), "jumps": jumps,
+            "stranded": sum(1 for *_, reason in trips if reason and "stranded" in reason),
+            "endings": dict(sorted(endings.items(), key=lambda item: -item[1])[:6]), "stop_endings": stop_endings}
+
+
+def summarise_outages(result: dict[str, Any], args: argparse.Namespace, watch: _report.CpuWatch) -> str:
+    rows = []
+    for case in result["cases"]:
+        window = [e for e in result["events"] if case["began"] <= e[0] < case["ended"] + UNANSWERED_S]
+        answered = [e[3] for e in window if e[2] > 0]
+        ok = sum(1 for e in window if 200 <= e[2] < 300)
+        busy = sum(1 for e in window if e[2] == 503)
+        other = sum(1 for e in window if e[2] < -1 or (e[2] >= 500 and e[2] != 503))
+        unanswered = sum(1 for e in window if e[2] == 0)
+        failed = sum(1 for e in window if e[2] == -1)
+        stops = case["stops"]
+        codes: dict[str, int] = {}
+        for stop in stops:
+            label = f"{stop['code']}" + (" halted" if stop["halted"] else "")
+            codes[label] = codes.get(label, 0) + 1
+        slowest = max((stop["s"] for stop in stops), default=float("nan"))
+        back = min((e[0] for e in result["events"] if e[0] >= case["ended"] and 200 <= e[2] < 300), default=None)
+        rows.append([
+            {"refuse": "refuses connections", "freeze": "accepts, never answers"}[case["mode"]],
+            f"{len(window)}", f"{ok}", f"{busy}", f"{other}", f"{unanswered}", f"{failed}",
+            f"{_ms(answered, 0.5)} / {_ms(answered, 0.99)} / {1000 * max(answered, default=0):.0f} ms",
+            "–" if back is None else f"{back - case['ended']:.2f} s",
+            f"{len(stops)}: " + ", ".join(f"{n} × {label}" for label, n in sorted(codes.items()))
+            + f"; slowest {slowest:.2f} s",
+        ])
+    header = ["database", "requests (outage + 5 s)", "2xx", "503 + Retry-After", "other 5xx", "unanswered > 5 s",
+              "no connection", "answer p50 / p99 / max", "back (first 2xx asked after)", "emergency stops during it"]
+    jumps = result["jumps"]
+    endings = "; ".join(f"{n} × {words}" for words, n in result["endings"].items()) or "none"
+    stop_endings = sorted(set(result["stop_endings"].values()))
+    return "\n".join([
+        OUTAGE_HEADING,
+        "",
+        _report.machine_markdown([
+            f"- Two processes on PostgreSQL, reaching it through a TCP proxy (`tests/service/db_proxy.py`); "
+            f"{OUTAGE_FLOORS} floors × {OUTAGE_CHAIRS} chairs driving their lanes (TIME_SCALE 1, CONTROL_HZ 20, "
+            f"leases 3 s) and {OUTAGE_PROBES} more per floor for the stops; {RATE_PER_S:.0f} requests/s over both "
+            f"processes throughout; each outage {result['outage_s']:g} s, {OUTAGE_RECOVER_S:g} s apart; "
+            f"{watch.summary()}"]),
+        "",
+        "Goals (issue 32): 0 × 5xx other than 503 + Retry-After; no request unanswered after 5 s; an emergency stop "
+        "answered within 1 s; no pose jump; no queued trip failed by a stall.",
+        "",
+        _report.table(header, rows),
+        "",
+        f"- Over the run ({result['trips']} trips): {len(jumps)} pose jumps (a trip starting more than "
+        f"{100 * JUMP_M:.0f} cm from where its chair's last trip left it)"
+        + (f": {jumps[:5]}" if jumps else "") + f"; {result['stranded']} trips failed \"stranded\".",
+        f"- Trips the outages ended (most frequent first): {endings}.",
+        f"- The stopped chairs' trips, once the database was back: {'; '.join(stop_endings) or 'none'}.",
+        f"- The keeper (sends chairs, releases stopped ones): {len(result['keeper_errors'])} errors other than 503 "
+        "+ Retry-After.",
+        "",
+        "Requests: every one the clients sent from the outage's start to 5 s after its end (what a dashboard sees, "
+        "and the 5 s it takes the service to be back), each awaited at most 5 s. A stop asked of the process that "
+        "drives the chair is 202 (wheels halted, the record written when the database is back); of the other, 503 "
+        "(only the database knows who drives it). While the database is away no floor's lease can be renewed: each "
+        "process stops its chairs 2.25 s in, and their trips end `interrupted` saying so. Answers slower than a few "
+        "ms are the first requests of an outage — a pooled connection's ping cut after 1 s when the database is "
+        "silent — and the one request every 0.5 s that tries a new connection while it is away (up to the 2 s "
+        "connect timeout); the others are held back and answered 503 at once.",
+    ])
 
 
 if __name__ == "__main__":

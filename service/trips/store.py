@@ -408,7 +408,9 @@ class TripStore:
                     TripRecord.id == trip_id, TripRecord.owner == self.owner,
                     TripRecord.status == TripStatus.INTERRUPTED.value))
                 if theirs and leases.TAKEN_OVER_BY in theirs and not theirs.startswith(_OWN_ACCOUNT):
-                    ours = f"{_OWN_ACCOUNT} {ending.status.value}: {ending.reason or 'no reason given'}"
+                    said = ending.reason or "no reason given"
+                    ours = f"{_OWN_ACCOUNT} {said}" if ending.status is TripStatus.INTERRUPTED else (
+                        f"{_OWN_ACCOUNT} {ending.status.value}: {said}")
                     session.execute(update(TripRecord).where(TripRecord.id == trip_id)
                                     .values(reason=f"{ours}; then {theirs}")
                                     .execution_options(synchronize_session=False))
