@@ -5,16 +5,27 @@ WHEELCHAIR_NAV_API_KEYS is unset — a caregiver key and a viewer key printed to
 person starting the demo, never logged). Those keys are kept in ./var/demo-api-keys (mode 0600; another file
 with ``--keys-file``) and reused at the next start, so a dashboard left signed in keeps working after a
 restart; delete the file for new keys.
+
+It says what it is doing while it prepares — the database, compiling the planner, starting the control
+plane and the pre-flight workers — and prints the address, the keys and the examples only once the service
+answers. The planner's kernels are compiled here, once, before the service starts: numba caches them on
+disk, so the control plane and the pre-flight workers then load them instead of each compiling its own copy
+at the same time (on a cold cache that was minutes of three processes competing for the cores).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import secrets
 import sys
 import tempfile
+import threading
+import time
+import urllib.request
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +39,8 @@ from service.db import make_engine, make_session_factory, unit_of_work, upgrade_
 from service.floorplans.service import create_plan, find_plan_by_name
 from service.settings import Role, Settings, parse_api_keys
 
+#: How often the start-up asks the service whether it answers yet, s.
+READY_POLL_S = 0.25
 DEMO_PLAN = "care_home"
 DEMO_CHAIRS = ("chair-1", "chair-2")
 # Next to the default database (./var/wheelchair_nav.db), which git ignores too.
@@ -175,9 +188,83 @@ def key_banner(demo_keys: DemoKeys | None) -> list[str]:
     ]
 
 
+def say(text: str) -> None:
+    """One line of the start-up's progress, at once (the terminal may be a pipe)."""
+    print(text, flush=True)
+
+
+def compile_planner(settings: Settings) -> float:
+    """Compile (or load from numba's on-disk cache) every planner kernel in this process; seconds taken."""
+    from planner.warm_up import warm_up
+
+    started = time.monotonic()
+    warm_up(settings.control_period_s * settings.time_scale)
+    return time.monotonic() - started
+
+
+def answers(url: str) -> bool:
+    """Whether the service at ``url`` answers ``GET /healthz`` (it does once its start-up is complete).
+
+    urllib rather than httpx: httpx logs every request at INFO, and the demo logs at INFO."""
+    try:
+        with urllib.request.urlopen(f"{url}/healthz", timeout=2.0) as answer:
+            return answer.status == 200
+    except (OSError, ValueError):
+        return False
+
+
+class Announcement:
+    """The banner with the address, printed once: when uvicorn says it serves (its start-up is complete and it
+    listens), or when ``GET /healthz`` first answers, whichever comes first."""
+
+    def __init__(self, lines: list[str], started: float) -> None:
+        self.lines = lines
+        self.started = started
+        self._lock = threading.Lock()
+        self.done = False
+
+    def __call__(self) -> None:
+        with self._lock:
+            if self.done:
+                return
+            self.done = True
+        say("\n".join([f"  ready after {time.monotonic() - self.started:.0f} s", *self.lines]))
+
+
+class AnnounceWhenServing(logging.Filter):
+    """On uvicorn's own logger: its "Uvicorn running on ..." comes once the application's start-up is complete
+    and the socket listens; the banner is printed just before that line."""
+
+    def __init__(self, announcement: Announcement) -> None:
+        super().__init__()
+        self.announcement = announcement
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.getMessage().startswith("Uvicorn running on"):
+            self.announcement()
+        return True
+
+
+def announce_when_ready(url: str, announcement: Announcement,
+                        ready: Callable[[str], bool] = answers) -> threading.Thread:
+    """A thread that prints the announcement as soon as the service at ``url`` answers (never before)."""
+
+    def wait() -> None:
+        while not announcement.done and not ready(url):
+            time.sleep(READY_POLL_S)
+        announcement()
+
+    thread = threading.Thread(target=wait, name="demo-ready", daemon=True)
+    thread.start()
+    return thread
+
+
 def main(argv: list[str] | None = None) -> None:
     arguments = build_parser().parse_args(argv)
     settings = load_settings_or_exit()
+    started = time.monotonic()
+    say("wheelchair-nav demo: getting ready (the first start on a machine compiles the planner, which can take "
+        "a few minutes; later starts take seconds)")
     demo_keys: DemoKeys | None = None
     if not settings.parsed_api_keys:
         try:
@@ -188,33 +275,39 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(2) from None
         raw_keys = ",".join(f"{role.value}:{key}" for role, key in demo_keys.keys.items())
         settings = Settings(api_keys=SecretStr(raw_keys))
+    # The keys at once (they do not depend on the service); the address only once the service answers.
+    say("\n".join(key_banner(demo_keys)))
+    say(f"  1/3 database: {settings.database_url} (migrations, the care home and the demo chairs)")
     plan_id, chair_ids = preload(settings)
+    say("  2/3 planner: compiling its kernels with numba, or loading them from the cache")
+    took = compile_planner(settings)
+    say(f"      planner ready in {took:.0f} s")
+    workers = settings.preflight_processes
+    say(f"  3/3 service: starting the control plane and {workers} pre-flight worker process"
+        f"{'' if workers == 1 else 'es'} on {settings.host}:{settings.port}; the address follows once it answers")
     plan_destination = demo_destination(load_plan(DEMO_PLAN))
     host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0") else settings.host
     url = f"http://{host}:{settings.port}"
+    local_url = f"http://127.0.0.1:{settings.port}" if settings.host in ("127.0.0.1", "0.0.0.0") else url
     caregiver = demo_keys.keys[Role.CAREGIVER] if demo_keys else "<your caregiver key>"
-    print(
-        "\n".join(
-            [
-                "",
-                f"wheelchair-nav demo at {url}   (API docs: {url}/docs)",
-                f"  database  {settings.database_url}",
-                f"  floor plan id {plan_id} ({DEMO_PLAN}); simulated chairs {', '.join(map(str, chair_ids))}",
-                f"  time scale {settings.time_scale:g}×, {settings.control_hz:g} Hz control",
-                *key_banner(demo_keys),
-                "",
-                "try:",
-                f'  curl -H "Authorization: Bearer {caregiver}" {url}/floorplans/{plan_id}/destinations',
-                f'  curl -H "Authorization: Bearer {caregiver}" -H "Content-Type: application/json" \\',
-                "       -d '"
-                + json.dumps({"chair_id": chair_ids[0], "destination": plan_destination})
-                + f"' {url}/navigate",
-                f'  curl -H "Authorization: Bearer {caregiver}" {url}/trips/1',
-                "",
-            ]
-        ),
-        flush=True,
-    )
+    banner = [
+        "",
+        f"wheelchair-nav demo at {url}   (dashboard; API docs: {url}/docs)",
+        f"  database  {settings.database_url}",
+        f"  floor plan id {plan_id} ({DEMO_PLAN}); simulated chairs {', '.join(map(str, chair_ids))}",
+        f"  time scale {settings.time_scale:g}×, {settings.control_hz:g} Hz control",
+        *key_banner(demo_keys),
+        "",
+        "try:",
+        f'  curl -H "Authorization: Bearer {caregiver}" {url}/floorplans/{plan_id}/destinations',
+        f'  curl -H "Authorization: Bearer {caregiver}" -H "Content-Type: application/json" \\',
+        "       -d '" + json.dumps({"chair_id": chair_ids[0], "destination": plan_destination}) + f"' {url}/navigate",
+        f'  curl -H "Authorization: Bearer {caregiver}" {url}/trips/1',
+        "",
+    ]
+    announcement = Announcement(banner, started)
+    logging.getLogger("uvicorn.error").addFilter(AnnounceWhenServing(announcement))
+    announce_when_ready(local_url, announcement)
     serve(settings)
 
 
