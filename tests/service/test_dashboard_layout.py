@@ -106,6 +106,12 @@ def test_map_and_what_needs_a_person_fit_the_first_screen_at_every_size(
         expect(page.locator(f'#running-list [data-trip-id="{care_home["trip_id"]}"]')).to_have_count(1)
         for selector in ("#map", "#attention", "#attention-title", ".topbar"):
             assert_in_first_screen(page, selector, viewport)
+        # The alert's buttons are in sight, not scrolled away inside the panel.
+        shown = box(page, "#attention .attention-scroll")
+        for name in ("Acknowledge", "Release"):
+            button = alert.get_by_role("button", name=re.compile(f"^{name}")).bounding_box()
+            assert button is not None and button["y"] + button["height"] <= shown["y"] + shown["height"] + 0.5, (
+                name, viewport, button, shown)
         assert page.evaluate("document.documentElement.scrollWidth") <= viewport["width"]
         assert small_controls(page) == []
         name = f"dashboard-{viewport['width']}x{viewport['height']}.png"
