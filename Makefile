@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test lint bench run clean
+.PHONY: install test check lint bench run clean
 
 install: $(STAMP)
 
@@ -28,6 +28,18 @@ test: lint
 	$(PY) -m pytest -q -n 2 --durations=15 tests/planner tests/floorplans
 	$(PY) -m pytest -q --durations=40 tests/service tests/test_deploy_files.py
 	$(PY) tests/postgres_pass.py $(PG_TESTS)
+
+# The edit-test loop: lint, the planner's and floor plans' tests, and the service's tests that need no live
+# server, browser, second process or PostgreSQL (those run in `make test`). A few minutes.
+CHECK_SKIP := $(addprefix --ignore-glob=,tests/service/*_live.py tests/service/test_dashboard*.py \
+              tests/service/test_api_docs.py tests/service/test_demo*.py tests/service/test_database_outage.py \
+              tests/service/test_http_guard.py tests/service/test_control_process.py \
+              tests/service/test_bridge_comfort.py tests/service/test_preflight_abort.py \
+              tests/service/test_fuzz_api.py tests/service/test_worst_request.py tests/service/test_stop_survives.py \
+              tests/service/test_live_server.py)
+check: lint
+	$(PY) -m pytest -q -x -n 2 tests/planner tests/floorplans
+	$(PY) -m pytest -q -x --durations=10 tests/service $(CHECK_SKIP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
