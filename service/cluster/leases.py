@@ -175,18 +175,22 @@ def try_take_floor(session: Session, floorplan_id: int, holder: str, now: dt.dat
     (taken, previous holder, how the previous holder's hold ended)."""
     current, expires_at = lease_of(session, floorplan_id)
     expires = now + dt.timedelta(seconds=lease_s)
-    if current == holder:
+    if current == holder and expires_at is not None and expires_at > now:
         return True, holder, "ours"
     # A holder known dead is said so even when its lease has lapsed too (a restart slower than the lease).
     if current is None:
         how = "nobody held the floor"
+    elif current == holder:
+        # Its own lease, lapsed (the database was away): taken like any lapsed lease, by compare-and-set — another
+        # process may be taking it at this moment, and only one of the two may win.
+        how = "this process's own lease on the floor had lapsed"
     elif holder_is_dead_here(current, holder.split(":")[0]):
         how = HOW_DEAD_HERE
     elif expires_at is None or expires_at <= now:
         how = "its lease on the floor lapsed"
     else:
         return False, current, "held"
-    if current is not None:
+    if current is not None and current != holder:
         fence_out(session, current)  # before the compare-and-set: its open transaction may lock the lease row
     table = FloorLeaseRecord
     if session.get(FloorLeaseRecord, floorplan_id) is None:
@@ -268,44 +272,50 @@ def take_over(session: Session, floorplan_id: int, holder: str, previous: str | 
     ``busy`` without a trip is stopped the same way."""
     trips = TripRecord
     who = previous or "none recorded"
-    running = list(session.scalars(select(trips).where(
+    running = session.execute(select(trips.id, trips.chair_id, trips.owner).where(
         trips.floorplan_id == floorplan_id, trips.status == TripStatus.RUNNING.value,
-        or_(trips.owner.is_(None), trips.owner != holder))))
+        or_(trips.owner.is_(None), trips.owner != holder))).all()
     # What the taker knows: a process of its own node that no longer exists stopped; any other let its lease lapse
     # — stopped, stalled, or cut off from the database (then it stops its chairs itself, and adds its own account
     # of what happened to the trip when it can: TripStore.finish).
-    if how == HOW_DEAD_HERE:
+    dead = how == HOW_DEAD_HERE
+    if dead:
         what = f"stopped while the trip was running ({how})"
     else:
         what = (f"did not renew its lease on the floor in time ({how}: that process stopped, stalled, or could not "
                 "reach the database)")
-    for trip in running:
-        trip.status = TripStatus.INTERRUPTED.value
-        trip.reason = f"the service process driving it ({trip.owner or who}) {what}; {TAKEN_OVER_BY} {holder}"
-        trip.finished_at = now
-        trip.eta_s = None
-        trip.waiting_for = None
+    interrupted: list[tuple[int, int]] = []
+    for trip_id, chair_id, owner in running:
+        # Only while still running: its driver may be writing its own ending at this moment, and that one stands.
+        ended = session.execute(
+            update(trips).where(trips.id == trip_id, trips.status == TripStatus.RUNNING.value)
+            .values(status=TripStatus.INTERRUPTED.value,
+                    reason=f"the service process driving it ({owner or who}) {what}; {TAKEN_OVER_BY} {holder}",
+                    finished_at=now, eta_s=None, waiting_for=None)
+            .execution_options(synchronize_session=False))
+        if ended.rowcount == 1:  # type: ignore[attr-defined]
+            interrupted.append((trip_id, chair_id))
     requeued = list(session.scalars(select(trips.id).where(
         trips.floorplan_id == floorplan_id, trips.status == TripStatus.QUEUED.value,
         trips.owner.is_not(None), trips.owner != holder)))
     if requeued:
-        session.execute(update(trips).where(trips.id.in_(requeued)).values(owner=None)
-                        .execution_options(synchronize_session=False))
+        session.execute(update(trips).where(trips.id.in_(requeued), trips.status == TripStatus.QUEUED.value)
+                        .values(owner=None).execution_options(synchronize_session=False))
     active_chairs = select(trips.chair_id).where(trips.status.in_(ACTIVE_TRIP_STATUSES))
     stranded = set(session.scalars(select(ChairRecord.id).where(
         ChairRecord.floorplan_id == floorplan_id, ChairRecord.status == ChairStatus.BUSY.value,
         ChairRecord.id.not_in(active_chairs))))
-    stranded.update(trip.chair_id for trip in running)
+    stranded.update(chair_id for _, chair_id in interrupted)
     if stranded:
         session.execute(
             update(ChairRecord).where(ChairRecord.id.in_(stranded)).values(
                 status=ChairStatus.STOPPED.value,
-                status_reason="the service process driving the chair stopped during a trip; check the rider, "
-                "then release the chair",
+                status_reason=f"the service process driving the chair {'stopped' if dead else 'lost its floor'} "
+                "during a trip; check the rider, then release the chair",
                 updated_at=now)
             .execution_options(synchronize_session=False))
     session.flush()
-    return Takeover(floorplan_id, previous, tuple(trip.id for trip in running), tuple(requeued))
+    return Takeover(floorplan_id, previous, tuple(trip_id for trip_id, _ in interrupted), tuple(requeued))
 
 
 def unowned_queued_trips(session: Session, floors: Iterable[int]) -> list[tuple[int, int, int]]:

@@ -338,7 +338,15 @@ def test_after_an_outage_two_processes_agree_the_trip_was_lost_to_the_database(
         outage.proxy.forward()
         ended = _until(http, trip_id, FINAL, timeout_s=20.0)
         assert ended["status"] == "interrupted", ended
-        assert "could not renew the floor's lease in time: the database refused or did not answer" in ended["reason"]
+        # The floor's new owner may end the trip first; its driver adds its account when its own write lands (its
+        # writer retries with back-off, 2 s at most).
+        account = "could not renew the floor's lease in time: the database refused or did not answer"
+
+        def told() -> dict[str, Any]:
+            return http.get(f"/trips/{trip_id}", headers=VIEWER).json()
+
+        ended = wait_until(lambda: account in ((trip := told())["reason"] or "") and trip, 10.0) or told()
+        assert account in ended["reason"], ended
         _names_no_connection_details(Answer(200, None, ended["reason"], 0.0), outage)
         time.sleep(3.0)
         assert outage.sql("SELECT count(*) FROM control_requests WHERE kind = 'stop'") == [(0,)]

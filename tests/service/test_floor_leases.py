@@ -243,3 +243,21 @@ def test_a_dead_holder_is_taken_over_at_once_only_by_a_process_of_its_own_node(t
     assert Settings(node_name="node-b").node_name == "node-b"
     with pytest.raises(ValueError, match="node_name"):
         Settings(node_name="bad:name")
+
+
+def test_a_lapsed_lease_is_taken_by_one_process_only_its_old_holder_included(tmp_path: Path) -> None:
+    # After a database outage both processes found the floor's lease lapsed: its old holder "took" it back without
+    # writing anything (it was its own), the other took it by compare-and-set, and both drove the floor.
+    settings, plan_id, _ = _floor_with_chairs(tmp_path)
+    sessions = make_session_factory(make_engine(settings))
+    with unit_of_work(sessions) as session:
+        assert leases.try_take_floor(session, plan_id, "a:1:x", T0, LEASE_S)[0]
+    later = T0 + dt.timedelta(seconds=LEASE_S + 1)
+    with unit_of_work(sessions) as session:
+        again = leases.try_take_floor(session, plan_id, "a:1:x", later, LEASE_S)
+    with unit_of_work(sessions) as session:
+        rival = leases.try_take_floor(session, plan_id, "b:2:y", later, LEASE_S)
+    assert again == (True, "a:1:x", "this process's own lease on the floor had lapsed")
+    assert rival == (False, "a:1:x", "held")
+    with unit_of_work(sessions) as session:
+        assert leases.lease_of(session, plan_id) == ("a:1:x", later + dt.timedelta(seconds=LEASE_S))
