@@ -70,6 +70,7 @@ class RunnerMetrics:
         self.trips_finished_total: dict[str, int] = {}
         self.preflights_total = 0
         self.capacity_waits_total = 0  # trips that waited for control capacity (Runner.control_capacity)
+        self.capacity_loans_total = 0  # queued trips let through on a waiting chair's room (Runner._lend)
         #: A floor tick's work per chair it drives, wall s (moving average): what one more chair would cost.
         self.tick_work_per_chair_s = 0.0
         self.control_capacity = 0  # chairs this process may drive at once now (Runner.control_capacity)
@@ -216,6 +217,13 @@ class RunnerMetrics:
             "trips that waited to start because the control capacity (wheelchair_nav_control_capacity_chairs) "
             "was taken",
             [("", self.capacity_waits_total)],
+        )
+        metric(
+            "wheelchair_nav_capacity_loans_total",
+            "counter",
+            "queued trips let through on the control capacity of a driving chair that stands still waiting for "
+            "their chair to move",
+            [("", self.capacity_loans_total)],
         )
         metric(
             "wheelchair_nav_tick_work_per_chair_seconds",

@@ -310,6 +310,9 @@ class FloorLoop:
         active.pose = pose
         active.progress_dirty = True
         active.waiting_for = command.waiting_for
+        waited_for = command.waiting_chair if isinstance(command.waiting_chair, int) else None
+        if waited_for != active.waiting_chair:
+            self.runner.note_waiting_chair(active, waited_for)
         active.waited_s = self.fleet.waited_s(active.chair_id)
         active.remaining = 0.0 if command.status is Status.ARRIVED else self.fleet.distance_remaining(active.chair_id)
         t = chair_now - active.chair_started

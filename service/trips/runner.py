@@ -138,6 +138,7 @@ class ActiveTrip:
     max_lateness_s: float | None = None
     progress_dirty: bool = False
     waiting_for: str | None = None
+    waiting_chair: int | None = None  # the chair the fleet says this one stands still for, if any
     waited_s: float = 0.0
     remaining: float | None = None  # along the route to the goal, m, as of the last tick
 
@@ -243,6 +244,9 @@ class TripRunner:
         self._admitted: set[int] = set()  # trips let through to drive (control_capacity)
         # Trips waiting for control capacity, in arrival order, each with the future that lets it through.
         self._capacity_queue: collections.deque[tuple[int, asyncio.Future[None]]] = collections.deque()
+        # Trips let through on the room of a driving trip that stands still waiting for their chair:
+        # borrower trip id -> lender trip id (``_lend``).
+        self._loans: dict[int, int] = {}
         self._capacity_pump: asyncio.Task[None] | None = None
         self._flusher: asyncio.Task[None] | None = None
         self._closing = False
@@ -802,6 +806,7 @@ class TripRunner:
             log.exception("could not record the end of trip %s", active.trip_id)
         finally:
             self._admitted.discard(active.trip_id)
+            self._end_loans(active.trip_id)
             self._release_waiting()  # its room goes to the next in line at once
             self._by_trip.pop(active.trip_id, None)
             if self._by_chair.get(active.chair_id) is active:
@@ -833,7 +838,7 @@ class TripRunner:
         the chairs already moving."""
         # Counted from the moment a trip is let through, not from when its floor first ticks it: trips let
         # through together would otherwise all see room and overrun the limit.
-        if not self._capacity_queue and len(self._admitted) < self.control_capacity():
+        if not self._capacity_queue and self._counted() < self.control_capacity():
             self._admitted.add(trip_id)
             return
         # In arrival order (``_release_waiting``). Waiters that polled for room went in whatever order they
@@ -842,7 +847,7 @@ class TripRunner:
         self._capacity_queue.append((trip_id, admitted))
         self._release_waiting()
         if not admitted.done():
-            active.waiting_for = (f"waiting for control capacity: {len(self._admitted)} chairs are driving, this "
+            active.waiting_for = (f"waiting for control capacity: {self._counted()} chairs are driving, this "
                                   f"process's limit now ({self.control_capacity()})")
             self.metrics.capacity_waits_total += 1
             await self.store.call(self.store.set_waiting, trip_id, active.waiting_for, preflight_status)
@@ -855,7 +860,7 @@ class TripRunner:
         queue = self._capacity_queue
         if self._closing or not queue:
             return  # shutting down: the waiting trips are handed back, not started
-        room = self.control_capacity() - len(self._admitted)
+        room = self.control_capacity() - self._counted()
         while room > 0 and queue:
             trip_id, admitted = queue.popleft()
             if admitted.done():
@@ -863,6 +868,55 @@ class TripRunner:
             self._admitted.add(trip_id)
             admitted.set_result(None)
             room -= 1
+        if queue:
+            self._lend()
+
+    def _counted(self) -> int:
+        """Trips that take control capacity: every trip let through, but a lender and its borrower as one."""
+        return len(self._admitted) - len(self._loans)
+
+    def _lend(self) -> None:
+        """Let a queued trip through on the room of a driving trip that stands still waiting for its chair.
+
+        A chair waiting for capacity stands where it is; if a driving chair waits for it to move out of the way
+        (the fleet's ``waiting_chair``), neither would ever move again: the driving one holds the room the other
+        needs. The waiting chair commands zero while it waits, so letting the other chair drive in its stead
+        keeps the chairs that move within the limit. One loan per lender; a loan ends with either trip."""
+        lending = set(self._loans.values())
+        lenders: dict[int, int] = {}  # chair waited for -> the trip that waits for it
+        for trip_id in self._admitted:
+            active = self._by_trip.get(trip_id)
+            if (active is not None and active.running and active.waiting_chair is not None
+                    and trip_id not in lending and trip_id not in self._loans):
+                lenders.setdefault(active.waiting_chair, trip_id)
+        if not lenders:
+            return
+        for entry in list(self._capacity_queue):
+            trip_id, admitted = entry
+            borrower = self._by_trip.get(trip_id)
+            if admitted.done() or borrower is None or borrower.chair_id not in lenders:
+                continue
+            self._capacity_queue.remove(entry)
+            self._admitted.add(trip_id)
+            self._loans[trip_id] = lenders.pop(borrower.chair_id)
+            self.metrics.capacity_loans_total += 1
+            log.info("trip %s let through on trip %s's control capacity: that chair waits for it to move",
+                     trip_id, self._loans[trip_id])
+            admitted.set_result(None)
+            if not lenders:
+                return
+
+    def _end_loans(self, trip_id: int) -> None:
+        """A trip ended: its loans end (a borrower whose lender ended counts on its own from now on)."""
+        self._loans.pop(trip_id, None)
+        for borrower in [b for b, lender in self._loans.items() if lender == trip_id]:
+            del self._loans[borrower]
+
+    def note_waiting_chair(self, active: ActiveTrip, chair_id: int | None) -> None:
+        """The fleet says ``active``'s chair now stands still for ``chair_id`` (None: for no chair)."""
+        active.waiting_chair = chair_id
+        if chair_id is not None and self._capacity_queue:
+            self._lend()
 
     async def _pump_capacity(self) -> None:
         """Room also opens without a trip ending (the ticks' measured work per chair falls): look again

@@ -251,6 +251,43 @@ def test_trips_let_through_together_never_overrun_the_driving_limit(tmp_path: Pa
         assert most <= 2
 
 
+HALL = {"name": "Hall", "units": "m", "obstacles": [],
+        "walls": [{"x1": -1.0, "y1": -1.2, "x2": 7.0, "y2": -1.2, "thickness": 0.1, "label": "hall wall"},
+                  {"x1": -1.0, "y1": 1.2, "x2": 7.0, "y2": 1.2, "thickness": 0.1, "label": "hall wall"}],
+        "destinations": [{"name": "West", "x": 0.0, "y": 0.0}, {"name": "East", "x": 6.0, "y": 0.0}],
+        "chair": dict(CHAIR_PROFILE), "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0}}
+
+
+def test_two_chairs_swapping_ends_of_a_hall_both_arrive_at_a_driving_limit_of_one(tmp_path: Path) -> None:
+    # The chair let through drives to the other's place and waits for it to move out of the way; the other's
+    # trip waits for control capacity that the first holds. Without a loan of the waiting chair's room
+    # neither moves again and the first fails after the traffic wait.
+    settings = make_settings(tmp_path / "swap.db", max_driving_chairs=1)
+    with TestClient(create_app(settings)) as client:
+        plan = client.post("/floorplans", json=HALL, headers=CAREGIVER).json()
+        west, east = (client.post("/chairs", json={"name": name, "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
+                                                   "pose": {"x": x, "y": 0.0, "theta": theta}},
+                                  headers=CAREGIVER).json() for name, x, theta in (("w", 0.0, 0.0), ("e", 6.0, 3.1416)))
+        # The east chair's trip first: it waits for the west chair's place, which frees once that one drives.
+        east_trip = client.post("/navigate", json={"chair_id": east["id"], "x": 0.0, "y": 0.0, "wait": True},
+                                headers=CAREGIVER).json()["trip_id"]
+        west_trip = client.post("/navigate", json={"chair_id": west["id"], "x": 6.0, "y": 0.0, "wait": True},
+                                headers=CAREGIVER).json()["trip_id"]
+        waits: set[str] = set()
+        deadline = time.monotonic() + 25.0  # 250 chair-s: the traffic wait (300 chair-s) ends a deadlock later
+        while time.monotonic() < deadline:
+            trips = [client.get(f"/trips/{t}", headers=CAREGIVER).json() for t in (east_trip, west_trip)]
+            waits.update(trip["waiting_for"] for trip in trips if trip["waiting_for"])
+            if all(trip["status"] in FINAL for trip in trips):
+                break
+            time.sleep(0.05)
+        assert [trip["status"] for trip in trips] == ["succeeded", "succeeded"], (trips, waits)
+        assert any("control capacity" in text for text in waits), waits
+        loans = re.search(r"^wheelchair_nav_capacity_loans_total (\d+)",
+                          client.get("/metrics", headers=CAREGIVER).text, re.M)
+        assert loans is not None and int(loans.group(1)) >= 1
+
+
 def _queue_behind_one_driving(client: TestClient, count: int) -> list[int]:
     """``count`` chairs on the corridor, one trip each: the first drives 6 m, each of the others is sent once the
     one before it waits for control capacity (MAX_DRIVING_CHAIRS 1; at time scale 2 the first trip, about 5 s,
