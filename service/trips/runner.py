@@ -1024,6 +1024,10 @@ class TripRunner:
         route_length = float(np.sum(np.hypot(*np.diff(route, axis=0).T))) if route.shape[0] > 1 else 0.0
         active.time_scale = driver.time_scale
         active.chair_seconds_per_metre = run.time_s / route_length if route_length > 0 else 0.0
+        # The trip's clocks start at one instant, before the write: telemetry's t (the floor's chair clock)
+        # and started_at (UTC) then tell the same time however long the write takes, so a sample put on the
+        # wall clock (started_at + t / time scale) is where the chair was then.
+        started_at, chair_started = utcnow(), floor.now()
         marked = await self.store.call_first(  # the chair leaves when this is written: ahead of the queue
             self.store.mark_running,
             job.trip_id,
@@ -1035,6 +1039,7 @@ class TripRunner:
             preflight.eta_s / driver.time_scale,
             run.status.value,
             preflight.eta_s,
+            started_at,
         )
         if not marked:
             return None
@@ -1043,7 +1048,7 @@ class TripRunner:
         priority = 0.0 if active.routine else 1.0
         loop = asyncio.get_running_loop()
         active.outcome = loop.create_future()
-        active.chair_started = floor.now()
+        active.chair_started = chair_started
         active.pose = await driver.pose()
         why = floor.begin(active, geometry, job.goal, job.goal_theta, route[1:] if route.shape[0] > 1 else None,
                           priority, time_limit)

@@ -288,7 +288,9 @@ class TripStore:
         eta_s: float,
         preflight_status: str = "arrived",
         preflight_eta_s: float | None = None,
+        started_at: dt.datetime | None = None,
     ) -> bool:
+        """The trip runs from ``started_at`` (UTC; now if not given): the instant its telemetry's t = 0 is."""
         with unit_of_work(self._session_factory) as session:
             result = session.execute(
                 update(TripRecord)
@@ -296,7 +298,7 @@ class TripStore:
                        TripRecord.owner == self.owner)  # not if the floor's new owner has taken it back
                 .values(
                     status=TripStatus.RUNNING.value,
-                    started_at=utcnow(),
+                    started_at=started_at or utcnow(),
                     start_x=start[0],
                     start_y=start[1],
                     start_theta=start[2],

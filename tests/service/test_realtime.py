@@ -376,3 +376,29 @@ def test_trips_waiting_for_capacity_go_in_the_order_they_came(tmp_path: Path) ->
         assert starts == sorted(starts), starts
         # One at a time: each left after the one before it had arrived.
         assert all(later["started_at"] >= earlier["finished_at"] for earlier, later in itertools.pairwise(finals))
+
+
+def test_telemetry_time_counts_from_started_at_however_slow_the_start_is_written(tmp_path: Path) -> None:
+    # started_at and the telemetry's t = 0 are one instant: a start written 0.5 s late (5 chair-s at time scale
+    # 10) used to shift every sample put on the wall clock (started_at + t / scale) by that much — two chairs
+    # a fleet kept 1.14 m apart read 0.68 m apart.
+    settings = make_settings(tmp_path / "clock.db")
+    with TestClient(create_app(settings)) as client:
+        store = client.app.state.runner.store
+        mark_running = store.mark_running
+
+        def slow_mark_running(*args: Any, **kwargs: Any) -> bool:
+            time.sleep(0.5)
+            return bool(mark_running(*args, **kwargs))
+
+        store.mark_running = slow_mark_running
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+        chair = client.post("/chairs", json={"name": "c", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
+                                             "pose": {"x": 0.0, "y": 0.0, "theta": 0.0}}, headers=CAREGIVER).json()
+        trip = navigate(client, chair["id"], x=1.5, y=0.0)
+        assert wait_for_trip(client, trip["trip_id"], FINAL)["status"] == "succeeded"
+        samples = wait_for("telemetry", lambda: client.get(f"/trips/{trip['trip_id']}/telemetry",
+                                                            headers=CAREGIVER).json()["samples"], 10.0, 0.1)
+        first = samples[0]
+        assert first["t"] >= 4.0, first  # the chair stood at its start while the start was written
+        assert abs(first["x"]) < 0.01 and abs(first["y"]) < 0.01, first
