@@ -39,6 +39,12 @@ log = logging.getLogger(__name__)
 DELAY_WINDOW_S = 2.0
 DELAY_HEADROOM = 1.5
 DELAY_FLOOR_S = 0.002
+# The fleet's clock (``FloorLoop.fleet_now``) counts one gap between its readings as at most this many control
+# periods. A simulated chair moves one period per command and then stands (its motors' watchdog), and a
+# bridged chair's base does the same: when a starved process ticks far apart, the chairs cover a period's
+# distance per tick whatever the clock did meanwhile, and the fleet's stall watch, traffic waits and time
+# limits must judge progress in the time the chairs could move, not in the time nobody ticked.
+FLEET_GAP_PERIODS = 2.0
 
 
 @dataclass(frozen=True)
@@ -87,6 +93,7 @@ class FloorLoop:
         # that long after the pose it was computed from (at 20 chairs, most of it is the fleet's tick).
         self._delays: deque[float] = deque(maxlen=max(1, math.ceil(DELAY_WINDOW_S / runner.period_s)))
         self.command_delay_s = 0.0  # the bound the fleet's checks use now, chair s
+        self._fleet_clock: tuple[float, float] | None = None  # the chair clock and the fleet's clock last read
 
     def _note_delay(self, delay_s: float) -> bool:
         """Take one tick's read→send delay (wall s); True when the bound grew (apply it at once)."""
@@ -109,6 +116,22 @@ class FloorLoop:
     def now(self) -> float:
         """The floor's chair clock, s (all chairs on a floor share the service's time scale)."""
         return self._clock()
+
+    def fleet_now(self, chair_now: float | None = None) -> float:
+        """The fleet's clock, chair s: it advances with the chair clock (``chair_now``, read now if not given)
+        but counts one gap between readings as at most FLEET_GAP_PERIODS control periods. Telemetry, ETAs and
+        started_at keep the chair clock; the fleet's safety checks read poses and the period's capsules, not
+        the clock, so only when waits and stalls are judged depends on this."""
+        if chair_now is None:
+            chair_now = self.now()
+        if self._fleet_clock is None:
+            fleet_now = chair_now
+        else:
+            last_chair, last_fleet = self._fleet_clock
+            gap = min(max(0.0, chair_now - last_chair), FLEET_GAP_PERIODS * self.runner.control_dt)
+            fleet_now = last_fleet + gap
+        self._fleet_clock = (chair_now, fleet_now)
+        return fleet_now
 
     # ----- who is on the floor ---------------------------------------------------------------------
 
@@ -178,7 +201,7 @@ class FloorLoop:
         self.geometries[active.chair_id] = geometry
         self.fleet.place(active.chair_id, geometry, active.pose or (0.0, 0.0, 0.0))
         # The service gave the trip a place no parked chair stands on; a chair still there is leaving.
-        why = self.fleet.start_trip(active.chair_id, goal, heading=heading, priority=priority, now=self.now(),
+        why = self.fleet.start_trip(active.chair_id, goal, heading=heading, priority=priority, now=self.fleet_now(),
                                     waypoints=waypoints, max_time=max_time, check_goal=False)
         if why is not None:
             return why
@@ -265,7 +288,7 @@ class FloorLoop:
                     await self._conclude(active, link_lost_ending(str(why)))
                 trips = [(chair_id, active) for chair_id, active in trips if chair_id in poses]
                 chair_now = self.now()
-                commands = self.fleet.tick(chair_now, poses)
+                commands = self.fleet.tick(self.fleet_now(chair_now), poses)
                 delay = 0.0
                 for chair_id, active in trips:
                     if self.trips.get(chair_id) is not active or active.driver is None:

@@ -93,3 +93,21 @@ def test_the_bound_is_at_most_one_period_and_comes_down_once_a_slow_tick_leaves_
     floor._relax_delay()  # at the next health check
     floor.check_link(trip)
     assert _lag(floor, 1) == pytest.approx((0.003 * DELAY_HEADROOM + DELAY_FLOOR_S) * 10.0)
+
+
+def test_the_fleets_clock_counts_a_long_gap_between_ticks_as_two_periods() -> None:
+    # A starved control loop ticked far apart: each simulated chair moved one period per command and stood the
+    # rest, while the fleet judged stalls and traffic waits on the clock ("no progress for 10.6 s (a local
+    # minimum)" near a chair's start, with three CPU-bound processes beside the service on two cores).
+    floor = _floor(10.0)
+    clock = [100.0]
+    floor._clock = lambda: clock[0]
+    period = floor.runner.control_dt
+    assert floor.fleet_now() == 100.0
+    clock[0] += period
+    assert floor.fleet_now() == pytest.approx(100.0 + period)  # ticks on time: the chair clock
+    clock[0] += 40 * period
+    assert floor.fleet_now() == pytest.approx(100.0 + 3 * period)  # one gap of 40 periods counts as two
+    clock[0] += period
+    assert floor.fleet_now(clock[0]) == pytest.approx(100.0 + 4 * period)
+    assert floor.now() == pytest.approx(100.0 + 42 * period)  # telemetry's clock is the chair clock
