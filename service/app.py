@@ -30,6 +30,8 @@ from service.cluster.ownership import FloorOwnership
 from service.dashboard import mount_dashboard
 from service.db import control_plane_engines, make_engine, make_session_factory, upgrade_database
 from service.errors import install_error_handlers
+from service.events.hub import EventHub
+from service.events.views import router as events_router
 from service.floorplans.service import location_of
 from service.floorplans.views import router as floorplans_router
 from service.health import public_router as health_public_router
@@ -111,9 +113,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         alert_monitor = AlertMonitor(settings, runner)  # alerts, from the stored state (service.alerts)
         alert_monitor.start()
         app.state.alert_monitor = alert_monitor
+        event_hub = EventHub(settings)  # GET /events: the event log, read while streams are open
+        event_hub.start()
+        app.state.event_hub = event_hub
         try:
             yield
         finally:
+            await asyncio.to_thread(event_hub.stop)
             await asyncio.to_thread(alert_monitor.stop)
             if scheduler is not None:  # routines scheduler (issue 4): stop firing before the chairs stop
                 await asyncio.to_thread(scheduler.shutdown)
@@ -149,6 +155,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(routines_router)  # routines (issue 4)
     app.include_router(agenda_router)  # routines (issue 4)
     app.include_router(alerts_router)
+    app.include_router(events_router)
     mount_dashboard(app)
     document_responses(app)
     return app

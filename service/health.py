@@ -58,6 +58,9 @@ def metrics(runner: RunnerDep, request: Request) -> PlainTextResponse:
     monitor = getattr(request.app.state, "alert_monitor", None)
     if monitor is not None:
         text += monitor.prometheus_text()
+    hub = getattr(request.app.state, "event_hub", None)
+    if hub is not None:
+        text += hub.metrics_text()
     return PlainTextResponse(text, media_type="text/plain; version=0.0.4")
 
 

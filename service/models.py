@@ -1,9 +1,10 @@
 """Imports every ORM model so ``Base.metadata`` is complete (Alembic's env.py and tests use it)."""
 
-from service.alerts.models import AlertRecord, EventRecord, EventSequenceRecord
+from service.alerts.models import AlertRecord
 from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster.models import ClusterMemberRecord, ControlRequestRecord, FloorLeaseRecord
 from service.db import Base
+from service.events.models import EventRecord, EventSequenceRecord
 from service.floorplans.models import FloorPlanRecord
 from service.routines.models import OccurrenceRecord, RoutineRecord, RoutineSkipRecord, SchedulerLeaseRecord
 from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus

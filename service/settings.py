@@ -413,6 +413,22 @@ class Settings(BaseSettings):
         description="wall-clock seconds the control plane's database writes must keep failing (what /readyz "
         "reports) before a 'database writes failing' alert is raised: a passing lock retried at once raises none",
     )
+    # ----- the event stream (service.events) -----
+    events_poll_s: float = Field(
+        default=0.25, gt=0, le=10,
+        description="seconds between a process's reads of the event log while a stream is open: an event reaches "
+        "GET /events at most about this long after its change was committed, on whichever process",
+    )
+    events_keep_s: float = Field(
+        default=86_400.0, ge=60, le=30 * 86_400,
+        description="seconds events are kept: a stream resumed with an older Last-Event-ID gets a 'resync' event "
+        "(read the state afresh) instead of what it missed",
+    )
+    events_max_streams: int = Field(
+        default=500, ge=1, le=100_000,
+        description="open GET /events streams one service process serves; past it a new stream gets 503 with "
+        "Retry-After",
+    )
 
     @field_validator("api_keys")
     @classmethod

@@ -1,11 +1,9 @@
-"""ORM models of alerts and of the event log every alert change is appended to.
+"""ORM models of alerts.
 
 An alert is about one *cause* (``cause``: a key such as ``trip:12`` or ``emergency-stop:chair:3``); a unique
 index over the unresolved alerts' causes keeps exactly one open alert per cause, however many processes look
-at the database at once. The event log (``events``) gets one row per change of an alert — raised,
-acknowledged, escalated, resolved — numbered from a counter row updated in the same transaction: the counter's
-row lock makes the numbers follow the order of the commits, so a reader that has seen event N has seen every
-event below N (what a stream's ``Last-Event-ID`` and a webhook outbox read).
+at the database at once. Every change of an alert — raised, acknowledged, escalated, resolved — is appended
+to the event log (``service.events``) in the same transaction.
 """
 
 from __future__ import annotations
@@ -14,7 +12,7 @@ import datetime as dt
 from enum import StrEnum
 from typing import Any
 
-from sqlalchemy import JSON, BigInteger, Boolean, Index, Integer, String, text
+from sqlalchemy import JSON, Boolean, Index, Integer, String, text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from service.db import Base, ClippedString, UTCDateTime, utcnow
@@ -45,16 +43,6 @@ class AlertState(StrEnum):
     ACKNOWLEDGED = "acknowledged"  # a caregiver has acknowledged it; its cause has not cleared yet
     RESOLVED = "resolved"  # its cause cleared (acknowledged or not)
 
-
-class EventType(StrEnum):
-    ALERT_RAISED = "alert.raised"
-    ALERT_ACKNOWLEDGED = "alert.acknowledged"
-    ALERT_ESCALATED = "alert.escalated"
-    ALERT_RESOLVED = "alert.resolved"
-
-
-#: The counter row that numbers the events.
-EVENT_SEQUENCE = "events"
 
 _UNRESOLVED = "resolved_at IS NULL"
 
@@ -100,25 +88,3 @@ class AlertRecord(Base):
             return AlertState.RESOLVED
         return AlertState.OPEN if self.acknowledged_at is None else AlertState.ACKNOWLEDGED
 
-
-class EventRecord(Base):
-    """One change, in commit order (``id`` from the counter row ``event_sequence['events']``)."""
-
-    __tablename__ = "events"
-    __table_args__ = (Index("ix_events_created_at", "created_at"), Index("ix_events_alert_id", "alert_id"))
-
-    id: Mapped[int] = mapped_column(BigInteger, primary_key=True, autoincrement=False)
-    type: Mapped[str] = mapped_column(String(40), comment="e.g. 'alert.raised'")
-    alert_id: Mapped[int | None] = mapped_column(Integer, default=None)
-    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
-    data: Mapped[dict[str, Any]] = mapped_column(
-        JSON, comment="the thing changed as the API shows it, after the change")
-
-
-class EventSequenceRecord(Base):
-    """The last number given to an event; updating it takes the row lock that orders the appends."""
-
-    __tablename__ = "event_sequence"
-
-    name: Mapped[str] = mapped_column(String(20), primary_key=True)
-    last: Mapped[int] = mapped_column(BigInteger, default=0)

@@ -12,17 +12,11 @@ from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from service.alerts.models import (
-    EVENT_SEQUENCE,
-    AlertRecord,
-    AlertType,
-    EventRecord,
-    EventSequenceRecord,
-    EventType,
-    Severity,
-)
+from service.alerts.models import AlertRecord, AlertType, Severity
 from service.alerts.schemas import AlertRead
 from service.errors import NotFoundError
+from service.events.log import append
+from service.events.models import EventType
 
 MAX_ALERT_PAGE = 500
 DEFAULT_ALERT_PAGE = 100
@@ -58,28 +52,10 @@ class Cause:
     resolved_why: str | None = None
 
 
-# ----- the event log ----------------------------------------------------------------------------------------
-
-
 def append_event(session: Session, event_type: EventType, alert: AlertRecord) -> int:
-    """Append the alert as it now is to the event log; returns the event's number. The counter's row stays
-    locked until the transaction ends, so events commit in the order of their numbers."""
-    table = EventSequenceRecord
+    """Append the alert as it now is to the event log (``service.events.log.append``)."""
     session.flush()
-    bumped = session.execute(update(table).where(table.name == EVENT_SEQUENCE).values(last=table.last + 1)
-                             .execution_options(synchronize_session=False))
-    if not bumped.rowcount:  # type: ignore[attr-defined]  # the migration seeds the row; be robust anyway
-        session.add(EventSequenceRecord(name=EVENT_SEQUENCE, last=1))
-        session.flush()
-    number = int(session.scalar(select(table.last).where(table.name == EVENT_SEQUENCE)) or 0)
-    session.add(EventRecord(id=number, type=event_type.value, alert_id=alert.id, created_at=_now(),
-                            data=AlertRead.of(alert).model_dump(mode="json")))
-    session.flush()
-    return number
-
-
-def _now() -> dt.datetime:
-    return dt.datetime.now(dt.UTC)
+    return append(session, event_type, AlertRead.of(alert).model_dump(mode="json"), alert_id=alert.id)
 
 
 # ----- the API ----------------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ from service.cluster import leases
 from service.db import after_commit, utcnow
 from service.drivers.base import LinkState
 from service.errors import ConflictError, InvalidInputError, NotFoundError
+from service.events import log as events
 from service.floorplans.locks import lock_floor
 from service.floorplans.models import FloorPlanRecord
 from service.planning import ChairSize, outside_floor_problem, position_clearance_problem
@@ -115,6 +116,7 @@ def create_chair(session: Session, data: ChairCreate, runner: Runner | None = No
     )
     session.add(chair)
     session.flush()
+    events.chairs_changed(session, [chair.id])
     if runner is not None:
         chair_id, floorplan_id, pose = chair.id, chair.floorplan_id, chair.pose
         after_commit(session, lambda: runner.place_chair(floorplan_id, chair_id, size, pose))
@@ -200,6 +202,7 @@ def release(session: Session, chair_id: int, runner: Runner) -> ChairRecord:
     chair.status = ChairStatus.IDLE.value
     chair.status_reason = None
     session.flush()
+    events.chairs_changed(session, [chair.id])
     return chair
 
 

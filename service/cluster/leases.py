@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session
 
 from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster.models import ClusterMemberRecord, ControlRequestRecord, FloorLeaseRecord
+from service.events import log as events
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord, TripStatus
 
 log = logging.getLogger(__name__)
@@ -314,6 +315,8 @@ def take_over(session: Session, floorplan_id: int, holder: str, previous: str | 
                 "during a trip; check the rider, then release the chair",
                 updated_at=now)
             .execution_options(synchronize_session=False))
+    events.trips_changed(session, [trip_id for trip_id, _ in interrupted])
+    events.chairs_changed(session, stranded)
     session.flush()
     return Takeover(floorplan_id, previous, tuple(trip_id for trip_id, _ in interrupted), tuple(requeued))
 

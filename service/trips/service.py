@@ -19,6 +19,7 @@ from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster import leases
 from service.db import after_commit, utcnow
 from service.errors import ConflictError, InvalidInputError, NotFoundError, UnavailableError
+from service.events import log as events
 from service.floorplans.locks import lock_floor
 from service.floorplans.models import FloorPlanRecord
 from service.planning import outside_floor_problem, position_clearance_problem
@@ -249,6 +250,8 @@ def navigate(
         # Another request claimed the same spot between our read and this write (the unique index).
         raise ConflictError(f"the spot at {goal.name} was just taken by another trip; try again") from None
     trip_id, chair_id, floorplan_id = trip.id, chair.id, chair.floorplan_id
+    events.trips_changed(session, [trip_id])
+    events.chairs_changed(session, [chair_id])
     leases.notify(session, f"trip {floorplan_id}")  # the floor's owner, if another process (PostgreSQL)
     after_commit(session, lambda: runner.submit(trip_id, chair_id, floorplan_id))
     return trip
@@ -310,19 +313,23 @@ def cancel_trip(session: Session, trip_id: int, runner: Runner) -> TripRecord:
                                    "yet; try again")
     else:
         # Not taken by any process yet (or it ended this instant): settle it here.
-        session.execute(
+        ended = session.execute(
             update(TripRecord)
             .where(TripRecord.id == trip_id, TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
                    or_(TripRecord.owner.is_(None), TripRecord.owner == runner.owner))
             .values(status=TripStatus.CANCELLED.value, reason=reason, finished_at=utcnow(), eta_s=None)
             .execution_options(synchronize_session=False)
         )
-        session.execute(
+        freed = session.execute(
             update(ChairRecord)
             .where(ChairRecord.id == trip.chair_id, ChairRecord.status == ChairStatus.BUSY.value)
             .values(status=ChairStatus.IDLE.value)
             .execution_options(synchronize_session=False)
         )
+        if ended.rowcount:  # type: ignore[attr-defined]
+            events.trips_changed(session, [trip_id])
+        if freed.rowcount:  # type: ignore[attr-defined]
+            events.chairs_changed(session, [trip.chair_id])
     session.refresh(trip)
     if trip.status != TripStatus.CANCELLED:
         raise ConflictError(f"trip {trip_id} has already ended ({trip.status})")

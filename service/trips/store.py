@@ -22,6 +22,7 @@ from service.cluster import leases
 from service.db import unit_of_work, utcnow
 from service.db_guard import HEALTH, database_key
 from service.drivers.base import Pose3
+from service.events import log as events
 from service.floorplans.models import FloorPlanRecord
 from service.metrics import RunnerMetrics
 from service.planning import ChairSize
@@ -166,6 +167,7 @@ class TripStore:
                 .values(status=ChairStatus.STOPPED.value, status_reason=reason, updated_at=utcnow())
                 .execution_options(synchronize_session=False)
             )
+            events.chairs_changed(session, [chair_id])
 
     def read_chair(self, chair_id: int) -> tuple[ChairRecord, int | None] | None:
         """The chair (detached) and its active trip's id, or None when there is no such chair."""
@@ -316,7 +318,10 @@ class TripStore:
                 )
                 .execution_options(synchronize_session=False)
             )
-            return result.rowcount == 1  # type: ignore[attr-defined]
+            if result.rowcount != 1:  # type: ignore[attr-defined]
+                return False
+            events.trips_changed(session, [trip_id])
+            return True
 
     def set_waiting(self, trip_id: int, waiting_for: str | None, preflight_status: str | None = None) -> None:
         """What a queued trip waits for (a spot), or its pre-flight's planner status once known."""
@@ -430,6 +435,8 @@ class TripStore:
                 .values(**chair_values)
                 .execution_options(synchronize_session=False)
             )
+            events.trips_changed(session, [trip_id])
+            events.chairs_changed(session, [chair_id])
         self._metrics.observe_batch(len(samples), time.perf_counter() - started)
 
     def _write(self, session: Session, samples: dict[int, list[SampleRow]], progress: list[Progress]) -> None:

@@ -22,6 +22,7 @@ from sqlalchemy import create_engine, text
 
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan, database_url_for
 from .live_server import LiveServer, wait_for
+from .sse import EventReader
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 LEASE_S = 2.0
@@ -413,3 +414,32 @@ def test_floors_spread_again_when_a_process_comes_back_after_a_fail_over(cluster
         holders = [cluster.floor_holder_pid(plan_id) for plan_id, _ in floors]
         assert holders.count(third.control_pid) == 2 and holders.count(first.control_pid) == 2, holders
     assert first.terminate() and third.terminate()
+
+
+def test_event_streams_on_every_process_tell_the_same_changes_in_the_same_order(cluster: Cluster) -> None:
+    # A change made or driven by one process reaches a stream opened on the other (the event log, read by each
+    # process's hub), with the same ids; an alert raised by either monitor arrives on both.
+    first = cluster.start("first")
+    second = cluster.start("second")
+    with httpx.Client(base_url=first.url, timeout=10.0) as one, \
+            EventReader(first.url, VIEWER) as on_first, EventReader(second.url, VIEWER) as on_second:
+        for reader in (on_first, on_second):
+            reader.wait_for("the ready event", lambda e: e.event == "ready")
+        _, chairs = _setup(one, chairs=2)
+        trip = _send(one, chairs[0])
+        stopped = one.post(f"/chairs/{chairs[1]}/stop", json={"reason": "rider asked"}, headers=CAREGIVER)
+        assert stopped.status_code in (200, 202), stopped.text
+        for reader in (on_first, on_second):
+            reader.wait_for("the trip's end", lambda e: e.event == "trip.status" and e.data["data"]["trip_id"] == trip
+                            and e.data["data"]["status"] in FINAL, 40.0)
+            reader.wait_for("the stop's alert", lambda e: e.event == "alert.raised"
+                            and e.data["data"]["chair_id"] == chairs[1], 15.0)
+    seen = [[(e.id, e.event, e.data) for e in reader.events if e.event not in ("ready", "resync")]
+            for reader in (on_first, on_second)]
+    common = min(len(seen[0]), len(seen[1]))
+    assert common >= 6 and seen[0][:common] == seen[1][:common]
+    ids = [int(event_id or 0) for event_id, _, _ in seen[1]]
+    assert ids == list(range(ids[0], ids[0] + len(ids)))  # in order, without gaps
+    statuses = [data["data"]["status"] for _, kind, data in seen[1]
+                if kind == "trip.status" and data["data"]["trip_id"] == trip]
+    assert statuses == ["queued", "running", "succeeded"], statuses

@@ -77,7 +77,9 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
 def test_no_operation_fails_its_own_description(server: LiveServer) -> None:
     # Driven by hand rather than by schemathesis' pytest plugin, which does not load under this pytest.
     schema = schemathesis.openapi.from_url(f"{server.url}/openapi.json")
-    operations = [result.ok() for result in schema.get_all_operations()]
+    # GET /events is a stream that never ends by itself (one valid case would hang the run); its parameters'
+    # refusals are tested in test_events_live.
+    operations = [op for op in (result.ok() for result in schema.get_all_operations()) if op.path != "/events"]
     assert len(operations) >= 25
     per_mode = max(1, CASES // (len(MODES) * len(operations)))
     deadline = time.monotonic() + BUDGET_S
