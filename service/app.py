@@ -48,6 +48,8 @@ from service.trips.control_process import ControlPlaneProcess
 from service.trips.runner import GIL_SWITCH_INTERVAL_S, Runner, TripRunner
 from service.trips.views import navigate_router
 from service.trips.views import router as trips_router
+from service.webhooks.deliverer import WebhookDeliverer
+from service.webhooks.views import router as webhooks_router
 
 log = logging.getLogger("service")
 
@@ -116,9 +118,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         event_hub = EventHub(settings)  # GET /events: the event log, read while streams are open
         event_hub.start()
         app.state.event_hub = event_hub
+        deliverer = WebhookDeliverer(settings)  # one process at a time delivers (its lease)
+        deliverer.start()
+        app.state.webhook_deliverer = deliverer
         try:
             yield
         finally:
+            await asyncio.to_thread(deliverer.stop)
             await asyncio.to_thread(event_hub.stop)
             await asyncio.to_thread(alert_monitor.stop)
             if scheduler is not None:  # routines scheduler (issue 4): stop firing before the chairs stop
@@ -156,6 +162,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(agenda_router)  # routines (issue 4)
     app.include_router(alerts_router)
     app.include_router(events_router)
+    app.include_router(webhooks_router)
     mount_dashboard(app)
     document_responses(app)
     return app

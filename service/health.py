@@ -61,6 +61,9 @@ def metrics(runner: RunnerDep, request: Request) -> PlainTextResponse:
     hub = getattr(request.app.state, "event_hub", None)
     if hub is not None:
         text += hub.metrics_text()
+    deliverer = getattr(request.app.state, "webhook_deliverer", None)
+    if deliverer is not None:
+        text += deliverer.metrics_text()
     return PlainTextResponse(text, media_type="text/plain; version=0.0.4")
 
 

@@ -8,6 +8,7 @@ from service.events.models import EventRecord, EventSequenceRecord
 from service.floorplans.models import FloorPlanRecord
 from service.routines.models import OccurrenceRecord, RoutineRecord, RoutineSkipRecord, SchedulerLeaseRecord
 from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus
+from service.webhooks.models import WebhookDeliveryRecord, WebhookRecord
 
 __all__ = [
     "AlertRecord",
@@ -28,4 +29,6 @@ __all__ = [
     "TripRecord",
     "TripSource",
     "TripStatus",
+    "WebhookDeliveryRecord",
+    "WebhookRecord",
 ]

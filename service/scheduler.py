@@ -67,21 +67,22 @@ class NotLeaderError(Exception):
 # ----- the lease (functions on a session, so tests can drive them with any clock) --------------------
 
 
-def lease_holder(session: Session) -> tuple[str | None, dt.datetime | None]:
-    row = session.get(SchedulerLeaseRecord, LEASE_NAME, populate_existing=True)
+def lease_holder(session: Session, name: str = LEASE_NAME) -> tuple[str | None, dt.datetime | None]:
+    row = session.get(SchedulerLeaseRecord, name, populate_existing=True)
     return (None, None) if row is None else (row.holder, row.expires_at)
 
 
-def try_acquire(session: Session, holder: str, now: dt.datetime, lease_s: float) -> bool:
-    """Take or renew the lease for ``holder`` if it is ours, free or lapsed at ``now``; True when we hold it."""
-    current, expires_at = lease_holder(session)
+def try_acquire(session: Session, holder: str, now: dt.datetime, lease_s: float, name: str = LEASE_NAME) -> bool:
+    """Take or renew the lease ``name`` (the routines' unless told) for ``holder`` if it is ours, free or lapsed at
+    ``now``; True when we hold it."""
+    current, expires_at = lease_holder(session, name)
     if current is not None and current != holder and expires_at is not None and expires_at > now:
         return False  # held by another process (checked without a write: cheap for standbys)
     table = SchedulerLeaseRecord
     result = session.execute(
         update(table)
         .where(
-            table.name == LEASE_NAME,
+            table.name == name,
             or_(table.holder == holder, table.holder.is_(None), table.expires_at.is_(None), table.expires_at <= now),
         )
         .values(
@@ -94,10 +95,10 @@ def try_acquire(session: Session, holder: str, now: dt.datetime, lease_s: float)
     )
     if result.rowcount == 1:  # type: ignore[attr-defined]
         return True
-    if session.get(SchedulerLeaseRecord, LEASE_NAME) is None:  # the migration seeds it; be robust anyway
+    if session.get(SchedulerLeaseRecord, name) is None:  # the migration seeds it; be robust anyway
         session.add(
             SchedulerLeaseRecord(
-                name=LEASE_NAME,
+                name=name,
                 holder=holder,
                 acquired_at=now,
                 renewed_at=now,
@@ -124,11 +125,11 @@ def fence(session: Session, holder: str, now: dt.datetime, lease_s: float) -> bo
     return result.rowcount == 1  # type: ignore[attr-defined]
 
 
-def release(session: Session, holder: str) -> bool:
+def release(session: Session, holder: str, name: str = LEASE_NAME) -> bool:
     table = SchedulerLeaseRecord
     result = session.execute(
         update(table)
-        .where(table.name == LEASE_NAME, table.holder == holder)
+        .where(table.name == name, table.holder == holder)
         .values(holder=None, expires_at=None)
         .execution_options(synchronize_session=False)
     )

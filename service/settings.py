@@ -413,6 +413,35 @@ class Settings(BaseSettings):
         description="wall-clock seconds the control plane's database writes must keep failing (what /readyz "
         "reports) before a 'database writes failing' alert is raised: a passing lock retried at once raises none",
     )
+    # ----- webhooks (service.webhooks) -----
+    webhook_hosts: str = Field(
+        default="",
+        max_length=10_000,
+        description="comma-separated hosts a webhook's URL may name, as BRIDGE_HOSTS (host, or host:port); empty: "
+        "no webhooks at all. Link-local and cloud metadata addresses are refused whatever this says",
+    )
+    webhook_poll_s: float = Field(
+        default=1.0, gt=0, le=60,
+        description="seconds between the delivering process's looks for new events and due deliveries",
+    )
+    webhook_timeout_s: float = Field(
+        default=10.0, gt=0, le=60,
+        description="seconds a receiver has to answer one delivery before it counts as failed (and is retried)",
+    )
+    webhook_retry_base_s: float = Field(
+        default=5.0, gt=0, le=3600,
+        description="seconds before the first retry of a failed delivery; each next one waits twice as long (at most "
+        "an hour), with ±50 % jitter",
+    )
+    webhook_retry_for_s: float = Field(
+        default=86_400.0, gt=0, le=7 * 86_400,
+        description="seconds after its event a delivery is retried; then it is given up ('failed')",
+    )
+    webhook_rotation_s: float = Field(
+        default=86_400.0, ge=0, le=30 * 86_400,
+        description="seconds a webhook's previous secret still signs deliveries after a rotation (both signatures "
+        "are sent), so a receiver can switch without losing one",
+    )
     # ----- the event stream (service.events) -----
     events_poll_s: float = Field(
         default=0.25, gt=0, le=10,
@@ -441,6 +470,17 @@ class Settings(BaseSettings):
     def _bridge_hosts_parse(cls, value: str) -> str:
         parse_bridge_hosts(value)  # fail at start-up, not when a chair is registered
         return value
+
+    @field_validator("webhook_hosts")
+    @classmethod
+    def _webhook_hosts_parse(cls, value: str) -> str:
+        parse_bridge_hosts(value)
+        return value
+
+    @cached_property
+    def webhook_allow_list(self) -> BridgeHosts:
+        """``webhook_hosts`` parsed (empty: no webhook may be made)."""
+        return parse_bridge_hosts(self.webhook_hosts)
 
     @cached_property
     def bridge_allow_list(self) -> BridgeHosts:
