@@ -24,6 +24,11 @@
   const ROUTINES_REFRESH_MS = 30000;
   const DELETE_CONFIRM_MS = 5000; // a Delete tap asks again; the second tap must follow within this
   const ALERTS_REFRESH_MS = 3000; // open alerts: a few seconds late at most, and at once after an action
+  const ALERTS_PUSHED_REFRESH_MS = 30000; // while GET /events streams, a change is pushed: ask now and then only
+  const EVENTS_RETRY_MS = 3000; // a broken event stream is opened again after this (polling goes on meanwhile)
+  const EVENT_POLL_DEBOUNCE_MS = 150; // a burst of pushed changes makes one refresh
+  const ALARM_MUTE_STORAGE = 'wheelchair-nav.alarm-muted'; // per device: a tablet keeps its choice
+  const ALARM_BEEP_EVERY_MS = 1500;
   const ALERTS_RETRY_MS = 300000; // a service without alerts is asked again every five minutes
   const ALERTS_PAGE = 50;
   // The trip report's smallest words (planner/plot.py: annotations and legends at 7 pt) are drawn at least
@@ -70,6 +75,7 @@
     waitOffer: null, // a send refused for a taken place: {chairId, destination}, offered again with wait: true
     sent: null, // the last trip sent from this page: {tripId, chairId}; its message follows the trip's status
     failures: 0, // polls failed in a row
+    events: { connected: false, lastId: null, abort: null, retry: null, debounce: null }, // GET /events
   };
 
   // ----- API ---------------------------------------------------------------------------------------
@@ -275,8 +281,152 @@
     showDashboard();
     renderClock();
     pollNow();
+    startEvents(state.generation);
     return true;
   }
+
+  // ----- pushed changes: GET /events ------------------------------------------------------------------
+
+  // The stream is read with fetch, not EventSource: EventSource cannot send the Authorization header, and a key
+  // in the URL would end up in logs. Every pushed change makes one refresh at once (a burst makes one); the
+  // one-second poll goes on for the chairs' positions, and takes over alone while the stream is broken.
+  async function startEvents(generation) {
+    const feed = state.events;
+    if (!state.key || generation !== state.generation) return;
+    const abort = new AbortController();
+    feed.abort = abort;
+    const headers = { Authorization: `Bearer ${state.key}`, Accept: 'text/event-stream' };
+    if (feed.lastId !== null) headers['Last-Event-ID'] = feed.lastId;
+    try {
+      const response = await fetch('events', { headers, cache: 'no-store', signal: abort.signal });
+      if (!response.ok || !response.body) throw new Error(`HTTP ${response.status}`);
+      feed.connected = true;
+      document.body.dataset.events = 'live';
+      const reader = response.body.getReader();
+      const decoder = new TextDecoder();
+      let buffer = '';
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        buffer += decoder.decode(value, { stream: true });
+        let end;
+        while ((end = buffer.search(/\r?\n\r?\n/)) >= 0) {
+          const block = buffer.slice(0, end);
+          buffer = buffer.slice(end).replace(/^\r?\n\r?\n/, '');
+          if (generation !== state.generation) return;
+          onEvent(block);
+        }
+      }
+    } catch (failure) {
+      // Refused, broken or aborted: polling goes on; opened again below unless signed out.
+    } finally {
+      if (feed.abort === abort) {
+        feed.connected = false;
+        feed.abort = null;
+        document.body.dataset.events = 'polling';
+        if (state.key && generation === state.generation) {
+          feed.retry = setTimeout(() => startEvents(generation), EVENTS_RETRY_MS);
+        }
+      }
+    }
+  }
+
+  function stopEvents() {
+    const feed = state.events;
+    clearTimeout(feed.retry);
+    clearTimeout(feed.debounce);
+    if (feed.abort) feed.abort.abort();
+    feed.abort = null;
+    feed.connected = false;
+    feed.lastId = null;
+    document.body.dataset.events = 'off';
+  }
+
+  function onEvent(block) {
+    const fields = {};
+    for (const line of block.split(/\r?\n/)) {
+      if (!line || line.startsWith(':')) continue; // a comment: the keep-alive ping
+      const colon = line.indexOf(':');
+      const name = colon < 0 ? line : line.slice(0, colon);
+      const value = colon < 0 ? '' : line.slice(colon + 1).replace(/^ /, '');
+      fields[name] = fields[name] === undefined ? value : `${fields[name]}\n${value}`;
+    }
+    if (fields.id !== undefined) state.events.lastId = fields.id;
+    const type = fields.event || 'message';
+    if (type === 'ready') return;
+    if (type === 'resync' || type.startsWith('alert.')) state.alerts.fetchedAt = 0; // read them afresh
+    if (type === 'resync') state.routines.fetchedAt = 0;
+    const feed = state.events;
+    clearTimeout(feed.debounce);
+    feed.debounce = setTimeout(pollNow, EVENT_POLL_DEBOUNCE_MS);
+  }
+
+  // ----- the alarm: critical alerts nobody has acknowledged -----------------------------------------------
+
+  // A repeating two-tone beep (Web Audio: no sound file to load) while any critical alert is open, until every
+  // one is acknowledged or resolved. Muted per device, remembered; a muted alarm still shows. Browsers let a
+  // page make sound only after a person has touched it: the audio starts on the first tap or key anywhere.
+  const Alarm = (() => {
+    let context = null;
+    let timer = null;
+    let sounding = false;
+    let muted = localStorage.getItem(ALARM_MUTE_STORAGE) === 'true';
+
+    function unlock() {
+      if (!context && (window.AudioContext || window.webkitAudioContext)) {
+        context = new (window.AudioContext || window.webkitAudioContext)();
+      }
+      if (context && context.state === 'suspended') context.resume().catch(() => {});
+    }
+
+    function beep() {
+      if (!context || muted) return;
+      const now = context.currentTime;
+      for (const [offset, pitch] of [[0, 880], [0.25, 660]]) {
+        const oscillator = context.createOscillator();
+        const gain = context.createGain();
+        oscillator.frequency.value = pitch;
+        gain.gain.setValueAtTime(0.0001, now + offset);
+        gain.gain.exponentialRampToValueAtTime(0.3, now + offset + 0.02);
+        gain.gain.exponentialRampToValueAtTime(0.0001, now + offset + 0.2);
+        oscillator.connect(gain).connect(context.destination);
+        oscillator.start(now + offset);
+        oscillator.stop(now + offset + 0.22);
+      }
+      document.body.dataset.alarmBeeps = String(Number(document.body.dataset.alarmBeeps || 0) + 1);
+    }
+
+    function show() {
+      document.body.dataset.alarm = !sounding ? 'silent' : muted ? 'muted' : 'sounding';
+      const button = $('alarm-mute');
+      button.hidden = !sounding && !muted;
+      button.setAttribute('aria-pressed', String(muted));
+      button.textContent = muted ? '🔕 Alarm muted — unmute' : '🔔 Mute alarm';
+    }
+
+    function update(alerts) {
+      const due = alerts.some((alert) => alert.severity === 'critical' && alert.state === 'open');
+      if (due && !sounding) {
+        sounding = true;
+        beep();
+        timer = setInterval(beep, ALARM_BEEP_EVERY_MS);
+      } else if (!due && sounding) {
+        sounding = false;
+        clearInterval(timer);
+        timer = null;
+      }
+      show();
+    }
+
+    function toggleMute() {
+      muted = !muted;
+      localStorage.setItem(ALARM_MUTE_STORAGE, String(muted));
+      unlock();
+      show();
+    }
+
+    return { unlock, update, toggleMute, show };
+  })();
 
   async function learnRole() {
     // GET /auth/whoami → {"role": "caregiver" | "viewer"}. Never probe with a state-changing request.
@@ -293,6 +443,7 @@
   function signOut(message) {
     state.generation += 1;
     clearTimeout(state.timer);
+    stopEvents();
     state.key = null;
     state.role = null;
     state.plan = null;
@@ -306,6 +457,7 @@
     state.spots = [];
     state.agenda = { available: null, items: [], fetchedAt: 0, date: null };
     state.alerts = { available: null, items: [], fetchedAt: 0 };
+    Alarm.update([]);
     state.routines = { available: null, items: [], fetchedAt: 0 };
     state.links.clear();
     state.sent = null;
@@ -458,7 +610,8 @@
     }
     await refreshLinks();
     await refreshPaths();
-    const alertsDue = state.alerts.available === false ? ALERTS_RETRY_MS : ALERTS_REFRESH_MS;
+    const alertsDue = state.alerts.available === false ? ALERTS_RETRY_MS
+      : state.events.connected ? ALERTS_PUSHED_REFRESH_MS : ALERTS_REFRESH_MS;
     if (now - state.alerts.fetchedAt > alertsDue) await refreshAlerts();
     const routinesDue = state.routines.available === false ? AGENDA_RETRY_MS : ROUTINES_REFRESH_MS;
     if (now - state.routines.fetchedAt > routinesDue) await refreshRoutines();
@@ -614,6 +767,7 @@
       const items = await api(`alerts?state=unresolved&limit=${ALERTS_PAGE}`);
       state.alerts.available = true;
       state.alerts.items = Array.isArray(items) ? items : [];
+      Alarm.update(state.alerts.items);
     } catch (failure) {
       if (failure instanceof ApiError && failure.status === 401) throw failure;
       if (failure instanceof ApiError && failure.status === 404) {
@@ -1682,6 +1836,7 @@
       const answer = await api(`alerts/${alertId}/acknowledge`, { method: 'POST' });
       // What the service answered, at once: the alert as it now stands.
       state.alerts.items = state.alerts.items.map((alert) => (alert.id === answer.id ? answer : alert));
+      Alarm.update(state.alerts.items);
       feedback.dataset.tone = 'ok';
       feedback.textContent = answer.state === 'resolved'
         ? `Acknowledged: ${answer.title} (it had already cleared).`
@@ -1829,6 +1984,10 @@
       });
     });
     $('sign-out').addEventListener('click', () => signOut('Signed out.'));
+    $('alarm-mute').addEventListener('click', Alarm.toggleMute);
+    // Sound is allowed once a person has touched the page: the sign-in itself, at the latest.
+    for (const kind of ['pointerdown', 'keydown']) document.addEventListener(kind, Alarm.unlock, { passive: true });
+    Alarm.show();
     $('send-form').addEventListener('submit', sendChair);
     $('routine-form').addEventListener('submit', createRoutine);
     for (const radio of document.querySelectorAll('input[name="routine-kind"]')) radio.addEventListener('change', showRoutineKind);
