@@ -7,6 +7,7 @@ import logging
 import os
 import re
 import sys
+from types import FrameType
 
 from pydantic import ValidationError
 
@@ -20,8 +21,20 @@ def serve(settings: Settings, host: str | None = None, port: int | None = None) 
     from service.http_guard import HttpLimits, protocol_class
 
     logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    uvicorn.run(
-        create_app(settings),
+    app = create_app(settings)
+
+    class Server(uvicorn.Server):
+        def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+            super().handle_exit(sig, frame)
+            # Open event streams never end by themselves: end them now, or the graceful shutdown would wait for
+            # them (up to its timeout) before the control plane hands its floors over. Their clients reconnect,
+            # to another process if there is one, and resume with Last-Event-ID.
+            hub = getattr(app.state, "event_hub", None)
+            if hub is not None:
+                hub.end_streams()
+
+    config = uvicorn.Config(
+        app,
         host=host or settings.host,
         port=settings.port if port is None else port,
         log_level=settings.log_level.lower(),
@@ -36,6 +49,7 @@ def serve(settings: Settings, host: str | None = None, port: int | None = None) 
             body_timeout_s=settings.body_timeout_s,
         )),
     )
+    Server(config).run()
 
 
 def migrate(settings: Settings) -> None:

@@ -107,6 +107,7 @@ class EventHub:
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self._cursor: int | None = None  # the last event number read (None: read the log's end first)
+        self.closing = False  # the service is shutting down: no new stream
         self._last_prune = -PRUNE_EVERY_S
         self._last_failure_log = -FAILURE_LOG_EVERY_S
         # Metrics (read by request threads; a torn read is harmless).
@@ -125,12 +126,17 @@ class EventHub:
         self._wake.set()
         if self._thread is not None and self._thread.is_alive():
             self._thread.join(timeout_s)
+        self.end_streams()
+        if self._engine is not None:
+            self._engine.dispose()
+
+    def end_streams(self) -> None:
+        """End every open stream and open no more (the service is shutting down); safe from any thread."""
         with self._lock:
+            self.closing = True
             streams, self._streams = list(self._streams), set()
         for stream in streams:
             _call_soon(stream.loop, stream.end)
-        if self._engine is not None:
-            self._engine.dispose()
 
     # ----- streams ----------------------------------------------------------------------------------------
 
@@ -144,6 +150,8 @@ class EventHub:
         sent, the stream reads itself (``backlog``) once it is open."""
         stream = Stream(asyncio.get_running_loop())
         with self._lock:
+            if self.closing:
+                raise TooManyStreams("the service process is shutting down")
             if len(self._streams) >= self.settings.events_max_streams:
                 raise TooManyStreams(f"{len(self._streams)} event streams are open on this process, its limit "
                                      "(EVENTS_MAX_STREAMS)")

@@ -50,6 +50,8 @@ async def _open(
     """Checked and read before the response starts, so that a full process or an unreachable database is a
     503 the client can retry, not a stream that ends at once."""
     hub: EventHub = request.app.state.event_hub
+    if hub.closing:
+        raise UnavailableError("this service process is shutting down; connect again (to another, if there is one)")
     if hub.open_streams >= hub.settings.events_max_streams:
         raise UnavailableError(str(TooManyStreams(f"{hub.open_streams} event streams are open on this process, its "
                                                   "limit (EVENTS_MAX_STREAMS); try again later")))

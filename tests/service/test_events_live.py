@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import httpx
 import pytest
@@ -153,3 +154,24 @@ def test_a_stream_needs_a_key_and_a_process_serves_a_bounded_number(server: Live
             reader.__exit__()
     # A client that goes away frees its place at once (the server listens for the disconnect).
     wait_for("the streams to close", lambda: _streams_open(server) == 0, 10.0)
+
+
+def test_a_sigterm_ends_open_streams_at_once_and_the_service_shuts_down_cleanly(tmp_path: Path) -> None:
+    # A stream never ends by itself: without ending them, the graceful shutdown waited for them (5 s) before
+    # the control plane handed its floors over.
+    env = {"WHEELCHAIR_NAV_API_KEYS": f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}"}
+    live = LiveServer(tmp_path / "term.db", env, tmp_path / "server.log").start()
+    try:
+        readers = [EventReader(live.url, VIEWER) for _ in range(3)]
+        for reader in readers:
+            reader.__enter__()
+            reader.wait_for("the ready event", lambda e: e.event == "ready")
+        asked = time.monotonic()
+        assert live.terminate(timeout_s=15.0)
+        took = time.monotonic() - asked
+        assert all(reader.ended.wait(1.0) for reader in readers)
+        assert took < 4.5, f"shutdown took {took:.1f} s"  # not the graceful shutdown's 5 s timeout
+        for reader in readers:
+            reader.__exit__()
+    finally:
+        live.kill()
