@@ -31,6 +31,7 @@ from service.floorplans.models import FloorPlanRecord
 from service.routines.models import OccurrenceReason, OccurrenceRecord, OccurrenceStatus, RoutineRecord
 from service.routines.schedule import zone
 from service.settings import Settings
+from service.trips.control_process import ControlPlaneExit
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord, TripStatus
 
 log = logging.getLogger(__name__)
@@ -98,7 +99,8 @@ class Catalogue:
     # ----- one look -------------------------------------------------------------------------------------
 
     def evaluate(self, session: Session, now: dt.datetime, unresolved: list[AlertRecord], *,
-                 writer: tuple[bool, str | None], process: str) -> Findings:
+                 writer: tuple[bool, str | None], process: str,
+                 exits: list[ControlPlaneExit] | None = None) -> Findings:
         if self._first_look is None:
             self._first_look = now
         found = Findings()
@@ -118,6 +120,7 @@ class Catalogue:
         self._database_writes(session, now, writer, process,
                               by_type.get(AlertType.DATABASE_WRITES_FAILING.value, []), found)
         self._floors(session, now, by_type.get(AlertType.FLOOR_UNOWNED.value, []), open_causes, found)
+        self._control_plane(now, exits or [], by_type.get(AlertType.CONTROL_PLANE_RESTARTED.value, []), found)
         return found
 
     def recorded(self, causes: list[Cause]) -> None:
@@ -442,6 +445,32 @@ class Catalogue:
                     "out of date. Someone must free disk space or check the database.",
             occurred_at=episode.since, details={"error": episode.error, "process": key.split(":", 1)[1]},
             resolved_why=resolved_why)
+
+    # ----- the control plane restarted -------------------------------------------------------------------
+
+    def _control_plane(self, now: dt.datetime, exits: list[ControlPlaneExit], alerts: list[AlertRecord],
+                       found: Findings) -> None:
+        """This process's control plane died and was started again (only the process that hosts it knows): once
+        per death. Resolved when a caregiver has acknowledged it (the restart itself is over by then; the chairs
+        it stopped have alerts of their own)."""
+        for alert in alerts:
+            if alert.acknowledged_at is not None:
+                found.resolved.append((alert.id, "acknowledged; the chairs it stopped have alerts of their own"))
+        for died in exits:
+            if now - died.died_at > HORIZON:
+                continue
+            code = "" if died.exit_code is None else f" (exit code {died.exit_code})"
+            again = (f"was started again at {died.restarted_at:%H:%M:%S} UTC" if died.restarted_at is not None
+                     else "is being started again")
+            found.raised.append(Cause(
+                key=f"control-plane:{died.owner}", type=AlertType.CONTROL_PLANE_RESTARTED, severity=Severity.WARNING,
+                title="The part of the service that drives the chairs restarted",
+                message=f"It stopped unexpectedly at {died.died_at:%H:%M:%S} UTC{code} and {again}. Any chair it was "
+                        "driving was stopped where it was and has an alert of its own: someone must go to each. Tell "
+                        "whoever looks after the service, so they can find out why.",
+                occurred_at=died.died_at, once=True,
+                details={"process": died.owner, "pid": died.pid, "exit_code": died.exit_code,
+                         "restarted_at": None if died.restarted_at is None else died.restarted_at.isoformat()}))
 
     # ----- floors nobody drives -------------------------------------------------------------------------
 

@@ -36,6 +36,7 @@ class AlertType(StrEnum):
     ROUTINE_REFUSED = "routine_refused"
     DATABASE_WRITES_FAILING = "database_writes_failing"
     FLOOR_UNOWNED = "floor_unowned"
+    CONTROL_PLANE_RESTARTED = "control_plane_restarted"
 
 
 class AlertState(StrEnum):

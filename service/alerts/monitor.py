@@ -114,7 +114,8 @@ class AlertMonitor:
             with self._session_factory() as session:
                 unresolved = unresolved_alerts(session)
                 found = self._catalogue.evaluate(session, now, unresolved, writer=self.runner.writer_health(),
-                                                 process=self.runner.owner or "service")
+                                                 process=self.runner.owner or "service",
+                                                 exits=list(getattr(self.runner, "exits", [])))
             resolving = {alert_id for alert_id, _ in found.resolved}
             due = [alert.id for alert in unresolved if _escalation_due(alert, now, self.settings.alert_escalate_s)
                    and alert.id not in resolving]

@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ctypes
+import datetime as dt
 import itertools
 import logging
 import multiprocessing
@@ -42,6 +43,7 @@ from functools import partial
 from multiprocessing.connection import Connection
 from typing import Any
 
+from service.db import utcnow
 from service.drivers.base import DriverHealth, LinkState, Pose3
 from service.errors import UnavailableError
 from service.planning import ChairSize, RouterCache
@@ -82,6 +84,21 @@ class ControlState:
     writer_error: str | None = None
 
 
+#: Deaths of the control plane remembered for the alert monitor.
+MAX_EXITS_KEPT = 20
+
+
+@dataclass
+class ControlPlaneExit:
+    """A control plane process that died (not stopped by the service's shutdown)."""
+
+    owner: str  # its process identity (the trips' owner, the leases' holder)
+    pid: int | None
+    exit_code: int | None
+    died_at: dt.datetime
+    restarted_at: dt.datetime | None = None  # when its successor was ready
+
+
 class ControlPlaneDown(UnavailableError):
     """The control plane process is not running (starting, or restarting after it died)."""
 
@@ -103,6 +120,8 @@ class ControlPlaneProcess:
         self._ids = itertools.count(1)
         self._closing = False
         self._keeper: threading.Thread | None = None
+        # Control plane processes that died under this service, oldest first (the alert monitor tells of them).
+        self.exits: list[ControlPlaneExit] = []
 
     # ----- life cycle -------------------------------------------------------------------------------
 
@@ -130,11 +149,14 @@ class ControlPlaneProcess:
             process.join(1.0)
             log.critical("the control plane process (pid %s) died (exit code %s); starting a new one",
                          process.pid, process.exitcode)
+            died = ControlPlaneExit(self.owner, process.pid, process.exitcode, utcnow())
+            self.exits = [*self.exits[-(MAX_EXITS_KEPT - 1):], died]
             self._state = ControlState()
             while not self._closing:
                 time.sleep(RESTART_DELAY_S)
                 try:
                     conn, process = self._spawn()
+                    died.restarted_at = utcnow()
                     break
                 except Exception:
                     log.exception("could not start a new control plane process")

@@ -133,6 +133,17 @@ def test_a_control_plane_that_dies_is_started_again(server: LiveServer) -> None:
         wait_for("the new trip to run", lambda: trip(http, again.json()["trip_id"])["status"] in {"running",
                                                                                                   "succeeded"})
         assert stored_owner(server, again.json()["trip_id"]) == new_owner
+        # Someone is told: one alert for the death, open until a caregiver has acknowledged it.
+        [alert] = wait_for("the restart's alert", lambda: http.get(
+            "/alerts", params={"type": "control_plane_restarted"}, headers=VIEWER).json(), timeout_s=15.0)
+        assert alert["severity"] == "warning" and alert["details"]["pid"] == pid, alert
+        assert "started again" in alert["message"]
+        acknowledged = http.post(f"/alerts/{alert['id']}/acknowledge", headers=CAREGIVER)
+        assert acknowledged.status_code == 200, acknowledged.text
+        wait_for("it to be resolved", lambda: http.get(f"/alerts/{alert['id']}", headers=VIEWER).json()["state"]
+                 == "resolved", timeout_s=15.0)
+        assert http.get("/alerts", params={"type": "control_plane_restarted", "state": "all"},
+                        headers=VIEWER).json()[0]["id"] == alert["id"]  # raised once
 
 
 def test_kill_9_of_the_service_takes_its_control_plane_with_it(server: LiveServer) -> None:
