@@ -20,7 +20,8 @@ lint: $(STAMP)
 # The database-heavy tests again on PostgreSQL, when a server answers (tests/postgres_pass.py).
 PG_TESTS := tests/service/test_storage.py tests/service/test_chairs.py tests/service/test_trips.py \
             tests/service/test_routines_api.py tests/service/test_realtime.py tests/service/test_bridge_api.py \
-            tests/service/test_floor_leases.py tests/service/test_cluster_live.py tests/service/test_database_outage.py tests/service/test_alerts.py
+            tests/service/test_floor_leases.py tests/service/test_cluster_live.py tests/service/test_database_outage.py tests/service/test_alerts.py \
+            tests/service/test_events.py tests/service/test_webhooks.py
 
 # The planner's and the floor plans' tests are pure computation with no timing in them: they run on both
 # cores. The service's run one at a time (live servers, control ticks, time-scaled trips).

@@ -19,10 +19,12 @@ from typing import Any
 import httpx
 import pytest
 from sqlalchemy import create_engine, text
+from standardwebhooks import Webhook
 
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan, database_url_for
 from .live_server import LiveServer, wait_for
 from .sse import EventReader
+from .webhook_receiver import Receiver
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 LEASE_S = 2.0
@@ -443,3 +445,35 @@ def test_event_streams_on_every_process_tell_the_same_changes_in_the_same_order(
     statuses = [data["data"]["status"] for _, kind, data in seen[1]
                 if kind == "trip.status" and data["data"]["trip_id"] == trip]
     assert statuses == ["queued", "running", "succeeded"], statuses
+
+
+def test_webhooks_are_delivered_once_by_one_process_of_the_cluster(cluster: Cluster) -> None:
+    # Both processes run a deliverer; the lease lets one deliver. Changes made through either reach the receiver,
+    # each once, signed; killing the delivering process hands the delivering over within its lease.
+    env = {"WHEELCHAIR_NAV_WEBHOOK_HOSTS": "127.0.0.1", "WHEELCHAIR_NAV_WEBHOOK_POLL_S": "0.2",
+           "WHEELCHAIR_NAV_WEBHOOK_RETRY_BASE_S": "0.3"}
+    first = cluster.start("first", **env)
+    second = cluster.start("second", **env)
+    with Receiver() as receiver, httpx.Client(base_url=first.url, timeout=10.0) as one, \
+            httpx.Client(base_url=second.url, timeout=10.0) as two:
+        made = one.post("/webhooks", json={"url": receiver.url, "event_types": ["chair.status"]}, headers=CAREGIVER)
+        assert made.status_code == 201, made.text
+        secret = made.json()["secret"]
+        _, chairs = _setup(one, chairs=2)
+        for http, chair in ((one, chairs[0]), (two, chairs[1])):
+            stopped = http.post(f"/chairs/{chair}/stop", json={"reason": "drill"}, headers=CAREGIVER)
+            assert stopped.status_code in (200, 202), stopped.text
+        receiver.wait_for("four changes", lambda requests: len({r.headers["webhook-id"] for r in requests}) >= 4)
+        holder = cluster.sql("SELECT holder FROM scheduler_lease WHERE name = 'webhooks'")[0][0]
+        assert first.process is not None and second.process is not None
+        delivering = first if holder.split(":")[1] == str(first.process.pid) else second
+        assert holder.split(":")[1] == str(delivering.process.pid), holder
+        delivering.kill()
+        survivor = two if delivering is first else one
+        assert survivor.post(f"/chairs/{chairs[0]}/release", headers=CAREGIVER).status_code == 200
+        receiver.wait_for("the release, from the other process", lambda requests: len(
+            {r.headers["webhook-id"] for r in requests}) >= 5, timeout_s=30.0)
+    ids = [r.headers["webhook-id"] for r in receiver.requests]
+    assert len(ids) == len(set(ids)) == 5, ids  # each once
+    for request in receiver.requests:
+        Webhook(secret).verify(request.body, request.headers)
