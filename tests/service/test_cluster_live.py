@@ -464,6 +464,10 @@ def test_webhooks_are_delivered_once_by_one_process_of_the_cluster(cluster: Clus
             stopped = http.post(f"/chairs/{chair}/stop", json={"reason": "drill"}, headers=CAREGIVER)
             assert stopped.status_code in (200, 202), stopped.text
         receiver.wait_for("four changes", lambda requests: len({r.headers["webhook-id"] for r in requests}) >= 4)
+        # Recorded as delivered before the kill (an attempt sent but not yet recorded would be sent again: at least
+        # once, not exactly once).
+        wait_for("the deliveries recorded", lambda: [d["status"] for d in one.get(
+            f"/webhooks/{made.json()['id']}/deliveries", headers=VIEWER).json()] == ["delivered"] * 4)
         holder = cluster.sql("SELECT holder FROM scheduler_lease WHERE name = 'webhooks'")[0][0]
         assert first.process is not None and second.process is not None
         delivering = first if holder.split(":")[1] == str(first.process.pid) else second
