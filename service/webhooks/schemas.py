@@ -57,8 +57,8 @@ class WebhookCreate(_Types):
 class WebhookUpdate(_Types):
     model_config = ConfigDict(extra="forbid")
 
-    url: str | None = Field(default=None, max_length=MAX_URL_LENGTH)
-    description: str | None = Field(default=None, max_length=200)
+    url: str | None = Field(default=None, max_length=MAX_URL_LENGTH, description="a new URL, checked as when made")
+    description: str | None = Field(default=None, max_length=200, description="what it is for; null clears it")
     enabled: bool | None = Field(default=None, description="false: deliver nothing (events meanwhile are skipped); "
                                  "true: deliver again, e.g. after a receiver's 410 disabled it")
 
@@ -69,15 +69,15 @@ class WebhookUpdate(_Types):
 
 
 class WebhookRead(BaseModel):
-    id: int
-    url: str
-    description: str | None
+    id: int = Field(description="the subscription's id")
+    url: str = Field(description="where each event is POSTed")
+    description: str | None = Field(description="what it is for")
     event_types: list[str] = Field(description="empty: every type")
-    enabled: bool
+    enabled: bool = Field(description="false: nothing is delivered (a caregiver disabled it, or the receiver said 410)")
     disabled_reason: str | None = Field(description="why it stopped delivering (a 410 from the receiver, say)")
     secret_rotating_until: dt.datetime | None = Field(
         description="until when deliveries are signed with the previous secret too (UTC), after a rotation")
-    created_at: dt.datetime
+    created_at: dt.datetime = Field(description="when it was made (UTC)")
     pending: int = Field(description="deliveries not yet taken by the receiver")
 
 
@@ -88,14 +88,14 @@ class WebhookSecret(WebhookRead):
 
 
 class DeliveryRead(BaseModel):
-    id: int
+    id: int = Field(description="the delivery's id")
     event_id: int = Field(description="the event's number; sent as the webhook-id header 'msg_<number>'")
-    event_type: str
+    event_type: str = Field(description="the event's type, e.g. alert.raised")
     status: str = Field(description="pending, delivered or failed (given up)")
-    attempts: int
+    attempts: int = Field(description="requests made so far")
     next_attempt_at: dt.datetime | None = Field(description="when it is sent again, if pending (UTC)")
-    last_attempt_at: dt.datetime | None
+    last_attempt_at: dt.datetime | None = Field(description="when the last request was made (UTC)")
     last_status: int | None = Field(description="the receiver's HTTP status at the last attempt")
     last_error: str | None = Field(description="why the last attempt failed, if it did")
-    delivered_at: dt.datetime | None
-    created_at: dt.datetime
+    delivered_at: dt.datetime | None = Field(description="when the receiver took it (UTC)")
+    created_at: dt.datetime = Field(description="when its event happened (UTC)")
