@@ -109,10 +109,13 @@ def test_speed_shaping_setting_drives_the_chairs_comfort_limits(tmp_path: Path) 
     plain_time, _ = results[False]
     shaped_time, samples = results[True]
     assert shaped_time < 0.8 * plain_time  # the turn to the spot and the lounge door take their time
-    # The pre-flight's time is the live trip's (issue 13: within 5 %), shaped or not: the same coordinator drives
-    # both, on the chair clock. Measured 2026-12-21: live 0-3 % longer (the first command a tick after the start).
+    # The pre-flight's time is the live trip's (within 5 %), shaped or not: the same coordinator drives both, on the
+    # chair clock; live 0-3 % longer (the first command a tick after the start). Driving time is from the first
+    # sample: t counts from started_at, and the chair stands while its start is written (at time scale 20 a
+    # 0.28 s write on a busy machine is 5.6 chair-s).
     for preflight_time, driven in results.values():
-        assert abs(driven[-1]["t"] - preflight_time) <= 0.05 * preflight_time, (driven[-1]["t"], preflight_time)
+        driving = driven[-1]["t"] - driven[0]["t"]
+        assert abs(driving - preflight_time) <= 0.05 * preflight_time, (driving, driven[0]["t"], preflight_time)
     limits = plan.chair.comfort
     r, s, eta = plan.chair.wheel_radius, plan.chair.wheelbase, plan.chair.eta
     for sample in samples:

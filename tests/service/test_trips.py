@@ -57,6 +57,18 @@ def test_trip_runs_to_success_and_the_pose_persists(client: TestClient, chair: d
 
 
 def test_telemetry_json_csv_and_every(client: TestClient, chair: dict[str, Any]) -> None:
+    store = client.app.state.runner.store
+    mark_running = store.mark_running
+    writes: list[float] = []
+
+    def timed_mark_running(*args: Any, **kwargs: Any) -> bool:
+        began = time.monotonic()
+        try:
+            return bool(mark_running(*args, **kwargs))
+        finally:
+            writes.append(time.monotonic() - began)
+
+    store.mark_running = timed_mark_running
     trip_id = navigate(client, chair["id"], destination="Dining room")["trip_id"]
     wait_for_trip(client, trip_id, FINAL)
     telemetry = client.get(f"/trips/{trip_id}/telemetry", headers=VIEWER).json()
@@ -65,9 +77,12 @@ def test_telemetry_json_csv_and_every(client: TestClient, chair: dict[str, Any])
     assert set(samples[0]) == {"t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot", "waypoint", "phase"}
     assert {s["phase"] for s in samples} == {"driving"}
     assert [s["waypoint"] for s in samples] == sorted(s["waypoint"] for s in samples)
-    # t counts from the moment the trip started moving; the floor's first tick comes within one period of it.
+    # t counts from started_at, taken just before the start is written; the chair stands while it is written, and
+    # the floor's first tick comes within one period after that.
     period = TEST_TIME_SCALE / TEST_CONTROL_HZ  # chair-clock s
-    assert samples[0]["x"] == pytest.approx(0.0) and 0.0 <= samples[0]["t"] <= period + 0.05
+    [write_s] = writes
+    assert samples[0]["x"] == pytest.approx(0.0)
+    assert 0.0 <= samples[0]["t"] <= write_s * TEST_TIME_SCALE + period + 0.05, (samples[0]["t"], write_s)
     assert [s["t"] for s in samples] == sorted(s["t"] for s in samples)
     assert samples[-1]["v_right"] == 0.0 and samples[-1]["v_left"] == 0.0
     assert all(abs(s["v_right"]) <= 5.0 + 1e-9 and abs(s["v_left"]) <= 5.0 + 1e-9 for s in samples)
