@@ -74,6 +74,7 @@
     links: new Map(), // bridged chair id -> its `link` (GET /chairs/{id}): up or down, latency
     waitOffer: null, // a send refused for a taken place: {chairId, destination}, offered again with wait: true
     sent: null, // the last trip sent from this page: {tripId, chairId}; its message follows the trip's status
+    editingRoutine: null, // the routine the form edits (PATCH), or null: the form makes a new one
     failures: 0, // polls failed in a row
     events: { connected: false, lastId: null, abort: null, retry: null, debounce: null }, // GET /events
   };
@@ -461,6 +462,7 @@
     state.routines = { available: null, items: [], fetchedAt: 0 };
     state.links.clear();
     state.sent = null;
+    stopEditing();
     state.bounds = null;
     state.again = false;
     $('send-chair').dataset.signature = '';
@@ -1376,7 +1378,9 @@
       const skip = el('button', { type: 'button', className: 'secondary action-skip-next', text: 'Skip next' });
       const run = el('button', { type: 'button', className: 'action-run', text: 'Run now' });
       const remove = el('button', { type: 'button', className: 'secondary action-delete', text: 'Delete' });
+      const edit = el('button', { type: 'button', className: 'secondary action-edit', text: 'Edit' });
       const id = routine.id;
+      edit.addEventListener('click', () => editRoutine(id));
       pause.addEventListener('click', () => pauseRoutine(pause, id));
       skip.addEventListener('click', () => {
         const current = state.routines.items.find((r) => r.id === id);
@@ -1384,7 +1388,7 @@
       });
       run.addEventListener('click', () => runRoutine(run, id));
       remove.addEventListener('click', () => deleteRoutine(remove, id));
-      node.append(el('div', { className: 'actions' }, pause, skip, run, remove));
+      node.append(el('div', { className: 'actions' }, edit, pause, skip, run, remove));
     }
     return node;
   }
@@ -1407,6 +1411,7 @@
     node.querySelector('.action-skip-next').hidden = !(routine.enabled && routine.next_run_at);
     node.querySelector('.action-skip-next').setAttribute('aria-label', `Skip the next run of ${name}`);
     node.querySelector('.action-run').setAttribute('aria-label', `Run ${name} now`);
+    node.querySelector('.action-edit').setAttribute('aria-label', `Edit ${name}`);
     const remove = node.querySelector('.action-delete');
     if (!remove.dataset.armed) remove.setAttribute('aria-label', `Delete ${name}`);
   }
@@ -1476,6 +1481,52 @@
     renderRoutines();
   }
 
+  // Editing fills the form with the routine and saves with PATCH; the same checks and words as making one.
+  function editRoutine(routineId) {
+    const routine = state.routines.items.find((r) => r.id === routineId);
+    if (!routine) return;
+    const feedback = $('routine-form-feedback');
+    const schedule = routine.schedule || {};
+    if (schedule.cron || (schedule.times && schedule.times.length > 1)) {
+      feedback.dataset.tone = 'error';
+      feedback.textContent = `${routineLabel(routine)} runs on a schedule this page cannot show (${schedule.cron ? 'a cron line' : 'several times a day'}); change it through the API.`;
+      $('routine-new').open = true;
+      return;
+    }
+    state.editingRoutine = routineId;
+    $('routine-new').open = true;
+    $('routine-form-title').textContent = `Edit ${routineLabel(routine)}`;
+    $('routine-create').textContent = 'Save the changes';
+    $('routine-edit-cancel').hidden = false;
+    $('routine-label').value = routine.label || '';
+    $('routine-chair').value = String(routine.chair_id);
+    $('routine-destination').value = routine.destination;
+    const kind = schedule.at ? 'once' : schedule.days ? 'days' : 'daily';
+    $(`routine-kind-${kind}`).checked = true;
+    showRoutineKind();
+    if (schedule.at) {
+      const { date, time } = partsIn(schedule.at, routine.timezone || state.timezone);
+      $('routine-at').value = `${date}T${time}`;
+    } else {
+      $('routine-time').value = schedule.times[0];
+    }
+    for (const input of document.querySelectorAll('#routine-days input')) {
+      input.checked = Boolean(schedule.days && schedule.days.includes(input.value));
+    }
+    $(routine.mode === 'depart_at' ? 'routine-mode-depart' : 'routine-mode-arrive').checked = true;
+    feedback.dataset.tone = 'ok';
+    feedback.textContent = `Change what you want, then save. It runs as before until then.`;
+    $('routine-label').focus();
+  }
+
+  function stopEditing() {
+    state.editingRoutine = null;
+    $('routine-form-title').textContent = 'New routine';
+    $('routine-create').textContent = 'Create the routine';
+    $('routine-edit-cancel').hidden = true;
+    $('routine-label').value = '';
+  }
+
   async function createRoutine(event) {
     event.preventDefault();
     const feedback = $('routine-form-feedback');
@@ -1498,17 +1549,23 @@
     const schedule = kind === 'once' ? { at } : kind === 'days' ? { times: [time], days } : { times: [time] };
     const body = { chair_id: Number($('routine-chair').value), destination: $('routine-destination').value, schedule, mode };
     const label = $('routine-label').value.trim();
+    const editing = state.editingRoutine;
     if (label) body.label = label;
+    else if (editing) body.label = null; // cleared on the page: cleared in the routine
     const button = $('routine-create');
     button.disabled = true;
     try {
-      const routine = await api('routines', { method: 'POST', body });
+      const routine = editing
+        ? await api(`routines/${editing}`, { method: 'PATCH', body })
+        : await api('routines', { method: 'POST', body });
       storeRoutine(routine);
       const note = routine.note ? ` ${routine.note}` : '';
-      routineChanged(`${routineLabel(routine)} is stored: ${scheduleWords(routine)}. ${nextWords(routine)}${note}`, 'ok', feedback);
+      const done = editing ? 'is changed' : 'is stored';
+      routineChanged(`${routineLabel(routine)} ${done}: ${scheduleWords(routine)}. ${nextWords(routine)}${note}`, 'ok', feedback);
+      if (editing) stopEditing();
       $('routine-label').value = '';
     } catch (failure) {
-      routineFailed(failure, 'Not stored', feedback);
+      routineFailed(failure, editing ? 'Not changed' : 'Not stored', feedback);
     } finally {
       button.disabled = document.body.dataset.connection === 'down';
     }
@@ -1990,6 +2047,10 @@
     Alarm.show();
     $('send-form').addEventListener('submit', sendChair);
     $('routine-form').addEventListener('submit', createRoutine);
+    $('routine-edit-cancel').addEventListener('click', () => {
+      stopEditing();
+      $('routine-form-feedback').textContent = '';
+    });
     for (const radio of document.querySelectorAll('input[name="routine-kind"]')) radio.addEventListener('change', showRoutineKind);
     $('send-wait-offer').addEventListener('click', () => {
       if (state.waitOffer) send(state.waitOffer.chairId, state.waitOffer.destination, true, $('send-wait-offer'));

@@ -133,3 +133,53 @@ def test_a_routine_is_made_skipped_run_paused_and_deleted_from_the_page(open_pag
     assert http.get(f"/routines/{routine_id}", headers=VIEWER).status_code == 404
     # What it did today stays in the agenda.
     expect(manual.locator(".agenda-outcome")).to_contain_text("arrived")
+
+
+def test_a_routine_is_edited_from_the_page(open_page: Any, http: httpx.Client) -> None:
+    from playwright.sync_api import expect
+
+    plan = http.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+    chair = http.post("/chairs", json={"name": "chair-1", "floorplan_id": plan["id"],
+                                       "pose": {"x": 0.0, "y": 0.0, "theta": 0.0}}, headers=CAREGIVER).json()
+    now = dt.datetime.now(ZoneInfo(HOME))
+    lunch, later = ((now + dt.timedelta(minutes=m)).strftime("%H:%M") for m in (50, 70))
+    made = http.post("/routines", json={"chair_id": chair["id"], "destination": "Dining room", "label": "Lunch",
+                                        "schedule": {"times": [lunch]}}, headers=CAREGIVER)
+    assert made.status_code == 201, made.text
+    routine_id = made.json()["id"]
+    page, _ = open_page()
+    sign_in(page, CAREGIVER_KEY)
+    item = page.locator(f'.routine-item[data-routine-id="{routine_id}"]')
+    item.get_by_role("button", name="Edit Lunch").click()
+
+    # The form holds the routine as it is; what is changed there is saved with the service's answer shown.
+    form = page.locator("#routine-form")
+    expect(page.locator("#routine-form-title")).to_have_text("Edit Lunch")
+    expect(form.get_by_label("Name (optional)")).to_have_value("Lunch")
+    expect(form.get_by_label("Time", exact=True)).to_have_value(lunch)
+    expect(form.get_by_label("Destination")).to_have_value("Dining room")
+    form.get_by_label("Name (optional)").fill("Late lunch")
+    form.get_by_label("On some days").check()
+    form.get_by_label("Time", exact=True).fill(later)
+    for day in ("Mon", "Wed", "Fri"):
+        form.get_by_label(day, exact=True).check()
+    form.get_by_label("set off").check()
+    form.get_by_role("button", name="Save the changes").click()
+    feedback = page.locator("#routine-form-feedback")
+    expect(feedback).to_contain_text("Late lunch is changed:")
+    stored = http.get(f"/routines/{routine_id}", headers=VIEWER).json()
+    assert (stored["label"], stored["schedule"]["times"], stored["schedule"]["days"], stored["mode"]) == (
+        "Late lunch", [later], ["mon", "wed", "fri"], "depart_at")
+    assert len(http.get("/routines", headers=VIEWER).json()) == 1  # changed, not made anew
+    expect(item).to_contain_text("Late lunch: chair-1 → Dining room")
+    expect(page.locator("#routine-form-title")).to_have_text("New routine")
+    expect(form.get_by_role("button", name="Create the routine")).to_be_visible()
+
+    # A refusal leaves the routine as it was, said in plain words.
+    item.get_by_role("button", name="Edit Late lunch").click()
+    form.get_by_label("Destination").select_option("Garden")
+    form.get_by_role("button", name="Save the changes").click()
+    expect(feedback).to_contain_text("Not changed: No way leads from where chair-1 is to Garden")
+    assert http.get(f"/routines/{routine_id}", headers=VIEWER).json()["destination"] == "Dining room"
+    page.get_by_role("button", name="Stop editing").click()
+    expect(page.locator("#routine-form-title")).to_have_text("New routine")
