@@ -1042,6 +1042,9 @@
     const card = el('li', { className: 'card', 'data-chair-id': chair.id });
     const head = el('div', { className: 'card-head' });
     head.append(el('span', { className: 'swatch', 'aria-hidden': 'true' }), el('h3', { className: 'chair-name' }), el('span', { className: 'status' }));
+    const history = el('button', { type: 'button', className: 'secondary action-history', text: 'Alert history' });
+    history.setAttribute('aria-label', `Alert history of ${chair.name}`);
+    history.addEventListener('click', () => openHistory({ chair_id: chair.id }, `Alert history: ${card.dataset.chairName || chair.name}`));
     card.append(
       head,
       el('p', { className: 'status-reason' }),
@@ -1049,8 +1052,9 @@
       el('p', { className: 'link-line' }),
       el('div', { className: 'current-trip' }),
     );
+    const actions = el('div', { className: 'actions' });
+    card.append(actions);
     if (state.role === 'caregiver') {
-      const actions = el('div', { className: 'actions' });
       const cancel = el('button', { type: 'button', className: 'action-cancel', text: 'Cancel trip' });
       const stop = el('button', { type: 'button', className: 'danger action-stop' });
       stop.append(el('span', { 'aria-hidden': 'true', text: '■ ' }), 'Emergency stop');
@@ -1063,8 +1067,8 @@
           : `${card.dataset.chairName}: the wheels are stopped; the service is still recording the stop.`)));
       release.addEventListener('click', () => act(release, `chairs/${chair.id}/release`, null, (c) => `${c.name} is released and idle.`));
       actions.append(cancel, stop, release);
-      card.append(actions);
     }
+    actions.append(history);
     return card;
   }
 
@@ -1096,8 +1100,7 @@
     else slot.replaceChildren(el('p', { className: 'muted', text: 'No current trip.' }));
     card.dataset.tripId = trip ? String(trip.id) : '';
 
-    const actions = card.querySelector('.actions');
-    if (actions) {
+    if (card.querySelector('.action-cancel')) { // a caregiver's card
       const cancel = card.querySelector('.action-cancel');
       const stop = card.querySelector('.action-stop');
       const release = card.querySelector('.action-release');
@@ -1206,7 +1209,11 @@
     const report = el('button', { type: 'button', className: 'secondary action-report', text: 'Report' });
     report.setAttribute('aria-label', `Report of ${chairName(trip.chair_id)}'s trip to ${destinationName(trip)}`);
     report.addEventListener('click', () => openReport(trip.id));
-    actions.append(report);
+    const history = el('button', { type: 'button', className: 'secondary action-history', text: 'Alerts' });
+    history.setAttribute('aria-label', `Alerts about ${chairName(trip.chair_id)}'s trip to ${destinationName(trip)}`);
+    history.addEventListener('click', () => openHistory({ trip_id: trip.id },
+      `Alerts about ${chairName(trip.chair_id)}'s trip to ${destinationName(trip)}`));
+    actions.append(report, history);
     if (state.role === 'caregiver') {
       const cancel = el('button', { type: 'button', className: 'action-cancel', text: 'Cancel trip' });
       cancel.setAttribute('aria-label', `Cancel trip of ${chairName(trip.chair_id)} to ${destinationName(trip)}`);
@@ -1987,6 +1994,39 @@
     zoom.setAttribute('aria-pressed', String(reportFit));
   }
 
+  // Every alert about a chair or a trip, newest first, resolved ones too: what happened to it, and who saw to it.
+  async function openHistory(filter, title) {
+    const dialog = $('history-dialog');
+    const list = $('history-list');
+    const status = $('history-status');
+    $('history-title').textContent = title;
+    list.replaceChildren();
+    status.dataset.tone = 'pending';
+    status.textContent = 'Reading the alerts';
+    if (!dialog.open) dialog.showModal();
+    const query = new URLSearchParams({ state: 'all', limit: String(ALERTS_PAGE), ...filter });
+    try {
+      const alerts = await api(`alerts?${query}`);
+      list.replaceChildren(...alerts.map((alert) => {
+        const raised = `${sentenceCase(dayWords(alert.raised_at))} at ${fmtClock(alert.raised_at, { seconds: false })}`;
+        const what = alert.resolved_at
+          ? `resolved at ${fmtClock(alert.resolved_at, { seconds: false })}${alert.resolution ? `: ${alert.resolution}` : ''}`
+          : alert.acknowledged_at ? `acknowledged at ${fmtClock(alert.acknowledged_at, { seconds: false })}, not over yet`
+            : 'open: nobody has acknowledged it yet';
+        const item = el('li', { 'data-alert-id': alert.id, 'data-state': alert.state, 'data-severity': alert.severity },
+          el('p', { className: 'history-title', text: alert.title }),
+          el('p', { className: 'history-meta', text: `${raised} · ${Words.severity(alert.severity)} · ${what}` }));
+        return item;
+      }));
+      delete status.dataset.tone;
+      status.textContent = alerts.length ? '' : 'No alerts, ever.';
+    } catch (failure) {
+      status.dataset.tone = 'error';
+      status.textContent = failure instanceof ApiError && failure.status === 404
+        ? 'This service keeps no alerts.' : `The alerts could not be read: ${refusal(failure).text}`;
+    }
+  }
+
   async function openReport(tripId) {
     const dialog = $('report-dialog');
     const image = $('report-image');
@@ -2065,6 +2105,7 @@
       pollNow();
     });
     $('report-close').addEventListener('click', () => $('report-dialog').close());
+    $('history-close').addEventListener('click', () => $('history-dialog').close());
     $('report-zoom').addEventListener('click', () => {
       reportFit = !reportFit;
       sizeReportImage();

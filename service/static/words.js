@@ -12,7 +12,7 @@
 //             status: the trip's or the HTTP status}
 //   offer    'wait' when the sentence offers to queue for a taken place (the page shows a button for it)
 // PlainWords.chairStatus(status), PlainWords.tripStatus(status) → {icon, label, tone}: every status shown as
-// an icon and a word, never by colour alone.
+// an icon and a word, never by colour alone. PlainWords.severity(severity) → how urgent an alert is, in words.
 (function () {
   'use strict';
 
@@ -248,9 +248,12 @@
     return { text: sentence(tidy(raw, context)) };
   }
 
+  const SEVERITY = { critical: 'urgent', warning: 'needs a look', info: 'for information' };
+
   window.PlainWords = {
     say,
     chairStatus: (status) => statusOf(CHAIR_STATUS, status),
     tripStatus: (status) => statusOf(TRIP_STATUS, status),
+    severity: (severity) => SEVERITY[severity] || String(severity),
   };
 })();

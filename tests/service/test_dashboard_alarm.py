@@ -75,3 +75,47 @@ def test_a_critical_alert_sounds_the_alarm_until_it_is_acknowledged(open_page: A
     # The stream was used: one GET /events, not a poll of it, before the reload and one after.
     streams = [url for _, url in watch.requests if url.endswith("/events")]
     assert 1 <= len(streams) <= 3, streams
+
+
+def test_a_chairs_and_a_trips_alert_history_is_shown_on_the_page(open_page: Any, http: httpx.Client) -> None:
+    from playwright.sync_api import expect
+
+    plan = http.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+    chair = http.post("/chairs", json={"name": "Rose", "floorplan_id": plan["id"],
+                                       "pose": {"x": 0.0, "y": 0.0, "theta": 0.0}}, headers=CAREGIVER).json()
+    # An emergency stop, seen to and over; then a trip to the walled-in Garden, which fails before it moves.
+    assert http.post(f"/chairs/{chair['id']}/stop", json={"reason": "drill"}, headers=CAREGIVER).status_code == 200
+    stop_alert = _wait_for_alert(http, {"chair_id": chair["id"], "type": "emergency_stop"})
+    assert http.post(f"/alerts/{stop_alert['id']}/acknowledge", headers=CAREGIVER).status_code == 200
+    assert http.post(f"/chairs/{chair['id']}/release", headers=CAREGIVER).status_code == 200
+    trip = http.post("/navigate", json={"chair_id": chair["id"], "destination": "Garden"}, headers=CAREGIVER).json()
+    trip_alert = _wait_for_alert(http, {"trip_id": trip["trip_id"]})
+    _wait_for_alert(http, {"chair_id": chair["id"], "type": "emergency_stop", "state": "resolved"})
+
+    page, _ = open_page()
+    sign_in(page, CAREGIVER_KEY)
+    page.get_by_role("button", name="Alert history of Rose").click()
+    dialog = page.locator("#history-dialog")
+    expect(dialog.locator("#history-title")).to_have_text("Alert history: Rose")
+    entries = dialog.locator("#history-list li")
+    expect(entries).to_have_count(2)  # newest first: the trip's, then the stop's
+    expect(entries.nth(0)).to_have_attribute("data-alert-id", str(trip_alert["id"]))
+    expect(entries.nth(1)).to_have_attribute("data-state", "resolved")
+    expect(entries.nth(1).locator(".history-meta")).to_contain_text("urgent · resolved at")
+    dialog.get_by_role("button", name="Close").click()
+    expect(dialog).to_be_hidden()
+
+    page.locator(f'.trip-item[data-trip-id="{trip["trip_id"]}"] .action-history').click()
+    expect(entries).to_have_count(1)
+    expect(entries.first).to_have_attribute("data-alert-id", str(trip_alert["id"]))
+    expect(entries.first.locator(".history-title")).to_have_text(trip_alert["title"])
+
+
+def _wait_for_alert(http: httpx.Client, filters: dict[str, Any], timeout_s: float = 15.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        found = http.get("/alerts", params={"state": "all", **filters}, headers=CAREGIVER).json()
+        if found:
+            return dict(found[0])
+        assert time.monotonic() < deadline, f"no alert {filters}"
+        time.sleep(0.2)
