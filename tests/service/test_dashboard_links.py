@@ -7,7 +7,9 @@ test_bridge_live.py, and the service runs in real time as bridged chairs need (f
 
 from __future__ import annotations
 
+import math
 import re
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -88,3 +90,38 @@ def test_a_bridged_chair_with_its_link_down_cannot_be_sent(
     expect(page.locator("#send-chair")).to_have_value(str(other.json()["id"]))
     link = http.get(f"/chairs/{rosie_id}", headers=VIEWER).json()["link"]
     assert link["state"] in ("lost", "connecting"), link
+
+
+def test_the_alarm_sounds_when_a_chair_on_a_trip_loses_its_link_and_stops_when_acknowledged(
+    open_page: Any, http: httpx.Client, sim: ChairSimProcess
+) -> None:
+    from playwright.sync_api import expect
+
+    plan = http.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+    body = {"name": "rosie", "floorplan_id": plan["id"], "driver": "rosbridge", "bridge": {"url": sim.url},
+            "pose": {"x": 0.0, "y": 0.0, "theta": 0.0}}
+    rosie = http.post("/chairs", json=body, headers=CAREGIVER)
+    assert rosie.status_code == 201, rosie.text
+    page, _ = open_page()
+    sign_in(page, CAREGIVER_KEY)
+    body_tag = page.locator("body")
+    expect(body_tag).to_have_attribute("data-events", "live")
+    trip_id = http.post("/navigate", json={"chair_id": rosie.json()["id"], "destination": "Dining room"},
+                        headers=CAREGIVER).json()["trip_id"]
+    wait_for_api(http, trip_id, {"running", *FINAL})
+    deadline = time.monotonic() + 30.0
+    # On its way and off every destination (0.5 m from the Lounge's point): a chair stopped there is critical.
+    while math.hypot(*(http.get(f"/trips/{trip_id}", headers=VIEWER).json()["pose"][k] for k in "xy")) < 1.0:
+        assert time.monotonic() < deadline, "the chair did not get going"
+        time.sleep(0.1)
+    expect(body_tag).to_have_attribute("data-alarm", "silent")
+
+    sim.kill()  # the chair's computer goes away mid-trip
+    ended = wait_for_api(http, trip_id, FINAL)
+    assert ended["status"] == "failed" and "lost contact" in ended["reason"], ended
+    expect(body_tag).to_have_attribute("data-alarm", "sounding", timeout=15_000)
+    alert = page.locator('#attention-list .attention-item[data-kind="alert"][data-severity="critical"]')
+    expect(alert).to_have_count(1)
+    expect(alert).to_contain_text("rosie")
+    alert.locator(".action-acknowledge").click()
+    expect(body_tag).to_have_attribute("data-alarm", "silent")
