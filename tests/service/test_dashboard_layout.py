@@ -130,6 +130,11 @@ def test_nothing_moves_under_a_finger_after_an_action(
     alert = page.locator('#attention-list .attention-item[data-kind="alert"]').first
     expect(alert).to_contain_text("Lily")
     expect(page.locator("#send-chair option", has_text="Ivy")).to_be_enabled()
+    # Rose's trip under way (its card grows a line when it sets off): what follows must move nothing.
+    wait_for_api(http, care_home["trip_id"], {"running"})
+    expect(page.locator(f'#running-list [data-trip-id="{care_home["trip_id"]}"]')).to_have_attribute(
+        "data-status", "running")
+    page.wait_for_timeout(1500)  # the poll after that has drawn every card
     watched = ("#map", "#attention", "#send-button", "#send-feedback", "#chair-list")
 
     def layout() -> dict[str, Any]:

@@ -82,7 +82,9 @@ def test_events_are_delivered_signed_and_the_receiver_verifies_them(http: httpx.
         _stop(http, chair)
         got = receiver.wait_for("the stop's alert", lambda requests: [
             r for r in requests if json.loads(r.body)["type"] == "alert.raised"])
-    payloads = [_verified(request, secret) for request in receiver.requests]
+    # Sent four at a time, they may arrive in any order: the event's number (in webhook-id) gives it.
+    in_order = sorted(receiver.requests, key=lambda r: int(r.headers["webhook-id"].removeprefix("msg_")))
+    payloads = [_verified(request, secret) for request in in_order]
     kinds = [(p["type"], p["data"].get("status") or p["data"].get("type")) for p in payloads]
     assert kinds[:3] == [("chair.status", "idle"), ("chair.status", "stopped"), ("alert.raised", "emergency_stop")]
     alert = json.loads(got[0].body)
