@@ -100,7 +100,9 @@ class WebhookDeliverer:
         self._thread = threading.Thread(target=self._run, name="webhook-deliverer", daemon=True)
         self._thread.start()
 
-    def stop(self, timeout_s: float = 10.0) -> None:
+    def stop(self, timeout_s: float = 1.0) -> None:
+        """Stop looking. Not held up by a receiver that does not answer: a send still under way after
+        ``timeout_s`` is left (its delivery is sent again by whoever delivers next, with the same id)."""
         self._stopping.set()
         if self._thread is not None and self._thread.is_alive():
             self._thread.join(timeout_s)
