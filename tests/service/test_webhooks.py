@@ -5,6 +5,7 @@ receiver are tested on the real server (test_webhooks_live)."""
 from __future__ import annotations
 
 import datetime as dt
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -16,7 +17,8 @@ from service.db import unit_of_work
 from service.webhooks.deliverer import Attempt, WebhookDeliverer
 from service.webhooks.models import DeliveryStatus, WebhookDeliveryRecord
 
-from .conftest import CAREGIVER, VIEWER, make_settings
+from .conftest import CAREGIVER, VIEWER, corridor_plan, make_settings
+from .webhook_receiver import Receiver
 
 
 @pytest.fixture
@@ -107,3 +109,18 @@ def test_a_failing_delivery_is_retried_with_growing_waits_then_given_up(client: 
         row = session.get(WebhookDeliveryRecord, delivery_id)
         assert row is not None and row.status == DeliveryStatus.FAILED.value and row.next_attempt_at is None
     assert deliverer.outcomes == {"delivered": 0, "retried": 4, "failed": 1}
+
+
+def test_shutting_down_is_not_held_up_by_a_receiver_that_never_answers(tmp_path: Path) -> None:
+    # The lifespan stops the deliverer before the control plane hands its floors over.
+    settings = make_settings(tmp_path / "hang.db", webhook_hosts="127.0.0.1", webhook_poll_s=0.1,
+                             webhook_timeout_s=30.0)
+    with Receiver(delay_s=20.0) as receiver, TestClient(create_app(settings)) as client:
+        client.post("/webhooks", json={"url": receiver.url}, headers=CAREGIVER)
+        client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER)  # an event: a delivery to make
+        client.post("/chairs", json={"name": "c", "floorplan_id": 1, "pose": {"x": 0.0, "y": 0.0, "theta": 0.0}},
+                    headers=CAREGIVER)
+        receiver.wait_for("the hanging request", lambda requests: requests, 10.0)
+        began = time.monotonic()
+        client.app.state.webhook_deliverer.stop()
+        assert time.monotonic() - began < 3.0
