@@ -1,0 +1,368 @@
+"""Alerts and events under load: how fast a change reaches 200 open ``GET /events`` streams while 20 chairs drive,
+whether the real-time goals hold meanwhile, and 1,000 webhook deliveries to a receiver that fails half its
+requests and answers slowly, across a kill -9 of the delivering service. A benchmark, not a test.
+
+    .venv/bin/python benchmarks/load_events.py            # 200 streams, 60 s; 1,000 deliveries
+    .venv/bin/python benchmarks/load_events.py --quick    # 200 streams, 20 s; 300 deliveries
+
+**Streams.** The real server (``wheelchair-nav serve``, TIME_SCALE 1, CONTROL_HZ 20, SQLite) with 20 chairs
+driving down lanes; a separate process holds 200 streams open and notes when each event arrives. A probe presses
+an emergency stop on an idle chair of its own every 2 s and releases it: the latency is from the stop's answer
+(its record committed) to the chair's ``chair.status`` event at each stream, and to the stop's ``alert.raised``
+(the alert monitor looks every ALERT_POLL_S, 1 s). Reported beside it, as in load_realtime: the stop's own
+latency, the control ticks' lateness from ``/metrics``.
+
+**Webhooks.** A subscription to ``chair.status`` on a receiver (127.0.0.1) that answers 500 to every other
+request and takes 50 ms; stop/release cycles make the events. Half-way the service is killed (SIGKILL) and started
+again on the same database. Every request's signature is checked with ``standardwebhooks``' own verifier.
+Reported: events made, distinct events delivered, deliveries taken twice (an attempt sent but not recorded when
+the service died: at least once), requests with a bad signature, and the time to deliver them all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+import _report
+import httpx
+
+_report.ensure_repo_on_path()
+
+from load_service import CHAIR, free_port, parse_metrics, percentile  # noqa: E402
+
+CAREGIVER_KEY = "bench-caregiver-key-0123456789abcdef"
+VIEWER_KEY = "bench-viewer-key-0123456789abcdef"
+CAREGIVER = {"Authorization": f"Bearer {CAREGIVER_KEY}"}
+VIEWER = {"Authorization": f"Bearer {VIEWER_KEY}"}
+LANE_M = 60.0
+LANE_SPACING = 3.0
+
+
+class Service:
+    """The real service in a subprocess on a database of ``workdir``."""
+
+    def __init__(self, workdir: Path, extra: dict[str, str], name: str = "server") -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.env = {**os.environ, "WHEELCHAIR_NAV_DATABASE_URL": f"sqlite:///{workdir / 'events.db'}",
+                    "WHEELCHAIR_NAV_API_KEYS": f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}",
+                    "WHEELCHAIR_NAV_TIME_SCALE": "1", "WHEELCHAIR_NAV_CONTROL_HZ": "20",
+                    "WHEELCHAIR_NAV_ACCESS_LOG": "false", "WHEELCHAIR_NAV_LOG_LEVEL": "warning", **extra}
+        self.log = (workdir / f"{name}.log").open("ab")
+        self.process = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1",
+                                         "--port", str(self.port)], env=self.env, stdout=self.log,
+                                        stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 120
+        while True:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"server exited with {self.process.returncode}; see {self.log.name}")
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                self.kill()
+                raise RuntimeError("server did not start within 120 s")
+            time.sleep(0.2)
+
+    def kill(self) -> None:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGKILL)
+            self.process.wait()
+        self.log.close()
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.log.close()
+
+
+def lanes(count: int) -> dict[str, Any]:
+    destinations = []
+    for lane in range(count):
+        destinations += [{"name": f"start-{lane}", "x": 0.0, "y": lane * LANE_SPACING},
+                         {"name": f"end-{lane}", "x": LANE_M, "y": lane * LANE_SPACING}]
+    return {"name": "lanes", "units": "m", "obstacles": [], "destinations": destinations, "chair": CHAIR,
+            "gains": {"alpha": 1.0, "beta": 0.01, "chi": 1.0}}
+
+
+def setup(http: httpx.Client, drivers: int, probes: int) -> tuple[list[int], list[int]]:
+    plan = http.post("/floorplans", json=lanes(drivers + probes), headers=CAREGIVER)
+    plan.raise_for_status()
+    chairs = []
+    for lane in range(drivers + probes):
+        made = http.post("/chairs", json={"name": f"chair-{lane}", "floorplan_id": plan.json()["id"],
+                                          "pose": {"x": 0.0, "y": lane * LANE_SPACING, "theta": 0.0}},
+                         headers=CAREGIVER)
+        made.raise_for_status()
+        chairs.append(made.json()["id"])
+    return chairs[:drivers], chairs[drivers:]
+
+
+# ----- the streams' process ---------------------------------------------------------------------------
+
+
+def _streams(url: str, count: int, seconds: float, out: Any) -> None:
+    """Hold ``count`` streams open for ``seconds``; put {(stream, event id): (type, data, arrival)} on ``out``."""
+
+    async def one(index: int, client: httpx.AsyncClient, seen: dict[str, Any], deadline: float) -> None:
+        try:
+            async with client.stream("GET", f"{url}/events", headers=VIEWER) as response:
+                fields: dict[str, str] = {}
+                async for line in response.aiter_lines():
+                    if time.time() > deadline:
+                        return
+                    if line == "":
+                        if fields.get("event") in ("chair.status", "alert.raised"):
+                            data = json.loads(fields["data"])["data"]
+                            seen[f"{index}:{fields['id']}"] = (fields["event"], data, time.time())
+                        fields = {}
+                    elif not line.startswith(":"):
+                        name, _, value = line.partition(":")
+                        fields[name] = value.lstrip(" ")
+        except asyncio.CancelledError:
+            pass  # the run's end
+        except httpx.HTTPError:
+            seen[f"{index}:error"] = ("error", {}, time.time())
+
+    async def run() -> dict[str, Any]:
+        seen: dict[str, Any] = {}
+        deadline = time.time() + seconds
+        limits = httpx.Limits(max_connections=count + 10, max_keepalive_connections=0)
+        async with httpx.AsyncClient(timeout=httpx.Timeout(10.0, read=30.0), limits=limits) as client:
+            tasks = [asyncio.create_task(one(k, client, seen, deadline)) for k in range(count)]
+            await asyncio.sleep(seconds)
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+        return seen
+
+    out.put(asyncio.run(run()))
+
+
+def streams_case(workdir: Path, streams: int, seconds: float) -> dict[str, Any]:
+    service = Service(workdir, {"WHEELCHAIR_NAV_EVENTS_MAX_STREAMS": str(streams + 50)})
+    try:
+        with httpx.Client(base_url=service.url, timeout=10.0) as http:
+            drivers, probes = setup(http, 20, 1)
+            before = parse_metrics(http.get("/metrics", headers=VIEWER).text)
+            out: Any = multiprocessing.get_context("spawn").Queue()
+            reader = multiprocessing.get_context("spawn").Process(target=_streams,
+                                                                  args=(service.url, streams, seconds + 5, out))
+            reader.start()
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                metrics = parse_metrics(http.get("/metrics", headers=VIEWER).text)
+                if metrics.get("wheelchair_nav_event_streams", 0) >= streams:
+                    break
+                time.sleep(0.2)
+            metrics = parse_metrics(http.get("/metrics", headers=VIEWER).text)
+            opened = int(metrics.get("wheelchair_nav_event_streams", 0))
+            for lane, chair in enumerate(drivers):
+                http.post("/navigate", json={"chair_id": chair, "destination": f"end-{lane}"},
+                          headers=CAREGIVER).raise_for_status()
+            stops: list[tuple[float, float]] = []  # (answered at, stop latency)
+            ends = time.monotonic() + seconds
+            while time.monotonic() < ends:
+                asked = time.time()
+                answer = http.post(f"/chairs/{probes[0]}/stop", json={"reason": "bench"}, headers=CAREGIVER)
+                answered = time.time()
+                if answer.status_code in (200, 202):
+                    stops.append((answered, answered - asked))
+                time.sleep(1.0)
+                http.post(f"/chairs/{probes[0]}/release", headers=CAREGIVER)
+                time.sleep(1.0)
+            after = parse_metrics(http.get("/metrics", headers=VIEWER).text)
+            seen = out.get(timeout=60)
+            reader.join(30)
+    finally:
+        service.stop()
+    # Match each stop to its chair.status "stopped" and alert.raised events at every stream.
+    status_lat: list[float] = []
+    alert_lat: list[float] = []
+    by_stream: dict[str, list[tuple[str, dict[str, Any], float]]] = {}
+    for key, value in seen.items():
+        by_stream.setdefault(key.split(":")[0], []).append(value)
+    for events in by_stream.values():
+        stopped = sorted(at for kind, data, at in events if kind == "chair.status" and data.get("status") == "stopped")
+        alerts = sorted(at for kind, data, at in events
+                        if kind == "alert.raised" and data.get("type") == "emergency_stop")
+        for answered, _ in stops:
+            later = [at for at in stopped if at >= answered - 0.05]
+            if later:
+                status_lat.append(max(0.0, later[0] - answered))
+            later_alerts = [at for at in alerts if at >= answered - 0.05]
+            if later_alerts:
+                alert_lat.append(max(0.0, later_alerts[0] - answered))
+    late = after.get("wheelchair_nav_ticks_late_total", 0) - before.get("wheelchair_nav_ticks_late_total", 0)
+    ticks = after.get("wheelchair_nav_ticks_total", 0) - before.get("wheelchair_nav_ticks_total", 0)
+    return {"streams": opened, "stops": len(stops), "errors": sum(1 for k in seen if k.endswith(":error")),
+            "status_p50": percentile(status_lat, 0.5), "status_p99": percentile(status_lat, 0.99),
+            "alert_p50": percentile(alert_lat, 0.5), "alert_p99": percentile(alert_lat, 0.99),
+            "missed": len(stops) * opened - len(status_lat),
+            "stop_p99_ms": 1000 * percentile([s for _, s in stops], 0.99),
+            "late_ticks": late, "ticks": ticks}
+
+
+# ----- webhooks ---------------------------------------------------------------------------------------
+
+
+class FlakyReceiver:
+    """Answers 500 to every other request, 50 ms late; keeps (webhook-id, body, headers, status)."""
+
+    def __init__(self) -> None:
+        self.requests: list[tuple[str, bytes, dict[str, str], int]] = []
+        self.lock = threading.Lock()
+        receiver = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self) -> None:
+                body = self.rfile.read(int(self.headers.get("content-length") or 0))
+                time.sleep(0.05)
+                with receiver.lock:
+                    status = 500 if len(receiver.requests) % 2 == 0 else 200
+                    receiver.requests.append((self.headers.get("webhook-id", ""), body,
+                                              {k.lower(): v for k, v in self.headers.items()}, status))
+                self.send_response(status)
+                self.send_header("content-length", "0")
+                self.end_headers()
+
+            def log_message(self, *_: Any) -> None:
+                pass
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.server.daemon_threads = True
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/hook"
+        threading.Thread(target=self.server.serve_forever, daemon=True).start()
+
+    def taken(self) -> set[str]:
+        with self.lock:
+            return {hook_id for hook_id, _, _, status in self.requests if status == 200}
+
+
+def webhooks_case(workdir: Path, deliveries: int) -> dict[str, Any]:
+    from standardwebhooks import Webhook
+
+    env = {"WHEELCHAIR_NAV_WEBHOOK_HOSTS": "127.0.0.1", "WHEELCHAIR_NAV_WEBHOOK_POLL_S": "0.2",
+           "WHEELCHAIR_NAV_WEBHOOK_RETRY_BASE_S": "0.5"}
+    receiver = FlakyReceiver()
+    service = Service(workdir, env, "webhooks")
+    http = httpx.Client(base_url=service.url, timeout=10.0)
+    made = http.post("/webhooks", json={"url": receiver.url, "event_types": ["chair.status"]}, headers=CAREGIVER)
+    made.raise_for_status()
+    secret = made.json()["secret"]
+    _, chairs = setup(http, 0, 5)
+    started = time.monotonic()
+    events = 0
+    killed = False
+    while events < deliveries:
+        for chair in chairs:
+            if events >= deliveries:
+                break
+            http.post(f"/chairs/{chair}/stop", json={"reason": "bench"}, headers=CAREGIVER).raise_for_status()
+            http.post(f"/chairs/{chair}/release", headers=CAREGIVER).raise_for_status()
+            events += 2
+        if not killed and events >= deliveries // 2:
+            service.kill()  # SIGKILL mid-delivery; the outbox is in the database
+            killed = True
+            service = Service(workdir, env, "webhooks")
+            http = httpx.Client(base_url=service.url, timeout=10.0)
+    deadline = time.monotonic() + 600
+    while len(receiver.taken()) < events and time.monotonic() < deadline:
+        time.sleep(0.5)
+    took = time.monotonic() - started
+    service.stop()
+    receiver.server.shutdown()
+    verifier = Webhook(secret)
+    bad = 0
+    for _, body, headers, _ in receiver.requests:
+        try:
+            verifier.verify(body, headers)
+        except Exception:
+            bad += 1
+    taken_ids = [hook_id for hook_id, _, _, status in receiver.requests if status == 200]
+    bodies: dict[str, set[bytes]] = {}
+    for hook_id, body, _, _ in receiver.requests:
+        bodies.setdefault(hook_id, set()).add(body)
+    return {"events": events, "delivered": len(set(taken_ids)), "taken_twice": len(taken_ids) - len(set(taken_ids)),
+            "requests": len(receiver.requests), "bad_signatures": bad,
+            "ids_with_two_bodies": sum(1 for b in bodies.values() if len(b) > 1), "seconds": took}
+
+
+def markdown(streams: dict[str, Any], hooks: dict[str, Any], seconds: float) -> str:
+    return "\n".join([
+        "## Alerts and events under load (`benchmarks/load_events.py`)",
+        "",
+        _report.machine_markdown(),
+        "",
+        f"**Streams.** {streams['streams']} `GET /events` streams open in another process while 20 chairs drive "
+        f"(TIME_SCALE 1, 20 Hz, SQLite) for {seconds:g} s; an emergency stop pressed every 2 s ({streams['stops']} "
+        "stops). Latency from the stop's answer to the event at each stream:",
+        "",
+        "| event | p50 | p99 | missed |",
+        "| --- | --- | --- | --- |",
+        f"| `chair.status` stopped | {1000 * streams['status_p50']:.0f} ms | {1000 * streams['status_p99']:.0f} ms | "
+        f"{streams['missed']} |",
+        f"| `alert.raised` emergency_stop (monitor looks every 1 s) | {1000 * streams['alert_p50']:.0f} ms | "
+        f"{1000 * streams['alert_p99']:.0f} ms | |",
+        "",
+        f"Meanwhile: the stop's own answer p99 {streams['stop_p99_ms']:.0f} ms; late control ticks "
+        f"{streams['late_ticks']:.0f} of {streams['ticks']:.0f}; streams that broke: {streams['errors']}.",
+        "",
+        f"**Webhooks.** {hooks['events']} `chair.status` events to a receiver that answers 500 to every other request, "
+        f"50 ms late; the service killed (SIGKILL) half-way and started again. Delivered: {hooks['delivered']} "
+        f"distinct events in {hooks['seconds']:.0f} s ({hooks['requests']} requests); taken twice (sent, not recorded "
+        f"when it died): {hooks['taken_twice']}; an id with two different bodies: {hooks['ids_with_two_bodies']}; bad "
+        f"signatures (standardwebhooks' verifier): {hooks['bad_signatures']}.",
+        "",
+    ])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--streams", type=int, default=200)
+    parser.add_argument("--no-write", action="store_true", help="print, do not write BENCHMARKS.md")
+    args = parser.parse_args(argv)
+    seconds = 20.0 if args.quick else 60.0
+    deliveries = 300 if args.quick else 1000
+    with tempfile.TemporaryDirectory() as folder:
+        streams = streams_case(_mkdir(Path(folder), "streams"), args.streams, seconds)
+        print(json.dumps(streams, indent=1), flush=True)
+        hooks = webhooks_case(_mkdir(Path(folder), "hooks"), deliveries)
+        print(json.dumps(hooks, indent=1), flush=True)
+    text = markdown(streams, hooks, seconds)
+    print(text)
+    if not args.no_write:
+        _report.write_section("events", text)
+    ok = hooks["delivered"] == hooks["events"] and hooks["bad_signatures"] == 0 and hooks["ids_with_two_bodies"] == 0
+    return 0 if ok else 1
+
+
+def _mkdir(base: Path, name: str) -> Path:
+    path = base / name
+    path.mkdir()
+    return path
+
+
+if __name__ == "__main__":
+    sys.exit(main())
