@@ -10,6 +10,7 @@ from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
 from service.chairs.models import ChairRecord
+from service.db import utcnow
 from service.events.models import EVENT_SEQUENCE, EventRecord, EventSequenceRecord, EventType
 from service.events.schemas import ChairChange, StreamEvent, TripChange
 from service.trips.models import TripRecord
@@ -25,7 +26,7 @@ def append(session: Session, event_type: EventType, data: dict[str, Any], *, ale
         session.add(EventSequenceRecord(name=EVENT_SEQUENCE, last=1))
         session.flush()
     number = int(session.scalar(select(table.last).where(table.name == EVENT_SEQUENCE)) or 0)
-    session.add(EventRecord(id=number, type=event_type.value, alert_id=alert_id, created_at=_now(), data=data))
+    session.add(EventRecord(id=number, type=event_type.value, alert_id=alert_id, created_at=utcnow(), data=data))
     session.flush()
     return number
 
@@ -78,7 +79,3 @@ def prune(session: Session, before: dt.datetime) -> int:
     result = session.execute(delete(EventRecord).where(EventRecord.created_at < before)
                              .execution_options(synchronize_session=False))
     return int(result.rowcount or 0)  # type: ignore[attr-defined]
-
-
-def _now() -> dt.datetime:
-    return dt.datetime.now(dt.UTC)

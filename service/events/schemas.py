@@ -41,3 +41,8 @@ class StreamEvent(BaseModel):
     timestamp: dt.datetime = Field(description="when the change was stored (UTC)")
     data: dict[str, Any] = Field(description="the alert (as GET /alerts/{id}), the trip (TripChange) or the "
                                              "chair (ChairChange) after the change")
+
+    def webhook_body(self) -> str:
+        """The body of its webhook delivery, byte for byte what is signed: the stream's object without the id
+        (Standard Webhooks' {type, timestamp, data}; the id travels in the webhook-id header)."""
+        return self.model_dump_json(exclude={"id"})

@@ -23,7 +23,6 @@ that never answers holds up only its own delivery (WEBHOOK_TIMEOUT_S), a few at 
 from __future__ import annotations
 
 import datetime as dt
-import json
 import logging
 import random
 import threading
@@ -159,10 +158,8 @@ class WebhookDeliverer:
                 for event in events:
                     if wanted and event.type not in wanted:
                         continue
-                    body = json.dumps({"type": event.type, "timestamp": event.timestamp.isoformat().replace(
-                        "+00:00", "Z"), "data": event.data}, separators=(",", ":"), ensure_ascii=False)
                     session.add(WebhookDeliveryRecord(
-                        webhook_id=hook.id, event_id=event.id, event_type=event.type, body=body,
+                        webhook_id=hook.id, event_id=event.id, event_type=event.type, body=event.webhook_body(),
                         status=DeliveryStatus.PENDING.value, attempts=0, next_attempt_at=now,
                         created_at=event.timestamp))
                 if events:
