@@ -85,8 +85,9 @@ BridgeHosts = dict[str, frozenset[int] | None]
 _PORTED_IPV6 = re.compile(r"^\[([^\[\]]+)\](?::(\d+))?$")
 
 
-def parse_bridge_hosts(raw: str) -> BridgeHosts:
-    """``"chair-3.local:9090,10.0.0.7,[fd00::7]:9090"`` → {host: ports}; raises ValueError naming the entry.
+def parse_bridge_hosts(raw: str, setting: str = "BRIDGE_HOSTS") -> BridgeHosts:
+    """``"chair-3.local:9090,10.0.0.7,[fd00::7]:9090"`` → {host: ports}; raises ValueError naming the entry of
+    ``setting`` (BRIDGE_HOSTS, or WEBHOOK_HOSTS, which has the same form).
 
     A bare host allows every port on it (and wins over a host:port entry for the same host); host:port
     entries for one host add up. An address with more than one colon and no brackets is an IPv6 address,
@@ -99,7 +100,7 @@ def parse_bridge_hosts(raw: str) -> BridgeHosts:
         if entry.startswith("["):
             match = _PORTED_IPV6.match(entry)
             if match is None:
-                raise ValueError(f"BRIDGE_HOSTS entry {position} ({entry!r}) must look like [address] or "
+                raise ValueError(f"{setting} entry {position} ({entry!r}) must look like [address] or "
                                  "[address]:port")
             host, port_text = match.group(1), match.group(2)
         elif entry.count(":") == 1:
@@ -107,17 +108,22 @@ def parse_bridge_hosts(raw: str) -> BridgeHosts:
         else:
             host, port_text = entry, None
         if not host or any(c.isspace() or c in "/@[]" for c in host):
-            raise ValueError(f"BRIDGE_HOSTS entry {position} ({entry!r}) must be a host name or address, "
+            raise ValueError(f"{setting} entry {position} ({entry!r}) must be a host name or address, "
                              "optionally with :port")
         host = host.lower()
         if port_text is None:
             hosts[host] = None
             continue
         if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
-            raise ValueError(f"BRIDGE_HOSTS entry {position} ({entry!r}) has a port that is not 1 to 65535")
+            raise ValueError(f"{setting} entry {position} ({entry!r}) has a port that is not 1 to 65535")
         if host not in hosts or hosts[host] is not None:
             hosts[host] = (hosts.get(host) or frozenset()) | {int(port_text)}
     return hosts
+
+
+def listed_hosts(raw: str) -> str:
+    """An allow-list setting's entries as a message quotes them: trimmed, sorted, comma-separated."""
+    return ", ".join(sorted(entry.strip() for entry in raw.split(",") if entry.strip()))
 
 
 #: Floor lease on PostgreSQL (row locks: a long write elsewhere does not hold up the renewal), s.
@@ -474,13 +480,13 @@ class Settings(BaseSettings):
     @field_validator("webhook_hosts")
     @classmethod
     def _webhook_hosts_parse(cls, value: str) -> str:
-        parse_bridge_hosts(value)
+        parse_bridge_hosts(value, "WEBHOOK_HOSTS")
         return value
 
     @cached_property
     def webhook_allow_list(self) -> BridgeHosts:
         """``webhook_hosts`` parsed (empty: no webhook may be made)."""
-        return parse_bridge_hosts(self.webhook_hosts)
+        return parse_bridge_hosts(self.webhook_hosts, "WEBHOOK_HOSTS")
 
     @cached_property
     def bridge_allow_list(self) -> BridgeHosts:

@@ -24,7 +24,7 @@ from service.events import log as events
 from service.floorplans.locks import lock_floor
 from service.floorplans.models import FloorPlanRecord
 from service.planning import ChairSize, outside_floor_problem, position_clearance_problem
-from service.settings import Settings
+from service.settings import Settings, listed_hosts
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 
 if TYPE_CHECKING:
@@ -159,7 +159,7 @@ def _check_bridge_host(url: str, settings: Settings) -> None:
     parts = urlsplit(url)  # parsed by the schema already
     host = (parts.hostname or "").lower()
     port = parts.port or (443 if parts.scheme == "wss" else 80)
-    listed = ", ".join(sorted(entry.strip() for entry in settings.bridge_hosts.split(",") if entry.strip()))
+    listed = listed_hosts(settings.bridge_hosts)
     if host not in allowed:
         raise InvalidInputError.at(("body", "bridge", "url"), f"host {host!r} is not one this service may "
                                    f"connect to (WHEELCHAIR_NAV_BRIDGE_HOSTS: {listed})")

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 
 from service.errors import InvalidInputError, NotFoundError
 from service.events import log as event_log
-from service.settings import Settings
+from service.settings import Settings, listed_hosts
 from service.webhooks.models import DeliveryStatus, WebhookDeliveryRecord, WebhookRecord
 from service.webhooks.schemas import WebhookCreate, WebhookRead, WebhookSecret, WebhookUpdate
 
@@ -40,7 +40,7 @@ def check_host(url: str, settings: Settings, where: tuple[str, ...] = ("body", "
     if not allowed:
         raise InvalidInputError.at(where, "this service makes no webhook calls: WHEELCHAIR_NAV_WEBHOOK_HOSTS is empty "
                                    "(list the hosts webhooks may call there)")
-    listed = ", ".join(sorted(entry.strip() for entry in settings.webhook_hosts.split(",") if entry.strip()))
+    listed = listed_hosts(settings.webhook_hosts)
     if host not in allowed or (allowed[host] is not None and port not in (allowed[host] or ())):
         raise InvalidInputError.at(where, f"{host}:{port} is not a host this service may call "
                                    f"(WHEELCHAIR_NAV_WEBHOOK_HOSTS: {listed})")

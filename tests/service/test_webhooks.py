@@ -124,3 +124,9 @@ def test_shutting_down_is_not_held_up_by_a_receiver_that_never_answers(tmp_path:
         began = time.monotonic()
         client.app.state.webhook_deliverer.stop()
         assert time.monotonic() - began < 3.0
+
+
+def test_a_bad_webhook_hosts_entry_is_refused_at_start_naming_that_setting(tmp_path: Path) -> None:
+    # WEBHOOK_HOSTS has BRIDGE_HOSTS' form and parser; its refusal named BRIDGE_HOSTS.
+    with pytest.raises(ValueError, match=r"WEBHOOK_HOSTS entry 2 \('pager:99999'\)"):
+        make_settings(tmp_path / "bad.db", webhook_hosts="127.0.0.1,pager:99999")
