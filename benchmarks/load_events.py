@@ -4,25 +4,29 @@ requests and answers slowly, across a kill -9 of the delivering service. A bench
 
     .venv/bin/python benchmarks/load_events.py            # 200 streams, 60 s; 1,000 deliveries
     .venv/bin/python benchmarks/load_events.py --quick    # 200 streams, 20 s; 300 deliveries
+    .venv/bin/python benchmarks/load_events.py --postgres # two processes on PostgreSQL (127.0.0.1:5432)
 
 **Streams.** The real server (``wheelchair-nav serve``, TIME_SCALE 1, CONTROL_HZ 20, SQLite) with 20 chairs
 driving down lanes; a separate process holds 200 streams open and notes when each event arrives. A probe presses
 an emergency stop on an idle chair of its own every 2 s and releases it: the latency is from the stop's answer
 (its record committed) to the chair's ``chair.status`` event at each stream, and to the stop's ``alert.raised``
-(the alert monitor looks every ALERT_POLL_S, 1 s). Reported beside it, as in load_realtime: the stop's own
-latency, the control ticks' lateness from ``/metrics``.
+(the alert monitor looks once the event log has moved). With ``--postgres`` two processes share a database of
+their own: the chairs are driven and stopped through one, the streams read from the other. Reported beside it,
+as in load_realtime: the stop's own latency, the control ticks' lateness from ``/metrics``.
 
 **Webhooks.** A subscription to ``chair.status`` on a receiver (127.0.0.1) that answers 500 to every other
-request and takes 50 ms; stop/release cycles make the events. Half-way the service is killed (SIGKILL) and started
-again on the same database. Every request's signature is checked with ``standardwebhooks``' own verifier.
-Reported: events made, distinct events delivered, deliveries taken twice (an attempt sent but not recorded when
-the service died: at least once), requests with a bad signature, and the time to deliver them all.
+request and takes 50 ms; stop/release cycles make the events. Half-way the service is killed (SIGKILL) and
+started again on the same database (``--postgres``: of two processes, the one delivering is killed and the
+other takes over). Every request's signature is checked with ``standardwebhooks``' own verifier. Reported:
+events made, distinct events delivered, deliveries taken twice (an attempt sent but not recorded when the
+service died: at least once), requests with a bad signature, and the time to deliver them all.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import multiprocessing
 import os
@@ -41,6 +45,7 @@ import httpx
 
 _report.ensure_repo_on_path()
 
+from load_cluster import postgres_database  # noqa: E402
 from load_service import CHAIR, free_port, parse_metrics, percentile  # noqa: E402
 
 CAREGIVER_KEY = "bench-caregiver-key-0123456789abcdef"
@@ -54,10 +59,11 @@ LANE_SPACING = 3.0
 class Service:
     """The real service in a subprocess on a database of ``workdir``."""
 
-    def __init__(self, workdir: Path, extra: dict[str, str], name: str = "server") -> None:
+    def __init__(self, workdir: Path, extra: dict[str, str], name: str = "server", database_url: str | None = None
+                 ) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.env = {**os.environ, "WHEELCHAIR_NAV_DATABASE_URL": f"sqlite:///{workdir / 'events.db'}",
+        self.env = {**os.environ, "WHEELCHAIR_NAV_DATABASE_URL": database_url or f"sqlite:///{workdir / 'events.db'}",
                     "WHEELCHAIR_NAV_API_KEYS": f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}",
                     "WHEELCHAIR_NAV_TIME_SCALE": "1", "WHEELCHAIR_NAV_CONTROL_HZ": "20",
                     "WHEELCHAIR_NAV_ACCESS_LOG": "false", "WHEELCHAIR_NAV_LOG_LEVEL": "warning", **extra}
@@ -159,23 +165,28 @@ def _streams(url: str, count: int, seconds: float, out: Any) -> None:
     out.put(asyncio.run(run()))
 
 
-def streams_case(workdir: Path, streams: int, seconds: float) -> dict[str, Any]:
-    service = Service(workdir, {"WHEELCHAIR_NAV_EVENTS_MAX_STREAMS": str(streams + 50)})
+def streams_case(workdir: Path, streams: int, seconds: float, database_url: str | None) -> dict[str, Any]:
+    """On SQLite one process; on PostgreSQL two: the chairs driven and stopped through the first, the streams
+    on the second, so every event crosses from one process to the other through the database."""
+    extra = {"WHEELCHAIR_NAV_EVENTS_MAX_STREAMS": str(streams + 50)}
+    service = Service(workdir, extra, "server", database_url)
+    listening = Service(workdir, extra, "listener", database_url) if database_url else service
     try:
-        with httpx.Client(base_url=service.url, timeout=10.0) as http:
+        with httpx.Client(base_url=service.url, timeout=10.0) as http, \
+                httpx.Client(base_url=listening.url, timeout=10.0) as listener:
             drivers, probes = setup(http, 20, 1)
             before = parse_metrics(http.get("/metrics", headers=VIEWER).text)
             out: Any = multiprocessing.get_context("spawn").Queue()
             reader = multiprocessing.get_context("spawn").Process(target=_streams,
-                                                                  args=(service.url, streams, seconds + 5, out))
+                                                                  args=(listening.url, streams, seconds + 5, out))
             reader.start()
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline:
-                metrics = parse_metrics(http.get("/metrics", headers=VIEWER).text)
+                metrics = parse_metrics(listener.get("/metrics", headers=VIEWER).text)
                 if metrics.get("wheelchair_nav_event_streams", 0) >= streams:
                     break
                 time.sleep(0.2)
-            metrics = parse_metrics(http.get("/metrics", headers=VIEWER).text)
+            metrics = parse_metrics(listener.get("/metrics", headers=VIEWER).text)
             opened = int(metrics.get("wheelchair_nav_event_streams", 0))
             for lane, chair in enumerate(drivers):
                 http.post("/navigate", json={"chair_id": chair, "destination": f"end-{lane}"},
@@ -196,6 +207,8 @@ def streams_case(workdir: Path, streams: int, seconds: float) -> dict[str, Any]:
             reader.join(30)
     finally:
         service.stop()
+        if listening is not service:
+            listening.stop()
     # Match each stop to its chair.status "stopped" and alert.raised events at every stream.
     status_lat: list[float] = []
     alert_lat: list[float] = []
@@ -259,13 +272,16 @@ class FlakyReceiver:
             return {hook_id for hook_id, _, _, status in self.requests if status == 200}
 
 
-def webhooks_case(workdir: Path, deliveries: int) -> dict[str, Any]:
+def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> dict[str, Any]:
+    """On SQLite one process, killed and started again; on PostgreSQL two, and the one that holds the
+    deliverer's lease is killed (the other takes the deliveries over once the lease lapses)."""
     from standardwebhooks import Webhook
 
     env = {"WHEELCHAIR_NAV_WEBHOOK_HOSTS": "127.0.0.1", "WHEELCHAIR_NAV_WEBHOOK_POLL_S": "0.2",
            "WHEELCHAIR_NAV_WEBHOOK_RETRY_BASE_S": "0.5"}
     receiver = FlakyReceiver()
-    service = Service(workdir, env, "webhooks")
+    service = Service(workdir, env, "webhooks", database_url)
+    other = Service(workdir, env, "webhooks-2", database_url) if database_url else None
     http = httpx.Client(base_url=service.url, timeout=10.0)
     made = http.post("/webhooks", json={"url": receiver.url, "event_types": ["chair.status"]}, headers=CAREGIVER)
     made.raise_for_status()
@@ -282,15 +298,23 @@ def webhooks_case(workdir: Path, deliveries: int) -> dict[str, Any]:
             http.post(f"/chairs/{chair}/release", headers=CAREGIVER).raise_for_status()
             events += 2
         if not killed and events >= deliveries // 2:
-            service.kill()  # SIGKILL mid-delivery; the outbox is in the database
             killed = True
-            service = Service(workdir, env, "webhooks")
-            http = httpx.Client(base_url=service.url, timeout=10.0)
+            if other is None:
+                service.kill()  # SIGKILL mid-delivery; the outbox is in the database
+                service = Service(workdir, env, "webhooks")
+                http = httpx.Client(base_url=service.url, timeout=10.0)
+            else:
+                holder = _delivering([service, other])
+                holder.kill()
+                service = other if holder is service else service
+                http = httpx.Client(base_url=service.url, timeout=10.0)
     deadline = time.monotonic() + 600
     while len(receiver.taken()) < events and time.monotonic() < deadline:
         time.sleep(0.5)
     took = time.monotonic() - started
     service.stop()
+    if other is not None:
+        other.stop()
     receiver.server.shutdown()
     verifier = Webhook(secret)
     bad = 0
@@ -308,28 +332,47 @@ def webhooks_case(workdir: Path, deliveries: int) -> dict[str, Any]:
             "ids_with_two_bodies": sum(1 for b in bodies.values() if len(b) > 1), "seconds": took}
 
 
-def markdown(streams: dict[str, Any], hooks: dict[str, Any], seconds: float) -> str:
+def _delivering(processes: list[Service]) -> Service:
+    """The process whose deliverer holds the lease (as its /metrics says)."""
+    for _ in range(100):
+        for process in processes:
+            with httpx.Client(base_url=process.url, timeout=10.0) as client:
+                metrics = parse_metrics(client.get("/metrics", headers=VIEWER).text)
+            if metrics.get("wheelchair_nav_webhook_delivering", 0) >= 1:
+                return process
+        time.sleep(0.2)
+    raise RuntimeError("no process holds the webhook lease")
+
+
+def markdown(streams: dict[str, Any], hooks: dict[str, Any], seconds: float, backend: str) -> str:
+    title = "## Alerts and events under load (`benchmarks/load_events.py`)"
+    if backend != "SQLite":
+        title = "## Alerts and events under load, two processes on PostgreSQL (`benchmarks/load_events.py --postgres`)"
+    where = ("SQLite, one process" if backend == "SQLite" else
+             "PostgreSQL, two processes: chairs driven and stopped through one, the streams on the other")
+    killed = ("the service killed (SIGKILL) half-way and started again" if backend == "SQLite" else
+              "the process holding the deliverer's lease killed (SIGKILL) half-way, the other taking over")
     return "\n".join([
-        "## Alerts and events under load (`benchmarks/load_events.py`)",
+        title,
         "",
         _report.machine_markdown(),
         "",
         f"**Streams.** {streams['streams']} `GET /events` streams open in another process while 20 chairs drive "
-        f"(TIME_SCALE 1, 20 Hz, SQLite) for {seconds:g} s; an emergency stop pressed every 2 s ({streams['stops']} "
-        "stops). Latency from the stop's answer to the event at each stream:",
+        f"(TIME_SCALE 1, 20 Hz, {where}) for {seconds:g} s; an emergency stop pressed every 2 s "
+        f"({streams['stops']} stops). Latency from the stop's answer to the event at each stream:",
         "",
         "| event | p50 | p99 | missed |",
         "| --- | --- | --- | --- |",
         f"| `chair.status` stopped | {1000 * streams['status_p50']:.0f} ms | {1000 * streams['status_p99']:.0f} ms | "
         f"{streams['missed']} |",
-        f"| `alert.raised` emergency_stop (monitor looks every 1 s) | {1000 * streams['alert_p50']:.0f} ms | "
+        f"| `alert.raised` emergency_stop | {1000 * streams['alert_p50']:.0f} ms | "
         f"{1000 * streams['alert_p99']:.0f} ms | |",
         "",
         f"Meanwhile: the stop's own answer p99 {streams['stop_p99_ms']:.0f} ms; late control ticks "
         f"{streams['late_ticks']:.0f} of {streams['ticks']:.0f}; streams that broke: {streams['errors']}.",
         "",
         f"**Webhooks.** {hooks['events']} `chair.status` events to a receiver that answers 500 to every other request, "
-        f"50 ms late; the service killed (SIGKILL) half-way and started again. Delivered: {hooks['delivered']} "
+        f"50 ms late; {killed}. Delivered: {hooks['delivered']} "
         f"distinct events in {hooks['seconds']:.0f} s ({hooks['requests']} requests); taken twice (sent, not recorded "
         f"when it died): {hooks['taken_twice']}; an id with two different bodies: {hooks['ids_with_two_bodies']}; bad "
         f"signatures (standardwebhooks' verifier): {hooks['bad_signatures']}.",
@@ -341,19 +384,25 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--streams", type=int, default=200)
+    parser.add_argument("--postgres", action="store_true",
+                        help="two processes on a PostgreSQL database of their own on 127.0.0.1:5432 (created, "
+                        "then dropped) instead of one on SQLite")
     parser.add_argument("--no-write", action="store_true", help="print, do not write BENCHMARKS.md")
     args = parser.parse_args(argv)
     seconds = 20.0 if args.quick else 60.0
     deliveries = 300 if args.quick else 1000
-    with tempfile.TemporaryDirectory() as folder:
-        streams = streams_case(_mkdir(Path(folder), "streams"), args.streams, seconds)
+    with tempfile.TemporaryDirectory() as folder, contextlib.ExitStack() as stack:
+        streams_url = stack.enter_context(postgres_database()) if args.postgres else None
+        streams = streams_case(_mkdir(Path(folder), "streams"), args.streams, seconds, streams_url)
         print(json.dumps(streams, indent=1), flush=True)
-        hooks = webhooks_case(_mkdir(Path(folder), "hooks"), deliveries)
+        hooks_url = stack.enter_context(postgres_database()) if args.postgres else None
+        hooks = webhooks_case(_mkdir(Path(folder), "hooks"), deliveries, hooks_url)
         print(json.dumps(hooks, indent=1), flush=True)
-    text = markdown(streams, hooks, seconds)
+    backend = "PostgreSQL" if args.postgres else "SQLite"
+    text = markdown(streams, hooks, seconds, backend)
     print(text)
     if not args.no_write:
-        _report.write_section("events", text)
+        _report.write_section("events-postgres" if args.postgres else "events", text)
     ok = hooks["delivered"] == hooks["events"] and hooks["bad_signatures"] == 0 and hooks["ids_with_two_bodies"] == 0
     return 0 if ok else 1
 

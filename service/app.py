@@ -48,6 +48,7 @@ from service.trips.control_process import ControlPlaneProcess
 from service.trips.runner import GIL_SWITCH_INTERVAL_S, Runner, TripRunner
 from service.trips.views import navigate_router
 from service.trips.views import router as trips_router
+from service.webhooks import service as webhook_service
 from service.webhooks.deliverer import WebhookDeliverer
 from service.webhooks.views import router as webhooks_router
 
@@ -115,7 +116,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         alert_monitor = AlertMonitor(settings, runner)  # alerts, from the stored state (service.alerts)
         alert_monitor.start()
         app.state.alert_monitor = alert_monitor
-        event_hub = EventHub(settings)  # GET /events: the event log, read while streams are open
+        # GET /events: the event log, read while streams are open; pruned, but not past a webhook's cursor
+        event_hub = EventHub(settings, keep_after=webhook_service.lowest_cursor)
         event_hub.start()
         app.state.event_hub = event_hub
         deliverer = WebhookDeliverer(settings)  # one process at a time delivers (its lease)

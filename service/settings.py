@@ -402,8 +402,9 @@ class Settings(BaseSettings):
     # ----- alerts (service.alerts) -----
     alert_poll_s: float = Field(
         default=1.0, gt=0, le=60,
-        description="seconds between the alert monitor's looks at the stored state (trips, chairs, links, "
-        "routines, floor leases): an alert is raised or resolved at most this long after its cause changed",
+        description="seconds between the alert monitor's full looks at the stored state (trips, chairs, links, "
+        "routines, floor leases); it also looks within EVENTS_POLL_S of any change that appends an event (a trip "
+        "ending, a chair stopping), so this bounds only the causes that come with time (a wait, a lost lease)",
     )
     alert_wait_s: float = Field(
         default=120.0, gt=0, le=86_400,

@@ -1,5 +1,6 @@
-"""The alert monitor: a thread of the service process that looks at the stored state every ALERT_POLL_S and
-keeps the alerts in step with it (``service.alerts.causes`` says what raises and resolves each type).
+"""The alert monitor: a thread of the service process that looks at the stored state every ALERT_POLL_S, and
+as soon as the event log moves, and keeps the alerts in step with it (``service.alerts.causes`` says what
+raises and resolves each type).
 
 **Why from the stored state.** Every cause is something the control plane or the scheduler has already
 written (a trip's ending, a chair's status, the links a floor's owner publishes, a missed occurrence, a floor
@@ -20,12 +21,12 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from service.alerts.causes import Catalogue, Findings
@@ -39,7 +40,9 @@ from service.alerts.service import (
     resolve_alert,
     unresolved_alerts,
 )
-from service.db import make_engine, make_session_factory, unit_of_work, utcnow
+from service.db import unit_of_work, utcnow
+from service.events import log as event_log
+from service.poller import PollingThread
 from service.settings import Settings
 
 if TYPE_CHECKING:
@@ -47,61 +50,57 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-#: A failing look is logged at most this often (s); every failure is counted in the metrics.
-FAILURE_LOG_EVERY_S = 60.0
+class AlertMonitor(PollingThread):
+    thread_name = "alert-monitor"
 
-
-class AlertMonitor:
     def __init__(self, settings: Settings, runner: Runner, *, session_factory: sessionmaker[Session] | None = None,
                  clock: Callable[[], dt.datetime] = utcnow) -> None:
-        self.settings = settings
+        super().__init__(settings, session_factory)
         self.runner = runner
         self.clock = clock
-        self._engine: Engine | None = None
-        if session_factory is None:
-            # Two connections of its own: a look never waits behind requests, nor they behind it.
-            self._engine = make_engine(settings, pool_size=2, pool_timeout_s=5.0)
-            session_factory = make_session_factory(self._engine)
-        self._session_factory = session_factory
         self._catalogue = Catalogue(settings)
         self._lock = threading.Lock()  # one look at a time (the thread's, or a test's)
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._last_failure_log = -FAILURE_LOG_EVERY_S
+        self._seen_event: int | None = None  # the event log's last number at the last look
+        self._last_look = -math.inf  # time.monotonic() of the last look
         # Metrics, as of the last look (read by request threads; a torn read is harmless).
         self.open_alerts: dict[tuple[str, str], int] = {}
         self.escalated_open = 0
         self.looks_total = 0
-        self.look_failures_total = 0
         self.raised_total: dict[str, int] = {}
         self.last_look_seconds = 0.0
 
     # ----- life cycle -------------------------------------------------------------------------------------
 
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="alert-monitor", daemon=True)
-        self._thread.start()
-        log.info("alert monitor started (a look every %g s)", self.settings.alert_poll_s)
+        super().start()
+        log.info("alert monitor started (a look every %g s, and when the event log moves)",
+                 self.settings.alert_poll_s)
 
     def stop(self, timeout_s: float = 10.0) -> None:
-        self._stopping.set()
-        if self._thread is not None and self._thread.is_alive():
-            self._thread.join(timeout_s)
-        if self._engine is not None:
-            self._engine.dispose()
+        super().stop(timeout_s)
+        self.dispose()
 
-    def _run(self) -> None:
-        while not self._stopping.is_set():
-            started = time.monotonic()
-            try:
-                self.look()
-            except Exception:
-                self.look_failures_total += 1
-                if started - self._last_failure_log >= FAILURE_LOG_EVERY_S:
-                    self._last_failure_log = started
-                    log.exception("the alert monitor's look failed; it looks again every %g s (failures are "
-                                  "counted in wheelchair_nav_alert_look_failures_total)", self.settings.alert_poll_s)
-            self._stopping.wait(max(0.0, self.settings.alert_poll_s - (time.monotonic() - started)))
+    @property
+    def look_failures_total(self) -> int:
+        return self.poll_failures_total
+
+    def period_s(self) -> float:
+        return min(self.settings.alert_poll_s, self.settings.events_poll_s)
+
+    def failure_message(self) -> str:
+        return (f"the alert monitor's look failed; it looks again every {self.settings.alert_poll_s:g} s "
+                "(failures are counted in wheelchair_nav_alert_look_failures_total)")
+
+    def poll(self) -> None:
+        """A full look every ALERT_POLL_S, and sooner — within EVENTS_POLL_S — once the event log has moved:
+        a trip's ending, a chair stopping, any change another process committed appends an event, so its
+        alert need not wait out the rest of the period. Between looks, one read of one row."""
+        if time.monotonic() - self._last_look < self.settings.alert_poll_s:
+            with self._session_factory() as session:
+                last = event_log.last_number(session)
+            if last == self._seen_event:
+                return
+        self.look()
 
     # ----- one look ---------------------------------------------------------------------------------------
 
@@ -110,8 +109,10 @@ class AlertMonitor:
         only when there is something to write)."""
         with self._lock:
             started = time.perf_counter()
+            self._last_look = time.monotonic()
             now = now or self.clock()
             with self._session_factory() as session:
+                self._seen_event = event_log.last_number(session)
                 unresolved = unresolved_alerts(session)
                 found = self._catalogue.evaluate(session, now, unresolved, writer=self.runner.writer_health(),
                                                  process=self.runner.owner or "service",

@@ -5,7 +5,8 @@ event to each of this process's streams.
 whichever process made it (the control plane driving a floor, the API taking a trip, the alert monitor), so
 one indexed read — events numbered above the last one read — tells a process everything any process
 committed, in order, without a second channel between processes that could lose or reorder what the table
-keeps. The hub reads only while a stream is open (a process with no dashboard connected reads nothing) and
+keeps. The hub reads only while a stream is open (a process with no dashboard connected reads nothing; it only
+forgets, every PRUNE_EVERY_S, events older than EVENTS_KEEP_S that no enabled webhook has still to queue) and
 never from the control plane's loop: it has its own thread and its own two connections, so a database that
 does not answer holds up no request, tick or stop; streams then get only keep-alive pings until it answers.
 
@@ -25,12 +26,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.db import make_engine, make_session_factory, unit_of_work, utcnow
+from service.db import unit_of_work, utcnow
 from service.events import log as event_log
 from service.events.schemas import StreamEvent
+from service.poller import PollingThread
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -41,8 +42,8 @@ READ_BATCH = 500
 STREAM_BUFFER = 2000
 #: How often a process forgets events older than EVENTS_KEEP_S, s.
 PRUNE_EVERY_S = 600.0
-#: A failing read is logged at most this often, s (each failure is counted in the metrics).
-FAILURE_LOG_EVERY_S = 60.0
+#: How often a process with no stream open looks whether one has opened (``open`` wakes it at once), s.
+IDLE_PERIOD_S = 1.0
 
 
 class TooManyStreams(Exception):
@@ -92,43 +93,30 @@ class Backlog:
     resync: bool  # events after the resume point are no longer kept (or never existed): read the state afresh
 
 
-class EventHub:
-    def __init__(self, settings: Settings, *, session_factory: sessionmaker[Session] | None = None) -> None:
-        self.settings = settings
-        self._engine: Engine | None = None
-        if session_factory is None:
-            # Two connections of its own: the hub's reads and one stream's catch-up never wait behind requests.
-            self._engine = make_engine(settings, pool_size=2, pool_timeout_s=5.0)
-            session_factory = make_session_factory(self._engine)
-        self._session_factory = session_factory
+class EventHub(PollingThread):
+    thread_name = "event-hub"
+
+    def __init__(self, settings: Settings, *, session_factory: sessionmaker[Session] | None = None,
+                 keep_after: Callable[[Session], int | None] = lambda session: None) -> None:
+        """``keep_after``: the lowest event number someone still has to read (a webhook's cursor), or None;
+        pruning keeps every event above it, however old."""
+        super().__init__(settings, session_factory)
+        self._keep_after = keep_after
         self._streams: set[Stream] = set()
         self._lock = threading.Lock()
-        self._wake = threading.Event()
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
         self._cursor: int | None = None  # the last event number read (None: read the log's end first)
         self.closing = False  # the service is shutting down: no new stream
         self._last_prune = -PRUNE_EVERY_S
-        self._last_failure_log = -FAILURE_LOG_EVERY_S
         # Metrics (read by request threads; a torn read is harmless).
         self.events_read_total = 0
-        self.read_failures_total = 0
         self.streams_dropped_total = 0
 
     # ----- life cycle -------------------------------------------------------------------------------------
 
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="event-hub", daemon=True)
-        self._thread.start()
-
     def stop(self, timeout_s: float = 10.0) -> None:
-        self._stopping.set()
-        self._wake.set()
-        if self._thread is not None and self._thread.is_alive():
-            self._thread.join(timeout_s)
+        super().stop(timeout_s)
         self.end_streams()
-        if self._engine is not None:
-            self._engine.dispose()
+        self.dispose()
 
     def end_streams(self) -> None:
         """End every open stream and open no more (the service is shutting down); safe from any thread."""
@@ -137,6 +125,10 @@ class EventHub:
             streams, self._streams = list(self._streams), set()
         for stream in streams:
             _call_soon(stream.loop, stream.end)
+
+    @property
+    def read_failures_total(self) -> int:
+        return self.poll_failures_total
 
     # ----- streams ----------------------------------------------------------------------------------------
 
@@ -158,7 +150,7 @@ class EventHub:
             self._streams.add(stream)
             if self._cursor is None:
                 self._cursor = after  # the hub was idle: its reads start where this stream stands
-        self._wake.set()
+        self.wake()
         return stream
 
     def close(self, stream: Stream) -> None:
@@ -191,29 +183,24 @@ class EventHub:
 
     # ----- the reader thread ------------------------------------------------------------------------------
 
-    def _run(self) -> None:
-        while not self._stopping.is_set():
-            with self._lock:
-                idle = not self._streams
-                if idle:
-                    self._cursor = None  # nobody listens: the next stream to open says where to start
+    def period_s(self) -> float:
+        return self.settings.events_poll_s if self._streams else IDLE_PERIOD_S
+
+    def failure_message(self) -> str:
+        return (f"the event hub could not read or prune the event log; it tries again every {self.period_s():g} s "
+                "(counted in wheelchair_nav_event_read_failures_total)")
+
+    def poll(self) -> None:
+        now = time.monotonic()
+        if now - self._last_prune >= PRUNE_EVERY_S:  # with or without streams: the log must not grow for ever
+            self._last_prune = now
+            self.prune()
+        with self._lock:
+            idle = not self._streams
             if idle:
-                self._wake.wait(1.0)
-                self._wake.clear()
-                continue
-            started = time.monotonic()
-            try:
-                self.read_once()
-                if started - self._last_prune >= PRUNE_EVERY_S:
-                    self._last_prune = started
-                    self.prune()
-            except Exception:
-                self.read_failures_total += 1
-                if started - self._last_failure_log >= FAILURE_LOG_EVERY_S:
-                    self._last_failure_log = started
-                    log.exception("the event hub could not read the event log; it tries again every %g s (counted "
-                                  "in wheelchair_nav_event_read_failures_total)", self.settings.events_poll_s)
-            self._stopping.wait(max(0.0, self.settings.events_poll_s - (time.monotonic() - started)))
+                self._cursor = None  # nobody listens: the next stream to open says where to start
+        if not idle:
+            self.read_once()
 
     def read_once(self) -> int:
         """Read what was committed since the last read and hand it to every stream; how many events."""
@@ -242,9 +229,10 @@ class EventHub:
         return len(events)
 
     def prune(self, now: dt.datetime | None = None) -> int:
+        """Forget the events older than EVENTS_KEEP_S that nobody still has to read; how many."""
         before = (now or utcnow()) - dt.timedelta(seconds=self.settings.events_keep_s)
         with unit_of_work(self._session_factory) as session:
-            return event_log.prune(session, before)
+            return event_log.prune(session, before, keep_after=self._keep_after(session))
 
     def metrics_text(self) -> str:
         lines = [

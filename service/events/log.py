@@ -67,15 +67,22 @@ def read_after(session: Session, after: int, limit: int) -> list[StreamEvent]:
     return [StreamEvent(id=row.id, type=row.type, timestamp=row.created_at, data=row.data) for row in rows]
 
 
+def last_number(session: Session) -> int:
+    """The last event number given (0 before the first): one read of the counter's row."""
+    last = session.scalar(select(EventSequenceRecord.last).where(EventSequenceRecord.name == EVENT_SEQUENCE))
+    return int(last or 0)
+
+
 def bounds(session: Session) -> tuple[int | None, int]:
     """The oldest event still kept (None when none is) and the last number given."""
     oldest = session.scalar(select(func.min(EventRecord.id)))
-    last = session.scalar(select(EventSequenceRecord.last).where(EventSequenceRecord.name == EVENT_SEQUENCE))
-    return (None if oldest is None else int(oldest)), int(last or 0)
+    return (None if oldest is None else int(oldest)), last_number(session)
 
 
-def prune(session: Session, before: dt.datetime) -> int:
-    """Forget events stored before ``before``; how many were deleted."""
-    result = session.execute(delete(EventRecord).where(EventRecord.created_at < before)
-                             .execution_options(synchronize_session=False))
+def prune(session: Session, before: dt.datetime, *, keep_after: int | None = None) -> int:
+    """Forget events stored before ``before`` — but none numbered above ``keep_after``; how many were deleted."""
+    statement = delete(EventRecord).where(EventRecord.created_at < before)
+    if keep_after is not None:
+        statement = statement.where(EventRecord.id <= keep_after)
+    result = session.execute(statement.execution_options(synchronize_session=False))
     return int(result.rowcount or 0)  # type: ignore[attr-defined]

@@ -25,22 +25,21 @@ from __future__ import annotations
 import datetime as dt
 import logging
 import random
-import threading
-import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
 import httpx
-from sqlalchemy import Engine, select, update
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 from standardwebhooks import Webhook
 
 from service import scheduler as leases
 from service.cluster.leases import process_identity
-from service.db import make_engine, make_session_factory, unit_of_work, utcnow
+from service.db import unit_of_work, utcnow
 from service.events import log as event_log
+from service.poller import PollingThread
 from service.settings import Settings
 from service.webhooks import service as webhooks
 from service.webhooks.models import DeliveryStatus, WebhookDeliveryRecord, WebhookRecord
@@ -55,7 +54,6 @@ SENDERS = 4
 BATCH = 100
 #: Longest wait between two attempts, s.
 MAX_RETRY_S = 3600.0
-FAILURE_LOG_EVERY_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -70,41 +68,28 @@ class Attempt:
     secrets: tuple[str, ...]
 
 
-class WebhookDeliverer:
+class WebhookDeliverer(PollingThread):
+    thread_name = "webhook-deliverer"
+
     def __init__(self, settings: Settings, *, session_factory: sessionmaker[Session] | None = None,
                  clock: Callable[[], dt.datetime] = utcnow) -> None:
-        self.settings = settings
+        super().__init__(settings, session_factory)
         self.clock = clock
         self.holder = process_identity(settings.node_name) + ":webhooks"
-        self._engine: Engine | None = None
-        if session_factory is None:
-            self._engine = make_engine(settings, pool_size=2, pool_timeout_s=5.0)
-            session_factory = make_session_factory(self._engine)
-        self._session_factory = session_factory
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
         self._pool = ThreadPoolExecutor(SENDERS, thread_name_prefix="webhook-send")
         self._http = httpx.Client(timeout=settings.webhook_timeout_s, follow_redirects=False,
                                   headers={"User-Agent": "wheelchair-nav webhooks"})
-        self._last_failure_log = -FAILURE_LOG_EVERY_S
         self.holding = False
         # Metrics (read by request threads; a torn read is harmless).
         self.outcomes: dict[str, int] = {"delivered": 0, "retried": 0, "failed": 0}
         self.oldest_pending_s = 0.0
-        self.look_failures_total = 0
 
     # ----- life cycle -------------------------------------------------------------------------------------
-
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="webhook-deliverer", daemon=True)
-        self._thread.start()
 
     def stop(self, timeout_s: float = 1.0) -> None:
         """Stop looking. Not held up by a receiver that does not answer: a send still under way after
         ``timeout_s`` is left (its delivery is sent again by whoever delivers next, with the same id)."""
-        self._stopping.set()
-        if self._thread is not None and self._thread.is_alive():
-            self._thread.join(timeout_s)
+        super().stop(timeout_s)
         self._pool.shutdown(wait=False, cancel_futures=True)
         if self.holding:
             try:
@@ -113,21 +98,20 @@ class WebhookDeliverer:
             except Exception:
                 log.warning("could not give up the webhook lease; it lapses in %g s", LEASE_S)
         self._http.close()
-        if self._engine is not None:
-            self._engine.dispose()
+        self.dispose()
 
-    def _run(self) -> None:
-        while not self._stopping.is_set():
-            started = time.monotonic()
-            try:
-                self.look()
-            except Exception:
-                self.look_failures_total += 1
-                if started - self._last_failure_log >= FAILURE_LOG_EVERY_S:
-                    self._last_failure_log = started
-                    log.exception("the webhook deliverer's look failed; it looks again every %g s",
-                                  self.settings.webhook_poll_s)
-            self._stopping.wait(max(0.0, self.settings.webhook_poll_s - (time.monotonic() - started)))
+    @property
+    def look_failures_total(self) -> int:
+        return self.poll_failures_total
+
+    def period_s(self) -> float:
+        return self.settings.webhook_poll_s
+
+    def failure_message(self) -> str:
+        return f"the webhook deliverer's look failed; it looks again every {self.settings.webhook_poll_s:g} s"
+
+    def poll(self) -> None:
+        self.look()
 
     # ----- one look ---------------------------------------------------------------------------------------
 
@@ -239,7 +223,11 @@ class WebhookDeliverer:
                  "# TYPE wheelchair_nav_webhook_deliveries_total counter"]
         lines += [f'wheelchair_nav_webhook_deliveries_total{{outcome="{outcome}"}} {count}'
                   for outcome, count in sorted(self.outcomes.items())]
-        lines += ["# HELP wheelchair_nav_webhook_oldest_pending_seconds age of the oldest delivery not yet taken (as "
+        lines += ["# HELP wheelchair_nav_webhook_delivering 1 if this process holds the lease and makes the "
+                  "deliveries (one process at a time does)",
+                  "# TYPE wheelchair_nav_webhook_delivering gauge",
+                  f"wheelchair_nav_webhook_delivering {int(self.holding)}",
+                  "# HELP wheelchair_nav_webhook_oldest_pending_seconds age of the oldest delivery not yet taken (as "
                   "of the delivering process's last look; 0 elsewhere)",
                   "# TYPE wheelchair_nav_webhook_oldest_pending_seconds gauge",
                   f"wheelchair_nav_webhook_oldest_pending_seconds {self.oldest_pending_s if self.holding else 0.0}",

@@ -137,3 +137,10 @@ def deliveries(session: Session, webhook_id: int, status: DeliveryStatus | None,
     total = session.scalar(select(func.count()).select_from(table).where(*conditions)) or 0
     rows = session.scalars(select(table).where(*conditions).order_by(table.id.desc()).limit(limit).offset(offset))
     return list(rows), int(total)
+
+
+def lowest_cursor(session: Session) -> int | None:
+    """The oldest event an enabled subscription has still to queue (its cursor), or None without one: the
+    event log keeps everything above it (a disabled one starts from the log's end when enabled again)."""
+    lowest = session.scalar(select(func.min(WebhookRecord.cursor)).where(WebhookRecord.enabled.is_(True)))
+    return None if lowest is None else int(lowest)

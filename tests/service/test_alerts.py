@@ -255,6 +255,26 @@ def test_an_emergency_stop_is_critical_and_resolved_when_the_chair_is_released(c
     assert again["trip_id"] is None and again["state"] == "open"
 
 
+def test_an_emergency_stop_is_raised_when_the_event_log_moves_not_a_full_period_later(tmp_path: Path) -> None:
+    # A full look only every 30 s: the alert comes from the look the stop's event sets off.
+    settings = make_settings(tmp_path / "prompt.db", alert_poll_s=30.0)
+    with TestClient(create_app(settings)) as client:
+        plan_id = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()["id"]
+        rose = named_chair(client, plan_id, "Rose", 0.0, 0.0)
+        time.sleep(1.0)  # the looks the chair's own events set off are over
+        monitor: AlertMonitor = client.app.state.alert_monitor  # type: ignore[attr-defined]
+        looks_before = monitor.looks_total
+        stopped_at = time.monotonic()
+        assert client.post(f"/chairs/{rose['id']}/stop", headers=CAREGIVER).status_code == 200
+        wait_for_alert(client, of_type("emergency_stop", chair_id=rose["id"]), "for the stop", timeout_s=25.0)
+        took = time.monotonic() - stopped_at
+        assert took < settings.alert_poll_s / 2, f"raised {took:.1f} s after the stop: the full period's look"
+        # Nothing moved the log since: no look but the full one (here none, within a second).
+        looks = monitor.looks_total
+        time.sleep(1.0)
+        assert monitor.looks_total - looks <= 1 and looks > looks_before
+
+
 def test_one_alert_per_cause_however_many_looks_and_monitors(client: TestClient, plan_id: int,
                                                             settings: Settings) -> None:
     rose = named_chair(client, plan_id, "Rose", 0.0, 0.0)

@@ -8,13 +8,16 @@ import asyncio
 import datetime as dt
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import update
 
 from service.app import create_app
 from service.db import unit_of_work
 from service.events.hub import STREAM_BUFFER, EventHub, Stream
 from service.events.models import EventRecord, EventType
 from service.events.schemas import StreamEvent
+from service.webhooks.models import WebhookRecord
 
 from .conftest import CAREGIVER, CHAIR_PROFILE, corridor_plan, make_settings, wait_for_trip
 
@@ -75,6 +78,30 @@ def test_a_stream_resumed_after_what_was_forgotten_is_told_to_resync(tmp_path: P
         assert hub.prune() == 2
         assert hub.backlog(1).resync and hub.backlog(0).resync
         assert not hub.backlog(2).resync and [e.id for e in hub.backlog(2).events] == [3]
+
+
+def test_the_log_is_pruned_with_no_stream_open_but_not_past_what_a_webhook_has_still_to_queue(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The deliverer looks only at its start here: the subscription's cursor stays where it is put.
+    settings = make_settings(tmp_path / "prune.db", webhook_hosts="127.0.0.1", webhook_poll_s=60.0)
+    with TestClient(create_app(settings)) as client:
+        hub: EventHub = client.app.state.event_hub
+        plan = client.post("/floorplans", json=corridor_plan(), headers=CAREGIVER).json()
+        hook = client.post("/webhooks", json={"url": "http://127.0.0.1:9/hook"}, headers=CAREGIVER).json()
+        for k in range(4):
+            client.post("/chairs", json={"name": f"c{k}", "floorplan_id": plan["id"], "profile": CHAIR_PROFILE,
+                                         "pose": {"x": 0.0, "y": -1.8 + 1.2 * k, "theta": 0.0}}, headers=CAREGIVER)
+        old = dt.datetime.now(dt.UTC) - dt.timedelta(seconds=settings.events_keep_s + 60)
+        with unit_of_work(client.app.state.session_factory) as session:
+            session.execute(update(EventRecord).values(created_at=old))
+            session.execute(update(WebhookRecord).where(WebhookRecord.id == hook["id"]).values(cursor=2))
+        assert hub.open_streams == 0
+        monkeypatch.setattr("service.events.hub.PRUNE_EVERY_S", 0.0)
+        hub.poll()  # what the hub's thread does, stream or none
+        assert [e.id for e in _events(hub, 2)] == [3, 4]  # 1 and 2 forgotten; the webhook has 3 and 4 to queue
+        assert hub.backlog(0).resync
+        client.patch(f"/webhooks/{hook['id']}", json={"enabled": False}, headers=CAREGIVER)
+        assert hub.prune() == 2  # a disabled one starts afresh when enabled again: nothing kept for it
 
 
 def test_a_stream_that_falls_too_far_behind_is_closed_not_kept() -> None:
