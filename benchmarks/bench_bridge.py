@@ -44,9 +44,9 @@ import httpx  # noqa: E402
 
 from floorplans import load_plan  # noqa: E402
 from floorplans.planning import plan_chair, plan_gains, plan_scene  # noqa: E402
-from service.drivers.base import LinkLost  # noqa: E402
-from service.drivers.rosbridge import BridgeConfig, BridgedChair  # noqa: E402
-from service.drivers.sim import SimulatedChair  # noqa: E402
+from service.control.drivers.base import LinkLost  # noqa: E402
+from service.control.drivers.rosbridge import BridgeConfig, BridgedChair  # noqa: E402
+from service.control.drivers.sim import SimulatedChair  # noqa: E402
 
 PLAN = load_plan("care_home")
 CHAIR = plan_chair(PLAN)

@@ -151,7 +151,7 @@ def _speed(chair: Any, v_right: float, v_left: float) -> float:
 
 def _simulated_motion(samples: list[dict[str, Any]], chair: Any) -> list[dict[str, Any]]:
     """A simulated chair's motion as chair-sim's records, from its telemetry: each tick's command held for one
-    period from the tick (service.drivers.sim holds it for its hold time), then standing until the next."""
+    period from the tick (service.control.drivers.sim holds it for its hold time), then standing until the next."""
     rows = []
     for here, after in itertools.pairwise(samples):
         gap = after["t"] - here["t"]
@@ -513,8 +513,8 @@ def main(argv: list[str] | None = None) -> int:
             "chair-sim a few ms early after one a few ms late (both processes' schedulers on a shared machine). "
             "The floor does not bring a tick sooner after a late one when it drives a bridged base "
             "(`floor.next_tick_at`): its ticks slip instead, hence its many ticks just over a period. (2) A "
-            "simulated chair holds each command for exactly one period (`service.drivers.sim`: never further than "
-            "the arc the checks passed) and stands when it runs out, so a tick more than a period after the one "
+            "simulated chair holds each command for exactly one period (`service.control.drivers.sim`: never further "
+            "than the arc the checks passed) and stands when it runs out, so a tick more than a period after the one "
             "before stops it for the difference: the dips in its column, on a machine whose other processes used "
             "a share of the cores (above); its commands keep the limits (the 156 trips above). (3) The yaw "
             "acceleration with the final approach in: a trip to a spot with a heading re-aims its last target near "

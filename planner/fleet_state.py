@@ -39,7 +39,7 @@ class FleetSettings:
     interaction_range: float = 1.0  # a chair within r_i + r_j + this ahead counts as in the way, m
     heading_tolerance: float = math.radians(5.0)  # a final turn ends within this of the heading, rad
     recheck_s: float = 0.25  # a refused claim is asked again this often
-    # Chairs with comfort limits drive speed-shaped (issue 13); False: every chair at the paper's speeds.
+    # Chairs with comfort limits drive speed-shaped; False: every chair at the paper's speeds.
     speed_shaping: bool = True
     # Chairs not on a trip never move (a simulation, a pre-flight): a trip that only they bar from its goal
     # ends at once, naming the chair in the way, instead of waiting for it to leave.

@@ -1,4 +1,4 @@
-"""Choosing the gains (issue 13): sweep α, β, χ and the route look-ahead over a seeded set of trips on a
+"""Choosing the gains: sweep α, β, χ and the route look-ahead over a seeded set of trips on a
 floor and take the fastest setting that keeps every trip safe and comfortable.
 
 The paper leaves the choice of gains open (its future work). Here a setting qualifies only if every trip

@@ -1,4 +1,4 @@
-"""The application factory: ``create_app(settings)`` wires database, runner, auth and routers."""
+"""The application factory: ``create_app(settings)`` wires database, control_plane, auth and routers."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import asyncio
 import logging
 import math
 import re
-import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -25,10 +24,9 @@ from service.alerts.monitor import AlertMonitor
 from service.alerts.views import router as alerts_router
 from service.auth import KeyRing
 from service.chairs.views import router as chairs_router
-from service.cluster.leases import process_identity
-from service.cluster.ownership import FloorOwnership
+from service.control.hosts import start_control_plane
 from service.dashboard import mount_dashboard
-from service.db import control_plane_engines, make_engine, make_session_factory, upgrade_database
+from service.db import make_engine, make_session_factory, upgrade_database
 from service.errors import install_error_handlers
 from service.events.hub import EventHub
 from service.events.views import router as events_router
@@ -43,9 +41,7 @@ from service.routines.eta import EtaEstimator
 from service.routines.views import agenda_router
 from service.routines.views import router as routines_router
 from service.scheduler import RoutineScheduler
-from service.settings import ControlPlaneMode, Settings
-from service.trips.control_process import ControlPlaneProcess
-from service.trips.runner import GIL_SWITCH_INTERVAL_S, Runner, TripRunner
+from service.settings import Settings
 from service.trips.views import navigate_router
 from service.trips.views import router as trips_router
 from service.webhooks import service as webhook_service
@@ -82,38 +78,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.warning("no API keys configured (WHEELCHAIR_NAV_API_KEYS): every request will get 401")
         # As many request threads as pooled connections: a handler never waits on its own pool's neighbours.
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.db_pool_size
-        runner: Runner
-        ownership: FloorOwnership | None = None
-        if settings.control_plane == ControlPlaneMode.PROCESS:
-            # The chairs are driven in a process of their own, floor leases included (service.trips.control_process).
-            runner = ControlPlaneProcess(settings)
-            app.state.runner = runner
-            await runner.start()
-            # A thread holding the GIL keeps it for up to the switch interval (5 ms by default): a request
-            # waiting behind a /live rebuild (pure Python, ~20 ms at 100 chairs) then waits at every step.
-            sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL_S))
-        else:
-            owner = process_identity(settings.node_name)  # the trips' owner and the leases' holder
-            control_engine, ownership_engine = control_plane_engines(settings, owner)
-            engines.extend((control_engine, ownership_engine))
-            runner = TripRunner(settings, make_session_factory(control_engine), owner)
-            app.state.runner = runner
-            await runner.start()
-            # Floors this process drives (several processes may share the database). Its first look runs now:
-            # the floors of a dead process (kill -9 before this start, say) are taken, their trips interrupted.
-            ownership = FloorOwnership(settings, make_session_factory(ownership_engine), runner)
-            runner.ownership = ownership
-            await asyncio.to_thread(ownership.start)
-        # ----- routines scheduler (issue 4): fires routines while this process holds the lease -----
-        app.state.eta_estimator = EtaEstimator(settings, runner.routers)
+        # The chairs are driven in a process of their own (the default) or on a thread here; floor leases
+        # included (service.control). Ready once its first look at the floor leases is done.
+        control_plane = await start_control_plane(settings)
+        app.state.control_plane = control_plane
+        # ----- routines scheduler: fires routines while this process holds the lease -----
+        app.state.eta_estimator = EtaEstimator(settings, control_plane.routers)
         scheduler = None
         if settings.scheduler_enabled:
-            scheduler = RoutineScheduler(settings, make_session_factory(scheduler_engine), runner,
+            scheduler = RoutineScheduler(settings, make_session_factory(scheduler_engine), control_plane,
                                          app.state.eta_estimator)
             scheduler.start()
         app.state.scheduler = scheduler
         # ----- end routines scheduler -----
-        alert_monitor = AlertMonitor(settings, runner)  # alerts, from the stored state (service.alerts)
+        alert_monitor = AlertMonitor(settings, control_plane)  # alerts, from the stored state (service.alerts)
         alert_monitor.start()
         app.state.alert_monitor = alert_monitor
         # GET /events: the event log, read while streams are open; pruned, but not past a webhook's cursor
@@ -129,11 +107,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await asyncio.to_thread(deliverer.stop)
             await asyncio.to_thread(event_hub.stop)
             await asyncio.to_thread(alert_monitor.stop)
-            if scheduler is not None:  # routines scheduler (issue 4): stop firing before the chairs stop
+            if scheduler is not None:  # stop firing routines before the chairs stop
                 await asyncio.to_thread(scheduler.shutdown)
-            await runner.shutdown()  # hands back the trips whose chairs have not moved
-            if ownership is not None:  # then the floors, so another process takes them at once
-                await asyncio.to_thread(ownership.stop)
+            await control_plane.shutdown()  # hands back the trips whose chairs have not moved, then the floors
             for each in engines:
                 each.dispose()
 
@@ -160,8 +136,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(navigate_router)
     app.include_router(trips_router)
     app.include_router(reports_router)
-    app.include_router(routines_router)  # routines (issue 4)
-    app.include_router(agenda_router)  # routines (issue 4)
+    app.include_router(routines_router)
+    app.include_router(agenda_router)
     app.include_router(alerts_router)
     app.include_router(events_router)
     app.include_router(webhooks_router)

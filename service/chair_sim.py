@@ -35,7 +35,7 @@ from typing import Any, TextIO
 from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
-from service.drivers.rosbridge import ros_stamp
+from service.control.drivers.rosbridge import ros_stamp
 
 log = logging.getLogger("chair-sim")
 

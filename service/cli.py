@@ -39,7 +39,7 @@ def serve(settings: Settings, host: str | None = None, port: int | None = None) 
         port=settings.port if port is None else port,
         log_level=settings.log_level.lower(),
         access_log=settings.access_log,
-        # One process: the trip runner and its chairs live in it; several workers would each drive them.
+        # One process: the control plane and its chairs live in it; several workers would each drive them.
         workers=1,
         timeout_graceful_shutdown=5,
         http=protocol_class(HttpLimits(
@@ -99,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         "environment variables (DATABASE_URL, API_KEYS, TIME_SCALE, CONTROL_HZ, ...).",
     )
     commands = parser.add_subparsers(dest="command", required=True)
-    serve_parser = commands.add_parser("serve", help="run the HTTP API and the trip runner")
+    serve_parser = commands.add_parser("serve", help="run the HTTP API and the control plane")
     serve_parser.add_argument("--host", help="address to bind (default WHEELCHAIR_NAV_HOST or 127.0.0.1)")
     serve_parser.add_argument("--port", type=int, help="port (default WHEELCHAIR_NAV_PORT or 8000)")
     commands.add_parser("migrate", help="create or upgrade the database schema and exit")

@@ -122,7 +122,7 @@ def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeou
         path = settings.sqlite_path()
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-        # Sessions move between the request thread pool and the runner's writer thread (never in parallel).
+        # Sessions move between the request thread pool and the control plane's writer thread (never in parallel).
         connect_args["check_same_thread"] = False
         connect_args["timeout"] = busy_timeout_ms / 1000
     elif is_postgres:
@@ -146,27 +146,6 @@ def make_engine(settings: Settings, *, pool_size: int | None = None, pool_timeou
     return engine
 
 
-def control_plane_engines(settings: Settings, owner: str) -> tuple[Engine, Engine]:
-    """The control plane's own small pools, so that no burst of requests can make a trip's final status or a
-    lease renewal wait for a connection: the runner's writer's, and the floor leases' (short busy, lock and
-    statement timeouts: a renewal stuck behind a lock, or on a database that does not answer, must not outlast
-    the lease). Their sessions carry ``owner``'s fence name, so that a process taking a floor whose lease
-    ``owner`` let lapse can end them."""
-    from service.cluster.leases import fence_name
-
-    fence = fence_name(owner)
-    control = make_engine(settings, pool_size=2, pool_timeout_s=30.0, application_name=fence,
-                          statement_timeout_s=settings.db_control_statement_timeout_s)
-    quarter_lease_s = settings.floor_lease / 4
-    quarter_lease_ms = int(quarter_lease_s * 1000)
-    # A renewal is tried every quarter lease and the floor given up after three quarters without one: a call that
-    # goes unanswered is cut within a third of a lease, so that the next renewal still has its chance.
-    ownership = make_engine(settings, pool_size=2, pool_timeout_s=5.0, busy_timeout_ms=quarter_lease_ms,
-                            application_name=fence, lock_timeout_ms=quarter_lease_ms,
-                            statement_timeout_s=quarter_lease_s, call_bound_s=settings.floor_lease / 3)
-    return control, ownership
-
-
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
     # expire_on_commit=False: views serialise objects after the unit of work has committed.
     return sessionmaker(bind=engine, expire_on_commit=False, autoflush=True)
@@ -175,7 +154,7 @@ def make_session_factory(engine: Engine) -> sessionmaker[Session]:
 def after_commit(session: Session, callback: Callable[[], None]) -> None:
     """Run ``callback`` once the unit of work holding ``session`` has committed (not on rollback).
 
-    Used to start a trip's runner only when its row is durable and visible to other connections.
+    Used to start a trip's control_plane only when its row is durable and visible to other connections.
     """
     session.info.setdefault(_AFTER_COMMIT_KEY, []).append(callback)
 

@@ -9,8 +9,8 @@ from fastapi import Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
+from service.control.client import ControlPlane
 from service.db import unit_of_work
-from service.trips.runner import Runner
 
 
 async def get_session(request: Request) -> AsyncIterator[Session]:
@@ -40,12 +40,12 @@ def get_read_session(request: Request) -> Iterator[Session]:
         session.close()
 
 
-async def get_runner(request: Request) -> Runner:
-    return request.app.state.runner
+async def get_control_plane(request: Request) -> ControlPlane:
+    return request.app.state.control_plane
 
 
 # scope="function": commit before the response is sent, so a 2xx means the change is durable and a
 # failed commit becomes a 500 instead of a success the client already saw.
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 ReadSessionDep = Annotated[Session, Depends(get_read_session, scope="function")]
-RunnerDep = Annotated[Runner, Depends(get_runner)]
+ControlPlaneDep = Annotated[ControlPlane, Depends(get_control_plane)]

@@ -1,7 +1,7 @@
 """Domain errors raised by the service layer and how they map to HTTP responses.
 
 Service functions raise these instead of HTTP exceptions so the logic stays usable outside FastAPI
-(the runner, the demo loader); ``install_error_handlers`` turns them into 404/409/422 bodies.
+(the control plane, the demo loader); ``install_error_handlers`` turns them into 404/409/422 bodies.
 """
 
 from __future__ import annotations

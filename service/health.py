@@ -8,7 +8,7 @@ from pydantic import BaseModel, Field
 
 from service.auth import CurrentPrincipal, authorize
 from service.db import database_is_reachable
-from service.deps import RunnerDep
+from service.deps import ControlPlaneDep
 from service.settings import Role
 
 public_router = APIRouter(tags=["health"])
@@ -37,7 +37,7 @@ async def healthz() -> Health:
 def readyz(request: Request) -> JSONResponse:
     """The database is reachable and the control plane can write to it (telemetry, trips' final status)."""
     reachable = database_is_reachable(request.app.state.engine)
-    writes, error = request.app.state.runner.writer_health()
+    writes, error = request.app.state.control_plane.writer_health()
     ready = reachable and writes
     detail = None
     if not reachable:
@@ -51,10 +51,10 @@ def readyz(request: Request) -> JSONResponse:
 
 
 @router.get("/metrics", response_class=PlainTextResponse)
-def metrics(runner: RunnerDep, request: Request) -> PlainTextResponse:
+def metrics(control_plane: ControlPlaneDep, request: Request) -> PlainTextResponse:
     """Control-loop and telemetry metrics in the Prometheus text format (tick lateness, batches, CPU), and
     the open alerts by severity as of the alert monitor's last look."""
-    text = runner.metrics_text()
+    text = control_plane.metrics_text()
     monitor = getattr(request.app.state, "alert_monitor", None)
     if monitor is not None:
         text += monitor.prometheus_text()

@@ -52,7 +52,7 @@ from service.routines.schedule import zone
 from service.settings import Settings
 
 if TYPE_CHECKING:
-    from service.trips.runner import Runner
+    from service.control.client import ControlPlane
 
 log = logging.getLogger(__name__)
 
@@ -151,7 +151,7 @@ class RoutineScheduler:
         self,
         settings: Settings,
         session_factory: sessionmaker[Session],
-        runner: Runner,
+        control_plane: ControlPlane,
         estimator: Estimator,
         *,
         clock: Callable[[], dt.datetime] = utcnow,
@@ -159,7 +159,7 @@ class RoutineScheduler:
     ) -> None:
         self.settings = settings
         self.session_factory = session_factory
-        self.runner = runner
+        self.control_plane = control_plane
         self.estimator = estimator
         self.clock = clock
         self.holder = holder or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
@@ -250,7 +250,7 @@ class RoutineScheduler:
             with unit_of_work(self.session_factory) as session:
                 if not fence(session, self.holder, now, self._lease_s):
                     raise NotLeaderError
-                routines.process_routine(session, routine_id, self.runner, settings=self.settings, now=now,
+                routines.process_routine(session, routine_id, self.control_plane, settings=self.settings, now=now,
                                          fire_at=fire_at)
         except NotLeaderError:
             raise

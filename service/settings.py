@@ -185,8 +185,8 @@ class Settings(BaseSettings):
         description="allow, in the distance every chair on a trip keeps from other chairs, for the floor's measured "
                     "delay from reading a pose to sending the command computed from it (chair seconds; the chair "
                     "goes on under its previous command meanwhile). Keep it on with SPEED_SHAPING: without it two "
-                    "shaped chairs met nose to nose 0.047 m apart at time scale 10 (CI 2026-12-21); on with "
-                    "shaping off, eight chairs sent to the dining room jammed at its door (CI 2026-12-22)",
+                    "shaped chairs met nose to nose 0.047 m apart at time scale 10; on with shaping off, eight chairs "
+                    "sent to the dining room jammed at its door",
     )
     db_pool_size: int = Field(
         default=16, ge=1, le=256,
@@ -257,7 +257,7 @@ class Settings(BaseSettings):
     )
     control_plane: ControlPlaneMode = Field(
         default=ControlPlaneMode.PROCESS,
-        description="where the chairs are driven: 'process' (default) runs the trip runner — control ticks, "
+        description="where the chairs are driven: 'process' (default) runs the control plane — control ticks, "
         "drivers, safety checks, emergency stops, floor leases — in a child process of its own, so no request, "
         "query or report can take its CPU or interpreter lock; 'thread' runs it on a thread of the service "
         "process (the tests, and hosts that cannot start processes)",
@@ -347,7 +347,7 @@ class Settings(BaseSettings):
     warm_up_planner: bool = Field(
         default=True, description="compile the planner's kernels at start-up so the first trip does not wait"
     )
-    # ----- routines and their scheduler (issue 4) -----
+    # ----- routines and their scheduler -----
     timezone: str = Field(
         default="Europe/London",
         description="IANA time zone of the home: default for routines and for the agenda's days",

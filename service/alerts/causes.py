@@ -27,11 +27,11 @@ from service.alerts.service import Cause, causes_seen
 from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster.leases import holder_is_dead_here, host_part
 from service.cluster.models import ClusterMemberRecord, FloorLeaseRecord
+from service.control.client import ControlPlaneExit
 from service.floorplans.models import FloorPlanRecord
 from service.routines.models import OccurrenceReason, OccurrenceRecord, OccurrenceStatus, RoutineRecord
 from service.routines.schedule import zone
 from service.settings import Settings
-from service.trips.control_process import ControlPlaneExit
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord, TripStatus
 
 log = logging.getLogger(__name__)

@@ -46,17 +46,18 @@ from service.poller import PollingThread
 from service.settings import Settings
 
 if TYPE_CHECKING:
-    from service.trips.runner import Runner
+    from service.control.client import ControlPlane
 
 log = logging.getLogger(__name__)
 
 class AlertMonitor(PollingThread):
     thread_name = "alert-monitor"
 
-    def __init__(self, settings: Settings, runner: Runner, *, session_factory: sessionmaker[Session] | None = None,
+    def __init__(self, settings: Settings, control_plane: ControlPlane, *,
+                 session_factory: sessionmaker[Session] | None = None,
                  clock: Callable[[], dt.datetime] = utcnow) -> None:
         super().__init__(settings, session_factory)
-        self.runner = runner
+        self.control_plane = control_plane
         self.clock = clock
         self._catalogue = Catalogue(settings)
         self._lock = threading.Lock()  # one look at a time (the thread's, or a test's)
@@ -114,9 +115,9 @@ class AlertMonitor(PollingThread):
             with self._session_factory() as session:
                 self._seen_event = event_log.last_number(session)
                 unresolved = unresolved_alerts(session)
-                found = self._catalogue.evaluate(session, now, unresolved, writer=self.runner.writer_health(),
-                                                 process=self.runner.owner or "service",
-                                                 exits=list(getattr(self.runner, "exits", [])))
+                found = self._catalogue.evaluate(session, now, unresolved, writer=self.control_plane.writer_health(),
+                                                 process=self.control_plane.owner or "service",
+                                                 exits=list(getattr(self.control_plane, "exits", [])))
             resolving = {alert_id for alert_id, _ in found.resolved}
             due = [alert.id for alert in unresolved if _escalation_due(alert, now, self.settings.alert_escalate_s)
                    and alert.id not in resolving]

@@ -17,8 +17,8 @@ from planner import InvalidParameter
 from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import ChairCreate, ChairUpdate
 from service.cluster import leases
+from service.control.client import LinkState
 from service.db import after_commit, utcnow
-from service.drivers.base import LinkState
 from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.events import log as events
 from service.floorplans.locks import lock_floor
@@ -28,7 +28,7 @@ from service.settings import Settings, listed_hosts
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 
 if TYPE_CHECKING:
-    from service.trips.runner import Runner
+    from service.control.client import ControlPlane
 
 
 def list_chairs(session: Session) -> list[ChairRecord]:
@@ -64,20 +64,20 @@ def profile_of(chair: ChairRecord) -> ChairProfile:
     )
 
 
-def create_chair(session: Session, data: ChairCreate, runner: Runner | None = None) -> ChairRecord:
-    """Register a chair; once committed, ``runner`` (if given) adds it to its floor's other chairs."""
+def create_chair(session: Session, data: ChairCreate, control_plane: ControlPlane | None = None) -> ChairRecord:
+    """Register a chair; once committed, ``control_plane`` (if given) adds it to its floor's other chairs."""
     plan_record = session.get(FloorPlanRecord, data.floorplan_id)
     if plan_record is None:
         raise InvalidInputError.at(("body", "floorplan_id"), f"no floor plan with id {data.floorplan_id}")
     if session.scalar(select(ChairRecord.id).where(ChairRecord.name == data.name)) is not None:
         raise ConflictError(f"a chair named {data.name!r} already exists")
-    if data.driver == "rosbridge" and runner is not None:
-        if runner.settings.time_scale != 1.0:
+    if data.driver == "rosbridge" and control_plane is not None:
+        if control_plane.settings.time_scale != 1.0:
             raise InvalidInputError.at(("body", "driver"), "a bridged chair drives in real time; this service "
-                                       f"runs simulated time ×{runner.settings.time_scale:g} "
+                                       f"runs simulated time ×{control_plane.settings.time_scale:g} "
                                        "(WHEELCHAIR_NAV_TIME_SCALE)")
         assert data.bridge is not None  # the schema's rule
-        _check_bridge_host(data.bridge.url, runner.settings)
+        _check_bridge_host(data.bridge.url, control_plane.settings)
     size, profile = _check_against_plan(plan_record, data)
     # The slow checks against the plan are done; now the floor is held until this request has committed, so
     # that no other chair is registered beside this one (nor the plan replaced) between the checks below and
@@ -117,9 +117,9 @@ def create_chair(session: Session, data: ChairCreate, runner: Runner | None = No
     session.add(chair)
     session.flush()
     events.chairs_changed(session, [chair.id])
-    if runner is not None:
+    if control_plane is not None:
         chair_id, floorplan_id, pose = chair.id, chair.floorplan_id, chair.pose
-        after_commit(session, lambda: runner.place_chair(floorplan_id, chair_id, size, pose))
+        after_commit(session, lambda: control_plane.place_chair(floorplan_id, chair_id, size, pose))
     return chair
 
 
@@ -169,7 +169,7 @@ def _check_bridge_host(url: str, settings: Settings) -> None:
                                    f"service may connect to (WHEELCHAIR_NAV_BRIDGE_HOSTS: {listed})")
 
 
-def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: Runner) -> ChairRecord:
+def update_bridge(session: Session, chair_id: int, data: ChairUpdate, control_plane: ControlPlane) -> ChairRecord:
     """New link settings of a bridged chair; refused while it is on a trip (its link is in use)."""
     chair = get_chair(session, chair_id)
     if chair.driver != "rosbridge":
@@ -177,26 +177,26 @@ def update_bridge(session: Session, chair_id: int, data: ChairUpdate, runner: Ru
                                    "'rosbridge' chair has link settings")
     if chair.status == ChairStatus.BUSY or current_trip_ids(session, [chair_id]):
         raise ConflictError(f"chair {chair_id} is on a trip; change its link settings when it has ended")
-    _check_bridge_host(data.bridge.url, runner.settings)
+    _check_bridge_host(data.bridge.url, control_plane.settings)
     chair.bridge = data.bridge.model_dump()
     session.flush()
     floorplan_id = chair.floorplan_id
-    after_commit(session, lambda: runner.bridge_changed(chair_id, floorplan_id))
+    after_commit(session, lambda: control_plane.bridge_changed(chair_id, floorplan_id))
     return chair
 
 
-def release(session: Session, chair_id: int, runner: Runner) -> ChairRecord:
+def release(session: Session, chair_id: int, control_plane: ControlPlane) -> ChairRecord:
     """``stopped``/``offline`` → ``idle``; an offline chair only once its driver reports healthy again — as
     the process driving its floor sees it, when that is another one (its last published link)."""
     chair = get_chair(session, chair_id)
     if chair.status not in (ChairStatus.STOPPED, ChairStatus.OFFLINE):
         raise ConflictError(f"chair {chair_id} is {chair.status}, not stopped; nothing to release")
-    seen, published = _link_view(session, runner, chair, {}, utcnow())
+    seen, published = _link_view(session, control_plane, chair, {}, utcnow())
     if published and seen is not None:
         if seen.state not in ("connected", "idle"):
             raise ConflictError(f"chair {chair_id} is still not healthy: its link is {seen.state} ({seen.detail})")
     else:
-        health = runner.driver_health(chair_id)
+        health = control_plane.driver_health(chair_id)
         if not health.ok:
             raise ConflictError(f"chair {chair_id} is still not healthy: {health.detail}")
     chair.status = ChairStatus.IDLE.value
@@ -206,35 +206,36 @@ def release(session: Session, chair_id: int, runner: Runner) -> ChairRecord:
     return chair
 
 
-def holder_lapsed(renewed_at: dt.datetime | None, now: dt.datetime, runner: Runner) -> bool:
+def holder_lapsed(renewed_at: dt.datetime | None, now: dt.datetime, control_plane: ControlPlane) -> bool:
     """Whether a floor's holder has not renewed for longer than a lease: what it published is stale (it is
     dead or cut off; the next owner will publish its own)."""
-    return renewed_at is None or (now - renewed_at).total_seconds() > runner.settings.floor_lease
+    return renewed_at is None or (now - renewed_at).total_seconds() > control_plane.settings.floor_lease
 
 
 FloorLinks = tuple[str | None, dt.datetime | None, dict[str, Any]]
 
 
-def link_states(session: Session, runner: Runner, chairs: list[ChairRecord]) -> dict[int, LinkState | None]:
+def link_states(session: Session, control_plane: ControlPlane, chairs: list[ChairRecord]) -> dict[int,
+                LinkState | None]:
     """Each bridged chair's link: this process's own view where it drives the chair's floor (or nobody does),
     else what the floor's owner wrote with its last lease renewal — the pose's age grown by the time since,
     and ``detail`` saying whose view it is and how old."""
     floors: dict[int, FloorLinks] = {}
     now = utcnow()
-    return {chair.id: _link_view(session, runner, chair, floors, now)[0] for chair in chairs}
+    return {chair.id: _link_view(session, control_plane, chair, floors, now)[0] for chair in chairs}
 
 
-def _link_view(session: Session, runner: Runner, chair: ChairRecord, floors: dict[int, FloorLinks],
+def _link_view(session: Session, control_plane: ControlPlane, chair: ChairRecord, floors: dict[int, FloorLinks],
                now: dt.datetime) -> tuple[LinkState | None, bool]:
     """The chair's link (see ``link_states``), and whether it is the one another process published (its
     floor's live owner) rather than this process's own. ``floors`` caches the floors' rows across chairs."""
-    local = runner.link_state(chair.id)
-    if chair.driver != "rosbridge" or runner.owns(chair.floorplan_id):
+    local = control_plane.link_state(chair.id)
+    if chair.driver != "rosbridge" or control_plane.owns(chair.floorplan_id):
         return local, False
     if chair.floorplan_id not in floors:
         floors[chair.floorplan_id] = leases.floor_links(session, chair.floorplan_id)
     holder, renewed_at, states = floors[chair.floorplan_id]
-    if holder is None or holder == runner.owner or holder_lapsed(renewed_at, now, runner):
+    if holder is None or holder == control_plane.owner or holder_lapsed(renewed_at, now, control_plane):
         return local, False  # nobody else drives the floor: this process's view is the only one
     seen = states.get(str(chair.id))
     if seen is None or renewed_at is None:

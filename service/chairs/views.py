@@ -23,14 +23,12 @@ from service.chairs.schemas import (
     StopRequest,
     masked_bridge_url,
 )
+from service.control.client import STOP_ANSWER_S, LinkState, StopPending
 from service.db import clip_text
-from service.deps import ReadSessionDep, RunnerDep, SessionDep
-from service.drivers.base import LinkState
+from service.deps import ControlPlaneDep, ReadSessionDep, SessionDep
 from service.errors import RETRY_AFTER_S, NotFoundError
 from service.params import ChairId
 from service.responses import model_json, models_json
-from service.trips.runner import STOP_ANSWER_S
-from service.trips.store import StopPending
 
 router = APIRouter(prefix="/chairs", tags=["chairs"], dependencies=[Depends(authorize)])
 
@@ -70,9 +68,9 @@ def to_read(chair: ChairRecord, current_trip_id: int | None, link: LinkState | N
     )
 
 
-def _read_one(session: Session, chair: ChairRecord, runner: RunnerDep) -> ChairRead:
+def _read_one(session: Session, chair: ChairRecord, control_plane: ControlPlaneDep) -> ChairRead:
     return to_read(chair, service.current_trip_ids(session, [chair.id]).get(chair.id),
-                   service.link_states(session, runner, [chair])[chair.id])
+                   service.link_states(session, control_plane, [chair])[chair.id])
 
 
 @router.post(
@@ -81,28 +79,28 @@ def _read_one(session: Session, chair: ChairRecord, runner: RunnerDep) -> ChairR
     response_model=ChairRead,
     responses={409: {"description": "a chair with this name exists"}},
 )
-def create_chair(data: ChairCreate, session: SessionDep, runner: RunnerDep) -> ChairRead:
+def create_chair(data: ChairCreate, session: SessionDep, control_plane: ControlPlaneDep) -> ChairRead:
     """Register a chair on a floor plan; it must fit every destination and stand clear at `pose`, also of
     every other chair on the floor."""
-    return to_read(service.create_chair(session, data, runner), None)
+    return to_read(service.create_chair(session, data, control_plane), None)
 
 
 _CHAIR_LIST = TypeAdapter(list[ChairRead])
 
 
 @router.get("", response_model=list[ChairRead])
-def list_chairs(session: ReadSessionDep, runner: RunnerDep) -> Response:
+def list_chairs(session: ReadSessionDep, control_plane: ControlPlaneDep) -> Response:
     chairs = service.list_chairs(session)
     trips = service.current_trip_ids(session, [chair.id for chair in chairs])
-    links = service.link_states(session, runner, chairs)
+    links = service.link_states(session, control_plane, chairs)
     return models_json([to_read(chair, trips.get(chair.id), links[chair.id]) for chair in chairs], _CHAIR_LIST)
 
 
 @router.get("/{chair_id}", response_model=ChairRead, responses=_CHAIR_ID_DOC)
-def get_chair(chair_id: ChairId, session: ReadSessionDep, runner: RunnerDep) -> Response:
+def get_chair(chair_id: ChairId, session: ReadSessionDep, control_plane: ControlPlaneDep) -> Response:
     """The chair; a bridged chair's `link` says whether it is connected, how old its pose is and the
     command→pose round trip measured."""
-    return model_json(_read_one(session, service.get_chair(session, chair_id), runner))
+    return model_json(_read_one(session, service.get_chair(session, chair_id), control_plane))
 
 
 @router.patch(
@@ -110,10 +108,11 @@ def get_chair(chair_id: ChairId, session: ReadSessionDep, runner: RunnerDep) -> 
     response_model=ChairRead,
     responses={**_CHAIR_ID_DOC, 409: {"description": "the chair is on a trip"}},
 )
-def update_chair(chair_id: ChairId, data: ChairUpdate, session: SessionDep, runner: RunnerDep) -> ChairRead:
+def update_chair(chair_id: ChairId, data: ChairUpdate, session: SessionDep,
+                 control_plane: ControlPlaneDep) -> ChairRead:
     """New rosbridge link settings of a bridged chair (not while it is on a trip); the old link is closed
     and the next trip opens the new one."""
-    return _read_one(session, service.update_bridge(session, chair_id, data, runner), runner)
+    return _read_one(session, service.update_bridge(session, chair_id, data, control_plane), control_plane)
 
 
 class StopAccepted(BaseModel):
@@ -151,7 +150,8 @@ _STOP_ACCEPTED_DOC = {
         }
     },
 )
-async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep) -> ChairRead | JSONResponse:
+async def emergency_stop(chair_id: ChairId, request: Request,
+                         control_plane: ControlPlaneDep) -> ChairRead | JSONResponse:
     """Emergency stop: the wheels stop at once — before the request's body is even read — the trip (if
     any) ends `cancelled` with the reason, and the chair stays `stopped` until `POST /chairs/{id}/release`.
     Always allowed, also when already stopped. The body is optional (`{"reason": "..."}`); a missing,
@@ -161,14 +161,14 @@ async def emergency_stop(chair_id: ChairId, request: Request, runner: RunnerDep)
     202 when the wheels are halted but the database has not taken the record yet (it is written when the
     database answers); 503 when the chair is driven by another process and the database, the way to it, does
     not answer."""
-    runner.halt_now(chair_id)  # first: nothing below may delay it
+    control_plane.halt_now(chair_id)  # first: nothing below may delay it
     try:
         reason = stop_reason(await _read_at_most(request, STOP_BODY_LIMIT))
     except Exception:  # the client went away mid-body, or its framing broke: the stop goes on all the same
         reason = UNREADABLE_REASON
     # One text for the chair and its trip, within the chair's 500 characters.
     why = clip_text(f"emergency stop: {reason}", REASON_LENGTH) if reason else "emergency stop"
-    stored = await runner.emergency_stop_async(chair_id, why)
+    stored = await control_plane.emergency_stop_async(chair_id, why)
     if isinstance(stored, StopPending):
         return _stop_pending(stored)
     if stored is None:
@@ -236,6 +236,6 @@ def stop_reason(body: bytes) -> str | None:
     response_model=ChairRead,
     responses={**_CHAIR_ID_DOC, 409: {"description": "the chair is not stopped, or its driver is unhealthy"}},
 )
-def release(chair_id: ChairId, session: SessionDep, runner: RunnerDep) -> ChairRead:
+def release(chair_id: ChairId, session: SessionDep, control_plane: ControlPlaneDep) -> ChairRead:
     """Make a stopped chair `idle` again (after a person checked it and its rider)."""
-    return _read_one(session, service.release(session, chair_id, runner), runner)
+    return _read_one(session, service.release(session, chair_id, control_plane), control_plane)

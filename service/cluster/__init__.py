@@ -1,4 +1,4 @@
 """Several service processes on one database: who drives which floor, and how the others reach it.
 
-See ``service.cluster.ownership`` for the design.
+See ``service.control.ownership`` for the design.
 """

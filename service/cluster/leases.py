@@ -97,7 +97,7 @@ def holder_is_dead_here(holder: str | None, here: str | None = None) -> bool:
 
 
 def fence_name(holder: str) -> str:
-    """The PostgreSQL ``application_name`` of ``holder``'s control-plane connections (the runner's writer and the
+    """The PostgreSQL ``application_name`` of ``holder``'s control-plane connections (the control plane's writer and the
     floor leases'): what a process taking one of its floors over terminates (``fence_out``). A hash, since
     identities may be longer than the 63 bytes PostgreSQL keeps of the name."""
     return f"wheelchair-nav control {hashlib.sha256(holder.encode()).hexdigest()[:16]}"

@@ -19,7 +19,7 @@ from service.lru import LruCache
 from service.planning import position_clearance_problem
 from service.routines.models import OPEN_OCCURRENCE_STATUSES, OccurrenceRecord, RoutineRecord
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
-from service.trips.service import SPOT_MARGIN_M
+from service.trips.places import SPOT_MARGIN_M
 
 #: Largest page of GET /floorplans, and its default.
 MAX_PLAN_PAGE = 500

@@ -1,12 +1,12 @@
 """Pre-flight ETA of a routine's trip: how early an ``arrive_by`` routine must set off.
 
-The same planner run as the trip runner's pre-flight (a route through free space unless ROUTING is
+The same planner run as the control plane's pre-flight (a route through free space unless ROUTING is
 off, then a ``sampled`` simulation at the live control period) from the chair's latest pose, turned
 into wall-clock seconds with TIME_SCALE. Estimates are keyed by everything they depend on, so the
 scheduler can re-estimate cheaply whenever the chair has moved.
 
 An estimate runs in a request thread (POST/PATCH /routines) or the scheduler's, so it has the pre-flight's
-wall-clock budget (``service.trips.preflight.preflight_budget_s``: PREFLIGHT_BUDGET_S plus 2 ms per obstacle
+wall-clock budget (``service.control.preflight.preflight_budget_s``: PREFLIGHT_BUDGET_S plus 2 ms per obstacle
 and wall). The simulation is held to it with the planner's own limit, ``max_time``: a short first run times
 a step on this plan, and the full run is given as much chair-clock time as the rest of the budget affords.
 An estimate cut short by its budget is, like any ETA that cannot be computed, stored as the routine's
@@ -41,11 +41,11 @@ from planner import (
     simulate,
 )
 from service.chairs.models import ChairRecord
+from service.control.preflight import preflight_budget_s
 from service.floorplans.models import FloorPlanRecord
 from service.lru import LruCache
 from service.planning import RouterCache
 from service.settings import Settings
-from service.trips.preflight import preflight_budget_s
 
 log = logging.getLogger(__name__)
 

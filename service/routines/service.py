@@ -80,7 +80,7 @@ from service.trips.schemas import NavigateRequest
 from service.trips.service import navigate
 
 if TYPE_CHECKING:
-    from service.trips.runner import Runner
+    from service.control.client import ControlPlane
 
 log = logging.getLogger(__name__)
 
@@ -660,14 +660,14 @@ def unskip(session: Session, routine_id: int, date: dt.date, time: str | None) -
 
 
 def run_now(
-    session: Session, routine_id: int, runner: Runner, *, settings: Settings, now: dt.datetime
+    session: Session, routine_id: int, control_plane: ControlPlane, *, settings: Settings, now: dt.datetime
 ) -> tuple[OccurrenceRecord, TripRecord]:
     """Start the routine's trip at once (also when disabled); 409 when the chair is not idle."""
     routine = get_routine(session, routine_id)
     trip = navigate(
         session,
         NavigateRequest(chair_id=routine.chair_id, destination=routine.destination, wait=True),
-        runner,
+        control_plane,
         source=TripSource.ROUTINE,
         routine_id=routine.id,
         spot_deadline=now + dt.timedelta(seconds=settings.routine_grace_s),
@@ -764,7 +764,7 @@ def wake_times(session: Session, settings: Settings, fires: dict[int, dt.datetim
 
 
 def process_routine(
-    session: Session, routine_id: int, runner: Runner, *, settings: Settings, now: dt.datetime,
+    session: Session, routine_id: int, control_plane: ControlPlane, *, settings: Settings, now: dt.datetime,
     fire_at: dt.datetime | None = None,
 ) -> list[OccurrenceRecord]:
     """Record the routine's occurrences that are due at ``now`` and try the open ones; returns those touched.
@@ -778,7 +778,7 @@ def process_routine(
     if is_active(routine) and routine.next_planned_at is not None:
         touched.extend(_record_due(session, routine, settings=settings, now=now, fire_at=fire_at))
     for occurrence in _open_occurrences(session, routine.id):
-        if _attempt(session, routine, occurrence, runner, settings=settings, now=now):
+        if _attempt(session, routine, occurrence, control_plane, settings=settings, now=now):
             touched.append(occurrence)
     session.flush()
     return touched
@@ -849,7 +849,7 @@ def _attempt(
     session: Session,
     routine: RoutineRecord,
     occurrence: OccurrenceRecord,
-    runner: Runner,
+    control_plane: ControlPlane,
     *,
     settings: Settings,
     now: dt.datetime,
@@ -876,7 +876,7 @@ def _attempt(
         trip = navigate(
             session,
             NavigateRequest(chair_id=occurrence.chair_id, destination=occurrence.destination, wait=True),
-            runner,
+            control_plane,
             source=TripSource.ROUTINE,
             routine_id=routine.id,
             spot_deadline=occurrence.deadline_at,

@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 from floorplans.limits import MAX_ID
 from service.auth import authorize
 from service.db import after_commit, utcnow
-from service.deps import ReadSessionDep, RunnerDep, SessionDep
+from service.deps import ControlPlaneDep, ReadSessionDep, SessionDep
 from service.errors import InvalidInputError
 from service.params import RoutineId
 from service.routines import service
@@ -232,9 +232,10 @@ def unskip(
     response_model=RunAccepted,
     responses={**_ROUTINE_ID_DOC, 409: {"description": "the chair is busy, stopped or offline"}},
 )
-def run_now(routine_id: RoutineId, session: SessionDep, runner: RunnerDep, request: Request) -> RunAccepted:
+def run_now(routine_id: RoutineId, session: SessionDep, control_plane: ControlPlaneDep,
+            request: Request) -> RunAccepted:
     """Start the routine's trip now (recorded in the agenda as a manual occurrence); the schedule is unchanged."""
-    occurrence, trip = service.run_now(session, routine_id, runner, settings=_settings(request), now=utcnow())
+    occurrence, trip = service.run_now(session, routine_id, control_plane, settings=_settings(request), now=utcnow())
     return RunAccepted(
         routine_id=routine_id, occurrence_id=occurrence.id, trip_id=trip.id, trip_url=f"/trips/{trip.id}"
     )

@@ -1,1 +1,1 @@
-"""Trips: requests to drive a chair to a point, their lifecycle, runner and telemetry."""
+"""Trips: requests to drive a chair to a point, their status and telemetry (the control plane drives them)."""

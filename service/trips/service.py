@@ -4,17 +4,14 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import numpy as np
 from sqlalchemy import func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from floorplans import Destination, FloorPlanError
-from planner import choose_spot
 from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster import leases
 from service.db import after_commit, utcnow
@@ -30,16 +27,13 @@ from service.trips.models import (
     TripSource,
     TripStatus,
 )
+from service.trips.places import active_trips_on, free_spot, place_taken, waiting_text
 from service.trips.schemas import NavigateRequest
 
 if TYPE_CHECKING:
-    from service.trips.runner import Runner
+    from service.control.client import ControlPlane
 
 log = logging.getLogger(__name__)
-
-#: Metres kept between two chairs' protective disks when deciding whether a spot or a point is taken.
-SPOT_MARGIN_M = 0.05
-
 
 @dataclass(frozen=True)
 class Goal:
@@ -48,81 +42,6 @@ class Goal:
     y: float
     theta: float | None = None
     spot: int | None = None  # index into the destination's spots; None: a point, or none free yet
-
-
-def parked_on(session: Session, floorplan_id: int, except_chair: int) -> list[tuple[int, float, float, float]]:
-    """The chairs standing on a floor without a trip of their own: (id, x, y, r_w) where the database last
-    saw them. A chair on a trip is on its way out of where it stands; the fleet waits for it to go."""
-    others = session.scalars(
-        select(ChairRecord).where(
-            ChairRecord.floorplan_id == floorplan_id,
-            ChairRecord.id != except_chair,
-            ChairRecord.status != ChairStatus.BUSY.value,
-        )
-    )
-    return [(c.id, c.pose_x, c.pose_y, c.size.protective_radius) for c in others]
-
-
-def active_trips_on(session: Session, floorplan_id: int, except_chair: int) -> list[TripRecord]:
-    return list(
-        session.scalars(
-            select(TripRecord).where(
-                TripRecord.floorplan_id == floorplan_id,
-                TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
-                TripRecord.chair_id != except_chair,
-            )
-        )
-    )
-
-
-def place_taken(session: Session, chair: ChairRecord, x: float, y: float,
-                parked: list[tuple[int, float, float, float]] | None = None) -> str | None:
-    """Why a chair of this size may not be sent to (x, y) now — a parked chair stands there, or another
-    trip is bound for it — or None when it may."""
-    radius = chair.size.protective_radius
-    parked = parked_on(session, chair.floorplan_id, chair.id) if parked is None else parked
-    for other_id, px, py, r in parked:
-        if math.hypot(px - x, py - y) <= r + radius + SPOT_MARGIN_M:
-            return f"chair {other_id} stands at ({px:.3g}, {py:.3g}), within reach of ({x:.3g}, {y:.3g})"
-    for trip, r in bound_for(session, chair.floorplan_id, chair.id):
-        if math.hypot(trip.goal_x - x, trip.goal_y - y) <= r + radius + SPOT_MARGIN_M:
-            return (f"chair {trip.chair_id} is on its way to ({trip.goal_x:.3g}, {trip.goal_y:.3g}) (trip {trip.id}), "
-                    f"within reach of ({x:.3g}, {y:.3g})")
-    return None
-
-
-def bound_for(session: Session, floorplan_id: int, except_chair: int) -> list[tuple[TripRecord, float]]:
-    """The other active trips on a floor that have a goal, each with its chair's r_w (m): where those
-    chairs will stand, each as big as it is (a plan's spots are spaced for its default chair only)."""
-    rows = session.execute(
-        select(TripRecord, ChairRecord)
-        .join(ChairRecord, ChairRecord.id == TripRecord.chair_id)
-        .where(
-            TripRecord.floorplan_id == floorplan_id,
-            TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
-            TripRecord.chair_id != except_chair,
-            TripRecord.goal_pending.is_(False),
-        )
-    )
-    return [(trip, other.size.protective_radius) for trip, other in rows]
-
-
-def free_spot(session: Session, chair: ChairRecord, destination: Destination,
-              parked: list[tuple[int, float, float, float]] | None = None) -> int | None:
-    """The first spot of ``destination`` (in the plan's order) no parked chair stands on and no other
-    trip has claimed; the spot the chair stands on already counts as free for it."""
-    poses = destination.spot_poses()
-    # The other trips bound somewhere on the floor (a trip still waiting for its spot has none yet).
-    bound = bound_for(session, chair.floorplan_id, chair.id)
-    claimed = [t.spot_index for t, _ in bound if t.destination_name == destination.name and t.spot_index is not None]
-    here = [k for k, (x, y, _) in enumerate(poses) if math.hypot(x - chair.pose_x, y - chair.pose_y) <= 1e-6]
-    if here and here[0] not in claimed:
-        return here[0]
-    parked = parked_on(session, chair.floorplan_id, chair.id) if parked is None else parked
-    # Where other chairs stand and where those on trips will stand: a spot beside one is taken too when
-    # the two chairs would not fit side by side (bigger chairs than the plan's spacing was checked for).
-    disks = np.array([(x, y, r) for _, x, y, r in parked] + [(t.goal_x, t.goal_y, r) for t, r in bound]).reshape(-1, 3)
-    return choose_spot(poses, chair.size.protective_radius, disks, claimed, margin=SPOT_MARGIN_M)
 
 
 def _check_target(session: Session, chair: ChairRecord, request: NavigateRequest) -> Destination | None:
@@ -167,13 +86,6 @@ def _resolve_goal(session: Session, chair: ChairRecord, request: NavigateRequest
     return Goal(None, request.x, request.y, request.theta, None), place_taken(session, chair, request.x, request.y)
 
 
-def waiting_text(destination: str | None, x: float, y: float, taken: str) -> str:
-    """What a trip queued for its place says it waits for."""
-    if destination is not None:
-        return f"waiting for a free spot at {destination} ({taken})"
-    return f"waiting for ({x:.3g}, {y:.3g}) to be free: {taken}"
-
-
 def _why_not_idle(session: Session, chair: ChairRecord) -> str:
     if chair.status == ChairStatus.BUSY:
         trip_id = session.scalar(
@@ -188,13 +100,13 @@ def _why_not_idle(session: Session, chair: ChairRecord) -> str:
 def navigate(
     session: Session,
     request: NavigateRequest,
-    runner: Runner,
+    control_plane: ControlPlane,
     source: TripSource = TripSource.ADHOC,
     routine_id: int | None = None,
     spot_deadline: dt.datetime | None = None,
     depart_at: dt.datetime | None = None,
 ) -> TripRecord:
-    """Create a ``queued`` trip and hand it to the runner once committed; 409 unless the chair is idle.
+    """Create a ``queued`` trip and hand it to the control plane once committed; 409 unless the chair is idle.
 
     The request is judged before the chair's state: a target that could never be reached (an unknown
     destination, a point off the plan or inside an obstacle) is 422 whether or not the chair is free now, so
@@ -253,7 +165,7 @@ def navigate(
     events.trips_changed(session, [trip_id])
     events.chairs_changed(session, [chair_id])
     leases.notify(session, f"trip {floorplan_id}")  # the floor's owner, if another process (PostgreSQL)
-    after_commit(session, lambda: runner.submit(trip_id, chair_id, floorplan_id))
+    after_commit(session, lambda: control_plane.submit(trip_id, chair_id, floorplan_id))
     return trip
 
 
@@ -297,18 +209,18 @@ def list_trips(
     return list(trips), total
 
 
-def cancel_trip(session: Session, trip_id: int, runner: Runner) -> TripRecord:
+def cancel_trip(session: Session, trip_id: int, control_plane: ControlPlane) -> TripRecord:
     """Stop the chair and end the trip ``cancelled``; 409 once the trip has ended."""
     trip = get_trip(session, trip_id)
     if not trip.is_active:
         raise ConflictError(f"trip {trip_id} has already ended ({trip.status})")
     reason = "cancelled by a caregiver"
-    driven_elsewhere = trip.owner is not None and trip.owner != runner.owner
-    if runner.cancel_trip(trip_id, reason):
+    driven_elsewhere = trip.owner is not None and trip.owner != control_plane.owner
+    if control_plane.cancel_trip(trip_id, reason):
         pass  # driven here: stopped and ended
     elif driven_elsewhere:
         # Asked through the database; that process ends the trip (or its floor's next owner does, if it died).
-        if not runner.cancel_remote_trip(trip_id, trip.floorplan_id, reason):
+        if not control_plane.cancel_remote_trip(trip_id, trip.floorplan_id, reason):
             raise UnavailableError(f"trip {trip_id} is driven by another service process that has not answered "
                                    "yet; try again")
     else:
@@ -316,7 +228,7 @@ def cancel_trip(session: Session, trip_id: int, runner: Runner) -> TripRecord:
         ended = session.execute(
             update(TripRecord)
             .where(TripRecord.id == trip_id, TripRecord.status.in_(ACTIVE_TRIP_STATUSES),
-                   or_(TripRecord.owner.is_(None), TripRecord.owner == runner.owner))
+                   or_(TripRecord.owner.is_(None), TripRecord.owner == control_plane.owner))
             .values(status=TripStatus.CANCELLED.value, reason=reason, finished_at=utcnow(), eta_s=None)
             .execution_options(synchronize_session=False)
         )

@@ -14,7 +14,7 @@ from fastapi.responses import JSONResponse
 from floorplans.limits import MAX_ID
 from service.auth import authorize
 from service.chairs.schemas import Pose
-from service.deps import ReadSessionDep, RunnerDep, SessionDep
+from service.deps import ControlPlaneDep, ReadSessionDep, SessionDep
 from service.params import IsoDateTime, TripId
 from service.responses import model_json
 from service.trips import service
@@ -94,7 +94,8 @@ def to_read(trip: TripRecord) -> TripRead:
         422: {"description": "unknown destination, or a target the chair cannot stand on"},
     },
 )
-def navigate(request: NavigateRequest, session: SessionDep, runner: RunnerDep, response: Response) -> NavigateAccepted:
+def navigate(request: NavigateRequest, session: SessionDep, control_plane: ControlPlaneDep,
+             response: Response) -> NavigateAccepted:
     """Send an idle chair to a destination of its floor plan or to (x, y).
 
     A destination with parking spots gives the trip the first free one (`spot` on the trip); when all are
@@ -103,7 +104,7 @@ def navigate(request: NavigateRequest, session: SessionDep, runner: RunnerDep, r
     other chairs, and only if that run arrives does the chair move (`running`); otherwise the trip is
     `failed` with the reason. While it waits for another chair, `waiting_for` says for what.
     """
-    trip = service.navigate(session, request, runner)
+    trip = service.navigate(session, request, control_plane)
     response.headers["Location"] = f"/trips/{trip.id}"
     return NavigateAccepted(
         trip_id=trip.id,
@@ -160,9 +161,9 @@ def get_trip(trip_id: TripId, session: ReadSessionDep) -> Response:
     response_model=TripRead,
     responses={**_TRIP_ID_DOC, 409: {"description": "the trip has already ended"}},
 )
-def cancel_trip(trip_id: TripId, session: SessionDep, runner: RunnerDep) -> TripRead:
+def cancel_trip(trip_id: TripId, session: SessionDep, control_plane: ControlPlaneDep) -> TripRead:
     """Stop the chair where it is and end the trip `cancelled`; the chair becomes `idle`."""
-    return to_read(service.cancel_trip(session, trip_id, runner))
+    return to_read(service.cancel_trip(session, trip_id, control_plane))
 
 
 @router.get(

@@ -232,7 +232,7 @@ def test_two_chairs_through_one_doorway_in_opposite_directions() -> None:
 @pytest.mark.parametrize("leaver_priority", [0.0, 1.0])
 def test_two_chairs_swap_places_through_a_doorway_whoever_has_priority(leaver_priority: float) -> None:
     # Chair 0 stands by the door and leaves through it; chair 1 comes the other way to take its place. Once
-    # (the care home's dining-room door, issue 9) the later chair, given priority, had chair 0 make way
+    # (the care home's dining-room door) the later chair, given priority, had chair 0 make way
     # while chair 0 still held the door: each waited for the other until both timed out.
     door = [[6, 0, 6, 3.2, 0.12, 0.01], [6, 4.8, 6, 8, 0.12, 0.01]]
     scene = Scene.from_arrays([], [], [], [], walls=room(12, 8, door))

@@ -1,4 +1,4 @@
-"""Speed shaping (issue 13): comfort limits at every tick, the paper's invariants kept, no jolts.
+"""Speed shaping: comfort limits at every tick, the paper's invariants kept, no jolts.
 
 Checked from the recorded commands with numpy (finite differences of the centre point's speed and of the
 yaw rate), not by the kernels' own statistics — those are checked against the same differences.
@@ -223,7 +223,7 @@ def _care_home() -> tuple:
 
 
 def test_care_home_entrance_to_lounge_has_no_jolt_and_no_wheel_running_backwards() -> None:
-    """The jolts issue 13 measured on this trip: speed jumps at waypoint switches (4–5 m/s²), the left
+    """The jolts measured on this trip before speed shaping: speed jumps at waypoint switches (4–5 m/s²), the left
     wheel backwards at the start, 53.6 s for about 11 m."""
     plan, scene, gains, chair = _care_home()
     lounge = plan.destination("lounge")

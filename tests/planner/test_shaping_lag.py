@@ -34,7 +34,7 @@ DT = 0.05
 # The README's walkthrough: the chair in the park facing the wall, sent to the lounge (it turns first).
 START = (25.0, 0.8, -math.pi / 2)
 TOLERANCE = 1.01  # the profile's own resolution is far finer; this is rounding, not a jolt
-BLIND_TRAVEL_M = 0.25  # as the service caps a slow link's speed (service.drivers.base.link_limits)
+BLIND_TRAVEL_M = 0.25  # as the service caps a slow link's speed (service.control.drivers.base.link_limits)
 
 
 def _drive(lag_s: float, goal: str = "lounge") -> tuple[Status, dict[str, float], float]:

@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"
 README_SCREENSHOTS = ROOT / "docs" / "screenshots"
 # A 6 m trip takes about 7 s of wall time, long enough to watch it run: 35 s of chair time at the paper's speeds,
-# about 10 s shaped (cruise 0.8 m/s; at 5x a shaped trip ended before the page drew its goal, CI 2026-12-21).
+# about 10 s shaped (cruise 0.8 m/s; at 5x a shaped trip ended before the page drew its goal).
 TIME_SCALE = 1.5 if Settings().speed_shaping else 5.0
 TABLET_PORTRAIT = {"width": 768, "height": 1024}
 TABLET_LANDSCAPE = {"width": 1024, "height": 768}

@@ -33,6 +33,8 @@ from .conftest import (
 )
 from .test_fleet_service import setup as two_rooms_setup
 
+pytestmark = pytest.mark.postgres
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 #: The monitor looks this often in these tests (s).
 POLL_S = 0.2
@@ -281,7 +283,7 @@ def test_one_alert_per_cause_however_many_looks_and_monitors(client: TestClient,
     _, alert = _stopped_on_a_trip(client, rose)
     monitor: AlertMonitor = client.app.state.alert_monitor  # type: ignore[attr-defined]
     # A second service process's monitor on the same database, both looking as fast as they can at once.
-    other = AlertMonitor(settings, client.app.state.runner)  # type: ignore[attr-defined]
+    other = AlertMonitor(settings, client.app.state.control_plane)  # type: ignore[attr-defined]
     try:
         def looks(each: AlertMonitor) -> None:
             for _ in range(25):
@@ -481,7 +483,7 @@ def test_a_floor_whose_owner_is_gone_and_not_taken_over_is_critical(tmp_path: Pa
         rose = named_chair(client, plan_id, "Rose", 0.0, 1.6)
         # This process stops taking floors (as if it were one that cannot); the floor's owner, another node,
         # died an hour ago in the middle of Rose's trip.
-        client.app.state.runner.ownership.stop()  # type: ignore[attr-defined]
+        client.app.state.control_plane.ownership.stop()  # type: ignore[attr-defined]
         an_hour_ago = dt.datetime.now(dt.UTC) - dt.timedelta(hours=1)
         _lease(settings, plan_id, OTHER_NODE, an_hour_ago, lease_s)
         insert_trip(settings, rose["id"], plan_id, "running", OTHER_NODE, an_hour_ago)

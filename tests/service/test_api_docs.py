@@ -18,6 +18,8 @@ from service.settings import Settings
 
 from .browser import browser, open_page, server  # noqa: F401 - fixtures
 
+pytestmark = pytest.mark.live
+
 
 @pytest.fixture
 def client(settings: Settings) -> Iterator[TestClient]:

@@ -15,6 +15,8 @@ from service.app import create_app
 
 from .conftest import CAREGIVER, VIEWER, corridor_plan, make_settings, run_sql
 
+pytestmark = pytest.mark.postgres
+
 
 @pytest.fixture
 def real_time(database_path: Path) -> TestClient:

@@ -29,6 +29,8 @@ from .chair_sim_process import ChairSimProcess
 from .live_server import LiveServer
 from .test_bridge_live import CAREGIVER, CAREGIVER_KEY, PLAN, ROOM, START, VIEWER, VIEWER_KEY, _follow
 
+pytestmark = pytest.mark.live
+
 PERIOD_S = 0.05  # the service's control period (20 Hz)
 # The chair's ride may exceed a limit by this share: its commands land a few ms off a period after the last
 # (the tick's own work, both processes' schedulers, chair-sim niced on a shared machine), so one period's speed

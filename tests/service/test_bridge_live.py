@@ -19,6 +19,8 @@ from floorplans.planning import plan_gains, plan_scene
 from .chair_sim_process import ChairSimProcess
 from .live_server import LiveServer
 
+pytestmark = pytest.mark.live
+
 CAREGIVER_KEY = "caregiver-key-for-bridge-tests"
 VIEWER_KEY = "viewer-key-for-bridge-tests-0"
 CAREGIVER = {"Authorization": f"Bearer {CAREGIVER_KEY}"}

@@ -13,6 +13,8 @@ from floorplans.model import Comfort
 
 from .conftest import CAREGIVER, CHAIR_PROFILE, VIEWER
 
+pytestmark = pytest.mark.postgres
+
 DEFAULT_COMFORT = Comfort().model_dump()
 
 

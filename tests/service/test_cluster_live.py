@@ -26,6 +26,8 @@ from .live_server import LiveServer, wait_for
 from .sse import EventReader
 from .webhook_receiver import Receiver
 
+pytestmark = [pytest.mark.live, pytest.mark.postgres]
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 LEASE_S = 2.0
 
@@ -226,7 +228,7 @@ def test_kill_9_of_the_floors_owner_the_other_takes_the_floor_within_the_lease(c
         survivor.kill()
         owner_http = one if owner is first else two
         # On the far side of the start line from the frozen chair's way to the dining room, and clear of the Porch:
-        # a point beside that way once met the frozen chair there (409, CI 2026-12-21: shaped chairs get further
+        # a point beside that way once met the frozen chair there (409: shaped chairs get further
         # by the freeze).
         again = _send(owner_http, chairs[1], (1.0, 1.2))
         assert _until(owner_http, again, FINAL, timeout_s=LEASE_S + 40.0)["status"] == "succeeded"

@@ -15,10 +15,9 @@ import pytest
 from floorplans import load_plan
 from floorplans.planning import plan_chair
 from planner import FleetSettings
-from service.drivers.sim import SimulatedChair
+from service.control.drivers.sim import SimulatedChair
+from service.control.floor import DELAY_FLOOR_S, DELAY_HEADROOM, DELAY_WINDOW_S, ActiveTrip, FloorLoop
 from service.planning import RouterCache
-from service.trips.floor import DELAY_FLOOR_S, DELAY_HEADROOM, DELAY_WINDOW_S, FloorLoop
-from service.trips.runner import ActiveTrip
 
 PLAN = load_plan("care_home")
 GEOMETRY = plan_chair(PLAN)
@@ -102,7 +101,7 @@ def test_the_fleets_clock_counts_a_long_gap_between_ticks_as_two_periods() -> No
     floor = _floor(10.0)
     clock = [100.0]
     floor._clock = lambda: clock[0]
-    period = floor.runner.control_dt
+    period = floor.control_plane.control_dt
     assert floor.fleet_now() == 100.0
     clock[0] += period
     assert floor.fleet_now() == pytest.approx(100.0 + period)  # ticks on time: the chair clock

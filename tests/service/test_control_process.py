@@ -20,6 +20,8 @@ from service.settings import ControlPlaneMode, Settings
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer, wait_for
 
+pytestmark = pytest.mark.live
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 STARTED = re.compile(r"control plane process (\S+) started \(pid (\d+)\)")
 

@@ -34,6 +34,8 @@ from .browser import (  # noqa: F401 - fixtures
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer
 
+pytestmark = pytest.mark.live
+
 CAREGIVER_BUTTONS = ("Send", "Cancel trip", "Emergency stop", "Release", "Acknowledge")
 
 
@@ -385,7 +387,7 @@ def test_spots_and_a_waiting_chair_are_drawn_with_what_it_waits_for(open_page: A
 def test_a_plan_warning_is_shown_above_the_map(open_page: Any, floor: dict[str, Any]) -> None:
     from playwright.sync_api import expect
 
-    # The corridor plan's Garden is walled in (issue 11: a destination its chair can never reach is flagged).
+    # The corridor plan's Garden is walled in (a destination its chair can never reach is flagged).
     page, _ = open_page()
     sign_in(page, VIEWER_KEY)
     warnings = page.locator("#plan-warnings")

@@ -12,9 +12,12 @@ import time
 from typing import Any
 
 import httpx
+import pytest
 
 from .browser import browser, http, open_page, server, sign_in  # noqa: F401 - fixtures
 from .conftest import CAREGIVER, CAREGIVER_KEY, corridor_plan
+
+pytestmark = pytest.mark.live
 
 
 def _beeps(page: Any) -> int:

@@ -20,6 +20,8 @@ from .browser import browser, http, open_page, sign_in, start_server  # noqa: F4
 from .conftest import CAREGIVER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer
 
+pytestmark = pytest.mark.live
+
 BROWSER_ZONE = "America/New_York"
 # Zones far from New York: the first whose clock now leaves an hour of its day, preferring one whose date
 # differs from New York's (so "today" is tested too).

@@ -33,6 +33,8 @@ from .browser import (  # noqa: F401 - fixtures
 )
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER
 
+pytestmark = pytest.mark.live
+
 CARE_HOME = Path(__file__).resolve().parents[2] / "floorplans" / "plans" / "care_home.json"
 SIZES = [TABLET_PORTRAIT, TABLET_LANDSCAPE, LAPTOP, DESKTOP]
 MIN_TOUCH_PX = 44

@@ -23,6 +23,8 @@ from .conftest import CAREGIVER, CAREGIVER_KEY, CHAIR_PROFILE, VIEWER, corridor_
 from .live_server import LiveServer
 from .test_live_server import _env as live_env
 
+pytestmark = pytest.mark.live
+
 
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[LiveServer]:

@@ -30,6 +30,8 @@ from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, corridor_plan
 from .live_server import LiveServer
 from .test_dashboard_clock import home_zone
 
+pytestmark = pytest.mark.live
+
 HOME = home_zone()  # a zone whose day has time left in it, so that a routine made now runs today
 
 

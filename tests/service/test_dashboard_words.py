@@ -18,6 +18,8 @@ from service.dashboard import STATIC_DIR
 from .browser import browser, http, open_page, server, sign_in  # noqa: F401 - fixtures
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, corridor_plan
 
+pytestmark = pytest.mark.live
+
 NAMES = {1: "Rose", 2: "Lily", 3: "Ivy"}
 ABOUT = {"chair": "Rose", "destination": "Dining room"}
 # (kind, the service's text, extra context, the caregiver's sentence, what it offers)

@@ -44,6 +44,8 @@ from .conftest import (
 from .db_proxy import DatabaseProxy, postgres_admin_url, wait_until
 from .live_server import LiveServer
 
+pytestmark = [pytest.mark.live, pytest.mark.postgres]
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 #: The longest a request may take while the database is away (the goal: "within a second or two").
 ANSWER_WITHIN_S = 2.6
@@ -361,7 +363,7 @@ def test_the_listen_connection_is_made_again_after_a_database_blip(outage: Outag
     # Once: "LISTEN connection failed; polling", and never subscribed again.
     settings = make_settings(tmp_path / "unused.db", database_url=outage.proxied_url)
     with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
-        ownership = client.app.state.runner.ownership  # type: ignore[attr-defined]
+        ownership = client.app.state.control_plane.ownership  # type: ignore[attr-defined]
         assert ownership._listener is not None
         outage.proxy.refuse()  # resets every connection, the LISTEN one too
         assert wait_until(lambda: ownership._listener is None, 3.0), "the broken LISTEN connection went unnoticed"

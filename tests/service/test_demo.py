@@ -18,6 +18,8 @@ from service.demo import DEMO_CHAIRS, DEMO_PLAN, preload
 from .conftest import make_settings
 from .live_server import free_port
 
+pytestmark = pytest.mark.live
+
 needs_care_home = pytest.mark.skipif(
     DEMO_PLAN not in sample_plan_names(), reason="the care-home sample plan is not shipped yet"
 )

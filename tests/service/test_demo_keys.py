@@ -1,4 +1,4 @@
-"""The demo's generated API keys survive a restart: kept in var/demo-api-keys (mode 0600) and reused (issue 11).
+"""The demo's generated API keys survive a restart: kept in var/demo-api-keys (mode 0600) and reused.
 
 Most tests run the demo's ``main`` with the server and the database preload replaced (a start-up up to the
 point where it would serve); one starts the real demo twice and signs in to the second with the first's key.
@@ -22,6 +22,8 @@ from service import demo
 from service.settings import MIN_API_KEY_LENGTH, Role, Settings
 
 from .live_server import free_port
+
+pytestmark = pytest.mark.live
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 

@@ -17,6 +17,8 @@ from service import demo
 
 from .live_server import free_port
 
+pytestmark = pytest.mark.live
+
 
 def test_the_banner_waits_for_the_service(capsys: pytest.CaptureFixture[str]) -> None:
     asked: list[float] = []

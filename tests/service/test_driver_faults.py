@@ -8,8 +8,8 @@ from typing import Any
 from fastapi.testclient import TestClient
 
 from service.app import create_app
-from service.drivers.base import DriverHealth
-from service.drivers.sim import SimulatedChair
+from service.control.drivers.base import DriverHealth
+from service.control.drivers.sim import SimulatedChair
 from service.planning import ChairSize
 
 from .conftest import CAREGIVER, CHAIR_PROFILE, VIEWER, corridor_plan, make_settings, navigate, wait_for_trip
@@ -33,7 +33,7 @@ def test_unhealthy_driver_fails_the_trip_and_takes_the_chair_offline(tmp_path: P
         }
         chair = client.post("/chairs", json=body, headers=CAREGIVER).json()
         driver = FlakyChair(ChairSize(**CHAIR_PROFILE).geometry(), (0.0, 0.0, 0.0), time_scale=settings.time_scale)
-        client.app.state.runner.drivers.register(chair["id"], driver)  # type: ignore[attr-defined]
+        client.app.state.control_plane.drivers.register(chair["id"], driver)  # type: ignore[attr-defined]
 
         trip_id = navigate(client, chair["id"], destination="Dining room")["trip_id"]
         wait_for_trip(client, trip_id, {"running"})

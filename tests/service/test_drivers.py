@@ -7,7 +7,7 @@ import asyncio
 import pytest
 
 from planner import ChairGeometry, advance_pose
-from service.drivers.sim import SimulatedChair
+from service.control.drivers.sim import SimulatedChair
 
 GEOMETRY = ChairGeometry(wheelbase=0.56, wheel_radius=0.17, eta=0.30, max_wheel_speed=5.0)
 
@@ -62,7 +62,7 @@ def test_stop_halts_immediately() -> None:
 
 
 def test_a_slow_link_slows_the_chair_and_a_too_slow_one_is_refused_with_the_figures() -> None:
-    from service.drivers.base import BLIND_TRAVEL_M, link_limits
+    from service.control.drivers.base import BLIND_TRAVEL_M, link_limits
 
     # A fast link: no cap (one command at top speed carries the chair less than the blind-travel budget).
     assert link_limits(0.01, 0.05, 1.0, 0.17, 0.5) == (None, None)

@@ -21,6 +21,8 @@ from service.webhooks.models import WebhookRecord
 
 from .conftest import CAREGIVER, CHAIR_PROFILE, corridor_plan, make_settings, wait_for_trip
 
+pytestmark = pytest.mark.postgres
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 
 

@@ -17,6 +17,8 @@ from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY
 from .live_server import LiveServer, wait_for
 from .sse import EventReader, Received
 
+pytestmark = pytest.mark.live
+
 PLAN = load_plan("care_home")
 MAX_STREAMS = 6
 

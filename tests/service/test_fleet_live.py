@@ -19,6 +19,8 @@ from floorplans import load_plan
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY
 from .live_server import LiveServer
 
+pytestmark = pytest.mark.live
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 TIME_SCALE = 10.0
 PLAN = load_plan("care_home")

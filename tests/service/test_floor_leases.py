@@ -23,6 +23,8 @@ from service.trips.models import TripRecord
 
 from .conftest import CAREGIVER, corridor_plan, insert_trip, make_settings, wait_for_trip
 
+pytestmark = pytest.mark.postgres
+
 T0 = dt.datetime(2026, 12, 15, 12, 0, tzinfo=dt.UTC)
 LEASE_S = 3.0
 

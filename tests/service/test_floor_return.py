@@ -11,8 +11,8 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
 from service.app import create_app
+from service.control.local import STRANDED_AFTER_S
 from service.settings import Settings
-from service.trips.runner import STRANDED_AFTER_S
 
 from .conftest import CAREGIVER, VIEWER, corridor_plan, make_settings, navigate, run_sql, wait_for_trip
 
@@ -35,7 +35,7 @@ def test_a_simulated_chair_starts_from_its_stored_pose_after_another_process_mov
 def test_giving_a_floor_up_drops_its_chairs_drivers(client: TestClient, chair: dict[str, Any], app: FastAPI,
                                                      plan_id: int) -> None:
     wait_for_trip(client, navigate(client, chair["id"], destination="Dining room")["trip_id"], {"succeeded"})
-    runner = app.state.runner
+    runner = app.state.control_plane
     assert runner.drivers.get(chair["id"]) is not None
     runner.drop_floor(plan_id, "test: another process took the floor")
     deadline = time.monotonic() + 5.0
@@ -64,7 +64,7 @@ def test_queued_trips_of_a_floor_given_up_and_kept_are_driven_on(tmp_path: Path)
                                                                                      strict=True)]
         time.sleep(0.5)
         assert [client.get(f"/trips/{t}", headers=VIEWER).json()["status"] for t in queued] == ["queued"] * 2
-        app.state.runner.drop_floor(plan, "test: the floor's deadline passed during a stall")
+        app.state.control_plane.drop_floor(plan, "test: the floor's deadline passed during a stall")
         assert wait_for_trip(client, first, {"interrupted", "succeeded"})["status"] == "interrupted"
         # Past STRANDED_AFTER_S, with the supervisor looking every 0.5 s: driven on, one at a time.
         for trip_id in queued:

@@ -11,9 +11,8 @@ from types import SimpleNamespace
 from floorplans import load_plan
 from floorplans.planning import plan_chair
 from planner import FleetSettings
+from service.control.floor import ActiveTrip, FloorLoop
 from service.planning import RouterCache
-from service.trips.floor import FloorLoop
-from service.trips.runner import ActiveTrip
 
 PLAN = load_plan("care_home")
 GEOMETRY = plan_chair(PLAN)

@@ -1,4 +1,4 @@
-"""A bounded schemathesis run against the real server and its own OpenAPI description (issue 11).
+"""A bounded schemathesis run against the real server and its own OpenAPI description.
 
 Every operation is fed generated requests — valid and invalid, boundary values, odd Unicode — with a
 caregiver key, and each response is checked: never a 5xx, a status code the description lists, a body that
@@ -34,6 +34,8 @@ from schemathesis.specs.openapi.checks import (
 
 from tests.service.conftest import CAREGIVER, CAREGIVER_KEY, CHAIR_PROFILE, VIEWER_KEY, corridor_plan
 from tests.service.live_server import LiveServer
+
+pytestmark = pytest.mark.live
 
 #: Generated requests in all (each operation gets CASES // (2 × operations) per generation mode, at least one).
 CASES = int(os.environ.get("WHEELCHAIR_NAV_FUZZ_CASES", "300"))

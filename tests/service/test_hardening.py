@@ -1,4 +1,4 @@
-"""Regression tests for issue 11's cases: bounded inputs, clear 4xx answers, nothing stored that should not be.
+"""Regression tests for the hardening cases: bounded inputs, clear 4xx answers, nothing stored that should not be.
 
 Each case here once crashed, exhausted or confused the service (a 500, a process growing to 11 GB, a 5 MB
 echo, a trip routed 41 m out of the building); each must now be a 4xx naming the field, and leave the

@@ -21,6 +21,8 @@ from fastapi.testclient import TestClient
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer
 
+pytestmark = pytest.mark.live
+
 HEADER_TIMEOUT_S = 1.0
 BODY_TIMEOUT_S = 1.5
 

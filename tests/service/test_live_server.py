@@ -14,6 +14,8 @@ import pytest
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer
 
+pytestmark = pytest.mark.live
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 
 

@@ -1,4 +1,4 @@
-"""Cancelling a trip, or stopping its chair, during a long pre-flight on the default worker processes (issue 11):
+"""Cancelling a trip, or stopping its chair, during a long pre-flight on the default worker processes:
 the trip ends cancelled at once, and the pre-flight stops in its worker (its cancel slot comes back, the worker
 goes idle) long before it would have finished.
 
@@ -20,9 +20,11 @@ import pytest
 from fastapi.testclient import TestClient
 
 from floorplans import load_plan
+from service.control.preflight import CANCEL_SLOTS, PreflightPool
 from service.settings import Settings
-from service.trips.preflight import CANCEL_SLOTS, PreflightPool
 from tests.service.conftest import CAREGIVER, make_settings, wait_for_trip
+
+pytestmark = pytest.mark.live
 
 CARE_HOME = load_plan("care_home")
 ENTRANCE = {"x": 16.5, "y": 1.6, "theta": math.pi / 2}
@@ -73,7 +75,7 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[TestClie
     from service.app import create_app
 
     with TestClient(create_app(settings)) as client:
-        pool: PreflightPool = client.app.state.runner.preflights  # type: ignore[attr-defined]
+        pool: PreflightPool = client.app.state.control_plane.preflights  # type: ignore[attr-defined]
         assert pool.processes == default_workers
         plan = client.post("/floorplans", json=CARE_HOME.to_dict(), headers=CAREGIVER).json()
         chair = client.post(

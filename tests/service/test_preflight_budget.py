@@ -1,4 +1,4 @@
-"""Bounded work (issue 11): a pre-flight has a wall-clock budget, and an abandoned one stops in its worker."""
+"""Bounded work: a pre-flight has a wall-clock budget, and an abandoned one stops in its worker."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from fastapi.testclient import TestClient
 from floorplans import load_plan
 from floorplans.planning import plan_chair
 from planner import FleetSettings, Status
+from service.control.preflight import CANCEL_SLOTS, PreflightInput, PreflightPool, run_preflight
 from service.planning import RouterCache
-from service.trips.preflight import CANCEL_SLOTS, PreflightInput, PreflightPool, run_preflight
 from tests.service.conftest import CAREGIVER, make_settings, wait_for_trip
 
 CARE_HOME = load_plan("care_home")
@@ -124,7 +124,7 @@ def test_past_its_cancel_slots_a_preflight_waits_for_one_and_can_still_be_abando
 def test_a_trip_whose_preflight_runs_out_of_budget_fails_and_says_why(tmp_path: Any,
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     from service.app import create_app
-    from service.trips import preflight
+    from service.control import preflight
 
     monkeypatch.setattr(preflight, "BUDGET_PER_ELEMENT_S", 0.0)  # the base budget alone: a microsecond
     settings = make_settings(tmp_path / "budget.db", preflight_budget_s=1e-6)
@@ -144,7 +144,7 @@ def test_a_trip_whose_preflight_runs_out_of_budget_fails_and_says_why(tmp_path: 
 _POOL_THEN_SLEEP = """
 import sys, time
 from service.planning import RouterCache
-from service.trips.preflight import PreflightPool, _noop
+from service.control.preflight import PreflightPool, _noop
 pool = PreflightPool(1, RouterCache())
 print(pool._pool().submit(_noop).result(), flush=True)
 time.sleep(600)

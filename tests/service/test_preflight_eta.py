@@ -1,4 +1,4 @@
-"""The pre-flight's ETA with the fleet (issue 9): the other chairs on trips are simulated with it, ranked as the
+"""The pre-flight's ETA with the fleet: the other chairs on trips are simulated with it, ranked as the
 live runner ranks them — every chair already moving set off earlier, so it has the right of way over the new
 trip where they meet (the new chair once ranked first in the simulation and was never seen waiting)."""
 
@@ -10,7 +10,7 @@ from typing import Any
 from floorplans import parse_plan
 from floorplans.planning import plan_chair
 from planner import FleetSettings
-from service.trips.preflight import PreflightInput, run_preflight
+from service.control.preflight import PreflightInput, run_preflight
 
 # Two rooms 14 m × 8 m joined by one door (1.5 m clear, at x = 7 about y = 4): two chairs cannot pass in it.
 _WALL = {"thickness": 0.2, "label": "outer wall"}

@@ -1,4 +1,4 @@
-"""Real-time isolation (issue 10), as behaviour: an emergency stop with any body stops the chair; a trip no
+"""Real-time isolation, as behaviour: an emergency stop with any body stops the chair; a trip no
 task drives is ended by the supervisor; a full database makes /readyz 503 and loses no trip's final
 status; a request that cannot get a database connection in time is answered 503 with Retry-After."""
 
@@ -29,6 +29,8 @@ from .conftest import (
     wait_for_trip,
 )
 from .live_server import wait_for
+
+pytestmark = pytest.mark.postgres
 
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 STOP_BODIES: list[tuple[dict[str, str], bytes]] = [
@@ -61,7 +63,7 @@ def test_an_emergency_stop_with_any_body_stops_the_chair(client: TestClient, cha
     pose = client.get(f"/chairs/{chair['id']}", headers=VIEWER).json()["pose"]
     time.sleep(0.3)
     assert client.get(f"/chairs/{chair['id']}", headers=VIEWER).json()["pose"] == pose  # it stays put
-    driver = client.app.state.runner.drivers.get(chair["id"])  # type: ignore[attr-defined]
+    driver = client.app.state.control_plane.drivers.get(chair["id"])  # type: ignore[attr-defined]
     assert driver.wheel_speeds == (0.0, 0.0)
 
 
@@ -83,7 +85,7 @@ def test_a_stranded_trip_is_handed_back_or_ended_by_the_supervisor(tmp_path: Pat
         # Trips this process took (owner) but no task of it drives (as after a lost hand-over). A queued trip
         # that no process has taken is not stranded: it is the queue, and the floor's owner starts it.
         a_minute_ago = dt.datetime.now(dt.UTC) - dt.timedelta(minutes=1)
-        mine = client.app.state.runner.owner
+        mine = client.app.state.control_plane.owner
         for chair_id, status, owner in ((ids[0], "queued", mine), (ids[1], "running", mine)):
             insert_trip(settings, chair_id, plan_id, status, owner, a_minute_ago)
         deadline = time.monotonic() + 30
@@ -351,7 +353,7 @@ def test_past_the_measured_control_load_a_trip_waits_though_under_the_driving_li
 def test_control_capacity_follows_the_measured_tick_work(tmp_path: Path) -> None:
     settings = make_settings(tmp_path / "policy.db", max_driving_chairs=150, control_load_limit=0.5)
     with TestClient(create_app(settings)) as client:
-        runner = client.app.state.runner
+        runner = client.app.state.control_plane
         assert runner.control_capacity() == 150  # nothing measured yet: the setting
         period = runner.period_s
         # Half the period is room for 125 chairs whose ticks take 0.4 % of it each (to rounding).
@@ -386,7 +388,7 @@ def test_telemetry_time_counts_from_started_at_however_slow_the_start_is_written
     # a fleet kept 1.14 m apart read 0.68 m apart.
     settings = make_settings(tmp_path / "clock.db")
     with TestClient(create_app(settings)) as client:
-        store = client.app.state.runner.store
+        store = client.app.state.control_plane.store
         mark_running = store.mark_running
 
         def slow_mark_running(*args: Any, **kwargs: Any) -> bool:

@@ -15,6 +15,8 @@ from service.settings import Settings
 
 from .conftest import CAREGIVER, VIEWER, corridor_plan, make_settings, navigate, wait_for_trip
 
+pytestmark = pytest.mark.postgres
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 NEXT_YEAR = dt.datetime.now(dt.UTC).year + 1
 

@@ -1,4 +1,4 @@
-"""Routines hardened (issue 11): bounded inputs, duplicates refused, DST gaps and overlaps stated, and
+"""Routines hardened: bounded inputs, duplicates refused, DST gaps and overlaps stated, and
 destinations no route reaches refused unless forced.
 
 HTTP tests use the shared app and client (tests/service/conftest.py); the DST tests that fire the trigger
@@ -545,7 +545,7 @@ def test_an_eta_past_its_budget_is_stored_as_the_eta_problem(
     # The estimate runs in the request thread: past the pre-flight's budget for the plan it stops, and the
     # routine is stored as any routine whose ETA cannot be computed is (accepted, with `eta_problem`).
     from service.app import create_app
-    from service.trips import preflight
+    from service.control import preflight
 
     from .conftest import make_settings
 

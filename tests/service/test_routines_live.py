@@ -21,6 +21,8 @@ from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_pla
 from .live_server import LiveServer
 from .live_server import wait_for as _wait_for
 
+pytestmark = pytest.mark.live
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 
 

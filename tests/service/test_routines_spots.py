@@ -1,4 +1,4 @@
-"""A routine whose destination is full queues for a spot within its grace period (issue 9): its trip waits,
+"""A routine whose destination is full queues for a spot within its grace period: its trip waits,
 saying for what, starts as soon as a spot is free, and fails with the reason once the grace period is over.
 In process (TestClient: real app, scheduler and runner on a temporary SQLite), on the corridor plan, whose
 Dining room has one spot (its point)."""

@@ -321,7 +321,7 @@ def test_unknown_time_zones_are_rejected() -> None:
             zone(name)
 
 
-# ----- spreading a burst of routines (issue 10) ---------------------------------------------------------
+# ----- spreading a burst of routines ---------------------------------------------------------
 
 SPREAD_T0 = dt.datetime(2026, 6, 1, 11, 0, tzinfo=dt.UTC)
 

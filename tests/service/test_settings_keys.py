@@ -1,4 +1,4 @@
-"""WHEELCHAIR_NAV_API_KEYS: short and shared keys are refused, and no error ever quotes a key (issue 11).
+"""WHEELCHAIR_NAV_API_KEYS: short and shared keys are refused, and no error ever quotes a key.
 
 Every refusal names the entry's position and the rule. The misordered ``<key>:caregiver`` case matters most:
 its "role" is the secret, and the old message quoted it on stderr.

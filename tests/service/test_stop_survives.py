@@ -21,10 +21,12 @@ from hypothesis import HealthCheck, given
 from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
 
-from service.trips.runner import STOP_FOLLOW_UP_S, STOP_REQUEST_LOST
+from service.control.local import STOP_FOLLOW_UP_S, STOP_REQUEST_LOST
 
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan, navigate, wait_for_trip
 from .live_server import LiveServer
+
+pytestmark = pytest.mark.live
 
 ACTIVE = {"queued", "running"}
 
@@ -147,7 +149,7 @@ def test_a_halt_whose_request_never_follows_ends_the_trip_itself(client: TestCli
     handler died between the two): the trip still ends and the chair is ``stopped``."""
     trip_id = navigate(client, chair["id"], destination="Dining room")["trip_id"]
     wait_for_trip(client, trip_id, {"running"})
-    app.state.runner.halt_now(chair["id"])
+    app.state.control_plane.halt_now(chair["id"])
     trip = wait_for_trip(client, trip_id, {"cancelled", "failed", "succeeded", "interrupted"},
                          timeout_s=STOP_FOLLOW_UP_S + 5.0)
     assert (trip["status"], trip["reason"]) == ("cancelled", STOP_REQUEST_LOST), trip

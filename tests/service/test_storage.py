@@ -6,6 +6,7 @@ import datetime as dt
 from pathlib import Path
 from typing import Any
 
+import pytest
 from alembic.script import ScriptDirectory
 from fastapi.testclient import TestClient
 from sqlalchemy import text
@@ -15,6 +16,8 @@ from service.db import MIGRATIONS_DIR, make_engine
 from service.settings import Settings
 
 from .conftest import CAREGIVER, VIEWER, make_settings, navigate, run_sql, sqlite_only, wait_for_trip
+
+pytestmark = pytest.mark.postgres
 
 
 @sqlite_only
@@ -87,7 +90,7 @@ def test_trips_left_running_become_interrupted_at_start_up(
 def test_telemetry_is_written_in_batches(client: TestClient, chair: dict[str, Any]) -> None:
     trip_id = navigate(client, chair["id"], destination="Dining room")["trip_id"]
     trip = wait_for_trip(client, trip_id, {"succeeded"})
-    metrics = client.app.state.runner.metrics  # type: ignore[attr-defined]
+    metrics = client.app.state.control_plane.metrics  # type: ignore[attr-defined]
     assert metrics.telemetry_samples_total == trip["tick_stats"]["ticks"]
     # ~40 ticks per 0.1 s flush would be 4 per batch; never one commit per tick.
     assert metrics.telemetry_batches_total * 2 < trip["tick_stats"]["ticks"]

@@ -1,10 +1,10 @@
-"""When a floor's next control tick starts (`service.trips.floor.next_tick_at`)."""
+"""When a floor's next control tick starts (`service.control.floor.next_tick_at`)."""
 
 from __future__ import annotations
 
 import pytest
 
-from service.trips.floor import next_tick_at
+from service.control.floor import next_tick_at
 
 PERIOD_S = 0.05
 

@@ -1,4 +1,4 @@
-"""WHEELCHAIR_NAV_TRAFFIC_WAIT_S (issue 9): a trip waits for other chairs at most this long in all, then fails
+"""WHEELCHAIR_NAV_TRAFFIC_WAIT_S: a trip waits for other chairs at most this long in all, then fails
 with that reason — never `stalled` because of a chair, never waiting for ever."""
 
 from __future__ import annotations

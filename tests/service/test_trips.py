@@ -14,6 +14,8 @@ from fastapi.testclient import TestClient
 
 from .conftest import CAREGIVER, TEST_CONTROL_HZ, TEST_TIME_SCALE, VIEWER, navigate, wait_for_trip
 
+pytestmark = pytest.mark.postgres
+
 FINAL = {"succeeded", "failed", "cancelled", "interrupted"}
 
 
@@ -57,7 +59,7 @@ def test_trip_runs_to_success_and_the_pose_persists(client: TestClient, chair: d
 
 
 def test_telemetry_json_csv_and_every(client: TestClient, chair: dict[str, Any]) -> None:
-    store = client.app.state.runner.store
+    store = client.app.state.control_plane.store
     mark_running = store.mark_running
     writes: list[float] = []
 

@@ -20,6 +20,8 @@ from service.webhooks.models import DeliveryStatus, WebhookDeliveryRecord
 from .conftest import CAREGIVER, VIEWER, corridor_plan, make_settings
 from .webhook_receiver import Receiver
 
+pytestmark = pytest.mark.postgres
+
 
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:

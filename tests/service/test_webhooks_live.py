@@ -18,6 +18,8 @@ from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_pla
 from .live_server import LiveServer, wait_for
 from .webhook_receiver import Receiver, Request
 
+pytestmark = pytest.mark.live
+
 ENV = {
     "WHEELCHAIR_NAV_API_KEYS": f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}",
     "WHEELCHAIR_NAV_TIME_SCALE": "10",

@@ -1,4 +1,4 @@
-"""The worst requests the limits allow do not make other chairs' control ticks late (issue 11).
+"""The worst requests the limits allow do not make other chairs' control ticks late.
 
 The real server (``wheelchair-nav serve`` on a loopback port, TIME_SCALE 1, CONTROL_HZ 20) drives a few
 simulated chairs down long lanes while one client sends the heaviest requests it can build: the largest floor
@@ -24,6 +24,8 @@ import pytest
 from floorplans import limits
 from tests.service.conftest import CAREGIVER, CAREGIVER_KEY, CHAIR_PROFILE, VIEWER_KEY
 from tests.service.live_server import LiveServer
+
+pytestmark = pytest.mark.live
 
 CHAIRS = 4
 CONTROL_HZ = 20.0

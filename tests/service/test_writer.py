@@ -10,8 +10,8 @@ import time
 import pytest
 from sqlalchemy.exc import OperationalError
 
-from service.metrics import RunnerMetrics
-from service.trips.writer import DatabaseWriter, is_transient
+from service.control.metrics import ControlPlaneMetrics
+from service.control.writer import DatabaseWriter, is_transient
 
 
 def test_a_caller_cancelled_while_its_work_runs_leaves_the_writer_working() -> None:
@@ -22,7 +22,7 @@ def test_a_caller_cancelled_while_its_work_runs_leaves_the_writer_working() -> N
         release.wait(5)
         return "slow"
 
-    writer = DatabaseWriter(RunnerMetrics(), lambda samples, progress: None)
+    writer = DatabaseWriter(ControlPlaneMetrics(), lambda samples, progress: None)
 
     async def scenario() -> str:
         task = asyncio.create_task(writer.call(slow))
@@ -40,7 +40,7 @@ def test_a_caller_cancelled_while_its_work_runs_leaves_the_writer_working() -> N
 
 
 def test_passing_failures_are_retried_and_reported_meanwhile() -> None:
-    metrics = RunnerMetrics()
+    metrics = ControlPlaneMetrics()
     writer = DatabaseWriter(metrics, lambda samples, progress: None)
     attempts = []
 
@@ -61,7 +61,7 @@ def test_passing_failures_are_retried_and_reported_meanwhile() -> None:
 
 
 def test_telemetry_beyond_the_limit_is_shed_oldest_first_and_counted() -> None:
-    metrics = RunnerMetrics()
+    metrics = ControlPlaneMetrics()
     gate = threading.Event()
     written: list[dict[int, list]] = []
 
@@ -92,7 +92,7 @@ def test_work_a_chair_waits_on_goes_ahead_of_the_other_urgent_work_and_is_timed(
         started.set()
         release.wait(5)
 
-    metrics = RunnerMetrics()
+    metrics = ControlPlaneMetrics()
     writer = DatabaseWriter(metrics, lambda samples, progress: None)
 
     async def scenario() -> None:

@@ -1,4 +1,4 @@
-"""Each chair's speed and comfort limits (speed shaping, issue 13): the floor-plan format's chair.comfort block.
+"""Each chair's speed and comfort limits (speed shaping): the floor-plan format's chair.comfort block.
 Chairs registered before get the defaults (the column's null means the defaults too).
 
 Revision ID: 0008

@@ -1,9 +1,9 @@
 """The control plane in a process of its own (``WHEELCHAIR_NAV_CONTROL_PLANE=process``, the default).
 
-On a thread, the trip runner shares one interpreter lock with every request handler, the telemetry reader
+On a thread, the control plane shares one interpreter lock with every request handler, the telemetry reader
 and the floor-plan parser: at 100 chairs and 100 clients the service process held the lock about 93 % of
 the time and ticks came up to 0.4 s late (BENCHMARKS.md, "Real-time isolation"). In a child process the
-runner — control ticks, drivers, safety checks, emergency stops, the telemetry writer, the floor leases —
+control plane — control ticks, drivers, safety checks, emergency stops, the telemetry writer, the floor leases —
 has an interpreter of its own; request handlers, the scheduler and reports stay in the service process.
 
 The two talk over one pipe (``multiprocessing.Pipe``):
@@ -11,7 +11,7 @@ The two talk over one pipe (``multiprocessing.Pipe``):
 * service → control plane: ``(call_id, method, args)``; ``call_id`` None for calls nobody waits for
   (``halt_now``, ``submit``, ``place_chair``, ``bridge_changed``). The control plane's reader thread acts
   on ``halt_now`` itself, before anything queued behind it; every other call runs on a small pool of
-  threads there, as the request threads call a ``TripRunner`` on a thread.
+  threads there, as the request threads call a ``LocalControlPlane`` on a thread.
 * control plane → service: ``("reply", call_id, ok, value)`` and, every ``STATE_EVERY_S``, ``("state",
   ControlState)``: the floors it drives, the bridged chairs' links and whether its writes succeed, which
   ``owns``, ``link_state`` and ``/readyz`` read without waiting.
@@ -28,7 +28,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ctypes
-import datetime as dt
 import itertools
 import logging
 import multiprocessing
@@ -43,9 +42,9 @@ from functools import partial
 from multiprocessing.connection import Connection
 from typing import Any
 
+from service.control.client import FORWARDED_CALLS, ControlPlaneDown, ControlPlaneExit, StopOutcome
+from service.control.drivers.base import DriverHealth, LinkState, Pose3
 from service.db import utcnow
-from service.drivers.base import DriverHealth, LinkState, Pose3
-from service.errors import UnavailableError
 from service.planning import ChairSize, RouterCache
 from service.settings import Settings
 
@@ -55,7 +54,7 @@ log = logging.getLogger(__name__)
 STATE_EVERY_S = 0.1
 #: How long the service waits for a new control plane to be ready (a cold start compiles the planner), s.
 READY_TIMEOUT_S = 600.0
-#: A call's answer is awaited this long beyond the runner's own halt timeout (10 s), s.
+#: A call's answer is awaited this long beyond the control plane's own halt timeout (10 s), s.
 CALL_TIMEOUT_S = 12.0
 #: An emergency stop's answer is awaited this long: the control plane gives it within 0.5 s when the database does
 #: not answer, and within about 4 s when it does and another process, which drives the chair, must act, s.
@@ -66,11 +65,6 @@ SHUTDOWN_TIMEOUT_S = 15.0
 RESTART_DELAY_S = 1.0
 #: Threads in the control plane that run calls that wait (cancel, stop and read, driver health).
 CALL_THREADS = 16
-#: Calls the service may make (anything else is refused there).
-CALLS = frozenset({
-    "submit", "cancel_trip", "cancel_remote_trip", "emergency_stop", "emergency_stop_and_read",
-    "driver_health", "place_chair", "bridge_changed", "metrics_text",
-})
 _PR_SET_PDEATHSIG = 1
 
 
@@ -88,23 +82,8 @@ class ControlState:
 MAX_EXITS_KEPT = 20
 
 
-@dataclass
-class ControlPlaneExit:
-    """A control plane process that died (not stopped by the service's shutdown)."""
-
-    owner: str  # its process identity (the trips' owner, the leases' holder)
-    pid: int | None
-    exit_code: int | None
-    died_at: dt.datetime
-    restarted_at: dt.datetime | None = None  # when its successor was ready
-
-
-class ControlPlaneDown(UnavailableError):
-    """The control plane process is not running (starting, or restarting after it died)."""
-
-
 class ControlPlaneProcess:
-    """The service's side of a control plane in a child process: the same calls as ``TripRunner`` offers
+    """The service's side of a control plane in a child process: the same calls as ``LocalControlPlane`` offers
     request handlers and the scheduler, forwarded over the pipe."""
 
     def __init__(self, settings: Settings) -> None:
@@ -257,10 +236,10 @@ class ControlPlaneProcess:
         """Stop the chair's wheels at once (the control plane acts on it before anything queued behind it)."""
         self._send("halt_now", (chair_id,), reply=False)
 
-    async def emergency_stop_async(self, chair_id: int, reason: str) -> tuple[Any, int | None] | Any | None:
-        """The stop's record, or a ``StopPending`` when the database has not taken it within the runner's
+    async def emergency_stop_async(self, chair_id: int, reason: str) -> StopOutcome:
+        """The stop's record, or a ``StopPending`` when the database has not taken it within the control plane's
         STOP_ANSWER_S (the control plane answers within that whatever the database does)."""
-        future = self._send("emergency_stop_and_read", (chair_id, reason), reply=True)
+        future = self._send("emergency_stop_async", (chair_id, reason), reply=True)
         try:
             return await asyncio.wait_for(asyncio.wrap_future(future), STOP_CALL_TIMEOUT_S)
         except TimeoutError as error:
@@ -312,7 +291,7 @@ class ControlPlaneProcess:
 
 
 def control_plane_main(settings: Settings, conn: Connection) -> None:
-    """The control plane process: a ``TripRunner`` and the floor leases, serving the service's calls."""
+    """The control plane process: a ``LocalControlPlane`` and the floor leases, serving the service's calls."""
     _die_with_parent()
     # The service stops it (chairs first); a Ctrl-C or a SIGTERM to the group must not kill it midway.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -320,31 +299,22 @@ def control_plane_main(settings: Settings, conn: Connection) -> None:
     logging.basicConfig(level=settings.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s control-plane %(name)s: %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)  # its plugins announce themselves on import
-    from service.cluster.leases import process_identity
-    from service.cluster.ownership import FloorOwnership
-    from service.db import control_plane_engines, make_session_factory
-    from service.trips.runner import TripRunner
+    from service.control.wiring import start_local_control_plane  # here: the service's side never needs it
 
-    owner = process_identity(settings.node_name)  # the trips' owner and the leases' holder
-    control_engine, ownership_engine = control_plane_engines(settings, owner)
-    runner = TripRunner(settings, make_session_factory(control_engine), owner)
-    asyncio.run(runner.start())
-    ownership = FloorOwnership(settings, make_session_factory(ownership_engine), runner)
-    runner.ownership = ownership
-    ownership.start()
+    control_plane = asyncio.run(start_local_control_plane(settings))
     send_lock = threading.Lock()
 
     def send(message: tuple[Any, ...]) -> None:
         with send_lock:
             conn.send(message)
 
-    send(("ready", runner.owner))
+    send(("ready", control_plane.owner))
     stopped = threading.Event()
 
     def publish() -> None:
         while not stopped.wait(STATE_EVERY_S):
-            healthy, error = runner.writer_health()
-            state = ControlState(runner.floor_deadlines(), runner.link_states(), healthy, error)
+            healthy, error = control_plane.writer_health()
+            state = ControlState(control_plane.floor_deadlines(), control_plane.link_states(), healthy, error)
             try:
                 send(("state", state))
             except (OSError, ValueError):
@@ -355,8 +325,8 @@ def control_plane_main(settings: Settings, conn: Connection) -> None:
 
     def answer(call_id: int | None, method: str, args: tuple[Any, ...]) -> None:
         try:
-            value, ok = getattr(runner, method)(*args), True
-        except Exception as error:  # the caller gets it, as a thread calling the runner would
+            value, ok = getattr(control_plane, method)(*args), True
+        except Exception as error:  # the caller gets it, as a thread calling the control plane would
             if call_id is None:
                 log.exception("control plane call %s failed", method)
             value, ok = error, False
@@ -375,26 +345,23 @@ def control_plane_main(settings: Settings, conn: Connection) -> None:
             # The service is gone (PR_SET_PDEATHSIG covers Linux; this, the rest): stop the wheels, go.
             log.critical("the service process is gone; stopping every chair")
             with contextlib.suppress(Exception):
-                runner.drivers.close_all()
+                control_plane.drivers.close_all()
             os._exit(1)
         if method == "halt_now":
-            runner.halt_now(*args)  # first, before anything queued behind it
-        elif method == "emergency_stop_and_read" and call_id is not None:
+            control_plane.halt_now(*args)  # first, before anything queued behind it
+        elif method == "emergency_stop_async" and call_id is not None:
             # On the control loop itself, not the call threads: those may all be waiting on the database.
-            runner.emergency_stop_future(*args).add_done_callback(partial(_reply_with, send, call_id))
+            control_plane.emergency_stop_future(*args).add_done_callback(partial(_reply_with, send, call_id))
         elif method == "shutdown":
             shutdown_call = call_id
             break
-        elif method in CALLS:
+        elif method in FORWARDED_CALLS:
             calls.submit(answer, call_id, method, args)
         elif call_id is not None:
             send(("reply", call_id, False, RuntimeError(f"no such control plane call: {method}")))
     calls.shutdown(wait=True, cancel_futures=False)
-    asyncio.run(runner.shutdown())
-    ownership.stop()
+    asyncio.run(control_plane.shutdown())  # the chairs, then the floors, then its connections
     stopped.set()
-    for engine in (control_engine, ownership_engine):
-        engine.dispose()
     with contextlib.suppress(OSError, ValueError):
         send(("reply", shutdown_call, True, None))
     conn.close()

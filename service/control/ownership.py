@@ -21,7 +21,7 @@ loop:
 2. Takes every floor that has a queued or running trip and no live owner (free, lapsed, or held by a
    process on this host that no longer exists); taking a floor ends the previous owner's running trips
    ``interrupted`` with the reason and stops their chairs, and re-queues the trips it had not started.
-3. Hands this process's floors' queued trips that no process has taken to the trip runner.
+3. Hands this process's floors' queued trips that no process has taken to the control plane.
 4. Carries out control requests (stop, cancel, new chair, new link) that other processes posted for this
    process's floors.
 
@@ -39,7 +39,7 @@ import logging
 import math
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -49,7 +49,7 @@ from service.db_guard import public_text
 from service.settings import Settings
 
 if TYPE_CHECKING:
-    from service.trips.runner import TripRunner
+    from service.control.metrics import ControlPlaneMetrics
 
 log = logging.getLogger(__name__)
 
@@ -69,16 +69,44 @@ LISTEN_RETRY_MAX_S = 30.0
 BALANCE_GRACE_S = 0.5
 
 
+class DrivenFloors(Protocol):
+    """What the floor ownership needs of the control plane whose floors it holds (``LocalControlPlane``)."""
+
+    owner: str  # the process identity the leases are held under
+    metrics: ControlPlaneMetrics
+    lease_problem: str | None  # why the last renewal failed (None after one that succeeded)
+
+    def set_floor_deadlines(self, deadlines: dict[int, float]) -> None: ...
+
+    def drop_floor(self, floorplan_id: int, why: str | None = None) -> None: ...
+
+    def drives_on(self, floorplan_id: int) -> bool: ...
+
+    def submit_local(self, trip_id: int, chair_id: int, floorplan_id: int) -> None: ...
+
+    def link_snapshot(self, floors: set[int]) -> dict[int, dict[str, dict[str, Any]]]: ...
+
+    # what other processes ask of this one through the database (control requests)
+    def emergency_stop(self, chair_id: int, reason: str) -> bool: ...
+
+    def cancel_trip(self, trip_id: int, reason: str) -> bool: ...
+
+    def place_stored_chair(self, floorplan_id: int, chair_id: int) -> None: ...
+
+    def bridge_changed(self, chair_id: int, floorplan_id: int | None = None) -> None: ...
+
+
 class FloorOwnership:
-    def __init__(self, settings: Settings, session_factory: sessionmaker[Session], runner: TripRunner) -> None:
+    def __init__(self, settings: Settings, session_factory: sessionmaker[Session],
+                 control_plane: DrivenFloors) -> None:
         self.settings = settings
         self.lease_s = settings.floor_lease
         self.poll_s = settings.cluster_poll_s
         self._session_factory = session_factory
-        self.runner = runner
-        self.holder = runner.owner
+        self.control_plane = control_plane
+        self.holder = control_plane.owner
         # The floors this process holds, each until when it may drive it (monotonic s): a quarter of a lease
-        # before the lease it last wrote for that floor lapses. The runner gets a copy at every change.
+        # before the lease it last wrote for that floor lapses. The control plane gets a copy at every change.
         self._deadlines: dict[int, float] = {}
         self._wake = threading.Event()
         self._stopping = threading.Event()
@@ -117,7 +145,7 @@ class FloorOwnership:
         self._wake.set()
 
     def stop(self, timeout_s: float = 5.0) -> None:
-        """Stop looking; the runner has already handed back its unstarted trips. Release every lease so
+        """Stop looking; the control plane has already handed back its unstarted trips. Release every lease so
         another process takes the floors at once (it is told on PostgreSQL)."""
         self._stopping.set()
         self._wake.set()
@@ -146,9 +174,10 @@ class FloorOwnership:
             try:
                 self.step()
             except Exception as error:
-                self.runner.metrics.ownership_failures_total += 1
+                self.control_plane.metrics.ownership_failures_total += 1
                 # Said on the trips of a floor given up for it: in the service's own words (no host or port).
-                self.runner.lease_problem = f"the database refused or did not answer the renewal ({public_text(error)})"
+                self.control_plane.lease_problem = ("the database refused or did not answer the renewal "
+                                                    f"({public_text(error)})")
                 log.exception("floor ownership: a look at the database failed; trying again")
 
     def looking_for(self) -> float:
@@ -176,7 +205,7 @@ class FloorOwnership:
                 lost = {floorplan_id: leases.lease_of(session, floorplan_id)[0]
                         for floorplan_id in set(self._deadlines) - renewed}
                 # The bridged chairs' links, for the other processes to show (only this one has them open).
-                links: dict[int, dict[str, dict[str, Any]] | None] = dict(self.runner.link_snapshot(renewed))
+                links: dict[int, dict[str, dict[str, Any]] | None] = dict(self.control_plane.link_snapshot(renewed))
                 for floorplan_id in self._with_links - set(links):
                     if floorplan_id in renewed:
                         links[floorplan_id] = None
@@ -204,8 +233,9 @@ class FloorOwnership:
                 self._next_rebalance = monotonic + REBALANCE_EVERY_LEASES * self.lease_s
                 spare = self._spare_floor(session, now, renewed)
                 if spare is not None:
-                    # Out of the runner's hands first (nothing moves there), then free for whoever gets work on it.
-                    self.runner.drop_floor(spare, "the floor was left to a process with fewer floors")
+                    # Out of the control plane's hands first (nothing moves there), then free for whoever gets
+                    # work on it.
+                    self.control_plane.drop_floor(spare, "the floor was left to a process with fewer floors")
                     leases.release_floors(session, self.holder, [spare])
                     renewed.discard(spare)
                     self._taken_at.pop(spare, None)
@@ -213,7 +243,7 @@ class FloorOwnership:
         # Committed: only now are the leases written ours (a failed commit leaves the old deadline to run out).
         deadline = monotonic + SELF_FENCE_SHARE * self.lease_s
         if renewed is not None:
-            problem, self.runner.lease_problem = self.runner.lease_problem, None
+            problem, self.control_plane.lease_problem = self.control_plane.lease_problem, None
             for floorplan_id, holder in lost.items():
                 # Renewed, but not this one: its lease had lapsed (this process's chairs there have stopped).
                 self._taken_at.pop(floorplan_id, None)
@@ -223,30 +253,30 @@ class FloorOwnership:
                 else:
                     why = (f"this process's lease on the floor ran out before it could be renewed "
                            f"({problem or 'this process stalled'}); nobody else took the floor")
-                self.runner.drop_floor(floorplan_id, why)
+                self.control_plane.drop_floor(floorplan_id, why)
             self._deadlines = dict.fromkeys(renewed, deadline)
             self._next_renew = monotonic + RENEW_SHARE * self.lease_s
         for takeover in taken:
             self._deadlines[takeover.floorplan_id] = deadline
             self._taken_at[takeover.floorplan_id] = now
-            self.runner.metrics.floor_takeovers_total += 1
+            self.control_plane.metrics.floor_takeovers_total += 1
             log.warning("took floor %s (previous owner %s): %d running trip(s) interrupted, %d queued taken on",
                         takeover.floorplan_id, takeover.previous_holder or "none", len(takeover.interrupted),
                         len(takeover.requeued))
-        # A floor just taken is the runner's only once the trips queued on it are handed over, oldest first: a
-        # trip asked for meanwhile would otherwise start first (the runner starts trips of floors it owns at
+        # A floor just taken is the control plane's only once the trips queued on it are handed over, oldest first: a
+        # trip asked for meanwhile would otherwise start first (the control plane starts trips of floors it owns at
         # once), and its pre-flight would take the chairs of the earlier trips, not yet leaving, for parked.
         fresh = {takeover.floorplan_id for takeover in taken}
-        self.runner.set_floor_deadlines({f: d for f, d in self._deadlines.items() if f not in fresh})
+        self.control_plane.set_floor_deadlines({f: d for f, d in self._deadlines.items() if f not in fresh})
         if not self._deadlines:
             return
         try:
             queued, requests = self._floor_work(now, monotonic)
             for trip_id, chair_id, floorplan_id in queued:
-                self.runner.submit_local(trip_id, chair_id, floorplan_id)
+                self.control_plane.submit_local(trip_id, chair_id, floorplan_id)
         finally:
             if fresh:
-                self.runner.set_floor_deadlines(dict(self._deadlines))
+                self.control_plane.set_floor_deadlines(dict(self._deadlines))
         for request in requests:
             if request.id in self._handled:
                 continue
@@ -270,8 +300,8 @@ class FloorOwnership:
             return None
         busy = leases.floors_with_work(session)
         # Floors whose bridged chairs' links this process keeps open go last: giving one up closes the links.
-        idle = sorted((bool(self.runner.link_snapshot({f})), f) for f in mine
-                      if f not in busy and not self.runner.drives_on(f))
+        idle = sorted((bool(self.control_plane.link_snapshot({f})), f) for f in mine
+                      if f not in busy and not self.control_plane.drives_on(f))
         return idle[0][1] if idle else None
 
     def _floor_work(self, now: dt.datetime, monotonic: float) -> tuple[list[tuple[int, int, int]], list[Any]]:
@@ -287,18 +317,18 @@ class FloorOwnership:
         return queued, requests
 
     def _carry_out(self, request: Any) -> None:
-        runner = self.runner
+        control_plane = self.control_plane
         log.info("control request %s from %s: %s chair %s trip %s", request.id, request.sender, request.kind,
                  request.chair_id, request.trip_id)
         try:
             if request.kind == "stop" and request.chair_id is not None:
-                runner.emergency_stop(request.chair_id, request.reason or "emergency stop")
+                control_plane.emergency_stop(request.chair_id, request.reason or "emergency stop")
             elif request.kind == "cancel" and request.trip_id is not None:
-                runner.cancel_trip(request.trip_id, request.reason or "cancelled by a caregiver")
+                control_plane.cancel_trip(request.trip_id, request.reason or "cancelled by a caregiver")
             elif request.kind == "place" and request.chair_id is not None:
-                runner.place_stored_chair(request.floorplan_id, request.chair_id)
+                control_plane.place_stored_chair(request.floorplan_id, request.chair_id)
             elif request.kind == "link" and request.chair_id is not None:
-                runner.bridge_changed(request.chair_id)
+                control_plane.bridge_changed(request.chair_id)
         except Exception:
             log.exception("control request %s (%s) failed", request.id, request.kind)
 

@@ -1,6 +1,6 @@
-"""Database work of the trip runner, done on its writer thread (``service.trips.writer``).
+"""Database work of the control plane, done on its writer thread (``service.control.writer``).
 
-A single thread means the runner's writes never compete with each other for SQLite's write lock and
+A single thread means the control plane's writes never compete with each other for SQLite's write lock and
 keep their order: a trip's pending telemetry lands with (never after) its final status.
 """
 
@@ -19,15 +19,16 @@ from sqlalchemy.orm import Session, sessionmaker
 from floorplans import FloorPlan
 from service.chairs.models import ChairRecord, ChairStatus
 from service.cluster import leases
+from service.control.drivers.base import Pose3
+from service.control.metrics import ControlPlaneMetrics
+from service.control.writer import DatabaseWriter
 from service.db import unit_of_work, utcnow
 from service.db_guard import HEALTH, database_key
-from service.drivers.base import Pose3
 from service.events import log as events
 from service.floorplans.models import FloorPlanRecord
-from service.metrics import RunnerMetrics
 from service.planning import ChairSize
 from service.trips.models import ACTIVE_TRIP_STATUSES, TelemetrySampleRecord, TripRecord, TripStatus
-from service.trips.writer import DatabaseWriter
+from service.trips.places import free_spot, parked_on, place_taken, waiting_text
 
 T = TypeVar("T")
 
@@ -48,7 +49,7 @@ class FloorChair:
 
 @dataclass(frozen=True)
 class TripJob:
-    """What the runner needs to drive one trip, read once when it starts."""
+    """What the control plane needs to drive one trip, read once when it starts."""
 
     trip_id: int
     chair_id: int
@@ -99,19 +100,8 @@ class Ending:
     preflight_status: str | None = None  # the planner's status when the pre-flight decided the ending
 
 
-@dataclass(frozen=True)
-class StopPending:
-    """An emergency stop whose record (the chair ``stopped``, its trip ended) the database has not taken in the
-    time its request waits: what is known without it. The record is written when the database answers."""
-
-    chair_id: int
-    halted: bool  # this process drives the chair (or holds its driver), and its wheels were stopped
-    trip_id: int | None  # the trip this process was driving for it, if any
-    waited_s: float
-
-
 class TripStore:
-    def __init__(self, session_factory: sessionmaker[Session], metrics: RunnerMetrics, owner: str) -> None:
+    def __init__(self, session_factory: sessionmaker[Session], metrics: ControlPlaneMetrics, owner: str) -> None:
         self._session_factory = session_factory
         self._metrics = metrics
         self.writer = DatabaseWriter(metrics, self.write_batch)
@@ -233,11 +223,10 @@ class TripStore:
         """Give a trip queued for its place (``wait``) a free spot, or its point once free; first come first
         served among the trips queued for one destination.
 
-        ``live``: where the runner sees chairs now (the database's poses lag behind). Returns the job with
+        ``live``: where the control plane sees chairs now (the database's poses lag behind). Returns the job with
         its place, a sentence saying what it still waits for, or None when the trip is no longer queued.
         The unique index on active spots keeps two processes from claiming one spot.
         """
-        from service.trips.service import free_spot, parked_on, place_taken, waiting_text  # navigate's rules
 
         with unit_of_work(self._session_factory) as session:
             found = self._queued(session, trip_id)

@@ -32,8 +32,8 @@ from typing import Any, TypeVar
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 
+from service.control.metrics import ControlPlaneMetrics
 from service.db_guard import public_text, unavailable_reason
-from service.metrics import RunnerMetrics
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +77,7 @@ class _Urgent:
 
 
 class DatabaseWriter:
-    def __init__(self, metrics: RunnerMetrics, write_batch: Callable[[dict[int, list], list], None],
+    def __init__(self, metrics: ControlPlaneMetrics, write_batch: Callable[[dict[int, list], list], None],
                  max_pending_samples: int = MAX_PENDING_SAMPLES) -> None:
         self._metrics = metrics
         self._write_batch = write_batch

@@ -1,8 +1,8 @@
-"""The trip runner: the control plane that drives every chair, on its own thread and event loop.
+"""The control plane that drives every chair, on its own thread and event loop in this process.
 
 Nothing a request handler, a database query, a report or the routine scheduler does runs on the control
 plane's loop, so none of it can hold up a control tick or an emergency stop. Request threads talk to the
-runner only through its thread-safe methods (``submit``, ``cancel_trip``, ``emergency_stop``,
+control plane only through its thread-safe methods (``submit``, ``cancel_trip``, ``emergency_stop``,
 ``place_chair``, ``driver_health``); the database is reached from the control plane only through the
 ``TripStore`` writer thread.
 
@@ -16,7 +16,7 @@ Life of a trip in here:
    claimed, turning to the spot's heading at the end. If it does not arrive, the trip fails with the
    planner's reason and the chair is never commanded. With other chairs on trips, a second run with
    them moving too gives the ETA including the waits for them.
-4. The trip joins its floor's ``FloorLoop`` (``service.trips.floor``): one task per floor ticks every
+4. The trip joins its floor's ``FloorLoop`` (``service.control.floor``): one task per floor ticks every
    chair on it at CONTROL_HZ through one ``planner.Fleet``. A periodic flusher writes every trip's
    buffered samples and progress in one transaction per batch.
 5. The trip ends when the fleet says so (arrived, blocked, too slow, waited too long for traffic), when
@@ -38,34 +38,33 @@ import threading
 import time
 from collections.abc import Awaitable, Callable, Coroutine
 from concurrent.futures import Future
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from planner import (
     ChairGeometry,
     FleetCommand,
     FleetSettings,
-    Phase,
 )
 from planner.warm_up import warm_up
 from service.chairs.models import ChairStatus
+from service.control.client import STOP_ANSWER_S, ControlPlaneExit, StopOutcome, StopPending
+from service.control.drivers.base import DriverHealth, LinkLost, LinkState, Pose3, link_limits
+from service.control.drivers.registry import DriverRegistry
+from service.control.floor import ActiveTrip, FloorLoop, lease_lost_ending, link_lost_ending
+from service.control.metrics import ControlPlaneMetrics
+from service.control.preflight import PreflightInput, PreflightPool
+from service.control.store import Ending, Progress, SampleRow, TripJob, TripStore
 from service.db import utcnow
-from service.drivers.base import ChairDriver, DriverHealth, LinkLost, LinkState, Pose3, link_limits
-from service.drivers.registry import DriverRegistry
-from service.metrics import RunnerMetrics
 from service.planning import ChairSize, RouterCache, plan_key
 from service.settings import Settings
-from service.trips.control_process import ControlPlaneProcess
-from service.trips.floor import FloorLoop, lease_lost_ending, link_lost_ending
 from service.trips.models import TripSource, TripStatus
-from service.trips.preflight import PreflightInput, PreflightPool
-from service.trips.store import Ending, Progress, SampleRow, StopPending, TripJob, TripStore
 
 if TYPE_CHECKING:
-    from service.cluster.ownership import FloorOwnership
+    from service.control.ownership import FloorOwnership
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +76,7 @@ HALT_TIMEOUT_S = 10.0
 DRIVER_READY_WAIT_S = 5.0
 # Extra chair-clock seconds of driving a trip may take beyond TRIP_TIME_LIMIT_FACTOR × its pre-flight time: room
 # for the traffic the pre-flight could not foresee (chairs sent later). Speed shaping halved trip times, so the
-# factor alone gives that traffic half the room it had; 60 s (was 30) gives it back.
+# factor alone gives that traffic half the room it had; 60 s gives it back.
 TRIP_TIME_SLACK_S = 60.0
 # Start-up waits this long at most for the pre-flight workers to load the planner (s).
 PREFLIGHT_WARM_UP_S = 30.0
@@ -94,93 +93,13 @@ LEASE_WATCH_S = 0.1
 REMOTE_WAIT_S = 3.0
 #: How often it looks meanwhile, s.
 REMOTE_POLL_S = 0.05
-#: After a halt, how long the runner waits for the stop's request to ask for the trip's ending before it ends
+#: After a halt, how long the control plane waits for the stop's request to ask for the trip's ending before it ends
 #: the trip itself (the request may never come: its body unreadable, its client gone), wall-clock s.
 STOP_FOLLOW_UP_S = 2.0
-#: The reason a stop ended by the runner itself records.
+#: The reason a stop ended by the control plane itself records.
 STOP_REQUEST_LOST = "emergency stop (its request did not complete)"
-#: How long an emergency stop's request waits for the stop's record (the chair ``stopped``, its trip ended) before
-#: it is answered with what is known without the database: the wheels are halted, and the record follows, s.
-STOP_ANSWER_S = 0.5
-PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
-               Phase.PARKED: "driving"}
 
-
-@dataclass
-class ActiveTrip:
-    """The runner's in-memory state of one queued or running trip."""
-
-    trip_id: int
-    chair_id: int
-    floorplan_id: int
-    task: asyncio.Task[None] | None = None
-    driver: ChairDriver | None = None
-    ending: Ending | None = None  # set by whoever stops the trip from outside, before cancelling the task
-    finishing: bool = False  # the final write is under way; no more batches for it
-    handed_back: bool = False  # given back unstarted (shutdown, lost floor): nothing is written for it
-    running: bool = False  # pre-flight passed; ticks are being run
-    link_lag_s: float = 0.0  # the round trip its floor's safety check allows for (bridged chairs)
-    command_delay_s: float = 0.0  # the floor's read→send delay its distance to other chairs allows for, chair s
-    floor: FloorLoop | None = None
-    outcome: asyncio.Future[Ending] | None = None  # set by the floor when the fleet ends the trip
-    goal: tuple[float, float] | None = None
-    heading: float | None = None
-    routine: bool = False  # a routine's trip: it goes before ad-hoc ones where chairs meet
-    pose: Pose3 | None = None
-    samples: list[SampleRow] = field(default_factory=list)
-    seq: int = 0
-    distance_travelled: float = 0.0
-    chair_started: float = 0.0  # floor chair clock when it started moving
-    chair_seconds_per_metre: float = 0.0  # pre-flight time over route length: turns distance into ETA
-    time_scale: float = 1.0
-    ticks: int = 0
-    late_ticks: int = 0
-    max_lateness_s: float | None = None
-    progress_dirty: bool = False
-    waiting_for: str | None = None
-    waiting_chair: int | None = None  # the chair the fleet says this one stands still for, if any
-    waited_s: float = 0.0
-    remaining: float | None = None  # along the route to the goal, m, as of the last tick
-
-    def note_tick(self, lateness: float, late: bool) -> None:
-        self.ticks += 1
-        if late:
-            self.late_ticks += 1
-        if self.max_lateness_s is None or lateness > self.max_lateness_s:
-            self.max_lateness_s = lateness
-
-    def record(self, t: float, pose: Pose3, v_right: float, v_left: float, command: FleetCommand) -> None:
-        # The column is NOT NULL and SQLite stores NaN as NULL: an undefined L (only inside an inflated
-        # obstacle) is stored as +inf, which the API shows as null.
-        L = command.L if math.isfinite(command.L) else math.inf
-        L_dot = command.L_dot if math.isfinite(command.L_dot) else 0.0
-        self.samples.append((self.seq, t, pose[0], pose[1], pose[2], v_right, v_left, L, L_dot, command.waypoint,
-                             PHASE_NAMES[command.phase]))
-        self.seq += 1
-
-    def progress(self) -> Progress | None:
-        if self.pose is None or not self.running or self.remaining is None:
-            return None
-        remaining = self.remaining
-        done = self.distance_travelled / (self.distance_travelled + remaining) if remaining > 0 else 1.0
-        eta_s = remaining * self.chair_seconds_per_metre / self.time_scale
-        return Progress(
-            trip_id=self.trip_id,
-            chair_id=self.chair_id,
-            pose=self.pose,
-            progress=min(1.0, max(0.0, done)),
-            distance_travelled=self.distance_travelled,
-            distance_remaining=remaining,
-            eta_s=eta_s,
-            ticks=self.ticks,
-            late_ticks=self.late_ticks,
-            max_tick_lateness_ms=None if self.max_lateness_s is None else self.max_lateness_s * 1000.0,
-            waiting_for=self.waiting_for,
-            waited_s=self.waited_s,
-        )
-
-
-class ControlPlane:
+class ControlThread:
     """A thread running its own asyncio event loop: where the chairs are driven."""
 
     def __init__(self) -> None:
@@ -216,14 +135,14 @@ class ControlPlane:
             self.thread.join(timeout_s)
 
 
-class TripRunner:
+class LocalControlPlane:
     def __init__(self, settings: Settings, session_factory: sessionmaker[Session], owner: str) -> None:
         self.settings = settings
         self.period_s = settings.control_period_s
         self.control_dt = self.period_s * settings.time_scale  # chair seconds per tick
         self.fleet_settings = FleetSettings(pair_margin=settings.pair_margin_m, traffic_wait_s=settings.traffic_wait_s,
                                             speed_shaping=settings.speed_shaping)
-        self.metrics = RunnerMetrics()
+        self.metrics = ControlPlaneMetrics()
         # Who drives a trip (leases.process_identity, made before the engines, whose sessions carry its fence
         # name): written on the trip when this process takes it, so no other process's supervisor takes it for
         # stranded, and every write for it is fenced on it.
@@ -236,7 +155,7 @@ class TripRunner:
         self.routers = RouterCache()
         self.preflights = PreflightPool(settings.preflight_processes, self.routers, settings.preflight_budget_s,
                                         memory_mb=settings.preflight_memory_mb)
-        self._control: ControlPlane | None = None
+        self._control: ControlThread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._by_trip: dict[int, ActiveTrip] = {}
         self._by_chair: dict[int, ActiveTrip] = {}
@@ -253,8 +172,11 @@ class TripRunner:
         self._warned_speed_limit = False
         self._speed_limits: dict[ChairGeometry, tuple[float, float]] = {}
         # Which floors this process may drive, and until when (monotonic s): set by the floor ownership
-        # thread (``service.cluster.ownership``) as it takes and renews their leases.
+        # thread (``service.control.ownership``) as it takes and renews their leases.
         self.ownership: FloorOwnership | None = None
+        self.engines: tuple[Engine, ...] = ()  # disposed at shutdown (``service.control.hosts`` makes them)
+        # A control plane on a thread is never restarted (ControlPlaneProcess keeps those of its processes).
+        self.exits: list[ControlPlaneExit] = []
         self._floor_deadlines: dict[int, float] = {}
         self._lease_watch: asyncio.Task[None] | None = None
         self._submitted: set[int] = set()  # handed over, not yet started on the control loop
@@ -266,7 +188,7 @@ class TripRunner:
 
     async def start(self) -> None:
         """Start the control plane's thread and loop (called on the application's loop)."""
-        self._control = ControlPlane()
+        self._control = ControlThread()
         self._loop = self._control.start()
         await asyncio.wrap_future(self._control.submit(self._start_on_control_plane()))
         # Everything loaded so far (FastAPI, SQLAlchemy, numba's compiled kernels: ~200k objects) lives as
@@ -302,10 +224,14 @@ class TripRunner:
         self.preflights.close()
         self.store.close()
         self.metrics.unwatch_garbage_collector()
+        if self.ownership is not None:  # then the floors, so another process takes them at once
+            await asyncio.to_thread(self.ownership.stop)
+        for engine in self.engines:
+            engine.dispose()
 
     async def _shutdown_on_control_plane(self) -> None:
         self._closing = True
-        # The supervisor first: the trips handed back below leave the runner before their hand-back is
+        # The supervisor first: the trips handed back below leave the control plane before their hand-back is
         # written, and it would take them for strays meanwhile.
         if self._supervisor is not None:
             self._supervisor.cancel()
@@ -443,7 +369,7 @@ class TripRunner:
         self.metrics.emergency_stops_total += 1
         self._require_loop().call_soon_threadsafe(self._halt_wheels, chair_id)
 
-    async def emergency_stop_async(self, chair_id: int, reason: str) -> tuple[Any, int | None] | StopPending | None:
+    async def emergency_stop_async(self, chair_id: int, reason: str) -> StopOutcome:
         """From an async handler: halt the chair, end its trip ``cancelled`` and keep it ``stopped`` (all on
         the control plane and its own database connection); returns the chair as then stored, and its
         active trip's id (None), or None when there is no such chair — or, when the database has not taken the
@@ -451,11 +377,11 @@ class TripRunner:
         return await asyncio.wait_for(asyncio.wrap_future(self.emergency_stop_future(chair_id, reason)),
                                       HALT_TIMEOUT_S)
 
-    def emergency_stop_future(self, chair_id: int, reason: str) -> Future[tuple[Any, int | None] | StopPending | None]:
+    def emergency_stop_future(self, chair_id: int, reason: str) -> Future[StopOutcome]:
         """``_emergency_stop`` on the control loop, from any thread (its answer comes within STOP_ANSWER_S)."""
         return asyncio.run_coroutine_threadsafe(self._emergency_stop(chair_id, reason), self._require_loop())
 
-    async def _emergency_stop(self, chair_id: int, reason: str) -> tuple[Any, int | None] | StopPending | None:
+    async def _emergency_stop(self, chair_id: int, reason: str) -> StopOutcome:
         if self._stops_awaited[chair_id] > 0:
             self._stops_awaited[chair_id] -= 1
         asked = time.monotonic()
@@ -642,10 +568,6 @@ class TripRunner:
 
         loop.call_soon_threadsafe(drop)
 
-    def emergency_stop_and_read(self, chair_id: int, reason: str) -> tuple[Any, int | None] | StopPending | None:
-        """``emergency_stop_async`` from a thread."""
-        return self._call_from_thread(self._emergency_stop(chair_id, reason))
-
     def writer_health(self) -> tuple[bool, str | None]:
         """Whether the control plane's last database write succeeded, and what is wrong if not (any thread)."""
         writer = self.store.writer
@@ -691,14 +613,14 @@ class TripRunner:
 
     def _require_loop(self) -> asyncio.AbstractEventLoop:
         if self._loop is None:
-            raise RuntimeError("trip runner not started")
+            raise RuntimeError("control plane not started")
         return self._loop
 
     def _call_from_thread(self, coroutine: Coroutine[Any, Any, T]) -> T:
         loop = self._require_loop()
         if self._control is not None and threading.current_thread() is self._control.thread:
             coroutine.close()
-            raise RuntimeError("blocking runner call made from the control plane's own thread")
+            raise RuntimeError("blocking control-plane call made from the control plane's own thread")
         return asyncio.run_coroutine_threadsafe(coroutine, loop).result(timeout=HALT_TIMEOUT_S)
 
     # ----- halting (control loop) -------------------------------------------------------------------
@@ -1143,10 +1065,6 @@ async def _wait_for_remote(done: Callable[[], Awaitable[bool]]) -> bool:
             return False
         await asyncio.sleep(REMOTE_POLL_S)
     return True
-
-
-#: What request handlers and the scheduler are given: the runner on a thread here, or the control plane process.
-Runner = TripRunner | ControlPlaneProcess
 
 
 def _log_failure(task: asyncio.Task[Any]) -> None:

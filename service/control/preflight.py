@@ -29,8 +29,8 @@ from floorplans import FloorPlan
 from floorplans.planning import plan_gains, plan_scene
 from planner import ChairGeometry, FleetChairResult, FleetSettings, Gains, Router, Scene, Status, simulate_fleet
 from service.budgets import MB, MemoryBudgetExceeded, memory_budget
+from service.control import preflight_worker as worker
 from service.planning import RouterCache, plan_key
-from service.trips.preflight_worker import start_worker
 
 log = logging.getLogger(__name__)
 
@@ -148,7 +148,7 @@ def run_preflight(job: PreflightInput, routers: Callable[[float], Router] | None
     held to ``job.memory_bytes``: past it the verdict is ``rejected`` with that reason."""
     began = time.perf_counter()
     try:
-        with memory_budget(job.memory_bytes if _IN_WORKER else 0,
+        with memory_budget(job.memory_bytes if worker.IN_WORKER else 0,
                            f"the pre-flight (a plan of {len(job.plan.obstacles)} obstacles and "
                            f"{len(job.plan.walls)} walls)"):
             verdict = _run_preflight(job, routers)
@@ -206,7 +206,7 @@ def _run_preflight(job: PreflightInput, routers: Callable[[float], Router] | Non
 MOVER_SLACK_M = 2.0
 def eta_priority(routine: bool, moving: bool = False) -> float:
     """A chair's rank in the ETA run (planner.fleet: the smaller `priority` goes first where chairs meet, ties
-    to the earlier start). Live, the runner gives routines 0 and ad-hoc trips 1, ties going to the earlier
+    to the earlier start). Live, the control plane gives routines 0 and ad-hoc trips 1, ties going to the earlier
     start: every moving chair set off before this trip, so it ranks before this one in its own class. The
     simulation starts all chairs at once, so this trip's chair is put after the moving chairs of its class
     (+0.5), and before the ad-hoc ones if it is a routine's; the moving chairs tie within a class, in listed
@@ -214,18 +214,13 @@ def eta_priority(routine: bool, moving: bool = False) -> float:
     return (0.0 if routine else 1.0) + (0.0 if moving else 0.5)
 
 
-#: The cancel flags of a pool's jobs, one byte per slot, shared with its worker processes (set there by the
-#: pool's initializer); a job polls its own every few ticks.
-_CANCEL_FLAGS: Any = None
-#: True in a pool's worker process (one job at a time: a memory cap there holds one pre-flight).
-_IN_WORKER = False
 CANCEL_SLOTS = 256
 
 
 def _stopper(job: PreflightInput) -> Callable[[], str | None]:
     """Why the pre-flight must end now — cancelled, or over its wall-clock budget — or None."""
     deadline = time.monotonic() + job.budget_s
-    flags = _CANCEL_FLAGS
+    flags = worker.CANCEL_FLAGS
 
     def stop() -> str | None:
         if job.slot >= 0 and flags is not None and flags[job.slot]:
@@ -323,10 +318,10 @@ class PreflightPool:
                 # spawn, not fork: the parent runs threads (the control plane, the writer) that a fork
                 # would copy mid-flight.
                 self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=self._context,
-                                                     initializer=start_worker, initargs=(self._flags, os.getpid()))
+                                                     initializer=worker.start_worker,
+                                                     initargs=(self._flags, os.getpid()))
             else:
-                global _CANCEL_FLAGS
-                _CANCEL_FLAGS = self._flags
+                worker.CANCEL_FLAGS = self._flags
                 self._executor = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)),
                                                     thread_name_prefix="preflight")
         return self._executor

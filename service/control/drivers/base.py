@@ -1,4 +1,4 @@
-"""The chair driver interface the trip runner programs against.
+"""The chair driver interface the control plane programs against.
 
 A driver is used from the service's event loop only. Wheel-speed commands carry a hold time: the chair
 applies them for at most that long and then stops by itself, so a late or lost control tick can make the

@@ -7,7 +7,7 @@ import time
 from collections.abc import Callable
 
 from planner import ChairGeometry, advance_pose
-from service.drivers.base import ChairDriver, DriverHealth, Pose3
+from service.control.drivers.base import ChairDriver, DriverHealth, Pose3
 
 # Wall-clock seconds of old-command motion a new command may absorb instead of computing an arc for it.
 COMMAND_FOLD_S = 0.001

@@ -2,7 +2,7 @@
 
 Tick lateness = how long after its scheduled time a tick started. A tick is *late* when that exceeds one
 control period — the chair then held its last command to the end of that command's hold time and
-paused until the tick came (see ``service.drivers.base``).
+paused until the tick came (see ``service.control.drivers.base``).
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ class Histogram:
         self.count += 1
 
 
-class RunnerMetrics:
+class ControlPlaneMetrics:
     """Updated by the event loop only; read by request threads (a slightly torn read is harmless)."""
 
     def __init__(self) -> None:
@@ -69,11 +69,11 @@ class RunnerMetrics:
         self.trips_started_total = 0
         self.trips_finished_total: dict[str, int] = {}
         self.preflights_total = 0
-        self.capacity_waits_total = 0  # trips that waited for control capacity (Runner.control_capacity)
-        self.capacity_loans_total = 0  # queued trips let through on a waiting chair's room (Runner._lend)
+        self.capacity_waits_total = 0  # trips that waited for control capacity (ControlPlane.control_capacity)
+        self.capacity_loans_total = 0  # queued trips let through on a waiting chair's room (ControlPlane._lend)
         #: A floor tick's work per chair it drives, wall s (moving average): what one more chair would cost.
         self.tick_work_per_chair_s = 0.0
-        self.control_capacity = 0  # chairs this process may drive at once now (Runner.control_capacity)
+        self.control_capacity = 0  # chairs this process may drive at once now (ControlPlane.control_capacity)
         self.telemetry_batches_total = 0
         self.telemetry_samples_total = 0
         self.telemetry_batch_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0))
@@ -196,7 +196,7 @@ class RunnerMetrics:
         metric(
             "wheelchair_nav_trips_started_total",
             "counter",
-            "trips handed to the runner",
+            "trips handed to the control plane",
             [("", self.trips_started_total)],
         )
         metric(

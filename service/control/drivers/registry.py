@@ -7,8 +7,8 @@ import logging
 from collections.abc import Iterable
 from typing import Any
 
-from service.drivers.base import ChairDriver, Pose3
-from service.drivers.sim import SimulatedChair
+from service.control.drivers.base import ChairDriver, Pose3
+from service.control.drivers.sim import SimulatedChair
 from service.planning import ChairSize
 
 DRIVER_KINDS = ("sim", "rosbridge")
@@ -59,7 +59,7 @@ class DriverRegistry:
                 # A simulated chair is where the database says; a bridged one reports its own pose.
                 driver = SimulatedChair(size.geometry(), stored_pose, time_scale=self.time_scale)
             elif kind == "rosbridge" and bridge is not None:
-                from service.drivers.rosbridge import BridgeConfig, BridgedChair
+                from service.control.drivers.rosbridge import BridgeConfig, BridgedChair
 
                 driver = BridgedChair(chair_id, BridgeConfig(**bridge), size.wheelbase, size.wheel_radius, size.eta,
                                       self.link_timeout_s, stored_pose, self.period_s)

@@ -1,9 +1,9 @@
 """One floor's chairs driven together: a ``planner.Fleet`` and the control task that ticks it.
 
 Every chair on a floor — parked or on a trip — is in the floor's fleet, so each trip's safety filter
-checks every other chair (issue "several chairs on one floor"). One task per floor ticks all of that
+checks every other chair. One task per floor ticks all of that
 floor's trips at CONTROL_HZ: read every driven chair's pose, ask the fleet for every command, send them.
-It runs on the control plane's event loop (``service.trips.runner``) and exits when its last trip ends.
+It runs on the control plane's event loop (``service.control.local``) and exits when its last trip ends.
 """
 
 from __future__ import annotations
@@ -14,20 +14,22 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
 
 from floorplans import FloorPlan
 from floorplans.planning import plan_gains, plan_scene
 from planner import ChairGeometry, Fleet, FleetCommand, Phase, Status
 from service.chairs.models import ChairStatus
-from service.drivers.base import LinkLost, Pose3, link_limits
+from service.control.drivers.base import ChairDriver, LinkLost, Pose3, link_limits
+from service.control.store import Ending, FloorChair, Progress, SampleRow
 from service.trips.models import TripStatus
-from service.trips.store import Ending, FloorChair
 
 if TYPE_CHECKING:
-    from planner import Router
-    from service.trips.runner import ActiveTrip, TripRunner
+    from planner import FleetSettings, Router
+    from service.control.metrics import ControlPlaneMetrics
+    from service.planning import RouterCache
+    from service.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +49,84 @@ DELAY_FLOOR_S = 0.002
 FLEET_GAP_PERIODS = 2.0
 
 
+PHASE_NAMES = {Phase.DRIVING: "driving", Phase.WAITING: "waiting", Phase.TURNING: "turning", Phase.DONE: "driving",
+               Phase.PARKED: "driving"}
+
+
+@dataclass
+class ActiveTrip:
+    """The control plane's in-memory state of one queued or running trip."""
+
+    trip_id: int
+    chair_id: int
+    floorplan_id: int
+    task: asyncio.Task[None] | None = None
+    driver: ChairDriver | None = None
+    ending: Ending | None = None  # set by whoever stops the trip from outside, before cancelling the task
+    finishing: bool = False  # the final write is under way; no more batches for it
+    handed_back: bool = False  # given back unstarted (shutdown, lost floor): nothing is written for it
+    running: bool = False  # pre-flight passed; ticks are being run
+    link_lag_s: float = 0.0  # the round trip its floor's safety check allows for (bridged chairs)
+    command_delay_s: float = 0.0  # the floor's read→send delay its distance to other chairs allows for, chair s
+    floor: FloorLoop | None = None
+    outcome: asyncio.Future[Ending] | None = None  # set by the floor when the fleet ends the trip
+    goal: tuple[float, float] | None = None
+    heading: float | None = None
+    routine: bool = False  # a routine's trip: it goes before ad-hoc ones where chairs meet
+    pose: Pose3 | None = None
+    samples: list[SampleRow] = field(default_factory=list)
+    seq: int = 0
+    distance_travelled: float = 0.0
+    chair_started: float = 0.0  # floor chair clock when it started moving
+    chair_seconds_per_metre: float = 0.0  # pre-flight time over route length: turns distance into ETA
+    time_scale: float = 1.0
+    ticks: int = 0
+    late_ticks: int = 0
+    max_lateness_s: float | None = None
+    progress_dirty: bool = False
+    waiting_for: str | None = None
+    waiting_chair: int | None = None  # the chair the fleet says this one stands still for, if any
+    waited_s: float = 0.0
+    remaining: float | None = None  # along the route to the goal, m, as of the last tick
+
+    def note_tick(self, lateness: float, late: bool) -> None:
+        self.ticks += 1
+        if late:
+            self.late_ticks += 1
+        if self.max_lateness_s is None or lateness > self.max_lateness_s:
+            self.max_lateness_s = lateness
+
+    def record(self, t: float, pose: Pose3, v_right: float, v_left: float, command: FleetCommand) -> None:
+        # The column is NOT NULL and SQLite stores NaN as NULL: an undefined L (only inside an inflated
+        # obstacle) is stored as +inf, which the API shows as null.
+        L = command.L if math.isfinite(command.L) else math.inf
+        L_dot = command.L_dot if math.isfinite(command.L_dot) else 0.0
+        self.samples.append((self.seq, t, pose[0], pose[1], pose[2], v_right, v_left, L, L_dot, command.waypoint,
+                             PHASE_NAMES[command.phase]))
+        self.seq += 1
+
+    def progress(self) -> Progress | None:
+        if self.pose is None or not self.running or self.remaining is None:
+            return None
+        remaining = self.remaining
+        done = self.distance_travelled / (self.distance_travelled + remaining) if remaining > 0 else 1.0
+        eta_s = remaining * self.chair_seconds_per_metre / self.time_scale
+        return Progress(
+            trip_id=self.trip_id,
+            chair_id=self.chair_id,
+            pose=self.pose,
+            progress=min(1.0, max(0.0, done)),
+            distance_travelled=self.distance_travelled,
+            distance_remaining=remaining,
+            eta_s=eta_s,
+            ticks=self.ticks,
+            late_ticks=self.late_ticks,
+            max_tick_lateness_ms=None if self.max_lateness_s is None else self.max_lateness_s * 1000.0,
+            waiting_for=self.waiting_for,
+            waited_s=self.waited_s,
+        )
+
+
 @dataclass(frozen=True)
 class FloorSnapshot:
     """The other chairs on a floor as a pre-flight needs them (chair-clock poses, metres, radians)."""
@@ -57,16 +137,37 @@ class FloorSnapshot:
     parked_labels: tuple[str, ...] = ()  # how a pre-flight's reason names each of `parked`
 
 
+class FloorHost(Protocol):
+    """What a floor's loop needs of the control plane that runs it (``LocalControlPlane``)."""
+
+    settings: Settings
+    control_dt: float  # chair seconds per tick
+    period_s: float  # wall seconds per tick
+    fleet_settings: FleetSettings
+    routers: RouterCache
+    metrics: ControlPlaneMetrics
+
+    def owns(self, floorplan_id: int) -> bool: ...
+
+    def lease_lapsed_reason(self) -> str: ...
+
+    def chairs_on_trips(self) -> set[int]: ...
+
+    def note_waiting_chair(self, active: ActiveTrip, chair_id: int | None) -> None: ...
+
+    def within_limits(self, command: FleetCommand, geometry: ChairGeometry) -> tuple[float, float]: ...
+
+
 class FloorLoop:
-    def __init__(self, runner: TripRunner, floorplan_id: int, key: str, plan: FloorPlan) -> None:
-        self.runner = runner
+    def __init__(self, control_plane: FloorHost, floorplan_id: int, key: str, plan: FloorPlan) -> None:
+        self.control_plane = control_plane
         self.floorplan_id = floorplan_id
         self.key = key
         self.plan = plan
         gains = plan_gains(plan)
         self.scene = plan_scene(plan, gains)
         self.gains = gains
-        routers = runner.routers
+        routers = control_plane.routers
         known: dict[float, Router] = {}
 
         def router(radius: float) -> Router:
@@ -77,8 +178,9 @@ class FloorLoop:
             return found
 
         self.router = router
-        self.fleet = Fleet(self.scene, gains, dt=runner.control_dt, settings=runner.fleet_settings, routers=router,
-                           routing=runner.settings.routing)
+        self.fleet = Fleet(self.scene, gains, dt=control_plane.control_dt, settings=control_plane.fleet_settings,
+                           routers=router,
+                           routing=control_plane.settings.routing)
         self.trips: dict[int, ActiveTrip] = {}  # chair id → the trip it is driving on this floor
         self.geometries: dict[int, ChairGeometry] = {}
         # Chairs the database had claimed for a trip (``busy``) when a trip last started here: trips queued
@@ -88,10 +190,10 @@ class FloorLoop:
         # trip and that departure (epoch s). Until then they stand where they are.
         self.departing: dict[int, tuple[ActiveTrip, float]] = {}
         self.task: asyncio.Task[None] | None = None
-        self._clock: Callable[[], float] = lambda: time.monotonic() * runner.settings.time_scale
+        self._clock: Callable[[], float] = lambda: time.monotonic() * control_plane.settings.time_scale
         # Each tick's largest delay from a chair's pose read to its command sent, wall s: a command lands
         # that long after the pose it was computed from (at 20 chairs, most of it is the fleet's tick).
-        self._delays: deque[float] = deque(maxlen=max(1, math.ceil(DELAY_WINDOW_S / runner.period_s)))
+        self._delays: deque[float] = deque(maxlen=max(1, math.ceil(DELAY_WINDOW_S / control_plane.period_s)))
         self.command_delay_s = 0.0  # the bound the fleet's checks use now, chair s
         self._fleet_clock: tuple[float, float] | None = None  # the chair clock and the fleet's clock last read
 
@@ -111,7 +213,7 @@ class FloorLoop:
 
     def _delay_bound(self) -> float:
         wall = max(self._delays) * DELAY_HEADROOM + DELAY_FLOOR_S
-        return min(wall * self.runner.settings.time_scale, self.runner.control_dt)
+        return min(wall * self.control_plane.settings.time_scale, self.control_plane.control_dt)
 
     def now(self) -> float:
         """The floor's chair clock, s (all chairs on a floor share the service's time scale)."""
@@ -128,7 +230,7 @@ class FloorLoop:
             fleet_now = chair_now
         else:
             last_chair, last_fleet = self._fleet_clock
-            gap = min(max(0.0, chair_now - last_chair), FLEET_GAP_PERIODS * self.runner.control_dt)
+            gap = min(max(0.0, chair_now - last_chair), FLEET_GAP_PERIODS * self.control_plane.control_dt)
             fleet_now = last_fleet + gap
         self._fleet_clock = (chair_now, fleet_now)
         return fleet_now
@@ -161,7 +263,7 @@ class FloorLoop:
         parked: list[tuple[ChairGeometry, Pose3]] = []
         labels: list[str] = []
         movers = []
-        leaving = self.runner.chairs_on_trips() | self._claimed
+        leaving = self.control_plane.chairs_on_trips() | self._claimed
         leaves = time.time() if departs_at is None else departs_at
         for other in self.fleet.chair_ids():
             if other == chair_id or other not in self.geometries:
@@ -221,8 +323,8 @@ class FloorLoop:
         link = active.driver.latency_bound_s()
         if link != active.link_lag_s:
             geometry = self.geometries[active.chair_id]
-            cap, too_slow = link_limits(link, self.runner.control_dt, geometry.max_linear_speed,
-                                        geometry.wheel_radius, self.runner.settings.link_timeout_s)
+            cap, too_slow = link_limits(link, self.control_plane.control_dt, geometry.max_linear_speed,
+                                        geometry.wheel_radius, self.control_plane.settings.link_timeout_s)
             if too_slow is not None:
                 return too_slow
             active.link_lag_s = link
@@ -235,7 +337,7 @@ class FloorLoop:
 
     def _pass_delay(self, active: ActiveTrip) -> None:
         """Give the fleet the floor's read→send delay for the chair (when the service allows for it)."""
-        if self.runner.settings.command_delay_check and active.command_delay_s != self.command_delay_s:
+        if self.control_plane.settings.command_delay_check and active.command_delay_s != self.command_delay_s:
             active.command_delay_s = self.command_delay_s
             self.fleet.set_command_delay(active.chair_id, self.command_delay_s)
 
@@ -249,12 +351,12 @@ class FloorLoop:
 
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
-        runner = self.runner
-        period = runner.period_s
-        control_dt = runner.control_dt
-        metrics = runner.metrics
+        control_plane = self.control_plane
+        period = control_plane.period_s
+        control_dt = control_plane.control_dt
+        metrics = control_plane.metrics
         next_tick = loop.time()
-        next_health = next_tick + runner.settings.health_check_s
+        next_health = next_tick + control_plane.settings.health_check_s
         try:
             while self.trips:
                 now = loop.time()
@@ -262,11 +364,11 @@ class FloorLoop:
                 late = metrics.observe_tick(lateness, period)
                 if late:
                     next_tick = now  # skip the missed ticks rather than replaying them in a burst
-                if not runner.owns(self.floorplan_id):
+                if not control_plane.owns(self.floorplan_id):
                     # The lease lapsed (this process stalled, or the database is unreachable): another
                     # process may own the floor now. Not one more command: every chair stops here.
                     for _, active in list(self.trips.items()):
-                        await self._conclude(active, lease_lost_ending(runner.lease_lapsed_reason()))
+                        await self._conclude(active, lease_lost_ending(control_plane.lease_lapsed_reason()))
                     break
                 trips = list(self.trips.items())
                 poses: dict[int, Pose3] = {}
@@ -283,7 +385,7 @@ class FloorLoop:
                 for active, why in lost:
                     # The link watchdog: no fresh pose, no driving. Zero velocity goes out while the link is
                     # up; the chair stays stopped until a caregiver has checked the rider.
-                    runner.metrics.link_losses_total += 1
+                    control_plane.metrics.link_losses_total += 1
                     log.warning("trip %s: %s", active.trip_id, why)
                     await self._conclude(active, link_lost_ending(str(why)))
                 trips = [(chair_id, active) for chair_id, active in trips if chair_id in poses]
@@ -295,12 +397,12 @@ class FloorLoop:
                         continue  # halted while this tick read poses
                     await self._apply(active, commands[chair_id], poses[chair_id], chair_now, control_dt)
                     delay = max(delay, loop.time() - read_at[chair_id])
-                if trips and self._note_delay(delay) and runner.settings.command_delay_check:
+                if trips and self._note_delay(delay) and control_plane.settings.command_delay_check:
                     # Later than the checks allowed for: from the next tick on they allow for this.
                     for _, active in list(self.trips.items()):
                         self._pass_delay(active)
                 if now >= next_health:
-                    next_health = now + runner.settings.health_check_s
+                    next_health = now + control_plane.settings.health_check_s
                     self._relax_delay()
                     for chair_id, active in list(self.trips.items()):
                         if active.driver is None:
@@ -335,7 +437,7 @@ class FloorLoop:
         active.waiting_for = command.waiting_for
         waited_for = command.waiting_chair if isinstance(command.waiting_chair, int) else None
         if waited_for != active.waiting_chair:
-            self.runner.note_waiting_chair(active, waited_for)
+            self.control_plane.note_waiting_chair(active, waited_for)
         active.waited_s = self.fleet.waited_s(active.chair_id)
         active.remaining = 0.0 if command.status is Status.ARRIVED else self.fleet.distance_remaining(active.chair_id)
         t = chair_now - active.chair_started
@@ -344,7 +446,7 @@ class FloorLoop:
             active.record(t, stopped, 0.0, 0.0, command)
             await self._conclude(active, _ending(command))
             return
-        v_right, v_left = self.runner.within_limits(command, self.geometries[active.chair_id])
+        v_right, v_left = self.control_plane.within_limits(command, self.geometries[active.chair_id])
         await active.driver.command_wheel_speeds(v_right, v_left, hold_s=control_dt)
         active.record(t, pose, v_right, v_left, command)
 

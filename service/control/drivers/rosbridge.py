@@ -12,7 +12,7 @@ point, η ahead of the axle: x_c = x + η cos θ, y_c = y + η sin θ.
 
 Wheel speeds become the base's twist by eq. 6: v = r(ω_R + ω_L)/2, ω = r(ω_R − ω_L)/ς, published on every
 tick. A real base keeps its last twist until its own velocity timeout (``cmd_vel_timeout``, 0.5 s in
-ros2_control), not for the hold time the controller asks: the runner grows the safety check by the measured
+ros2_control), not for the hold time the controller asks: the control plane grows the safety check by the measured
 latency, and the chair's own timeout is what stops it when the service or the link is gone.
 """
 
@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from service.drivers.base import ChairDriver, DriverHealth, LinkLost, LinkState, Pose3
+from service.control.drivers.base import ChairDriver, DriverHealth, LinkLost, LinkState, Pose3
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +114,7 @@ class BridgedChair(ChairDriver):
         # One pose per control period is all a tick reads: the bridge drops the rest at its end (throttle_rate,
         # ms). At 50 Hz odometry, five chairs' poses kept roslibpy's one thread (shared by every link) busy
         # enough that poses came in up to 0.9 s late and the link watchdog fired (test_bridge_live on a
-        # 2-core machine, 2026-12-22).
+        # 2-core machine).
         self._odom = roslibpy.Topic(ros, self.config.pose_topic, self.config.pose_type, queue_length=1,
                                     throttle_rate=max(0, math.floor(self.period_s * 1000.0 * POSE_THROTTLE_SHARE)))
         self._odom.subscribe(self._on_pose)
