@@ -36,7 +36,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
 
 run: $(STAMP)
-	$(PY) -m service.demo
+	$(PY) -m service.tools.demo
 
 clean:
 	rm -rf $(VENV) var .pytest_cache .hypothesis

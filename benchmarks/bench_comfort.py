@@ -38,7 +38,7 @@ from planner import ComfortLimits, Router, SimulationResult, Status, kernels, ro
 from planner.following import ROUTE_CLEARANCE_OVER_SLOW, polyline, route_zones  # noqa: E402
 from planner.shaping import next_speed  # noqa: E402
 from planner.simulation import _Inflated  # noqa: E402
-from service.chair_sim import ride  # noqa: E402
+from service.tools.chair_sim import ride  # noqa: E402
 
 DT = 0.05
 KEY = "bench-comfort-caregiver-key-0"
@@ -498,12 +498,12 @@ def main(argv: list[str] | None = None) -> int:
             f"on the same service, two of each at a time; {bridged_s:.0f} s. Goal (issue 31): a bridged chair keeps "
             "its limits as a simulated one does.",
             "",
-            "Measured per control period (50 ms) from what each chair did: chair-sim's integrated state "
-            "(`--log-motion`, `service.chair_sim.ride`: the centre point's mean speed over each period, its change "
-            "from one period to the next, every window start 1 ms apart), and for a simulated chair its commands as "
-            "it holds them (each for one period from its tick). Not from the telemetry's poses: the last two rows "
-            "of each table are speeds worked out tick by tick from them (how the issue measured), which mix in how "
-            "old each pose was when read (50 Hz odometry throttled to one a tick) — not the chair's motion.",
+            "Measured per control period (50 ms) from what each chair did: chair-sim's integrated state (`--log-"
+            "motion`, `service.tools.chair_sim.ride`: the centre point's mean speed over each period, its change from"
+            " one period to the next, every window start 1 ms apart), and for a simulated chair its commands as it "
+            "holds them (each for one period from its tick). Not from the telemetry's poses: the last two rows of "
+            "each table are speeds worked out tick by tick from them (how the issue measured), which mix in how old "
+            "each pose was when read (50 Hz odometry throttled to one a tick) — not the chair's motion.",
             "",
             *bridged_markdown(bridged, limits),
             BEFORE,

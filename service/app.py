@@ -22,25 +22,25 @@ from floorplans.limits import MAX_EXCERPT, excerpt
 from service import __version__
 from service.alerts.monitor import AlertMonitor
 from service.alerts.views import router as alerts_router
-from service.auth import KeyRing
 from service.chairs.views import router as chairs_router
 from service.control.hosts import start_control_plane
-from service.dashboard import mount_dashboard
 from service.db import make_engine, make_session_factory, upgrade_database
 from service.errors import install_error_handlers
 from service.events.hub import EventHub
 from service.events.views import router as events_router
 from service.floorplans.service import location_of
 from service.floorplans.views import router as floorplans_router
-from service.health import public_router as health_public_router
-from service.health import router as health_router
-from service.live import router as live_router
-from service.openapi import document_responses
+from service.http.auth import KeyRing
+from service.http.dashboard import mount_dashboard
+from service.http.health import public_router as health_public_router
+from service.http.health import router as health_router
+from service.http.live import router as live_router
+from service.http.openapi import document_responses
 from service.reports.views import router as reports_router
 from service.routines.eta import EtaEstimator
+from service.routines.scheduler import RoutineScheduler
 from service.routines.views import agenda_router
 from service.routines.views import router as routines_router
-from service.scheduler import RoutineScheduler
 from service.settings import Settings
 from service.trips.views import navigate_router
 from service.trips.views import router as trips_router

@@ -18,7 +18,7 @@ def serve(settings: Settings, host: str | None = None, port: int | None = None) 
     import uvicorn
 
     from service.app import create_app
-    from service.http_guard import HttpLimits, protocol_class
+    from service.http.http_guard import HttpLimits, protocol_class
 
     logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["chair-sim"]:
         # A tool of its own (no service settings): its options are its own parser's.
-        from service.chair_sim import main as chair_sim
+        from service.tools.chair_sim import main as chair_sim
 
         return chair_sim(argv[1:])
     arguments = build_parser().parse_args(argv)

@@ -2,11 +2,11 @@
 
 from service.alerts.models import AlertRecord
 from service.chairs.models import ChairRecord, ChairStatus
-from service.cluster.models import ClusterMemberRecord, ControlRequestRecord, FloorLeaseRecord
+from service.cluster.models import ClusterMemberRecord, ControlRequestRecord, FloorLeaseRecord, ServiceLeaseRecord
 from service.db import Base
 from service.events.models import EventRecord, EventSequenceRecord
 from service.floorplans.models import FloorPlanRecord
-from service.routines.models import OccurrenceRecord, RoutineRecord, RoutineSkipRecord, SchedulerLeaseRecord
+from service.routines.models import OccurrenceRecord, RoutineRecord, RoutineSkipRecord
 from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus
 from service.webhooks.models import WebhookDeliveryRecord, WebhookRecord
 
@@ -24,7 +24,7 @@ __all__ = [
     "OccurrenceRecord",
     "RoutineRecord",
     "RoutineSkipRecord",
-    "SchedulerLeaseRecord",
+    "ServiceLeaseRecord",
     "TelemetrySampleRecord",
     "TripRecord",
     "TripSource",

@@ -11,9 +11,9 @@ from service.alerts import service
 from service.alerts.models import AlertType, Severity
 from service.alerts.schemas import AcknowledgeRequest, AlertRead
 from service.alerts.service import StateFilter
-from service.auth import CurrentPrincipal, authorize
 from service.db import utcnow
-from service.deps import ReadSessionDep, SessionDep
+from service.http.auth import CurrentPrincipal, authorize
+from service.http.deps import ReadSessionDep, SessionDep
 
 router = APIRouter(prefix="/alerts", tags=["alerts"], dependencies=[Depends(authorize)])
 

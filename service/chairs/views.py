@@ -10,7 +10,6 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field, TypeAdapter
 from sqlalchemy.orm import Session
 
-from service.auth import authorize
 from service.chairs import service
 from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import (
@@ -25,10 +24,11 @@ from service.chairs.schemas import (
 )
 from service.control.client import STOP_ANSWER_S, LinkState, StopPending
 from service.db import clip_text
-from service.deps import ControlPlaneDep, ReadSessionDep, SessionDep
 from service.errors import RETRY_AFTER_S, NotFoundError
-from service.params import ChairId
-from service.responses import model_json, models_json
+from service.http.auth import authorize
+from service.http.deps import ControlPlaneDep, ReadSessionDep, SessionDep
+from service.http.params import ChairId
+from service.http.responses import model_json, models_json
 
 router = APIRouter(prefix="/chairs", tags=["chairs"], dependencies=[Depends(authorize)])
 

@@ -61,3 +61,16 @@ class ClusterMemberRecord(Base):
     holder: Mapped[str] = mapped_column(String(200), primary_key=True, comment="host:pid:token of the process")
     started_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
     seen_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow, comment="its last renewal (UTC)")
+
+
+class ServiceLeaseRecord(Base):
+    """Who does a job one process at a time may do (``name``: routines, webhooks): the holder until
+    ``expires_at``; it renews, others take over once it lapses (``service.cluster.service_leases``)."""
+
+    __tablename__ = "scheduler_lease"
+
+    name: Mapped[str] = mapped_column(String(50), primary_key=True)
+    holder: Mapped[str | None] = mapped_column(String(200), default=None, comment="host:pid:random of the process")
+    acquired_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)
+    renewed_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)
+    expires_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)

@@ -10,10 +10,10 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
-from service.auth import authorize
 from service.errors import UnavailableError
 from service.events.hub import Backlog, EventHub, TooManyStreams
 from service.events.schemas import StreamEvent
+from service.http.auth import authorize
 
 router = APIRouter(tags=["events"], dependencies=[Depends(authorize)])
 

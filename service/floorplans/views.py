@@ -7,13 +7,13 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Response, status
 
 from floorplans.limits import MAX_ID
-from service.auth import authorize
-from service.deps import ReadSessionDep, SessionDep
 from service.floorplans import service
 from service.floorplans.models import FloorPlanRecord
 from service.floorplans.schemas import DestinationList, FloorPlanRead, FloorPlanSummary, FloorPlanWrite, SpotList
-from service.params import FloorPlanId
-from service.responses import model_json
+from service.http.auth import authorize
+from service.http.deps import ReadSessionDep, SessionDep
+from service.http.params import FloorPlanId
+from service.http.responses import model_json
 
 router = APIRouter(prefix="/floorplans", tags=["floor plans"], dependencies=[Depends(authorize)])
 

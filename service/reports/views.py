@@ -38,13 +38,13 @@ from floorplans.limits import MAX_COORDINATE, excerpt
 from floorplans.planning import plan_gains, plan_scene
 from planner import Trace
 from planner.plot import PlottingUnavailable
-from service.auth import authorize
 from service.budgets import MB, MemoryBudgetExceeded
 from service.chairs.models import ChairRecord
-from service.deps import SessionDep
 from service.floorplans.models import FloorPlanRecord
+from service.http.auth import authorize
+from service.http.deps import SessionDep
+from service.http.params import TripId
 from service.lru import LruCache
-from service.params import TripId
 from service.reports.render import (
     UNAVAILABLE,
     ImageFormat,

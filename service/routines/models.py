@@ -113,15 +113,3 @@ class RoutineSkipRecord(Base):
     time: Mapped[str | None] = mapped_column(String(5), default=None, comment="HH:MM, or null: the whole day")
     note: Mapped[str | None] = mapped_column(String(500), default=None)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
-
-
-class SchedulerLeaseRecord(Base):
-    """Who may fire routines: the holder until ``expires_at``; it renews, others take over once it lapses."""
-
-    __tablename__ = "scheduler_lease"
-
-    name: Mapped[str] = mapped_column(String(50), primary_key=True)
-    holder: Mapped[str | None] = mapped_column(String(200), default=None, comment="host:pid:random of the process")
-    acquired_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)
-    renewed_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)
-    expires_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, default=None)

@@ -17,7 +17,7 @@ from pydantic import (
 )
 
 from floorplans.limits import Id, Label, Name, Reason
-from service.params import IsoDate, IsoDateTimeText, in_utc_calendar
+from service.http.params import IsoDate, IsoDateTimeText, in_utc_calendar
 from service.routines.models import OccurrenceStatus, RoutineMode
 from service.routines.schedule import WEEKDAYS, cron_trigger, normalize_day, normalize_time, zone
 from service.trips.models import TripStatus
@@ -56,7 +56,7 @@ def _in_calendar(value: _Day) -> _Day:
     return value
 
 
-#: Dates and times in a request body: ISO 8601 text only, as in a query (``service.params``), within the calendar.
+#: Dates and times in a request body: ISO 8601 text only, as in a query (``service.http.params``), within the calendar.
 BodyDate = Annotated[IsoDate, BeforeValidator(_date_text), AfterValidator(_in_calendar)]
 BodyDateTime = Annotated[
     IsoDateTimeText, BeforeValidator(_datetime_text), AfterValidator(_in_calendar), AfterValidator(in_utc_calendar)

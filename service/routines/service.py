@@ -769,7 +769,7 @@ def process_routine(
 ) -> list[OccurrenceRecord]:
     """Record the routine's occurrences that are due at ``now`` and try the open ones; returns those touched.
 
-    Must run in a transaction that holds the scheduler lease (see ``service.scheduler``).
+    Must run in a transaction that holds the scheduler lease (see ``service.routines.scheduler``).
     """
     routine = session.get(RoutineRecord, routine_id, populate_existing=True)
     if routine is None:

@@ -9,11 +9,11 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 
 from floorplans.limits import MAX_ID
-from service.auth import authorize
 from service.db import after_commit, utcnow
-from service.deps import ControlPlaneDep, ReadSessionDep, SessionDep
 from service.errors import InvalidInputError
-from service.params import RoutineId
+from service.http.auth import authorize
+from service.http.deps import ControlPlaneDep, ReadSessionDep, SessionDep
+from service.http.params import RoutineId
 from service.routines import service
 from service.routines.eta import EtaEstimator
 from service.routines.schedule import CLASH_HORIZON, normalize_time, zone

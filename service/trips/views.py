@@ -12,11 +12,11 @@ from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import JSONResponse
 
 from floorplans.limits import MAX_ID
-from service.auth import authorize
 from service.chairs.schemas import Pose
-from service.deps import ControlPlaneDep, ReadSessionDep, SessionDep
-from service.params import IsoDateTime, TripId
-from service.responses import model_json
+from service.http.auth import authorize
+from service.http.deps import ControlPlaneDep, ReadSessionDep, SessionDep
+from service.http.params import IsoDateTime, TripId
+from service.http.responses import model_json
 from service.trips import service
 from service.trips.models import TelemetrySampleRecord, TripRecord, TripSource, TripStatus
 from service.trips.schemas import (

@@ -35,7 +35,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 from standardwebhooks import Webhook
 
-from service import scheduler as leases
+from service.cluster import service_leases as leases
 from service.cluster.leases import process_identity
 from service.db import unit_of_work, utcnow
 from service.events import log as event_log

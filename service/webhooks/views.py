@@ -9,9 +9,9 @@ from fastapi import APIRouter, Body, Depends, Path, Query, Request, Response, st
 from sqlalchemy import select
 
 from floorplans.limits import MAX_ID
-from service.auth import authorize
 from service.db import utcnow
-from service.deps import ReadSessionDep, SessionDep
+from service.http.auth import authorize
+from service.http.deps import ReadSessionDep, SessionDep
 from service.settings import Settings
 from service.webhooks import service
 from service.webhooks.models import DeliveryStatus, WebhookRecord

@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from service.auth import KeyRing
+from service.http.auth import KeyRing
 from service.settings import ApiKey, Role, parse_api_keys
 
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan

@@ -23,7 +23,7 @@ import pytest
 from floorplans import load_plan
 from floorplans.planning import plan_chair
 from planner import ChairGeometry, ComfortLimits
-from service.chair_sim import Ride, ride
+from service.tools.chair_sim import Ride, ride
 
 from .chair_sim_process import ChairSimProcess
 from .live_server import LiveServer

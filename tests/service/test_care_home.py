@@ -9,8 +9,8 @@ from fastapi.testclient import TestClient
 
 from floorplans import load_plan
 from service.app import create_app
-from service.demo import DEMO_CHAIRS
 from service.planning import ChairSize, position_clearance_problem
+from service.tools.demo import DEMO_CHAIRS
 
 from .conftest import CAREGIVER, VIEWER, make_settings, navigate, wait_for_trip
 

@@ -1,5 +1,5 @@
 """chair-sim's ground truth: the state it integrates (``--log-motion``) and the ride measured from it per
-control period (`service.chair_sim.ride`)."""
+control period (`service.tools.chair_sim.ride`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from service.chair_sim import ChairSim, ChairState, Faults, ride
+from service.tools.chair_sim import ChairSim, ChairState, Faults, ride
 
 ETA = 0.28
 

@@ -16,7 +16,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
-from service.dashboard import STATIC_DIR
+from service.http.dashboard import STATIC_DIR
 from service.settings import Settings
 
 from .browser import (  # noqa: F401 - fixtures

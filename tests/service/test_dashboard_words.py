@@ -13,7 +13,7 @@ from typing import Any
 import httpx
 import pytest
 
-from service.dashboard import STATIC_DIR
+from service.http.dashboard import STATIC_DIR
 
 from .browser import browser, http, open_page, server, sign_in  # noqa: F401 - fixtures
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, corridor_plan

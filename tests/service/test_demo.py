@@ -1,4 +1,4 @@
-"""``python -m service.demo`` (make run): preloads the care home and two chairs, prints keys, serves."""
+"""``python -m service.tools.demo`` (make run): preloads the care home and two chairs, prints keys, serves."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import httpx
 import pytest
 
 from floorplans import sample_plan_names
-from service.demo import DEMO_CHAIRS, DEMO_PLAN, preload
+from service.tools.demo import DEMO_CHAIRS, DEMO_PLAN, preload
 
 from .conftest import make_settings
 from .live_server import free_port
@@ -45,7 +45,7 @@ def test_demo_prints_keys_and_serves(tmp_path: Path) -> None:
     log_path = tmp_path / "demo.log"
     with log_path.open("wb") as log:
         process = subprocess.Popen(
-            [sys.executable, "-m", "service.demo"],
+            [sys.executable, "-m", "service.tools.demo"],
             env=env,
             stdout=log,
             stderr=subprocess.STDOUT,

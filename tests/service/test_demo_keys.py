@@ -18,8 +18,8 @@ import httpx
 import pytest
 
 from floorplans import sample_plan_names
-from service import demo
 from service.settings import MIN_API_KEY_LENGTH, Role, Settings
+from service.tools import demo
 
 from .live_server import free_port
 
@@ -176,7 +176,7 @@ def run_demo_until_serving(directory: Path, port: int, log_path: Path) -> tuple[
     )
     with log_path.open("wb") as log:
         process = subprocess.Popen(
-            [sys.executable, "-m", "service.demo"], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=directory
+            [sys.executable, "-m", "service.tools.demo"], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=directory
         )
     deadline = time.monotonic() + 30
     while "Uvicorn running" not in log_path.read_text():

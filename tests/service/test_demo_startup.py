@@ -1,4 +1,4 @@
-"""``make run`` (python -m service.demo) says what it prepares, step by step, and prints the address only once
+"""``make run`` (python -m service.tools.demo) says what it prepares, step by step, and prints the address only once
 the service answers."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from service import demo
+from service.tools import demo
 
 from .live_server import free_port
 
@@ -62,7 +62,7 @@ def test_make_run_says_what_it_prepares_and_the_address_comes_last(tmp_path: Pat
     )
     log_path = tmp_path / "demo.log"
     with log_path.open("wb") as log:
-        process = subprocess.Popen([sys.executable, "-m", "service.demo"], env=env, stdout=log,
+        process = subprocess.Popen([sys.executable, "-m", "service.tools.demo"], env=env, stdout=log,
                                    stderr=subprocess.STDOUT, cwd=tmp_path)
     address = f"wheelchair-nav demo at http://localhost:{port}"
     try:

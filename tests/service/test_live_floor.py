@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from service import live
+from service.http import live
 
 from .conftest import CAREGIVER, VIEWER, corridor_plan
 

@@ -24,14 +24,15 @@ from floorplans import FloorPlan
 from service.chairs.models import ChairRecord, ChairStatus
 from service.chairs.schemas import ChairCreate, Pose
 from service.chairs.service import create_chair
+from service.cluster.service_leases import NotLeaderError, fence, lease_holder, try_acquire
 from service.db import make_engine, make_session_factory, unit_of_work, upgrade_database
 from service.errors import ConflictError
 from service.floorplans.service import create_plan
 from service.routines import service as routines
 from service.routines.eta import EtaEstimate
 from service.routines.models import OccurrenceRecord, RoutineRecord
+from service.routines.scheduler import LEASE_NAME, RoutineScheduler
 from service.routines.schemas import RoutineCreate, RoutinePatch, SkipRequest
-from service.scheduler import NotLeaderError, RoutineScheduler, fence, lease_holder, try_acquire
 from service.settings import Settings
 from service.trips.models import TripRecord, TripStatus
 
@@ -293,7 +294,7 @@ def test_a_standby_takes_over_when_the_lease_lapses(home: Home) -> None:
     b.poll(T0 + dt.timedelta(minutes=10))
     assert len(home.trips()) == 1
     with home.sessions() as session:
-        assert lease_holder(session)[0] == "B"
+        assert lease_holder(session, LEASE_NAME)[0] == "B"
 
 
 def test_a_process_that_lost_the_lease_fires_nothing(home: Home) -> None:
@@ -316,13 +317,13 @@ def test_a_process_that_lost_the_lease_fires_nothing(home: Home) -> None:
 
 def test_lease_acquisition_rules(home: Home) -> None:
     with unit_of_work(home.sessions) as session:
-        assert try_acquire(session, "A", T0, 15.0)
-        assert not try_acquire(session, "B", T0 + seconds(14), 15.0)
-        assert try_acquire(session, "A", T0 + seconds(14), 15.0)  # renewal
-        assert not try_acquire(session, "B", T0 + seconds(28), 15.0)
-        assert try_acquire(session, "B", T0 + seconds(29), 15.0)  # A's renewal lapsed at T0+29
-        assert not fence(session, "A", T0 + seconds(30), 15.0)
-        assert fence(session, "B", T0 + seconds(30), 15.0)
+        assert try_acquire(session, "A", T0, 15.0, LEASE_NAME)
+        assert not try_acquire(session, "B", T0 + seconds(14), 15.0, LEASE_NAME)
+        assert try_acquire(session, "A", T0 + seconds(14), 15.0, LEASE_NAME)  # renewal
+        assert not try_acquire(session, "B", T0 + seconds(28), 15.0, LEASE_NAME)
+        assert try_acquire(session, "B", T0 + seconds(29), 15.0, LEASE_NAME)  # A's renewal lapsed at T0+29
+        assert not fence(session, "A", T0 + seconds(30), 15.0, LEASE_NAME)
+        assert fence(session, "B", T0 + seconds(30), 15.0, LEASE_NAME)
 
 
 def test_shutdown_hands_the_lease_over_at_once(home: Home) -> None:

@@ -1,4 +1,4 @@
-"""``python -m service.demo`` (what ``make run`` calls): a working service on the embedded defaults.
+"""``python -m service.tools.demo`` (what ``make run`` calls): a working service on the embedded defaults.
 
 SQLite under ./var/, the care-home floor plan and two simulated chairs loaded when absent, and — when
 WHEELCHAIR_NAV_API_KEYS is unset — a caregiver key and a viewer key printed to the terminal (printed for the
@@ -46,7 +46,8 @@ DEMO_CHAIRS = ("chair-1", "chair-2")
 # Next to the default database (./var/wheelchair_nav.db), which git ignores too.
 DEFAULT_KEYS_FILE = Path("var/demo-api-keys")
 KEYS_FILE_MODE = 0o600  # the file holds a caregiver key: nobody but its owner may read it
-_KEYS_FILE_HEADER = "# wheelchair-nav demo API keys (python -m service.demo): role:key per line; delete for new keys\n"
+_KEYS_FILE_HEADER = ("# wheelchair-nav demo API keys (python -m service.tools.demo): role:key per line; delete for new "
+                     "keys\n")
 
 
 @dataclass(frozen=True)
@@ -159,7 +160,7 @@ def preload(settings: Settings) -> tuple[int, list[int]]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m service.demo",
+        prog="python -m service.tools.demo",
         description="The service on its embedded defaults, with the care home and two simulated chairs.",
     )
     parser.add_argument(

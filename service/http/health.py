@@ -6,9 +6,9 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import BaseModel, Field
 
-from service.auth import CurrentPrincipal, authorize
 from service.db import database_is_reachable
-from service.deps import ControlPlaneDep
+from service.http.auth import CurrentPrincipal, authorize
+from service.http.deps import ControlPlaneDep
 from service.settings import Role
 
 public_router = APIRouter(tags=["health"])

@@ -21,14 +21,14 @@ from pydantic import BaseModel, Field
 from sqlalchemy import or_, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.auth import authorize
 from service.chairs import service as chairs
 from service.chairs.schemas import ChairRead
 from service.chairs.views import to_read as chair_read
 from service.errors import NotFoundError
 from service.floorplans import service as floorplans
 from service.floorplans.schemas import SpotState
-from service.params import FloorPlanId
+from service.http.auth import authorize
+from service.http.params import FloorPlanId
 from service.trips.models import ACTIVE_TRIP_STATUSES, TripRecord
 from service.trips.schemas import TripRead
 from service.trips.views import to_read as trip_read

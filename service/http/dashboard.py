@@ -23,7 +23,7 @@ from starlette.routing import BaseRoute
 
 log = logging.getLogger(__name__)
 
-STATIC_DIR = Path(__file__).parent / "static"
+STATIC_DIR = Path(__file__).parent.parent / "static"
 
 # The page loads only its own files and talks only to its own origin; inline script and style are not
 # needed, so a reflected or stored string (a chair name, a trip reason) can never run as code.

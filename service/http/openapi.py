@@ -21,7 +21,7 @@ READ_METHODS = frozenset({"get", "head", "options"})
 
 _TEXT = {"text/plain": {"schema": {"type": "string"}}, **_ERROR}
 
-#: What the HTTP layer answers before any route sees the request (service/http_guard.py, the body limit).
+#: What the HTTP layer answers before any route sees the request (service/http/http_guard.py, the body limit).
 HTTP_LAYER_ANSWERS = {
     "400": "the request is not well-formed HTTP/1.1 (broken chunked framing, say); the connection is closed",
     "408": "the request's head did not arrive within HEADER_TIMEOUT_S of the connection opening (or of its "

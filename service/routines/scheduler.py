@@ -41,13 +41,12 @@ from apscheduler.jobstores.base import JobLookupError
 from apscheduler.schedulers.background import BackgroundScheduler
 from apscheduler.triggers.date import DateTrigger
 from apscheduler.triggers.interval import IntervalTrigger
-from sqlalchemy import case, or_, update
 from sqlalchemy.orm import Session, sessionmaker
 
+from service.cluster.service_leases import NotLeaderError, fence, release, try_acquire
 from service.db import unit_of_work, utcnow
 from service.routines import service as routines
 from service.routines.eta import Estimator
-from service.routines.models import SchedulerLeaseRecord
 from service.routines.schedule import zone
 from service.settings import Settings
 
@@ -58,85 +57,6 @@ log = logging.getLogger(__name__)
 
 LEASE_NAME = "routines"
 _JOB_PREFIX = "routine-"
-
-
-class NotLeaderError(Exception):
-    """The lease is no longer ours: nothing may be fired."""
-
-
-# ----- the lease (functions on a session, so tests can drive them with any clock) --------------------
-
-
-def lease_holder(session: Session, name: str = LEASE_NAME) -> tuple[str | None, dt.datetime | None]:
-    row = session.get(SchedulerLeaseRecord, name, populate_existing=True)
-    return (None, None) if row is None else (row.holder, row.expires_at)
-
-
-def try_acquire(session: Session, holder: str, now: dt.datetime, lease_s: float, name: str = LEASE_NAME) -> bool:
-    """Take or renew the lease ``name`` (the routines' unless told) for ``holder`` if it is ours, free or lapsed at
-    ``now``; True when we hold it."""
-    current, expires_at = lease_holder(session, name)
-    if current is not None and current != holder and expires_at is not None and expires_at > now:
-        return False  # held by another process (checked without a write: cheap for standbys)
-    table = SchedulerLeaseRecord
-    result = session.execute(
-        update(table)
-        .where(
-            table.name == name,
-            or_(table.holder == holder, table.holder.is_(None), table.expires_at.is_(None), table.expires_at <= now),
-        )
-        .values(
-            holder=holder,
-            acquired_at=case((table.holder == holder, table.acquired_at), else_=now),
-            renewed_at=now,
-            expires_at=now + dt.timedelta(seconds=lease_s),
-        )
-        .execution_options(synchronize_session=False)
-    )
-    if result.rowcount == 1:  # type: ignore[attr-defined]
-        return True
-    if session.get(SchedulerLeaseRecord, name) is None:  # the migration seeds it; be robust anyway
-        session.add(
-            SchedulerLeaseRecord(
-                name=name,
-                holder=holder,
-                acquired_at=now,
-                renewed_at=now,
-                expires_at=now + dt.timedelta(seconds=lease_s),
-            )
-        )
-        session.flush()
-        return True
-    return False
-
-
-def fence(session: Session, holder: str, now: dt.datetime, lease_s: float) -> bool:
-    """First statement of every firing transaction: renew the lease only if we still hold it unexpired.
-
-    Being a write, it also takes SQLite's write lock for the rest of the transaction.
-    """
-    table = SchedulerLeaseRecord
-    result = session.execute(
-        update(table)
-        .where(table.name == LEASE_NAME, table.holder == holder, table.expires_at > now)
-        .values(renewed_at=now, expires_at=now + dt.timedelta(seconds=lease_s))
-        .execution_options(synchronize_session=False)
-    )
-    return result.rowcount == 1  # type: ignore[attr-defined]
-
-
-def release(session: Session, holder: str, name: str = LEASE_NAME) -> bool:
-    table = SchedulerLeaseRecord
-    result = session.execute(
-        update(table)
-        .where(table.name == name, table.holder == holder)
-        .values(holder=None, expires_at=None)
-        .execution_options(synchronize_session=False)
-    )
-    return result.rowcount == 1  # type: ignore[attr-defined]
-
-
-# ----- the scheduler ----------------------------------------------------------------------------------
 
 
 class RoutineScheduler:
@@ -210,7 +130,7 @@ class RoutineScheduler:
             if self._leader:
                 try:
                     with unit_of_work(self.session_factory) as session:
-                        release(session, self.holder)
+                        release(session, self.holder, LEASE_NAME)
                     log.info("routine scheduler lease released by %s", self.holder)
                 except Exception:
                     log.exception("could not release the scheduler lease (it lapses by itself)")
@@ -248,7 +168,7 @@ class RoutineScheduler:
         """Handle what is due for one routine (made due at ``fire_at``), in one fenced transaction."""
         try:
             with unit_of_work(self.session_factory) as session:
-                if not fence(session, self.holder, now, self._lease_s):
+                if not fence(session, self.holder, now, self._lease_s, LEASE_NAME):
                     raise NotLeaderError
                 routines.process_routine(session, routine_id, self.control_plane, settings=self.settings, now=now,
                                          fire_at=fire_at)
@@ -263,7 +183,7 @@ class RoutineScheduler:
         if self._leader and self._renewed_at is not None and now - self._renewed_at < self._renew_every:
             return True
         with unit_of_work(self.session_factory) as session:
-            held = try_acquire(session, self.holder, now, self._lease_s)
+            held = try_acquire(session, self.holder, now, self._lease_s, LEASE_NAME)
         if held:
             self._renewed_at = now
             if not self._leader:
