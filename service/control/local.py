@@ -51,6 +51,7 @@ from planner import (
 )
 from planner.warm_up import warm_up
 from service.chairs.models import ChairStatus
+from service.control.capacity import ControlCapacity
 from service.control.client import STOP_ANSWER_S, ControlPlaneExit, StopOutcome, StopPending
 from service.control.drivers.base import DriverHealth, LinkLost, LinkState, Pose3, link_limits
 from service.control.drivers.registry import DriverRegistry
@@ -58,6 +59,7 @@ from service.control.floor import ActiveTrip, FloorLoop, lease_lost_ending, link
 from service.control.metrics import ControlPlaneMetrics
 from service.control.preflight import PreflightInput, PreflightPool
 from service.control.store import Ending, Progress, SampleRow, TripJob, TripStore
+from service.control.thread import ControlThread
 from service.db import utcnow
 from service.planning import ChairSize, RouterCache, plan_key
 from service.settings import Settings
@@ -85,8 +87,6 @@ SPOT_RETRY_S = 1.0
 # A queued trip no process has taken after this long (wall-clock s) counts as stranded.
 STRANDED_AFTER_S = 10.0
 GIL_SWITCH_INTERVAL_S = 0.001
-#: How often the capacity pump looks again for room while trips wait for control capacity, s.
-CAPACITY_RETRY_S = 0.1
 #: How often the control loop checks that it still holds the leases of the floors it drives, s.
 LEASE_WATCH_S = 0.1
 #: How long a stop or cancel for a chair another process drives waits for that process to act, s.
@@ -98,42 +98,6 @@ REMOTE_POLL_S = 0.05
 STOP_FOLLOW_UP_S = 2.0
 #: The reason a stop ended by the control plane itself records.
 STOP_REQUEST_LOST = "emergency stop (its request did not complete)"
-
-class ControlThread:
-    """A thread running its own asyncio event loop: where the chairs are driven."""
-
-    def __init__(self) -> None:
-        self.loop = asyncio.new_event_loop()
-        self._ready = threading.Event()
-        self.thread = threading.Thread(target=self._run, name="control-plane", daemon=True)
-
-    def start(self) -> asyncio.AbstractEventLoop:
-        self.thread.start()
-        self._ready.wait()
-        return self.loop
-
-    def _run(self) -> None:
-        asyncio.set_event_loop(self.loop)
-        self.loop.call_soon(self._ready.set)
-        try:
-            self.loop.run_forever()
-        finally:
-            pending = [task for task in asyncio.all_tasks(self.loop) if not task.done()]
-            for task in pending:
-                task.cancel()
-            if pending:
-                self.loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
-            self.loop.run_until_complete(self.loop.shutdown_default_executor())
-            self.loop.close()
-
-    def submit(self, coroutine: Coroutine[Any, Any, T]) -> Future[T]:
-        return asyncio.run_coroutine_threadsafe(coroutine, self.loop)
-
-    def stop(self, timeout_s: float = 10.0) -> None:
-        if self.thread.is_alive():
-            self.loop.call_soon_threadsafe(self.loop.stop)
-            self.thread.join(timeout_s)
-
 
 class LocalControlPlane:
     def __init__(self, settings: Settings, session_factory: sessionmaker[Session], owner: str) -> None:
@@ -160,12 +124,8 @@ class LocalControlPlane:
         self._by_trip: dict[int, ActiveTrip] = {}
         self._by_chair: dict[int, ActiveTrip] = {}
         self._floors: dict[int, FloorLoop] = {}
-        self._admitted: set[int] = set()  # trips let through to drive (control_capacity)
-        # Trips waiting for control capacity, in arrival order, each with the future that lets it through.
-        self._capacity_queue: collections.deque[tuple[int, asyncio.Future[None]]] = collections.deque()
-        # Trips let through on the room of a driving trip that stands still waiting for their chair:
-        # borrower trip id -> lender trip id (``_lend``).
-        self._loans: dict[int, int] = {}
+        # Admission: how many chairs drive at once, in arrival order, with loans (service.control.capacity).
+        self.capacity = ControlCapacity(settings, self.metrics, self.period_s, self._by_trip.get)
         self._capacity_pump: asyncio.Task[None] | None = None
         self._flusher: asyncio.Task[None] | None = None
         self._closing = False
@@ -206,7 +166,7 @@ class LocalControlPlane:
         self._flusher = loop.create_task(self._flush_periodically(), name="telemetry-flusher")
         self._supervisor = loop.create_task(self._supervise(), name="supervisor")
         self._lease_watch = loop.create_task(self._watch_leases(), name="lease-watch")
-        self._capacity_pump = loop.create_task(self._pump_capacity(), name="capacity-pump")
+        self._capacity_pump = loop.create_task(self.capacity.pump(), name="capacity-pump")
         self.preflights.start()  # its workers load the planner at a lower priority, alongside this
         if self.settings.warm_up_planner:
             # Compile the planner's kernels off the loop so the first trip's ticks are not held up.
@@ -231,6 +191,7 @@ class LocalControlPlane:
 
     async def _shutdown_on_control_plane(self) -> None:
         self._closing = True
+        self.capacity.closing = True  # the trips waiting for room are handed back, not started
         # The supervisor first: the trips handed back below leave the control plane before their hand-back is
         # written, and it would take them for strays meanwhile.
         if self._supervisor is not None:
@@ -727,9 +688,7 @@ class LocalControlPlane:
         except Exception:
             log.exception("could not record the end of trip %s", active.trip_id)
         finally:
-            self._admitted.discard(active.trip_id)
-            self._end_loans(active.trip_id)
-            self._release_waiting()  # its room goes to the next in line at once
+            self.capacity.ended(active.trip_id)  # its room goes to the next in line at once
             self._by_trip.pop(active.trip_id, None)
             if self._by_chair.get(active.chair_id) is active:
                 del self._by_chair[active.chair_id]
@@ -737,117 +696,15 @@ class LocalControlPlane:
 
     def driving_count(self) -> int:
         """Chairs this process is driving now (or has let through to drive), on every floor."""
-        return len(self._admitted)
+        return self.capacity.driving_count()
 
     def control_capacity(self) -> int:
-        """Chairs this process lets drive at once now: MAX_DRIVING_CHAIRS, or fewer where the ticks' measured
-        work per chair would take more than CONTROL_LOAD_LIMIT of the control period (wall-clock: time the
-        process waits for a shared core counts too). At least one.
-
-        Not also "none more while ticks come late": sporadic late ticks (0.2 % in a burst of 1,000 routines)
-        then held trips back for a second at a time, and starts came up to 5 s late instead of 1 s."""
-        limit = self.settings.max_driving_chairs
-        per_chair = self.metrics.tick_work_per_chair_s
-        if per_chair > 0.0:
-            limit = min(limit, int(self.settings.control_load_limit * self.period_s / per_chair))
-        limit = max(1, limit)
-        self.metrics.control_capacity = limit
-        return limit
-
-    async def _wait_for_capacity(self, active: ActiveTrip, trip_id: int, preflight_status: str) -> None:
-        """Start moving only while the control plane has room (``control_capacity``): past it every chair's
-        ticks would come late, so a trip waits in its place — first come first served — rather than slow
-        the chairs already moving."""
-        # Counted from the moment a trip is let through, not from when its floor first ticks it: trips let
-        # through together would otherwise all see room and overrun the limit.
-        if not self._capacity_queue and self._counted() < self.control_capacity():
-            self._admitted.add(trip_id)
-            return
-        # In arrival order (``_release_waiting``). Waiters that polled for room went in whatever order they
-        # happened to look: with 1,000 routines in a minute some waited 45 s while later ones left at once.
-        admitted: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-        self._capacity_queue.append((trip_id, admitted))
-        self._release_waiting()
-        if not admitted.done():
-            active.waiting_for = (f"waiting for control capacity: {self._counted()} chairs are driving, this "
-                                  f"process's limit now ({self.control_capacity()})")
-            self.metrics.capacity_waits_total += 1
-            await self.store.call(self.store.set_waiting, trip_id, active.waiting_for, preflight_status)
-        await admitted  # cancelled with the trip (a stop, a cancel, shutdown): _release_waiting skips it
-        if active.waiting_for is not None and active.waiting_for.startswith("waiting for control capacity"):
-            active.waiting_for = None
-
-    def _release_waiting(self) -> None:
-        """Let the first trips waiting for control capacity through, as many as there is room for."""
-        queue = self._capacity_queue
-        if self._closing or not queue:
-            return  # shutting down: the waiting trips are handed back, not started
-        room = self.control_capacity() - self._counted()
-        while room > 0 and queue:
-            trip_id, admitted = queue.popleft()
-            if admitted.done():
-                continue
-            self._admitted.add(trip_id)
-            admitted.set_result(None)
-            room -= 1
-        if queue:
-            self._lend()
-
-    def _counted(self) -> int:
-        """Trips that take control capacity: every trip let through, but a lender and its borrower as one."""
-        return len(self._admitted) - len(self._loans)
-
-    def _lend(self) -> None:
-        """Let a queued trip through on the room of a driving trip that stands still waiting for its chair.
-
-        A chair waiting for capacity stands where it is; if a driving chair waits for it to move out of the way
-        (the fleet's ``waiting_chair``), neither would ever move again: the driving one holds the room the other
-        needs. The waiting chair commands zero while it waits, so letting the other chair drive in its stead
-        keeps the chairs that move within the limit. One loan per lender; a loan ends with either trip."""
-        lending = set(self._loans.values())
-        lenders: dict[int, int] = {}  # chair waited for -> the trip that waits for it
-        for trip_id in self._admitted:
-            active = self._by_trip.get(trip_id)
-            if (active is not None and active.running and active.waiting_chair is not None
-                    and trip_id not in lending and trip_id not in self._loans):
-                lenders.setdefault(active.waiting_chair, trip_id)
-        if not lenders:
-            return
-        for entry in list(self._capacity_queue):
-            trip_id, admitted = entry
-            borrower = self._by_trip.get(trip_id)
-            if admitted.done() or borrower is None or borrower.chair_id not in lenders:
-                continue
-            self._capacity_queue.remove(entry)
-            self._admitted.add(trip_id)
-            self._loans[trip_id] = lenders.pop(borrower.chair_id)
-            self.metrics.capacity_loans_total += 1
-            log.info("trip %s let through on trip %s's control capacity: that chair waits for it to move",
-                     trip_id, self._loans[trip_id])
-            admitted.set_result(None)
-            if not lenders:
-                return
-
-    def _end_loans(self, trip_id: int) -> None:
-        """A trip ended: its loans end (a borrower whose lender ended counts on its own from now on)."""
-        self._loans.pop(trip_id, None)
-        for borrower in [b for b, lender in self._loans.items() if lender == trip_id]:
-            del self._loans[borrower]
+        """Chairs this process lets drive at once now (``ControlCapacity.limit``)."""
+        return self.capacity.limit()
 
     def note_waiting_chair(self, active: ActiveTrip, chair_id: int | None) -> None:
         """The fleet says ``active``'s chair now stands still for ``chair_id`` (None: for no chair)."""
-        active.waiting_chair = chair_id
-        if chair_id is not None and self._capacity_queue:
-            self._lend()
-
-    async def _pump_capacity(self) -> None:
-        """Room also opens without a trip ending (the ticks' measured work per chair falls): look again
-        every CAPACITY_RETRY_S while trips wait, and drop the ones cancelled meanwhile."""
-        while True:
-            await asyncio.sleep(CAPACITY_RETRY_S)
-            if self._capacity_queue:
-                self._capacity_queue = collections.deque(e for e in self._capacity_queue if not e[1].done())
-                self._release_waiting()
+        self.capacity.note_waiting_chair(active, chair_id)
 
     def _floor_for(self, job: TripJob) -> FloorLoop:
         """The floor's coordinator, built on first use and rebuilt when its plan was replaced."""
@@ -941,7 +798,8 @@ class LocalControlPlane:
             if math.hypot(moved[0] - start[0], moved[1] - start[1]) > 0.05:
                 return Ending(TripStatus.FAILED, "the chair moved while waiting to depart; send it again",
                               ChairStatus.IDLE)
-        await self._wait_for_capacity(active, job.trip_id, run.status.value)
+        await self.capacity.wait(active, job.trip_id, lambda why: self.store.call(
+            self.store.set_waiting, job.trip_id, why, run.status.value))
         route = run.route
         route_length = float(np.sum(np.hypot(*np.diff(route, axis=0).T))) if route.shape[0] > 1 else 0.0
         active.time_scale = driver.time_scale

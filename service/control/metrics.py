@@ -69,11 +69,11 @@ class ControlPlaneMetrics:
         self.trips_started_total = 0
         self.trips_finished_total: dict[str, int] = {}
         self.preflights_total = 0
-        self.capacity_waits_total = 0  # trips that waited for control capacity (ControlPlane.control_capacity)
-        self.capacity_loans_total = 0  # queued trips let through on a waiting chair's room (ControlPlane._lend)
+        self.capacity_waits_total = 0  # trips that waited for control capacity (ControlCapacity.limit)
+        self.capacity_loans_total = 0  # queued trips let through on a waiting chair's room (ControlCapacity._lend)
         #: A floor tick's work per chair it drives, wall s (moving average): what one more chair would cost.
         self.tick_work_per_chair_s = 0.0
-        self.control_capacity = 0  # chairs this process may drive at once now (ControlPlane.control_capacity)
+        self.control_capacity = 0  # chairs this process may drive at once now (ControlCapacity.limit)
         self.telemetry_batches_total = 0
         self.telemetry_samples_total = 0
         self.telemetry_batch_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0))

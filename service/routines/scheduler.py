@@ -5,7 +5,7 @@ becomes the leader, on every change made through this process's API, and on ever
 (SCHEDULER_POLL_S), the scheduler reads each routine's next wake-up time (the departure of its next
 occurrence, or the next retry of a waiting one) and keeps one APScheduler ``DateTrigger`` job per routine
 at that time. The jobs are alarm clocks: when one rings, the scheduler looks at the database and handles
-whatever is due then (``service.routines.service.process_routine``). The occurrence times themselves come
+whatever is due then (``service.routines.firing.process_routine``). The occurrence times themselves come
 from the routines' APScheduler triggers (``service.routines.schedule``).
 
 **Exactly once.** Only the holder of the lease row ``scheduler_lease['routines']`` fires routines.
@@ -45,7 +45,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from service.cluster.service_leases import NotLeaderError, fence, release, try_acquire
 from service.db import unit_of_work, utcnow
-from service.routines import service as routines
+from service.routines import firing
 from service.routines.eta import Estimator
 from service.routines.schedule import zone
 from service.settings import Settings
@@ -170,7 +170,7 @@ class RoutineScheduler:
             with unit_of_work(self.session_factory) as session:
                 if not fence(session, self.holder, now, self._lease_s, LEASE_NAME):
                     raise NotLeaderError
-                routines.process_routine(session, routine_id, self.control_plane, settings=self.settings, now=now,
+                firing.process_routine(session, routine_id, self.control_plane, settings=self.settings, now=now,
                                          fire_at=fire_at)
         except NotLeaderError:
             raise
@@ -204,15 +204,15 @@ class RoutineScheduler:
     def _refresh_etas(self, now: dt.datetime) -> None:
         try:
             with unit_of_work(self.session_factory) as session:
-                routines.refresh_etas(session, self.estimator, now)
+                firing.refresh_etas(session, self.estimator, now)
         except Exception:
             log.exception("could not refresh routine ETAs; the last estimates stay in use")
 
     def _wakes(self) -> tuple[dict[int, dt.datetime], dict[int, dt.datetime]]:
         """The routines' next fire times, and when to look at each (those, or an open occurrence's retry)."""
         with self.session_factory() as session:
-            fires = routines.next_fire_times(session, self.settings)
-            return fires, routines.wake_times(session, self.settings, fires)
+            fires = firing.next_fire_times(session, self.settings)
+            return fires, firing.wake_times(session, self.settings, fires)
 
     def _set_alarms(self, wakes: dict[int, dt.datetime]) -> None:
         """One DateTrigger job per routine at its (future) wake-up time; what is due now the poll handles."""

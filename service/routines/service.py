@@ -1,4 +1,5 @@
-"""Routine logic: create/edit/skip/run routines, record and fire their occurrences, build the agenda.
+"""Routines: create, read, edit and delete them, and the rules every part of routines shares. Skipping and
+running now are in ``skips``, firing occurrences in ``firing`` (the scheduler's side), the agenda in ``agenda``.
 
 Every function takes ``now`` (aware UTC) instead of reading the clock, so the scheduler — and the tests —
 decide what time it is. Nothing here commits: the caller's unit of work does.
@@ -7,7 +8,7 @@ Creating or changing a routine refuses (422) a destination no route reaches from
 forced, and (409, ``DuplicateRoutineError``) a routine that would run the chair in the same minute as
 another of its enabled routines; ``schedule_note`` says what becomes of local times in a DST gap or overlap.
 
-How an occurrence lives (``process_routine``, run by the scheduler holding the lease):
+How an occurrence lives (``firing.process_routine``, run by the scheduler holding the lease):
 
 1. When the departure time of the routine's cursor (``next_planned_at``) has come, the occurrence is
    recorded (one row, unique per routine and scheduled time) and the cursor moves to the next one,
@@ -22,20 +23,17 @@ How an occurrence lives (``process_routine``, run by the scheduler holding the l
 from __future__ import annotations
 
 import datetime as dt
-import heapq
-import itertools
 import logging
 from collections import defaultdict
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from typing import TYPE_CHECKING
-from zoneinfo import ZoneInfo
 
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from floorplans import FloorPlanError
-from service.chairs.models import ChairRecord, ChairStatus
-from service.errors import ConflictError, InvalidInputError, NotFoundError, ServiceError
+from service.chairs.models import ChairRecord
+from service.errors import ConflictError, InvalidInputError, NotFoundError
 from service.floorplans.models import FloorPlanRecord
 from service.routines.eta import Estimator, EtaEstimate, RouteCheck
 from service.routines.models import (
@@ -55,49 +53,25 @@ from service.routines.schedule import (
     departure,
     dst_note,
     first_clash,
-    local_day_bounds,
     localize,
-    spread_fire_times,
     zone,
 )
 from service.routines.schemas import (
     MAX_DATE,
     MIN_DATE,
-    OUTCOME_OF_STATUS,
-    Agenda,
-    AgendaItem,
     RoutineCreate,
     RoutinePatch,
     RoutineRead,
     ScheduleIn,
     ScheduleOut,
-    SkipRead,
-    SkipRequest,
 )
 from service.settings import Settings
-from service.trips.models import TripRecord, TripSource, TripStatus
-from service.trips.schemas import NavigateRequest
-from service.trips.service import navigate
 
 if TYPE_CHECKING:
-    from service.control.client import ControlPlane
+    pass
 
 log = logging.getLogger(__name__)
 
-# A waiting occurrence found this long past its deadline was not tried in time (the scheduler was down).
-LATE_SLACK_S = 5.0
-#: Occurrences on one page of the agenda unless asked otherwise, and at most.
-AGENDA_PAGE = 200
-AGENDA_MAX_LIMIT = 1000
-#: ``offset + limit`` of an agenda page is at most this: the occurrences one request may compute (each costs
-#: a step of the schedule's trigger, ~20 µs; the widest page took about 0.05 s with 20 routines firing every
-#: minute, 28,800 occurrences a day). A busier day is read a chair at a time.
-AGENDA_WINDOW = 2000
-_CHAIR_REASONS = {
-    ChairStatus.BUSY.value: OccurrenceReason.CHAIR_BUSY,
-    ChairStatus.STOPPED.value: OccurrenceReason.CHAIR_STOPPED,
-    ChairStatus.OFFLINE.value: OccurrenceReason.CHAIR_OFFLINE,
-}
 
 
 # ----- small helpers ----------------------------------------------------------------------------------
@@ -119,18 +93,18 @@ def departure_of(routine: RoutineRecord, planned: dt.datetime, settings: Setting
     return departure(planned, arrives_by(routine), routine.eta_s, settings.arrive_by_margin_s)
 
 
-def _local(moment: dt.datetime | None, tz_name: str) -> dt.datetime | None:
+def local_time(moment: dt.datetime | None, tz_name: str) -> dt.datetime | None:
     return None if moment is None else moment.astimezone(zone(tz_name))
 
 
-def _apply_eta(routine: RoutineRecord, estimate: EtaEstimate, now: dt.datetime) -> None:
+def apply_eta(routine: RoutineRecord, estimate: EtaEstimate, now: dt.datetime) -> None:
     routine.eta_s = estimate.seconds
     routine.eta_problem = estimate.problem
     routine.eta_key = estimate.key
     routine.eta_updated_at = now
 
 
-def _skips_by_routine(session: Session, routine_ids: Iterable[int]) -> dict[int, list[RoutineSkipRecord]]:
+def skips_by_routine(session: Session, routine_ids: Iterable[int]) -> dict[int, list[RoutineSkipRecord]]:
     ids = list(routine_ids)
     found: dict[int, list[RoutineSkipRecord]] = defaultdict(list)
     if ids:
@@ -139,7 +113,7 @@ def _skips_by_routine(session: Session, routine_ids: Iterable[int]) -> dict[int,
     return found
 
 
-def _matching_skip(skips: list[RoutineSkipRecord], planned: dt.datetime, tz_name: str) -> RoutineSkipRecord | None:
+def matching_skip(skips: list[RoutineSkipRecord], planned: dt.datetime, tz_name: str) -> RoutineSkipRecord | None:
     local = planned.astimezone(zone(tz_name))
     hhmm = local.strftime("%H:%M")
     for skip in skips:
@@ -148,7 +122,7 @@ def _matching_skip(skips: list[RoutineSkipRecord], planned: dt.datetime, tz_name
     return None
 
 
-def _settle(
+def settle(
     occurrence: OccurrenceRecord,
     status: OccurrenceStatus,
     reason: OccurrenceReason | None,
@@ -162,7 +136,7 @@ def _settle(
     occurrence.next_attempt_at = None
 
 
-def _open_occurrences(session: Session, routine_id: int) -> list[OccurrenceRecord]:
+def open_occurrences(session: Session, routine_id: int) -> list[OccurrenceRecord]:
     return list(
         session.scalars(
             select(OccurrenceRecord)
@@ -175,8 +149,8 @@ def _open_occurrences(session: Session, routine_id: int) -> list[OccurrenceRecor
 def _close_open_occurrences(
     session: Session, routine: RoutineRecord, reason: OccurrenceReason, now: dt.datetime
 ) -> None:
-    for occurrence in _open_occurrences(session, routine.id):
-        _settle(occurrence, OccurrenceStatus.SKIPPED, reason, f"{reason.value} before it could run", now)
+    for occurrence in open_occurrences(session, routine.id):
+        settle(occurrence, OccurrenceStatus.SKIPPED, reason, f"{reason.value} before it could run", now)
 
 
 def _last_recorded(session: Session, routine_id: int) -> dt.datetime | None:
@@ -336,7 +310,7 @@ def get_routine(session: Session, routine_id: int) -> RoutineRecord:
     return routine
 
 
-def _locked_routine(session: Session, routine_id: int) -> RoutineRecord:
+def locked_routine(session: Session, routine_id: int) -> RoutineRecord:
     """The routine, for a change: its revision is bumped first, by a write.
 
     That write takes SQLite's write lock (a row lock elsewhere) for the rest of the request's transaction,
@@ -401,7 +375,7 @@ def create_routine(
         _check_reachable(routes, chair, plan_record, destination)
     routine.next_planned_at = first if data.enabled else None
     if arrives_by(routine):
-        _apply_eta(routine, estimator.estimate(chair, plan_record, destination), now)
+        apply_eta(routine, estimator.estimate(chair, plan_record, destination), now)
     if data.enabled:
         _check_duplicates(session, routine, now)
     session.add(routine)
@@ -469,7 +443,7 @@ def update_routine(
     if mode == RoutineMode.ARRIVE_BY.value and (trip_changed or routine.eta_key is None or "mode" in given):
         estimate = estimator.estimate(chair, plan_record, destination)
 
-    routine = _locked_routine(session, routine_id)
+    routine = locked_routine(session, routine_id)
     if routine.revision != seen_revision + 1:
         raise ConflictError(f"routine {routine_id} was changed by another request at the same moment; read it "
                             "and try again")
@@ -497,7 +471,7 @@ def update_routine(
             raise _never_runs(routine)
         routine.next_planned_at = first
     if estimate is not None:
-        _apply_eta(routine, estimate, now)
+        apply_eta(routine, estimate, now)
     if enabled and (timing_changed or chair_changed or not was_enabled):
         _check_duplicates(session, routine, now)
     routine.updated_at = now
@@ -507,7 +481,7 @@ def update_routine(
 
 def delete_routine(session: Session, routine_id: int, *, now: dt.datetime) -> None:
     """Soft delete: it never runs again, but its past occurrences stay in the agenda."""
-    routine = _locked_routine(session, routine_id)
+    routine = locked_routine(session, routine_id)
     routine.deleted_at = now
     routine.enabled = False
     routine.next_planned_at = None
@@ -527,7 +501,7 @@ def next_occurrence(
     for _ in range(MAX_OCCURRENCES):
         if planned is None:
             return None, None
-        if _matching_skip(skips, planned, routine.timezone) is None:
+        if matching_skip(skips, planned, routine.timezone) is None:
             return planned, departure_of(routine, planned, settings)
         planned = walk.next_after(planned)
     return None, None
@@ -541,7 +515,7 @@ def to_read(routine: RoutineRecord, skips: list[RoutineSkipRecord], settings: Se
         chair_id=routine.chair_id,
         destination=routine.destination,
         schedule=ScheduleOut(
-            at=_local(schedule.at, routine.timezone),
+            at=local_time(schedule.at, routine.timezone),
             times=list(schedule.times) or None,
             days=list(schedule.days) or None,
             cron=schedule.cron,
@@ -552,8 +526,8 @@ def to_read(routine: RoutineRecord, skips: list[RoutineSkipRecord], settings: Se
         start_date=routine.start_date,
         end_date=routine.end_date,
         label=routine.label,
-        next_run_at=_local(planned, routine.timezone),
-        expected_departure=_local(leaves, routine.timezone),
+        next_run_at=local_time(planned, routine.timezone),
+        expected_departure=local_time(leaves, routine.timezone),
         eta_s=routine.eta_s if arrives_by(routine) else None,
         eta_problem=routine.eta_problem if arrives_by(routine) else None,
         margin_s=settings.arrive_by_margin_s if arrives_by(routine) else 0.0,
@@ -564,502 +538,5 @@ def to_read(routine: RoutineRecord, skips: list[RoutineSkipRecord], settings: Se
 
 
 def read_routines(session: Session, routines: list[RoutineRecord], settings: Settings) -> list[RoutineRead]:
-    skips = _skips_by_routine(session, (routine.id for routine in routines))
+    skips = skips_by_routine(session, (routine.id for routine in routines))
     return [to_read(routine, skips.get(routine.id, []), settings) for routine in routines]
-
-
-# ----- skip and run now -------------------------------------------------------------------------------
-
-
-def skip(session: Session, routine_id: int, request: SkipRequest, *, now: dt.datetime) -> SkipRead:
-    """Skip the occurrence(s) on a local date (and time); 422 when there is none, 409 when it already ran."""
-    routine = _locked_routine(session, routine_id)
-    tz = zone(routine.timezone)
-    start, end = local_day_bounds(request.date, tz)
-
-    def wanted(planned: dt.datetime) -> bool:
-        return request.time is None or planned.astimezone(tz).strftime("%H:%M") == request.time
-
-    recorded = [
-        occurrence
-        for occurrence in session.scalars(
-            select(OccurrenceRecord).where(
-                OccurrenceRecord.routine_id == routine.id,
-                OccurrenceRecord.manual.is_(False),
-                OccurrenceRecord.planned_at >= start,
-                OccurrenceRecord.planned_at < end,
-            )
-        )
-        if wanted(occurrence.planned_at)
-    ]
-    recorded_times = {occurrence.planned_at for occurrence in recorded}
-    upcoming: list[dt.datetime] = []
-    if is_active(routine) and routine.next_planned_at is not None:
-        upcoming = [
-            planned
-            for planned in occurrences_of(routine).between(max(start, routine.next_planned_at), end)
-            if wanted(planned) and planned not in recorded_times
-        ]
-    what = f"{request.date.isoformat()}" + (f" at {request.time}" if request.time else "")
-    if not recorded and not upcoming:
-        raise InvalidInputError.at(("body", "date"), f"routine {routine.id} has no occurrence on {what} ({tz.key})")
-
-    skipped = list(upcoming)
-    already_ran: list[str] = []
-    for occurrence in recorded:
-        if occurrence.status in OPEN_OCCURRENCE_STATUSES:
-            _settle(occurrence, OccurrenceStatus.SKIPPED, OccurrenceReason.SKIPPED, request.note, now)
-            skipped.append(occurrence.planned_at)
-        elif occurrence.status == OccurrenceStatus.SKIPPED:
-            skipped.append(occurrence.planned_at)
-        elif occurrence.status == OccurrenceStatus.STARTED:
-            already_ran.append(f"trip {occurrence.trip_id}")
-        else:
-            already_ran.append(f"{occurrence.status} ({occurrence.reason})")
-    if not skipped:
-        ran = ", ".join(already_ran)
-        raise ConflictError(f"the occurrence of routine {routine.id} on {what} has already run: {ran}")
-
-    existing = session.scalar(
-        select(RoutineSkipRecord).where(
-            RoutineSkipRecord.routine_id == routine.id,
-            RoutineSkipRecord.date == request.date,
-            RoutineSkipRecord.time.is_(None) if request.time is None else RoutineSkipRecord.time == request.time,
-        )
-    )
-    if existing is None:
-        session.add(
-            RoutineSkipRecord(
-                routine_id=routine.id, date=request.date, time=request.time, note=request.note, created_at=now
-            )
-        )
-    elif request.note:
-        existing.note = request.note
-    session.flush()
-    return SkipRead(
-        routine_id=routine.id,
-        date=request.date,
-        time=request.time,
-        note=request.note,
-        skipped=[moment.astimezone(tz) for moment in sorted(skipped)],
-    )
-
-
-def unskip(session: Session, routine_id: int, date: dt.date, time: str | None) -> None:
-    """Forget a skip (occurrences already recorded as skipped stay so); 404 when there is none."""
-    routine = _locked_routine(session, routine_id)
-    query = select(RoutineSkipRecord).where(RoutineSkipRecord.routine_id == routine.id, RoutineSkipRecord.date == date)
-    if time is not None:
-        query = query.where(RoutineSkipRecord.time == time)
-    found = list(session.scalars(query))
-    if not found:
-        raise NotFoundError(f"routine {routine.id} has no skip on {date.isoformat()}" + (f" at {time}" if time else ""))
-    for record in found:
-        session.delete(record)
-    session.flush()
-
-
-def run_now(
-    session: Session, routine_id: int, control_plane: ControlPlane, *, settings: Settings, now: dt.datetime
-) -> tuple[OccurrenceRecord, TripRecord]:
-    """Start the routine's trip at once (also when disabled); 409 when the chair is not idle."""
-    routine = get_routine(session, routine_id)
-    trip = navigate(
-        session,
-        NavigateRequest(chair_id=routine.chair_id, destination=routine.destination, wait=True),
-        control_plane,
-        source=TripSource.ROUTINE,
-        routine_id=routine.id,
-        spot_deadline=now + dt.timedelta(seconds=settings.routine_grace_s),
-    )
-    occurrence = OccurrenceRecord(
-        routine_id=routine.id,
-        chair_id=routine.chair_id,
-        destination=routine.destination,
-        planned_at=now,
-        due_at=now,
-        deadline_at=now,
-        manual=True,
-        attempts=1,
-        trip_id=trip.id,
-        created_at=now,
-    )
-    _settle(occurrence, OccurrenceStatus.STARTED, None, "run now (POST /routines/{id}/run)", now)
-    session.add(occurrence)
-    session.flush()
-    return occurrence, trip
-
-
-# ----- the scheduler's side ---------------------------------------------------------------------------
-
-
-def refresh_etas(session: Session, estimator: Estimator, now: dt.datetime) -> bool:
-    """Re-estimate the trip of every active arrive_by routine whose idle chair moved; True when any changed."""
-    routines = list(
-        session.scalars(
-            select(RoutineRecord).where(
-                RoutineRecord.deleted_at.is_(None),
-                RoutineRecord.enabled.is_(True),
-                RoutineRecord.mode == RoutineMode.ARRIVE_BY.value,
-                RoutineRecord.next_planned_at.is_not(None),
-            )
-        )
-    )
-    changed = False
-    for routine in routines:
-        chair = session.get(ChairRecord, routine.chair_id)
-        if chair is None or chair.status != ChairStatus.IDLE.value:
-            continue  # a moving chair's pose changes every batch; estimate from where it stops
-        plan_record = session.get(FloorPlanRecord, chair.floorplan_id)
-        assert plan_record is not None
-        if estimator.key(chair, plan_record, routine.destination) == routine.eta_key:
-            continue
-        estimate = estimator.estimate(chair, plan_record, routine.destination)
-        if (estimate.seconds, estimate.problem) != (routine.eta_s, routine.eta_problem):
-            changed = True
-        _apply_eta(routine, estimate, now)
-    session.flush()
-    return changed
-
-
-def fire_times(departures: dict[int, dt.datetime], settings: Settings) -> dict[int, dt.datetime]:
-    """When each routine's next trip is made (routine id → its departure given), by the settings."""
-    workers = max(1, settings.preflight_processes)
-    return spread_fire_times(departures, dt.timedelta(seconds=settings.routine_lead_s),
-                             dt.timedelta(seconds=settings.routine_preflight_s / workers),
-                             dt.timedelta(seconds=settings.routine_max_lead_s))
-
-
-def next_fire_times(session: Session, settings: Settings) -> dict[int, dt.datetime]:
-    """routine id → when its next occurrence is made due: ``ROUTINE_LEAD_S`` before its departure, further
-    ahead in a burst (``fire_times``), so that the trip is pre-flighted by then and the chair leaves on time."""
-    routines = session.scalars(
-        select(RoutineRecord).where(
-            RoutineRecord.deleted_at.is_(None),
-            RoutineRecord.enabled.is_(True),
-            RoutineRecord.next_planned_at.is_not(None),
-        )
-    )
-    departures = {}
-    for routine in routines:
-        assert routine.next_planned_at is not None
-        departures[routine.id] = departure_of(routine, routine.next_planned_at, settings)
-    return fire_times(departures, settings)
-
-
-def wake_times(session: Session, settings: Settings, fires: dict[int, dt.datetime]) -> dict[int, dt.datetime]:
-    """routine id → when the scheduler must next look at it: its next occurrence's fire time (``fires``,
-    from ``next_fire_times``), or an open occurrence's next retry or departure if earlier."""
-    wakes = dict(fires)
-    rows = session.execute(
-        select(OccurrenceRecord.routine_id, OccurrenceRecord.next_attempt_at, OccurrenceRecord.due_at).where(
-            OccurrenceRecord.status.in_(OPEN_OCCURRENCE_STATUSES)
-        )
-    )
-    for routine_id, next_attempt_at, due_at in rows:
-        moment = next_attempt_at or due_at
-        if routine_id not in wakes or moment < wakes[routine_id]:
-            wakes[routine_id] = moment
-    return wakes
-
-
-def process_routine(
-    session: Session, routine_id: int, control_plane: ControlPlane, *, settings: Settings, now: dt.datetime,
-    fire_at: dt.datetime | None = None,
-) -> list[OccurrenceRecord]:
-    """Record the routine's occurrences that are due at ``now`` and try the open ones; returns those touched.
-
-    Must run in a transaction that holds the scheduler lease (see ``service.routines.scheduler``).
-    """
-    routine = session.get(RoutineRecord, routine_id, populate_existing=True)
-    if routine is None:
-        return []
-    touched: list[OccurrenceRecord] = []
-    if is_active(routine) and routine.next_planned_at is not None:
-        touched.extend(_record_due(session, routine, settings=settings, now=now, fire_at=fire_at))
-    for occurrence in _open_occurrences(session, routine.id):
-        if _attempt(session, routine, occurrence, control_plane, settings=settings, now=now):
-            touched.append(occurrence)
-    session.flush()
-    return touched
-
-
-def _record_due(
-    session: Session, routine: RoutineRecord, *, settings: Settings, now: dt.datetime,
-    fire_at: dt.datetime | None = None,
-) -> list[OccurrenceRecord]:
-    """``fire_at``: when the scheduler made the routine's next occurrence due (``next_fire_times``; earlier than
-    ``ROUTINE_LEAD_S`` before its departure in a burst)."""
-    walk = occurrences_of(routine)
-    skips = _skips_by_routine(session, [routine.id]).get(routine.id, [])
-    grace = dt.timedelta(seconds=settings.routine_grace_s)
-    recorded: list[OccurrenceRecord] = []
-    cursor = routine.next_planned_at
-    lead = dt.timedelta(seconds=settings.routine_lead_s)
-    while cursor is not None and len(recorded) < MAX_OCCURRENCES:
-        due = departure_of(routine, cursor, settings)
-        fired_early = cursor == routine.next_planned_at and fire_at is not None and fire_at <= now
-        if due - lead > now and not fired_early:
-            break
-        exists = session.scalar(
-            select(OccurrenceRecord.id).where(
-                OccurrenceRecord.routine_id == routine.id,
-                OccurrenceRecord.planned_at == cursor,
-                OccurrenceRecord.manual.is_(False),
-            )
-        )
-        if exists is None:
-            occurrence = OccurrenceRecord(
-                routine_id=routine.id,
-                chair_id=routine.chair_id,
-                destination=routine.destination,
-                planned_at=cursor,
-                due_at=due,
-                deadline_at=due + grace,
-                eta_s=routine.eta_s if arrives_by(routine) else None,
-                manual=False,
-                status=OccurrenceStatus.PENDING.value,
-                attempts=0,
-                created_at=now,
-            )
-            skip_record = _matching_skip(skips, cursor, routine.timezone)
-            if skip_record is not None:
-                _settle(occurrence, OccurrenceStatus.SKIPPED, OccurrenceReason.SKIPPED, skip_record.note, now)
-            elif now > occurrence.deadline_at:
-                tz_name = routine.timezone
-                _settle(
-                    occurrence,
-                    OccurrenceStatus.MISSED,
-                    OccurrenceReason.SERVICE_DOWN,
-                    f"no scheduler was running between its departure time {_local(due, tz_name):%H:%M:%S} and "
-                    f"the end of its grace period {_local(occurrence.deadline_at, tz_name):%H:%M:%S} "
-                    f"({tz_name}): the service was down",
-                    now,
-                )
-                log.warning("routine %s: occurrence %s missed (service down)", routine.id, cursor.isoformat())
-            session.add(occurrence)
-            recorded.append(occurrence)
-        cursor = walk.next_after(cursor)
-    routine.next_planned_at = cursor
-    session.flush()
-    return recorded
-
-
-def _attempt(
-    session: Session,
-    routine: RoutineRecord,
-    occurrence: OccurrenceRecord,
-    control_plane: ControlPlane,
-    *,
-    settings: Settings,
-    now: dt.datetime,
-) -> bool:
-    """Try to start an open occurrence's trip; True when its state changed."""
-    if occurrence.next_attempt_at is not None and occurrence.next_attempt_at > now:
-        return False
-    if not is_active(routine):
-        reason = OccurrenceReason.DELETED if routine.deleted_at is not None else OccurrenceReason.DISABLED
-        _settle(occurrence, OccurrenceStatus.SKIPPED, reason, f"{reason.value} before it could run", now)
-        return True
-    if now > occurrence.deadline_at + dt.timedelta(seconds=LATE_SLACK_S):
-        if occurrence.status == OccurrenceStatus.WAITING and occurrence.reason:
-            reason = OccurrenceReason(occurrence.reason)
-            detail = f"{occurrence.detail or reason.value}; the grace period ended while the service was down"
-        else:
-            reason = OccurrenceReason.SERVICE_DOWN
-            detail = "the grace period ended before the scheduler could try it: the service was down"
-        _settle(occurrence, OccurrenceStatus.MISSED, reason, detail, now)
-        return True
-    occurrence.attempts += 1
-    try:
-        # A routine queues for a spot within its grace period (first come first served) rather than fail.
-        trip = navigate(
-            session,
-            NavigateRequest(chair_id=occurrence.chair_id, destination=occurrence.destination, wait=True),
-            control_plane,
-            source=TripSource.ROUTINE,
-            routine_id=routine.id,
-            spot_deadline=occurrence.deadline_at,
-            depart_at=occurrence.due_at if occurrence.due_at > now else None,
-        )
-    except ConflictError as error:
-        chair = session.get(ChairRecord, occurrence.chair_id)
-        reason = _CHAIR_REASONS.get(chair.status if chair else "", OccurrenceReason.CHAIR_BUSY)
-        if now >= occurrence.deadline_at:
-            grace_min = settings.routine_grace_s / 60
-            _settle(
-                occurrence,
-                OccurrenceStatus.MISSED,
-                reason,
-                f"{error.message}; still so {grace_min:g} min after its departure time",
-                now,
-            )
-            log.warning("routine %s: occurrence %s missed: %s", routine.id, occurrence.planned_at, reason.value)
-        else:
-            occurrence.status = OccurrenceStatus.WAITING.value
-            occurrence.reason = reason.value
-            occurrence.detail = error.message[:1000]
-            retry_at = now + dt.timedelta(seconds=settings.routine_retry_s)
-            occurrence.next_attempt_at = min(retry_at, occurrence.deadline_at)
-        return True
-    except ServiceError as error:  # unknown chair or destination: it can never run as it stands
-        _settle(occurrence, OccurrenceStatus.MISSED, OccurrenceReason.CANNOT_RUN, error.message, now)
-        log.warning("routine %s: occurrence %s cannot run: %s", routine.id, occurrence.planned_at, error.message)
-        return True
-    waited = f"started after {occurrence.attempts} attempts" if occurrence.attempts > 1 else None
-    occurrence.trip_id = trip.id
-    _settle(occurrence, OccurrenceStatus.STARTED, None, waited, now)
-    log.info("routine %s: occurrence %s started trip %s", routine.id, occurrence.planned_at.isoformat(), trip.id)
-    return True
-
-
-# ----- agenda -----------------------------------------------------------------------------------------
-
-
-def _planned_item(
-    routine: RoutineRecord, planned: dt.datetime, skips: list[RoutineSkipRecord], tz: ZoneInfo, settings: Settings,
-    now: dt.datetime,
-) -> AgendaItem:
-    """An occurrence still to come, as the agenda shows it: planned, pending (due now) or skipped."""
-    leaves = departure_of(routine, planned, settings)
-    skip_record = _matching_skip(skips, planned, routine.timezone)
-    if skip_record is not None:
-        outcome, reason, detail = "skipped", OccurrenceReason.SKIPPED.value, skip_record.note
-    else:
-        outcome, reason, detail = ("pending" if leaves <= now else "planned"), None, None
-    return AgendaItem(
-        routine_id=routine.id,
-        routine_name=routine.label or f"routine {routine.id}",
-        label=routine.label,
-        chair_id=routine.chair_id,
-        destination=routine.destination,
-        mode=RoutineMode(routine.mode),
-        scheduled_at=planned.astimezone(tz),
-        expected_departure=leaves.astimezone(tz),
-        outcome=outcome,
-        reason=reason,
-        detail=detail,
-        occurrence_id=None,
-        manual=False,
-        trip_id=None,
-        trip_status=None,
-        trip_reason=None,
-        trip_started_at=None,
-        trip_finished_at=None,
-    )
-
-
-def _recorded_item(occurrence: OccurrenceRecord, routine: RoutineRecord, trip: TripRecord | None,
-                   tz: ZoneInfo) -> AgendaItem:
-    return AgendaItem(
-        routine_id=routine.id,
-        routine_name=routine.label or f"routine {routine.id}",
-        label=routine.label,
-        chair_id=occurrence.chair_id,
-        destination=occurrence.destination,
-        mode=RoutineMode(routine.mode),
-        scheduled_at=occurrence.planned_at.astimezone(tz),
-        expected_departure=occurrence.due_at.astimezone(tz),
-        outcome=OUTCOME_OF_STATUS[occurrence.status],
-        reason=occurrence.reason,
-        detail=occurrence.detail,
-        occurrence_id=occurrence.id,
-        manual=occurrence.manual,
-        trip_id=occurrence.trip_id,
-        trip_status=TripStatus(trip.status) if trip is not None else None,
-        trip_reason=trip.reason if trip is not None else None,
-        trip_started_at=trip.started_at if trip is not None else None,
-        trip_finished_at=trip.finished_at if trip is not None else None,
-    )
-
-
-def check_agenda_window(limit: int, offset: int) -> None:
-    """422 naming the parameter when a page reaches past the occurrences one request may compute."""
-    if not 1 <= limit <= AGENDA_MAX_LIMIT:
-        raise InvalidInputError.at(("query", "limit"), f"limit must be 1 to {AGENDA_MAX_LIMIT:,} occurrences")
-    if offset < 0 or offset + limit > AGENDA_WINDOW:
-        raise InvalidInputError.at(
-            ("query", "offset"),
-            f"offset + limit must be at most {AGENDA_WINDOW:,} (got {offset:,} + {limit:,}): one request "
-            "computes at most that many of a day's occurrences; read a busier day a chair at a time (chair_id)",
-        )
-
-
-#: One entry of the agenda's merge: (scheduled instant, routine id, occurrence id or 0, what it is). A recorded
-#: occurrence comes as its item; one still to come as its routine, made an item only if it is on the page.
-_Entry = tuple[dt.datetime, int, int, AgendaItem | RoutineRecord]
-
-
-def _entry_order(entry: _Entry) -> tuple[dt.datetime, int, int]:
-    return entry[0], entry[1], entry[2]
-
-
-def agenda(
-    session: Session,
-    day: dt.date,
-    *,
-    tz_name: str,
-    chair_id: int | None,
-    settings: Settings,
-    now: dt.datetime,
-    limit: int = AGENDA_PAGE,
-    offset: int = 0,
-) -> Agenda:
-    """The local day ``day``'s occurrences of every routine in time order, ``limit`` of them from ``offset``:
-    recorded ones with their outcome, and the ones still to come (``planned``, or ``skipped`` when a skip
-    covers them). Only what the page needs is computed: the recorded rows are read in time order and
-    every routine's schedule is walked lazily, merged, and stopped once the page is full — at most
-    ``offset + limit + 1`` occurrences, plus each routine's first of the day (422 when ``offset + limit`` is
-    past AGENDA_WINDOW). Only the page's occurrences are made into items."""
-    check_agenda_window(limit, offset)
-    tz = zone(tz_name)
-    start, end = local_day_bounds(day, tz)
-    wanted = offset + limit + 1  # one more than the page: is there a next one?
-
-    # Cursors first, recorded rows second: an occurrence recorded in between then shows up in both (and is
-    # taken from the rows), never in neither. (Reads here are not one snapshot.)
-    routines_query = select(RoutineRecord).where(
-        RoutineRecord.deleted_at.is_(None),
-        RoutineRecord.enabled.is_(True),
-        RoutineRecord.next_planned_at.is_not(None),
-        RoutineRecord.next_planned_at < end,
-    )
-    if chair_id is not None:
-        routines_query = routines_query.where(RoutineRecord.chair_id == chair_id)
-    routines = list(session.scalars(routines_query))
-    skips = _skips_by_routine(session, (routine.id for routine in routines))
-    query = (
-        select(OccurrenceRecord, RoutineRecord, TripRecord)
-        .join(RoutineRecord, RoutineRecord.id == OccurrenceRecord.routine_id)
-        .outerjoin(TripRecord, TripRecord.id == OccurrenceRecord.trip_id)
-        .where(OccurrenceRecord.planned_at >= start, OccurrenceRecord.planned_at < end)
-        .order_by(OccurrenceRecord.planned_at, OccurrenceRecord.routine_id, OccurrenceRecord.id)
-        .limit(wanted)
-    )
-    if chair_id is not None:
-        query = query.where(OccurrenceRecord.chair_id == chair_id)
-    recorded_entries: list[_Entry] = []
-    recorded: set[tuple[int, dt.datetime]] = set()
-    for occurrence, routine, trip in session.execute(query):
-        if not occurrence.manual:
-            recorded.add((routine.id, occurrence.planned_at))
-        recorded_entries.append((occurrence.planned_at, routine.id, occurrence.id,
-                                 _recorded_item(occurrence, routine, trip, tz)))
-
-    def planned_entries(routine: RoutineRecord) -> Iterator[_Entry]:
-        assert routine.next_planned_at is not None
-        for planned in occurrences_of(routine).between(max(start, routine.next_planned_at), end):
-            if (routine.id, planned) not in recorded:
-                yield planned, routine.id, 0, routine
-
-    merged = heapq.merge(recorded_entries, *(planned_entries(r) for r in routines), key=_entry_order)
-    page = list(itertools.islice(merged, offset, wanted))
-    has_more = len(page) > limit
-    items = [
-        what if isinstance(what, AgendaItem)
-        else _planned_item(what, planned, skips.get(what.id, []), tz, settings, now)
-        for planned, _, _, what in page[:limit]
-    ]
-    following = offset + limit
-    return Agenda(date=day, timezone=tz_name, items=items, limit=limit, offset=offset, has_more=has_more,
-                  next_offset=following if has_more and following < AGENDA_WINDOW else None)

@@ -14,7 +14,7 @@ from service.errors import InvalidInputError
 from service.http.auth import authorize
 from service.http.deps import ControlPlaneDep, ReadSessionDep, SessionDep
 from service.http.params import RoutineId
-from service.routines import service
+from service.routines import agenda, service, skips
 from service.routines.eta import EtaEstimator
 from service.routines.schedule import CLASH_HORIZON, normalize_time, zone
 from service.routines.schemas import (
@@ -199,7 +199,7 @@ def delete_routine(routine_id: RoutineId, session: SessionDep, request: Request)
 )
 def skip(routine_id: RoutineId, body: SkipRequest, session: SessionDep, request: Request) -> SkipRead:
     """Skip the occurrence on a local `date` (only the one at `time`, when given); it shows as skipped."""
-    result = service.skip(session, routine_id, body, now=utcnow())
+    result = skips.skip(session, routine_id, body, now=utcnow())
     _changed(request, session)
     return result
 
@@ -221,7 +221,7 @@ def unskip(
         hhmm = normalize_time(time) if time else None
     except ValueError as error:
         raise InvalidInputError.at(("query", "time"), str(error)) from None
-    service.unskip(session, routine_id, date, hhmm)
+    skips.unskip(session, routine_id, date, hhmm)
     _changed(request, session)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
@@ -235,7 +235,7 @@ def unskip(
 def run_now(routine_id: RoutineId, session: SessionDep, control_plane: ControlPlaneDep,
             request: Request) -> RunAccepted:
     """Start the routine's trip now (recorded in the agenda as a manual occurrence); the schedule is unchanged."""
-    occurrence, trip = service.run_now(session, routine_id, control_plane, settings=_settings(request), now=utcnow())
+    occurrence, trip = skips.run_now(session, routine_id, control_plane, settings=_settings(request), now=utcnow())
     return RunAccepted(
         routine_id=routine_id, occurrence_id=occurrence.id, trip_id=trip.id, trip_url=f"/trips/{trip.id}"
     )
@@ -252,7 +252,7 @@ def _zone_name(timezone: str | None, settings: Settings) -> str:
     response_model=Agenda,
     responses={
         422: {"description": "bad date or time zone, or a page past the window (`offset` + `limit` more than "
-              f"{service.AGENDA_WINDOW:,}); `loc` names the parameter"},
+              f"{agenda.AGENDA_WINDOW:,}); `loc` names the parameter"},
         **_READS_DOC,
     },
     dependencies=[_READS],
@@ -268,13 +268,13 @@ def get_agenda(
     ] = None,
     limit: Annotated[
         int,
-        Query(ge=1, le=service.AGENDA_MAX_LIMIT,
-              description=f"page size, occurrences (at most {service.AGENDA_MAX_LIMIT:,})"),
-    ] = service.AGENDA_PAGE,
+        Query(ge=1, le=agenda.AGENDA_MAX_LIMIT,
+              description=f"page size, occurrences (at most {agenda.AGENDA_MAX_LIMIT:,})"),
+    ] = agenda.AGENDA_PAGE,
     offset: Annotated[
         int,
-        Query(ge=0, le=service.AGENDA_WINDOW - 1,
-              description=f"occurrences to skip; `offset` + `limit` at most {service.AGENDA_WINDOW:,}, the "
+        Query(ge=0, le=agenda.AGENDA_WINDOW - 1,
+              description=f"occurrences to skip; `offset` + `limit` at most {agenda.AGENDA_WINDOW:,}, the "
               "occurrences one request computes (else 422 naming `offset`): read a busier day a chair at a "
               "time (`chair_id`)"),
     ] = 0,
@@ -291,5 +291,5 @@ def get_agenda(
         raise InvalidInputError.at(("query", "timezone"), str(error)) from None
     now = utcnow()
     day = date or now.astimezone(zone(tz_name)).date()
-    return service.agenda(session, day, tz_name=tz_name, chair_id=chair_id, settings=settings, now=now, limit=limit,
+    return agenda.agenda(session, day, tz_name=tz_name, chair_id=chair_id, settings=settings, now=now, limit=limit,
                           offset=offset)

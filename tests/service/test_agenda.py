@@ -1,6 +1,6 @@
 """GET /agenda: a day's occurrences in time order, each a trip (and how it ended) or the reason there was none.
 
-Most tests build the day with the scheduler on a clock they control (``service.routines.service.agenda``
+Most tests build the day with the scheduler on a clock they control (``service.routines.agenda.agenda``
 with an explicit ``now``); the last ones go through HTTP.
 """
 
@@ -17,7 +17,9 @@ from sqlalchemy import update
 from service.chairs.models import ChairStatus
 from service.db import unit_of_work
 from service.errors import InvalidInputError
+from service.routines import agenda as agendas
 from service.routines import service as routines
+from service.routines import skips
 from service.routines.schemas import Agenda, SkipRequest
 from service.trips.models import TripRecord, TripStatus
 
@@ -35,7 +37,7 @@ def london(hour: int, minute: int = 0, day: dt.date = DAY) -> dt.datetime:
 
 def agenda_of(home: Home, now: dt.datetime, day: dt.date = DAY, **options: Any) -> Agenda:  # noqa: F811
     with home.sessions() as session:
-        return routines.agenda(
+        return agendas.agenda(
             session,
             day,
             tz_name=options.get("tz_name", "Europe/London"),
@@ -65,7 +67,7 @@ def test_a_day_of_trips_reasons_and_plans_in_time_order(home: Home) -> None:  # 
     home.routine(start, chair_id=two, destination="Lounge", schedule={"times": ["09:00"]})
     walk = home.routine(start, destination="Lounge", schedule={"times": ["10:00", "15:00"]})
     with unit_of_work(home.sessions) as session:
-        routines.skip(session, walk, SkipRequest(date=DAY, time="15:00", note="doctor"), now=start)
+        skips.skip(session, walk, SkipRequest(date=DAY, time="15:00", note="doctor"), now=start)
     home.set_chair(two, ChairStatus.STOPPED)
     scheduler = home.scheduler("A")
 
@@ -174,7 +176,7 @@ def test_pages_of_recorded_and_planned_occurrences_join_up_to_the_whole_day(home
 
     def page(offset: int) -> Agenda:
         with home.sessions() as session:
-            return routines.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
+            return agendas.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
                                    now=london(8, 1), limit=4, offset=offset)
 
     pages, offset = [], 0
@@ -193,14 +195,14 @@ def test_a_page_past_the_window_is_refused_before_any_walk(home: Home) -> None: 
     for chair_id in home.chair_ids:  # 2,880 occurrences that day
         home.routine(london(0, day=DAY - dt.timedelta(days=1)), chair_id=chair_id, schedule={"cron": "* * * * *"})
     with home.sessions() as session, pytest.raises(InvalidInputError) as refused:
-        routines.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
-                        now=london(6), limit=routines.AGENDA_MAX_LIMIT, offset=routines.AGENDA_WINDOW)
+        agendas.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
+                        now=london(6), limit=agendas.AGENDA_MAX_LIMIT, offset=agendas.AGENDA_WINDOW)
     [(where, message)] = refused.value.problems
-    assert where == ("query", "offset") and f"{routines.AGENDA_WINDOW:,}" in message
+    assert where == ("query", "offset") and f"{agendas.AGENDA_WINDOW:,}" in message
     # The deepest page that fits: full, more follows, but no next offset past the window.
     with home.sessions() as session:
-        last = routines.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
-                               now=london(6), limit=100, offset=routines.AGENDA_WINDOW - 100)
+        last = agendas.agenda(session, DAY, tz_name="Europe/London", chair_id=None, settings=home.settings,
+                               now=london(6), limit=100, offset=agendas.AGENDA_WINDOW - 100)
     assert len(last.items) == 100 and last.has_more and last.next_offset is None
 
 

@@ -20,7 +20,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from service.routines.service import AGENDA_MAX_LIMIT, AGENDA_WINDOW
+from service.routines.agenda import AGENDA_MAX_LIMIT, AGENDA_WINDOW
 from service.routines.work import WorkGate, gate
 
 from .conftest import CAREGIVER, VIEWER, corridor_plan

@@ -29,6 +29,7 @@ from service.db import make_engine, make_session_factory, unit_of_work, upgrade_
 from service.errors import ConflictError
 from service.floorplans.service import create_plan
 from service.routines import service as routines
+from service.routines import skips
 from service.routines.eta import EtaEstimate
 from service.routines.models import OccurrenceRecord, RoutineRecord
 from service.routines.scheduler import LEASE_NAME, RoutineScheduler
@@ -423,7 +424,7 @@ def test_a_waiting_occurrence_survives_a_restart(home: Home) -> None:
 def test_a_skipped_date_is_recorded_as_skipped(home: Home) -> None:
     routine_id = home.routine(T0, schedule={"times": ["12:00"]})
     with unit_of_work(home.sessions) as session:
-        routines.skip(session, routine_id, SkipRequest(date=dt.date(2026, 6, 2), note="family visit"), now=T0)
+        skips.skip(session, routine_id, SkipRequest(date=dt.date(2026, 6, 2), note="family visit"), now=T0)
     scheduler = home.scheduler("A")
     for day in range(3):
         scheduler.poll(dt.datetime(2026, 6, 1 + day, 11, 0, tzinfo=UTC))
