@@ -14,12 +14,12 @@ an emergency stop on an idle chair of its own every 2 s and releases it: the lat
 their own: the chairs are driven and stopped through one, the streams read from the other. Reported beside it,
 as in load_realtime: the stop's own latency, the control ticks' lateness from ``/metrics``.
 
-**Webhooks.** A subscription to ``chair.status`` on a receiver (127.0.0.1) that answers 500 to every other
-request and takes 50 ms; stop/release cycles make the events. Half-way the service is killed (SIGKILL) and
-started again on the same database (``--postgres``: of two processes, the one delivering is killed and the
-other takes over). Every request's signature is checked with ``standardwebhooks``' own verifier. Reported:
-events made, distinct events delivered, deliveries taken twice (an attempt sent but not recorded when the
-service died: at least once), requests with a bad signature, and the time to deliver them all.
+**Webhooks.** A subscription to ``chair.status`` on a receiver (127.0.0.1) that answers 500 to half its
+requests (at random) and takes 50 ms; stop/release cycles make the events. Half-way the service is killed
+(SIGKILL) and started again on the same database (``--postgres``: of two processes, the one delivering is
+killed and the other takes over). Every request's signature is checked with ``standardwebhooks``' own
+verifier. Reported: events made, distinct events delivered, deliveries taken twice (an attempt sent but not
+recorded when the service died: at least once), requests with a bad signature, and the time to deliver them.
 """
 
 from __future__ import annotations
@@ -27,9 +27,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import datetime as dt
 import json
 import multiprocessing
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -139,7 +141,8 @@ def _streams(url: str, count: int, seconds: float, out: Any) -> None:
                         return
                     if line == "":
                         if fields.get("event") in ("chair.status", "alert.raised"):
-                            data = json.loads(fields["data"])["data"]
+                            event = json.loads(fields["data"])
+                            data = {**event["data"], "_made": dt.datetime.fromisoformat(event["timestamp"]).timestamp()}
                             seen[f"{index}:{fields['id']}"] = (fields["event"], data, time.time())
                         fields = {}
                     elif not line.startswith(":"):
@@ -175,7 +178,8 @@ def streams_case(workdir: Path, streams: int, seconds: float, database_url: str 
         with httpx.Client(base_url=service.url, timeout=10.0) as http, \
                 httpx.Client(base_url=listening.url, timeout=10.0) as listener:
             drivers, probes = setup(http, 20, 1)
-            before = parse_metrics(http.get("/metrics", headers=VIEWER).text)
+            clients = [http] if listening is service else [http, listener]
+            before = _summed_metrics(clients)
             out: Any = multiprocessing.get_context("spawn").Queue()
             reader = multiprocessing.get_context("spawn").Process(target=_streams,
                                                                   args=(listening.url, streams, seconds + 5, out))
@@ -202,7 +206,7 @@ def streams_case(workdir: Path, streams: int, seconds: float, database_url: str 
                 time.sleep(1.0)
                 http.post(f"/chairs/{probes[0]}/release", headers=CAREGIVER)
                 time.sleep(1.0)
-            after = parse_metrics(http.get("/metrics", headers=VIEWER).text)
+            after = _summed_metrics(clients)
             seen = out.get(timeout=60)
             reader.join(30)
     finally:
@@ -215,6 +219,17 @@ def streams_case(workdir: Path, streams: int, seconds: float, database_url: str 
     by_stream: dict[str, list[tuple[str, dict[str, Any], float]]] = {}
     for key, value in seen.items():
         by_stream.setdefault(key.split(":")[0], []).append(value)
+    # From the event's own timestamp (taken in the transaction that made it) to its arrival: the hub and the
+    # stream's share of the latency, without the stop's write.
+    made_lat = [at - data["_made"] for events in by_stream.values() for kind, data, at in events
+                if kind == "chair.status" and data.get("status") == "stopped"]
+    # Per event: the first and the last stream to get it (a late first: the server was late; a late last only:
+    # the streams' own process).
+    spread: dict[str, list[float]] = {}
+    for key, (kind, data, at) in seen.items():
+        if kind == "chair.status" and data.get("status") == "stopped":
+            spread.setdefault(key.split(":")[1], []).append(at - data["_made"])
+    worst = sorted(((round(min(v), 3), round(max(v), 3)) for v in spread.values()), key=lambda pair: -pair[1])[:5]
     for events in by_stream.values():
         stopped = sorted(at for kind, data, at in events if kind == "chair.status" and data.get("status") == "stopped")
         alerts = sorted(at for kind, data, at in events
@@ -231,6 +246,7 @@ def streams_case(workdir: Path, streams: int, seconds: float, database_url: str 
     return {"streams": opened, "stops": len(stops), "errors": sum(1 for k in seen if k.endswith(":error")),
             "status_p50": percentile(status_lat, 0.5), "status_p99": percentile(status_lat, 0.99),
             "alert_p50": percentile(alert_lat, 0.5), "alert_p99": percentile(alert_lat, 0.99),
+            "made_p50": percentile(made_lat, 0.5), "made_p99": percentile(made_lat, 0.99), "worst_events": worst,
             "missed": len(stops) * opened - len(status_lat),
             "stop_p99_ms": 1000 * percentile([s for _, s in stops], 0.99),
             "late_ticks": late, "ticks": ticks}
@@ -240,11 +256,13 @@ def streams_case(workdir: Path, streams: int, seconds: float, database_url: str 
 
 
 class FlakyReceiver:
-    """Answers 500 to every other request, 50 ms late; keeps (webhook-id, body, headers, status)."""
+    """Answers 500 to half its requests (a seeded coin: a strict every-other-one lines up with the retries of
+    a few deliveries and fails them every time), 50 ms late; keeps (webhook-id, body, headers, status)."""
 
     def __init__(self) -> None:
         self.requests: list[tuple[str, bytes, dict[str, str], int]] = []
         self.lock = threading.Lock()
+        coin = random.Random(35)
         receiver = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -252,7 +270,7 @@ class FlakyReceiver:
                 body = self.rfile.read(int(self.headers.get("content-length") or 0))
                 time.sleep(0.05)
                 with receiver.lock:
-                    status = 500 if len(receiver.requests) % 2 == 0 else 200
+                    status = 500 if coin.random() < 0.5 else 200
                     receiver.requests.append((self.headers.get("webhook-id", ""), body,
                                               {k.lower(): v for k, v in self.headers.items()}, status))
                 self.send_response(status)
@@ -278,7 +296,7 @@ def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> d
     from standardwebhooks import Webhook
 
     env = {"WHEELCHAIR_NAV_WEBHOOK_HOSTS": "127.0.0.1", "WHEELCHAIR_NAV_WEBHOOK_POLL_S": "0.2",
-           "WHEELCHAIR_NAV_WEBHOOK_RETRY_BASE_S": "0.5"}
+           "WHEELCHAIR_NAV_WEBHOOK_RETRY_BASE_S": "0.1"}
     receiver = FlakyReceiver()
     service = Service(workdir, env, "webhooks", database_url)
     other = Service(workdir, env, "webhooks-2", database_url) if database_url else None
@@ -308,14 +326,34 @@ def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> d
                 holder.kill()
                 service = other if holder is service else service
                 http = httpx.Client(base_url=service.url, timeout=10.0)
-    deadline = time.monotonic() + 600
-    while len(receiver.taken()) < events and time.monotonic() < deadline:
+    # What there is to deliver is what the outbox holds: a restart may add a chair's change of its own.
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(database_url or f"sqlite:///{workdir / 'events.db'}")
+
+    def outbox() -> tuple[int, int]:
+        with engine.connect() as connection:
+            row = connection.execute(text("SELECT count(*), sum(CASE WHEN status = 'pending' THEN 1 ELSE 0 END) "
+                                          "FROM webhook_deliveries")).one()
+        return int(row[0]), int(row[1] or 0)
+
+    # A receiver that fails half its requests fails a few deliveries ten times or more in a row, and each
+    # retry waits twice as long as the last: the last of 1,000 may take many minutes.
+    deadline = time.monotonic() + 1800
+    while time.monotonic() < deadline:
+        logged, pending = outbox()
+        if logged >= events and pending == 0 and len(receiver.taken()) >= logged:
+            break
         time.sleep(0.5)
     took = time.monotonic() - started
     service.stop()
     if other is not None:
         other.stop()
     receiver.server.shutdown()
+    logged, _ = outbox()
+    with engine.connect() as connection:
+        most_attempts = int(connection.execute(text("SELECT max(attempts) FROM webhook_deliveries")).scalar() or 0)
+    engine.dispose()
     verifier = Webhook(secret)
     bad = 0
     for _, body, headers, _ in receiver.requests:
@@ -327,9 +365,19 @@ def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> d
     bodies: dict[str, set[bytes]] = {}
     for hook_id, body, _, _ in receiver.requests:
         bodies.setdefault(hook_id, set()).add(body)
-    return {"events": events, "delivered": len(set(taken_ids)), "taken_twice": len(taken_ids) - len(set(taken_ids)),
+    return {"events": events, "queued": logged, "delivered": len(set(taken_ids)), "most_attempts": most_attempts,
+            "taken_twice": len(taken_ids) - len(set(taken_ids)),
             "requests": len(receiver.requests), "bad_signatures": bad,
             "ids_with_two_bodies": sum(1 for b in bodies.values() if len(b) > 1), "seconds": took}
+
+
+def _summed_metrics(clients: list[httpx.Client]) -> dict[str, float]:
+    """Each metric summed over the processes (whichever drives the floor counts its ticks)."""
+    total: dict[str, float] = {}
+    for client in clients:
+        for name, value in parse_metrics(client.get("/metrics", headers=VIEWER).text).items():
+            total[name] = total.get(name, 0.0) + value
+    return total
 
 
 def _delivering(processes: list[Service]) -> Service:
@@ -365,15 +413,19 @@ def markdown(streams: dict[str, Any], hooks: dict[str, Any], seconds: float, bac
         "| --- | --- | --- | --- |",
         f"| `chair.status` stopped | {1000 * streams['status_p50']:.0f} ms | {1000 * streams['status_p99']:.0f} ms | "
         f"{streams['missed']} |",
+        f"| the same, from the event's own timestamp (its transaction) | {1000 * streams['made_p50']:.0f} ms | "
+        f"{1000 * streams['made_p99']:.0f} ms | |",
         f"| `alert.raised` emergency_stop | {1000 * streams['alert_p50']:.0f} ms | "
         f"{1000 * streams['alert_p99']:.0f} ms | |",
         "",
         f"Meanwhile: the stop's own answer p99 {streams['stop_p99_ms']:.0f} ms; late control ticks "
         f"{streams['late_ticks']:.0f} of {streams['ticks']:.0f}; streams that broke: {streams['errors']}.",
         "",
-        f"**Webhooks.** {hooks['events']} `chair.status` events to a receiver that answers 500 to every other request, "
+        f"**Webhooks.** {hooks['events']} `chair.status` events made ({hooks['queued']} in the outbox: a restart "
+        "may add a change of its own) to a receiver that answers 500 to half its requests at random, "
         f"50 ms late; {killed}. Delivered: {hooks['delivered']} "
-        f"distinct events in {hooks['seconds']:.0f} s ({hooks['requests']} requests); taken twice (sent, not recorded "
+        f"distinct events in {hooks['seconds']:.0f} s ({hooks['requests']} requests; the unluckiest took "
+        f"{hooks['most_attempts']} attempts); taken twice (sent, not recorded "
         f"when it died): {hooks['taken_twice']}; an id with two different bodies: {hooks['ids_with_two_bodies']}; bad "
         f"signatures (standardwebhooks' verifier): {hooks['bad_signatures']}.",
         "",
@@ -403,7 +455,8 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if not args.no_write:
         _report.write_section("events-postgres" if args.postgres else "events", text)
-    ok = hooks["delivered"] == hooks["events"] and hooks["bad_signatures"] == 0 and hooks["ids_with_two_bodies"] == 0
+    ok = (hooks["delivered"] == hooks["queued"] >= hooks["events"] and hooks["bad_signatures"] == 0
+          and hooks["ids_with_two_bodies"] == 0)
     return 0 if ok else 1
 
 
