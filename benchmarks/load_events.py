@@ -257,10 +257,16 @@ def streams_case(workdir: Path, streams: int, seconds: float, database_url: str 
 
 class FlakyReceiver:
     """Answers 500 to half its requests (a seeded coin: a strict every-other-one lines up with the retries of
-    a few deliveries and fails them every time), 50 ms late; keeps (webhook-id, body, headers, status)."""
+    a few deliveries and fails them every time), 50 ms late; keeps (webhook-id, body, headers, status) and
+    counts the requests whose signature ``standardwebhooks`` refuses — on receipt, as a receiver does: its
+    verifier also refuses a timestamp more than five minutes old, which a late check would count."""
 
     def __init__(self) -> None:
+        from standardwebhooks import Webhook
+
         self.requests: list[tuple[str, bytes, dict[str, str], int]] = []
+        self.bad_signatures = 0
+        self.secret: str | None = None  # set once the subscription is made
         self.lock = threading.Lock()
         coin = random.Random(35)
         receiver = self
@@ -268,11 +274,17 @@ class FlakyReceiver:
         class Handler(BaseHTTPRequestHandler):
             def do_POST(self) -> None:
                 body = self.rfile.read(int(self.headers.get("content-length") or 0))
+                headers = {k.lower(): v for k, v in self.headers.items()}
+                try:
+                    Webhook(receiver.secret or "whsec_").verify(body, headers)
+                    bad = 0
+                except Exception:
+                    bad = 1
                 time.sleep(0.05)
                 with receiver.lock:
+                    receiver.bad_signatures += bad
                     status = 500 if coin.random() < 0.5 else 200
-                    receiver.requests.append((self.headers.get("webhook-id", ""), body,
-                                              {k.lower(): v for k, v in self.headers.items()}, status))
+                    receiver.requests.append((self.headers.get("webhook-id", ""), body, headers, status))
                 self.send_response(status)
                 self.send_header("content-length", "0")
                 self.end_headers()
@@ -293,7 +305,6 @@ class FlakyReceiver:
 def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> dict[str, Any]:
     """On SQLite one process, killed and started again; on PostgreSQL two, and the one that holds the
     deliverer's lease is killed (the other takes the deliveries over once the lease lapses)."""
-    from standardwebhooks import Webhook
 
     env = {"WHEELCHAIR_NAV_WEBHOOK_HOSTS": "127.0.0.1", "WHEELCHAIR_NAV_WEBHOOK_POLL_S": "0.2",
            "WHEELCHAIR_NAV_WEBHOOK_RETRY_BASE_S": "0.1"}
@@ -303,7 +314,7 @@ def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> d
     http = httpx.Client(base_url=service.url, timeout=10.0)
     made = http.post("/webhooks", json={"url": receiver.url, "event_types": ["chair.status"]}, headers=CAREGIVER)
     made.raise_for_status()
-    secret = made.json()["secret"]
+    receiver.secret = made.json()["secret"]
     _, chairs = setup(http, 0, 5)
     started = time.monotonic()
     events = 0
@@ -354,13 +365,7 @@ def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> d
     with engine.connect() as connection:
         most_attempts = int(connection.execute(text("SELECT max(attempts) FROM webhook_deliveries")).scalar() or 0)
     engine.dispose()
-    verifier = Webhook(secret)
-    bad = 0
-    for _, body, headers, _ in receiver.requests:
-        try:
-            verifier.verify(body, headers)
-        except Exception:
-            bad += 1
+    bad = receiver.bad_signatures
     taken_ids = [hook_id for hook_id, _, _, status in receiver.requests if status == 200]
     bodies: dict[str, set[bytes]] = {}
     for hook_id, body, _, _ in receiver.requests:
@@ -439,13 +444,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--postgres", action="store_true",
                         help="two processes on a PostgreSQL database of their own on 127.0.0.1:5432 (created, "
                         "then dropped) instead of one on SQLite")
+    parser.add_argument("--streams-from", type=Path, help="the streams' figures from an earlier run's printed JSON "
+                        "(its first object) instead of running them again")
     parser.add_argument("--no-write", action="store_true", help="print, do not write BENCHMARKS.md")
     args = parser.parse_args(argv)
     seconds = 20.0 if args.quick else 60.0
     deliveries = 300 if args.quick else 1000
     with tempfile.TemporaryDirectory() as folder, contextlib.ExitStack() as stack:
-        streams_url = stack.enter_context(postgres_database()) if args.postgres else None
-        streams = streams_case(_mkdir(Path(folder), "streams"), args.streams, seconds, streams_url)
+        streams_url = stack.enter_context(postgres_database()) if args.postgres and not args.streams_from else None
+        if args.streams_from is not None:
+            streams = json.JSONDecoder().raw_decode(args.streams_from.read_text())[0]
+        else:
+            streams = streams_case(_mkdir(Path(folder), "streams"), args.streams, seconds, streams_url)
         print(json.dumps(streams, indent=1), flush=True)
         hooks_url = stack.enter_context(postgres_database()) if args.postgres else None
         hooks = webhooks_case(_mkdir(Path(folder), "hooks"), deliveries, hooks_url)
