@@ -30,15 +30,10 @@ import contextlib
 import datetime as dt
 import json
 import multiprocessing
-import os
 import random
-import signal
-import subprocess
 import sys
 import tempfile
-import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +43,10 @@ import httpx
 _report.ensure_repo_on_path()
 
 from load_cluster import postgres_database  # noqa: E402
-from load_service import CHAIR, free_port, parse_metrics, percentile  # noqa: E402
+from load_service import CHAIR, Server, parse_metrics, percentile  # noqa: E402
+from standardwebhooks import Webhook  # noqa: E402
+
+from tests.service.webhook_receiver import Receiver  # noqa: E402
 
 CAREGIVER_KEY = "bench-caregiver-key-0123456789abcdef"
 VIEWER_KEY = "bench-viewer-key-0123456789abcdef"
@@ -58,50 +56,12 @@ LANE_M = 60.0
 LANE_SPACING = 3.0
 
 
-class Service:
-    """The real service in a subprocess on a database of ``workdir``."""
-
-    def __init__(self, workdir: Path, extra: dict[str, str], name: str = "server", database_url: str | None = None
-                 ) -> None:
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.env = {**os.environ, "WHEELCHAIR_NAV_DATABASE_URL": database_url or f"sqlite:///{workdir / 'events.db'}",
-                    "WHEELCHAIR_NAV_API_KEYS": f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}",
-                    "WHEELCHAIR_NAV_TIME_SCALE": "1", "WHEELCHAIR_NAV_CONTROL_HZ": "20",
-                    "WHEELCHAIR_NAV_ACCESS_LOG": "false", "WHEELCHAIR_NAV_LOG_LEVEL": "warning", **extra}
-        self.log = (workdir / f"{name}.log").open("ab")
-        self.process = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1",
-                                         "--port", str(self.port)], env=self.env, stdout=self.log,
-                                        stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 120
-        while True:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"server exited with {self.process.returncode}; see {self.log.name}")
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                self.kill()
-                raise RuntimeError("server did not start within 120 s")
-            time.sleep(0.2)
-
-    def kill(self) -> None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGKILL)
-            self.process.wait()
-        self.log.close()
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-        self.log.close()
+def start_service(workdir: Path, extra: dict[str, str], name: str = "server", database_url: str | None = None
+                  ) -> Server:
+    """The real service in a subprocess, on ``database_url`` or a SQLite file of ``workdir`` (events.db)."""
+    return Server(workdir, f"caregiver:{CAREGIVER_KEY},viewer:{VIEWER_KEY}", "warning",
+                  database_url=database_url or f"sqlite:///{workdir / 'events.db'}", extra_env=extra, name=name,
+                  start_timeout_s=120.0)
 
 
 def lanes(count: int) -> dict[str, Any]:
@@ -172,8 +132,8 @@ def streams_case(workdir: Path, streams: int, seconds: float, database_url: str 
     """On SQLite one process; on PostgreSQL two: the chairs driven and stopped through the first, the streams
     on the second, so every event crosses from one process to the other through the database."""
     extra = {"WHEELCHAIR_NAV_EVENTS_MAX_STREAMS": str(streams + 50)}
-    service = Service(workdir, extra, "server", database_url)
-    listening = Service(workdir, extra, "listener", database_url) if database_url else service
+    service = start_service(workdir, extra, "server", database_url)
+    listening = start_service(workdir, extra, "listener", database_url) if database_url else service
     try:
         with httpx.Client(base_url=service.url, timeout=10.0) as http, \
                 httpx.Client(base_url=listening.url, timeout=10.0) as listener:
@@ -255,66 +215,26 @@ def streams_case(workdir: Path, streams: int, seconds: float, database_url: str 
 # ----- webhooks ---------------------------------------------------------------------------------------
 
 
-class FlakyReceiver:
-    """Answers 500 to half its requests (a seeded coin: a strict every-other-one lines up with the retries of
-    a few deliveries and fails them every time), 50 ms late; keeps (webhook-id, body, headers, status) and
-    counts the requests whose signature ``standardwebhooks`` refuses — on receipt, as a receiver does: its
-    verifier also refuses a timestamp more than five minutes old, which a late check would count."""
-
-    def __init__(self) -> None:
-        from standardwebhooks import Webhook
-
-        self.requests: list[tuple[str, bytes, dict[str, str], int]] = []
-        self.bad_signatures = 0
-        self.secret: str | None = None  # set once the subscription is made
-        self.lock = threading.Lock()
-        coin = random.Random(35)
-        receiver = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def do_POST(self) -> None:
-                body = self.rfile.read(int(self.headers.get("content-length") or 0))
-                headers = {k.lower(): v for k, v in self.headers.items()}
-                try:
-                    Webhook(receiver.secret or "whsec_").verify(body, headers)
-                    bad = 0
-                except Exception:
-                    bad = 1
-                time.sleep(0.05)
-                with receiver.lock:
-                    receiver.bad_signatures += bad
-                    status = 500 if coin.random() < 0.5 else 200
-                    receiver.requests.append((self.headers.get("webhook-id", ""), body, headers, status))
-                self.send_response(status)
-                self.send_header("content-length", "0")
-                self.end_headers()
-
-            def log_message(self, *_: Any) -> None:
-                pass
-
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.server.daemon_threads = True
-        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/hook"
-        threading.Thread(target=self.server.serve_forever, daemon=True).start()
-
-    def taken(self) -> set[str]:
-        with self.lock:
-            return {hook_id for hook_id, _, _, status in self.requests if status == 200}
-
-
 def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> dict[str, Any]:
     """On SQLite one process, killed and started again; on PostgreSQL two, and the one that holds the
     deliverer's lease is killed (the other takes the deliveries over once the lease lapses)."""
 
     env = {"WHEELCHAIR_NAV_WEBHOOK_HOSTS": "127.0.0.1", "WHEELCHAIR_NAV_WEBHOOK_POLL_S": "0.2",
            "WHEELCHAIR_NAV_WEBHOOK_RETRY_BASE_S": "0.1"}
-    receiver = FlakyReceiver()
-    service = Service(workdir, env, "webhooks", database_url)
-    other = Service(workdir, env, "webhooks-2", database_url) if database_url else None
+    # Half its requests answered 500 (a seeded coin: a strict every-other-one lines up with the retries of a
+    # few deliveries and fails them every time), 50 ms late; every signature checked with standardwebhooks' own
+    # verifier on receipt (checked later, it refuses a timestamp more than five minutes old).
+    coin = random.Random(35)
+    secret: list[str] = []  # the subscription's, once it is made
+    receiver = Receiver(answer=lambda _: 500 if coin.random() < 0.5 else 200, delay_s=0.05,
+                        check=lambda body, headers: Webhook(secret[0]).verify(body, headers))
+    receiver.__enter__()
+    service = start_service(workdir, env, "webhooks", database_url)
+    other = start_service(workdir, env, "webhooks-2", database_url) if database_url else None
     http = httpx.Client(base_url=service.url, timeout=10.0)
     made = http.post("/webhooks", json={"url": receiver.url, "event_types": ["chair.status"]}, headers=CAREGIVER)
     made.raise_for_status()
-    receiver.secret = made.json()["secret"]
+    secret.append(made.json()["secret"])
     _, chairs = setup(http, 0, 5)
     started = time.monotonic()
     events = 0
@@ -330,7 +250,7 @@ def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> d
             killed = True
             if other is None:
                 service.kill()  # SIGKILL mid-delivery; the outbox is in the database
-                service = Service(workdir, env, "webhooks")
+                service = start_service(workdir, env, "webhooks")
                 http = httpx.Client(base_url=service.url, timeout=10.0)
             else:
                 holder = _delivering([service, other])
@@ -353,23 +273,23 @@ def webhooks_case(workdir: Path, deliveries: int, database_url: str | None) -> d
     deadline = time.monotonic() + 1800
     while time.monotonic() < deadline:
         logged, pending = outbox()
-        if logged >= events and pending == 0 and len(receiver.taken()) >= logged:
+        if logged >= events and pending == 0 and len({r.headers["webhook-id"] for r in receiver.taken()}) >= logged:
             break
         time.sleep(0.5)
     took = time.monotonic() - started
     service.stop()
     if other is not None:
         other.stop()
-    receiver.server.shutdown()
+    receiver.__exit__()
     logged, _ = outbox()
     with engine.connect() as connection:
         most_attempts = int(connection.execute(text("SELECT max(attempts) FROM webhook_deliveries")).scalar() or 0)
     engine.dispose()
-    bad = receiver.bad_signatures
-    taken_ids = [hook_id for hook_id, _, _, status in receiver.requests if status == 200]
+    bad = receiver.refused
+    taken_ids = [request.headers["webhook-id"] for request in receiver.taken()]
     bodies: dict[str, set[bytes]] = {}
-    for hook_id, body, _, _ in receiver.requests:
-        bodies.setdefault(hook_id, set()).add(body)
+    for request in receiver.requests:
+        bodies.setdefault(request.headers.get("webhook-id", ""), set()).add(request.body)
     return {"events": events, "queued": logged, "delivered": len(set(taken_ids)), "most_attempts": most_attempts,
             "taken_twice": len(taken_ids) - len(set(taken_ids)),
             "requests": len(receiver.requests), "bad_signatures": bad,
@@ -385,7 +305,7 @@ def _summed_metrics(clients: list[httpx.Client]) -> dict[str, float]:
     return total
 
 
-def _delivering(processes: list[Service]) -> Service:
+def _delivering(processes: list[Server]) -> Server:
     """The process whose deliverer holds the lease (as its /metrics says)."""
     for _ in range(100):
         for process in processes:

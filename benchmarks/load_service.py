@@ -222,19 +222,27 @@ def fresh_database(workdir: Path) -> str:
 
 
 class Server:
-    def __init__(self, workdir: Path, keys: str, log_level: str, nice: int = 0) -> None:
+    """``wheelchair-nav serve`` in a subprocess on a free loopback port, ready (``/healthz`` 200) when made.
+
+    ``database_url``: the database (default: a fresh one of ``workdir``); ``extra_env``: more settings; ``name``:
+    its log's name in ``workdir`` (appended to: a server started again there keeps the first one's log)."""
+
+    def __init__(self, workdir: Path, keys: str, log_level: str, nice: int = 0, *,
+                 database_url: str | None = None, extra_env: dict[str, str] | None = None, name: str = "server",
+                 start_timeout_s: float = 60.0) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         env = {
             **os.environ,
-            "WHEELCHAIR_NAV_DATABASE_URL": fresh_database(workdir),
+            "WHEELCHAIR_NAV_DATABASE_URL": database_url or fresh_database(workdir),
             "WHEELCHAIR_NAV_API_KEYS": keys,
             "WHEELCHAIR_NAV_TIME_SCALE": "1",
             "WHEELCHAIR_NAV_CONTROL_HZ": "20",
             "WHEELCHAIR_NAV_ACCESS_LOG": "false",
             "WHEELCHAIR_NAV_LOG_LEVEL": log_level,
+            **(extra_env or {}),
         }
-        self.log = (workdir / "server.log").open("wb")
+        self.log = (workdir / f"{name}.log").open("ab")
         self.process = subprocess.Popen(
             [
                 *_nice_prefix(nice),
@@ -251,7 +259,7 @@ class Server:
             stdout=self.log,
             stderr=subprocess.STDOUT,
         )
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + start_timeout_s
         while True:
             if self.process.poll() is not None:
                 raise RuntimeError(f"server exited with {self.process.returncode}; see {self.log.name}")
@@ -262,8 +270,15 @@ class Server:
                 pass
             if time.monotonic() > deadline:
                 self.stop()
-                raise RuntimeError("server did not start within 60 s")
+                raise RuntimeError(f"server did not start within {start_timeout_s:g} s")
             time.sleep(0.1)
+
+    def kill(self) -> None:
+        """SIGKILL: nothing of a shutdown runs."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGKILL)
+            self.process.wait()
+        self.log.close()
 
     def stop(self) -> None:
         if self.process.poll() is None:

@@ -1,5 +1,5 @@
-"""A webhook receiver for the tests: an HTTP server on 127.0.0.1 that keeps every request and answers with the
-statuses it is told to (one per request, then 200)."""
+"""A webhook receiver for the tests (and benchmarks/load_events.py): an HTTP server on 127.0.0.1 that keeps every
+request and answers with the statuses it is told to (one per request, then 200)."""
 
 from __future__ import annotations
 
@@ -22,10 +22,14 @@ class Request:
 
 class Receiver:
     def __init__(self, answers: list[int] | None = None, answer: Callable[[int], int] | None = None,
-                 delay_s: float = 0.0) -> None:
+                 delay_s: float = 0.0, check: Callable[[bytes, dict[str, str]], object] | None = None) -> None:
+        """``check``: called with each request's body and headers as it comes (a signature checked on receipt,
+        as a receiver does); the requests it raises for are counted in ``refused``."""
         self.answers = list(answers or [])
         self.answer = answer  # status for the n-th request (from 0), when given
         self.delay_s = delay_s
+        self.check = check
+        self.refused = 0
         self.requests: list[Request] = []
         self._lock = threading.Lock()
         receiver = self
@@ -33,14 +37,21 @@ class Receiver:
         class Handler(BaseHTTPRequestHandler):
             def do_POST(self) -> None:
                 body = self.rfile.read(int(self.headers.get("content-length") or 0))
+                headers = {k.lower(): v for k, v in self.headers.items()}
+                refused = 0
+                if receiver.check is not None:
+                    try:
+                        receiver.check(body, headers)
+                    except Exception:
+                        refused = 1
                 with receiver._lock:
+                    receiver.refused += refused
                     index = len(receiver.requests)
                     if receiver.answer is not None:
                         status = receiver.answer(index)
                     else:
                         status = receiver.answers.pop(0) if receiver.answers else 200
-                    receiver.requests.append(Request(self.path, {k.lower(): v for k, v in self.headers.items()},
-                                                     body, status, time.monotonic()))
+                    receiver.requests.append(Request(self.path, headers, body, status, time.monotonic()))
                 if receiver.delay_s:
                     time.sleep(receiver.delay_s)
                 self.send_response(status)
