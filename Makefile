@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml
 lint: $(STAMP)
 	$(VENV)/bin/ruff check planner floorplans service tests benchmarks
 	$(VENV)/bin/lint-imports --no-cache
+	$(VENV)/bin/mypy
 
 # The planner's and the floor plans' tests are pure computation with no timing in them: they run on both
 # cores. The service's run one at a time (live servers, control ticks, time-scaled trips). Then the tests
@@ -39,4 +40,4 @@ run: $(STAMP)
 	$(PY) -m service.tools.demo
 
 clean:
-	rm -rf $(VENV) var .pytest_cache .hypothesis
+	rm -rf $(VENV) var .pytest_cache .hypothesis .mypy_cache

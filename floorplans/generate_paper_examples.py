@@ -23,6 +23,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -129,7 +130,8 @@ def solved_by_planner(plan: dict[str, object]) -> tuple[bool, str]:
     gains = Gains(**parsed.gains.model_dump())
     scene = Scene.from_arrays(*parsed.obstacle_arrays(parsed.gains.beta))
     notes = []
-    for mode, dt in (("sampled", 0.05), ("paper", 0.01)):
+    modes: tuple[tuple[Literal["paper", "sampled"], float], ...] = (("sampled", 0.05), ("paper", 0.01))
+    for mode, dt in modes:
         for heading in CHECK_HEADINGS:
             result = simulate(scene, chair, gains, (*START, heading), TARGET, mode=mode, dt=dt, record=False)
             notes.append(f"{mode} θ0={heading:.2f}: {result.status.value} t={result.time_s:.1f}")

@@ -11,7 +11,7 @@ plan must fail loudly rather than silently fall back to a default.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
@@ -152,7 +152,7 @@ class Destination(BaseModel):
         return self.name.strip().casefold()
 
 
-def _limit(description: str, default: float, upper: float, unit: str) -> object:
+def _limit(description: str, default: float, upper: float, unit: str) -> Any:
     return Field(default=default, gt=0, le=upper, allow_inf_nan=False,
                  description=f"{description}, {unit} (default {default:g})")
 
@@ -461,7 +461,7 @@ class FloorPlan(BaseModel):
 
     # ----- serialisation --------------------------------------------------------------------------
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """The JSON-ready dict; unset optional fields are left out rather than written as null, and an
         empty wall list is left out so that plans without walls read as they did before walls existed."""
         return self.model_dump(mode="json", exclude_none=True, exclude=self._empty_lists())
@@ -485,7 +485,8 @@ def _segment_distances(xy: np.ndarray, walls: np.ndarray) -> np.ndarray:
     # Divided by the length twice, as in Wall.distance, so a tiny wall does not underflow to 0.
     along = ((xy[:, :1] - ax) * dx + (xy[:, 1:] - ay) * dy) / length / length
     t = np.clip(along, 0.0, 1.0)
-    return np.hypot(xy[:, :1] - (ax + t * dx), xy[:, 1:] - (ay + t * dy))
+    distances: np.ndarray = np.hypot(xy[:, :1] - (ax + t * dx), xy[:, 1:] - (ay + t * dy))
+    return distances
 
 
 def _check_default_beta(default_beta: float) -> None:

@@ -16,6 +16,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -120,9 +121,11 @@ def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple
         plan = load_plan(args.plan)
     except (FloorPlanError, OSError) as error:
         raise UsageError(f"plan {args.plan}: {error}") from None
-    start = _numbers(args.start, 3, "--start")
+    start_x, start_y, start_theta = _numbers(args.start, 3, "--start")
+    start = (start_x, start_y, start_theta)
     if "," in args.goal:
-        goal = _numbers(args.goal, 2, "--goal")
+        goal_x, goal_y = _numbers(args.goal, 2, "--goal")
+        goal = (goal_x, goal_y)
     else:
         try:
             destination = plan.destination(args.goal)
@@ -147,7 +150,8 @@ def _setup(args: argparse.Namespace) -> tuple[Scene, ChairGeometry, Gains, tuple
     if args.mode == "sampled" and not args.no_shaping:
         comfort = comfort_limits(defaults.comfort) if defaults is not None else ComfortLimits()
     try:
-        chair = ChairGeometry(**values, max_wheel_accel=args.max_wheel_accel, comfort=comfort)
+        dimensions = cast(dict[str, float], values)  # none is None: `missing` is empty
+        chair = ChairGeometry(**dimensions, max_wheel_accel=args.max_wheel_accel, comfort=comfort)
         gains = Gains(
             alpha=base.alpha if args.alpha is None else args.alpha,
             beta=base.beta if args.beta is None else args.beta,
@@ -289,11 +293,11 @@ def fleet_command(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         for index, entry in enumerate(summary["chairs"]):
-            spot = "" if entry["spot"] is None else f" (spot {entry['spot']})"
-            print(f"chair {index}{spot}: {entry['status']}: {entry['reason']}")
-        closest = summary["min_pair_distance"]
+            at_spot = "" if entry["spot"] is None else f" (spot {entry['spot']})"
+            print(f"chair {index}{at_spot}: {entry['status']}: {entry['reason']}")
+        least = summary["min_pair_distance"]
         print("closest approach between two chairs' disks: "
-              + ("none (no two chairs)" if closest is None else f"{closest} {unit_names(plan.units)[0]}"))
+              + ("none (no two chairs)" if least is None else f"{least} {unit_names(plan.units)[0]}"))
     return max(EXIT_CODES[status] for status in statuses)
 
 

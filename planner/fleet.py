@@ -38,6 +38,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Hashable, Mapping, Sequence
+from typing import TypedDict
 
 import numpy as np
 
@@ -57,6 +58,7 @@ from planner.fleet_state import (
     Member,
     Phase,
     Pose,
+    Wait,
     kernel_walls,
 )
 from planner.following import polyline, route_keep_clear, route_zones
@@ -74,6 +76,28 @@ from planner.simulation import (
     normalize_angle,
 )
 from planner.traffic import Claims, PassageMap, Stretch, polyline_lengths, project
+
+# What `Fleet._obstacles` gives a chair's kernels: (ox, oy, R, R2, beta, walls) with the nearby chairs as disks,
+# and those chairs' committed capsules.
+Obstacles = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+class TripSummary(TypedDict):
+    """`Fleet.trip_summary`: a trip's phase, outcome and statistics so far (units as on FleetTrip)."""
+
+    phase: str
+    status: str | None  # None while the trip is still going
+    reason: str | None
+    waiting_for: str | None
+    waited_s: float
+    waits: list[Wait]
+    path_length: float
+    min_clearance: float
+    min_pair_gap: float
+    max_wheel_speed: float
+    reroutes: int
+    distance_remaining: float
+    route: np.ndarray
 
 
 class Fleet(RightOfWay):
@@ -223,7 +247,7 @@ class Fleet(RightOfWay):
             return 0.0
         return trip.waited_s + (0.0 if trip.waiting_since is None else self.now - trip.waiting_since)
 
-    def trip_summary(self, chair_id: Hashable) -> dict[str, object] | None:
+    def trip_summary(self, chair_id: Hashable) -> TripSummary | None:
         member = self._members.get(chair_id)
         if member is None or member.trip is None:
             return None
@@ -398,7 +422,7 @@ class Fleet(RightOfWay):
         # The chair's top speed under its wheel-speed caps (a link's cap scales it down), and a shaped chair's
         # under its profile's top speed (where a link's cap goes for it).
         P, geometry = member.params, member.geometry
-        top = geometry.max_linear_speed * max(P[kernels.P_VRMAX], P[kernels.P_VLMAX]) / max(
+        top: float = geometry.max_linear_speed * max(P[kernels.P_VRMAX], P[kernels.P_VLMAX]) / max(
             geometry.v_right_max, geometry.v_left_max)
         if member.shaping:
             top = min(top, P[kernels.P_CRUISE])
@@ -437,7 +461,7 @@ class Fleet(RightOfWay):
         gaps[member.index] = math.inf
         return np.flatnonzero(gaps < reach)
 
-    def _obstacles(self, member: Member) -> tuple[np.ndarray, ...]:
+    def _obstacles(self, member: Member) -> Obstacles:
         """Kernel arrays for one chair: the floor's obstacles and the nearby other chairs as disks
         (MO_ij), and those chairs' committed capsules."""
         ob = member.inflated
@@ -456,7 +480,7 @@ class Fleet(RightOfWay):
 
     def _member_of_cap(self, member: Member, index: int) -> Member | None:
         """The chair behind row `index` of the capsules `_obstacles` last gave this member."""
-        near = getattr(member, "near", None)
+        near = member.near
         if index < 0 or near is None or index >= near.size:
             return None
         return self._order[int(near[index])]
@@ -638,7 +662,7 @@ class Fleet(RightOfWay):
         total = float(cum[-1])
         return float(a), float(b), s_target >= total, math.hypot(x - a, y - b) + total - float(s_target)
 
-    def _align(self, member: Member, a: float, b: float, L: float, f: float, g: float, obstacles: tuple,
+    def _align(self, member: Member, a: float, b: float, L: float, f: float, g: float, obstacles: Obstacles,
                gap: float, pair: float) -> FleetCommand | None:
         """A turn in place before the leg's first move when LbCS would run a wheel backwards (speed shaping),
         as `simulate` turns (kernels.run): towards the target as seen from the axle, the way round where L
@@ -928,13 +952,15 @@ class Fleet(RightOfWay):
 # ----- spots ---------------------------------------------------------------------------------------
 
 
-def choose_spot(spots: Sequence[Sequence[float]], radius: float, standing: np.ndarray,
-                claimed: Sequence[int] = (), margin: float = FleetSettings.pair_margin) -> int | None:
+def choose_spot(spots: Sequence[Sequence[float]] | Sequence[tuple[float, float, float | None]], radius: float,
+                standing: np.ndarray, claimed: Sequence[int] = (),
+                margin: float = FleetSettings.pair_margin) -> int | None:
     """The first spot, in the order listed, that no other trip has claimed and no chair stands on.
 
-    `spots`: rows (x, y, ...); `standing`: other chairs as rows (x, y, protective radius). A spot is
-    taken when a chair's disk is within `margin` of the disk a chair of `radius` would fill there. List a
-    destination's spots farthest-from-the-door first, so that early arrivals do not block later ones.
+    `spots`: rows (x, y, ...), e.g. a destination's spot poses (x, y, θ or None); `standing`: other chairs as
+    rows (x, y, protective radius). A spot is taken when a chair's disk is within `margin` of the disk a chair
+    of `radius` would fill there. List a destination's spots farthest-from-the-door first, so that early
+    arrivals do not block later ones.
     """
     taken = set(claimed)
     standing = np.asarray(standing, dtype=float).reshape(-1, 3)

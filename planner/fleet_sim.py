@@ -8,6 +8,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
@@ -19,6 +20,38 @@ from planner.routing import Router
 from planner.simulation import DEFAULT_DT, Status, default_max_time, normalize_angle, parameter_vector
 
 Pose = tuple[float, float, float]
+
+
+class ChairSummary(TypedDict):
+    """`FleetChairResult.summary`: JSON-ready, non-finite numbers as None."""
+
+    status: str
+    reason: str
+    time_s: float | None
+    path_length: float | None
+    spot: int | None
+    waited_s: float | None
+    min_clearance: float | None
+    final_pose: list[float | None]
+
+
+class WaitSummary(TypedDict):
+    """One wait of one chair in `FleetResult.summary`."""
+
+    chair: int
+    start_s: float
+    end_s: float
+    reason: str
+
+
+class FleetSummary(TypedDict):
+    """`FleetResult.summary`: the CLI's --json object."""
+
+    chairs: list[ChairSummary]
+    min_pair_distance: float | None
+    waits: list[WaitSummary]
+    time_s: float
+
 
 @dataclass(frozen=True)
 class FleetChairResult:
@@ -47,7 +80,7 @@ class FleetChairResult:
     def traffic_timeout(self) -> bool:
         return self.status is Status.TIMEOUT and "traffic wait limit" in self.reason
 
-    def summary(self) -> dict[str, object]:
+    def summary(self) -> ChairSummary:
         def number(value: float) -> float | None:
             return float(value) if math.isfinite(value) else None
 
@@ -59,7 +92,7 @@ class FleetChairResult:
 
 #: Columns of a fleet trace row: time, pose, the command held from it, L, the active waypoint, phase code.
 FLEET_TRACE_COLUMNS = ("t", "x", "y", "theta", "v_right", "v_left", "L", "L_dot", "waypoint", "phase")
-FLEET_TRACE_COLUMNS_COUNT = len(FLEET_TRACE_COLUMNS)
+FLEET_TRACE_COLUMNS_COUNT: int = len(FLEET_TRACE_COLUMNS)  # annotated: FleetChairResult (above) refers to it
 #: How often (in ticks) `simulate_fleet` asks its `stop` callback.
 STOP_CHECK_TICKS = 10
 PHASE_CODES = {Phase.PARKED: 0, Phase.DRIVING: 1, Phase.WAITING: 2, Phase.TURNING: 3, Phase.DONE: 4}
@@ -77,7 +110,7 @@ class FleetResult:
     def contacts(self) -> int:
         return int(self.min_pair_distance <= 0.0)
 
-    def summary(self) -> dict[str, object]:
+    def summary(self) -> FleetSummary:
         return {"chairs": [c.summary() for c in self.chairs],
                 "min_pair_distance": self.min_pair_distance if math.isfinite(self.min_pair_distance) else None,
                 "waits": [{"chair": i, "start_s": w.start_s, "end_s": w.end_s, "reason": w.reason}
@@ -245,11 +278,13 @@ def simulate_fleet(
         k = everyone.index(index)
         if index in rejected:
             results.append(FleetChairResult(Status.REJECTED, rejected[index], 0.0, 0.0, math.nan, 0.0, (),
-                                            tuple(float(v) for v in start), (float(goal[0]), float(goal[1])),
+                                            (float(start[0]), float(start[1]), float(start[2])),
+                                            (float(goal[0]), float(goal[1])),
                                             heading, spot))
             continue
         summary = fleet.trip_summary(index)
         assert summary is not None
+        assert summary["status"] is not None  # every trip has ended by now (those still going were stopped above)
         status = Status(summary["status"])
         rows = np.array(traces[index], dtype=float).reshape(-1, FLEET_TRACE_COLUMNS_COUNT)
         if record and rows.shape[0]:

@@ -236,6 +236,9 @@ class Member:
         # takes effect, m (link_slack): added to its checked distance from other chairs and to the reach
         # of the capsule they keep clear of.
         self.slack = 0.0
+        # The other chairs `Fleet._obstacles` last gave its kernels, by index (None before its first tick): row k
+        # of those capsules is chair near[k].
+        self.near: np.ndarray | None = None
 
     @property
     def pose(self) -> Pose:

@@ -16,9 +16,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from planner import kernels
+from planner.jit import FloatArray, kernel
 from planner.model import ComfortLimits
 from planner.shaping import N_ZONE_COLS, NO_ZONES
 
@@ -58,8 +58,9 @@ def corner_speed(turn: float, comfort: ComfortLimits) -> float:
                math.sqrt(comfort.max_lateral_accel / curvature))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _pursuit(points, cum, cuts, lookahead, step):
+@kernel
+def _pursuit(points: FloatArray, cum: FloatArray, cuts: FloatArray, lookahead: float,
+             step: float) -> tuple[FloatArray, FloatArray]:
     total = cum[cum.size - 1]
     n = int(4.0 * total / step) + 10
     progress = np.empty(n + 1)

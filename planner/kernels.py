@@ -15,8 +15,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
+from planner.jit import FloatArray, IntArray, kernel, parallel_kernel
 from planner.shaping import NO_ZONES, next_speed
 
 # Indices into the parameter vector.
@@ -59,19 +60,24 @@ N_COLS = 11
 MAX_HALVINGS = 40
 MAX_SCALINGS = 12
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+# What `sampled_tick`, `turn_tick` and `run` return (their docstrings name the fields).
+TickResult = tuple[float, float, float, float, float, float, float, float, float, float, float, float, float, float,
+                   int, bool]
+TurnResult = tuple[float, float, float, float, float, float, float, float, int]
+RunResult = tuple[int, float, int, int, float, float, float, float, float, float, float, float, float, int, FloatArray,
+                  FloatArray]
 
 
-@njit(**_JIT)
-def _closest_on_wall(x, y, walls, k):
+@kernel
+def _closest_on_wall(x: float, y: float, walls: FloatArray, k: int) -> tuple[float, float]:
     """P(x): the point of wall k's centre line closest to (x, y)."""
     u = ((x - walls[k, W_X1]) * walls[k, W_DX] + (y - walls[k, W_Y1]) * walls[k, W_DY]) * walls[k, W_INV_LEN2]
     u = min(1.0, max(0.0, u))
     return walls[k, W_X1] + u * walls[k, W_DX], walls[k, W_Y1] + u * walls[k, W_DY]
 
 
-@njit(**_JIT)
-def _point_segment_distance2(px, py, x1, y1, dx, dy):
+@kernel
+def _point_segment_distance2(px: float, py: float, x1: float, y1: float, dx: float, dy: float) -> float:
     len2 = dx * dx + dy * dy
     u = 0.0 if len2 == 0.0 else min(1.0, max(0.0, ((px - x1) * dx + (py - y1) * dy) / len2))
     ex = px - (x1 + u * dx)
@@ -79,8 +85,9 @@ def _point_segment_distance2(px, py, x1, y1, dx, dy):
     return ex * ex + ey * ey
 
 
-@njit(**_JIT)
-def _segment_segment_distance2(x0, y0, sx, sy, ax, ay, dx, dy):
+@kernel
+def _segment_segment_distance2(x0: float, y0: float, sx: float, sy: float, ax: float, ay: float, dx: float,
+                               dy: float) -> float:
     """Squared distance between segments (x0, y0) + [0, 1]·(sx, sy) and (ax, ay) + [0, 1]·(dx, dy)."""
     denom = sx * dy - sy * dx
     if denom != 0.0:
@@ -94,8 +101,10 @@ def _segment_segment_distance2(x0, y0, sx, sy, ax, ay, dx, dy):
     return min(best, _point_segment_distance2(ax + dx, ay + dy, x0, y0, sx, sy))
 
 
-@njit(**_JIT)
-def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x0, y0, margin):
+@kernel
+def evaluate(x: float, y: float, a: float, b: float, alpha: float, ox: FloatArray, oy: FloatArray, R: FloatArray,
+             R2: FloatArray, beta: FloatArray, walls: FloatArray, x0: float, y0: float,
+             margin: float) -> tuple[float, float, float, float, float]:
     """L (eq. 15), f (eq. 17), g (eq. 18) at (x, y) for target (a, b).
 
     Also returns min_k W_k (eq. 12, disks and walls) and the swept-path certificate
@@ -158,8 +167,8 @@ def evaluate(x, y, a, b, alpha, ox, oy, R, R2, beta, walls, x0, y0, margin):
     return L, f, g, w_min, swept_min
 
 
-@njit(**_JIT)
-def clearance(x, y, ox, oy, R, walls):
+@kernel
+def clearance(x: float, y: float, ox: FloatArray, oy: FloatArray, R: FloatArray, walls: FloatArray) -> float:
     """The gap between the chair's disk and the nearest obstacle (disk or wall)."""
     best = np.inf
     for k in range(ox.size):
@@ -172,8 +181,9 @@ def clearance(x, y, ox, oy, R, walls):
     return best
 
 
-@njit(**_JIT)
-def clearances(xs, ys, ox, oy, R, walls):
+@kernel
+def clearances(xs: FloatArray, ys: FloatArray, ox: FloatArray, oy: FloatArray, R: FloatArray,
+               walls: FloatArray) -> FloatArray:
     """``clearance`` at each point (xs[i], ys[i])."""
     out = np.empty(xs.shape[0])
     for i in range(xs.shape[0]):
@@ -181,8 +191,8 @@ def clearances(xs, ys, ox, oy, R, walls):
     return out
 
 
-@njit(**_JIT)
-def wheel_speeds(f, g, theta, P):
+@kernel
+def wheel_speeds(f: float, g: float, theta: float, P: FloatArray) -> tuple[float, float, float]:
     """v_R, v_L (eq. 20) with κ1, κ2 (eqs 22–23), and dL/dt = −(v_R²/κ1 + v_L²/κ2)."""
     s = P[P_S]
     r = P[P_R]
@@ -200,8 +210,8 @@ def wheel_speeds(f, g, theta, P):
     return v_right, v_left, l_dot
 
 
-@njit(**_JIT)
-def velocity(theta, v_right, v_left, P):
+@kernel
+def velocity(theta: float, v_right: float, v_left: float, P: FloatArray) -> tuple[float, float, float]:
     """Eq. 6: ẋ, ẏ, θ̇ of the centre point for wheel angular velocities v_R, v_L."""
     s = P[P_S]
     r = P[P_R]
@@ -213,8 +223,9 @@ def velocity(theta, v_right, v_left, P):
     return xd, yd, r / s * (v_right - v_left)
 
 
-@njit(**_JIT)
-def arc(x, y, theta, v_right, v_left, duration, P):
+@kernel
+def arc(x: float, y: float, theta: float, v_right: float, v_left: float, duration: float,
+        P: FloatArray) -> tuple[float, float, float, float, float]:
     """Exact solution of eq. 6 for wheel speeds held for `duration`.
 
     The body turns at ω = r(v_R − v_L)/ς about the instantaneous centre while the axle centre moves at
@@ -258,8 +269,8 @@ N_CAP_COLS = 6
 NO_CAPS = np.empty((0, N_CAP_COLS))
 
 
-@njit(**_JIT)
-def _caps_clear(x, y, x1, y1, bulge, caps):
+@kernel
+def _caps_clear(x: float, y: float, x1: float, y1: float, bulge: float, caps: FloatArray) -> int:
     """Index of the first other chair whose committed capsule the chord (x, y)–(x1, y1) widened by
     `bulge` comes too close to, or −1 when every pair keeps its distance.
 
@@ -286,8 +297,9 @@ def _caps_clear(x, y, x1, y1, bulge, caps):
     return -1
 
 
-@njit(**_JIT)
-def shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap):
+@kernel
+def shaped_factor(v_right: float, v_left: float, theta: float, dt: float, P: FloatArray, motion: FloatArray, s: float,
+                  zones: FloatArray, gap: float) -> tuple[float, bool, bool]:
     """The positive factor σ that speed shaping puts on the LbCS wheel speeds (v_R, v_L) this tick, and
     whether the comfort limits could all be met.
 
@@ -331,8 +343,8 @@ def shaped_factor(v_right, v_left, theta, dt, P, motion, s, zones, gap):
     return sigma, met, profiled
 
 
-@njit(**_JIT)
-def record_motion(motion, speed, v_right, v_left, dt, P):
+@kernel
+def record_motion(motion: FloatArray, speed: float, v_right: float, v_left: float, dt: float, P: FloatArray) -> None:
     """Carry the applied command into `motion`: the centre point's speed (m/s), its change over the control
     period `dt`, and the yaw rate."""
     yaw = P[P_R] * (v_right - v_left) / P[P_S]
@@ -342,18 +354,21 @@ def record_motion(motion, speed, v_right, v_left, dt, P):
     motion[M_YAW] = yaw
 
 
-@njit(**_JIT)
-def can_stop(motion, dt, P):
+@kernel
+def can_stop(motion: FloatArray, dt: float, P: FloatArray) -> bool:
     """Whether a stop within the next tick keeps the deceleration and jerk limits (speed shaping): the chair
     has come to rest but for a creep. A residual turn is not waited for (a noisy pose keeps one going); the
     run counts its stop as overridden when it breaks the yaw-acceleration limit."""
     stop = motion[M_SPEED] / dt
-    return stop <= P[P_DECEL] and abs(-stop - motion[M_ACCEL]) <= P[P_JERK] * dt * (1.0 + 1e-9)
+    stoppable: bool = stop <= P[P_DECEL] and abs(-stop - motion[M_ACCEL]) <= P[P_JERK] * dt * (1.0 + 1e-9)
+    return stoppable
 
 
-@njit(**_JIT)
-def sampled_tick(x, y, theta, a, b, L, f, g, dt, horizon, P, ox, oy, R, R2, beta, walls, previous_speed, caps,
-                 motion, s, zones, gap):
+@kernel
+def sampled_tick(x: float, y: float, theta: float, a: float, b: float, L: float, f: float, g: float, dt: float,
+                 horizon: float, P: FloatArray, ox: FloatArray, oy: FloatArray, R: FloatArray, R2: FloatArray,
+                 beta: FloatArray, walls: FloatArray, previous_speed: float, caps: FloatArray, motion: FloatArray,
+                 s: float, zones: FloatArray, gap: float) -> TickResult:
     """One control period of a real chair: command, speed shaping, comfort ramp, safety scaling, exact
     motion.
 
@@ -411,9 +426,10 @@ def sampled_tick(x, y, theta, a, b, L, f, g, dt, horizon, P, ox, oy, R, R2, beta
     return 0.0, ramp, 0.0, 0.0, 0.0, x, y, theta, L, f, g, 0.0, 0.0, 0.0, limiter, False
 
 
-@njit(**_JIT)
-def turn_tick(x, y, theta, heading, dt, horizon, P, ox, oy, R, R2, beta, walls, previous_speed, caps, direction,
-              motion):
+@kernel
+def turn_tick(x: float, y: float, theta: float, heading: float, dt: float, horizon: float, P: FloatArray,
+              ox: FloatArray, oy: FloatArray, R: FloatArray, R2: FloatArray, beta: FloatArray, walls: FloatArray,
+              previous_speed: float, caps: FloatArray, direction: int, motion: FloatArray) -> TurnResult:
     """One control period `dt` of a turn in place towards `heading` (wheels at ±w about the axle centre),
     its arc checked over `horizon` (≥ dt) as `sampled_tick`'s is.
 
@@ -481,8 +497,9 @@ def turn_tick(x, y, theta, heading, dt, horizon, P, ox, oy, R, R2, beta, walls, 
     return 0.0, 0.0, 0.0, x, y, theta, 0.0, 0.0, limiter
 
 
-@njit(**_JIT)
-def next_waypoint(x, y, wp, targets, switch_radius, ox, oy, R, R2, beta, walls):
+@kernel
+def next_waypoint(x: float, y: float, wp: int, targets: FloatArray, switch_radius: float, ox: FloatArray,
+                  oy: FloatArray, R: FloatArray, R2: FloatArray, beta: FloatArray, walls: FloatArray) -> int:
     """The waypoint to drive to from (x, y): move on while within `switch_radius` of the current one and
     the straight segment to the next is clear of every inflated obstacle."""
     last = targets.shape[0] - 1
@@ -495,8 +512,9 @@ def next_waypoint(x, y, wp, targets, switch_radius, ox, oy, R, R2, beta, walls):
     return wp
 
 
-@njit(**_JIT)
-def segment_clearance(x0, y0, x1, y1, ox, oy, r, walls_raw):
+@kernel
+def segment_clearance(x0: float, y0: float, x1: float, y1: float, ox: FloatArray, oy: FloatArray, r: FloatArray,
+                      walls_raw: FloatArray) -> float:
     """Least distance from the segment (x0, y0)–(x1, y1) to any obstacle's surface (uninflated radii `r`;
     `walls_raw` rows (x1, y1, x2, y2, thickness, β)). Routing uses it for line of sight."""
     sx = x1 - x0
@@ -511,8 +529,8 @@ def segment_clearance(x0, y0, x1, y1, ox, oy, r, walls_raw):
     return best
 
 
-@njit(**_JIT)
-def point_on_path(path, cum, s):
+@kernel
+def point_on_path(path: FloatArray, cum: FloatArray, s: float) -> tuple[float, float, int]:
     """The point at arc length `s` along the polyline `path` (cumulative lengths `cum`), and the index of
     its segment."""
     last = path.shape[0] - 2
@@ -524,8 +542,9 @@ def point_on_path(path, cum, s):
     return (path[i, 0] + u * (path[i + 1, 0] - path[i, 0]), path[i, 1] + u * (path[i + 1, 1] - path[i, 1]), i)
 
 
-@njit(**_JIT)
-def progress_on_path(x, y, path, cum, s_previous, window, max_advance):
+@kernel
+def progress_on_path(x: float, y: float, path: FloatArray, cum: FloatArray, s_previous: float, window: float,
+                     max_advance: float) -> float:
     """Arc length of the point of `path` nearest (x, y), searched from `s_previous` up to `window` m on,
     never less than `s_previous` (progress along a route only grows) nor more than `max_advance` m past it.
 
@@ -565,8 +584,8 @@ CUT_TRIES = 4
 _CUT_SAMPLES = 9
 
 
-@njit(**_JIT)
-def _corner_point(path, j, d, u):
+@kernel
+def _corner_point(path: FloatArray, j: int, d: float, u: float) -> tuple[float, float]:
     """The point at u ∈ [0, 1] of vertex j's rounding: a quadratic Bézier from d m before the vertex to d m
     after it, with the vertex as its control point (tangent to both legs at its ends)."""
     l1x = path[j, 0] - path[j - 1, 0]
@@ -585,8 +604,9 @@ def _corner_point(path, j, d, u):
     return w0 * t1x + w1 * path[j, 0] + w2 * t2x, w0 * t1y + w1 * path[j, 1] + w2 * t2y
 
 
-@njit(**_JIT)
-def corner_cuts(path, cum, reach, ox, oy, R, walls):
+@kernel
+def corner_cuts(path: FloatArray, cum: FloatArray, reach: float, ox: FloatArray, oy: FloatArray, R: FloatArray,
+                walls: FloatArray) -> FloatArray:
     """Per vertex of the polyline `path`, the distance d (m) either side of it over which the moving target
     rounds the corner instead of turning on the spot (0: sharp; always at the ends). A kink makes the
     target's direction of travel, and with it the LbCS direction, turn at once: a step in the yaw rate the
@@ -624,8 +644,8 @@ def corner_cuts(path, cum, reach, ox, oy, R, walls):
     return cuts
 
 
-@njit(**_JIT)
-def point_on_route(path, cum, cuts, s):
+@kernel
+def point_on_route(path: FloatArray, cum: FloatArray, cuts: FloatArray, s: float) -> tuple[float, float, int]:
     """`point_on_path`, with the corners rounded by `cuts` (corner_cuts): within cuts[j] of vertex j along
     the route, the point on its rounding, at the same share of the way."""
     a, b, i = point_on_path(path, cum, s)
@@ -636,8 +656,10 @@ def point_on_route(path, cum, cuts, s):
     return a, b, i
 
 
-@njit(**_JIT)
-def carrot(x, y, path, cum, cuts, s_progress, lookahead, ox, oy, R, R2, beta, walls, s_before):
+@kernel
+def carrot(x: float, y: float, path: FloatArray, cum: FloatArray, cuts: FloatArray, s_progress: float, lookahead: float,
+           ox: FloatArray, oy: FloatArray, R: FloatArray, R2: FloatArray, beta: FloatArray, walls: FloatArray,
+           s_before: float) -> tuple[float, float, float, int]:
     """The target LbCS drives at while following a route: the point `lookahead` m along the route past the
     chair's progress, or nearer (in quarters) while the straight segment to it is not clear of every
     inflated obstacle — but not back behind the last tick's target `s_before` while that is in sight.
@@ -658,8 +680,8 @@ def carrot(x, y, path, cum, cuts, s_progress, lookahead, ox, oy, R, R2, beta, wa
     return a, b, s_target, seg
 
 
-@njit(**_JIT)
-def _grow(buffer):
+@kernel
+def _grow(buffer: FloatArray) -> FloatArray:
     bigger = np.empty((buffer.shape[0] * 2, buffer.shape[1]))
     bigger[: buffer.shape[0]] = buffer
     return bigger
@@ -676,8 +698,8 @@ N_STATS = 7
 ALIGNED = 0.035
 
 
-@njit(**_JIT)
-def _note_motion(stats, motion, previous_accel, previous_yaw, dt):
+@kernel
+def _note_motion(stats: FloatArray, motion: FloatArray, previous_accel: float, previous_yaw: float, dt: float) -> None:
     stats[S_ACCEL] = max(stats[S_ACCEL], motion[M_ACCEL])
     stats[S_DECEL] = max(stats[S_DECEL], -motion[M_ACCEL])
     stats[S_JERK] = max(stats[S_JERK], abs(motion[M_ACCEL] - previous_accel) / dt)
@@ -685,9 +707,11 @@ def _note_motion(stats, motion, previous_accel, previous_yaw, dt):
     stats[S_YAW_ACC] = max(stats[S_YAW_ACC], abs(motion[M_YAW] - previous_yaw) / dt)
 
 
-@njit(**_JIT)
-def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, sampled, dt, tolerance, max_time,
-        stall_window, stall_distance, max_steps, record, zones):
+@kernel
+def run(x: float, y: float, theta: float, targets: FloatArray, switch_radius: float, P: FloatArray, ox: FloatArray,
+        oy: FloatArray, R: FloatArray, R2: FloatArray, beta: FloatArray, walls: FloatArray, sampled: bool, dt: float,
+        tolerance: float, max_time: float, stall_window: float, stall_distance: float, max_steps: int, record: bool,
+        zones: FloatArray) -> RunResult:
     """Simulate from (x, y, θ) through `targets` (waypoints, the goal last) until arrival, stall, block or
     timeout.
 
@@ -988,9 +1012,10 @@ def run(x, y, theta, targets, switch_radius, P, ox, oy, R, R2, beta, walls, samp
             x, y, theta, wp, stats, trace[:n].copy())
 
 
-@njit(parallel=True, **_JIT)
-def run_batch(starts, goals, P, ox, oy, R, R2, beta, walls, sampled, dt, tolerance, max_time,
-              stall_window, stall_distance, max_steps):
+@parallel_kernel
+def run_batch(starts: FloatArray, goals: FloatArray, P: FloatArray, ox: FloatArray, oy: FloatArray, R: FloatArray,
+              R2: FloatArray, beta: FloatArray, walls: FloatArray, sampled: bool, dt: float, tolerance: float,
+              max_time: FloatArray, stall_window: float, stall_distance: float, max_steps: IntArray) -> FloatArray:
     """`run` for many initial conditions at once (no traces, no routes), in parallel over rows.
 
     `starts` is (N, 3) poses, `goals` (N, 2), `max_time` and `max_steps` (N,). Returns an (N, 13 + N_STATS)

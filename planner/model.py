@@ -192,7 +192,7 @@ class Scene:
 
     def clearances(self, x: float, y: float, protective_radius: float) -> np.ndarray:
         """Gap between the chair's disk and each obstacle, disks then walls (negative: overlapping)."""
-        disks = np.hypot(x - self.x, y - self.y) - (self.radius + protective_radius)
+        disks: np.ndarray = np.hypot(x - self.x, y - self.y) - (self.radius + protective_radius)
         if not self.walls.shape[0]:
             return disks
         x1, y1, x2, y2, thickness = (self.walls[:, i] for i in range(5))

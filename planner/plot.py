@@ -15,7 +15,9 @@ from planner.model import ChairGeometry, Scene
 from planner.simulation import Trace
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
 
 # Colour-blind-safe palette (Okabe & Ito).
 BLUE, ORANGE, GREEN, VERMILION, GREY = "#0072B2", "#E69F00", "#009E73", "#D55E00", "#7f7f7f"
@@ -123,7 +125,7 @@ def status_lines(status: str | None, reason: str | None) -> list[str]:
     return lines
 
 
-def _mark_switches(axis: object, trace: Trace) -> None:
+def _mark_switches(axis: Axes, trace: Trace) -> None:
     """Dotted vertical lines where the route's next waypoint became the target."""
     for t in trace.t[1:][np.diff(trace.waypoint) != 0]:
         axis.axvline(float(t), color=GREEN, linewidth=0.6, linestyle=":")
@@ -282,7 +284,7 @@ def plot_fleet(traces: Sequence[np.ndarray], radii: Sequence[float], goals: Sequ
     return figure
 
 
-def _circle(x: float, y: float, radius: float, **style: object):
+def _circle(x: float, y: float, radius: float, **style: object) -> Circle:
     from matplotlib.patches import Circle
 
     return Circle((float(x), float(y)), float(radius), **style)

@@ -16,17 +16,15 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numpy as np
-from numba import njit
 
 from planner import kernels
+from planner.jit import BoolArray, FloatArray, IntArray, kernel
 from planner.model import InvalidParameter, Scene
 
 T = TypeVar("T")
-
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 #: Clearance margins tried beyond r_w, as fractions of r_w, widest first.
 MARGINS = (0.5, 0.3, 0.15, 0.05)
@@ -70,8 +68,9 @@ class Route:
     narrowest_gap: float  # least distance from the route to an obstacle surface, m
 
 
-@njit(**_JIT)
-def _stamp_disks(field, x0, y0, cell, xs, ys, rs, cap):
+@kernel
+def _stamp_disks(field: FloatArray, x0: float, y0: float, cell: float, xs: FloatArray, ys: FloatArray, rs: FloatArray,
+                 cap: float) -> FloatArray:
     """`field` with the disks (xs, ys, rs) added as obstacles (in place): each cell's clearance becomes the
     smaller of its own and its distance to every disk's surface, within `cap` of the disk."""
     ny, nx = field.shape
@@ -91,8 +90,9 @@ def _stamp_disks(field, x0, y0, cell, xs, ys, rs, cap):
     return field
 
 
-@njit(**_JIT)
-def _clearance_field(x0, y0, cell, nx, ny, ox, oy, r, walls_raw, cap):
+@kernel
+def _clearance_field(x0: float, y0: float, cell: float, nx: int, ny: int, ox: FloatArray, oy: FloatArray, r: FloatArray,
+                     walls_raw: FloatArray, cap: float) -> FloatArray:
     """Distance from each cell centre to the nearest obstacle surface (negative inside), capped at
     `cap`. Each obstacle visits only the cells within `cap` of it, so the cost grows with the obstacles'
     count, not with the count times the grid."""
@@ -116,8 +116,9 @@ def _clearance_field(x0, y0, cell, nx, ny, ox, oy, r, walls_raw, cap):
     return field
 
 
-@njit(**_JIT)
-def _astar(free, cost, start_j, start_i, goal_j, goal_i, neighbours):
+@kernel
+def _astar(free: BoolArray, cost: FloatArray, start_j: int, start_i: int, goal_j: int, goal_i: int,
+           neighbours: IntArray) -> IntArray:
     """8-connected A* on `free` cells (start and goal count as free), each step costing its length times
     the mean of its two cells' `cost` (≥ 1, so the straight-line heuristic stays admissible; an empty
     `cost` is 1 everywhere). Returns the cell path, goal first; empty when there is none."""
@@ -176,7 +177,7 @@ def _astar(free, cost, start_j, start_i, goal_j, goal_i, neighbours):
 _UNIFORM_COST = np.empty((0, 0))
 
 
-def _clearance_cost(field: np.ndarray, radius: float, keep_clear: float) -> np.ndarray:
+def _clearance_cost(field: FloatArray, radius: float, keep_clear: float) -> FloatArray:
     """Per-cell step cost for A*: 1 where the chair would keep `keep_clear` m from every obstacle surface,
     rising linearly to 1 + CLEARANCE_WEIGHT at contact (an inflation layer, as Nav2's costmaps have); empty
     (1 everywhere, no grid-sized array made) when `keep_clear` is 0."""
@@ -186,8 +187,8 @@ def _clearance_cost(field: np.ndarray, radius: float, keep_clear: float) -> np.n
     return 1.0 + CLEARANCE_WEIGHT * shortfall
 
 
-@njit(**_JIT)
-def _widest(field, start_j, start_i, goal_j, goal_i, neighbours):
+@kernel
+def _widest(field: FloatArray, start_j: int, start_i: int, goal_j: int, goal_i: int, neighbours: IntArray) -> float:
     """Largest c such that some 4/8-connected path from start to goal keeps every cell's clearance ≥ c
     (maximin Dijkstra); −inf when the goal is walled off even for a point."""
     ny, nx = field.shape
@@ -217,8 +218,8 @@ def _widest(field, start_j, start_i, goal_j, goal_i, neighbours):
     return -np.inf
 
 
-@njit(**_JIT)
-def _components(free, neighbours):
+@kernel
+def _components(free: BoolArray, neighbours: IntArray) -> IntArray:
     """Connected groups of `free` cells (8-connected, as A* moves): a label ≥ 0 per free cell, -1 elsewhere."""
     ny, nx = free.shape
     labels = np.full((ny, nx), -1, dtype=np.int64)
@@ -276,7 +277,7 @@ class Grid:
         j = min(self.ny - 1, max(0, int((y - self.y0) / self.cell)))
         return j, i
 
-    def cells_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def cells_of(self, points: np.ndarray) -> tuple[IntArray, IntArray]:
         """(j, i) index arrays of the cells holding `points` (n, 2), clamped to the grid."""
         i = np.clip(((points[:, 0] - self.x0) / self.cell).astype(np.int64), 0, self.nx - 1)
         j = np.clip(((points[:, 1] - self.y0) / self.cell).astype(np.int64), 0, self.ny - 1)
@@ -300,7 +301,8 @@ class Router:
         self.max_leg = MAX_LEG_RADII * self.radius if max_leg is None else float(max_leg)
         self._cell_request = cell
         self._walls = np.ascontiguousarray(scene.walls)
-        self._routes: OrderedDict[tuple[float, float, float, float], Route] = OrderedDict()
+        # Remembered routes by (start x, y, goal x, y, keep_clear).
+        self._routes: OrderedDict[tuple[float, float, float, float, float], Route] = OrderedDict()
         self._lock = threading.Lock()  # the memo and a growing grid are shared by concurrent pre-flights
         self._derived: dict[Hashable, tuple[int, Any]] = {}
         self._build(scene.bounds() if extent is None else tuple(float(v) for v in extent))
@@ -328,7 +330,7 @@ class Router:
         version = self.grid.version
         found = self._derived.get(key)
         if found is not None and found[0] == version:
-            return found[1]
+            return cast(T, found[1])  # made by `build` for this key: a key always has the same `build`
         made = build(self)
         with self._lock:
             self._derived[key] = (version, made)
@@ -382,7 +384,8 @@ class Router:
     def _centre(self, j: int, i: int) -> tuple[float, float]:
         return self.grid.centre(j, i)
 
-    def _sight(self, a: Sequence[float], b: Sequence[float], extra: np.ndarray | None = None) -> float:
+    def _sight(self, a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray,
+               extra: np.ndarray | None = None) -> float:
         s = self.scene
         if extra is None or not extra.shape[0]:
             return float(kernels.segment_clearance(a[0], a[1], b[0], b[1], s.x, s.y, s.radius, self._walls))
@@ -390,7 +393,8 @@ class Router:
                                                np.concatenate([s.y, extra[:, 1]]),
                                                np.concatenate([s.radius, extra[:, 2]]), self._walls))
 
-    def sight(self, a: Sequence[float], b: Sequence[float], extra: np.ndarray | None = None) -> float:
+    def sight(self, a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray,
+              extra: np.ndarray | None = None) -> float:
         """Least distance from the segment a–b to any obstacle's surface (and to the `extra` disks), m."""
         return self._sight(a, b, None if extra is None else _as_disks(extra))
 

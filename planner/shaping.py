@@ -20,9 +20,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+from planner.jit import FloatArray, kernel
 
 Z_FROM, Z_TO, Z_SPEED = 0, 1, 2
 N_ZONE_COLS = 3
@@ -37,8 +36,8 @@ LAG_TICKS = 2.0
 _BISECTIONS = 20
 
 
-@njit(**_JIT)
-def braking_distance(v, a, v_end, decel, jerk):
+@kernel
+def braking_distance(v: float, a: float, v_end: float, decel: float, jerk: float) -> float:
     """Distance, m, in which a jerk-limited brake takes speed v (m/s) with acceleration a (m/s²) down to
     v_end with zero acceleration at the end, decelerating at most `decel` (m/s²) and changing the
     acceleration at most at `jerk` (m/s³). 0 when no braking is needed."""
@@ -69,8 +68,9 @@ def braking_distance(v, a, v_end, decel, jerk):
     return max(0.0, d1 + d2 + d3)
 
 
-@njit(**_JIT)
-def _feasible(v0, a1, dt, s, cap, zones, decel, jerk, lag, slack):
+@kernel
+def _feasible(v0: float, a1: float, dt: float, s: float, cap: float, zones: FloatArray, decel: float, jerk: float,
+              lag: float, slack: float) -> bool:
     """Whether acceleration a1 held for dt from speed v0 at route position s keeps the chair able to
     meet the speed cap now and every zone ahead, each raised by `slack` m/s, with `lag` ticks of travel in
     hand."""
@@ -93,8 +93,9 @@ def _feasible(v0, a1, dt, s, cap, zones, decel, jerk, lag, slack):
     return True
 
 
-@njit(**_JIT)
-def _largest_feasible(v0, lo, hi, dt, s, cap, zones, decel, jerk, lag, slack):
+@kernel
+def _largest_feasible(v0: float, lo: float, hi: float, dt: float, s: float, cap: float, zones: FloatArray,
+                      decel: float, jerk: float, lag: float, slack: float) -> float:
     """The largest acceleration in [lo, hi] that is `_feasible`, lo being so (bisection)."""
     low, high = lo, hi
     for _ in range(_BISECTIONS):
@@ -106,8 +107,9 @@ def _largest_feasible(v0, lo, hi, dt, s, cap, zones, decel, jerk, lag, slack):
     return low
 
 
-@njit(**_JIT)
-def next_speed(v0, a0, dt, s, cap, zones, accel, decel, jerk):
+@kernel
+def next_speed(v0: float, a0: float, dt: float, s: float, cap: float, zones: FloatArray, accel: float, decel: float,
+               jerk: float) -> tuple[float, float, bool]:
     """The profile's next tick: (speed m/s, acceleration m/s², met) for a chair at speed v0 with
     acceleration a0 at route position s (m), under an instantaneous cap (m/s).
 

@@ -137,7 +137,8 @@ class _Inflated:
         walls[:, kernels.W_BETA] = source[:, 5]
         return cls(scene.x, scene.y, R, R * R, scene.beta, np.ascontiguousarray(walls))
 
-    def args(self) -> tuple[np.ndarray, ...]:
+    def args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(ox, oy, R, R2, beta, walls), in the order the kernels take them."""
         return self.ox, self.oy, self.R, self.R2, self.beta, self.walls
 
 
@@ -206,11 +207,13 @@ class Trace:
         """The centre point's speed under each row's command, m/s."""
         v = 0.5 * chair.wheel_radius * (self.v_right + self.v_left)
         omega = chair.wheel_radius * (self.v_right - self.v_left) / chair.wheelbase
-        return np.hypot(v, chair.eta * omega)
+        speed: np.ndarray = np.hypot(v, chair.eta * omega)
+        return speed
 
     def yaw_rate(self, chair: ChairGeometry) -> np.ndarray:
         """θ̇ under each row's command, rad/s."""
-        return chair.wheel_radius * (self.v_right - self.v_left) / chair.wheelbase
+        yaw_rate: np.ndarray = chair.wheel_radius * (self.v_right - self.v_left) / chair.wheelbase
+        return yaw_rate
 
     @classmethod
     def concatenate(cls, first: Trace, second: Trace) -> Trace:
@@ -372,7 +375,7 @@ def simulate(
     record: bool = True,
     route: bool = False,
     router: Router | None = None,
-    waypoints: Sequence[Sequence[float]] | None = None,
+    waypoints: np.ndarray | Sequence[Sequence[float]] | None = None,
     switch_radius: float | None = None,
 ) -> SimulationResult:
     """Drive the chair from `start` (x, y, θ) to `goal` (x, y); every run ends with a status and reason.
@@ -419,10 +422,10 @@ def simulate(
     params = parameter_vector(chair, gains)
     switch = chair.protective_radius if switch_radius is None else float(switch_radius)
 
-    def leg(pose: tuple[float, float, float], legs: np.ndarray, time_left: float) -> tuple:
+    def leg(pose: tuple[float, float, float], legs: np.ndarray, time_left: float) -> kernels.RunResult:
         legs = np.ascontiguousarray(legs)
         zones = NO_ZONES
-        if shaped and legs.shape[0] > 1:
+        if shaped and chair.comfort is not None and legs.shape[0] > 1:
             points, cum = polyline(pose[:2], legs)
             zones = route_zones(points, cum, chair.comfort, inflated.ox, inflated.oy, inflated.R, inflated.walls)
         return kernels.run(pose[0], pose[1], pose[2], legs, switch, params, *inflated.args(),
@@ -570,7 +573,8 @@ class Controller:
 
     def __init__(self, scene: Scene, chair: ChairGeometry, gains: Gains, goal: Sequence[float],
                  dt: float = DEFAULT_DT, tolerance: float | None = None,
-                 waypoints: Sequence[Sequence[float]] | None = None, switch_radius: float | None = None) -> None:
+                 waypoints: np.ndarray | Sequence[Sequence[float]] | None = None,
+                 switch_radius: float | None = None) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidParameter("dt", f"must be a finite number > 0, got {dt}")
         self.goal = _finite_tuple("goal", goal, 2)
@@ -589,7 +593,7 @@ class Controller:
         self._braking_left: float | None = None
         self.set_route(waypoints)
 
-    def set_route(self, waypoints: Sequence[Sequence[float]] | None) -> None:
+    def set_route(self, waypoints: np.ndarray | Sequence[Sequence[float]] | None) -> None:
         """Drive through `waypoints` (then the goal) from now on: a new route, e.g. after a stall."""
         points = np.empty((0, 2)) if waypoints is None else np.asarray(waypoints, dtype=float).reshape(-1, 2)
         # A route ending at the goal already (Route.waypoints does) is taken as it is.

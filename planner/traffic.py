@@ -29,12 +29,10 @@ from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from planner.jit import BoolArray, FloatArray, IntArray, kernel
 from planner.model import Scene
-from planner.routing import _NEIGHBOURS, MARGINS, Router, _components, _stamp_disks
-
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+from planner.routing import _NEIGHBOURS, MARGINS, Grid, Router, _components, _stamp_disks
 
 #: Spacing of the points a route stretch is sampled at, m.
 SAMPLE_SPACING = 0.1
@@ -43,8 +41,8 @@ SAME_WAY_COS = 0.5
 _FAR = 1e20
 
 
-@njit(**_JIT)
-def _squared_distance_1d(f, out, v, z):
+@kernel
+def _squared_distance_1d(f: FloatArray, out: FloatArray, v: IntArray, z: FloatArray) -> None:
     """Felzenszwalb & Huttenlocher's lower envelope of parabolas: out[q] = min_p (q − p)² + f[p]."""
     n = f.size
     k = 0
@@ -67,8 +65,8 @@ def _squared_distance_1d(f, out, v, z):
         out[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
 
 
-@njit(**_JIT)
-def distance_to_cells(seeds):
+@kernel
+def distance_to_cells(seeds: BoolArray) -> FloatArray:
     """Exact Euclidean distance, in cells, from every cell to the nearest True cell of `seeds`."""
     ny, nx = seeds.shape
     grid = np.empty((ny, nx))
@@ -220,14 +218,19 @@ def point_at(polyline: np.ndarray, s: float) -> np.ndarray:
     """The point at arc length `s` along `polyline` (clamped to its ends)."""
     points = np.asarray(polyline, dtype=float).reshape(-1, 2)
     lengths = polyline_lengths(points)
+    # numpy types a row taken by an integer index as Any: these rows are float arrays.
     if points.shape[0] == 1 or s <= 0.0:
-        return points[0].copy()
+        first: FloatArray = points[0]
+        return first.copy()
     if s >= lengths[-1]:
-        return points[-1].copy()
+        last: FloatArray = points[-1]
+        return last.copy()
     k = int(np.searchsorted(lengths, s, side="right")) - 1
     span = lengths[k + 1] - lengths[k]
     fraction = 0.0 if span == 0.0 else (s - lengths[k]) / span
-    return points[k] + fraction * (points[k + 1] - points[k])
+    before: FloatArray = points[k]
+    after: FloatArray = points[k + 1]
+    return before + fraction * (after - before)
 
 
 def project(polyline: np.ndarray, lengths: np.ndarray, x: float, y: float, near_s: float,
@@ -388,7 +391,7 @@ def refuge(router: Router, passages: PassageMap | None, near: Sequence[float], a
     return float(candidates[best, 0]), float(candidates[best, 1])
 
 
-def _reachable(grid, radius: float, start: Sequence[float], blocking: np.ndarray) -> np.ndarray:
+def _reachable(grid: Grid, radius: float, start: Sequence[float], blocking: np.ndarray) -> np.ndarray:
     """Cells of `grid` a chair of `radius` standing at `start` can drive to, past the disks in `blocking`
     (rows x, y, radius) and with the routing's least margin (one flood fill of the grid)."""
     field = grid.field.copy()
@@ -404,18 +407,21 @@ def _reachable(grid, radius: float, start: Sequence[float], blocking: np.ndarray
         for di in (0, -1, 1, -2, 2):
             jj, ii = j0 + dj, i0 + di
             if 0 <= jj < grid.ny and 0 <= ii < grid.nx and labels[jj, ii] >= 0:
-                return labels == labels[jj, ii]
+                group: BoolArray = labels == labels[jj, ii]
+                return group
     return np.zeros(labels.shape, dtype=bool)
 
 
 def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
     """Distance from each of `points` (n, 2) to the polyline `line` (m, 2)."""
     if line.shape[0] == 1:
-        return np.hypot(points[:, 0] - line[0, 0], points[:, 1] - line[0, 1])
+        to_point: FloatArray = np.hypot(points[:, 0] - line[0, 0], points[:, 1] - line[0, 1])
+        return to_point
     a = line[:-1]
     d = line[1:] - a
     length2 = np.maximum((d * d).sum(axis=1), 1e-18)
     rel = points[:, None, :] - a[None, :, :]
     u = np.clip((rel * d[None, :, :]).sum(axis=2) / length2[None, :], 0.0, 1.0)
     closest = a[None, :, :] + u[:, :, None] * d[None, :, :]
-    return np.sqrt(((points[:, None, :] - closest) ** 2).sum(axis=2)).min(axis=1)
+    distance: FloatArray = np.sqrt(((points[:, None, :] - closest) ** 2).sum(axis=2)).min(axis=1)
+    return distance

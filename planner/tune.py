@@ -87,7 +87,8 @@ def tune(scene_for: Callable[[float], Scene], chair: ChairGeometry,
     settings = [Setting(a, b, c, look) for a, b, c, look in itertools.product(alphas, betas, chis, lookaheads)]
 
     def run(setting: Setting) -> SettingResult:
-        shaped = dataclasses.replace(chair, comfort=dataclasses.replace(limits, lookahead=setting.lookahead))
+        comfort = dataclasses.replace(limits, lookahead=setting.lookahead)
+        shaped = dataclasses.replace(chair, comfort=comfort)
         gains = Gains(setting.alpha, setting.beta, setting.chi)
         outcomes: list[SimulationResult] = [
             simulate(scenes[setting.beta], shaped, gains, start, goal, waypoints=points, dt=dt, record=False)
@@ -96,7 +97,7 @@ def tune(scene_for: Callable[[float], Scene], chair: ChairGeometry,
         return SettingResult(
             setting, sum(r.status is Status.ARRIVED for r in outcomes), len(outcomes),
             min((r.min_clearance for r in outcomes), default=math.inf),
-            sum(r.comfort is not None and r.comfort.within(shaped.comfort) for r in outcomes),
+            sum(r.comfort is not None and r.comfort.within(comfort) for r in outcomes),
             float(np.median(times)) if times.size else math.inf,
             float(np.percentile(times, 90)) if times.size else math.inf,
             sum(r.comfort.overridden_ticks for r in outcomes if r.comfort is not None))

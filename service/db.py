@@ -71,7 +71,7 @@ class ClippedString(TypeDecorator[str]):
     cache_ok = True
 
     def process_bind_param(self, value: str | None, dialect: Any) -> str | None:
-        length = self.impl.length  # type: ignore[attr-defined]
+        length = getattr(self.impl_instance, "length", None)
         return value if value is None or length is None else clip_text(value, length)
 
 

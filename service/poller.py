@@ -12,10 +12,12 @@ import logging
 import threading
 import time
 
+from prometheus_client import Counter
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from service.db import make_engine, make_session_factory
+from service.metrics import new_registry, render, sample_value
 from service.settings import Settings
 
 #: A failing poll is logged at most this often, s (each failure is counted).
@@ -23,9 +25,12 @@ FAILURE_LOG_EVERY_S = 60.0
 
 
 class PollingThread:
-    """Subclasses set ``thread_name``, implement ``poll`` and ``period_s``, and may extend ``stop``."""
+    """Subclasses set ``thread_name`` and ``failures_metric``, implement ``poll`` and ``period_s``, add their
+    metrics to ``self.metrics``, and may extend ``stop``."""
 
     thread_name = "poller"
+    #: Name and help of the counter of failed polls.
+    failures_metric = ("wheelchair_nav_poll_failures_total", "polls of the database that failed")
 
     def __init__(self, settings: Settings, session_factory: sessionmaker[Session] | None) -> None:
         self.settings = settings
@@ -38,7 +43,8 @@ class PollingThread:
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_failure_log = -FAILURE_LOG_EVERY_S
-        self.poll_failures_total = 0  # read by request threads for the metrics; a torn read is harmless
+        self.metrics = new_registry()
+        self.poll_failures = Counter(*self.failures_metric, registry=self.metrics)
 
     def poll(self) -> None:
         raise NotImplementedError
@@ -46,6 +52,14 @@ class PollingThread:
     def period_s(self) -> float:
         """Seconds from the start of one poll to the start of the next (unless woken)."""
         raise NotImplementedError
+
+    @property
+    def poll_failures_total(self) -> int:
+        return int(sample_value(self.metrics, self.failures_metric[0]))
+
+    def metrics_text(self) -> str:
+        """This thread's metrics in the Prometheus text format."""
+        return render(self.metrics)
 
     def failure_message(self) -> str:
         return f"{self.thread_name}: a poll of the database failed; it tries again every {self.period_s():g} s"
@@ -76,7 +90,7 @@ class PollingThread:
             try:
                 self.poll()
             except Exception:
-                self.poll_failures_total += 1
+                self.poll_failures.inc()
                 if started - self._last_failure_log >= FAILURE_LOG_EVERY_S:
                     self._last_failure_log = started
                     logging.getLogger(type(self).__module__).exception(self.failure_message())

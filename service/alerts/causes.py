@@ -131,7 +131,7 @@ class Catalogue:
             if cause.type is AlertType.DATABASE_WRITES_FAILING:
                 if cause.resolved_why is not None:
                     self._writes = None
-                else:
+                elif self._writes is not None:
                     self._writes.recorded = True
 
     # ----- trips that ended badly -----------------------------------------------------------------------
@@ -325,12 +325,12 @@ class Catalogue:
                 details={"waiting_for": trip.waiting_for, "waited_s": round(waited, 1), "to_go_m": round(metric, 3),
                          "pose": {"x": chair.x, "y": chair.y}, "floor": self._floor_name(chair.floorplan_id)}))
         for alert in alerts:
-            trip = active.get(alert.trip_id or 0)
-            if trip is None:
+            alerted = active.get(alert.trip_id or 0)
+            if alerted is None:
                 status = session.scalar(select(trips.status).where(trips.id == alert.trip_id))
                 found.resolved.append((alert.id, f"the trip ended ({status or 'removed'})"))
-            elif trip.waiting_for is None or _to_go(trip) < float((alert.details or {}).get("to_go_m", math.inf)) \
-                    - ADVANCE_M:
+            elif alerted.waiting_for is None or \
+                    _to_go(alerted) < float((alert.details or {}).get("to_go_m", math.inf)) - ADVANCE_M:
                 found.resolved.append((alert.id, "the chair moved on"))
 
     # ----- routines -------------------------------------------------------------------------------------
@@ -480,9 +480,10 @@ class Catalogue:
         is gone and no process took it over."""
         lease_s = self.settings.floor_lease
         trips = TripRecord
-        waiting = dict(session.execute(select(trips.floorplan_id, func.min(trips.created_at)).where(
-            trips.status.in_(ACTIVE_TRIP_STATUSES), trips.floorplan_id.is_not(None)).group_by(trips.floorplan_id)
-            ).all())
+        waiting = {floorplan_id: first for floorplan_id, first in session.execute(
+            select(trips.floorplan_id, func.min(trips.created_at))
+            .where(trips.status.in_(ACTIVE_TRIP_STATUSES), trips.floorplan_id.is_not(None))
+            .group_by(trips.floorplan_id)) if floorplan_id is not None}
         counts = dict(session.execute(select(trips.floorplan_id, func.count()).where(
             trips.status.in_(ACTIVE_TRIP_STATUSES), trips.floorplan_id.is_not(None)).group_by(trips.floorplan_id)
             ).all()) if waiting else {}

@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from prometheus_client import Counter, Gauge
 from sqlalchemy.orm import Session, sessionmaker
 
 from service.alerts.causes import Catalogue, Findings
@@ -42,6 +43,7 @@ from service.alerts.service import (
 )
 from service.db import unit_of_work, utcnow
 from service.events import log as event_log
+from service.metrics import sample_value
 from service.poller import PollingThread
 from service.settings import Settings
 
@@ -52,6 +54,9 @@ log = logging.getLogger(__name__)
 
 class AlertMonitor(PollingThread):
     thread_name = "alert-monitor"
+    failures_metric = ("wheelchair_nav_alert_look_failures_total",
+                       "looks that failed (the database did not answer or refused the writes); the next look tries "
+                       "again")
 
     def __init__(self, settings: Settings, control_plane: ControlPlane, *,
                  session_factory: sessionmaker[Session] | None = None,
@@ -63,12 +68,22 @@ class AlertMonitor(PollingThread):
         self._lock = threading.Lock()  # one look at a time (the thread's, or a test's)
         self._seen_event: int | None = None  # the event log's last number at the last look
         self._last_look = -math.inf  # time.monotonic() of the last look
-        # Metrics, as of the last look (read by request threads; a torn read is harmless).
-        self.open_alerts: dict[tuple[str, str], int] = {}
-        self.escalated_open = 0
-        self.looks_total = 0
-        self.raised_total: dict[str, int] = {}
-        self.last_look_seconds = 0.0
+        # Metrics, as of the last look.
+        self.open_alerts = Gauge("wheelchair_nav_alerts_open",
+                                 "unresolved alerts by severity and state (open: nobody has acknowledged it; "
+                                 "acknowledged: someone has, its cause has not cleared)",
+                                 ["severity", "state"], registry=self.metrics)
+        self.escalated_open = Gauge("wheelchair_nav_alerts_escalated",
+                                    "critical alerts unacknowledged past ALERT_ESCALATE_S", registry=self.metrics)
+        self.raised = Counter("wheelchair_nav_alerts_raised_total", "alerts this process raised, by type", ["type"],
+                              registry=self.metrics)
+        self.looks = Counter("wheelchair_nav_alert_looks_total", "the alert monitor's looks at the stored state",
+                             registry=self.metrics)
+        self.look_seconds = Gauge("wheelchair_nav_alert_look_seconds", "how long the last look took",
+                                  registry=self.metrics)
+        for kind in AlertType:
+            self.raised.labels(type=kind.value)
+        self._set_open({}, 0)
 
     # ----- life cycle -------------------------------------------------------------------------------------
 
@@ -82,8 +97,8 @@ class AlertMonitor(PollingThread):
         self.dispose()
 
     @property
-    def look_failures_total(self) -> int:
-        return self.poll_failures_total
+    def looks_total(self) -> int:
+        return int(sample_value(self.metrics, "wheelchair_nav_alert_looks_total"))
 
     def period_s(self) -> float:
         return min(self.settings.alert_poll_s, self.settings.events_poll_s)
@@ -125,9 +140,9 @@ class AlertMonitor(PollingThread):
             if found.raised or found.resolved or due:
                 raised = self._write(found, due, now)
                 self._catalogue.recorded(raised)
-            self.looks_total += 1
+            self.looks.inc()
             self._count(unresolved, resolving, raised, set(due))
-            self.last_look_seconds = time.perf_counter() - started
+            self.look_seconds.set(time.perf_counter() - started)
             return found
 
     def _write(self, found: Findings, due: list[int], now: dt.datetime) -> list[Cause]:
@@ -147,7 +162,7 @@ class AlertMonitor(PollingThread):
                 if alert is None:
                     continue  # another process raised it first
                 raised.append(cause)
-                self.raised_total[cause.type.value] = self.raised_total.get(cause.type.value, 0) + 1
+                self.raised.labels(type=cause.type.value).inc()
                 log.warning("alert %s raised (%s, %s): %s", alert.id, cause.type.value, cause.severity.value,
                             cause.title)
             for alert_id in due:
@@ -171,38 +186,14 @@ class AlertMonitor(PollingThread):
             if cause.resolved_why is None:
                 key = (cause.severity.value, AlertState.OPEN.value)
                 counts[key] = counts.get(key, 0) + 1
-        self.open_alerts = counts
-        self.escalated_open = escalated_open
+        self._set_open(counts, escalated_open)
 
-    # ----- metrics ----------------------------------------------------------------------------------------
-
-    def prometheus_text(self) -> str:
-        """The alert metrics in the Prometheus text format, as of the last look."""
-        lines = ["# HELP wheelchair_nav_alerts_open unresolved alerts by severity and state (open: nobody has "
-                 "acknowledged it; acknowledged: someone has, its cause has not cleared)",
-                 "# TYPE wheelchair_nav_alerts_open gauge"]
+    def _set_open(self, counts: dict[tuple[str, str], int], escalated_open: int) -> None:
         for severity in Severity:
             for state in (AlertState.OPEN, AlertState.ACKNOWLEDGED):
-                count = self.open_alerts.get((severity.value, state.value), 0)
-                lines.append(f'wheelchair_nav_alerts_open{{severity="{severity.value}",state="{state.value}"}} {count}')
-        lines += ["# HELP wheelchair_nav_alerts_escalated critical alerts unacknowledged past ALERT_ESCALATE_S",
-                  "# TYPE wheelchair_nav_alerts_escalated gauge",
-                  f"wheelchair_nav_alerts_escalated {self.escalated_open}",
-                  "# HELP wheelchair_nav_alerts_raised_total alerts this process raised, by type",
-                  "# TYPE wheelchair_nav_alerts_raised_total counter"]
-        lines += [f'wheelchair_nav_alerts_raised_total{{type="{kind.value}"}} {self.raised_total.get(kind.value, 0)}'
-                  for kind in AlertType]
-        lines += ["# HELP wheelchair_nav_alert_looks_total the alert monitor's looks at the stored state",
-                  "# TYPE wheelchair_nav_alert_looks_total counter",
-                  f"wheelchair_nav_alert_looks_total {self.looks_total}",
-                  "# HELP wheelchair_nav_alert_look_failures_total looks that failed (the database did not answer or "
-                  "refused the writes); the next look tries again",
-                  "# TYPE wheelchair_nav_alert_look_failures_total counter",
-                  f"wheelchair_nav_alert_look_failures_total {self.look_failures_total}",
-                  "# HELP wheelchair_nav_alert_look_seconds how long the last look took",
-                  "# TYPE wheelchair_nav_alert_look_seconds gauge",
-                  f"wheelchair_nav_alert_look_seconds {self.last_look_seconds:.9g}"]
-        return "\n".join(lines) + "\n"
+                self.open_alerts.labels(severity=severity.value, state=state.value).set(
+                    counts.get((severity.value, state.value), 0))
+        self.escalated_open.set(escalated_open)
 
 
 def _escalation_due(alert: AlertRecord, now: dt.datetime, escalate_s: float) -> bool:

@@ -241,7 +241,7 @@ def _link_view(session: Session, control_plane: ControlPlane, chair: ChairRecord
     if seen is None or renewed_at is None:
         return None, True
     age = max(0.0, (now - renewed_at).total_seconds())
-    state = LinkState(**seen)  # type: ignore[arg-type]
+    state = LinkState(**seen)
     whose = f"as seen {age:.1f} s ago by the process driving the floor ({holder})"
     return dataclasses.replace(
         state, pose_age_s=None if state.pose_age_s is None else state.pose_age_s + age,

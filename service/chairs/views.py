@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import unicodedata
+from typing import Any
 
 from fastapi import APIRouter, Depends, Request, Response, status
 from fastapi.responses import JSONResponse
@@ -32,14 +33,14 @@ from service.http.responses import model_json, models_json
 
 router = APIRouter(prefix="/chairs", tags=["chairs"], dependencies=[Depends(authorize)])
 
-_CHAIR_ID_DOC = {404: {"description": "no chair with this id"}}
+_CHAIR_ID_DOC: dict[int | str, dict[str, Any]] = {404: {"description": "no chair with this id"}}
 
 
 def _link(state: LinkState | None) -> LinkRead | None:
     if state is None:
         return None
     return LinkRead(
-        state=state.state,  # type: ignore[arg-type]
+        state=state.state,
         url=masked_bridge_url(state.url),
         pose_age_s=state.pose_age_s,
         latency_ms=None if state.latency_s is None else state.latency_s * 1000.0,
@@ -126,7 +127,7 @@ class StopAccepted(BaseModel):
     detail: str = Field(description="what happened, in words")
 
 
-_STOP_ACCEPTED_DOC = {
+_STOP_ACCEPTED_DOC: dict[int | str, dict[str, Any]] = {
     202: {"model": StopAccepted, "description": "the wheels are halted, but the database did not take the stop's "
           f"record within {STOP_ANSWER_S:g} s (it is away or slow): the chair `stopped` and its trip's ending are "
           "written when it answers"},

@@ -143,7 +143,7 @@ def floors_held(session: Session, now: dt.datetime, lease_s: float) -> dict[str,
     table = FloorLeaseRecord
     rows = session.execute(select(table.holder, func.count()).where(table.holder.is_not(None), table.expires_at > now)
                            .group_by(table.holder))
-    counts = {holder: count for holder, count in rows}
+    counts = {holder: count for holder, count in rows if holder is not None}
     recent = now - dt.timedelta(seconds=lease_s)
     for holder in session.scalars(select(ClusterMemberRecord.holder).where(ClusterMemberRecord.seen_at > recent)):
         counts.setdefault(holder, 0)
@@ -330,7 +330,7 @@ def unowned_queued_trips(session: Session, floors: Iterable[int]) -> list[tuple[
     rows = session.execute(select(trips.id, trips.chair_id, trips.floorplan_id).where(
         trips.floorplan_id.in_(floor_ids), trips.status == TripStatus.QUEUED.value, trips.owner.is_(None))
         .order_by(trips.id))
-    return [(row[0], row[1], row[2]) for row in rows]
+    return [(row[0], row[1], row[2]) for row in rows if row[2] is not None]
 
 
 def post_request(session: Session, floorplan_id: int, kind: str, sender: str, *, chair_id: int | None = None,

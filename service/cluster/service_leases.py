@@ -75,7 +75,7 @@ def fence(session: Session, holder: str, now: dt.datetime, lease_s: float, name:
         .values(renewed_at=now, expires_at=now + dt.timedelta(seconds=lease_s))
         .execution_options(synchronize_session=False)
     )
-    return result.rowcount == 1  # type: ignore[attr-defined]
+    return bool(result.rowcount == 1)  # type: ignore[attr-defined]
 
 
 def release(session: Session, holder: str, name: str) -> bool:
@@ -86,7 +86,7 @@ def release(session: Session, holder: str, name: str) -> bool:
         .values(holder=None, expires_at=None)
         .execution_options(synchronize_session=False)
     )
-    return result.rowcount == 1  # type: ignore[attr-defined]
+    return bool(result.rowcount == 1)  # type: ignore[attr-defined]
 
 
 # ----- the scheduler ----------------------------------------------------------------------------------

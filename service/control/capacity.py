@@ -64,7 +64,7 @@ class ControlCapacity:
         if per_chair > 0.0:
             limit = min(limit, int(self.settings.control_load_limit * self.period_s / per_chair))
         limit = max(1, limit)
-        self.metrics.control_capacity = limit
+        self.metrics.control_capacity.set(limit)
         return limit
 
     async def wait(self, active: ActiveTrip, trip_id: int, record_wait: Callable[[str], Awaitable[object]]
@@ -84,7 +84,7 @@ class ControlCapacity:
         if not admitted.done():
             active.waiting_for = (f"{WAITING_FOR_CAPACITY}: {self._counted()} chairs are driving, this "
                                   f"process's limit now ({self.limit()})")
-            self.metrics.capacity_waits_total += 1
+            self.metrics.capacity_waits.inc()
             await record_wait(active.waiting_for)
         await admitted
         if active.waiting_for is not None and active.waiting_for.startswith(WAITING_FOR_CAPACITY):
@@ -153,7 +153,7 @@ class ControlCapacity:
             self._queue.remove(entry)
             self._admitted.add(trip_id)
             self._loans[trip_id] = lenders.pop(borrower.chair_id)
-            self.metrics.capacity_loans_total += 1
+            self.metrics.capacity_loans.inc()
             log.info("trip %s let through on trip %s's control capacity: that chair waits for it to move",
                      trip_id, self._loans[trip_id])
             admitted.set_result(None)

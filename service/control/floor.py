@@ -13,9 +13,9 @@ import logging
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, cast
 
 from floorplans import FloorPlan
 from floorplans.planning import plan_gains, plan_scene
@@ -26,6 +26,8 @@ from service.control.store import Ending, FloorChair, Progress, SampleRow
 from service.trips.models import TripStatus
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from planner import FleetSettings, Router
     from service.control.metrics import ControlPlaneMetrics
     from service.planning import RouterCache
@@ -254,7 +256,11 @@ class FloorLoop:
 
     def live_poses(self) -> dict[int, Pose3]:
         """Where the floor sees each of its chairs now."""
-        return {c: self.fleet.pose(c) for c in self.fleet.chair_ids()}
+        return {c: self.fleet.pose(c) for c in self.chair_ids()}
+
+    def chair_ids(self) -> list[int]:
+        """The chairs placed on this floor (the fleet hands back the ids it was given: always ints here)."""
+        return [cast(int, chair_id) for chair_id in self.fleet.chair_ids()]
 
     def snapshot(self, chair_id: int, departs_at: float | None = None) -> FloorSnapshot:
         """The other chairs as `chair_id`'s pre-flight sees them, for a chair leaving at `departs_at` (epoch s;
@@ -265,7 +271,7 @@ class FloorLoop:
         movers = []
         leaving = self.control_plane.chairs_on_trips() | self._claimed
         leaves = time.time() if departs_at is None else departs_at
-        for other in self.fleet.chair_ids():
+        for other in self.chair_ids():
             if other == chair_id or other not in self.geometries:
                 continue
             geometry = self.geometries[other]
@@ -298,7 +304,7 @@ class FloorLoop:
     # ----- trips -----------------------------------------------------------------------------------
 
     def begin(self, active: ActiveTrip, geometry: ChairGeometry, goal: tuple[float, float], heading: float | None,
-              waypoints, priority: float, max_time: float) -> str | None:
+              waypoints: np.ndarray | None, priority: float, max_time: float) -> str | None:
         """Start driving ``active`` on this floor; returns why it cannot start, or None."""
         self.geometries[active.chair_id] = geometry
         self.fleet.place(active.chair_id, geometry, active.pose or (0.0, 0.0, 0.0))
@@ -371,7 +377,7 @@ class FloorLoop:
                         await self._conclude(active, lease_lost_ending(control_plane.lease_lapsed_reason()))
                     break
                 trips = list(self.trips.items())
-                poses: dict[int, Pose3] = {}
+                poses: dict[Hashable, Pose3] = {}
                 lost: list[tuple[ActiveTrip, LinkLost]] = []
                 read_at: dict[int, float] = {}
                 for chair_id, active in trips:
@@ -380,14 +386,14 @@ class FloorLoop:
                         try:
                             poses[chair_id] = await active.driver.pose()
                             read_at[chair_id] = loop.time()
-                        except LinkLost as why:
-                            lost.append((active, why))
-                for active, why in lost:
+                        except LinkLost as error:
+                            lost.append((active, error))
+                for active, link_lost in lost:
                     # The link watchdog: no fresh pose, no driving. Zero velocity goes out while the link is
                     # up; the chair stays stopped until a caregiver has checked the rider.
-                    control_plane.metrics.link_losses_total += 1
-                    log.warning("trip %s: %s", active.trip_id, why)
-                    await self._conclude(active, link_lost_ending(str(why)))
+                    control_plane.metrics.link_losses.inc()
+                    log.warning("trip %s: %s", active.trip_id, link_lost)
+                    await self._conclude(active, link_lost_ending(str(link_lost)))
                 trips = [(chair_id, active) for chair_id, active in trips if chair_id in poses]
                 chair_now = self.now()
                 commands = self.fleet.tick(self.fleet_now(chair_now), poses)

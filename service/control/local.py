@@ -295,7 +295,7 @@ class LocalControlPlane:
         floor = self._floors.get(floorplan_id)
         if floor is None:
             return
-        idle = [chair_id for chair_id in floor.fleet.chair_ids() if chair_id not in self._by_chair]
+        idle = [chair_id for chair_id in floor.chair_ids() if chair_id not in self._by_chair]
         loop = asyncio.get_running_loop()
         for driver in self.drivers.forget_all(idle):
             loop.run_in_executor(None, driver.close)
@@ -327,7 +327,7 @@ class LocalControlPlane:
     def halt_now(self, chair_id: int) -> None:
         """Stop the chair's wheels at once, before anything else is known or done (any thread; returns at
         once). The trip's ending and the chair's state follow from ``emergency_stop``."""
-        self.metrics.emergency_stops_total += 1
+        self.metrics.emergency_stops.inc()
         self._require_loop().call_soon_threadsafe(self._halt_wheels, chair_id)
 
     async def emergency_stop_async(self, chair_id: int, reason: str) -> StopOutcome:
@@ -627,8 +627,8 @@ class LocalControlPlane:
         active = ActiveTrip(trip_id=trip_id, chair_id=chair_id, floorplan_id=floorplan_id)
         self._by_trip[trip_id] = active
         self._by_chair[chair_id] = active
-        self.metrics.trips_started_total += 1
-        self.metrics.active_trips = len(self._by_trip)
+        self.metrics.trips_started.inc()
+        self.metrics.active_trips.set(len(self._by_trip))
         active.task = self._require_loop().create_task(self._drive(active), name=f"trip-{trip_id}")
 
     async def _drive(self, active: ActiveTrip) -> None:
@@ -650,7 +650,7 @@ class LocalControlPlane:
             )
         except LinkLost as lost:
             # Before the floor's watchdog had it (the start's pose read): the same ending.
-            self.metrics.link_losses_total += 1
+            self.metrics.link_losses.inc()
             outcome = link_lost_ending(str(lost))
         except Exception as error:
             log.exception("trip %s failed with an internal error", active.trip_id)
@@ -692,7 +692,7 @@ class LocalControlPlane:
             self._by_trip.pop(active.trip_id, None)
             if self._by_chair.get(active.chair_id) is active:
                 del self._by_chair[active.chair_id]
-            self.metrics.active_trips = len(self._by_trip)
+            self.metrics.active_trips.set(len(self._by_trip))
 
     def driving_count(self) -> int:
         """Chairs this process is driving now (or has let through to drive), on every floor."""
@@ -769,7 +769,7 @@ class LocalControlPlane:
         active.routine = job.source == TripSource.ROUTINE.value
 
         control_dt = self.control_dt
-        self.metrics.preflights_total += 1
+        self.metrics.preflights.inc()
         departs_at = None if job.depart_at is None else time.time() + (job.depart_at - utcnow()).total_seconds()
         snapshot = floor.snapshot(job.chair_id, departs_at)
         asked = time.monotonic()
@@ -830,10 +830,10 @@ class LocalControlPlane:
         active.outcome = loop.create_future()
         active.chair_started = chair_started
         active.pose = await driver.pose()
-        why = floor.begin(active, geometry, job.goal, job.goal_theta, route[1:] if route.shape[0] > 1 else None,
+        refused = floor.begin(active, geometry, job.goal, job.goal_theta, route[1:] if route.shape[0] > 1 else None,
                           priority, time_limit)
-        if why is not None:
-            return Ending(TripStatus.FAILED, f"cannot start: {why}", ChairStatus.IDLE)
+        if refused is not None:
+            return Ending(TripStatus.FAILED, f"cannot start: {refused}", ChairStatus.IDLE)
         active.floor = floor
         active.running = True
         return await active.outcome
@@ -883,14 +883,14 @@ class LocalControlPlane:
                         # Its chair never moved: it is handed back, and the floor's owner starts it.
                         log.warning("trip %s: queued, taken by this process but not driven; handed back", trip_id)
                         await self.store.call(self.store.hand_back, [trip_id])
-                        self.metrics.stranded_trips_total += 1
+                        self.metrics.stranded_trips.inc()
                         continue
                     ending = Ending(TripStatus.INTERRUPTED, "stranded: no task was driving the running trip "
                                     "(found by the supervisor)", ChairStatus.STOPPED,
                                     "a trip was left without a driver; check the rider, then release the chair")
                     log.warning("trip %s %s: %s", trip_id, ending.status.value, ending.reason)
                     await self.store.call(self.store.finish, trip_id, chair_id, ending, [], None, None)
-                    self.metrics.stranded_trips_total += 1
+                    self.metrics.stranded_trips.inc()
                     self.metrics.trip_finished(ending.status.value)
             except asyncio.CancelledError:
                 raise

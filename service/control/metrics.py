@@ -1,4 +1,4 @@
-"""In-process counters and histograms of the control loop, exposed at ``GET /metrics`` (Prometheus text).
+"""The control plane's counters and histograms (prometheus-client), exposed at ``GET /metrics``.
 
 Tick lateness = how long after its scheduled time a tick started. A tick is *late* when that exceeds one
 control period — the chair then held its last command to the end of that command's hold time and
@@ -7,11 +7,12 @@ paused until the tick came (see ``service.control.drivers.base``).
 
 from __future__ import annotations
 
-import bisect
 import gc
-import os
-import threading
 import time
+
+from prometheus_client import Counter, Gauge, Histogram, ProcessCollector
+
+from service.metrics import new_registry, render, sample_value
 
 # Bucket upper bounds in seconds: fine below one 20 Hz period, coarse above it.
 LATENESS_BUCKETS_S: tuple[float, ...] = (
@@ -41,60 +42,105 @@ LATENESS_BUCKETS_S: tuple[float, ...] = (
 #: Buckets of the writer's per-call histograms and the pre-flights' (seconds).
 WRITER_BUCKETS_S = (0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 PREFLIGHT_BUCKETS_S = (0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
+BATCH_BUCKETS_S = (0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0)
+GC_BUCKETS_S = (0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5)
 #: Weight of each floor tick in the moving average of tick work per chair (about the last hundred ticks).
 TICK_WORK_SMOOTHING = 0.01
 
 
-class Histogram:
-    def __init__(self, buckets: tuple[float, ...]) -> None:
-        self.buckets = buckets
-        self.counts = [0] * (len(buckets) + 1)  # last = +Inf
-        self.total = 0.0
-        self.count = 0
-
-    def observe(self, value: float) -> None:
-        self.counts[bisect.bisect_left(self.buckets, value)] += 1
-        self.total += value
-        self.count += 1
-
-
 class ControlPlaneMetrics:
-    """Updated by the event loop only; read by request threads (a slightly torn read is harmless)."""
+    """The control plane's metrics in a registry of its own (thread-safe: the event loop, the writer thread
+    and request threads all touch them)."""
 
     def __init__(self) -> None:
-        self.tick_lateness = Histogram(LATENESS_BUCKETS_S)
-        self.ticks_total = 0
-        self.ticks_late_total = 0
-        self.max_tick_lateness_s = 0.0
-        self.trips_started_total = 0
-        self.trips_finished_total: dict[str, int] = {}
-        self.preflights_total = 0
-        self.capacity_waits_total = 0  # trips that waited for control capacity (ControlCapacity.limit)
-        self.capacity_loans_total = 0  # queued trips let through on a waiting chair's room (ControlCapacity._lend)
+        self.registry = new_registry()
+        registry = self.registry
+        self.tick_lateness = Histogram("wheelchair_nav_tick_lateness_seconds",
+                                       "delay of control ticks after their schedule",
+                                       buckets=LATENESS_BUCKETS_S, registry=registry)
+        self.ticks = Counter("wheelchair_nav_ticks_total", "control ticks run", registry=registry)
+        self.ticks_late = Counter("wheelchair_nav_ticks_late_total", "ticks later than one control period",
+                                  registry=registry)
+        self.tick_lateness_max = Gauge("wheelchair_nav_tick_lateness_max_seconds", "largest tick delay seen",
+                                       registry=registry)
+        self._max_lateness_s = 0.0
+        self.active_trips = Gauge("wheelchair_nav_active_trips", "trips queued or running in this process",
+                                  registry=registry)
+        self.trips_started = Counter("wheelchair_nav_trips_started_total", "trips handed to the control plane",
+                                     registry=registry)
+        self.trips_finished = Counter("wheelchair_nav_trips_finished_total", "trips ended, by final status",
+                                      ["status"], registry=registry)
+        self.preflights = Counter("wheelchair_nav_preflights_total", "pre-flight simulations run",
+                                  registry=registry)
+        self.capacity_waits = Counter(
+            "wheelchair_nav_capacity_waits_total",
+            "trips that waited to start because the control capacity (wheelchair_nav_control_capacity_chairs) "
+            "was taken", registry=registry)
+        self.capacity_loans = Counter(
+            "wheelchair_nav_capacity_loans_total",
+            "queued trips let through on the control capacity of a driving chair that stands still waiting for "
+            "their chair to move", registry=registry)
         #: A floor tick's work per chair it drives, wall s (moving average): what one more chair would cost.
+        #: A plain number the capacity reads at every admission; the gauge shows it.
         self.tick_work_per_chair_s = 0.0
-        self.control_capacity = 0  # chairs this process may drive at once now (ControlCapacity.limit)
-        self.telemetry_batches_total = 0
-        self.telemetry_samples_total = 0
-        self.telemetry_batch_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0))
-        self.active_trips = 0
-        self.telemetry_samples_shed_total = 0
-        self.db_write_failures_total = 0
-        self.writer_pending_samples = 0
+        Gauge("wheelchair_nav_tick_work_per_chair_seconds",
+              "a floor tick's work per chair it drives, wall-clock (moving average)",
+              registry=registry).set_function(lambda: self.tick_work_per_chair_s)
+        self.control_capacity = Gauge(
+            "wheelchair_nav_control_capacity_chairs",
+            "chairs this process lets drive at once now: MAX_DRIVING_CHAIRS, or fewer where the ticks' measured "
+            "work would pass CONTROL_LOAD_LIMIT", registry=registry)
+        self.telemetry_samples = Counter("wheelchair_nav_telemetry_samples_total", "telemetry samples written",
+                                         registry=registry)
+        self.telemetry_batches = Counter("wheelchair_nav_telemetry_batches_total", "telemetry batch transactions",
+                                         registry=registry)
+        self.telemetry_samples_shed = Counter(
+            "wheelchair_nav_telemetry_samples_shed_total",
+            "telemetry samples dropped because the database writer fell behind (the trips went on)",
+            registry=registry)
+        self.db_write_failures = Counter("wheelchair_nav_db_write_failures_total",
+                                         "database writes of the control plane that failed and were retried",
+                                         registry=registry)
+        self.writer_pending_samples = Gauge("wheelchair_nav_writer_pending_samples",
+                                            "telemetry samples waiting for the database writer", registry=registry)
+        self.stranded_trips = Counter("wheelchair_nav_stranded_trips_total",
+                                      "queued or running trips no task was driving, ended by the supervisor",
+                                      registry=registry)
+        self.emergency_stops = Counter("wheelchair_nav_emergency_stops_total", "emergency stops received",
+                                       registry=registry)
+        self.link_losses = Counter(
+            "wheelchair_nav_link_losses_total",
+            "trips of bridged chairs ended because no fresh pose came (link down, pose too old)", registry=registry)
+        self.floor_takeovers = Counter(
+            "wheelchair_nav_floor_takeovers_total",
+            "floors this process took to drive (nobody held them, or their owner was gone)", registry=registry)
+        self.ownership_failures = Counter(
+            "wheelchair_nav_floor_ownership_failures_total",
+            "looks at the floor leases that failed (the database could not be reached); the floors' chairs stop "
+            "when their lease cannot be renewed in time", registry=registry)
+        self.telemetry_batch_seconds = Histogram("wheelchair_nav_telemetry_batch_seconds",
+                                                 "time to write one telemetry batch",
+                                                 buckets=BATCH_BUCKETS_S, registry=registry)
         #: The writer's urgent calls (load, mark running, finish, claims): time queued, then time to run.
-        self.writer_call_wait_seconds = Histogram(WRITER_BUCKETS_S)
-        self.writer_call_seconds = Histogram(WRITER_BUCKETS_S)
-        #: Pre-flights: time waiting for a worker, then the whole run (as the trip sees it).
-        self.preflight_seconds = Histogram(PREFLIGHT_BUCKETS_S)
-        self.preflight_compute_seconds = Histogram(PREFLIGHT_BUCKETS_S)  # its run in the worker alone
-        self.stranded_trips_total = 0
-        self.emergency_stops_total = 0
-        self.link_losses_total = 0  # bridged chairs' trips ended by the link watchdog
-        self.floor_takeovers_total = 0  # floors this process took (free, or from a process gone)
-        self.ownership_failures_total = 0  # looks at the floor leases that failed (database unreachable)
-        self.gc_pause_seconds = Histogram((0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5))
+        self.writer_call_wait_seconds = Histogram(
+            "wheelchair_nav_writer_call_wait_seconds",
+            "time an urgent database call of the control plane waited behind others on the writer",
+            buckets=WRITER_BUCKETS_S, registry=registry)
+        self.writer_call_seconds = Histogram("wheelchair_nav_writer_call_seconds",
+                                             "time an urgent database call of the control plane ran",
+                                             buckets=WRITER_BUCKETS_S, registry=registry)
+        #: Pre-flights: time waiting for a worker, then the whole run (as the trip sees it); its run alone.
+        self.preflight_seconds = Histogram("wheelchair_nav_preflight_seconds",
+                                           "a trip's pre-flight, from asking to answer (queue included)",
+                                           buckets=PREFLIGHT_BUCKETS_S, registry=registry)
+        self.preflight_compute_seconds = Histogram("wheelchair_nav_preflight_compute_seconds",
+                                                   "a trip's pre-flight's run in its worker (no queue)",
+                                                   buckets=PREFLIGHT_BUCKETS_S, registry=registry)
+        self.gc_pause_seconds = Histogram("wheelchair_nav_gc_pause_seconds", "duration of Python garbage collections",
+                                          buckets=GC_BUCKETS_S, registry=registry)
+        # process_cpu_seconds_total, memory, open files, start time: read from /proc where there is one.
+        ProcessCollector(registry=registry)
         self._gc_started: float | None = None
-        self._lock = threading.Lock()  # for the counters touched from the writer thread
 
     def watch_garbage_collector(self) -> None:
         """Time every collection: a long one stalls the event loop and so every trip's ticks."""
@@ -113,13 +159,15 @@ class ControlPlaneMetrics:
             self._gc_started = None
 
     def observe_tick(self, lateness_s: float, period_s: float) -> bool:
-        self.ticks_total += 1
+        """Count one tick that started ``lateness_s`` after its schedule; True when it was late."""
+        self.ticks.inc()
         self.tick_lateness.observe(lateness_s)
-        if lateness_s > self.max_tick_lateness_s:
-            self.max_tick_lateness_s = lateness_s
+        if lateness_s > self._max_lateness_s:
+            self._max_lateness_s = lateness_s
+            self.tick_lateness_max.set(lateness_s)
         late = lateness_s > period_s
         if late:
-            self.ticks_late_total += 1
+            self.ticks_late.inc()
         return late
 
     def observe_tick_work(self, seconds: float, chairs: int) -> None:
@@ -133,201 +181,20 @@ class ControlPlaneMetrics:
             self.tick_work_per_chair_s += TICK_WORK_SMOOTHING * (per_chair - self.tick_work_per_chair_s)
 
     def observe_batch(self, samples: int, seconds: float) -> None:
-        with self._lock:
-            self.telemetry_batches_total += 1
-            self.telemetry_samples_total += samples
-            self.telemetry_batch_seconds.observe(seconds)
+        self.telemetry_batches.inc()
+        self.telemetry_samples.inc(samples)
+        self.telemetry_batch_seconds.observe(seconds)
 
     def observe_writer_call(self, waited_s: float, ran_s: float) -> None:
-        with self._lock:
-            self.writer_call_wait_seconds.observe(waited_s)
-            self.writer_call_seconds.observe(ran_s)
+        self.writer_call_wait_seconds.observe(waited_s)
+        self.writer_call_seconds.observe(ran_s)
 
     def trip_finished(self, status: str) -> None:
-        self.trips_finished_total[status] = self.trips_finished_total.get(status, 0) + 1
+        self.trips_finished.labels(status=status).inc()
+
+    def value(self, name: str, labels: dict[str, str] | None = None) -> float:
+        """One series' current value, by its exposed name (``wheelchair_nav_ticks_total``)."""
+        return sample_value(self.registry, name, labels)
 
     def prometheus_text(self) -> str:
-        lines: list[str] = []
-
-        def metric(name: str, kind: str, help_text: str, samples: list[tuple[str, float]]) -> None:
-            lines.append(f"# HELP {name} {help_text}")
-            lines.append(f"# TYPE {name} {kind}")
-            for labels, value in samples:
-                lines.append(f"{name}{labels} {value:.9g}")
-
-        def histogram(name: str, help_text: str, hist: Histogram) -> None:
-            samples: list[tuple[str, float]] = []
-            running = 0
-            for bound, count in zip((*hist.buckets, float("inf")), hist.counts, strict=True):
-                running += count
-                le = "+Inf" if bound == float("inf") else f"{bound:g}"
-                samples.append((f'_bucket{{le="{le}"}}', running))
-            lines.append(f"# HELP {name} {help_text}")
-            lines.append(f"# TYPE {name} histogram")
-            for suffix_labels, value in samples:
-                lines.append(f"{name}{suffix_labels} {value}")
-            lines.append(f"{name}_sum {hist.total:.9g}")
-            lines.append(f"{name}_count {hist.count}")
-
-        histogram(
-            "wheelchair_nav_tick_lateness_seconds",
-            "delay of control ticks after their schedule",
-            self.tick_lateness,
-        )
-        metric("wheelchair_nav_ticks_total", "counter", "control ticks run", [("", self.ticks_total)])
-        metric(
-            "wheelchair_nav_ticks_late_total",
-            "counter",
-            "ticks later than one control period",
-            [("", self.ticks_late_total)],
-        )
-        metric(
-            "wheelchair_nav_tick_lateness_max_seconds",
-            "gauge",
-            "largest tick delay seen",
-            [("", self.max_tick_lateness_s)],
-        )
-        metric(
-            "wheelchair_nav_active_trips",
-            "gauge",
-            "trips queued or running in this process",
-            [("", self.active_trips)],
-        )
-        metric(
-            "wheelchair_nav_trips_started_total",
-            "counter",
-            "trips handed to the control plane",
-            [("", self.trips_started_total)],
-        )
-        metric(
-            "wheelchair_nav_trips_finished_total",
-            "counter",
-            "trips ended, by final status",
-            [(f'{{status="{status}"}}', count) for status, count in sorted(self.trips_finished_total.items())],
-        )
-        metric(
-            "wheelchair_nav_preflights_total",
-            "counter",
-            "pre-flight simulations run",
-            [("", self.preflights_total)],
-        )
-        metric(
-            "wheelchair_nav_capacity_waits_total",
-            "counter",
-            "trips that waited to start because the control capacity (wheelchair_nav_control_capacity_chairs) "
-            "was taken",
-            [("", self.capacity_waits_total)],
-        )
-        metric(
-            "wheelchair_nav_capacity_loans_total",
-            "counter",
-            "queued trips let through on the control capacity of a driving chair that stands still waiting for "
-            "their chair to move",
-            [("", self.capacity_loans_total)],
-        )
-        metric(
-            "wheelchair_nav_tick_work_per_chair_seconds",
-            "gauge",
-            "a floor tick's work per chair it drives, wall-clock (moving average)",
-            [("", self.tick_work_per_chair_s)],
-        )
-        metric(
-            "wheelchair_nav_control_capacity_chairs",
-            "gauge",
-            "chairs this process lets drive at once now: MAX_DRIVING_CHAIRS, or fewer where the ticks' measured "
-            "work would pass CONTROL_LOAD_LIMIT",
-            [("", self.control_capacity)],
-        )
-        metric(
-            "wheelchair_nav_telemetry_samples_total",
-            "counter",
-            "telemetry samples written",
-            [("", self.telemetry_samples_total)],
-        )
-        metric(
-            "wheelchair_nav_telemetry_batches_total",
-            "counter",
-            "telemetry batch transactions",
-            [("", self.telemetry_batches_total)],
-        )
-        metric(
-            "wheelchair_nav_telemetry_samples_shed_total",
-            "counter",
-            "telemetry samples dropped because the database writer fell behind (the trips went on)",
-            [("", self.telemetry_samples_shed_total)],
-        )
-        metric(
-            "wheelchair_nav_db_write_failures_total",
-            "counter",
-            "database writes of the control plane that failed and were retried",
-            [("", self.db_write_failures_total)],
-        )
-        metric(
-            "wheelchair_nav_writer_pending_samples",
-            "gauge",
-            "telemetry samples waiting for the database writer",
-            [("", self.writer_pending_samples)],
-        )
-        metric(
-            "wheelchair_nav_stranded_trips_total",
-            "counter",
-            "queued or running trips no task was driving, ended by the supervisor",
-            [("", self.stranded_trips_total)],
-        )
-        metric(
-            "wheelchair_nav_emergency_stops_total",
-            "counter",
-            "emergency stops received",
-            [("", self.emergency_stops_total)],
-        )
-        metric(
-            "wheelchair_nav_link_losses_total",
-            "counter",
-            "trips of bridged chairs ended because no fresh pose came (link down, pose too old)",
-            [("", self.link_losses_total)],
-        )
-        metric(
-            "wheelchair_nav_floor_takeovers_total",
-            "counter",
-            "floors this process took to drive (nobody held them, or their owner was gone)",
-            [("", self.floor_takeovers_total)],
-        )
-        metric(
-            "wheelchair_nav_floor_ownership_failures_total",
-            "counter",
-            "looks at the floor leases that failed (the database could not be reached); the floors' chairs stop "
-            "when their lease cannot be renewed in time",
-            [("", self.ownership_failures_total)],
-        )
-        histogram(
-            "wheelchair_nav_telemetry_batch_seconds",
-            "time to write one telemetry batch",
-            self.telemetry_batch_seconds,
-        )
-        histogram("wheelchair_nav_writer_call_wait_seconds",
-                  "time an urgent database call of the control plane waited behind others on the writer",
-                  self.writer_call_wait_seconds)
-        histogram("wheelchair_nav_writer_call_seconds", "time an urgent database call of the control plane ran",
-                  self.writer_call_seconds)
-        histogram("wheelchair_nav_preflight_seconds", "a trip's pre-flight, from asking to answer (queue included)",
-                  self.preflight_seconds)
-        histogram("wheelchair_nav_preflight_compute_seconds", "a trip's pre-flight's run in its worker (no queue)",
-                  self.preflight_compute_seconds)
-        histogram("wheelchair_nav_gc_pause_seconds", "duration of Python garbage collections", self.gc_pause_seconds)
-        times = os.times()
-        metric(
-            "process_cpu_seconds_total",
-            "counter",
-            "user + system CPU time of the process",
-            [("", times.user + times.system)],
-        )
-        metric(
-            "process_uptime_seconds",
-            "gauge",
-            "seconds since the metrics were created",
-            [("", time.monotonic() - _STARTED)],
-        )
-        return "\n".join(lines) + "\n"
-
-
-_STARTED = time.monotonic()
+        return render(self.registry)

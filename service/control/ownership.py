@@ -174,7 +174,7 @@ class FloorOwnership:
             try:
                 self.step()
             except Exception as error:
-                self.control_plane.metrics.ownership_failures_total += 1
+                self.control_plane.metrics.ownership_failures.inc()
                 # Said on the trips of a floor given up for it: in the service's own words (no host or port).
                 self.control_plane.lease_problem = ("the database refused or did not answer the renewal "
                                                     f"({public_text(error)})")
@@ -259,7 +259,7 @@ class FloorOwnership:
         for takeover in taken:
             self._deadlines[takeover.floorplan_id] = deadline
             self._taken_at[takeover.floorplan_id] = now
-            self.control_plane.metrics.floor_takeovers_total += 1
+            self.control_plane.metrics.floor_takeovers.inc()
             log.warning("took floor %s (previous owner %s): %d running trip(s) interrupted, %d queued taken on",
                         takeover.floorplan_id, takeover.previous_holder or "none", len(takeover.interrupted),
                         len(takeover.requeued))

@@ -106,7 +106,8 @@ def _gaps_to_path(path: np.ndarray, others: np.ndarray, radius: float) -> np.nda
         rel_y = others[:, None, 1] - a[None, :, 1]
         t = np.clip((rel_x * d[None, :, 0] + rel_y * d[None, :, 1]) / length2[None, :], 0.0, 1.0)
         centre = np.hypot(rel_x - t * d[None, :, 0], rel_y - t * d[None, :, 1]).min(axis=1)
-    return centre - others[:, 2] - radius
+    gaps: np.ndarray = centre - others[:, 2] - radius
+    return gaps
 
 
 def _disks(entries: Sequence[tuple[ChairGeometry, Sequence[float]]]) -> np.ndarray:

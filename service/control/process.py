@@ -241,7 +241,8 @@ class ControlPlaneProcess:
         STOP_ANSWER_S (the control plane answers within that whatever the database does)."""
         future = self._send("emergency_stop_async", (chair_id, reason), reply=True)
         try:
-            return await asyncio.wait_for(asyncio.wrap_future(future), STOP_CALL_TIMEOUT_S)
+            outcome: StopOutcome = await asyncio.wait_for(asyncio.wrap_future(future), STOP_CALL_TIMEOUT_S)
+            return outcome
         except TimeoutError as error:
             raise ControlPlaneDown(f"the control plane did not confirm the halt within {STOP_CALL_TIMEOUT_S:g} s; "
                                    "send the stop again") from error
@@ -261,7 +262,8 @@ class ControlPlaneProcess:
         return bool(self._call("emergency_stop", chair_id, reason))
 
     def driver_health(self, chair_id: int) -> DriverHealth:
-        return self._call("driver_health", chair_id)
+        health: DriverHealth = self._call("driver_health", chair_id)
+        return health
 
     def place_chair(self, floorplan_id: int, chair_id: int, size: ChairSize, pose: Pose3) -> None:
         self._send("place_chair", (floorplan_id, chair_id, size, pose), reply=False)
@@ -270,7 +272,8 @@ class ControlPlaneProcess:
         self._send("bridge_changed", (chair_id, floorplan_id), reply=False)
 
     def metrics_text(self) -> str:
-        return self._call("metrics_text")
+        text: str = self._call("metrics_text")
+        return text
 
     # ----- what the control plane last said (never waits) ---------------------------------------------
 

@@ -11,9 +11,9 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
-from sqlalchemy import bindparam, insert, or_, select, update
+from sqlalchemy import Table, bindparam, insert, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from floorplans import FloorPlan
@@ -490,8 +490,8 @@ _OWN_ACCOUNT = "as its driver saw it:"
 
 _SAMPLE_COLUMNS = ("trip_id", "seq", "t", "x", "y", "theta", "v_right", "v_left", "lyapunov", "lyapunov_rate",
                    "waypoint", "phase")
-_INSERT_SAMPLES = insert(TelemetrySampleRecord.__table__)
-_trips = TripRecord.__table__
+_INSERT_SAMPLES = insert(cast(Table, TelemetrySampleRecord.__table__))
+_trips = cast(Table, TripRecord.__table__)
 _UPDATE_TRIP_PROGRESS = (
     _trips.update()
     .where(_trips.c.id == bindparam("b_id"))
@@ -516,7 +516,7 @@ _UPDATE_TRIP_PROGRESS = (
         }
     )
 )
-_chairs = ChairRecord.__table__
+_chairs = cast(Table, ChairRecord.__table__)
 _UPDATE_CHAIR_POSE = (
     _chairs.update()
     .where(_chairs.c.id == bindparam("b_id"))

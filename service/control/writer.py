@@ -27,7 +27,7 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
@@ -77,14 +77,14 @@ class _Urgent:
 
 
 class DatabaseWriter:
-    def __init__(self, metrics: ControlPlaneMetrics, write_batch: Callable[[dict[int, list], list], None],
+    def __init__(self, metrics: ControlPlaneMetrics, write_batch: Callable[[dict[int, list[Any]], list[Any]], None],
                  max_pending_samples: int = MAX_PENDING_SAMPLES) -> None:
         self._metrics = metrics
         self._write_batch = write_batch
         self._max_pending = max_pending_samples
         self._urgent: deque[_Urgent] = deque()
         self._first: deque[_Urgent] = deque()  # urgent work a chair waits on: ahead of the rest
-        self._samples: dict[int, list] = {}  # trip id → samples not yet written, oldest first
+        self._samples: dict[int, list[Any]] = {}  # trip id → samples not yet written, oldest first
         self._progress: dict[int, Any] = {}  # trip id → its latest progress
         self._pending = 0
         self.shed_by_trip: dict[int, int] = {}
@@ -108,9 +108,9 @@ class DatabaseWriter:
                 raise RuntimeError("the database writer is closed")
             (self._first if first else self._urgent).append(job)
             self._wake.notify()
-        return await asyncio.wrap_future(job.future)
+        return cast(T, await asyncio.wrap_future(job.future))
 
-    def submit_telemetry(self, samples: dict[int, list], progress: list[Any]) -> None:
+    def submit_telemetry(self, samples: dict[int, list[Any]], progress: list[Any]) -> None:
         """Queue samples and progress for the next batch; shed the oldest samples if too many wait."""
         with self._wake:
             for trip_id, rows in samples.items():
@@ -120,10 +120,10 @@ class DatabaseWriter:
                 self._progress[entry.trip_id] = entry
             if self._pending > self._max_pending:
                 self._shed(self._pending - self._max_pending)
-            self._metrics.writer_pending_samples = self._pending
+            self._metrics.writer_pending_samples.set(self._pending)
             self._wake.notify()
 
-    def take_trip(self, trip_id: int) -> tuple[list, Any]:
+    def take_trip(self, trip_id: int) -> tuple[list[Any], Any]:
         """Samples and progress still pending for one trip (its final write takes them along)."""
         with self._wake:
             rows = self._samples.pop(trip_id, [])
@@ -146,7 +146,7 @@ class DatabaseWriter:
             self._pending -= drop
             count -= drop
             self.shed_by_trip[trip_id] = self.shed_by_trip.get(trip_id, 0) + drop
-            self._metrics.telemetry_samples_shed_total += drop
+            self._metrics.telemetry_samples_shed.inc(drop)
 
     # ----- the writer thread ------------------------------------------------------------------------
 
@@ -175,11 +175,11 @@ class DatabaseWriter:
             self._run_batch(samples, progress)
         return True
 
-    def _take_samples(self, limit: int) -> dict[int, list]:
+    def _take_samples(self, limit: int) -> dict[int, list[Any]]:
         """Pending samples of whole trips, about ``limit`` in all (at least one trip's): a long backlog is
         written in several short transactions, so an urgent write (an emergency stop, a final status) never
         waits behind one long one."""
-        taken: dict[int, list] = {}
+        taken: dict[int, list[Any]] = {}
         count = 0
         for trip_id in list(self._samples):
             if taken and count + len(self._samples[trip_id]) > limit:
@@ -219,7 +219,7 @@ class DatabaseWriter:
         finally:
             self._metrics.observe_writer_call(began - job.queued_at, time.monotonic() - began)
 
-    def _run_batch(self, samples: dict[int, list], progress: list[Any]) -> None:
+    def _run_batch(self, samples: dict[int, list[Any]], progress: list[Any]) -> None:
         try:
             self._retrying(lambda: self._write_batch(samples, progress), "telemetry batch")
         except Exception:
@@ -228,10 +228,10 @@ class DatabaseWriter:
             with self._wake:
                 for trip_id, rows in samples.items():
                     self.shed_by_trip[trip_id] = self.shed_by_trip.get(trip_id, 0) + len(rows)
-                    self._metrics.telemetry_samples_shed_total += len(rows)
+                    self._metrics.telemetry_samples_shed.inc(len(rows))
 
     def _failed(self, error: BaseException, what: str) -> None:
-        self._metrics.db_write_failures_total += 1
+        self._metrics.db_write_failures.inc()
         if self.healthy:
             log.warning("database write failed (%s), retrying: %s", what, error)
         self.healthy = False

@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from prometheus_client import Counter, Gauge
 from sqlalchemy.orm import Session, sessionmaker
 
 from service.db import unit_of_work, utcnow
@@ -95,6 +96,7 @@ class Backlog:
 
 class EventHub(PollingThread):
     thread_name = "event-hub"
+    failures_metric = ("wheelchair_nav_event_read_failures_total", "reads of the event log that failed")
 
     def __init__(self, settings: Settings, *, session_factory: sessionmaker[Session] | None = None,
                  keep_after: Callable[[Session], int | None] = lambda session: None) -> None:
@@ -107,9 +109,13 @@ class EventHub(PollingThread):
         self._cursor: int | None = None  # the last event number read (None: read the log's end first)
         self.closing = False  # the service is shutting down: no new stream
         self._last_prune = -PRUNE_EVERY_S
-        # Metrics (read by request threads; a torn read is harmless).
-        self.events_read_total = 0
-        self.streams_dropped_total = 0
+        Gauge("wheelchair_nav_event_streams", "open GET /events streams on this process",
+              registry=self.metrics).set_function(lambda: self.open_streams)
+        self.events_read = Counter("wheelchair_nav_events_read_total",
+                                   "events this process read from the event log for its streams", registry=self.metrics)
+        self.streams_dropped = Counter("wheelchair_nav_event_streams_dropped_total",
+                                       f"streams closed because their client fell {STREAM_BUFFER} events behind",
+                                       registry=self.metrics)
 
     # ----- life cycle -------------------------------------------------------------------------------------
 
@@ -125,10 +131,6 @@ class EventHub(PollingThread):
             streams, self._streams = list(self._streams), set()
         for stream in streams:
             _call_soon(stream.loop, stream.end)
-
-    @property
-    def read_failures_total(self) -> int:
-        return self.poll_failures_total
 
     # ----- streams ----------------------------------------------------------------------------------------
 
@@ -157,7 +159,7 @@ class EventHub(PollingThread):
         with self._lock:
             self._streams.discard(stream)
         if stream.overflowed:
-            self.streams_dropped_total += 1
+            self.streams_dropped.inc()
 
     def backlog(self, after: int | None) -> Backlog:
         """What a stream opened now sends first (blocking: run it on a thread). ``after``: the client's
@@ -221,7 +223,7 @@ class EventHub(PollingThread):
             if self._streams:
                 self._cursor = cursor
         if events:
-            self.events_read_total += len(events)
+            self.events_read.inc(len(events))
             with self._lock:
                 streams = list(self._streams)
             for stream in streams:
@@ -233,24 +235,6 @@ class EventHub(PollingThread):
         before = (now or utcnow()) - dt.timedelta(seconds=self.settings.events_keep_s)
         with unit_of_work(self._session_factory) as session:
             return event_log.prune(session, before, keep_after=self._keep_after(session))
-
-    def metrics_text(self) -> str:
-        lines = [
-            "# HELP wheelchair_nav_event_streams open GET /events streams on this process",
-            "# TYPE wheelchair_nav_event_streams gauge",
-            f"wheelchair_nav_event_streams {self.open_streams}",
-            "# HELP wheelchair_nav_events_read_total events this process read from the event log for its streams",
-            "# TYPE wheelchair_nav_events_read_total counter",
-            f"wheelchair_nav_events_read_total {self.events_read_total}",
-            "# HELP wheelchair_nav_event_read_failures_total reads of the event log that failed",
-            "# TYPE wheelchair_nav_event_read_failures_total counter",
-            f"wheelchair_nav_event_read_failures_total {self.read_failures_total}",
-            "# HELP wheelchair_nav_event_streams_dropped_total streams closed because their client fell "
-            f"{STREAM_BUFFER} events behind",
-            "# TYPE wheelchair_nav_event_streams_dropped_total counter",
-            f"wheelchair_nav_event_streams_dropped_total {self.streams_dropped_total}",
-        ]
-        return "\n".join(lines) + "\n"
 
 
 def _call_soon(loop: asyncio.AbstractEventLoop, callback: Callable[..., object], *args: object) -> None:

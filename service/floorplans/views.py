@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Response, status
 
@@ -17,7 +17,7 @@ from service.http.responses import model_json
 
 router = APIRouter(prefix="/floorplans", tags=["floor plans"], dependencies=[Depends(authorize)])
 
-_PLAN_ID_DOC = {404: {"description": "no floor plan with this id"}}
+_PLAN_ID_DOC: dict[int | str, dict[str, Any]] = {404: {"description": "no floor plan with this id"}}
 
 
 def to_read(record: FloorPlanRecord) -> FloorPlanRead:

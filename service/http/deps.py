@@ -41,7 +41,8 @@ def get_read_session(request: Request) -> Iterator[Session]:
 
 
 async def get_control_plane(request: Request) -> ControlPlane:
-    return request.app.state.control_plane
+    control_plane: ControlPlane = request.app.state.control_plane
+    return control_plane
 
 
 # scope="function": commit before the response is sent, so a 2xx means the change is durable and a

@@ -9,6 +9,7 @@ from pydantic import BaseModel, Field
 from service.db import database_is_reachable
 from service.http.auth import CurrentPrincipal, authorize
 from service.http.deps import ControlPlaneDep
+from service.metrics import CONTENT_TYPE
 from service.settings import Role
 
 public_router = APIRouter(tags=["health"])
@@ -57,14 +58,14 @@ def metrics(control_plane: ControlPlaneDep, request: Request) -> PlainTextRespon
     text = control_plane.metrics_text()
     monitor = getattr(request.app.state, "alert_monitor", None)
     if monitor is not None:
-        text += monitor.prometheus_text()
+        text += monitor.metrics_text()
     hub = getattr(request.app.state, "event_hub", None)
     if hub is not None:
         text += hub.metrics_text()
     deliverer = getattr(request.app.state, "webhook_deliverer", None)
     if deliverer is not None:
         text += deliverer.metrics_text()
-    return PlainTextResponse(text, media_type="text/plain; version=0.0.4")
+    return PlainTextResponse(text, media_type=CONTENT_TYPE)
 
 
 class WhoAmI(BaseModel):

@@ -303,7 +303,8 @@ def _cache(request: Request) -> LruCache[Hashable, bytes]:
     state = request.app.state
     if getattr(state, "report_cache", None) is None:
         state.report_cache = LruCache(CACHE_ENTRIES)
-    return state.report_cache
+    cache: LruCache[Hashable, bytes] = state.report_cache
+    return cache
 
 
 async def _report(request: Request, session: Session, trip_id: int, image_format: ImageFormat) -> Response:

@@ -123,10 +123,11 @@ def localize(moment: dt.datetime, tz: ZoneInfo) -> dt.datetime:
     """A naive wall-clock time in ``tz`` made aware (by APScheduler); aware times are kept as they are."""
     if moment.tzinfo is not None:
         return moment
-    return DateTrigger(run_date=moment, timezone=tz).run_date
+    aware: dt.datetime = DateTrigger(run_date=moment, timezone=tz).run_date
+    return aware
 
 
-class EarliestOf(OrTrigger):
+class EarliestOf(OrTrigger):  # type: ignore[misc]  # APScheduler has no type information
     """``OrTrigger`` comparing its parts' fire times as instants, not as wall-clock values."""
 
     __slots__ = ()
@@ -502,7 +503,8 @@ def _overlap_note(
     second_name = repeated[0].replace(tzinfo=tz, fold=1).tzname()
     outcomes: dict[str, list[str]] = {}
     for wall in repeated:
-        ran = tuple(wall.replace(tzinfo=tz, fold=fold).astimezone(dt.UTC) in actual for fold in (0, 1))
+        ran = (wall.replace(tzinfo=tz, fold=0).astimezone(dt.UTC) in actual,
+               wall.replace(tzinfo=tz, fold=1).astimezone(dt.UTC) in actual)
         outcome = {(True, False): "first", (False, True): "second", (True, True): "both"}.get(ran, "none")
         outcomes.setdefault(outcome, []).append(_clock(wall))
     one = len(repeated) == 1

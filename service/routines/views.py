@@ -72,7 +72,8 @@ _DUPLICATE_DOC: dict[int | str, dict[str, Any]] = {
 
 
 def _settings(request: Request) -> Settings:
-    return request.app.state.settings
+    settings: Settings = request.app.state.settings
+    return settings
 
 
 def _estimator(request: Request) -> EtaEstimator:

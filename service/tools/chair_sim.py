@@ -400,7 +400,8 @@ def ride(events: list[dict[str, Any]], eta: float, period_s: float, resolution_s
 
     def windows(values: np.ndarray) -> np.ndarray:
         at = np.interp(grid, ends, values)
-        return (at[n:] - at[:-n]) / (n * resolution_s)  # the mean rate over each window
+        rates: np.ndarray = (at[n:] - at[:-n]) / (n * resolution_s)
+        return rates  # the mean rate over each window
 
     mean_speed = windows(distance)
     mean_yaw = windows(turned)

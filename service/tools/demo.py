@@ -209,7 +209,7 @@ def answers(url: str) -> bool:
     urllib rather than httpx: httpx logs every request at INFO, and the demo logs at INFO."""
     try:
         with urllib.request.urlopen(f"{url}/healthz", timeout=2.0) as answer:
-            return answer.status == 200
+            return bool(answer.status == 200)
     except (OSError, ValueError):
         return False
 

@@ -218,7 +218,7 @@ def cancel_trip(session: Session, trip_id: int, control_plane: ControlPlane) -> 
     driven_elsewhere = trip.owner is not None and trip.owner != control_plane.owner
     if control_plane.cancel_trip(trip_id, reason):
         pass  # driven here: stopped and ended
-    elif driven_elsewhere:
+    elif driven_elsewhere and trip.floorplan_id is not None:
         # Asked through the database; that process ends the trip (or its floor's next owner does, if it died).
         if not control_plane.cancel_remote_trip(trip_id, trip.floorplan_id, reason):
             raise UnavailableError(f"trip {trip_id} is driven by another service process that has not answered "

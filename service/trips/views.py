@@ -6,7 +6,7 @@ import csv
 import datetime as dt
 import io
 import math
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import JSONResponse
@@ -36,7 +36,7 @@ from service.trips.schemas import (
 navigate_router = APIRouter(tags=["trips"], dependencies=[Depends(authorize)])
 router = APIRouter(prefix="/trips", tags=["trips"], dependencies=[Depends(authorize)])
 
-_TRIP_ID_DOC = {404: {"description": "no trip with this id"}}
+_TRIP_ID_DOC: dict[int | str, dict[str, Any]] = {404: {"description": "no trip with this id"}}
 
 
 def _pose(x: float | None, y: float | None, theta: float | None) -> Pose | None:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from urllib.parse import urlsplit
 
 import httpx
+from prometheus_client import Counter, Gauge
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 from standardwebhooks import Webhook
@@ -39,6 +40,7 @@ from service.cluster import service_leases as leases
 from service.cluster.leases import process_identity
 from service.db import unit_of_work, utcnow
 from service.events import log as event_log
+from service.metrics import sample_value
 from service.poller import PollingThread
 from service.settings import Settings
 from service.webhooks import service as webhooks
@@ -52,6 +54,8 @@ LEASE_S = 10.0
 #: Deliveries sent at once, and taken per look.
 SENDERS = 4
 BATCH = 100
+#: What became of one attempt (the label of wheelchair_nav_webhook_deliveries_total).
+OUTCOMES = ("delivered", "retried", "failed")
 #: Longest wait between two attempts, s.
 MAX_RETRY_S = 3600.0
 
@@ -70,6 +74,7 @@ class Attempt:
 
 class WebhookDeliverer(PollingThread):
     thread_name = "webhook-deliverer"
+    failures_metric = ("wheelchair_nav_webhook_look_failures_total", "looks of the webhook deliverer that failed")
 
     def __init__(self, settings: Settings, *, session_factory: sessionmaker[Session] | None = None,
                  clock: Callable[[], dt.datetime] = utcnow) -> None:
@@ -80,9 +85,18 @@ class WebhookDeliverer(PollingThread):
         self._http = httpx.Client(timeout=settings.webhook_timeout_s, follow_redirects=False,
                                   headers={"User-Agent": "wheelchair-nav webhooks"})
         self.holding = False
-        # Metrics (read by request threads; a torn read is harmless).
-        self.outcomes: dict[str, int] = {"delivered": 0, "retried": 0, "failed": 0}
+        self.deliveries = Counter("wheelchair_nav_webhook_deliveries_total",
+                                  "webhook delivery attempts by this process, by outcome", ["outcome"],
+                                  registry=self.metrics)
+        for outcome in OUTCOMES:
+            self.deliveries.labels(outcome=outcome)
+        Gauge("wheelchair_nav_webhook_delivering",
+              "1 if this process holds the lease and makes the deliveries (one process at a time does)",
+              registry=self.metrics).set_function(lambda: int(self.holding))
         self.oldest_pending_s = 0.0
+        Gauge("wheelchair_nav_webhook_oldest_pending_seconds",
+              "age of the oldest delivery not yet taken (as of the delivering process's last look; 0 elsewhere)",
+              registry=self.metrics).set_function(lambda: self.oldest_pending_s if self.holding else 0.0)
 
     # ----- life cycle -------------------------------------------------------------------------------------
 
@@ -101,8 +115,10 @@ class WebhookDeliverer(PollingThread):
         self.dispose()
 
     @property
-    def look_failures_total(self) -> int:
-        return self.poll_failures_total
+    def outcomes(self) -> dict[str, int]:
+        """Delivery attempts by outcome, as the metrics count them."""
+        return {outcome: int(sample_value(self.metrics, "wheelchair_nav_webhook_deliveries_total",
+                                          {"outcome": outcome})) for outcome in OUTCOMES}
 
     def period_s(self) -> float:
         return self.settings.webhook_poll_s
@@ -214,24 +230,6 @@ class WebhookDeliverer(PollingThread):
                     enabled=False, disabled_reason=f"the receiver answered 410 Gone at {now:%Y-%m-%d %H:%M:%S} UTC "
                     "(it asks for no more deliveries); enable it again with PATCH once it wants them")
                     .execution_options(synchronize_session=False))
-        self.outcomes[outcome] += 1
+        self.deliveries.labels(outcome=outcome).inc()
         if outcome != "delivered":
             log.info("webhook %s, event %s: %s (%s)", attempt.webhook_id, attempt.event_id, outcome, error)
-
-    def metrics_text(self) -> str:
-        lines = ["# HELP wheelchair_nav_webhook_deliveries_total webhook delivery attempts by this process, by outcome",
-                 "# TYPE wheelchair_nav_webhook_deliveries_total counter"]
-        lines += [f'wheelchair_nav_webhook_deliveries_total{{outcome="{outcome}"}} {count}'
-                  for outcome, count in sorted(self.outcomes.items())]
-        lines += ["# HELP wheelchair_nav_webhook_delivering 1 if this process holds the lease and makes the "
-                  "deliveries (one process at a time does)",
-                  "# TYPE wheelchair_nav_webhook_delivering gauge",
-                  f"wheelchair_nav_webhook_delivering {int(self.holding)}",
-                  "# HELP wheelchair_nav_webhook_oldest_pending_seconds age of the oldest delivery not yet taken (as "
-                  "of the delivering process's last look; 0 elsewhere)",
-                  "# TYPE wheelchair_nav_webhook_oldest_pending_seconds gauge",
-                  f"wheelchair_nav_webhook_oldest_pending_seconds {self.oldest_pending_s if self.holding else 0.0}",
-                  "# HELP wheelchair_nav_webhook_look_failures_total looks of the webhook deliverer that failed",
-                  "# TYPE wheelchair_nav_webhook_look_failures_total counter",
-                  f"wheelchair_nav_webhook_look_failures_total {self.look_failures_total}"]
-        return "\n".join(lines) + "\n"

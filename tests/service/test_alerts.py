@@ -31,6 +31,7 @@ from .conftest import (
     sqlite_only,
     wait_for_trip,
 )
+from .prometheus import sample
 from .test_fleet_service import setup as two_rooms_setup
 
 pytestmark = pytest.mark.postgres
@@ -245,12 +246,12 @@ def test_an_emergency_stop_is_critical_and_resolved_when_the_chair_is_released(c
     time.sleep(5 * POLL_S)
     assert [a["type"] for a in alerts(client)] == ["emergency_stop"]
     metrics = client.get("/metrics", headers=VIEWER).text
-    assert 'wheelchair_nav_alerts_open{severity="critical",state="open"} 1' in metrics
+    assert sample(metrics, "wheelchair_nav_alerts_open", severity="critical", state="open") == 1
     assert client.post(f"/chairs/{rose['id']}/release", headers=CAREGIVER).status_code == 200
     assert wait_for_resolution(client, alert["id"])["resolution"] == "chair 'Rose' was released"
     time.sleep(3 * POLL_S)
-    assert 'wheelchair_nav_alerts_open{severity="critical",state="open"} 0' in client.get("/metrics",
-                                                                                           headers=VIEWER).text
+    assert sample(client.get("/metrics", headers=VIEWER).text, "wheelchair_nav_alerts_open", severity="critical",
+                  state="open") == 0
     # Stopped again after its release: a new alert for the new stop.
     client.post(f"/chairs/{rose['id']}/stop", headers=CAREGIVER)
     again = wait_for_alert(client, lambda a: a["type"] == "emergency_stop" and a["id"] != alert["id"], "again")
@@ -323,7 +324,7 @@ def test_a_critical_alert_nobody_acknowledges_is_escalated_once(tmp_path: Path) 
         # Acknowledged in time: never escalated.
         assert client.get(f"/alerts/{seen['id']}", headers=VIEWER).json()["escalated"] is False
         assert events(settings, seen["id"]) == ["alert.raised", "alert.acknowledged"]
-        assert "wheelchair_nav_alerts_escalated 1" in client.get("/metrics", headers=VIEWER).text
+        assert sample(client.get("/metrics", headers=VIEWER).text, "wheelchair_nav_alerts_escalated") == 1
 
 
 def test_acknowledging_an_alert(client: TestClient, plan_id: int, settings: Settings) -> None:

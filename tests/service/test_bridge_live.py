@@ -18,6 +18,7 @@ from floorplans.planning import plan_gains, plan_scene
 
 from .chair_sim_process import ChairSimProcess
 from .live_server import LiveServer
+from .prometheus import sample
 
 pytestmark = pytest.mark.live
 
@@ -171,7 +172,7 @@ def test_a_lost_link_stops_the_chair_and_fails_its_trip_with_the_reason(
             assert count > 0  # the samples received up to then are kept
         assert "no pose for" in trips["frozen"]["reason"]
         metrics = http.get("/metrics", headers=VIEWER).text
-        assert "wheelchair_nav_link_losses_total 3" in metrics
+        assert sample(metrics, "wheelchair_nav_link_losses_total") == 3
         assert http.get("/readyz", headers=VIEWER).status_code == 200  # one chair's link is not the service's health
 
         # The cut link comes back (reconnected in the background, with backoff): once a caregiver has

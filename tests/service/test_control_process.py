@@ -19,6 +19,7 @@ from service.settings import ControlPlaneMode, Settings
 
 from .conftest import CAREGIVER, CAREGIVER_KEY, VIEWER, VIEWER_KEY, corridor_plan
 from .live_server import LiveServer, wait_for
+from .prometheus import sample
 
 pytestmark = pytest.mark.live
 
@@ -97,7 +98,7 @@ def test_the_chairs_are_driven_by_a_process_of_their_own(server: LiveServer) -> 
         time.sleep(1.0)
         assert http.get(f"/chairs/{chair_id}", headers=VIEWER).json()["pose"]["x"] == pytest.approx(x, abs=1e-6)
         metrics = http.get("/metrics", headers=VIEWER)
-        assert metrics.status_code == 200 and "wheelchair_nav_emergency_stops_total 1" in metrics.text
+        assert metrics.status_code == 200 and sample(metrics.text, "wheelchair_nav_emergency_stops_total") == 1
         assert http.get("/readyz", headers=VIEWER).json()["status"] == "ready"
     # SIGTERM: the service stops its control plane before it exits.
     assert server.terminate()

@@ -29,6 +29,7 @@ from .conftest import (
     wait_for_trip,
 )
 from .live_server import wait_for
+from .prometheus import sample
 
 pytestmark = pytest.mark.postgres
 
@@ -102,7 +103,7 @@ def test_a_stranded_trip_is_handed_back_or_ended_by_the_supervisor(tmp_path: Pat
         assert chairs[ids[0]]["status"] == "idle"
         assert chairs[ids[1]]["status"] == "stopped"  # a caregiver checks the rider first
         metrics = client.get("/metrics", headers=VIEWER).text
-        assert "wheelchair_nav_stranded_trips_total 2" in metrics
+        assert sample(metrics, "wheelchair_nav_stranded_trips_total") == 2
 
 
 @sqlite_only
@@ -226,7 +227,7 @@ def test_a_trip_past_the_driving_limit_waits_for_capacity_and_then_goes(tmp_path
         assert first_trip["status"] == "succeeded"
         # It started only after the first had finished.
         assert trip["started_at"] >= first_trip["finished_at"]
-        assert "wheelchair_nav_capacity_waits_total 1" in client.get("/metrics", headers=CAREGIVER).text
+        assert sample(client.get("/metrics", headers=CAREGIVER).text, "wheelchair_nav_capacity_waits_total") == 1
 
 
 def test_trips_let_through_together_never_overrun_the_driving_limit(tmp_path: Path) -> None:
@@ -342,7 +343,7 @@ def test_past_the_measured_control_load_a_trip_waits_though_under_the_driving_li
             f"/trips/{two['trip_id']}", headers=CAREGIVER).json()["waiting_for"], 20.0, 0.02)
         assert "waiting for control capacity" in waiting and "limit now (1)" in waiting, waiting
         metrics = client.get("/metrics", headers=CAREGIVER).text
-        assert "wheelchair_nav_control_capacity_chairs 1\n" in metrics
+        assert sample(metrics, "wheelchair_nav_control_capacity_chairs") == 1
         work = re.search(r"^wheelchair_nav_tick_work_per_chair_seconds (\S+)$", metrics, re.M)
         assert work is not None and float(work.group(1)) > 0.0
         finals = [wait_for_trip(client, trip, FINAL, 60.0) for trip in (one["trip_id"], two["trip_id"])]

@@ -91,9 +91,9 @@ def test_telemetry_is_written_in_batches(client: TestClient, chair: dict[str, An
     trip_id = navigate(client, chair["id"], destination="Dining room")["trip_id"]
     trip = wait_for_trip(client, trip_id, {"succeeded"})
     metrics = client.app.state.control_plane.metrics  # type: ignore[attr-defined]
-    assert metrics.telemetry_samples_total == trip["tick_stats"]["ticks"]
+    assert metrics.value("wheelchair_nav_telemetry_samples_total") == trip["tick_stats"]["ticks"]
     # ~40 ticks per 0.1 s flush would be 4 per batch; never one commit per tick.
-    assert metrics.telemetry_batches_total * 2 < trip["tick_stats"]["ticks"]
+    assert metrics.value("wheelchair_nav_telemetry_batches_total") * 2 < trip["tick_stats"]["ticks"]
 
 
 def test_a_failed_write_leaves_the_data_unchanged(client: TestClient, plan_id: int) -> None:

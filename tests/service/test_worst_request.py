@@ -24,6 +24,7 @@ import pytest
 from floorplans import limits
 from tests.service.conftest import CAREGIVER, CAREGIVER_KEY, CHAIR_PROFILE, VIEWER_KEY
 from tests.service.live_server import LiveServer
+from tests.service.prometheus import samples
 
 pytestmark = pytest.mark.live
 
@@ -101,8 +102,12 @@ def largest_plan(name: str, body_bytes: int) -> bytes:
 
 
 def metrics(http: httpx.Client) -> dict[str, float]:
+    """The samples of ``GET /metrics`` by line key; the text (the control process's and the service
+    process's together) must also be one valid exposition."""
+    text = http.get("/metrics").raise_for_status().text
+    samples(text)
     values: dict[str, float] = {}
-    for line in http.get("/metrics").raise_for_status().text.splitlines():
+    for line in text.splitlines():
         if line and not line.startswith("#"):
             name, value = line.rsplit(" ", 1)
             values[name] = float(value)

@@ -52,7 +52,7 @@ def test_passing_failures_are_retried_and_reported_meanwhile() -> None:
 
     try:
         assert asyncio.run(writer.call(flaky)) == "written"
-        assert len(attempts) == 3 and metrics.db_write_failures_total == 2
+        assert len(attempts) == 3 and metrics.value("wheelchair_nav_db_write_failures_total") == 2
         assert writer.healthy
     finally:
         writer.close(2)
@@ -74,7 +74,7 @@ def test_telemetry_beyond_the_limit_is_shed_oldest_first_and_counted() -> None:
         writer.submit_telemetry({1: list(range(10))}, [])  # taken by the (blocked) writer at once
         time.sleep(0.1)
         writer.submit_telemetry({1: list(range(10, 160))}, [])  # 150 more wait: 50 are shed
-        assert metrics.telemetry_samples_shed_total == 50 and writer.shed_for(1) == 50
+        assert metrics.value("wheelchair_nav_telemetry_samples_shed_total") == 50 and writer.shed_for(1) == 50
         rows, _ = writer.take_trip(1)
         assert rows == list(range(60, 160))  # the newest kept
     finally:
@@ -110,5 +110,6 @@ def test_work_a_chair_waits_on_goes_ahead_of_the_other_urgent_work_and_is_timed(
     finally:
         writer.close(2)
     assert order == ["depart 1", "depart 2", "load 1", "load 2"]
-    assert metrics.writer_call_wait_seconds.count == 5 and metrics.writer_call_seconds.count == 5
-    assert metrics.writer_call_wait_seconds.total >= 4 * 0.04  # the four waited behind the blocker
+    assert metrics.value("wheelchair_nav_writer_call_wait_seconds_count") == 5
+    assert metrics.value("wheelchair_nav_writer_call_seconds_count") == 5
+    assert metrics.value("wheelchair_nav_writer_call_wait_seconds_sum") >= 4 * 0.04  # four waited on the blocker

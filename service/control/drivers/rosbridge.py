@@ -224,12 +224,13 @@ class BridgedChair(ChairDriver):
             # roslibpy would queue it for the next connection: a stale command must never be sent later.
             return False
         twist = {"linear": {"x": v, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": omega}}
+        message: dict[str, object]
         if self.config.stamped:
             now = time.time()
             message = {"header": {"stamp": ros_stamp(now),
                                   "frame_id": "base_link"}, "twist": twist}
         else:
-            message = twist
+            message = dict(twist)
         self._cmd.publish(roslibpy.Message(message))
         if self._last_sent is None or abs(self._last_sent[0] - v) > MATCH_V or abs(self._last_sent[1] - omega) > (
                 MATCH_OMEGA):
