@@ -20,18 +20,24 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy
 
 # The planner's and the floor plans' tests are pure computation with no timing in them: they run on both
-# cores. The service's run one at a time (live servers, control ticks, time-scaled trips). Then the tests
-# marked `postgres` again on PostgreSQL, when a server answers (tests/postgres_pass.py).
+# cores. The service's run three at a time, a test file per worker (a module's live server starts once); most
+# of their time is spent waiting on time-scaled trips, leases and servers. Those marked `timing` (they measure
+# what a live loop does each control period, on a quiet machine) run alone after them. Then the tests marked
+# `postgres` (none of them `timing`) again on PostgreSQL, when a server answers (tests/postgres_pass.py).
+SERVICE_PARALLEL := -n 3 --dist loadfile
+
 test: lint
 	$(PY) -m pytest -q -n 2 --durations=15 tests/planner tests/floorplans
-	$(PY) -m pytest -q --durations=40 tests/service tests/test_deploy_files.py
-	$(PY) tests/postgres_pass.py -m postgres tests/service
+	$(PY) -m pytest -q $(SERVICE_PARALLEL) --durations=40 -m "not timing" tests/service tests/test_deploy_files.py
+	$(PY) -m pytest -q --durations=10 -m timing tests/service
+	$(PY) tests/postgres_pass.py $(SERVICE_PARALLEL) -m postgres tests/service
 
 # The edit-test loop: lint, the planner's and floor plans' tests, and the service's tests that need no live
 # server, browser, second process or PostgreSQL (marked `live` or `slow`: those run in `make test`).
 check: lint
 	$(PY) -m pytest -q -x -n 2 tests/planner tests/floorplans
-	$(PY) -m pytest -q -x --durations=10 -m "not live and not slow" tests/service
+	$(PY) -m pytest -q -x $(SERVICE_PARALLEL) --durations=10 -m "not live and not slow and not timing" tests/service
+	$(PY) -m pytest -q -x -m "timing and not live and not slow" tests/service
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py

@@ -20,6 +20,7 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from pydantic import SecretStr
 
+from planner.warm_up import warm_up
 from service.app import create_app
 from service.settings import Settings
 
@@ -140,9 +141,18 @@ def make_settings(database: Path, **overrides: Any) -> Settings:
         # The runner on a thread of the test's own process (tests look into it; a control plane process per
         # app would add seconds to each). The live-server tests run the default, a process of its own.
         "control_plane": "thread",
+        # The planner's kernels are warmed once per test process (below), not by every app again.
+        "warm_up_planner": False,
     }
     values.update(overrides)
     return Settings(**values)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _planner_warmed() -> None:
+    """Compile (or load from numba's cache) the planner's kernels once in this test process, so that no test's
+    first trip waits for them; each app's own warm-up (WARM_UP_PLANNER) would repeat a short run per test."""
+    warm_up(TEST_TIME_SCALE / TEST_CONTROL_HZ)
 
 
 @pytest.fixture

@@ -29,7 +29,7 @@ from .chair_sim_process import ChairSimProcess
 from .live_server import LiveServer
 from .test_bridge_live import CAREGIVER, CAREGIVER_KEY, PLAN, ROOM, START, VIEWER, VIEWER_KEY, _follow
 
-pytestmark = pytest.mark.live
+pytestmark = [pytest.mark.live, pytest.mark.timing]
 
 PERIOD_S = 0.05  # the service's control period (20 Hz)
 # The chair's ride may exceed a limit by this share: its commands land a few ms off a period after the last

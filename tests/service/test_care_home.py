@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
 
 from floorplans import load_plan
@@ -86,6 +87,7 @@ def test_the_shipped_care_home_has_spots_for_its_tables_rooms_and_chairs() -> No
         assert math.dist((x, y), (nurse.x, nurse.y)) < 9.0
 
 
+@pytest.mark.timing  # the live trip's driving time within 5 % of its pre-flight's
 def test_speed_shaping_setting_drives_the_chairs_comfort_limits(tmp_path: Path) -> None:
     """WHEELCHAIR_NAV_SPEED_SHAPING on (the default): the pre-flight and the live trip follow the chair's comfort
     limits (a trip quicker, never above its cruise speed, no wheel backwards but in a turn in place); off: the

@@ -128,6 +128,7 @@ def test_head_on_in_the_bedroom_corridor_one_waits_with_a_reason(server: LiveSer
             assert abs(math.remainder(trip["pose"]["theta"] - trip["spot"]["theta"], 2 * math.pi)) <= math.radians(5)
 
 
+@pytest.mark.timing  # it must see the wait in the trips' state, which it reads every fraction of a second
 def test_two_chairs_through_the_dining_room_door_in_opposite_directions(server: LiveServer) -> None:
     # The double door between the dining room and the hall (1.8 m at x = 14) is too narrow for two chairs side by
     # side: one chair leaves the dining room through it while the other comes in from the hall.

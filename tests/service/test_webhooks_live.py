@@ -84,6 +84,10 @@ def test_events_are_delivered_signed_and_the_receiver_verifies_them(http: httpx.
         _stop(http, chair)
         got = receiver.wait_for("the stop's alert", lambda requests: [
             r for r in requests if json.loads(r.body)["type"] == "alert.raised"])
+        # Sent four at a time: the alert may come before an earlier event's delivery is made; the receiver stays
+        # up until every one is (closed, it would fail them and leave them to be retried).
+        wait_for("every delivery made", lambda: {d["status"] for d in http.get(
+            f"/webhooks/{hook['id']}/deliveries", headers=VIEWER).json()} == {"delivered"})
     # Sent four at a time, they may arrive in any order: the event's number (in webhook-id) gives it.
     in_order = sorted(receiver.requests, key=lambda r: int(r.headers["webhook-id"].removeprefix("msg_")))
     payloads = [_verified(request, secret) for request in in_order]

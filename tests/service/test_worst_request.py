@@ -26,7 +26,7 @@ from tests.service.conftest import CAREGIVER, CAREGIVER_KEY, CHAIR_PROFILE, VIEW
 from tests.service.live_server import LiveServer
 from tests.service.prometheus import samples
 
-pytestmark = pytest.mark.live
+pytestmark = [pytest.mark.live, pytest.mark.timing]
 
 CHAIRS = 4
 CONTROL_HZ = 20.0
