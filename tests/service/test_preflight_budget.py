@@ -38,6 +38,7 @@ def test_a_preflight_past_its_budget_ends_timeout_with_the_reason() -> None:
     assert run_preflight(_job(dt=0.05)).run.arrived  # the same trip with time to finish arrives
 
 
+@pytest.mark.timing  # a cancelled run's end against a whole run's wall time, both on this machine
 def test_a_cancelled_preflight_stops_in_its_worker() -> None:
     pool = PreflightPool(0, RouterCache(), budget_s=600.0)
     run_preflight(_job(dt=0.05))  # compile and route once, so the timing below is the simulation's
