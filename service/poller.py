@@ -17,7 +17,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from service.db import make_engine, make_session_factory
-from service.metrics import new_registry, render, sample_value
+from service.metrics import new_registry, render
 from service.settings import Settings
 
 #: A failing poll is logged at most this often, s (each failure is counted).
@@ -52,10 +52,6 @@ class PollingThread:
     def period_s(self) -> float:
         """Seconds from the start of one poll to the start of the next (unless woken)."""
         raise NotImplementedError
-
-    @property
-    def poll_failures_total(self) -> int:
-        return int(sample_value(self.metrics, self.failures_metric[0]))
 
     def metrics_text(self) -> str:
         """This thread's metrics in the Prometheus text format."""

@@ -13,6 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from .conftest import CAREGIVER, TEST_CONTROL_HZ, TEST_TIME_SCALE, VIEWER, navigate, wait_for_trip
+from .prometheus import sample
 
 pytestmark = pytest.mark.postgres
 
@@ -248,8 +249,8 @@ def test_metrics_report_tick_lateness(client: TestClient, chair: dict[str, Any])
     time.sleep(0.5)
     client.post(f"/trips/{trip_id}/cancel", headers=CAREGIVER)
     text = client.get("/metrics", headers=VIEWER).text
-    values = {line.split(" ")[0]: float(line.split(" ")[1]) for line in text.splitlines() if line and line[0] != "#"}
-    assert values["wheelchair_nav_ticks_total"] > 10
-    assert values['wheelchair_nav_tick_lateness_seconds_bucket{le="+Inf"}'] == values["wheelchair_nav_ticks_total"]
-    assert values['wheelchair_nav_trips_finished_total{status="cancelled"}'] == 1
-    assert values["wheelchair_nav_telemetry_batches_total"] >= 1
+    ticks = sample(text, "wheelchair_nav_ticks_total")
+    assert ticks > 10
+    assert sample(text, "wheelchair_nav_tick_lateness_seconds_bucket", le="+Inf") == ticks
+    assert sample(text, "wheelchair_nav_trips_finished_total", status="cancelled") == 1
+    assert sample(text, "wheelchair_nav_telemetry_batches_total") >= 1
