@@ -94,8 +94,9 @@ REMOTE_WAIT_S = 3.0
 #: How often it looks meanwhile, s.
 REMOTE_POLL_S = 0.05
 #: After a halt, how long the control plane waits for the stop's request to ask for the trip's ending before it ends
-#: the trip itself (the request may never come: its body unreadable, its client gone), wall-clock s.
-STOP_FOLLOW_UP_S = 2.0
+#: the trip itself (the request may never come: its handler died between the two), wall-clock s. The wheels are
+#: halted meanwhile; the wait is long enough that a loaded machine's slow request still records its own reason.
+STOP_FOLLOW_UP_S = 5.0
 #: The reason a stop ended by the control plane itself records.
 STOP_REQUEST_LOST = "emergency stop (its request did not complete)"
 
