@@ -20,11 +20,11 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy
 
 # The planner's and the floor plans' tests are pure computation with no timing in them: they run on both
-# cores. The service's run three at a time, a test file per worker (a module's live server starts once); most
+# cores. The service's run two at a time, a test file per worker (a module's live server starts once); most
 # of their time is spent waiting on time-scaled trips, leases and servers. Those marked `timing` (they measure
 # what a live loop does each control period, on a quiet machine) run alone after them. Then the tests marked
 # `postgres` (none of them `timing`) again on PostgreSQL, when a server answers (tests/postgres_pass.py).
-SERVICE_PARALLEL := -n 3 --dist loadfile
+SERVICE_PARALLEL := -n 2 --dist loadfile
 
 test: lint
 	$(PY) -m pytest -q -n 2 --durations=15 tests/planner tests/floorplans

@@ -187,8 +187,9 @@ def test_report_dialog_text_is_readable_on_a_tablet(
     from playwright.sync_api import expect
 
     trip_id = care_home["trip_id"]
-    http.post(f"/trips/{trip_id}/cancel", headers=CAREGIVER)
-    assert wait_for_api(http, trip_id, FINAL)["status"] == "cancelled"
+    cancelled = http.post(f"/trips/{trip_id}/cancel", headers=CAREGIVER)
+    assert cancelled.status_code == 200, cancelled.text
+    assert wait_for_api(http, trip_id, FINAL, timeout_s=60.0)["status"] == "cancelled"
     page, _ = open_page(TABLET_PORTRAIT)
     sign_in(page, CAREGIVER_KEY)
     page.locator(f'#recent-list [data-trip-id="{trip_id}"]').get_by_role("button", name=re.compile("^Report")).click()

@@ -106,6 +106,7 @@ def test_the_deepest_agenda_page_allowed_is_answered_quickly_and_in_order(client
     assert times == sorted(times)
 
 
+@pytest.mark.timing  # readyz's answer time under the load this test makes, on a machine doing nothing else
 def test_costly_agenda_requests_at_once_leave_readyz_answering(client: TestClient) -> None:
     every_minute_routines(client)
     deep = {"date": tomorrow(), "offset": 20_000}
