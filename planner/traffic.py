@@ -356,12 +356,15 @@ class Claims:
 def refuge(router: Router, passages: PassageMap | None, near: Sequence[float], avoid: Sequence[np.ndarray],
            keep_away: float, others: np.ndarray, search_radius: float = 4.0, reach_from: Sequence[float] | None = None,
            blocking: np.ndarray | None = None) -> tuple[float, float] | None:
-    """A place to wait near `near` that is out of the way: drivable with room to spare, not narrow, at
-    least `keep_away` from every polyline in `avoid` (the routes of the chairs waited for) and clear of
-    the chairs in `others` (rows x, y, radius; their radius plus ours plus a margin). With `reach_from`
-    (where the chair stands), only places it can drive to from there past the chairs in `blocking` (rows
-    x, y, radius; default `others`): the nearest place as the crow flies may lie behind a wall, through a
-    door that the very chair being made way for stands in. The nearest such grid point to `near`, or None."""
+    """A place to wait near `near` that is out of the way: drivable with room to spare, at least `keep_away`
+    from every polyline in `avoid` (the routes of the chairs waited for) and clear of the chairs in `others`
+    (rows x, y, radius; their radius plus ours plus a margin). With `reach_from` (where the chair stands),
+    only places it can drive to from there past the chairs in `blocking` (rows x, y, radius; default
+    `others`): the nearest place as the crow flies may lie behind a wall, through a door that the very chair
+    being made way for stands in. The nearest such grid point to `near` that is not narrow (where a chair
+    waiting is in no third chair's way); failing one, the nearest narrow one (an alcove, a stretch of a
+    corridor the other does not drive: on a floor that is narrow throughout, the only places off its way);
+    None when there is neither."""
     radius = router.radius
     grid = passages.grid if passages is not None else router.grid  # one consistent grid throughout
     step = max(grid.cell, 0.1)
@@ -375,8 +378,6 @@ def refuge(router: Router, passages: PassageMap | None, near: Sequence[float], a
     candidates, distance = candidates[inside], distance[inside]
     j, i = grid.cells_of(candidates)
     ok = grid.field[j, i] > radius * (1.0 + MARGINS[1])
-    if passages is not None:
-        ok &= ~passages.narrow[j, i]
     for line in avoid:
         if line.shape[0] == 0:
             continue
@@ -387,6 +388,8 @@ def refuge(router: Router, passages: PassageMap | None, near: Sequence[float], a
         ok &= _reachable(grid, radius, reach_from, others if blocking is None else blocking)[j, i]
     if not ok.any():
         return None
+    if passages is not None and (ok & ~passages.narrow[j, i]).any():
+        ok &= ~passages.narrow[j, i]
     best = int(np.argmin(np.where(ok, distance, np.inf)))
     return float(candidates[best, 0]), float(candidates[best, 1])
 
