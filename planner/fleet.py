@@ -533,6 +533,7 @@ class Fleet(RightOfWay):
         if trip.make_way_for is not None and trip.phase is not Phase.TURNING and trip.resume != "turn":
             self._make_way(member, trip.make_way_for)
             trip.make_way_for = None
+        self._check_parking_order(member)
         if trip.phase is Phase.WAITING:
             self._check_wait_over(member)
         if trip.phase is Phase.TURNING or (trip.phase is Phase.WAITING and trip.resume == "turn"):

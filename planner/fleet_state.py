@@ -125,7 +125,7 @@ class FleetTrip:
     waiting_since: float | None = None
     waited_s: float = 0.0
     waits: list[Wait] = field(default_factory=list)
-    resume: str | None = None  # what ends the wait: "claim", "passed", "retry", "turn", "follow"
+    resume: str | None = None  # what ends the wait: "claim", "passed", "retry", "turn", "follow", "arrived"
     impeded_by: Hashable | None = None
     impeded_since: float | None = None
     make_way_for: Hashable | None = None
@@ -141,6 +141,7 @@ class FleetTrip:
     unfollowed: set[Hashable] = field(default_factory=set)
     next_retry: float = 0.0
     next_recheck: float = 0.0
+    next_order_check: float = 0.0  # when next to ask whether parking at the goal would shut another chair in
     check_t: float = 0.0
     check_xy: tuple[float, float] = (0.0, 0.0)
     reroutes: int = 0

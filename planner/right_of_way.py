@@ -27,6 +27,9 @@ from planner.routing import NoRoute, Router
 from planner.simulation import Status, stall_parameters
 from planner.traffic import Claim, Claims, PassageMap, meeting, point_at, refuge
 
+#: How far from its goal (along its route) a chair asks whether parking there would shut another chair in, m.
+PARKING_ORDER_AHEAD_M = 4.0
+
 
 class RightOfWay:
     """The waiting and making-way rules of `Fleet`; not used on its own."""
@@ -294,6 +297,20 @@ class RightOfWay:
             if waited >= self.settings.retry_s and not self._in_way_of(member, other):
                 self._replan(member, note=None)
             return
+        if trip.resume == "arrived":
+            if self.now < trip.next_retry:
+                return
+            trip.next_retry = self.now + self.settings.retry_s
+            other = self._members.get(trip.waiting_chair)
+            if other is None or other.trip is None or other.trip.phase in (Phase.DONE, Phase.TURNING):
+                self._replan(member, note=None)
+                return
+            shut_in = self._shut_in_by(member)
+            if shut_in is None:
+                self._replan(member, note=None)
+            elif shut_in is not other or self._in_way_of(member, other):
+                self._wait_for_arrival(member, shut_in)  # afresh: off the way that chair drives now
+            return
         if trip.resume == "retry" and self.now >= trip.next_retry:
             trip.next_retry = self.now + self.settings.retry_s
             other = self._members.get(trip.waiting_chair)
@@ -301,6 +318,72 @@ class RightOfWay:
                 self._replan(member, note=None)
                 return
             self._route_round(member, other)
+
+    # ----- who parks first -------------------------------------------------------------------------
+
+    def _check_parking_order(self, member: Member) -> None:
+        """Near its goal, a chair lets go first the chairs it would shut in: parked on its goal, it would leave
+        another chair on a trip no way to that chair's goal past the chairs standing still (a place at the back
+        of a dining room, a dead end beyond an alcove). It waits off that chair's way until it has arrived."""
+        trip = member.trip
+        assert trip is not None
+        if trip.phase is not Phase.DRIVING or trip.leg != "goal" or self.now < trip.next_order_check:
+            return
+        trip.next_order_check = self.now + self.settings.retry_s
+        if float(trip.lengths[-1]) - trip.progress > PARKING_ORDER_AHEAD_M:
+            return
+        shut_in = self._shut_in_by(member)
+        if shut_in is not None:
+            self._wait_for_arrival(member, shut_in)
+
+    def _wait_for_arrival(self, member: Member, other: Member) -> None:
+        trip = member.trip
+        assert trip is not None
+        # Waiting, it holds no passage: the chair it lets go first (or any other) may have to drive through.
+        self._release_claims(member)
+        self._start_waiting(member, f"letting {other.label} reach its place first", other.id, "arrived")
+        trip.next_retry = self.now + self.settings.retry_s
+        # It gives the other its right of way for the rest of the trip: held up by each other on the way to
+        # where it waits, it makes way, instead of asking the chair it lets go first to make way for it.
+        trip.defers_to.add(other.id)
+        line = self._remaining_line(other)
+        place = self._waiting_place(member, np.array(member.pose[:2]), [line], other)
+        self._drive_to_hold(member, place)
+
+    def _shut_in_by(self, member: Member) -> Member | None:
+        """The chair on a trip that `member`, parked on its goal, would leave without a way to its own goal
+        (which it has now), or None. Two chairs that would shut each other in: the one that goes first parks
+        first. A chair that waits for `member` is not waited for (each would wait for the other)."""
+        trip = member.trip
+        assert trip is not None
+        mine = np.array([[trip.goal[0], trip.goal[1], member.radius]])
+        for other in self._members.values():
+            other_trip = other.trip
+            if other is member or other_trip is None or other_trip.phase in (Phase.DONE, Phase.TURNING) \
+                    or not other_trip.planned:  # unplanned: its route, off which to wait, is not known yet
+                continue
+            if other_trip.waiting_chair == member.id or math.dist(other.pose[:2], other_trip.goal) <= other.radius:
+                continue
+            router = self.router(other.radius)
+            standing = self._parked_for_good(member.id, other.id)
+            if not router.reaches(other.pose[:2], other_trip.goal, standing):
+                continue  # shut in already, by chairs standing still: not this chair's doing
+            if router.reaches(other.pose[:2], other_trip.goal, np.vstack([standing, mine])):
+                continue
+            if self._goes_first(member, other) and not self.router(member.radius).reaches(
+                    member.pose[:2], trip.goal, np.vstack([
+                        self._parked_for_good(member.id, other.id),
+                        [[other_trip.goal[0], other_trip.goal[1], other.radius]]])):
+                continue  # each would shut the other in: this one has the right of way and parks first
+            return other
+        return None
+
+    def _parked_for_good(self, *leave_out: Hashable) -> np.ndarray:
+        """The chairs that stay where they are (parked, or turning on their goal) as disks (x, y, radius): those
+        waiting or driving will move, so what they block now says nothing about who parks first."""
+        rows = [(m.pose[0], m.pose[1], m.radius) for m in self._members.values() if m.id not in leave_out
+                and (m.trip is None or m.trip.phase in (Phase.DONE, Phase.TURNING))]
+        return np.array(rows, dtype=float).reshape(-1, 3)
 
     def _release_claims(self, member: Member) -> None:
         """Let go of every passage `member` holds or has asked for (it claims them again when it drives on)."""
@@ -378,7 +461,7 @@ class RightOfWay:
     def _watch_impediment(self, member: Member, moved: bool, limiter: Member | None) -> None:
         trip = member.trip
         assert trip is not None
-        if trip.phase is Phase.WAITING and trip.resume in ("claim", "passed", "follow"):
+        if trip.phase is Phase.WAITING and trip.resume in ("claim", "passed", "follow", "arrived"):
             return
         culprit = limiter
         if culprit is None and not moved:

@@ -565,6 +565,28 @@ class Router:
         return [(k, self._why_not(j, i, *anchor)) for k, ((j, i), group) in enumerate(zip(cells, groups, strict=True))
                 if group != main]
 
+    def reaches(self, start: Sequence[float], goal: Sequence[float], blocking: np.ndarray) -> bool:
+        """Whether a chair of this size standing at `start` can drive to `goal` past the disks in `blocking`
+        (rows x, y, radius), with the routing's least margin: one flood fill of the grid. A start or goal
+        nearer an obstacle than the margin (a chair that got there driving, a spot by a table) counts by a
+        free cell next to it."""
+        with self._lock:
+            self._extend((float(start[0]), float(start[1])), (float(goal[0]), float(goal[1])))
+            grid = self.grid
+        field = grid.field.copy()
+        blocking = np.asarray(blocking, dtype=float).reshape(-1, 3)
+        if blocking.shape[0]:
+            _stamp_disks(field, grid.x0, grid.y0, grid.cell, np.ascontiguousarray(blocking[:, 0]),
+                         np.ascontiguousarray(blocking[:, 1]), np.ascontiguousarray(blocking[:, 2]), 2.0 * self.radius)
+        labels = _components(field > self.radius * (1.0 + MARGINS[-1]), _NEIGHBOURS)
+
+        def groups(point: Sequence[float]) -> set[int]:
+            j0, i0 = grid.cell_of(float(point[0]), float(point[1]))
+            return {int(labels[j, i]) for j in range(j0 - 2, j0 + 3) for i in range(i0 - 2, i0 + 3)
+                    if 0 <= j < grid.ny and 0 <= i < grid.nx and labels[j, i] >= 0}
+
+        return bool(groups(start) & groups(goal))
+
     def _why_not(self, sj: int, si: int, gj: int, gi: int, field: np.ndarray | None = None) -> str:
         width = float(_widest(self.field if field is None else field, sj, si, gj, gi, _NEIGHBOURS))
         if not math.isfinite(width) or width <= 0.0:

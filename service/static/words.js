@@ -132,6 +132,9 @@
       `Waiting for ${nameOf(c, m[1])} to ${m[2]} before turning into its place.`)],
     [/^waiting for a way past chair (\d+)/, (m, c) => `Waiting for a way past ${nameOf(c, m[1])}.`],
     [/^waiting for chair (\d+) at .+ to make way/, (m, c) => `Waiting for ${nameOf(c, m[1])} to make way.`],
+    [/^making way for chair (\d+)/, (m, c) => `Making way for ${nameOf(c, m[1])}.`],
+    [/^letting chair (\d+) reach its place first/, (m, c) => (
+      `Letting ${nameOf(c, m[1])} reach its place first: parked here, it would be in the way.`)],
     [/^waiting for chair (\d+), parked .+, to move out of the way/, (m, c) => (
       `Waiting for ${nameOf(c, m[1])}, parked in the way, to move.`)],
   ];

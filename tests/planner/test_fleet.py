@@ -244,10 +244,8 @@ def test_two_chairs_swap_places_through_a_doorway_whoever_has_priority(leaver_pr
 
 def test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the_wait_limit() -> None:
     # Hypothesis's example, four of its six chairs: chair 2 parks at its goal by the west wall; chair 3 (bound
-    # north past it) and chair 1 (bound for a point beside it) meet there. Chair 1 has the right of way and asks
-    # chair 3 to make way; hemmed in by the wall, chair 2 and chair 1 itself, chair 3 cannot, and each waits for
-    # the other until chair 1 gave up at the wait limit (60 s). Now chair 1, seeing chair 3 get nowhere, gives up
-    # its right of way and makes way for it instead, room for chair 3 to turn about its axle included.
+    # north past it) and chair 1 (bound for a point beside it) meet there, where chair 3, hemmed in by the wall
+    # and chairs 1 and 2, cannot make way. Neither may wait for the other until the wait limit (60 s).
     walls = room(10.0, 8.0, [[5.0, 0.0, 5.0, 1.5, 0.12, 0.01], [5.0, 2.9, 5.0, 8.0, 0.12, 0.01]])
     scene = Scene.from_arrays([4.5786, 2.2575, 8.0], [1.2151, 2.1611, 5.1527], [0.2, 0.1855, 0.2231], [0.01],
                               walls=walls)
@@ -258,10 +256,10 @@ def test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the
                        settings=FleetSettings(traffic_wait_s=60.0), max_time=400.0)
     assert waiting_cycle_at_timeouts(result) == []
     assert [run.status for run in result.chairs] == [Status.ARRIVED] * 4, [run.reason for run in result.chairs]
-    # They met, and it was resolved: since routes round standing chairs keep the pair margin (2026-12-20), chair
-    # 3 finds its way out when asked, and chair 1 need not give up its right of way as it had to before.
-    reasons = [w.reason for w in result.chairs[1].waits]
-    assert any("making way for chair 3" in r or "waiting for chair 3" in r for r in reasons), reasons
+    # Chair 1's place beside chair 2 would shut chair 3 in: chair 1 lets chair 3 by before it parks, so the two
+    # never meet where neither can make way.
+    assert "letting chair 3 reach its place first" in [w.reason for w in result.chairs[1].waits]
+    assert not any("chair 1" in w.reason for w in result.chairs[3].waits), result.chairs[3].waits
 
 
 def test_a_chair_making_way_by_a_door_goes_to_a_place_it_can_reach() -> None:

@@ -40,11 +40,20 @@ def test_a_parked_chair_beside_the_door_is_driven_past() -> None:
     assert result.chairs[0].arrived, result.chairs[0].reason
 
 
-def test_a_chair_that_parks_in_the_door_on_arrival_rejects_the_trip_behind_it() -> None:
-    # Chair 0 ends its trip in the door; chair 1, bound through it, must not wait for it to leave.
+def test_a_chair_bound_for_the_door_lets_the_chair_bound_through_it_go_first() -> None:
+    # Chair 0's goal is the door; parked there, it would leave chair 1, bound through it, no way at all. It
+    # waits off chair 1's way until chair 1 is through, then parks.
     result = simulate_fleet(SCENE, [(CHAIR, (4.0, 4.0, 0.0), (6.0, 4.0)), (CHAIR, (1.0, 1.5, 0.0), (10.0, 4.0))],
                             Gains(), dt=0.05, settings=FleetSettings())
     first, second = result.chairs
-    assert first.arrived, first.reason
-    assert second.status is Status.REJECTED and "chair 0, parked at (6.0, 4.0)" in second.reason, second.reason
+    assert first.arrived and second.arrived, (first.reason, second.reason)
+    assert "letting chair 1 reach its place first" in [w.reason for w in first.waits], first.waits
     assert result.min_pair_distance > 0
+
+
+def test_a_chair_that_parked_in_the_door_before_another_set_out_rejects_that_trip() -> None:
+    # Parked in the door before chair 1's trip began, chair 0 is a standing chair like any other.
+    result = simulate_fleet(SCENE, [(CHAIR, (1.0, 1.5, 0.0), (10.0, 4.0))], Gains(), dt=0.05,
+                            parked=[(CHAIR, (6.0, 4.0, 0.0))], parked_labels=["chair 0"])
+    run = result.chairs[0]
+    assert run.status is Status.REJECTED and "chair 0, parked at (6.0, 4.0)" in run.reason, run.reason
