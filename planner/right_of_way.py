@@ -371,9 +371,8 @@ class RightOfWay:
             if router.reaches(other.pose[:2], other_trip.goal, np.vstack([standing, mine])):
                 continue
             if self._goes_first(member, other) and not self.router(member.radius).reaches(
-                    member.pose[:2], trip.goal, np.vstack([
-                        self._parked_for_good(member.id, other.id),
-                        [[other_trip.goal[0], other_trip.goal[1], other.radius]]])):
+                    member.pose[:2], trip.goal,
+                    np.vstack([standing, [[other_trip.goal[0], other_trip.goal[1], other.radius]]])):
                 continue  # each would shut the other in: this one has the right of way and parks first
             return other
         return None

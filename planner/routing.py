@@ -287,6 +287,27 @@ class Grid:
         return self.x0 + (i + 0.5) * self.cell, self.y0 + (j + 0.5) * self.cell
 
 
+def reachable_cells(grid: Grid, radius: float, start: Sequence[float], blocking: np.ndarray) -> BoolArray:
+    """Cells of `grid` a chair of `radius` standing at `start` can drive to, past the disks in `blocking`
+    (rows x, y, radius) and with the routing's least margin (one flood fill of the grid)."""
+    field = grid.field.copy()
+    blocking = np.asarray(blocking, dtype=float).reshape(-1, 3)
+    if blocking.shape[0]:
+        _stamp_disks(field, grid.x0, grid.y0, grid.cell, np.ascontiguousarray(blocking[:, 0]),
+                     np.ascontiguousarray(blocking[:, 1]), np.ascontiguousarray(blocking[:, 2]), 2.0 * radius)
+    labels = _components(field > radius * (1.0 + MARGINS[-1]), _NEIGHBOURS)
+    j0, i0 = grid.cell_of(float(start[0]), float(start[1]))
+    # The chair may stand nearer an obstacle than the margin (it got there driving): the group of a free
+    # cell next to it, as Router.unreachable does.
+    for dj in (0, -1, 1, -2, 2):
+        for di in (0, -1, 1, -2, 2):
+            jj, ii = j0 + dj, i0 + di
+            if 0 <= jj < grid.ny and 0 <= ii < grid.nx and labels[jj, ii] >= 0:
+                group: BoolArray = labels == labels[jj, ii]
+                return group
+    return np.zeros(labels.shape, dtype=bool)
+
+
 class Router:
     """Routes for one scene and one chair size. Build once (the clearance grid is the costly part) and
     ask for many routes; callers cache it by floor-plan version and r_w. The grid covers the scene (or
@@ -567,25 +588,14 @@ class Router:
 
     def reaches(self, start: Sequence[float], goal: Sequence[float], blocking: np.ndarray) -> bool:
         """Whether a chair of this size standing at `start` can drive to `goal` past the disks in `blocking`
-        (rows x, y, radius), with the routing's least margin: one flood fill of the grid. A start or goal
-        nearer an obstacle than the margin (a chair that got there driving, a spot by a table) counts by a
-        free cell next to it."""
+        (rows x, y, radius), with the routing's least margin (`reachable_cells`). A goal nearer an obstacle
+        than the margin (a spot by a table) counts by a free cell next to it."""
         with self._lock:
             self._extend((float(start[0]), float(start[1])), (float(goal[0]), float(goal[1])))
             grid = self.grid
-        field = grid.field.copy()
-        blocking = np.asarray(blocking, dtype=float).reshape(-1, 3)
-        if blocking.shape[0]:
-            _stamp_disks(field, grid.x0, grid.y0, grid.cell, np.ascontiguousarray(blocking[:, 0]),
-                         np.ascontiguousarray(blocking[:, 1]), np.ascontiguousarray(blocking[:, 2]), 2.0 * self.radius)
-        labels = _components(field > self.radius * (1.0 + MARGINS[-1]), _NEIGHBOURS)
-
-        def groups(point: Sequence[float]) -> set[int]:
-            j0, i0 = grid.cell_of(float(point[0]), float(point[1]))
-            return {int(labels[j, i]) for j in range(j0 - 2, j0 + 3) for i in range(i0 - 2, i0 + 3)
-                    if 0 <= j < grid.ny and 0 <= i < grid.nx and labels[j, i] >= 0}
-
-        return bool(groups(start) & groups(goal))
+        reachable = reachable_cells(grid, self.radius, start, blocking)
+        j, i = grid.cell_of(float(goal[0]), float(goal[1]))
+        return bool(reachable[max(0, j - 2):j + 3, max(0, i - 2):i + 3].any())
 
     def _why_not(self, sj: int, si: int, gj: int, gi: int, field: np.ndarray | None = None) -> str:
         width = float(_widest(self.field if field is None else field, sj, si, gj, gi, _NEIGHBOURS))

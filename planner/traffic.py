@@ -32,7 +32,7 @@ import numpy as np
 
 from planner.jit import BoolArray, FloatArray, IntArray, kernel
 from planner.model import Scene
-from planner.routing import _NEIGHBOURS, MARGINS, Grid, Router, _components, _stamp_disks
+from planner.routing import MARGINS, Router, reachable_cells
 
 #: Spacing of the points a route stretch is sampled at, m.
 SAMPLE_SPACING = 0.1
@@ -385,34 +385,13 @@ def refuge(router: Router, passages: PassageMap | None, near: Sequence[float], a
     for x, y, r in others:
         ok &= np.hypot(candidates[:, 0] - x, candidates[:, 1] - y) >= r + radius + 0.2
     if reach_from is not None and ok.any():
-        ok &= _reachable(grid, radius, reach_from, others if blocking is None else blocking)[j, i]
+        ok &= reachable_cells(grid, radius, reach_from, others if blocking is None else blocking)[j, i]
     if not ok.any():
         return None
     if passages is not None and (ok & ~passages.narrow[j, i]).any():
         ok &= ~passages.narrow[j, i]
     best = int(np.argmin(np.where(ok, distance, np.inf)))
     return float(candidates[best, 0]), float(candidates[best, 1])
-
-
-def _reachable(grid: Grid, radius: float, start: Sequence[float], blocking: np.ndarray) -> np.ndarray:
-    """Cells of `grid` a chair of `radius` standing at `start` can drive to, past the disks in `blocking`
-    (rows x, y, radius) and with the routing's least margin (one flood fill of the grid)."""
-    field = grid.field.copy()
-    blocking = np.asarray(blocking, dtype=float).reshape(-1, 3)
-    if blocking.shape[0]:
-        _stamp_disks(field, grid.x0, grid.y0, grid.cell, np.ascontiguousarray(blocking[:, 0]),
-                     np.ascontiguousarray(blocking[:, 1]), np.ascontiguousarray(blocking[:, 2]), 2.0 * radius)
-    labels = _components(field > radius * (1.0 + MARGINS[-1]), _NEIGHBOURS)
-    j0, i0 = grid.cell_of(float(start[0]), float(start[1]))
-    # The chair may stand nearer an obstacle than the margin (it got there driving): the group of a free
-    # cell next to it, as Router.unreachable does.
-    for dj in (0, -1, 1, -2, 2):
-        for di in (0, -1, 1, -2, 2):
-            jj, ii = j0 + dj, i0 + di
-            if 0 <= jj < grid.ny and 0 <= ii < grid.nx and labels[jj, ii] >= 0:
-                group: BoolArray = labels == labels[jj, ii]
-                return group
-    return np.zeros(labels.shape, dtype=bool)
 
 
 def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
