@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from floorplans.generate_care_home import CHAIR, GAINS, PROTECTIVE_RADIUS, Disk, Segment, wall
 from floorplans.loader import parse_plan
 from floorplans.model import FloorPlan
+from floorplans.planning import plan_chair, plan_gains, plan_scene
+from planner.approach import can_park
 
 NORTH, SOUTH, EAST, WEST = math.pi / 2, -math.pi / 2, 0.0, math.pi
 WALL = 0.15  # wall thickness of every generated floor, m
@@ -200,6 +202,24 @@ def generate_floor(kind: str, seed: int) -> GeneratedFloor:
 
 def _floor(kind: str, seed: int, name: str, walls: list[Segment], obstacles: list[Disk], places: list[Place],
            starts: list[Place] | None = None, goals: list[Place] | None = None) -> GeneratedFloor:
+    """The floor as a validated plan, without the places a chair could not park on facing their heading (too
+    close in front of a wall or in a pocket it would have to turn round in: planner.approach)."""
+    floor = _plan_of(kind, seed, name, walls, obstacles, places, starts, goals)
+    scene, chair = plan_scene(floor.plan, plan_gains(floor.plan)), plan_chair(floor.plan)
+    assert chair is not None
+    unparkable = {p for p in floor.places if not can_park(scene, chair, (p[0], p[1]), p[2])}
+    if not unparkable:
+        return floor
+
+    def kept(subset: list[Place] | None) -> list[Place] | None:
+        return None if subset is None else [p for p, r in zip(places, floor.places, strict=True)
+                                            if r not in unparkable and p in subset]
+
+    return _plan_of(kind, seed, name, walls, obstacles, kept(places) or [], kept(starts), kept(goals))
+
+
+def _plan_of(kind: str, seed: int, name: str, walls: list[Segment], obstacles: list[Disk], places: list[Place],
+             starts: list[Place] | None, goals: list[Place] | None) -> GeneratedFloor:
     def spot(place: Place) -> dict[str, object]:
         x, y, theta = place
         return {"x": round(x, 3), "y": round(y, 3), **({} if theta is None else {"theta": round(theta, 4)})}

@@ -3,8 +3,11 @@ types, so the CLI, the service, the tests and the benchmarks build the same Scen
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import planner
 from floorplans.model import Comfort, FloorPlan
+from planner.approach import can_park
 
 
 def plan_gains(plan: FloorPlan) -> planner.Gains:
@@ -58,3 +61,28 @@ def reachability_warnings(plan: FloorPlan) -> list[str]:
         warnings.setdefault(name, f"destination {name!r} cannot be reached by the plan's chair (r_w "
                                   f"{chair.protective_radius:.2f} m) from the rest of the floor: {why}")
     return list(warnings.values())
+
+
+def parking_problems(plan: FloorPlan, chairs: Sequence[planner.ChairGeometry]) -> list[tuple[str, str]]:
+    """(field path, message) for every spot with a heading that one of `chairs` could not end on facing that
+    heading: a chair drives forwards and turns in place, so a spot too close in front of a wall, or at the
+    end of a pocket it would have to turn round in, can only be reached by reversing (planner.approach)."""
+    sizes = list(dict.fromkeys(chairs))  # each geometry once
+    if not sizes:
+        return []
+    scene = plan_scene(plan, plan_gains(plan))
+    problems = []
+    for index, destination in enumerate(plan.destinations):
+        for k, spot in enumerate(destination.spots or []):
+            if spot.theta is None:
+                continue
+            for chair in sizes:
+                if not can_park(scene, chair, (spot.x, spot.y), spot.theta):
+                    problems.append((f"destinations[{index}].spots[{k}]",
+                                     f"spot {k} ({spot.x:g}, {spot.y:g}) of {destination.name!r}: a chair "
+                                     f"(r_w {chair.protective_radius:.2f} m) cannot come in and end on it facing "
+                                     f"{spot.theta:g} rad; there is no room to turn onto that heading there "
+                                     f"(chairs drive forwards and turn in place): move the spot into the room or "
+                                     f"turn its heading"))
+                    break
+    return problems

@@ -27,8 +27,12 @@ For each chair on a trip, every tick, in priority order:
    then the earlier start. A chair waiting on another says so (`waiting_for`); it never ends `stalled`
    because of a chair, only `timeout` after `traffic_wait_s` of waiting in all. These rules live in
    `planner.right_of_way` (a mixin of `Fleet`); the records of chairs and trips in `planner.fleet_state`.
-4. **Final heading.** A trip with a heading turns in place at its goal (wheels ±w about the axle, the
-   same clearance checks) until within `heading_tolerance`, and only then has arrived.
+4. **Final heading.** A trip with a heading comes in on a straight run-up, from behind the spot or from the
+   side, to where a turn in place about the axle (wheels ±w, the same clearance checks) ends with the
+   centre point on the spot, and turns until within `heading_tolerance`; it has arrived only on the spot's
+   point (within what a chair at rest is judged by) as well. A spot no chair that drives forwards and turns
+   in place can end on is refused before the chair moves. These rules live in `planner.parking` (a mixin),
+   the geometry of the ways in in `planner.approach`.
 
 Units: metres, seconds (of the chairs' clock), radians; wheel speeds rad/s.
 """
@@ -44,7 +48,6 @@ import numpy as np
 
 from planner import kernels
 from planner.fleet_state import (
-    APPROACH_RADII,
     COL_CAP,
     COL_RADIUS,
     COL_X,
@@ -63,9 +66,11 @@ from planner.fleet_state import (
 )
 from planner.following import polyline, route_keep_clear, route_zones
 from planner.model import ChairGeometry, Gains, InvalidParameter, Scene
+from planner.parking import Parking
 from planner.right_of_way import RightOfWay, blocked_by_reason
 from planner.routing import MARGINS, NoRoute, Router
 from planner.simulation import (
+    BRAKE_RADII,
     DEFAULT_DT,
     Status,
     _Inflated,
@@ -100,7 +105,7 @@ class TripSummary(TypedDict):
     route: np.ndarray
 
 
-class Fleet(RightOfWay):
+class Fleet(RightOfWay, Parking):
     """The chairs of one floor and their trips; call `tick` once per control period `dt` (chair s).
 
     `routers(radius)` gives the Router for a chair size (the service shares its cache); by default the
@@ -312,6 +317,10 @@ class Fleet(RightOfWay):
             return f"chair {standing} stands at the goal ({gx:g}, {gy:g})"
         if heading is not None and not math.isfinite(heading):
             return f"heading: must be finite, got {heading}"
+        if heading is not None:
+            problem = self._parking_problem(member, (gx, gy), float(heading))
+            if problem:
+                return problem
         if waypoints is not None:
             points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
             if points.shape[0] == 0 or not np.allclose(points[-1], (gx, gy)):
@@ -331,6 +340,13 @@ class Fleet(RightOfWay):
                      start_xy=(x, y))
         member.trip = trip
         member.previous_speed = 0.0
+        if waypoints is not None and trip.heading is not None and self.routing:
+            way_in = self._with_approach(member, points)
+            if way_in is not points:
+                trip.targets = np.ascontiguousarray(way_in)
+                trip.route = np.vstack([[[x, y]], way_in])
+                trip.lengths = polyline_lengths(trip.route)
+                trip.stretches = self._stretches(member, trip.route)
         return None
 
     def stop_trip(self, chair_id: Hashable, reason: str, status: Status = Status.STALLED) -> None:
@@ -544,9 +560,10 @@ class Fleet(RightOfWay):
 
         # Drive by LbCS towards the active target.
         ox, oy, R, R2, beta, walls, caps = self._obstacles(member)
+        self._split_side_approach(trip)
         a, b, last, remaining = self._target(member)
-        if last and trip.leg == "goal" and trip.heading is not None and trip.aimed == 0 and math.hypot(
-                x - trip.goal[0], y - trip.goal[1]) <= 2.0 * member.geometry.eta + member.radius:
+        if last and trip.leg == "goal" and trip.heading is not None and trip.aimed == 0 and trip.side_stop is None and (
+                math.hypot(x - trip.goal[0], y - trip.goal[1]) <= 2.0 * member.geometry.eta + member.radius):
             self._aim_turn(member)
             a, b, last, remaining = self._target(member)
         settled = not member.shaping or bool(kernels.can_stop(member.motion, self.dt, member.params))
@@ -555,12 +572,20 @@ class Fleet(RightOfWay):
         trip.braking_left, within = arrival_brake(trip.braking_left, last, math.hypot(x - a, y - b), trip.tolerance,
                                                   settled, remaining, float(member.motion[kernels.M_SPEED]), self.dt)
         trip.braking_for = None if trip.braking_left is None else trip.targets
-        if last and trip.leg == "goal" and within and settled:
+        if last and trip.leg == "goal" and within and settled and trip.approach_stops:
+            # Stopped where the way in starts: from here straight to the stop, facing it.
+            trip.approach_stops.pop(0)
+            trip.targets = np.array([self._run_up_stop(member)])
+            trip.wp = 0
+            a, b, last, remaining = self._target(member)
+        elif last and trip.leg == "goal" and within and settled:
             if trip.heading is None:
                 self._end(member, Status.ARRIVED, "")
                 return self._hold(member, gap, pair)
-            if self._aim_turn(member):
+            if self._aim_turn(member, at_rest=True):
                 a, b = trip.targets[trip.wp]
+            elif not self._turn_ends_on_goal(member) and self._reapproach(member):
+                a, b, last, remaining = self._target(member)
             else:
                 trip.phase = Phase.TURNING
                 return self._turn(member, gap, pair)
@@ -732,38 +757,6 @@ class Fleet(RightOfWay):
                             trip.waiting_chair, member.pose, trip.status if trip.phase is Phase.DONE else None,
                             trip.reason if trip.phase is Phase.DONE else None)
 
-    def _aim_turn(self, member: Member) -> bool:
-        """Move the last target to where a turn in place ends with the centre point on the goal.
-
-        Turning about the axle swings the centre point (η ahead of it) round a circle of radius η: to end
-        at the goal G facing θ_s, the axle must stand at A = G − η u(θ_s), so the chair is sent to
-        A + η u(θ), θ its heading now. Re-aimed (at most three times) while the predicted end of the turn
-        is more than the tolerance from G; True when the target moved.
-        """
-        trip = member.trip
-        assert trip is not None and trip.heading is not None
-        _, _, theta = member.pose
-        eta = member.geometry.eta
-        gx, gy = trip.goal
-        ax, ay = gx - eta * math.cos(trip.heading), gy - eta * math.sin(trip.heading)
-        aim = (ax + eta * math.cos(theta), ay + eta * math.sin(theta))
-        current = trip.targets[-1]
-        if math.hypot(aim[0] - current[0], aim[1] - current[1]) <= trip.tolerance or trip.aimed >= 4:
-            return False
-        ob = member.inflated
-        if float(kernels.clearance(aim[0], aim[1], ob.ox, ob.oy, ob.R, ob.walls)) <= 0.0:
-            trip.aimed = 4  # no room there: turn at the goal itself
-            return False
-        standing = self.occupied(aim[0], aim[1], member.radius, member.id)
-        if standing is not None:
-            if not self._members[standing].moving:
-                trip.aimed = 4  # a parked chair there: turn at the goal itself
-            return False  # a chair passing by: aim again on a later tick
-        trip.aimed += 1
-        trip.targets = np.ascontiguousarray(np.vstack([trip.targets[:-1], [aim]]))
-        trip.wp = min(trip.wp, trip.targets.shape[0] - 1)
-        return True
-
     def _turn(self, member: Member, gap: float, pair: float) -> FleetCommand:
         trip = member.trip
         assert trip is not None and trip.heading is not None
@@ -834,9 +827,14 @@ class Fleet(RightOfWay):
         trip.phase = Phase.DONE
         trip.status = status
         trip.finished_at = self.now
+        x, y, theta = member.pose
+        off_goal = math.hypot(x - trip.goal[0], y - trip.goal[1])
+        if status is Status.ARRIVED and trip.heading is not None and off_goal > BRAKE_RADII * trip.tolerance:
+            # On the heading but not on the spot: not there (a rider is not at the table 0.5 m behind it).
+            trip.status = status = Status.STALLED
+            reason = (f"stalled {off_goal:.2f} m from the spot's point after turning onto its heading: no clear "
+                      f"way in to turn onto it on the point")
         if status is Status.ARRIVED and not reason:
-            x, y, theta = member.pose
-            off_goal = math.hypot(x - trip.goal[0], y - trip.goal[1])
             reason = f"arrived {off_goal:.3g} from the goal after {self.now - trip.started_at:.4g} s"
             if trip.heading is not None:
                 off = abs(float(normalize_angle(trip.heading - theta)))
@@ -867,38 +865,17 @@ class Fleet(RightOfWay):
         self._stop_waiting(member)
         self._set_route(member, points)
 
-    def _with_approach(self, member: Member, points: np.ndarray) -> np.ndarray:
-        """With a final heading: a waypoint `APPROACH_RADII` r_w behind the goal along that heading, so the
-        chair drives its last stretch facing the way it must end and the turn in place there is small
-        (left out where it is not clear, or not in plain sight of the goal and of the point before it)."""
-        trip = member.trip
-        assert trip is not None
-        if trip.heading is None or not self.routing or points.shape[0] == 0:
-            return points
-        gx, gy = trip.goal
-        back = APPROACH_RADII * member.radius
-        px, py = gx - back * math.cos(trip.heading), gy - back * math.sin(trip.heading)
-        previous = points[-2] if points.shape[0] > 1 else np.array(member.pose[:2])
-        if math.hypot(px - previous[0], py - previous[1]) < 0.5 * back or math.hypot(
-                gx - previous[0], gy - previous[1]) < back:
-            return points  # already coming from there, or starting next to the goal
-        router = self.router(member.radius)
-        need = member.radius * (1.0 + MARGINS[-1])
-        ob = member.inflated
-        if (float(kernels.clearance(px, py, ob.ox, ob.oy, ob.R, ob.walls)) <= MARGINS[-1] * member.radius
-                or router.sight((px, py), (gx, gy)) < need or router.sight(previous, (px, py)) < need):
-            return points
-        return np.vstack([points[:-1], [[px, py]], points[-1:]])
-
     def _set_route(self, member: Member, points: np.ndarray) -> None:
         trip = member.trip
         assert trip is not None
-        points = self._with_approach(member, points)
         x, y, _ = member.pose
+        if trip.first_route is None:
+            # As routed, without the way in to a final turn: a live trip given it as its waypoints works that
+            # out again (start_trip), round the chairs standing still then.
+            trip.first_route = np.vstack([[[x, y]], points])
+        points = self._with_approach(member, points)
         self._release_claims(member)
         trip.route = np.vstack([[[x, y]], points])
-        if trip.first_route is None:
-            trip.first_route = trip.route.copy()
         trip.lengths = polyline_lengths(trip.route)
         trip.stretches = self._stretches(member, trip.route)
         trip.progress = 0.0
@@ -921,17 +898,11 @@ class Fleet(RightOfWay):
         `chairs` False: round the floor's obstacles only; `only_parked`: round the chairs without a trip."""
         if not self.routing:
             return np.array([goal], dtype=float)
-        standing = [(m.pose[0], m.pose[1], m.radius) for m in self._members.values()
-                    if chairs and m is not member and not m.moving
-                    and (not only_parked or m.trip is None or m.trip.phase is Phase.DONE)
-                    and math.hypot(m.pose[0] - goal[0], m.pose[1] - goal[1]) > 1e-9]
-        extra = np.array(standing, dtype=float).reshape(-1, 3)
+        extra = self._standing_disks(member, goal, chairs, only_parked)
         if also is not None and also.shape[0]:
+            also = also.copy()
+            also[:, 2] += max(0.0, self.settings.pair_margin - MARGINS[-1] * member.radius)
             extra = np.vstack([extra, also])
-        # Up to the pair margin: where it must, the router keeps only MARGINS[-1] r_w from a disk, and a route
-        # passing another chair nearer than r_i + r_j + pair_margin is one the safety check will not let it drive
-        # (it is held there for good, "driving", its time counted as traffic).
-        extra[:, 2] += max(0.0, self.settings.pair_margin - MARGINS[-1] * member.radius)
         # A chair the route starts next to would make the start look enclosed: keep what it stands in free.
         if extra.shape[0]:
             gaps = np.hypot(extra[:, 0] - start[0], extra[:, 1] - start[1]) - extra[:, 2] - member.radius
@@ -942,6 +913,21 @@ class Fleet(RightOfWay):
         route = self.router(member.radius).route(start, goal, extra=extra if extra.shape[0] else None,
                                                  keep_clear=keep_clear)
         return np.ascontiguousarray(route.waypoints)
+
+    def _standing_disks(self, member: Member, goal: tuple[float, float], chairs: bool = True,
+                        only_parked: bool = False) -> np.ndarray:
+        """Rows (x, y, r) of the chairs not driving (`only_parked`: those without a trip; none without
+        `chairs`), a chair on the goal left out, as disks for routing round them."""
+        standing = [(m.pose[0], m.pose[1], m.radius) for m in self._members.values()
+                    if chairs and m is not member and not m.moving
+                    and (not only_parked or m.trip is None or m.trip.phase is Phase.DONE)
+                    and math.hypot(m.pose[0] - goal[0], m.pose[1] - goal[1]) > 1e-9]
+        extra = np.array(standing, dtype=float).reshape(-1, 3)
+        # Up to the pair margin: where it must, the router keeps only MARGINS[-1] r_w from a disk, and a route
+        # passing another chair nearer than r_i + r_j + pair_margin is one the safety check will not let it drive
+        # (it is held there for good, "driving", its time counted as traffic).
+        extra[:, 2] += max(0.0, self.settings.pair_margin - MARGINS[-1] * member.radius)
+        return extra
 
     def _stretches(self, member: Member, route: np.ndarray) -> list[Stretch]:
         if not self.routing:

@@ -21,10 +21,6 @@ from planner.traffic import Claim, Stretch
 
 Pose = tuple[float, float, float]
 
-#: A goal with a heading is approached from this many protective radii behind it, along the heading.
-APPROACH_RADII = 1.2
-
-
 @dataclass(frozen=True)
 class FleetSettings:
     """How chairs share a floor. Lengths in metres, times in chair-clock seconds."""
@@ -159,6 +155,11 @@ class FleetTrip:
     first_route: np.ndarray | None = None  # the route as first planned, start first (the pre-flight's)
     # Final heading: the last target is moved to where a turn about the axle ends on the goal.
     aimed: int = 0  # times the last target was re-aimed
+    # The way in to a final turn (Fleet._with_approach): where the chair stops to turn onto the run-up's line
+    # (none when it comes in along it), and the stop, where the turn onto the heading ends on the goal.
+    approach_stops: list[tuple[float, float]] = field(default_factory=list)
+    side_stop: tuple[float, float] | None = None
+    reapproaches: int = 0  # times it drove off to come in again (Fleet._reapproach)
     turn_direction: int = 0  # 0 the shorter way; ±1 after the shorter way was blocked
     time_limit_given: bool = False
     start_xy: tuple[float, float] = (0.0, 0.0)  # where the trip began

@@ -10,6 +10,7 @@ from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
 from floorplans import FloorPlan, FloorPlanError
+from floorplans.planning import parking_problems, plan_chair
 from service.chairs.models import ChairRecord, ChairStatus
 from service.errors import ConflictError, InvalidInputError, Location, NotFoundError
 from service.floorplans.locks import lock_floor
@@ -91,6 +92,17 @@ def check_destinations_fit(plan: FloorPlan, protective_radius: float, location: 
         raise InvalidInputError([((*location, "destinations"), problem) for problem in problems])
 
 
+def check_spots_parkable(plan: FloorPlan, chairs: list[ChairRecord], location: Location) -> None:
+    """422 naming every spot that the plan's chair or a chair on the floor could not end on facing its heading."""
+    sizes = [chair.size.geometry() for chair in chairs]
+    own = plan_chair(plan)
+    if own is not None:
+        sizes.insert(0, own)
+    problems = parking_problems(plan, sizes)
+    if problems:
+        raise InvalidInputError([((*location, *location_of(path)), problem) for path, problem in problems])
+
+
 def _ensure_name_free(session: Session, name: str, keep_id: int | None = None) -> None:
     existing = find_plan_by_name(session, name)
     if existing is not None and existing.id != keep_id:
@@ -100,6 +112,7 @@ def _ensure_name_free(session: Session, name: str, keep_id: int | None = None) -
 def create_plan(session: Session, plan: FloorPlan) -> FloorPlanRecord:
     _ensure_name_free(session, plan.name)
     check_destinations_fit(plan, _largest_protective_radius(plan, []), ("body",))
+    check_spots_parkable(plan, [], ("body",))
     record = FloorPlanRecord()
     record.store(plan)
     session.add(record)
@@ -111,6 +124,7 @@ def _replacement_problems(plan: FloorPlan, chairs: list[ChairRecord]) -> None:
     """422 when a chair on the floor would not fit some destination of ``plan``, or would stand in one of its
     obstacles."""
     check_destinations_fit(plan, _largest_protective_radius(plan, chairs), ("body",))
+    check_spots_parkable(plan, chairs, ("body",))
     stranded = [
         (("body", "obstacles"), f"chair {chair.name!r} stands at {problem}")
         for chair in chairs

@@ -12,7 +12,7 @@ import pytest
 
 from floorplans import parse_plan
 from floorplans.generate_floors import KINDS, SPACING, generate_floor, trip_set
-from floorplans.planning import reachability_warnings
+from floorplans.planning import parking_problems, plan_chair, reachability_warnings
 
 SEEDS = range(1, 13)
 
@@ -29,6 +29,11 @@ def test_every_generated_floor_is_a_valid_plan_whose_places_a_chair_can_reach(ki
             assert reachability_warnings(floor.plan) == [], (kind, seed)
         # What the plan round-trips to is the same plan (it is what the service would store).
         assert parse_plan(floor.plan.model_dump(mode="json", exclude_none=True)) == floor.plan
+        # Every place can be parked on facing its heading (a table place a chair would have to reverse into is
+        # left out), so that the plan is one the service accepts.
+        chair = plan_chair(floor.plan)
+        assert chair is not None
+        assert parking_problems(floor.plan, [chair]) == [], (kind, seed)
 
 
 def test_the_same_kind_and_seed_give_the_same_floor_and_other_seeds_other_floors() -> None:

@@ -12,15 +12,16 @@ Paper examples: plain LbCS in both modes, from several start headings (the paper
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
 import pytest
 
-from floorplans import FloorPlan, load_plan
+from floorplans import FloorPlan, load_plan, parse_plan
 from floorplans.generate_care_home import STORE_POINTS
 from floorplans.generate_paper_examples import CHECK_HEADINGS
-from floorplans.planning import plan_chair, plan_gains, plan_scene
+from floorplans.planning import parking_problems, plan_chair, plan_gains, plan_scene
 from planner import ChairGeometry, Gains, Router, Scene, route_keep_clear, simulate
 
 
@@ -165,3 +166,32 @@ def test_paper_example_arrives(example: int, heading: float, mode: str, dt: floa
     assert result.status == "arrived", result.reason
     assert result.min_clearance > 0
     assert result.L_end < result.L_start
+
+
+def test_the_care_home_s_spots_can_all_be_parked_on_facing_their_headings() -> None:
+    plan = load_plan("care_home")
+    chair = plan_chair(plan)
+    assert chair is not None
+    assert parking_problems(plan, [chair]) == []
+
+
+def test_a_spot_a_chair_would_have_to_reverse_into_is_named_with_its_field() -> None:
+    corners = [(0, 0), (8, 0), (8, 6), (0, 6), (0, 0)]
+    box = [{"x1": x1, "y1": y1, "x2": x2, "y2": y2, "thickness": 0.2}
+           for (x1, y1), (x2, y2) in itertools.pairwise(corners)]
+    spots = [{"x": 2.0, "y": 1.1, "theta": math.pi / 2}, {"x": 4.0, "y": 0.9, "theta": math.pi / 2},
+             {"x": 6.0, "y": 0.9, "theta": -math.pi / 2}]
+    plan = parse_plan({"name": "room", "units": "m", "obstacles": [], "walls": box,
+                       "destinations": [{"name": "Lounge", "x": 4.0, "y": 3.0, "spots": spots}],
+                       "chair": {"wheelbase": 0.56, "wheel_radius": 0.17, "eta": 0.28, "max_wheel_speed": 5.9}})
+    chair = plan_chair(plan)
+    assert chair is not None
+    # 1.0 m from the wall's face facing away it can come in from the side and turn; 0.8 m it cannot (the axle
+    # would stand nearer the wall than the chair's disk reaches); facing the wall it drives straight in.
+    ((path, message),) = parking_problems(plan, [chair])
+    assert path == "destinations[0].spots[1]"
+    assert "spot 1 (4, 0.9) of 'Lounge'" in message
+    # A smaller chair fits where the plan's does not; a bigger one is named by its size.
+    small = ChairGeometry(wheelbase=0.4, wheel_radius=0.12, eta=0.15, max_wheel_speed=5.0)
+    assert parking_problems(plan, [small]) == []
+    assert [p for p, _ in parking_problems(plan, [small, chair])] == ["destinations[0].spots[1]"]

@@ -245,14 +245,16 @@ def test_two_chairs_swap_places_through_a_doorway_whoever_has_priority(leaver_pr
 def test_a_chair_asked_to_make_way_without_a_way_out_is_not_waited_for_until_the_wait_limit() -> None:
     # Hypothesis's example, four of its six chairs: chair 2 parks at its goal by the west wall; chair 3 (bound
     # north past it) and chair 1 (bound for a point beside it) meet there, where chair 3, hemmed in by the wall
-    # and chairs 1 and 2, cannot make way. Neither may wait for the other until the wait limit (60 s).
+    # and chairs 1 and 2, cannot make way. Neither may wait for the other until the wait limit (60 s). Chair 3
+    # faces north on its place in the corner (in the example south, its back to the wall: no chair that drives
+    # forwards can park so, and that trip is refused now).
     walls = room(10.0, 8.0, [[5.0, 0.0, 5.0, 1.5, 0.12, 0.01], [5.0, 2.9, 5.0, 8.0, 0.12, 0.01]])
     scene = Scene.from_arrays([4.5786, 2.2575, 8.0], [1.2151, 2.1611, 5.1527], [0.2, 0.1855, 0.2231], [0.01],
                               walls=walls)
     small = ChairGeometry(wheelbase=0.5, wheel_radius=0.15, eta=0.25, max_wheel_speed=5.0)
     rows = [(CHAIR, (0.8, 6.0, 0.0), (6.0, 6.0)), (small, (3.4, 6.0, 0.0), (0.8, 3.4)),
             (CHAIR, (2.1, 4.7, -1.906), (0.8, 4.7)), (small, (2.1, 3.4, 0.1168), (0.8, 7.3))]
-    result = run_named(scene, rows, headings=[None, 1.6059, None, -1.4341], dt=0.25,
+    result = run_named(scene, rows, headings=[None, 1.6059, None, 1.5708], dt=0.25,
                        settings=FleetSettings(traffic_wait_s=60.0), max_time=400.0)
     assert waiting_cycle_at_timeouts(result) == []
     assert [run.status for run in result.chairs] == [Status.ARRIVED] * 4, [run.reason for run in result.chairs]
@@ -274,7 +276,9 @@ def test_a_chair_making_way_by_a_door_goes_to_a_place_it_can_reach() -> None:
     trips = [((4.7, 2.1), (11.2, 0.8)), ((9.9, 2.1), (7.3, 4.7)), ((3.4, 4.7), (0.8, 0.8)),
              ((9.9, 3.4), (7.3, 3.4)), ((4.7, 0.8), (0.8, 2.1)), ((11.2, 4.7), (11.2, 3.4))]
     rows = [(CHAIR if k == 0 else small, (*start, 0.0), goal) for k, (start, goal) in enumerate(trips)]
-    result = run_named(scene, rows, headings=[None, 0.0, None, None, None, None],
+    # Without chair 1's heading (0.0 in the example): coming in from the side to turn onto it, chair 1 lets
+    # chair 0 by first and is never asked to make way.
+    result = run_named(scene, rows, headings=[None, None, None, None, None, None],
                        settings=FleetSettings(traffic_wait_s=60.0), max_time=400.0)
     assert waiting_cycle_at_timeouts(result) == []
     assert [run.status for run in result.chairs] == [Status.ARRIVED] * 6, [run.reason for run in result.chairs]

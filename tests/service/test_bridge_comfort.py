@@ -152,9 +152,10 @@ def test_a_bridged_chair_keeps_its_comfort_limits_per_control_period(
     assert room_ride.max_speed > 0.9 * room_limits.cruise_speed, room_ride  # it did get going
     assert _within(room_ride, room_limits) == [], room_ride
     # The lounge: the turn in place out of the park, the drive at cruise speed through the corridor and the
-    # lounge door. Its spot has a heading: on the final approach the fleet moves its target to where the turn
-    # to that heading ends (Fleet._aim_turn), which bends the way faster than the yaw-acceleration limit on any
-    # chair, simulated too — the linear limits hold to the end, the yaw acceleration is checked up to there.
+    # lounge door. Its spot has a heading: on the final approach (planner.approach) the fleet aims its target at
+    # where the turn to that heading ends (Fleet._aim_turn), and LbCS easing its turn onto it may bend the way
+    # faster than the yaw-acceleration limit — the linear limits hold to the end, the yaw acceleration is
+    # checked up to there.
     events = park.events()
     park_ride = ride(events, care_chair.eta, PERIOD_S)
     assert park_ride.max_speed > 0.9 * care_limits.cruise_speed, park_ride

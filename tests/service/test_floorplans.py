@@ -117,6 +117,25 @@ def test_destination_too_close_for_the_plans_chair_is_422(client: TestClient) ->
     assert "By the armchair" in detail[0]["msg"]
 
 
+def test_a_spot_no_chair_can_turn_onto_is_422_naming_it(client: TestClient) -> None:
+    # Inside the garden fence: spot 1 faces north 0.7 m in front of the south fence's face, where a chair
+    # that drives forwards and turns in place has no room to turn onto that heading (only reversing would do).
+    def garden(theta: float) -> dict[str, Any]:
+        return {"name": "Garden", "x": 12.0, "y": 0.0,
+                "spots": [{"x": 12.0, "y": 0.8, "theta": 1.5708}, {"x": 12.0, "y": -1.2, "theta": theta}]}
+
+    plan = corridor_plan(destinations=[{"name": "Lounge", "x": 0.0, "y": 0.0}, garden(1.5708)])
+    response = client.post("/floorplans", json=plan, headers=CAREGIVER)
+    assert response.status_code == 422, response.text
+    (detail,) = response.json()["detail"]
+    assert detail["loc"] == ["body", "destinations", 1, "spots", 1]
+    assert "spot 1 (12, -1.2) of 'Garden'" in detail["msg"] and "cannot come in and end on it" in detail["msg"]
+    assert client.get("/floorplans", headers=VIEWER).json() == []
+    # Facing the fence it is parked on straight in.
+    facing_the_fence = corridor_plan(destinations=[{"name": "Lounge", "x": 0.0, "y": 0.0}, garden(-1.5708)])
+    assert client.post("/floorplans", json=facing_the_fence, headers=CAREGIVER).status_code == 201
+
+
 def test_destination_too_close_for_a_registered_chair_is_422(
     client: TestClient, plan_id: int, make_chair: Callable[..., dict[str, Any]]
 ) -> None:
