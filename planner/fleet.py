@@ -560,9 +560,9 @@ class Fleet(RightOfWay, Parking):
 
         # Drive by LbCS towards the active target.
         ox, oy, R, R2, beta, walls, caps = self._obstacles(member)
-        self._split_side_approach(trip)
+        self._end_leg_where_the_way_in_bends(trip)
         a, b, last, remaining = self._target(member)
-        if last and trip.leg == "goal" and trip.heading is not None and trip.aimed == 0 and trip.side_stop is None and (
+        if last and trip.leg == "goal" and trip.heading is not None and trip.aimed == 0 and trip.turn_stop is None and (
                 math.hypot(x - trip.goal[0], y - trip.goal[1]) <= 2.0 * member.geometry.eta + member.radius):
             self._aim_turn(member)
             a, b, last, remaining = self._target(member)

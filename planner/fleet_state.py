@@ -158,7 +158,7 @@ class FleetTrip:
     # The way in to a final turn (Fleet._with_approach): where the chair stops to turn onto the run-up's line
     # (none when it comes in along it), and the stop, where the turn onto the heading ends on the goal.
     approach_stops: list[tuple[float, float]] = field(default_factory=list)
-    side_stop: tuple[float, float] | None = None
+    turn_stop: tuple[float, float] | None = None
     reapproaches: int = 0  # times it drove off to come in again (Fleet._reapproach)
     turn_direction: int = 0  # 0 the shorter way; ±1 after the shorter way was blocked
     time_limit_given: bool = False

@@ -57,13 +57,13 @@ class Parking:
                 f"in and turn onto that heading on it (a chair drives forwards and turns in place)")
 
     @staticmethod
-    def _split_side_approach(trip: FleetTrip) -> None:
+    def _end_leg_where_the_way_in_bends(trip: FleetTrip) -> None:
         """On an approach to a final turn (`_with_approach`) that turns onto the run-up's line, the leg ends
         where it does: the chair stops there, then turns to face the stop and drives straight to it."""
-        if not trip.approach_stops or trip.side_stop is None or trip.leg != "goal" or trip.targets.shape[0] < 2:
+        if not trip.approach_stops or trip.turn_stop is None or trip.leg != "goal" or trip.targets.shape[0] < 2:
             return
         end = trip.targets[-1]
-        if math.hypot(end[0] - trip.side_stop[0], end[1] - trip.side_stop[1]) > 1e-9:
+        if math.hypot(end[0] - trip.turn_stop[0], end[1] - trip.turn_stop[1]) > 1e-9:
             return
         following = trip.approach_stops[0]
         at = np.hypot(trip.targets[:, 0] - following[0], trip.targets[:, 1] - following[1]) <= 1e-9
@@ -79,7 +79,7 @@ class Parking:
         where that stop or the last turn would not be clear.
         """
         trip = member.trip
-        assert trip is not None and trip.heading is not None and trip.side_stop is not None
+        assert trip is not None and trip.heading is not None and trip.turn_stop is not None
         x, y, theta = member.pose
         eta = member.geometry.eta
         bx, by = x - eta * math.cos(theta), y - eta * math.sin(theta)
@@ -91,7 +91,7 @@ class Parking:
                 sx, sy, ob.ox, ob.oy, ob.R, ob.walls)) > MARGINS[-1] * member.radius:
             self._face(trip, psi, theta)
             return sx, sy
-        return trip.side_stop
+        return trip.turn_stop
 
     def _aim_turn(self, member: Member, at_rest: bool = False) -> bool:
         """Move the last target to where a turn in place ends with the centre point on the goal.
@@ -166,7 +166,7 @@ class Parking:
             return False
         self._set_route(member, points)
         trip.aimed = 0
-        return trip.side_stop is not None
+        return trip.turn_stop is not None
 
     @staticmethod
     def _face(trip: FleetTrip, heading: float, theta: float) -> None:
@@ -198,7 +198,7 @@ class Parking:
         """
         trip = member.trip
         assert trip is not None
-        trip.approach_stops, trip.side_stop = [], None
+        trip.approach_stops, trip.turn_stop = [], None
         if trip.heading is None or not self.routing or points.shape[0] == 0:
             return points
         gx, gy = trip.goal
@@ -262,7 +262,7 @@ class Parking:
         bend = normalize_angle(math.atan2(after[1] - first[1], after[0] - first[0])
                                - math.atan2(first[1] - previous[1], first[0] - previous[0]))
         straight = first == previous or abs(float(bend)) <= THROUGH_TURN
-        trip.approach_stops, trip.side_stop = ([] if straight else [first]), stop
+        trip.approach_stops, trip.turn_stop = ([] if straight else [first]), stop
         if kept.shape[0] and tuple(kept[-1]) == lead_in[0]:
             lead_in = lead_in[1:]  # the run-up starts at the last waypoint
         return np.vstack([kept, *([lead_in] if lead_in else []), [stop]])
